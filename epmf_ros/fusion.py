@@ -1,0 +1,169 @@
+"""FusionPipeline: a Frame in, per-point labels and confidence out. The one implementation of every step
+from sensor data to labels, shared by the node, the evaluator, training and export validation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from epmf_ros.errors import InputError
+from epmf_ros.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, lidar_image, normalize_lidar
+from epmf_ros.frame import CameraView, Frame
+from epmf_ros.geometry import CropPolicy, CropWindow, cac, project_points
+from epmf_ros.rig import Rig
+
+
+@dataclass(frozen=True)
+class ModelInputs:
+    """What the network sees of one camera view, and how to map its dense output back to the points."""
+
+    camera: str
+    window: CropWindow
+    index: np.ndarray  # indices of the view's points in the cloud
+    pixel: np.ndarray  # flat pixel (row * width + col) of each of those points in the window
+    winner: np.ndarray  # the point shown at its pixel (the nearest)
+    lidar: np.ndarray  # 1 x 5 x h x w, normalised
+    rgb: np.ndarray  # 1 x 3 x h x w, normalised
+    blank: bool  # the camera was silent: a blank image stands in
+
+
+@dataclass(frozen=True)
+class Normalization:
+    lidar_mean: np.ndarray
+    lidar_std: np.ndarray
+    image_mean: tuple[float, ...] = IMAGE_MEAN
+    image_std: tuple[float, ...] = IMAGE_STD
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """Index-aligned with the input cloud: label 0 and confidence 0 where no camera sees the point."""
+
+    labels: np.ndarray  # N, uint16
+    confidence: np.ndarray  # N, float32
+    views: tuple[ModelInputs, ...]
+
+    @property
+    def degraded(self) -> bool:
+        return any(view.blank for view in self.views)
+
+
+class Engine(Protocol):
+    """What the pipeline needs of an inference engine (epmf_ros.engine.Engine is the real one)."""
+
+    info: object  # carries lidar_mean, lidar_std, image_mean, image_std, fixed_size, stride
+
+    def run(self, lidar: np.ndarray, rgb: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def validate_points(points: np.ndarray) -> np.ndarray:
+    """N x 4 float32 points with the non-finite rows kept but zeroed out of every view (index alignment)."""
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] < 4:
+        raise InputError(f"points must be N x 4 (x, y, z, intensity), got shape {points.shape}")
+    return np.ascontiguousarray(points[:, :4], dtype=np.float32)
+
+
+def prepare_view(
+    points: np.ndarray,
+    view: CameraView,
+    policy: CropPolicy,
+    normalization: Normalization,
+    min_depth: float = 0.1,
+    camera_frame_features: bool = False,
+) -> ModelInputs:
+    """Project (Eq. 1), crop (CAC) and build the two input tensors for one camera."""
+    intrinsics = view.intrinsics
+    if view.image is not None:
+        if view.image.ndim != 3 or view.image.shape[2] != 3:
+            raise InputError(f"camera {view.name}: image must be H x W x 3 RGB, got shape {view.image.shape}")
+        if view.image.shape[:2] != (intrinsics.height, intrinsics.width):
+            raise InputError(
+                f"camera {view.name}: image is {view.image.shape[1]} x {view.image.shape[0]} but CameraInfo "
+                f"says {intrinsics.width} x {intrinsics.height}"
+            )
+    finite = np.isfinite(points[:, :4]).all(axis=1)
+    xyz = np.where(finite[:, None], points[:, :3], 0.0)
+    projection = project_points(xyz, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
+    if not finite.all():
+        projection.in_front[~finite] = False
+    geometry = cac(projection, intrinsics.width, intrinsics.height, policy)
+    coords = None
+    if camera_frame_features:
+        coords = (xyz @ view.T_cam_lidar[:3, :3].T + view.T_cam_lidar[:3, 3]).astype(np.float32)
+    scan = lidar_image(points, geometry, coords)
+    lidar = normalize_lidar(scan, normalization.lidar_mean, normalization.lidar_std)[None]
+    rgb = camera_tensor(view.image, geometry.window, normalization.image_mean, normalization.image_std)[None]
+    return ModelInputs(
+        camera=view.name,
+        window=geometry.window,
+        index=geometry.index,
+        pixel=scan.pixel,
+        winner=scan.winner,
+        lidar=lidar,
+        rgb=rgb,
+        blank=view.image is None,
+    )
+
+
+def dense_to_sparse(
+    dense_labels: np.ndarray, dense_confidence: np.ndarray, pixel: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every point takes the label and confidence of its pixel, occluded points included (Sec. 3.5)."""
+    return dense_labels.reshape(-1)[pixel], dense_confidence.reshape(-1)[pixel]
+
+
+def merge_views(
+    n_points: int, views: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-view (index, labels, confidence) to one label per point: where views overlap, the most
+    confident wins (Sec. 3.5); points outside every view keep label 0 and confidence 0."""
+    labels = np.zeros(n_points, dtype=np.uint16)
+    confidence = np.zeros(n_points, dtype=np.float32)
+    for index, view_labels, view_confidence in views:
+        better = view_confidence > confidence[index]
+        chosen = index[better]
+        labels[chosen] = view_labels[better]
+        confidence[chosen] = view_confidence[better]
+    return labels, confidence
+
+
+class FusionPipeline:
+    """Frame -> Segmentation for one rig and one engine."""
+
+    def __init__(self, rig: Rig, engine: Engine):
+        self.rig = rig
+        self.engine = engine
+        info = engine.info
+        self.normalization = Normalization(
+            lidar_mean=np.asarray(info.lidar_mean), lidar_std=np.asarray(info.lidar_std),
+            image_mean=tuple(info.image_mean), image_std=tuple(info.image_std),
+        )
+        self.camera_frame_features = getattr(info, "feature_frame", "lidar") == "camera"
+        fixed = getattr(info, "fixed_size", None)
+        self.policy = CropPolicy(
+            stride=max(rig.crop.stride, int(getattr(info, "stride", 32))),
+            size=tuple(fixed) if fixed else rig.crop.size,
+            extend_above=rig.crop.extend_above,
+        )
+
+    def prepare(self, frame: Frame) -> list[ModelInputs]:
+        points = validate_points(frame.points)
+        return [
+            prepare_view(points, view, self.policy, self.normalization, self.rig.min_depth,
+                         self.camera_frame_features)
+            for name in self.rig.camera_names
+            if (view := frame.views.get(name)) is not None
+        ]
+
+    def infer(self, inputs: ModelInputs) -> tuple[np.ndarray, np.ndarray]:
+        dense_labels, dense_confidence = self.engine.run(inputs.lidar, inputs.rgb)
+        return dense_to_sparse(dense_labels, dense_confidence, inputs.pixel)
+
+    def __call__(self, frame: Frame) -> Segmentation:
+        views = self.prepare(frame)
+        per_view = [(v.index, *self.infer(v)) for v in views]
+        labels, confidence = merge_views(len(frame.points), per_view)
+        return Segmentation(labels=labels, confidence=confidence, views=tuple(views))

@@ -1,0 +1,221 @@
+"""Perspective projection (Eq. 1), lens distortion, field-of-view masks and the CAC crop window.
+
+Pixel coordinates follow OpenCV and CameraInfo: u is the column, v the row, the centre of the top-left
+pixel at (0.5, 0.5) being inside pixel (row 0, col 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from epmf_ros.errors import InputError
+
+DISTORTION_MODELS = ("plumb_bob", "rational_polynomial", "equidistant", "none", "")
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """What a CameraInfo says: image size, K, D, distortion model, rectification R and projection P."""
+
+    width: int
+    height: int
+    K: np.ndarray  # 3 x 3
+    P: np.ndarray  # 3 x 4
+    R: np.ndarray = field(default_factory=lambda: np.eye(3))
+    D: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    distortion_model: str = "plumb_bob"
+
+    @classmethod
+    def from_k(cls, K: np.ndarray, width: int, height: int) -> Intrinsics:
+        """A rectified pinhole camera: P = [K | 0], R = I, no distortion."""
+        K = np.asarray(K, dtype=np.float64).reshape(3, 3)
+        return cls(width=width, height=height, K=K, P=np.hstack([K, np.zeros((3, 1))]))
+
+    def validate(self, where: str) -> None:
+        if self.width <= 0 or self.height <= 0:
+            raise InputError(f"{where}: image size {self.width} x {self.height} is not positive")
+        if self.P.shape != (3, 4) or self.K.shape != (3, 3) or self.R.shape != (3, 3):
+            raise InputError(f"{where}: K must be 3x3, R 3x3 and P 3x4")
+        if not (np.all(np.isfinite(self.P)) and np.all(np.isfinite(self.K)) and np.all(np.isfinite(self.R))):
+            raise InputError(f"{where}: calibration holds NaN or inf")
+        if self.P[0, 0] == 0 or self.P[1, 1] == 0 or self.P[2, 2] == 0:
+            raise InputError(f"{where}: projection matrix P has a zero focal length (all-zero CameraInfo?)")
+        if self.distortion_model not in DISTORTION_MODELS:
+            raise InputError(f"{where}: unknown distortion model {self.distortion_model!r}")
+
+
+@dataclass(frozen=True)
+class Projection:
+    """Where each point lands in one camera: u (column), v (row), camera depth, and depth > min_depth."""
+
+    u: np.ndarray
+    v: np.ndarray
+    depth: np.ndarray
+    in_front: np.ndarray
+
+
+@dataclass(frozen=True)
+class CropWindow:
+    """An explicit window in image pixel coordinates; it may reach outside the image (blank there)."""
+
+    row: int
+    col: int
+    height: int
+    width: int
+
+    def as_dict(self) -> dict[str, int]:
+        return {"row": self.row, "col": self.col, "height": self.height, "width": self.width}
+
+
+@dataclass(frozen=True)
+class CropPolicy:
+    """How CAC sizes its window: a multiple of `stride`, or exactly `size` (a fixed-size model); the window
+    may reach `extend_above` rows above the image when the LiDAR sees higher than the camera."""
+
+    stride: int = 32
+    size: tuple[int, int] | None = None  # (height, width)
+    extend_above: int = 0
+
+
+def homogeneous(matrix: np.ndarray) -> np.ndarray:
+    """A 3x3 rotation or 3x4 transform expanded to 4x4 (the paper's R with R(4,4) = 1)."""
+    out = np.eye(4)
+    rows, cols = matrix.shape
+    out[:rows, :cols] = matrix
+    return out
+
+
+def lidar_to_pixel_matrix(T_cam_lidar: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+    """P . R_rect . T_cam_lidar as one 3x4 matrix (Eq. 1)."""
+    return intrinsics.P @ homogeneous(intrinsics.R) @ T_cam_lidar
+
+
+def project_points(
+    xyz: np.ndarray,
+    T_cam_lidar: np.ndarray,
+    intrinsics: Intrinsics,
+    rectified: bool = True,
+    min_depth: float = 0.1,
+) -> Projection:
+    """Project LiDAR points (N x 3, LiDAR frame) into one camera image.
+
+    A rectified image uses pixel ~ P . R . T . [x y z 1]^T (Eq. 1). An image that is not rectified is
+    projected through K and the lens distortion D, which is what its pixels really show.
+    """
+    xyz = np.asarray(xyz, dtype=np.float64)
+    if rectified or not np.any(intrinsics.D):
+        M = lidar_to_pixel_matrix(T_cam_lidar, intrinsics) if rectified else intrinsics.K @ T_cam_lidar[:3]
+        p = xyz @ M[:, :3].T + M[:, 3]  # Eq. (1)
+        depth = p[:, 2]
+        in_front = depth > min_depth
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.where(in_front, p[:, 0] / depth, np.nan)
+            v = np.where(in_front, p[:, 1] / depth, np.nan)
+        return Projection(u=u, v=v, depth=depth, in_front=in_front)
+    return _project_distorted(xyz, T_cam_lidar, intrinsics, min_depth)
+
+
+def _project_distorted(
+    xyz: np.ndarray, T_cam_lidar: np.ndarray, intrinsics: Intrinsics, min_depth: float
+) -> Projection:
+    import cv2
+
+    cam = xyz @ T_cam_lidar[:3, :3].T + T_cam_lidar[:3, 3]
+    depth = cam[:, 2]
+    in_front = depth > min_depth
+    u = np.full(len(xyz), np.nan)
+    v = np.full(len(xyz), np.nan)
+    front = cam[in_front]
+    if len(front):
+        # Far off-axis rays fold back inside the image under polynomial distortion; beyond the
+        # undistorted image border the model is not valid, so such points are not projected.
+        x, y = front[:, 0] / front[:, 2], front[:, 1] / front[:, 2]
+        K = intrinsics.K
+        margin = 0.25
+        x_lim = (np.array([-K[0, 2], intrinsics.width - K[0, 2]]) / K[0, 0]) * (1 + margin)
+        y_lim = (np.array([-K[1, 2], intrinsics.height - K[1, 2]]) / K[1, 1]) * (1 + margin)
+        valid = (x > x_lim[0]) & (x < x_lim[1]) & (y > y_lim[0]) & (y < y_lim[1])
+        if intrinsics.distortion_model == "equidistant":
+            pts, _ = cv2.fisheye.projectPoints(
+                front.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, intrinsics.D[:4].astype(np.float64)
+            )
+        else:
+            pts, _ = cv2.projectPoints(front, np.zeros(3), np.zeros(3), K, intrinsics.D.astype(np.float64))
+        pts = pts.reshape(-1, 2)
+        idx = np.flatnonzero(in_front)
+        u[idx[valid]] = pts[valid, 0]
+        v[idx[valid]] = pts[valid, 1]
+        in_front = in_front.copy()
+        in_front[idx[~valid]] = False
+    return Projection(u=u, v=v, depth=depth, in_front=in_front)
+
+
+def fov_mask(projection: Projection, width: int, height: int, extend_above: int = 0) -> np.ndarray:
+    """CAC's alignment: points inside the camera's horizontal field of view, in the image rows, or up to
+    `extend_above` rows above them."""
+    with np.errstate(invalid="ignore"):
+        return (
+            projection.in_front
+            & (projection.u >= 0)
+            & (projection.u < width)
+            & (projection.v >= -extend_above)
+            & (projection.v < height)
+        )
+
+
+def crop_window(rows: np.ndarray, cols: np.ndarray, width: int, height: int, policy: CropPolicy) -> CropWindow:
+    """CAC's cropping: the rows and columns covered by projected points, padded to a multiple of the
+    stride (or padded or cut to the fixed model size). With no point in view, the bottom of the image."""
+    top_limit = -policy.extend_above
+    if len(rows):
+        r0, r1 = int(rows.min()), int(rows.max()) + 1
+        c0, c1 = int(cols.min()), int(cols.max()) + 1
+    else:
+        r0, r1, c0, c1 = 0, height, 0, width
+    if policy.size is not None:
+        h, w = policy.size
+    else:
+        s = policy.stride
+        h = -(-(r1 - r0) // s) * s
+        w = -(-(c1 - c0) // s) * s
+    return CropWindow(
+        row=_place(r0, r1, h, top_limit, height),
+        col=_place(c0, c1, w, 0, width),
+        height=h,
+        width=w,
+    )
+
+
+def _place(lo: int, hi: int, size: int, limit_lo: int, limit_hi: int) -> int:
+    """Start of a window of `size` centred on [lo, hi), shifted to stay inside [limit_lo, limit_hi) where it
+    fits (a window larger than the limits overhangs at the high end)."""
+    start = lo - (size - (hi - lo)) // 2
+    start = min(start, limit_hi - size)
+    return max(start, limit_lo)
+
+
+
+@dataclass(frozen=True)
+class ViewGeometry:
+    """The points one camera keeps after CAC, their pixels in window coordinates, and the window."""
+
+    index: np.ndarray  # indices into the cloud, ascending
+    rows: np.ndarray
+    cols: np.ndarray
+    window: CropWindow
+
+
+def cac(projection: Projection, width: int, height: int, policy: CropPolicy) -> ViewGeometry:
+    """Cross-modal alignment and cropping (Sec. 3.1): keep the points in the camera's view and the window
+    they cover. A fixed-size window smaller than that cover drops the points it cuts off."""
+    index = np.flatnonzero(fov_mask(projection, width, height, policy.extend_above))
+    v = np.floor(projection.v[index]).astype(np.int64)
+    u = np.floor(projection.u[index]).astype(np.int64)
+    window = crop_window(v, u, width, height, policy)
+    rows, cols = v - window.row, u - window.col
+    inside = (rows >= 0) & (rows < window.height) & (cols >= 0) & (cols < window.width)
+    if not inside.all():
+        index, rows, cols = index[inside], rows[inside], cols[inside]
+    return ViewGeometry(index=index, rows=rows, cols=cols, window=window)

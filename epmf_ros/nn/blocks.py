@@ -1,0 +1,78 @@
+"""Building blocks shared by the two streams: conv-act-BN stacks, the sparse-invariant convolution of the
+LiDAR contextual module and ASPP."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def conv_act_bn(
+    in_channels: int, out_channels: int, kernel_size: int = 3, padding: int = 1, dilation: int = 1
+) -> list[nn.Module]:
+    """Conv -> LeakyReLU -> BN, the order SalsaNext and the authors' fusion/decoder layers use (the BN
+    after the activation is deliberate: it keeps their checkpoints loadable)."""
+    return [
+        nn.Conv2d(in_channels, out_channels, kernel_size, padding=padding, dilation=dilation),
+        nn.LeakyReLU(),
+        nn.BatchNorm2d(out_channels),
+    ]
+
+
+class SparseInvariantConv(nn.Module):
+    """Convolution over a sparse image that only sees valid pixels (Uhrig et al., EPMF Sec. 3.6).
+
+    Invalid pixels are zeroed before the convolution, and the validity mask is dilated like the receptive
+    field (max-pool with the convolution's geometry) and applied to the output, so an empty window stays
+    empty instead of producing the bias. As in the authors' model the output is not divided by the count of
+    valid pixels in the window (their normaliser is computed and then discarded); doing the same keeps the
+    published checkpoints' function, and saves a full-size convolution of the mask per layer.
+    """
+
+    def __init__(
+        self, in_channels: int, out_channels: int, kernel_size: int = 3, padding: int = 1,
+        stride: int = 1, dilation: int = 1,
+    ) -> None:
+        super().__init__()
+        self.conv = nn.Conv2d(in_channels, out_channels, kernel_size, stride=stride, padding=padding,
+                              dilation=dilation)
+        # A second bias, applied where the mask is valid (the state-dict has both).
+        self.bias = nn.Parameter(torch.zeros(out_channels))
+        nn.init.kaiming_normal_(self.conv.weight, mode="fan_out", nonlinearity="leaky_relu")
+
+    def forward(self, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        conv = self.conv
+        out = conv(x * mask) + self.bias.view(1, -1, 1, 1)
+        # F.max_pool2d refuses padding > kernel/2, which the dilated 3x3 needs; pad explicitly (mask >= 0, so
+        # zero padding is the same as max-pool's -inf padding).
+        pad_h, pad_w = conv.padding
+        mask = F.max_pool2d(F.pad(mask, (pad_w, pad_w, pad_h, pad_h)), conv.kernel_size, conv.stride,
+                            dilation=conv.dilation)
+        return out * mask, mask
+
+
+def validity_mask(x: torch.Tensor) -> torch.Tensor:
+    """1 where a pixel holds a LiDAR point (any channel non-zero), else 0; shape (B, 1, H, W)."""
+    return x.abs().sum(1, keepdim=True).ne(0).to(x.dtype)
+
+
+class ASPP(nn.Module):
+    """Atrous spatial pyramid pooling: image pooling plus rates 1, 6, 12, 18, fused by a 1x1 conv."""
+
+    def __init__(self, in_channels: int, depth: int) -> None:
+        super().__init__()
+        self.conv = nn.Conv2d(in_channels, depth, 1)  # image-pooling branch
+        self.atrous_block1 = nn.Conv2d(in_channels, depth, 1)
+        self.atrous_block6 = nn.Conv2d(in_channels, depth, 3, padding=6, dilation=6)
+        self.atrous_block12 = nn.Conv2d(in_channels, depth, 3, padding=12, dilation=12)
+        self.atrous_block18 = nn.Conv2d(in_channels, depth, 3, padding=18, dilation=18)
+        self.conv_1x1_output = nn.Conv2d(depth * 5, depth, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        pooled = self.conv(x.mean(dim=(2, 3), keepdim=True))
+        # Bilinear up-sampling of a 1x1 map is a broadcast; expand says so and exports to one cheap op.
+        pooled = pooled.expand(-1, -1, x.shape[2], x.shape[3])
+        branches = [pooled, self.atrous_block1(x), self.atrous_block6(x), self.atrous_block12(x),
+                    self.atrous_block18(x)]
+        return self.conv_1x1_output(torch.cat(branches, dim=1))
