@@ -1,0 +1,213 @@
+"""Approximate-time synchronisation of one LiDAR stream with N camera streams, in plain Python.
+
+The node and the bag evaluator feed the same `ApproximateSync` with the same messages, so what is evaluated
+is what runs on the car. Its notion of time is the sensors' own stamps (the newest stamp seen, or an explicit
+`poll(now_ns)`), never the wall clock, so replaying a bag gives the same matches every time.
+
+Rules, per cloud at stamp t (stamps in ns; a camera's image stamps have its `time_offset` added first):
+- for each camera, the image nearest to t, if it lies within `slop`; else that camera is missing;
+- a camera's choice is final once it has an image stamped at or after t (later ones can only be farther),
+  or once it has been silent for `camera_timeout` before t, or once time has reached t + camera_timeout;
+- clouds come out in stamp order, one matched set per cloud; a cloud older than one already emitted is
+  dropped (counted), as is the oldest when more than `queue_size` wait;
+- memory is bounded: at most `queue_size` clouds and `queue_size` images per camera are kept.
+CameraInfo is latched per camera (vehicles publish it beside every image): the latest one wins.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import deque
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class Match:
+    """The image chosen for one camera: its own (unshifted) stamp, the payload and the latched info."""
+
+    stamp_ns: int
+    image: Any
+    info: Any
+
+
+@dataclass(frozen=True)
+class MatchedSet:
+    """One cloud and, per camera of the rig, its matched image, or None (missing: a degraded frame)."""
+
+    stamp_ns: int
+    cloud: Any
+    matches: dict[str, Match | None]
+    infos: dict[str, Any]  # latest CameraInfo per camera, also for cameras without an image
+
+    @property
+    def missing(self) -> tuple[str, ...]:
+        return tuple(name for name, match in self.matches.items() if match is None)
+
+    @property
+    def degraded(self) -> bool:
+        return any(match is None for match in self.matches.values())
+
+
+@dataclass
+class SyncStats:
+    clouds_in: int = 0
+    images_in: int = 0
+    emitted: int = 0
+    degraded: int = 0
+    clouds_dropped_late: int = 0  # stamped at or before a cloud already emitted, or a repeated stamp
+    clouds_dropped_overflow: int = 0  # forced out by queue_size, emitted with what was there
+    images_dropped: int = 0  # pushed out of a full image queue or too old to match any cloud
+    missing: dict[str, int] = field(default_factory=dict)  # per camera, sets emitted without it
+
+
+@dataclass
+class _Camera:
+    offset_ns: int
+    stamps: list[int] = field(default_factory=list)  # shifted stamps, sorted
+    images: list[Any] = field(default_factory=list)
+    newest_ns: int | None = None  # newest shifted stamp ever seen
+    info: Any = None
+
+
+class ApproximateSync:
+    """One LiDAR stream + N cameras -> MatchedSets, one per cloud, in stamp order."""
+
+    def __init__(
+        self,
+        cameras: Iterable[str],
+        queue_size: int = 10,
+        slop: float = 0.05,
+        camera_timeout: float = 0.5,
+        time_offsets: Mapping[str, float] | None = None,
+    ):
+        if queue_size < 1:
+            raise ValueError("queue_size must be at least 1")
+        offsets = dict(time_offsets or {})
+        self._cameras = {name: _Camera(offset_ns=round(offsets.get(name, 0.0) * NS)) for name in cameras}
+        unknown = set(offsets) - set(self._cameras)
+        if unknown:
+            raise ValueError(f"time offsets for unknown cameras: {', '.join(sorted(unknown))}")
+        self.queue_size = queue_size
+        self.slop_ns = round(slop * NS)
+        self.timeout_ns = round(camera_timeout * NS)
+        self._clouds: deque[tuple[int, Any]] = deque()  # sorted by stamp
+        self._last_emitted: int | None = None
+        self._now: int | None = None
+        self.stats = SyncStats(missing={name: 0 for name in self._cameras})
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        return tuple(self._cameras)
+
+    @property
+    def now_ns(self) -> int | None:
+        """The newest sensor time seen (stamps and polls)."""
+        return self._now
+
+    @property
+    def pending(self) -> int:
+        return len(self._clouds)
+
+    def add_info(self, camera: str, info: Any) -> None:
+        self._camera(camera).info = info
+
+    def add_image(self, camera: str, stamp_ns: int, image: Any) -> list[MatchedSet]:
+        state = self._camera(camera)
+        shifted = stamp_ns + state.offset_ns
+        self.stats.images_in += 1
+        if self._last_emitted is not None and shifted < self._last_emitted - self.slop_ns:
+            self.stats.images_dropped += 1  # too old for any cloud still to come
+            return self._release()
+        at = bisect.bisect_right(state.stamps, shifted)
+        state.stamps.insert(at, shifted)
+        state.images.insert(at, (stamp_ns, image))
+        if len(state.stamps) > self.queue_size:
+            del state.stamps[0], state.images[0]
+            self.stats.images_dropped += 1
+        state.newest_ns = shifted if state.newest_ns is None else max(state.newest_ns, shifted)
+        self._advance(shifted)
+        return self._release()
+
+    def add_cloud(self, stamp_ns: int, cloud: Any) -> list[MatchedSet]:
+        self.stats.clouds_in += 1
+        stamps = [stamp for stamp, _ in self._clouds]
+        if (self._last_emitted is not None and stamp_ns <= self._last_emitted) or stamp_ns in stamps:
+            self.stats.clouds_dropped_late += 1  # late, or a repeated stamp
+            return self._release()
+        self._clouds.insert(bisect.bisect_right(stamps, stamp_ns), (stamp_ns, cloud))
+        self._advance(stamp_ns)
+        out = []
+        while len(self._clouds) > self.queue_size:
+            self.stats.clouds_dropped_overflow += 1
+            out.append(self._emit())
+        return out + self._release()
+
+    def poll(self, now_ns: int) -> list[MatchedSet]:
+        """Let time pass without a message (the node calls this from a timer): releases timed-out clouds."""
+        self._advance(now_ns)
+        return self._release()
+
+    def flush(self) -> list[MatchedSet]:
+        """End of input (a bag's end): every waiting cloud comes out with what is there."""
+        out = []
+        while self._clouds:
+            out.append(self._emit())
+        return out
+
+    def _camera(self, name: str) -> _Camera:
+        try:
+            return self._cameras[name]
+        except KeyError:
+            raise ValueError(f"unknown camera {name!r}") from None
+
+    def _advance(self, stamp_ns: int) -> None:
+        self._now = stamp_ns if self._now is None else max(self._now, stamp_ns)
+
+    def _decided(self, state: _Camera, stamp_ns: int) -> bool:
+        newest = state.newest_ns
+        if newest is not None and (newest >= stamp_ns or stamp_ns - newest > self.timeout_ns):
+            return True  # an image at or after t is in, or the camera had gone silent before t
+        return self._now is not None and self._now - stamp_ns >= self.timeout_ns
+
+    def _release(self) -> list[MatchedSet]:
+        out = []
+        while self._clouds and all(self._decided(s, self._clouds[0][0]) for s in self._cameras.values()):
+            out.append(self._emit())
+        return out
+
+    def _emit(self) -> MatchedSet:
+        stamp_ns, cloud = self._clouds.popleft()
+        matches = {name: self._nearest(state, stamp_ns) for name, state in self._cameras.items()}
+        self._last_emitted = stamp_ns
+        for state in self._cameras.values():
+            self._prune(state)
+        result = MatchedSet(stamp_ns, cloud, matches, {name: s.info for name, s in self._cameras.items()})
+        self.stats.emitted += 1
+        if result.degraded:
+            self.stats.degraded += 1
+            for name in result.missing:
+                self.stats.missing[name] += 1
+        return result
+
+    def _nearest(self, state: _Camera, stamp_ns: int) -> Match | None:
+        at = bisect.bisect_left(state.stamps, stamp_ns)
+        # Ties go to the earlier image, so the choice does not depend on what arrives later.
+        candidates = [i for i in (at - 1, at) if 0 <= i < len(state.stamps)]
+        if not candidates:
+            return None
+        best = min(candidates, key=lambda i: (abs(state.stamps[i] - stamp_ns), state.stamps[i]))
+        if abs(state.stamps[best] - stamp_ns) > self.slop_ns:
+            return None
+        original, image = state.images[best]
+        return Match(original, image, state.info)
+
+    def _prune(self, state: _Camera) -> None:
+        # Clouds to come are newer than the last emitted one, so images older than it by more than the slop
+        # can never match again.
+        keep = bisect.bisect_left(state.stamps, self._last_emitted - self.slop_ns)
+        if keep:
+            del state.stamps[:keep], state.images[:keep]
