@@ -1,0 +1,190 @@
+"""The evaluation report: report.json, report.md, per_distance.png and confusion.png from accumulators.
+
+IoU and mIoU are in percent, like the paper's tables. A class's IoU is listed where it occurs in the
+ground truth counted (the run, or the bin), so every mIoU is the mean of the `iou` values beside it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from epmf_ros.metrics import MetricsAccumulator, bin_bounds, iou_per_class, mean_iou, present_classes
+
+
+def _percent(value: float) -> float | None:
+    return None if math.isnan(value) else 100.0 * value
+
+
+def _scores(confusion: np.ndarray, class_names: tuple[str, ...]) -> dict:
+    iou = iou_per_class(confusion)
+    return {
+        "points": int(confusion.sum()),
+        "miou": _percent(mean_iou(confusion)),
+        "iou": {class_names[c]: 100.0 * float(iou[c]) for c in present_classes(confusion)},
+    }
+
+
+def model_summary(acc: MetricsAccumulator, class_names: tuple[str, ...]) -> dict:
+    """One model's "overall" and "bins" entries of report.json."""
+    if len(class_names) != acc.n_classes:
+        raise ValueError(f"{len(class_names)} class names for {acc.n_classes} classes")
+    bins = []
+    for (lo, hi), confusion, share in zip(bin_bounds(acc.edges), acc.confusion, acc.shares, strict=True):
+        scores = _scores(confusion, class_names)
+        bins.append({"range_m": [lo, hi], "points": scores["points"], "share": float(share),
+                     "miou": scores["miou"], "iou": scores["iou"]})
+    return {"overall": _scores(acc.overall, class_names), "bins": bins}
+
+
+def build_report(accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...]) -> dict:
+    """The report.json tree; every model was evaluated on the same frames."""
+    frames = {acc.frames for acc in accumulators.values()}
+    if len(frames) != 1:
+        raise ValueError(f"models were evaluated on different frame counts: {sorted(frames)}")
+    return {
+        "frames": frames.pop(),
+        "models": {name: model_summary(acc, class_names) for name, acc in accumulators.items()},
+    }
+
+
+def bin_label(range_m: list) -> str:
+    lo, hi = range_m
+    return f"{lo:g}+" if hi is None else f"{lo:g}-{hi:g}"
+
+
+def _cell(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
+
+
+def distance_table(report: dict) -> str:
+    """mIoU (%) per distance bin, one row per model, and each bin's share of the points (plain text)."""
+    models = report["models"]
+    first = next(iter(models.values()))
+    labels = [bin_label(b["range_m"]) for b in first["bins"]]
+    name_width = max(12, *(len(name) for name in models))
+    header = f"{'mIoU (%)':<{name_width}} " + " ".join(f"{label:>7}" for label in labels) + f" {'all':>7}"
+    lines = [header]
+    for name, summary in models.items():
+        cells = " ".join(f"{_cell(b['miou']):>7}" for b in summary["bins"])
+        lines.append(f"{name:<{name_width}} {cells} {_cell(summary['overall']['miou']):>7}")
+    shares = " ".join(f"{100 * b['share']:>7.1f}" for b in first["bins"])
+    lines.append(f"{'points (%)':<{name_width}} {shares} {100.0:>7.1f}")
+    return "\n".join(lines)
+
+
+def _md_row(cells: list[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def markdown(report: dict, class_names: tuple[str, ...], sources: list[str]) -> str:
+    """report.md: the paper's two tables, per-class IoU over the run and mIoU per distance bin."""
+    models = report["models"]
+    first = next(iter(models.values()))
+    seen = [name for name in class_names[1:] if any(name in m["overall"]["iou"] for m in models.values())]
+    lines = [
+        "# Evaluation report",
+        "",
+        f"{report['frames']} frames from: " + ", ".join(f"`{s}`" for s in sources) + ".",
+        "",
+        "IoU and mIoU are in percent. Ground truth 0 (unlabeled) is ignored; a point the model leaves "
+        "unlabelled counts as a miss. mIoU averages the classes present in the ground truth counted: the whole "
+        "run for the first table, the bin for the second. Distance is the range from the LiDAR origin; "
+        "'-' marks a class or bin without ground truth.",
+        "",
+        "## Per-class IoU (%)",
+        "",
+        _md_row(["model", *seen, "mIoU"]),
+        _md_row(["---"] * (len(seen) + 2)),
+    ]
+    for name, summary in models.items():
+        iou = summary["overall"]["iou"]
+        lines.append(_md_row([name, *(_cell(iou.get(c)) for c in seen), _cell(summary["overall"]["miou"])]))
+    labels = [bin_label(b["range_m"]) + " m" for b in first["bins"]]
+    lines += [
+        "",
+        "## mIoU (%) per distance",
+        "",
+        _md_row(["model", *labels, "all"]),
+        _md_row(["---"] * (len(labels) + 2)),
+    ]
+    for name, summary in models.items():
+        lines.append(_md_row([name, *(_cell(b["miou"]) for b in summary["bins"]), _cell(summary["overall"]["miou"])]))
+    lines.append(_md_row(["points (%)", *(f"{100 * b['share']:.1f}" for b in first["bins"]), "100.0"]))
+    lines.append(_md_row(["classes", *(str(len(b["iou"])) for b in first["bins"]),
+                          str(len(first["overall"]["iou"]))]))
+    lines += ["", "![mIoU against distance](per_distance.png)", "", "![confusion](confusion.png)", ""]
+    return "\n".join(lines)
+
+
+def plot_per_distance(report: dict, path: Path) -> None:
+    """mIoU against distance, one curve per model, over bars of each bin's share of the points."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    models = report["models"]
+    first = next(iter(models.values()))
+    labels = [bin_label(b["range_m"]) for b in first["bins"]]
+    x = np.arange(len(labels))
+    fig, ax = plt.subplots(figsize=(7, 4))
+    share_ax = ax.twinx()
+    share_ax.bar(x, [100 * b["share"] for b in first["bins"]], color="0.88", width=0.6)
+    share_ax.set_ylabel("points (%)")
+    ax.set_zorder(share_ax.get_zorder() + 1)
+    ax.patch.set_visible(False)
+    for name, summary in models.items():
+        y = [np.nan if b["miou"] is None else b["miou"] for b in summary["bins"]]
+        ax.plot(x, y, marker="o", label=name)
+    ax.set_xticks(x, labels)
+    ax.set_xlabel("distance (m)")
+    ax.set_ylabel("mIoU (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_confusion(accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...], path: Path) -> None:
+    """Row-normalised overall confusion (recall per ground-truth class), one panel per model."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(accumulators)
+    fig, axes = plt.subplots(1, n, figsize=(7 * n, 6.5), squeeze=False)
+    for ax, (name, acc) in zip(axes[0], accumulators.items(), strict=True):
+        confusion = acc.overall[1:].astype(np.float64)
+        rows = confusion.sum(axis=1, keepdims=True)
+        normalised = np.divide(confusion, rows, out=np.zeros_like(confusion), where=rows > 0)
+        image = ax.imshow(normalised, vmin=0, vmax=1, cmap="viridis")
+        ax.set_title(f"{name}: fraction of each ground-truth class")
+        ax.set_xticks(range(len(class_names)), class_names, rotation=90, fontsize=7)
+        ax.set_yticks(range(len(class_names) - 1), class_names[1:], fontsize=7)
+        ax.set_xlabel("predicted")
+        ax.set_ylabel("ground truth")
+        fig.colorbar(image, ax=ax, fraction=0.046)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_report(
+    directory: Path, accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...], sources: list[str]
+) -> dict:
+    """Write the report folder; returns the report.json tree."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    report = build_report(accumulators, class_names)
+    (directory / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    (directory / "report.md").write_text(markdown(report, class_names, sources))
+    plot_per_distance(report, directory / "per_distance.png")
+    plot_confusion(accumulators, class_names, directory / "confusion.png")
+    return report
