@@ -1,0 +1,1 @@
+"""Everything that touches rclpy, ROS message types or rosbags, and nothing else."""

@@ -1,0 +1,88 @@
+"""sensor_msgs/Image and CompressedImage <-> H x W x 3 uint8 RGB, duck-typed like pointcloud.py."""
+
+from __future__ import annotations
+
+import array
+from typing import Any
+
+import numpy as np
+
+from epmf_ros.errors import InputError
+
+# encoding -> (channels, dtype, channel order as indices into RGB output)
+ENCODINGS: dict[str, tuple[int, np.dtype, tuple[int, ...]]] = {
+    "rgb8": (3, np.dtype(np.uint8), (0, 1, 2)),
+    "bgr8": (3, np.dtype(np.uint8), (2, 1, 0)),
+    "rgba8": (4, np.dtype(np.uint8), (0, 1, 2)),
+    "bgra8": (4, np.dtype(np.uint8), (2, 1, 0)),
+    "mono8": (1, np.dtype(np.uint8), (0, 0, 0)),
+    "8UC1": (1, np.dtype(np.uint8), (0, 0, 0)),
+    "8UC3": (3, np.dtype(np.uint8), (2, 1, 0)),  # OpenCV's default order
+    "mono16": (1, np.dtype(np.uint16), (0, 0, 0)),
+    "16UC1": (1, np.dtype(np.uint16), (0, 0, 0)),
+}
+
+
+def from_image(msg: Any) -> np.ndarray:
+    """An Image message to H x W x 3 uint8 RGB (a copy; mono16 keeps its high byte)."""
+    encoding = str(msg.encoding)
+    if encoding not in ENCODINGS:
+        raise InputError(f"Image encoding {encoding!r} is not supported (supported: {', '.join(ENCODINGS)})")
+    channels, dtype, order = ENCODINGS[encoding]
+    height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    if height <= 0 or width <= 0:
+        raise InputError(f"Image is {width} x {height}")
+    row_bytes = width * channels * dtype.itemsize
+    if step < row_bytes:
+        raise InputError(f"Image step {step} is less than width {width} x {channels * dtype.itemsize} bytes")
+    raw = np.frombuffer(msg.data, dtype=np.uint8)
+    if len(raw) != step * height:
+        raise InputError(f"Image data is {len(raw)} bytes, expected step {step} x height {height}")
+    rows = raw.reshape(height, step)[:, :row_bytes]
+    pixels = np.ascontiguousarray(rows).view(dtype.newbyteorder(">" if msg.is_bigendian else "<"))
+    pixels = pixels.reshape(height, width, channels)
+    if dtype.itemsize == 2:
+        pixels = (pixels >> 8).astype(np.uint8)
+    return np.ascontiguousarray(pixels[:, :, list(order)])
+
+
+def from_compressed_image(msg: Any) -> np.ndarray:
+    """A CompressedImage (jpeg or png) to H x W x 3 uint8 RGB."""
+    import cv2
+
+    data = np.frombuffer(msg.data, dtype=np.uint8)
+    if len(data) == 0:
+        raise InputError(f"CompressedImage ({msg.format or 'no format'}) has no data")
+    decoded = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    if decoded is None:
+        raise InputError(f"CompressedImage ({msg.format or 'no format'}) could not be decoded as jpeg or png")
+    return np.ascontiguousarray(decoded[:, :, ::-1])
+
+
+def make_image(rgb: np.ndarray, header: Any, encoding: str = "rgb8", typestore: Any = None) -> Any:
+    """An Image message (rclpy's, or the rosbags typestore's) from H x W x 3 uint8 RGB."""
+    if encoding not in ("rgb8", "bgr8"):
+        raise InputError(f"make_image writes rgb8 or bgr8, not {encoding!r}")
+    rgb = np.ascontiguousarray(rgb if encoding == "rgb8" else rgb[:, :, ::-1], dtype=np.uint8)
+    Image, data = _cls_and_data(typestore, "Image", rgb.tobytes())
+    height, width = rgb.shape[:2]
+    return Image(header=header, height=height, width=width, encoding=encoding, is_bigendian=0,
+                 step=width * 3, data=data)
+
+
+def make_compressed_image(rgb: np.ndarray, header: Any, fmt: str = "jpeg", typestore: Any = None) -> Any:
+    import cv2
+
+    ok, encoded = cv2.imencode(".jpg" if fmt == "jpeg" else ".png", np.ascontiguousarray(rgb[:, :, ::-1]))
+    if not ok:
+        raise InputError(f"could not encode the image as {fmt}")
+    CompressedImage, data = _cls_and_data(typestore, "CompressedImage", encoded.tobytes())
+    return CompressedImage(header=header, format=fmt, data=data)
+
+
+def _cls_and_data(typestore: Any, name: str, data: bytes) -> tuple[Any, Any]:
+    if typestore is None:
+        import sensor_msgs.msg
+
+        return getattr(sensor_msgs.msg, name), array.array("B", data)
+    return typestore.types[f"sensor_msgs/msg/{name}"], np.frombuffer(data, np.uint8)
