@@ -1,0 +1,177 @@
+"""The training objective (Sec. 3.3-3.4): focal, Lovasz-softmax and perception-aware losses on both streams,
+combined by learned homoscedastic-uncertainty weights (Kendall et al.) on top of Eq. (17)'s coefficients.
+
+Conventions: logits are (B, S, H, W) (or (P, S) rows with (P,) labels); the label image is (B, H, W) int64
+with 0 = unlabelled, and only labelled pixels count anywhere (the paper's K, and its Q taken over labelled
+pixels: a pixel with no point has no target and no LiDAR evidence).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+IGNORE = 0  # training id of "unlabeled"
+
+
+def _labelled(tensor: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(P, S) rows of the labelled pixels of a (B, S, H, W) (or already (P, S)) tensor, and their (P,) labels.
+
+    Gathering first keeps every later op at the labelled pixels' size (a tenth of the image or less)."""
+    keep = target != IGNORE
+    return tensor.movedim(1, -1)[keep], target[keep]
+
+
+def focal_loss(
+    logits: torch.Tensor, target: torch.Tensor, alpha: torch.Tensor | None = None, gamma: float = 2.0
+) -> torch.Tensor:
+    """Eq. (11)-(12): (1/K) sum alpha_s 1{Y=s} FL(O_s), FL(p) = -(1-p)^gamma log p, over the K labelled
+    pixels. gamma = 0 is class-weighted cross-entropy divided by K (not by the sum of weights)."""
+    rows, labels = _labelled(logits, target)
+    if len(labels) == 0:
+        return logits.sum() * 0.0
+    log_p = F.log_softmax(rows.float(), dim=1).gather(1, labels[:, None])[:, 0]
+    loss = -log_p if gamma == 0 else -((1.0 - log_p.exp()).clamp(min=0.0) ** gamma) * log_p
+    if alpha is not None:
+        loss = loss * alpha.to(loss.dtype)[labels]
+    return loss.mean()
+
+
+def lovasz_grad(gt_sorted: torch.Tensor) -> torch.Tensor:
+    """Gradient of the Lovasz extension of the Jaccard loss w.r.t. errors sorted in decreasing order
+    (Berman et al., Alg. 1), for each column (class) of a P x C indicator matrix at once."""
+    gts = gt_sorted.sum(0)
+    intersection = gts - gt_sorted.cumsum(0)
+    union = gts + (1.0 - gt_sorted).cumsum(0)
+    jaccard = 1.0 - intersection / union
+    return torch.cat((jaccard[:1], jaccard[1:] - jaccard[:-1]), dim=0)
+
+
+def lovasz_softmax(probabilities: torch.Tensor, target: torch.Tensor, classes: str = "present") -> torch.Tensor:
+    """Eq. (13)-(16): the mean over classes of the Lovasz extension of the Jaccard loss of the error vector
+    m(s) (1 - O_s where Y = s, O_s elsewhere) over the labelled pixels of the batch.
+
+    classes="present" averages over the classes in the labels (SalsaNext's and the authors' choice: a class
+    absent from a crop has no Jaccard index); "all" over classes 1..S-1.
+    """
+    rows, labels = _labelled(probabilities, target)
+    if len(labels) == 0:
+        return probabilities.sum() * 0.0
+    n_classes = rows.shape[1]
+    chosen = labels.unique() if classes == "present" else torch.arange(1, n_classes, device=rows.device)
+    chosen = chosen[chosen != IGNORE]
+    fg = (labels[:, None] == chosen[None, :]).to(rows.dtype)  # P x C'
+    errors = (fg - rows[:, chosen]).abs()  # m(s), Eq. (14)
+    errors_sorted, order = errors.sort(dim=0, descending=True)
+    fg_sorted = fg.gather(0, order)
+    return (errors_sorted * lovasz_grad(fg_sorted)).sum(0).mean()
+
+
+def confidence(probabilities: torch.Tensor, dim: int = 1) -> torch.Tensor:
+    """Perceptual confidence C = 1 - E, E the entropy normalised by log S (Eq. 5), over the class axis."""
+    p = probabilities.clamp(min=1e-12)
+    entropy = -(probabilities * p.log()).sum(dim) / math.log(probabilities.shape[dim])
+    return 1.0 - entropy
+
+
+def perception_aware_loss(
+    student_logits: torch.Tensor, teacher_logits: torch.Tensor, target: torch.Tensor, tau: float = 0.7
+) -> torch.Tensor:
+    """Eq. (6)-(10) for one stream (the student) learning from the other (the teacher):
+    (1/Q) sum Omega * KL(O_student || O_teacher), Omega = max(C_teacher - C_student, 0) where C_teacher > tau.
+
+    The teacher's prediction and Omega are constants (detached): each stream's loss moves only that stream,
+    as the paper's two separate terms intend. The KL direction is the paper's, student first.
+    """
+    student, _ = _labelled(student_logits, target)
+    teacher, _ = _labelled(teacher_logits, target)
+    if len(student) == 0:
+        return student_logits.sum() * 0.0
+    log_s = F.log_softmax(student.float(), dim=1)
+    log_t = F.log_softmax(teacher.detach().float(), dim=1)
+    p_s = log_s.exp()
+    with torch.no_grad():
+        c_s, c_t = confidence(p_s, dim=1), confidence(log_t.exp(), dim=1)
+        omega = torch.where(c_t > tau, (c_t - c_s).clamp(min=0.0), torch.zeros_like(c_t))  # Eq. (6), (9)
+    kl = (p_s * (log_s - log_t)).sum(1)  # D_KL(O_student || O_teacher)
+    return (omega * kl).mean()  # Eq. (7), (10)
+
+
+def class_weights(counts: np.ndarray | Sequence[int], eps: float = 0.001) -> torch.Tensor:
+    """alpha_s = 1 / (f_s + eps) from per-class label counts (SalsaNext's inverse frequency), 0 for the
+    unlabelled class, scaled so that a labelled pixel weighs 1 on average (keeps Eq. 11's 1/K scale)."""
+    counts = np.asarray(counts, dtype=np.float64)
+    freq = counts / max(counts[1:].sum(), 1.0)
+    alpha = 1.0 / (freq + eps)
+    alpha[0] = 0.0
+    alpha /= max(float((alpha * freq)[1:].sum()), 1e-12)
+    return torch.tensor(alpha, dtype=torch.float32)
+
+
+@dataclass(frozen=True)
+class LossSettings:
+    tau: float = 0.7  # confidence threshold of Eq. (6), (9)
+    focal_gamma: float = 2.0  # the exponent of FL(p) = -(1-p)^2 log p
+    lovasz: float = 1.0  # lambda of Eq. (17) (the authors' default)
+    perception: float = 0.5  # gamma of Eq. (17) (the authors' default)
+    learned_weights: bool = True  # Kendall et al. homoscedastic weighting on top of the coefficients
+    log_var_limit: float = 3.0  # |log sigma^2| bound: a term at 0 (Omega all 0 early on) must not run away
+
+
+class EPMFLoss(nn.Module):
+    """Eq. (17), L = L~foc + L_foc + lambda (L~lov + L_lov) + gamma (L~per + L_per), each term c_k L_k
+    weighted by a learned uncertainty: exp(-s_k) c_k L_k + s_k / 2 (Kendall et al.'s classification form,
+    s_k = log sigma_k^2, starting at 0, i.e. at Eq. (17) itself).
+
+    Without camera logits (the LiDAR-only baseline) only L~foc and L~lov remain.
+    `forward` returns (the objective to minimise, a dict of the unweighted terms and `task`, the plain
+    Eq. (17) sum with fixed coefficients, which is what falls when the network learns).
+    """
+
+    def __init__(self, settings: LossSettings = LossSettings(), alpha: torch.Tensor | None = None,
+                 camera: bool = True) -> None:
+        super().__init__()
+        self.settings = settings
+        self.register_buffer("alpha", alpha if alpha is None else alpha.float())
+        self.names = ("lidar_focal", "lidar_lovasz") + (
+            ("camera_focal", "camera_lovasz", "lidar_perception", "camera_perception") if camera else ())
+        coefficient = {"focal": 1.0, "lovasz": settings.lovasz, "perception": settings.perception}
+        self.coefficients = tuple(coefficient[name.split("_")[1]] for name in self.names)
+        self.log_vars = nn.Parameter(torch.zeros(len(self.names))) if settings.learned_weights else None
+
+    def terms(self, lidar_logits: torch.Tensor, camera_logits: torch.Tensor | None,
+              target: torch.Tensor) -> dict[str, torch.Tensor]:
+        s = self.settings
+        lidar, labels = _labelled(lidar_logits, target)  # from here on every term works on (P, S) rows
+        terms = {
+            "lidar_focal": focal_loss(lidar, labels, self.alpha, s.focal_gamma),
+            "lidar_lovasz": lovasz_softmax(torch.softmax(lidar.float(), 1), labels),
+        }
+        if "camera_focal" in self.names:
+            if camera_logits is None:
+                raise ValueError("this loss has camera terms; the model gave no camera logits")
+            camera, _ = _labelled(camera_logits, target)
+            terms["camera_focal"] = focal_loss(camera, labels, self.alpha, s.focal_gamma)
+            terms["camera_lovasz"] = lovasz_softmax(torch.softmax(camera.float(), 1), labels)
+            terms["lidar_perception"] = perception_aware_loss(lidar, camera, labels, s.tau)
+            terms["camera_perception"] = perception_aware_loss(camera, lidar, labels, s.tau)
+        return terms
+
+    def forward(self, lidar_logits: torch.Tensor, camera_logits: torch.Tensor | None,
+                target: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        terms = self.terms(lidar_logits, camera_logits, target)
+        values = torch.stack([terms[name] for name in self.names])
+        weighted = values * torch.tensor(self.coefficients, dtype=values.dtype, device=values.device)
+        task = weighted.sum()
+        if self.log_vars is None:
+            total = task
+        else:
+            s = self.log_vars.clamp(-self.settings.log_var_limit, self.settings.log_var_limit)
+            total = (torch.exp(-s) * weighted + 0.5 * s).sum()
+        return total, {**{k: v.detach() for k, v in terms.items()}, "task": task.detach()}
