@@ -16,13 +16,29 @@ IMAGE_STD = (0.229, 0.224, 0.225)
 
 @dataclass(frozen=True)
 class LidarImage:
-    """Raw features (5 x h x w, zero where no point landed), the validity mask, and per kept point its flat
-    pixel index and whether it is the nearest point of that pixel (the one the features show)."""
+    """The points shown in a window's LiDAR image: the nearest of each pixel. `values` (M x 5, raw d, x,
+    y, z, r) sit at the flat pixels `target`; `pixel` and `winner` give, per kept point of the view, its
+    flat pixel and whether it is the one shown there."""
 
-    features: np.ndarray
-    mask: np.ndarray
+    height: int
+    width: int
+    target: np.ndarray
+    values: np.ndarray
     pixel: np.ndarray
     winner: np.ndarray
+
+    @property
+    def mask(self) -> np.ndarray:
+        mask = np.zeros(self.height * self.width, dtype=bool)
+        mask[self.target] = True
+        return mask.reshape(self.height, self.width)
+
+    @property
+    def features(self) -> np.ndarray:
+        """The raw 5 x h x w image, zero where no point landed."""
+        dense = np.zeros((5, self.height * self.width), dtype=np.float32)
+        dense[:, self.target] = self.values.T
+        return dense.reshape(5, self.height, self.width)
 
 
 def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None = None) -> LidarImage:
@@ -31,13 +47,12 @@ def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None =
     `xyz` replaces the points' own coordinates as the x, y, z channels (camera-frame features); the
     range d is always measured from the LiDAR.
     """
-    h, w = view.window.height, view.window.width
     pts = points[view.index]
     coords = pts[:, :3] if xyz is None else xyz[view.index]
-    rng = np.sqrt(np.einsum("ij,ij->i", pts[:, :3], pts[:, :3], dtype=np.float64))
-    pixel = view.rows * w + view.cols
-    # Sort by pixel, then by range: the first point of each run of equal pixels is the nearest.
-    order = np.lexsort((rng, pixel))
+    rng = np.sqrt(np.einsum("ij,ij->i", pts[:, :3], pts[:, :3]))
+    pixel = view.rows * view.window.width + view.cols
+    # Sort by pixel, then by range (mm steps): the first point of each run of equal pixels is the nearest.
+    order = np.argsort(pixel * (1 << 24) + np.minimum(rng * 1000, (1 << 24) - 1).astype(np.int64), kind="stable")
     sorted_pixel = pixel[order]
     first = np.empty(len(order), dtype=bool)
     first[:1] = True
@@ -45,36 +60,42 @@ def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None =
     won = order[first]
     winner = np.zeros(len(pixel), dtype=bool)
     winner[won] = True
-
-    features = np.zeros((5, h * w), dtype=np.float32)
-    target = pixel[won]
-    features[0, target] = rng[won]
-    features[1:4, target] = coords[won].T
-    features[4, target] = pts[won, 3]
-    mask = np.zeros(h * w, dtype=bool)
-    mask[target] = True
-    return LidarImage(features.reshape(5, h, w), mask.reshape(h, w), pixel, winner)
+    values = np.empty((len(won), 5), dtype=np.float32)
+    values[:, 0] = rng[won]
+    values[:, 1:4] = coords[won]
+    values[:, 4] = pts[won, 3]
+    return LidarImage(view.window.height, view.window.width, pixel[won], values, pixel, winner)
 
 
 def normalize_lidar(image: LidarImage, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
-    """Standardise the features per channel; empty pixels stay exactly 0 (Sec. 3.1 zero-initialises them)."""
-    mean = np.asarray(mean, dtype=np.float32).reshape(5, 1, 1)
-    std = np.asarray(std, dtype=np.float32).reshape(5, 1, 1)
-    return ((image.features - mean) / std * image.mask).astype(np.float32)
+    """The standardised 5 x h x w tensor; empty pixels stay exactly 0 (Sec. 3.1 zero-initialises them)."""
+    mean = np.asarray(mean, dtype=np.float32)
+    std = np.asarray(std, dtype=np.float32)
+    dense = np.zeros((5, image.height * image.width), dtype=np.float32)
+    dense[:, image.target] = ((image.values - mean) / std).T
+    return dense.reshape(5, image.height, image.width)
+
+
+def image_region(shape: tuple[int, ...], window: CropWindow) -> tuple[tuple[slice, slice], tuple[slice, slice]] | None:
+    """The part of the window inside an image of `shape`: (image slices, window slices), or None."""
+    H, W = shape[:2]
+    r0, r1 = max(window.row, 0), min(window.row + window.height, H)
+    c0, c1 = max(window.col, 0), min(window.col + window.width, W)
+    if r1 <= r0 or c1 <= c0:
+        return None
+    src = (slice(r0, r1), slice(c0, c1))
+    dst = (slice(r0 - window.row, r1 - window.row), slice(c0 - window.col, c1 - window.col))
+    return src, dst
 
 
 def crop_image(image: np.ndarray | None, window: CropWindow) -> tuple[np.ndarray, np.ndarray]:
     """The window's pixels of an H x W x 3 image and a mask of those that lie inside it (the rest blank)."""
     out = np.zeros((window.height, window.width, 3), dtype=np.uint8)
     inside = np.zeros((window.height, window.width), dtype=bool)
-    if image is None:
-        return out, inside
-    H, W = image.shape[:2]
-    r0, r1 = max(window.row, 0), min(window.row + window.height, H)
-    c0, c1 = max(window.col, 0), min(window.col + window.width, W)
-    if r1 > r0 and c1 > c0:
-        dst = (slice(r0 - window.row, r1 - window.row), slice(c0 - window.col, c1 - window.col))
-        out[dst] = image[r0:r1, c0:c1]
+    region = None if image is None else image_region(image.shape, window)
+    if region is not None:
+        src, dst = region
+        out[dst] = image[src]
         inside[dst] = True
     return out, inside
 
@@ -87,9 +108,13 @@ def camera_tensor(
 ) -> np.ndarray:
     """The 3 x h x w standardised RGB tensor of the window; outside the image, and for a silent camera
     (`image` None), 0: the dataset mean colour, i.e. a blank image."""
-    pixels, inside = crop_image(image, window)
-    scale = (1.0 / (255.0 * np.asarray(std, dtype=np.float32))).reshape(1, 1, 3)
-    offset = (np.asarray(mean, dtype=np.float32) / np.asarray(std, dtype=np.float32)).reshape(1, 1, 3)
-    tensor = pixels.astype(np.float32) * scale - offset
-    tensor *= inside[:, :, None]
-    return np.ascontiguousarray(tensor.transpose(2, 0, 1))
+    out = np.zeros((3, window.height, window.width), dtype=np.float32)
+    region = None if image is None else image_region(image.shape, window)
+    if region is not None:
+        src, dst = region
+        pixels = image[src]
+        for c in range(3):
+            channel = out[c][dst]
+            np.multiply(pixels[:, :, c], np.float32(1.0 / (255.0 * std[c])), out=channel, casting="unsafe")
+            channel -= np.float32(mean[c] / std[c])
+    return out

@@ -84,15 +84,16 @@ def prepare_view(
                 f"camera {view.name}: image is {view.image.shape[1]} x {view.image.shape[0]} but CameraInfo "
                 f"says {intrinsics.width} x {intrinsics.height}"
             )
-    finite = np.isfinite(points[:, :4]).all(axis=1)
-    xyz = np.where(finite[:, None], points[:, :3], 0.0)
-    projection = project_points(xyz, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
-    if not finite.all():
+    finite = None if np.isfinite(points).all() else np.isfinite(points).all(axis=1)
+    if finite is not None:
+        points = np.where(finite[:, None], points, np.float32(0.0))
+    projection = project_points(points, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
+    if finite is not None:
         projection.in_front[~finite] = False
     geometry = cac(projection, intrinsics.width, intrinsics.height, policy)
     coords = None
     if camera_frame_features:
-        coords = (xyz @ view.T_cam_lidar[:3, :3].T + view.T_cam_lidar[:3, 3]).astype(np.float32)
+        coords = (points[:, :3] @ view.T_cam_lidar[:3, :3].T + view.T_cam_lidar[:3, 3]).astype(np.float32)
     scan = lidar_image(points, geometry, coords)
     lidar = normalize_lidar(scan, normalization.lidar_mean, normalization.lidar_std)[None]
     rgb = camera_tensor(view.image, geometry.window, normalization.image_mean, normalization.image_std)[None]

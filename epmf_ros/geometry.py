@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from epmf_ros.errors import InputError
@@ -99,20 +100,29 @@ def project_points(
     rectified: bool = True,
     min_depth: float = 0.1,
 ) -> Projection:
-    """Project LiDAR points (N x 3, LiDAR frame) into one camera image.
+    """Project LiDAR points (N x 3, or N x C with x, y, z first; LiDAR frame) into one camera image.
 
     A rectified image uses pixel ~ P . R . T . [x y z 1]^T (Eq. 1). An image that is not rectified is
     projected through K and the lens distortion D, which is what its pixels really show.
     """
-    xyz = np.asarray(xyz, dtype=np.float64)
+    xyz = np.asarray(xyz)
     if rectified or not np.any(intrinsics.D):
         M = lidar_to_pixel_matrix(T_cam_lidar, intrinsics) if rectified else intrinsics.K @ T_cam_lidar[:3]
-        p = xyz @ M[:, :3].T + M[:, 3]  # Eq. (1)
+        # One fused affine transform per point (OpenCV), columns past x, y, z weighted zero: no copy of an
+        # N x 4 cloud and no BLAS threads. float32 clouds stay float32 (relative error ~1e-7: 1e-4 px).
+        transform = np.zeros((3, xyz.shape[1] + 1))
+        transform[:, :3] = M[:, :3]
+        transform[:, -1] = M[:, 3]
+        source = xyz if xyz.dtype in (np.float32, np.float64) else xyz.astype(np.float64)
+        p = cv2.transform(np.ascontiguousarray(source).reshape(-1, 1, xyz.shape[1]), transform).reshape(-1, 3)  # Eq. (1)
         depth = p[:, 2]
         in_front = depth > min_depth
         with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.where(in_front, p[:, 0] / depth, np.nan)
-            v = np.where(in_front, p[:, 1] / depth, np.nan)
+            inverse = 1.0 / depth
+            u, v = p[:, 0] * inverse, p[:, 1] * inverse
+        behind = ~in_front
+        u[behind] = np.nan
+        v[behind] = np.nan
         return Projection(u=u, v=v, depth=depth, in_front=in_front)
     return _project_distorted(xyz, T_cam_lidar, intrinsics, min_depth)
 
@@ -120,9 +130,7 @@ def project_points(
 def _project_distorted(
     xyz: np.ndarray, T_cam_lidar: np.ndarray, intrinsics: Intrinsics, min_depth: float
 ) -> Projection:
-    import cv2
-
-    cam = xyz @ T_cam_lidar[:3, :3].T + T_cam_lidar[:3, 3]
+    cam = xyz[:, :3] @ T_cam_lidar[:3, :3].T + T_cam_lidar[:3, 3]
     depth = cam[:, 2]
     in_front = depth > min_depth
     u = np.full(len(xyz), np.nan)
@@ -191,7 +199,7 @@ def crop_window(rows: np.ndarray, cols: np.ndarray, width: int, height: int, pol
 def _place(lo: int, hi: int, size: int, limit_lo: int, limit_hi: int) -> int:
     """Start of a window of `size` centred on [lo, hi), shifted to stay inside [limit_lo, limit_hi) where it
     fits (a window larger than the limits overhangs at the high end)."""
-    start = lo - (size - (hi - lo)) // 2
+    start = lo + ((hi - lo) - size) // 2
     start = min(start, limit_hi - size)
     return max(start, limit_lo)
 

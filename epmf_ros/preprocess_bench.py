@@ -1,0 +1,70 @@
+"""`epmf bench preprocess`: the time of everything around the network for one camera, on this CPU.
+
+Projection (Eq. 1) + CAC + LiDAR features + camera tensor + dense-to-sparse + merge, for a 120,000-point
+360-degree scan (an HDL-64E sweep) and a 1242 x 375 image with the KITTI calibration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from epmf_ros.fusion import Normalization, dense_to_sparse, merge_views, prepare_view
+from epmf_ros.rig import load_rig
+
+KITTI_RIG = Path(__file__).resolve().parents[1] / "config" / "kitti.yaml"
+
+
+def hdl64_like_scan(n_points: int = 120_000, seed: int = 0) -> np.ndarray:
+    """A 64-beam sweep's geometry: beams from +2 to -24.9 degrees, ground returns where beams hit z = -1.73."""
+    rng = np.random.default_rng(seed)
+    elevation = np.deg2rad(rng.choice(np.linspace(2.0, -24.9, 64), n_points))
+    azimuth = rng.uniform(-np.pi, np.pi, n_points)
+    ground = np.where(elevation < -0.02, 1.73 / np.maximum(np.tan(-elevation), 1e-3), np.inf)
+    rng_m = np.minimum(ground, rng.uniform(3.0, 80.0, n_points))
+    xyz = np.stack(
+        [rng_m * np.cos(elevation) * np.cos(azimuth), rng_m * np.cos(elevation) * np.sin(azimuth),
+         rng_m * np.sin(elevation)], axis=1)
+    return np.c_[xyz, rng.uniform(0, 1, n_points)].astype(np.float32)
+
+
+def measure(runs: int, rig_path: Path = KITTI_RIG) -> dict:
+    rig = load_rig(rig_path)
+    camera = rig.cameras[0]
+    points = hdl64_like_scan()
+    image = np.random.default_rng(1).integers(0, 255, (camera.intrinsics.height, camera.intrinsics.width, 3),
+                                              dtype=np.uint8)
+    view = camera.view(image)
+    normalization = Normalization(rig.lidar_mean, rig.lidar_std)
+    times = []
+    for _ in range(runs + 3):
+        start = time.perf_counter()
+        inputs = prepare_view(points, view, rig.crop, normalization, rig.min_depth)
+        h, w = inputs.window.height, inputs.window.width
+        dense_labels = np.zeros((h, w), dtype=np.uint16)  # stands for the network's output
+        dense_confidence = np.ones((h, w), dtype=np.float32)
+        labels, confidence = dense_to_sparse(dense_labels, dense_confidence, inputs.pixel)
+        merge_views(len(points), [(inputs.index, labels, confidence)])
+        times.append(time.perf_counter() - start)
+    ms = np.array(times[3:]) * 1000
+    return {
+        "points": len(points), "in_view": int(len(inputs.index)), "image": [camera.intrinsics.width,
+                                                                             camera.intrinsics.height],
+        "crop": [h, w], "runs": runs, "median_ms": round(float(np.median(ms)), 2),
+        "p99_ms": round(float(np.percentile(ms, 99)), 2),
+    }
+
+
+def main(args: argparse.Namespace) -> int:
+    result = measure(args.runs)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"preprocess + dense-to-sparse, {result['points']} points ({result['in_view']} in view), "
+              f"{result['image'][0]} x {result['image'][1]} image, crop {result['crop'][0]} x {result['crop'][1]}: "
+              f"median {result['median_ms']} ms, p99 {result['p99_ms']} ms over {result['runs']} runs")
+    return 0

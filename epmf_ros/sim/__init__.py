@@ -1,0 +1,1 @@
+"""The synthetic sensor rig: street scenes, ray-cast LiDAR, rendered camera, ground truth, writers."""

@@ -1,0 +1,112 @@
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from epmf_ros.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, crop_image, lidar_image, normalize_lidar
+from epmf_ros.frame import CameraView
+from epmf_ros.fusion import Normalization, dense_to_sparse, merge_views, prepare_view
+from epmf_ros.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, project_points
+
+from .test_geometry import CAMERA, T_AXES
+
+NORM = Normalization(lidar_mean=np.zeros(5), lidar_std=np.ones(5))
+
+
+def geometry_of(rows, cols, h=4, w=6) -> ViewGeometry:
+    return ViewGeometry(
+        index=np.arange(len(rows)), rows=np.array(rows), cols=np.array(cols), window=CropWindow(0, 0, h, w)
+    )
+
+
+def test_nearest_point_wins_its_pixel():
+    points = np.array([[10, 0, 0, 0.1], [5, 0, 0, 0.2], [7, 0, 0, 0.3], [3, 4, 0, 0.4]], dtype=np.float32)
+    image = lidar_image(points, geometry_of([1, 1, 1, 2], [2, 2, 2, 3]))
+    assert image.winner.tolist() == [False, True, False, True]
+    assert image.mask.sum() == 2
+    assert np.allclose(image.features[:, 1, 2], [5, 5, 0, 0, 0.2])
+    assert np.allclose(image.features[:, 2, 3], [5, 3, 4, 0, 0.4])  # d = |(3, 4, 0)|
+
+
+def test_normalisation_leaves_empty_pixels_zero():
+    points = np.array([[10, 0, 0, 1.0]], dtype=np.float32)
+    image = lidar_image(points, geometry_of([0], [0]))
+    out = normalize_lidar(image, np.array([1.0, 2, 3, 4, 5]), np.array([2.0, 2, 2, 2, 2]))
+    assert np.allclose(out[:, 0, 0], [4.5, 4, -1.5, -2, -2])
+    assert np.count_nonzero(out[:, 1:, :]) == 0 and np.count_nonzero(out[:, 0, 1:]) == 0
+
+
+def test_camera_tensor_blank_outside_the_image_and_for_a_silent_camera():
+    image = np.full((10, 20, 3), 200, dtype=np.uint8)
+    window = CropWindow(row=-2, col=16, height=4, width=8)  # hangs over the top and the right
+    pixels, inside = crop_image(image, window)
+    assert inside.sum() == 2 * 4 and inside[2:, :4].all()
+    tensor = camera_tensor(image, window)
+    expected = (200 / 255 - np.array(IMAGE_MEAN)) / np.array(IMAGE_STD)
+    assert np.allclose(tensor[:, 2, 0], expected, atol=1e-6)
+    assert np.count_nonzero(tensor[:, :2, :]) == 0 and np.count_nonzero(tensor[:, :, 4:]) == 0
+    assert np.count_nonzero(camera_tensor(None, window)) == 0
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(1, 500), st.integers(0, 2**31 - 1))
+def test_dense_to_sparse_of_a_perfect_map_returns_every_winning_label(n, seed):
+    rng = np.random.default_rng(seed)
+    points = np.c_[rng.uniform([1, -20, -2], [40, 20, 3], (n, 3)), rng.uniform(0, 1, n)].astype(np.float32)
+    labels = rng.integers(1, 20, n)
+    view = CameraView("cam", None, CAMERA, T_AXES)
+    inputs = prepare_view(points, view, CropPolicy(), NORM)
+    # A perfect dense map: each pixel carries the label of the point the LiDAR image shows there.
+    dense = np.zeros(inputs.window.height * inputs.window.width, dtype=np.int64)
+    winners = inputs.index[inputs.winner]
+    dense[inputs.pixel[inputs.winner]] = labels[winners]
+    confidence = np.ones_like(dense, dtype=np.float32)
+    sparse, conf = dense_to_sparse(dense.reshape(inputs.window.height, -1), confidence.reshape(
+        inputs.window.height, -1), inputs.pixel)
+    assert np.array_equal(sparse[inputs.winner], labels[winners])
+    # Occluded points take their pixel's label too.
+    assert np.array_equal(sparse, dense[inputs.pixel])
+
+
+def test_merge_most_confident_view_wins_and_unseen_points_stay_zero():
+    views = [
+        (np.array([0, 1, 2]), np.array([5, 6, 7]), np.array([0.9, 0.4, 0.5], dtype=np.float32)),
+        (np.array([2, 3, 1]), np.array([8, 9, 3]), np.array([0.6, 0.7, 0.3], dtype=np.float32)),
+    ]
+    labels, confidence = merge_views(5, views)
+    assert labels.tolist() == [5, 6, 8, 9, 0]
+    assert np.allclose(confidence, [0.9, 0.4, 0.6, 0.7, 0.0])
+    assert labels.dtype == np.uint16 and confidence.dtype == np.float32
+
+
+def test_non_finite_points_stay_index_aligned_and_unseen():
+    points = np.array([[10, 0, 0, 1], [np.nan, 0, 0, 1], [10, np.inf, 0, 1], [12, 1, 0, 1]], dtype=np.float32)
+    view = CameraView("cam", np.zeros((480, 640, 3), np.uint8), CAMERA, T_AXES)
+    inputs = prepare_view(points, view, CropPolicy(), NORM)
+    assert inputs.index.tolist() == [0, 3]
+    assert np.isfinite(inputs.lidar).all()
+
+
+def test_camera_frame_features_are_the_points_in_the_camera_frame():
+    points = np.array([[10, 1, 0.5, 0.3]], dtype=np.float32)
+    view = CameraView("cam", None, CAMERA, T_AXES)
+    inputs = prepare_view(points, view, CropPolicy(), NORM, camera_frame_features=True)
+    r, c = divmod(int(inputs.pixel[0]), inputs.window.width)
+    assert np.allclose(inputs.lidar[0, :, r, c], [np.linalg.norm(points[0, :3]), -1, -0.5, 10, 0.3], atol=1e-5)
+
+
+def test_window_geometry_follows_the_projection():
+    xyz = np.array([[10.0, 0.0, 0.0]])
+    p = project_points(xyz, T_AXES, CAMERA)
+    view = cac(p, 640, 480, CropPolicy())
+    assert (view.window.height, view.window.width) == (32, 32)
+    assert view.rows[0] + view.window.row == 240 and view.cols[0] + view.window.col == 320
+
+
+def test_image_size_must_match_camera_info():
+    import pytest
+
+    from epmf_ros.errors import InputError
+
+    view = CameraView("cam", np.zeros((100, 100, 3), np.uint8), Intrinsics.from_k(np.eye(3), 640, 480), T_AXES)
+    with pytest.raises(InputError, match="image is 100 x 100 but CameraInfo says 640 x 480"):
+        prepare_view(np.zeros((1, 4), np.float32), view, CropPolicy(), NORM)

@@ -1,0 +1,126 @@
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from epmf_ros.errors import InputError
+from epmf_ros.rig import load_rig, parameter_specs, quaternion_to_matrix
+
+from .conftest import CONFIG
+
+MINIMAL = {
+    "cameras": ["front"],
+    "camera": {
+        "front": {
+            "image_topic": "/front/image",
+            "info_topic": "/front/camera_info",
+            "T_cam_lidar": [0, -1, 0, 0, 0, 0, -1, 0, 1, 0, 0, 0, 0, 0, 0, 1],
+        }
+    },
+}
+
+
+def write(tmp_path: Path, params: dict) -> Path:
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump({"segmenter": {"ros__parameters": params}}))
+    return path
+
+
+def edited(**changes) -> dict:
+    params = yaml.safe_load(yaml.safe_dump(MINIMAL))
+    for dotted, value in changes.items():
+        node = params
+        *parents, leaf = dotted.split("__")
+        for key in parents:
+            node = node.setdefault(key, {})
+        if value is None:
+            node.pop(leaf)
+        else:
+            node[leaf] = value
+    return params
+
+
+@pytest.mark.parametrize("name", ["kitti.yaml", "nuscenes.yaml"])
+def test_shipped_rigs_load(name):
+    rig = load_rig(CONFIG / name)
+    assert rig.cameras
+    for camera in rig.cameras:
+        R = camera.T_cam_lidar[:3, :3]
+        assert np.allclose(R.T @ R, np.eye(3), atol=1e-5)
+        assert camera.intrinsics is not None
+
+
+def test_every_shipped_rig_loads():
+    for path in sorted(CONFIG.glob("*.yaml")):
+        if path.name.startswith("train"):
+            continue
+        load_rig(path)
+
+
+def test_minimal_rig_takes_defaults(tmp_path):
+    rig = load_rig(write(tmp_path, MINIMAL))
+    assert rig.camera_names == ("front",)
+    assert rig.crop.stride == 32 and rig.crop.size is None
+    assert rig.cameras[0].intrinsics is None
+    assert len(rig.classes) == 20
+
+
+def test_translation_and_quaternion_equal_matrix(tmp_path):
+    q = np.array([0.5, -0.5, 0.5, 0.5])  # the usual LiDAR-to-camera axis swap
+    params = edited(camera__front__T_cam_lidar=None)
+    params["camera"]["front"]["translation"] = [0.1, -0.2, 0.3]
+    params["camera"]["front"]["rotation"] = q.tolist()
+    rig = load_rig(write(tmp_path, params))
+    T = rig.cameras[0].T_cam_lidar
+    assert np.allclose(T[:3, :3], quaternion_to_matrix(q))
+    assert np.allclose(T[:3, 3], [0.1, -0.2, 0.3])
+    assert np.allclose(T[:3, :3] @ [1, 0, 0], [0, 0, 1])  # LiDAR forward is camera depth
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        (edited(camera__front__T_cam_lidar=[1, 0, 0, 0, 0, 2, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]), "not orthonormal"),
+        (edited(camera__front__T_cam_lidar=[1, 0, 0, 0, 1, 0, 0, 0, 1]), "expected 16 values"),
+        (edited(camera__front__T_cam_lidar=None), "no extrinsics"),
+        (edited(camera__front__colour="red"), "camera.front.colour: unknown key"),
+        (edited(lidar__topics="/x"), "lidar.topics: unknown key"),
+        (edited(cameras=["front", "back"]), "camera.back.image_topic: missing"),
+        (edited(crop__size=[100, 640]), "crop.size"),
+        (edited(camera__front__intrinsics={"width": 640, "height": 480, "K": [1, 0, 0, 0, 1, 0]}), "3x3 matrix"),
+        (edited(sync__slop="fast"), "sync.slop: expected a number"),
+    ],
+)
+def test_invalid_rig_fails_with_one_line_naming_the_key(tmp_path, params, message):
+    with pytest.raises(InputError) as error:
+        load_rig(write(tmp_path, params))
+    text = str(error.value)
+    assert message in text
+    assert "\n" not in text
+    assert "rig.yaml" in text
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(InputError, match="rig file not found"):
+        load_rig(tmp_path / "absent.yaml")
+    params = edited(model={"path": "absent.onnx"})
+    with pytest.raises(InputError, match="model.path: file not found"):
+        load_rig(write(tmp_path, params), require_model=True)
+
+
+def test_not_a_params_file(tmp_path):
+    path = tmp_path / "rig.yaml"
+    path.write_text("cameras: [front]\n")
+    with pytest.raises(InputError, match="ros__parameters"):
+        load_rig(path)
+
+
+def test_parameter_specs_cover_every_key_of_the_shipped_rigs():
+    from epmf_ros.rig import flatten
+
+    for name in ("kitti.yaml", "nuscenes.yaml"):
+        params = yaml.safe_load((CONFIG / name).read_text())["segmenter"]["ros__parameters"]
+        specs = {spec.name: spec for spec in parameter_specs(params["cameras"])}
+        assert set(flatten(params)) <= set(specs)
+        assert all(spec.description for spec in specs.values())
