@@ -113,8 +113,8 @@ def project_points(
         transform = np.zeros((3, xyz.shape[1] + 1))
         transform[:, :3] = M[:, :3]
         transform[:, -1] = M[:, 3]
-        source = xyz if xyz.dtype in (np.float32, np.float64) else xyz.astype(np.float64)
-        p = cv2.transform(np.ascontiguousarray(source).reshape(-1, 1, xyz.shape[1]), transform).reshape(-1, 3)  # Eq. (1)
+        source = np.ascontiguousarray(xyz if xyz.dtype in (np.float32, np.float64) else xyz.astype(np.float64))
+        p = cv2.transform(source.reshape(-1, 1, xyz.shape[1]), transform).reshape(-1, 3)  # Eq. (1)
         depth = p[:, 2]
         in_front = depth > min_depth
         with np.errstate(divide="ignore", invalid="ignore"):
