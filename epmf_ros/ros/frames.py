@@ -1,0 +1,61 @@
+"""A synchronised set of ROS messages -> a Frame: the one place the node and the bag reader turn messages into
+the pipeline's plain arrays, so both see every frame the same way."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from epmf_ros.errors import InputError
+from epmf_ros.frame import Frame
+from epmf_ros.rig import Rig
+from epmf_ros.ros.msgs.camera_info import from_camera_info
+from epmf_ros.ros.msgs.image import from_compressed_image, from_image
+from epmf_ros.ros.msgs.pointcloud import Cloud, from_pointcloud2
+from epmf_ros.sync import ApproximateSync, MatchedSet
+
+
+def make_sync(rig: Rig) -> ApproximateSync:
+    """The synchroniser the rig's sync settings and camera time offsets describe."""
+    return ApproximateSync(
+        rig.camera_names,
+        queue_size=rig.sync.queue_size,
+        slop=rig.sync.slop,
+        camera_timeout=rig.sync.camera_timeout,
+        time_offsets={camera.name: camera.time_offset for camera in rig.cameras},
+    )
+
+
+@dataclass(frozen=True)
+class AssembledFrame:
+    frame: Frame
+    cloud: Cloud  # the decoded input (width, height, is_dense, extra fields)
+    missing: tuple[str, ...]  # cameras fused with a blank image, or left out for want of calibration
+
+
+def assemble(matched: MatchedSet, rig: Rig, extras: Sequence[str] = ()) -> AssembledFrame:
+    """Decode the cloud and each matched image; a camera without an image gets a blank one (image None).
+    A camera with neither CameraInfo nor rig intrinsics is left out (its points stay unlabelled)."""
+    cloud = from_pointcloud2(matched.cloud, extras)
+    if len(cloud.points) == 0:
+        raise InputError("PointCloud2 is empty")
+    views, missing = {}, list(matched.missing)
+    for camera in rig.cameras:
+        info = matched.infos.get(camera.name)
+        intrinsics = from_camera_info(info, f"camera {camera.name}: CameraInfo") if info is not None else None
+        if intrinsics is None and camera.intrinsics is None:
+            if camera.name not in missing:
+                missing.append(camera.name)
+            continue
+        match = matched.matches.get(camera.name)
+        image = None
+        if match is not None:
+            decode = from_compressed_image if camera.compressed else from_image
+            try:
+                image = decode(match.image)
+            except InputError as error:
+                raise InputError(f"camera {camera.name}: {error}") from None
+        views[camera.name] = camera.view(image, intrinsics, match.stamp_ns if match else 0)
+    frame = Frame(points=cloud.points, views=views, stamp_ns=matched.stamp_ns)
+    return AssembledFrame(frame, cloud, tuple(missing))
+
