@@ -1,0 +1,209 @@
+"""The LiDAR stream: SalsaNext (Cortinhal et al.) with residual-based fusion blocks and ASPP (Sec. 3.2).
+
+EPMF's version (Sec. 3.6) uses sparse-invariant convolutions in the three contextual blocks and lets the
+third one stride by 2, so the encoder runs at half resolution and one extra PixelShuffle brings the
+prediction back to the input size; its fusion blocks sit before each of the four down blocks, at 1/2, 1/4,
+1/8 and 1/16. PMF, the earlier version, keeps SalsaNext's full-resolution plain contextual blocks and fuses
+after each down block. Without camera features (`camera_channels=None`) the stream is the uni-modal
+baseline.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from epmf_ros.nn.blocks import ASPP, SparseInvariantConv, conv_act_bn, validity_mask
+from epmf_ros.nn.fusion_block import ResidualFusionBlock
+
+
+class SparseContextBlock(nn.Module):
+    """EPMF's contextual block: three sparse-invariant 3x3 convs (the last dilated), residual shortcut."""
+
+    def __init__(self, in_channels: int, out_channels: int, stride: int = 1) -> None:
+        super().__init__()
+        self.conv1 = SparseInvariantConv(in_channels, out_channels, 3, padding=1, stride=stride)
+        self.act1 = nn.LeakyReLU()
+        self.conv2 = SparseInvariantConv(out_channels, out_channels, 3, padding=1)
+        self.act2 = nn.LeakyReLU()
+        self.bn1 = nn.BatchNorm2d(out_channels)
+        self.conv3 = SparseInvariantConv(out_channels, out_channels, 3, padding=2, dilation=2)
+        self.act3 = nn.LeakyReLU()
+        self.bn2 = nn.BatchNorm2d(out_channels)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        shortcut, mask = self.conv1(x, validity_mask(x))
+        shortcut = self.act1(shortcut)
+        res, mask = self.conv2(shortcut, mask)
+        res = self.bn1(self.act2(res))
+        res, mask = self.conv3(res, mask)
+        res = self.bn2(self.act3(res))
+        return (shortcut + res) * mask
+
+
+class ContextBlock(nn.Module):
+    """SalsaNext's contextual block (used by PMF): 1x1 shortcut, 3x3 and dilated 3x3 convs."""
+
+    def __init__(self, in_channels: int, out_channels: int) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(in_channels, out_channels, 1)
+        self.act1 = nn.LeakyReLU()
+        self.conv2 = nn.Conv2d(out_channels, out_channels, 3, padding=1)
+        self.act2 = nn.LeakyReLU()
+        self.bn1 = nn.BatchNorm2d(out_channels)
+        self.conv3 = nn.Conv2d(out_channels, out_channels, 3, padding=2, dilation=2)
+        self.act3 = nn.LeakyReLU()
+        self.bn2 = nn.BatchNorm2d(out_channels)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        shortcut = self.act1(self.conv1(x))
+        res = self.bn1(self.act2(self.conv2(shortcut)))
+        res = self.bn2(self.act3(self.conv3(res)))
+        return shortcut + res
+
+
+class ResBlock(nn.Module):
+    """SalsaNext's residual down block: three stacked convs of growing receptive field, concatenated and
+    fused by a 1x1, plus a 1x1 shortcut; optionally dropout and 3x3 average pooling by 2.
+
+    Returns (pooled, before pooling) when pooling, the latter being the skip for the up block.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, dropout: float, pooling: bool = True,
+                 drop_out: bool = True) -> None:
+        super().__init__()
+        self.pooling = pooling
+        self.conv1 = nn.Conv2d(in_channels, out_channels, 1)
+        self.act1 = nn.LeakyReLU()
+        self.conv2 = nn.Conv2d(in_channels, out_channels, 3, padding=1)
+        self.act2 = nn.LeakyReLU()
+        self.bn1 = nn.BatchNorm2d(out_channels)
+        self.conv3 = nn.Conv2d(out_channels, out_channels, 3, padding=2, dilation=2)
+        self.act3 = nn.LeakyReLU()
+        self.bn2 = nn.BatchNorm2d(out_channels)
+        self.conv4 = nn.Conv2d(out_channels, out_channels, 2, padding=1, dilation=2)
+        self.act4 = nn.LeakyReLU()
+        self.bn3 = nn.BatchNorm2d(out_channels)
+        self.conv5 = nn.Conv2d(out_channels * 3, out_channels, 1)
+        self.act5 = nn.LeakyReLU()
+        self.bn4 = nn.BatchNorm2d(out_channels)
+        self.dropout = nn.Dropout2d(dropout) if drop_out else nn.Identity()
+        self.pool = nn.AvgPool2d(3, stride=2, padding=1) if pooling else nn.Identity()
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | torch.Tensor:
+        shortcut = self.act1(self.conv1(x))
+        res1 = self.bn1(self.act2(self.conv2(x)))
+        res2 = self.bn2(self.act3(self.conv3(res1)))
+        res3 = self.bn3(self.act4(self.conv4(res2)))
+        res = self.bn4(self.act5(self.conv5(torch.cat((res1, res2, res3), dim=1))))
+        res = shortcut + res
+        down = self.dropout(res)
+        if self.pooling:
+            return self.pool(down), res
+        return down
+
+
+class UpBlock(nn.Module):
+    """SalsaNext's up block: PixelShuffle by 2, concat with the skip, three convs, 1x1 fuse."""
+
+    def __init__(self, in_channels: int, out_channels: int, dropout: float, drop_out: bool = True) -> None:
+        super().__init__()
+        self.shuffle = nn.PixelShuffle(2)
+        self.dropout1 = nn.Dropout2d(dropout) if drop_out else nn.Identity()
+        self.dropout2 = nn.Dropout2d(dropout) if drop_out else nn.Identity()
+        # The skip has 2 * out_channels (the down block's width at that scale).
+        self.conv1 = nn.Conv2d(in_channels // 4 + 2 * out_channels, out_channels, 3, padding=1)
+        self.act1 = nn.LeakyReLU()
+        self.bn1 = nn.BatchNorm2d(out_channels)
+        self.conv2 = nn.Conv2d(out_channels, out_channels, 3, padding=2, dilation=2)
+        self.act2 = nn.LeakyReLU()
+        self.bn2 = nn.BatchNorm2d(out_channels)
+        self.conv3 = nn.Conv2d(out_channels, out_channels, 2, padding=1, dilation=2)
+        self.act3 = nn.LeakyReLU()
+        self.bn3 = nn.BatchNorm2d(out_channels)
+        self.conv4 = nn.Conv2d(out_channels * 3, out_channels, 1)
+        self.act4 = nn.LeakyReLU()
+        self.bn4 = nn.BatchNorm2d(out_channels)
+        self.dropout3 = nn.Dropout2d(dropout) if drop_out else nn.Identity()
+
+    def forward(self, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
+        up = self.dropout1(self.shuffle(x))
+        up = self.dropout2(torch.cat((up, skip), dim=1))
+        up1 = self.bn1(self.act1(self.conv1(up)))
+        up2 = self.bn2(self.act2(self.conv2(up1)))
+        up3 = self.bn3(self.act3(self.conv3(up2)))
+        out = self.bn4(self.act4(self.conv4(torch.cat((up1, up2, up3), dim=1))))
+        return self.dropout3(out)
+
+
+class LidarStream(nn.Module):
+    """Returns (logits at input resolution, bottleneck feature at 1/32 after ASPP)."""
+
+    def __init__(self, in_channels: int = 5, classes: int = 20, width: int = 32,
+                 camera_channels: Sequence[int] | None = None, variant: str = "epmf",
+                 dropout: float = 0.2) -> None:
+        super().__init__()
+        if variant not in ("epmf", "pmf"):
+            raise ValueError(f"unknown LiDAR stream variant {variant!r}")
+        self.variant = variant
+        self.width = width
+        w = width
+        if variant == "epmf":
+            self.downCntx = SparseContextBlock(in_channels, w)
+            self.downCntx2 = SparseContextBlock(w, w)
+            self.downCntx3 = SparseContextBlock(w, w, stride=2)  # EPMF's extra down-sampling
+        else:
+            self.downCntx = ContextBlock(in_channels, w)
+            self.downCntx2 = ContextBlock(w, w)
+            self.downCntx3 = ContextBlock(w, w)
+        self.resBlock1 = ResBlock(w, 2 * w, dropout, drop_out=False)
+        self.resBlock2 = ResBlock(2 * w, 4 * w, dropout)
+        self.resBlock3 = ResBlock(4 * w, 8 * w, dropout)
+        self.resBlock4 = ResBlock(8 * w, 8 * w, dropout)
+        self.resBlock5 = ResBlock(8 * w, 8 * w, dropout, pooling=False)
+        self.upBlock1 = UpBlock(8 * w, 4 * w, dropout)
+        self.upBlock2 = UpBlock(4 * w, 4 * w, dropout)
+        self.upBlock3 = UpBlock(4 * w, 2 * w, dropout)
+        self.upBlock4 = UpBlock(2 * w, w, dropout, drop_out=False)
+        self.logits = nn.Conv2d(w, classes, 1)
+
+        self.fused = camera_channels is not None
+        if camera_channels is not None:
+            # EPMF fuses the inputs of the down blocks, PMF their outputs: different LiDAR widths.
+            lidar_channels = (w, 2 * w, 4 * w, 8 * w) if variant == "epmf" else (2 * w, 4 * w, 8 * w, 8 * w)
+            self.fusionblock_1, self.fusionblock_2, self.fusionblock_3, self.fusionblock_4 = (
+                ResidualFusionBlock(lc, cc) for lc, cc in zip(lidar_channels, camera_channels, strict=True)
+            )
+        self.aspp = ASPP(8 * w, 8 * w)
+        if variant == "epmf":
+            # Back from 1/2 to the input resolution: 4x channels, then PixelShuffle by 2.
+            self.extraUpSample = nn.Sequential(*conv_act_bn(w, 4 * w), nn.PixelShuffle(2))
+
+    def forward(self, x: torch.Tensor, camera: Sequence[torch.Tensor] | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        if self.fused and camera is None:
+            raise ValueError("this LiDAR stream fuses camera features; pass them")
+        epmf = self.variant == "epmf"
+        fuse = (self.fusionblock_1, self.fusionblock_2, self.fusionblock_3, self.fusionblock_4) if self.fused \
+            else None
+
+        x = self.downCntx3(self.downCntx2(self.downCntx(x)))
+        skips = []
+        for i, block in enumerate((self.resBlock1, self.resBlock2, self.resBlock3, self.resBlock4)):
+            if fuse is not None and epmf:
+                x = fuse[i](x, camera[i])
+            x, skip = block(x)
+            if fuse is not None and not epmf:
+                x = fuse[i](x, camera[i])
+            skips.append(skip)
+        bottleneck = self.aspp(self.resBlock5(x))
+
+        x = self.upBlock1(bottleneck, skips[3])
+        x = self.upBlock2(x, skips[2])
+        x = self.upBlock3(x, skips[1])
+        x = self.upBlock4(x, skips[0])
+        if epmf:
+            x = self.extraUpSample(x)
+        return self.logits(x), bottleneck

@@ -1,0 +1,105 @@
+"""The networks: EPMF, PMF (its earlier version) and the LiDAR-only baseline, and the inference graph.
+
+Input contract: LiDAR (B, 5, H, W) normalised (d, x, y, z, r), RGB (B, 3, H, W) normalised, H and W
+multiples of 32. Training forwards return both streams' logits; softmax gives the probabilities O~ and O of
+Eq. (2).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import nn
+
+from epmf_ros.nn.camera_decoder import CameraDecoder
+from epmf_ros.nn.camera_stream import ResNetEncoder
+from epmf_ros.nn.lidar_stream import LidarStream
+from epmf_ros.nn.presets import MODEL_KINDS, NetConfig
+
+STRIDE = 32  # H and W must be multiples of this
+
+
+class TwoStreamOutput(NamedTuple):
+    lidar: torch.Tensor  # (B, S, H, W) logits of the LiDAR stream
+    camera: torch.Tensor | None  # (B, S, H, W) logits of the camera stream; None without a camera
+
+
+class TwoStreamNet(nn.Module):
+    """TSNet (Sec. 3.2): camera stream M, LiDAR stream M~ with fusion blocks, camera decoder."""
+
+    def __init__(self, config: NetConfig, variant: str = "epmf") -> None:
+        super().__init__()
+        self.config = config
+        self.kind = variant
+        self.camera_stream_encoder = ResNetEncoder(config.camera_depth, config.camera_width,
+                                                   dropout=config.dropout)
+        channels = self.camera_stream_encoder.feature_channels
+        self.camera_stream_decoder = CameraDecoder(
+            channels, config.classes, config.decoder_width,
+            lidar_channels=8 * config.lidar_width if variant == "epmf" else None)
+        self.lidar_stream = LidarStream(config.lidar_channels, config.classes, config.lidar_width,
+                                        camera_channels=channels, variant=variant, dropout=config.dropout)
+
+    def forward(self, lidar: torch.Tensor, rgb: torch.Tensor) -> TwoStreamOutput:
+        features = self.camera_stream_encoder(rgb)
+        lidar_logits, bottleneck = self.lidar_stream(lidar, features)
+        camera_logits = self.camera_stream_decoder(
+            features, bottleneck if self.camera_stream_decoder.fuses_lidar else None)
+        return TwoStreamOutput(lidar_logits, camera_logits)
+
+
+class LidarOnlyNet(nn.Module):
+    """The uni-modal baseline: EPMF's LiDAR stream without fusion blocks."""
+
+    def __init__(self, config: NetConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.kind = "lidar_only"
+        self.lidar_stream = LidarStream(config.lidar_channels, config.classes, config.lidar_width,
+                                        camera_channels=None, variant="epmf", dropout=config.dropout)
+
+    def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None) -> TwoStreamOutput:
+        return TwoStreamOutput(self.lidar_stream(lidar)[0], None)
+
+
+def build_model(kind: str, config: NetConfig) -> TwoStreamNet | LidarOnlyNet:
+    if kind not in MODEL_KINDS:
+        raise ValueError(f"unknown model kind {kind!r} (choose from {', '.join(MODEL_KINDS)})")
+    if kind == "lidar_only":
+        return LidarOnlyNet(config)
+    return TwoStreamNet(config, variant=kind)
+
+
+class InferenceNet(nn.Module):
+    """The deployed graph (Sec. 3.6): camera encoder and LiDAR stream only; the camera decoder is dropped.
+
+    Outputs the per-pixel label (argmax of the LiDAR stream, Eq. (18)) and its confidence, defined as the
+    LiDAR stream's maximum softmax probability (in (1/S, 1]).
+    """
+
+    def __init__(self, model: TwoStreamNet | LidarOnlyNet) -> None:
+        super().__init__()
+        self.kind = model.kind
+        self.config = model.config
+        # Only references: the decoder's parameters must not count as (or export into) the inference graph.
+        self.camera_stream_encoder = getattr(model, "camera_stream_encoder", None)
+        self.lidar_stream = model.lidar_stream
+
+    def logits(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None) -> torch.Tensor:
+        if self.camera_stream_encoder is None:
+            return self.lidar_stream(lidar)[0]
+        return self.lidar_stream(lidar, self.camera_stream_encoder(rgb))[0]
+
+    def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        logits = self.logits(lidar, rgb)
+        top, label = logits.max(dim=1, keepdim=True)
+        # max softmax = 1 / sum(exp(logits - max)): the same number without ONNX Runtime's Softmax over
+        # the channel axis, which transposes the whole tensor and took half the small model's time.
+        confidence = torch.exp(logits - top).sum(dim=1).reciprocal()
+        return label[:, 0].to(torch.int32), confidence
+
+
+def parameter_count(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())

@@ -1,0 +1,60 @@
+"""Network sizes: a small dataclass and the named presets.
+
+`paper` is the authors' EPMF (ResNet-34, LiDAR base width 32, 20 classes). `small` is sized for real time on
+the 2-core development CPU at the synthetic rig's 256 x 1248 crop; `epmf bench flops --preset small` shows
+what it costs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from epmf_ros.errors import InputError
+
+MODEL_KINDS = ("epmf", "pmf", "lidar_only")
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    camera_depth: int = 34  # ResNet-18, -34 or -50
+    camera_width: int = 64  # channels of the stem and the first stage (64 in a standard ResNet)
+    lidar_width: int = 32  # SalsaNext's base channels
+    lidar_channels: int = 5  # d, x, y, z, r
+    classes: int = 20
+    dropout: float = 0.2
+
+    @property
+    def decoder_width(self) -> int:
+        """Width of the camera decoder's up stages: 16 per unit of ResNet block expansion at width 64, as
+        the authors; scaled with the camera width."""
+        expansion = 4 if self.camera_depth >= 50 else 1
+        return max(4, self.camera_width // 4) * expansion
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> NetConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(values) - known
+        if unknown:
+            raise InputError(f"unknown network settings: {', '.join(sorted(unknown))}")
+        return cls(**values)
+
+
+PRESETS: dict[str, NetConfig] = {
+    "paper": NetConfig(),
+    # 10.6 GFLOP at 256 x 1248 (paper: 325). Widths are multiples of 8, ONNX Runtime's AVX2 channel block:
+    # odd widths cost the same time as the next multiple. Its time is bound by memory traffic of the
+    # full-resolution layers (stem, first two contextual blocks), not by FLOPs.
+    "small": NetConfig(camera_depth=18, camera_width=8, lidar_width=8),
+}
+
+
+def preset(name: str, classes: int | None = None) -> NetConfig:
+    """The named preset, optionally with another class count."""
+    if name not in PRESETS:
+        raise InputError(f"unknown preset {name!r} (choose from {', '.join(PRESETS)})")
+    config = PRESETS[name]
+    return config if classes is None else dataclasses.replace(config, classes=classes)
