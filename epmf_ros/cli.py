@@ -17,6 +17,7 @@ SUBCOMMAND_MODULES = (
     "epmf_ros.overlay",  # overlay
     "epmf_ros.bench",  # bench preprocess | engine | flops
     "epmf_ros.ros.play",  # play
+    "epmf_ros.ros.record",  # record
 )
 
 
