@@ -18,11 +18,11 @@ $(STAMP): $(BIN)/python requirements/runtime.txt requirements/training.txt requi
 	touch $@
 
 test: $(STAMP)
-	$(BIN)/ruff check epmf_ros test launch setup.py
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q test
 
 lint: $(STAMP)
-	$(BIN)/ruff check epmf_ros test launch setup.py
+	$(BIN)/ruff check .
 
 demo: $(STAMP)
 	$(BIN)/python -m epmf_ros.demo
