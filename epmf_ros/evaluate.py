@@ -1,0 +1,434 @@
+"""Replay recorded drives through the node's own sync and FusionPipeline and score them per distance
+(paper Sec. 4.4).
+
+A source is a rosbag2 file (read by epmf_ros.ros.bags, imported only when a bag is opened, so this module
+imports no ROS) or a SemanticKITTI-layout dataset folder. Either yields Samples: a Frame, its ground truth
+as training ids and, for `--predictions-topic`, the labels a live node recorded. Every predictor (an ONNX
+model run through FusionPipeline, or the recorded labels) is scored on every Sample into its own
+MetricsAccumulator. Work splits into Tasks (one per bag, or a slice of a dataset folder) that run in
+worker processes and merge by addition.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import queue
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from epmf_ros.dataset_folder import Sequence, load_frame, load_labels, open_sequence, sequence_dirs
+from epmf_ros.errors import InputError
+from epmf_ros.frame import Frame
+from epmf_ros.fusion import FusionPipeline
+from epmf_ros.labels import learning_lut
+from epmf_ros.metrics import DEFAULT_EDGES, MetricsAccumulator
+from epmf_ros.rig import Rig, load_rig
+
+STAGES = ("read", "preprocess", "inference", "metrics", "save")
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One synchronised frame with its ground truth (training ids, index-aligned with the points)."""
+
+    frame: Frame
+    gt: np.ndarray
+    recorded: np.ndarray | None = None  # training ids a live node published for this cloud
+
+
+@dataclass(frozen=True)
+class Task:
+    """One worker's share of the run: a whole bag, or frames [start, stop) of a dataset folder."""
+
+    kind: str  # "bag" | "dataset"
+    path: str
+    start: int = 0
+    stop: int | None = None
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything a worker needs to rebuild the run on its side (engines are not picklable)."""
+
+    rig: str
+    models: tuple[str, ...] = ()
+    predictions_topic: str | None = None
+    gt_topic: str | None = None
+    label_map: str | None = None  # None: SemanticKITTI's learning map; "identity": already training ids
+    edges: tuple[float, ...] = DEFAULT_EDGES
+    max_frames: int | None = None  # per bag (or per dataset folder)
+    save_dir: str | None = None
+    threads: int | None = None  # ONNX Runtime intra-op threads; None: the rig's
+
+
+@dataclass
+class StageTimes:
+    """Seconds spent per stage, summed over frames (and workers)."""
+
+    seconds: dict[str, float] = field(default_factory=lambda: dict.fromkeys(STAGES, 0.0))
+
+    def add(self, stage: str, seconds: float) -> None:
+        self.seconds[stage] += seconds
+
+    def merge(self, other: StageTimes) -> StageTimes:
+        return StageTimes({stage: self.seconds[stage] + other.seconds[stage] for stage in STAGES})
+
+    def table(self, frames: int) -> str:
+        """A benchmark printout: total and per-frame time of each stage and its share of the whole."""
+        total = sum(self.seconds.values()) or 1.0
+        lines = [f"{'stage':<11} {'total s':>9} {'ms/frame':>9} {'share':>7}"]
+        for stage in STAGES:
+            s = self.seconds[stage]
+            lines.append(f"{stage:<11} {s:>9.2f} {1000 * s / max(frames, 1):>9.1f} {100 * s / total:>6.1f}%")
+        return "\n".join(lines)
+
+
+@dataclass
+class Partial:
+    """What one Task produced; partials merge into the run's result."""
+
+    accumulators: dict[str, MetricsAccumulator]
+    times: StageTimes
+    frames: int = 0
+    saved: dict[str, list[Path]] = field(default_factory=dict)  # model name -> npz files, in frame order
+    skipped: Counter = field(default_factory=Counter)  # frames not scored, by reason
+
+    def merge(self, other: Partial) -> Partial:
+        return Partial(
+            {name: acc.merge(other.accumulators[name]) for name, acc in self.accumulators.items()},
+            self.times.merge(other.times),
+            self.frames + other.frames,
+            {name: files + other.saved.get(name, []) for name, files in self.saved.items()},
+            self.skipped + other.skipped,
+        )
+
+
+def label_lut(spec: str | None) -> np.ndarray:
+    """Raw label id (lower 16 bits) -> training id: SemanticKITTI's learning map by default, `identity`, or
+    a YAML file with a `learning_map` (semantic-kitti.yaml) or a plain {raw: training} mapping."""
+    if spec is None:
+        return learning_lut()
+    if spec == "identity":
+        return np.arange(1 << 16, dtype=np.uint16)
+    path = Path(spec)
+    if not path.is_file():
+        raise InputError(f"label map {spec}: no such file")
+    try:
+        tree = yaml.safe_load(path.read_text())
+        mapping = tree.get("learning_map", tree) if isinstance(tree, dict) else None
+        mapping = {int(raw): int(train) for raw, train in mapping.items()}
+    except (yaml.YAMLError, AttributeError, TypeError, ValueError) as error:
+        raise InputError(f"label map {spec}: expected a mapping of raw ids to training ids ({error})") from None
+    if any(not 0 <= raw < 1 << 16 or train < 0 for raw, train in mapping.items()):
+        raise InputError(f"label map {spec}: raw ids must be in [0, 65536) and training ids non-negative")
+    return learning_lut(mapping)
+
+
+def to_training(raw: np.ndarray, lut: np.ndarray) -> np.ndarray:
+    """Raw ids (SemanticKITTI packs the instance id in the upper 16 bits) through the lookup table."""
+    return lut[np.asarray(raw).astype(np.uint32) & 0xFFFF]
+
+
+def model_names(models: Iterable[str], predictions_topic: str | None) -> list[str]:
+    """Report names: each model file's stem (numbered where two collide), then the recorded topic."""
+    names: list[str] = []
+    for path in models:
+        stem = Path(path).stem
+        name, n = stem, 2
+        while name in names:
+            name, n = f"{stem}-{n}", n + 1
+        names.append(name)
+    if predictions_topic:
+        names.append(predictions_topic)
+    return names
+
+
+class TimedEngine:
+    """The engine as the pipeline sees it, with the time spent in `run` counted as inference."""
+
+    def __init__(self, engine, times: StageTimes):
+        self.info = engine.info
+        self._engine = engine
+        self._times = times
+
+    def run(self, lidar: np.ndarray, rgb: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        start = time.perf_counter()
+        try:
+            return self._engine.run(lidar, rgb)
+        finally:
+            self._times.add("inference", time.perf_counter() - start)
+
+
+Predictor = Callable[[Sample], np.ndarray]
+
+
+def model_predictor(pipeline: FusionPipeline, times: StageTimes) -> Predictor:
+    """The node's path, FusionPipeline(frame).labels; its time less the engine's is preprocessing."""
+
+    def predict(sample: Sample) -> np.ndarray:
+        inference_before = times.seconds["inference"]
+        start = time.perf_counter()
+        labels = pipeline(sample.frame).labels
+        elapsed = time.perf_counter() - start
+        times.add("preprocess", elapsed - (times.seconds["inference"] - inference_before))
+        return labels
+
+    return predict
+
+
+def recorded_predictor(sample: Sample) -> np.ndarray:
+    if sample.recorded is None:
+        raise InputError("no recorded prediction for a frame (the predictions topic has no cloud at its stamp)")
+    return sample.recorded
+
+
+def load_engine(path: str, rig: Rig, threads: int | None):
+    from epmf_ros.engine import Engine  # onnxruntime: only when a model is run
+
+    return Engine(path, providers=rig.providers, threads=rig.threads if threads is None else threads,
+                  expected_classes=len(rig.classes))
+
+
+def build_predictors(settings: Settings, rig: Rig, times: StageTimes) -> dict[str, Predictor]:
+    predictors: dict[str, Predictor] = {}
+    names = model_names(settings.models, settings.predictions_topic)
+    for name, path in zip(names, settings.models, strict=False):
+        engine = load_engine(path, rig, settings.threads)
+        predictors[name] = model_predictor(FusionPipeline(rig, TimedEngine(engine, times)), times)
+    if settings.predictions_topic:
+        predictors[names[-1]] = recorded_predictor
+    return predictors
+
+
+def point_range(points: np.ndarray) -> np.ndarray:
+    """Distance of each point from the LiDAR origin (m), the quantity the paper bins."""
+    xyz = np.asarray(points, dtype=np.float64)[:, :3]
+    return np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
+
+
+def open_samples(task: Task, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
+    """The Samples of one task, in stamp (or file) order; frames that cannot be scored are counted in
+    `skipped` by reason."""
+    if task.kind == "bag":
+        return bag_samples(task.path, settings, rig, lut, skipped)
+    return dataset_samples(task, rig, lut, skipped)
+
+
+def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
+    """A bag through the node's sync and frame assembly (epmf_ros.ros.bags); ground truth and recorded
+    labels are joined to clouds by stamp. Frames without either are skipped, so that every predictor is
+    scored on the same frames; a bag where no ground truth meets a cloud is an error."""
+    from epmf_ros.ros.bags import ReadStats, read_frames  # rosbags: only when a bag is read
+
+    if not settings.gt_topic:
+        raise InputError("bags need --gt-topic (the PointCloud2 topic with the ground-truth `label` field)")
+    stats = ReadStats()
+    scored = 0
+    for item in read_frames([path], rig, settings.gt_topic, settings.predictions_topic, stats, _warn):
+        if item.labels is None:
+            skipped["without ground truth"] += 1
+            continue
+        if settings.predictions_topic and item.predictions is None:
+            skipped["without recorded prediction"] += 1
+            continue
+        scored += 1
+        yield Sample(item.frame, to_training(item.labels, lut), item.predictions)
+    skipped["undecodable"] += len(stats.skipped)
+    if scored == 0 and stats.without_gt:
+        raise InputError(f"{path}: ground truth on {settings.gt_topic} matches no cloud on {rig.lidar_topic} "
+                         f"({stats.without_gt} clouds, none with a ground-truth cloud of the same stamp)")
+    if scored == 0 and settings.predictions_topic and stats.frames:
+        raise InputError(f"{path}: predictions on {settings.predictions_topic} match no cloud with ground truth")
+
+
+def _warn(line: str) -> None:
+    print(line, file=sys.stderr)
+
+
+def dataset_frames(root: str) -> list[tuple[Sequence, str]]:
+    """Every (sequence, frame id) of a dataset folder, sequences in name order."""
+    return [(sequence, frame_id) for path in sequence_dirs(root)
+            for sequence in [open_sequence(path)] for frame_id in sequence.frame_ids]
+
+
+def dataset_length(root: str) -> int:
+    return len(dataset_frames(root))
+
+
+def dataset_samples(task: Task, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
+    """Frames [start, stop) of a dataset folder; frames without a labels/ file are skipped."""
+    for sequence, frame_id in dataset_frames(task.path)[task.start:task.stop]:
+        frame = load_frame(sequence, frame_id, rig)
+        raw = load_labels(sequence, frame_id, len(frame.points))
+        if raw is None:
+            skipped["without ground truth"] += 1
+            continue
+        yield Sample(frame, to_training(raw, lut))
+
+
+def make_tasks(
+    bags: list[str] | None, dataset: str | None, workers: int, max_frames: int | None
+) -> tuple[list[Task], int | None]:
+    """One task per bag, or the dataset's first `max_frames` frames cut into one slice per worker; and the
+    number of frames, where it is known before reading."""
+    if bags:
+        return [Task("bag", str(bag)) for bag in bags], None
+    n = dataset_length(dataset)
+    if max_frames is not None:
+        n = min(n, max_frames)
+    bounds = np.linspace(0, n, max(1, min(workers, n)) + 1).round().astype(int)
+    return [Task("dataset", str(dataset), int(a), int(b)) for a, b in zip(bounds, bounds[1:], strict=False)], n
+
+
+def score_samples(
+    samples: Iterable[Sample],
+    predictors: dict[str, Predictor],
+    n_classes: int,
+    edges: tuple[float, ...] = DEFAULT_EDGES,
+    times: StageTimes | None = None,
+    save: Callable[[int, str, np.ndarray, np.ndarray, np.ndarray], Path] | None = None,
+    max_frames: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> Partial:
+    """Score every predictor on every sample; `save(frame_index, name, pred, gt, range_m)` keeps them."""
+    times = times or StageTimes()
+    partial = Partial({name: MetricsAccumulator(n_classes, edges) for name in predictors}, times,
+                      saved={name: [] for name in predictors})
+    iterator = iter(samples)
+    while max_frames is None or partial.frames < max_frames:
+        start = time.perf_counter()
+        sample = next(iterator, None)
+        times.add("read", time.perf_counter() - start)
+        if sample is None:
+            break
+        n_points = len(sample.frame.points)
+        if len(sample.gt) != n_points:
+            raise InputError(f"ground truth has {len(sample.gt)} labels for a cloud of {n_points} points")
+        range_m = point_range(sample.frame.points)
+        for name, predict in predictors.items():
+            pred = predict(sample)
+            if len(pred) != n_points:
+                raise InputError(f"{name}: {len(pred)} predicted labels for a cloud of {n_points} points")
+            start = time.perf_counter()
+            partial.accumulators[name].add(pred, sample.gt, range_m)
+            times.add("metrics", time.perf_counter() - start)
+            if save is not None:
+                start = time.perf_counter()
+                partial.saved[name].append(save(partial.frames, name, pred, sample.gt, range_m))
+                times.add("save", time.perf_counter() - start)
+        partial.frames += 1
+        if progress is not None:
+            progress(1)
+    return partial
+
+
+def _saver(directory: Path, task_index: int, several: bool):
+    def save(frame: int, name: str, pred: np.ndarray, gt: np.ndarray, range_m: np.ndarray) -> Path:
+        folder = directory / safe_name(name) if several else directory
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f".part-{task_index:04d}-{frame:06d}.npz"
+        np.savez(path, pred=pred.astype(np.uint16), gt=gt.astype(np.uint16), range_m=range_m.astype(np.float32))
+        return path
+
+    return save
+
+
+def safe_name(name: str) -> str:
+    """A model name as a folder name (a topic's slashes become underscores)."""
+    return name.strip("/").replace("/", "_") or "predictions"
+
+
+def run_task(task: Task, task_index: int, settings: Settings, progress: Callable[[int], None] | None = None) -> Partial:
+    """One worker's job: open the rig and the engines, replay the task's samples, score them."""
+    rig = load_rig(settings.rig)
+    lut = label_lut(settings.label_map)
+    times = StageTimes()
+    predictors = build_predictors(settings, rig, times)
+    save = None
+    if settings.save_dir:
+        save = _saver(Path(settings.save_dir), task_index, several=len(predictors) > 1)
+    skipped: Counter = Counter()
+    partial = score_samples(open_samples(task, settings, rig, lut, skipped), predictors, len(rig.classes),
+                            settings.edges, times, save, settings.max_frames, progress)
+    partial.skipped = skipped
+    return partial
+
+
+def number_saved(partial: Partial) -> None:
+    """Give the saved files their final names, NNNNNN.npz in run order (bags in command-line order)."""
+    for files in partial.saved.values():
+        for i, path in enumerate(files):
+            path.rename(path.with_name(f"{i:06d}.npz"))
+
+
+_progress_queue = None
+
+
+def _init_worker(progress_queue) -> None:
+    global _progress_queue
+    _progress_queue = progress_queue
+
+
+def _worker(task: Task, task_index: int, settings: Settings) -> Partial:
+    return run_task(task, task_index, settings, _progress_queue.put)
+
+
+def evaluate(
+    tasks: list[Task], settings: Settings, workers: int = 1, progress: Callable[[int], None] | None = None
+) -> Partial:
+    """Run every task (in worker processes when workers > 1) and merge their partials in task order."""
+    if not tasks:
+        raise InputError("nothing to evaluate")
+    workers = max(1, min(workers, len(tasks)))
+    if workers == 1:
+        partials = [run_task(task, i, settings, progress) for i, task in enumerate(tasks)]
+    else:
+        if settings.threads is None:
+            # The workers share the cores: one ONNX Runtime thread pool per process, not N full ones.
+            settings = Settings(**{**settings.__dict__, "threads": max(1, (os.cpu_count() or 1) // workers)})
+        partials = _run_pool(tasks, settings, workers, progress)
+    result = partials[0]
+    for partial in partials[1:]:
+        result = result.merge(partial)
+    number_saved(result)
+    return result
+
+
+def _run_pool(tasks: list[Task], settings: Settings, workers: int, progress) -> list[Partial]:
+    # spawn: a fresh interpreter per worker, no inherited ONNX Runtime or tqdm threads
+    context = multiprocessing.get_context("spawn")
+    ticks = context.Queue()
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker, initargs=(ticks,)) as pool:
+        futures = [pool.submit(_worker, task, i, settings) for i, task in enumerate(tasks)]
+        pending = set(futures)
+        try:
+            while pending:
+                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                _drain(ticks, progress)
+                for future in done:
+                    future.result()  # a worker's InputError surfaces here
+        except BaseException:
+            for future in pending:
+                future.cancel()
+            raise
+        _drain(ticks, progress)
+        return [future.result() for future in futures]
+
+
+def _drain(ticks, progress) -> None:
+    while True:
+        try:
+            n = ticks.get_nowait()
+        except queue.Empty:
+            return
+        if progress is not None:
+            progress(n)

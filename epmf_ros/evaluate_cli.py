@@ -1,0 +1,103 @@
+"""`epmf eval`: replay bags or a dataset folder through the pipeline and write the per-distance report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from epmf_ros.errors import InputError
+from epmf_ros.metrics import DEFAULT_EDGES, validate_edges
+
+DESCRIPTION = """\
+Replay rosbag2 files (sqlite3 or mcap) or a SemanticKITTI-layout dataset folder through the node's
+synchroniser and FusionPipeline, and score per-point labels against ground truth, overall and per distance
+from the LiDAR (paper Sec. 4.4). Ground truth in a bag is a PointCloud2 with a `label` field (raw ids,
+index-aligned with the LiDAR cloud, matched by stamp). Writes REPORT/report.json, report.md,
+per_distance.png and confusion.png; IoU and mIoU are in percent, and mIoU averages the classes present in
+the ground truth of the run (or of the bin). Prints the per-distance table at the end."""
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "eval", help="evaluate models (or recorded labels) on bags or a dataset folder, per distance",
+        description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--bag", action="append", metavar="BAG", help="a rosbag2 (folder or file); repeatable")
+    source.add_argument("--dataset", metavar="DIR", help="a SemanticKITTI-layout dataset folder")
+    parser.add_argument("--rig", required=True, metavar="RIG", help="the rig YAML (topics, cameras, crop)")
+    parser.add_argument("--model", action="append", default=[], metavar="MODEL",
+                        help="an ONNX model from `epmf export`; repeatable, one report entry each (its file stem)")
+    parser.add_argument("--predictions-topic", metavar="T",
+                        help="also (or only) score the labels a live node recorded on this PointCloud2 topic "
+                             "(its `label` field, training ids), without running a model")
+    parser.add_argument("--gt-topic", metavar="T", help="ground-truth PointCloud2 topic (default: the bag reader's)")
+    parser.add_argument("--label-map", metavar="FILE",
+                        help="raw-to-training id map: a semantic-kitti.yaml (its learning_map) or a plain YAML "
+                             "mapping, or `identity` when the ground truth already is training ids "
+                             "(default: SemanticKITTI's learning map)")
+    parser.add_argument("--report", required=True, metavar="DIR", help="folder for the report")
+    parser.add_argument("--save-predictions", metavar="DIR",
+                        help="write NNNNNN.npz per frame (pred, gt training ids, range_m; index-aligned); "
+                             "with several models, one subfolder per model")
+    parser.add_argument("--max-frames", type=int, metavar="N", help="at most N frames of each bag (or the dataset)")
+    parser.add_argument("--workers", type=int, default=1, metavar="N",
+                        help="worker processes; bags (or slices of the dataset) are split between them")
+    parser.add_argument("--bins", type=float, nargs="+", default=list(DEFAULT_EDGES), metavar="M",
+                        help="lower edges of the distance bins in metres, from 0; the last bin is open "
+                             "(default: 0 10 20 30 40 50 60)")
+    parser.add_argument("--profile", action="store_true",
+                        help="print the time spent reading and synchronising, preprocessing, in inference, "
+                             "in metrics and saving")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(run=run)
+
+
+def _check(args) -> None:
+    if not args.model and not args.predictions_topic:
+        raise InputError("give at least one --model, or --predictions-topic")
+    if args.dataset and args.predictions_topic:
+        raise InputError("--predictions-topic reads bags; a dataset folder has no recorded predictions")
+    if args.max_frames is not None and args.max_frames < 1:
+        raise InputError(f"--max-frames must be at least 1, got {args.max_frames}")
+    if args.workers < 1:
+        raise InputError(f"--workers must be at least 1, got {args.workers}")
+    for path in [*(args.bag or []), *([args.dataset] if args.dataset else []), *args.model, args.rig]:
+        if not Path(path).exists():
+            raise InputError(f"{path}: no such file or folder")
+
+
+def run(args) -> int:
+    from tqdm import tqdm
+
+    from epmf_ros.evaluate import Settings, evaluate, make_tasks
+    from epmf_ros.report import distance_table, write_report
+    from epmf_ros.rig import load_rig
+
+    _check(args)
+    rig = load_rig(args.rig)
+    settings = Settings(
+        rig=args.rig, models=tuple(args.model), predictions_topic=args.predictions_topic, gt_topic=args.gt_topic,
+        label_map=args.label_map, edges=validate_edges(args.bins), max_frames=args.max_frames,
+        save_dir=args.save_predictions,
+    )
+    tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames)
+    start = time.perf_counter()
+    with tqdm(total=total, unit="frame", desc="eval", disable=args.no_progress, file=sys.stderr) as bar:
+        result = evaluate(tasks, settings, args.workers, bar.update)
+    wall = time.perf_counter() - start
+    if result.frames == 0:
+        raise InputError("no frame to evaluate: no cloud with ground truth in " + ", ".join(t.path for t in tasks))
+    sources = [task.path for task in tasks if task.start == 0]
+    report = write_report(Path(args.report), result.accumulators, rig.classes, sources)
+    print(distance_table(report))
+    if result.skipped:
+        print("frames not scored: " + ", ".join(f"{n} {why}" for why, n in sorted(result.skipped.items())))
+    if args.profile:
+        print(f"\n{result.frames} frames in {wall:.2f} s wall, {args.workers} worker(s); stage times summed "
+              f"over workers:")
+        print(result.times.table(result.frames))
+    print(f"report: {args.report}/report.md")
+    return 0
