@@ -25,6 +25,7 @@ from epmf_ros.evaluate import (
 )
 from epmf_ros.frame import Frame
 from epmf_ros.fusion import FusionPipeline
+from epmf_ros.labels import CLASS_NAMES
 from epmf_ros.metrics import iou_per_class, mean_iou
 from epmf_ros.rig import load_rig
 
@@ -156,3 +157,178 @@ def test_model_names():
     assert model_names(["a/epmf.onnx", "b/epmf.onnx", "lidar.onnx"], "/segmenter/labels") == [
         "epmf", "epmf-2", "lidar", "/segmenter/labels"]
     assert safe_name("/segmenter/labels") == "segmenter_labels"
+
+
+# --- `epmf eval` on bags written with the ROS-IO helpers (ros/bags.BagWriter, ros/msgs builders) ---------
+
+GT_TOPIC, PRED_TOPIC = "/points_gt", "/segmenter/labels"
+RAW_CHOICES = np.array([0, 10, 40, 48, 50, 70, 80])  # unlabeled, car, road, sidewalk, building, vegetation, pole
+MS = 1_000_000
+
+
+def write_eval_bag(path, seed=0, frames=5, n=400, predict=None, gt=True, gt_shift_ns=0, storage="sqlite3"):
+    """Clouds at 10 Hz with two cameras, a ground-truth cloud (raw ids) and, where `predict(gt_train, range)`
+    is given, a recorded prediction cloud (training ids) per frame. Returns [(range_m, gt_train)] per frame."""
+    from epmf_ros.labels import to_training_ids
+    from epmf_ros.ros.bags import BagWriter
+    from epmf_ros.ros.msgs.camera_info import make_camera_info
+    from epmf_ros.ros.msgs.image import make_image
+    from epmf_ros.ros.msgs.pointcloud import build_cloud, make_header, make_pointcloud2
+
+    from . import ros_helpers as rh
+
+    def cloud(points, stamp, ts, **extra):
+        columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], "intensity": points[:, 3], **extra}
+        return make_pointcloud2(build_cloud(columns), make_header(stamp, "lidar", ts), typestore=ts)
+
+    rng = np.random.default_rng(seed)
+    truth = []
+    with BagWriter(path, storage) as bag:
+        ts = bag.typestore
+        for k in range(frames):
+            t = 1_000_000_000 + k * 100 * MS
+            points = rh.points(seed * 100 + k, n)
+            points[: n // 10, :2] *= 3.0  # some returns beyond 60 m
+            raw = rng.choice(RAW_CHOICES, n).astype(np.uint32)
+            train = to_training_ids(raw).astype(np.uint16)
+            range_m = np.linalg.norm(points[:, :3].astype(np.float64), axis=1)
+            truth.append((range_m, train))
+            bag.write("/points", cloud(points, t, ts), t + 2 * MS)
+            for j, name in enumerate(rh.CAMERAS):
+                header = make_header(t + 8 * MS, name, ts)
+                bag.write(f"/{name}/camera_info", make_camera_info(rh.intrinsics(), header, ts), t + (9 + j) * MS)
+                bag.write(f"/{name}/image", make_image(rh.image(k), header, typestore=ts), t + (9 + j) * MS)
+            if gt:
+                bag.write(GT_TOPIC, cloud(points, t + gt_shift_ns, ts, label=raw), t + 20 * MS)
+            if predict is not None:
+                labels = predict(train, range_m).astype(np.uint16)
+                bag.write(PRED_TOPIC, cloud(points, t, ts, label=labels,
+                                            confidence=np.ones(n, np.float32)), t + 30 * MS)
+    return truth
+
+
+def eval_cli(capsys, bags, rig, report, *extra):
+    from epmf_ros.cli import main
+
+    args = ["eval", "--rig", str(rig), "--report", str(report), "--gt-topic", GT_TOPIC, "--no-progress"]
+    for bag in bags:
+        args += ["--bag", str(bag)]
+    rc = main(args + [str(e) for e in extra])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.fixture
+def bag_rig(tmp_path):
+    from . import ros_helpers as rh
+
+    return rh.write_rig(tmp_path)
+
+
+def test_perfect_recorded_predictor_gives_100_in_every_bin(tmp_path, capsys, bag_rig):
+    import json
+
+    write_eval_bag(tmp_path / "bag", predict=lambda gt, r: gt)
+    rc, out, err = eval_cli(capsys, [tmp_path / "bag"], bag_rig, tmp_path / "report", "--predictions-topic",
+                            PRED_TOPIC)
+    assert rc == 0, err
+    report = json.loads((tmp_path / "report" / "report.json").read_text())
+    assert report["frames"] == 5
+    model = report["models"][PRED_TOPIC]
+    assert model["overall"]["miou"] == 100.0
+    assert all(b["miou"] == 100.0 for b in model["bins"] if b["points"])
+    assert sum(b["points"] for b in model["bins"]) == model["overall"]["points"] > 0
+    assert model["bins"][-1]["points"] > 0 and model["bins"][-1]["range_m"] == [60.0, None]
+    assert "60+" in out and "100.0" in out
+
+
+def test_wrong_recorded_predictor_scores_what_we_count_by_hand(tmp_path, capsys, bag_rig):
+    import json
+
+    def wrong(gt, range_m):  # right within 15 m; beyond, every label one class off; and road always missed
+        pred = np.where(range_m > 15.0, gt % 19 + 1, gt)
+        return np.where(gt == 9, 0, pred)
+
+    truth = write_eval_bag(tmp_path / "bag", seed=3, predict=wrong)
+    rc, _, err = eval_cli(capsys, [tmp_path / "bag"], bag_rig, tmp_path / "report", "--predictions-topic",
+                          PRED_TOPIC, "--bins", 0, 15, 40)
+    assert rc == 0, err
+    report = json.loads((tmp_path / "report" / "report.json").read_text())["models"][PRED_TOPIC]
+    range_m = np.concatenate([r for r, _ in truth])
+    gt = np.concatenate([g for _, g in truth]).astype(np.int64)
+    pred = wrong(gt, range_m)
+
+    def by_hand(inside):
+        iou = {}
+        for c in np.unique(gt[inside & (gt != 0)]):
+            tp = np.sum(inside & (gt == c) & (pred == c))
+            fn = np.sum(inside & (gt == c) & (pred != c))
+            fp = np.sum(inside & (gt != 0) & (gt != c) & (pred == c))
+            iou[CLASS_NAMES[c]] = 100.0 * tp / (tp + fp + fn)
+        return iou
+
+    everything = np.ones(len(gt), bool)
+    assert report["overall"]["iou"] == pytest.approx(by_hand(everything), abs=1e-9)
+    assert report["overall"]["iou"]["road"] == 0.0
+    for b, (lo, hi) in zip(report["bins"], [(0, 15), (15, 40), (40, np.inf)], strict=True):
+        inside = (range_m >= lo) & (range_m < hi)
+        expected = by_hand(inside)
+        assert b["iou"] == pytest.approx(expected, abs=1e-9)
+        assert b["miou"] == pytest.approx(sum(expected.values()) / len(expected), abs=1e-9)
+        assert b["points"] == int(np.sum(inside & (gt != 0)))
+
+
+def test_workers_and_saved_predictions_match_a_single_process(tmp_path, capsys, bag_rig):
+    import json
+
+    truths = [write_eval_bag(tmp_path / f"bag{i}", seed=i, frames=3, predict=lambda gt, r: gt[::-1].copy(),
+                             storage=storage) for i, storage in enumerate(["sqlite3", "mcap"])]
+    bags = [tmp_path / "bag0", tmp_path / "bag1"]
+    one = eval_cli(capsys, bags, bag_rig, tmp_path / "one", "--predictions-topic", PRED_TOPIC)
+    two = eval_cli(capsys, bags, bag_rig, tmp_path / "two", "--predictions-topic", PRED_TOPIC, "--workers", 2,
+                   "--save-predictions", tmp_path / "saved")
+    assert one[0] == two[0] == 0, two[2]
+    assert (json.loads((tmp_path / "one" / "report.json").read_text())
+            == json.loads((tmp_path / "two" / "report.json").read_text()))
+    files = sorted(p.name for p in (tmp_path / "saved").iterdir())
+    assert files == [f"{i:06d}.npz" for i in range(6)]
+    for i, (range_m, gt) in enumerate(truths[0] + truths[1]):  # bags in command-line order
+        saved = np.load(tmp_path / "saved" / f"{i:06d}.npz")
+        np.testing.assert_array_equal(saved["gt"], gt)
+        np.testing.assert_array_equal(saved["pred"], gt[::-1])
+        np.testing.assert_allclose(saved["range_m"], range_m, rtol=1e-6)
+
+
+def _one_line_error(rc, err):
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("epmf eval: error: "), err
+    return lines[0]
+
+
+def test_bad_bags_exit_2_with_one_line(tmp_path, capsys, bag_rig):
+    write_eval_bag(tmp_path / "nogt", gt=False)
+    line = _one_line_error(*eval_cli(capsys, [tmp_path / "nogt"], bag_rig, tmp_path / "r",
+                                     "--predictions-topic", PRED_TOPIC)[::2])
+    assert "no topic" in line and GT_TOPIC in line
+
+    write_eval_bag(tmp_path / "cut", frames=20, predict=lambda gt, r: gt)
+    (data,) = [p for p in (tmp_path / "cut").iterdir() if p.suffix == ".db3"]
+    data.write_bytes(data.read_bytes()[: data.stat().st_size // 2])
+    line = _one_line_error(*eval_cli(capsys, [tmp_path / "cut"], bag_rig, tmp_path / "r",
+                                     "--predictions-topic", PRED_TOPIC)[::2])
+    assert "cut" in line
+
+    write_eval_bag(tmp_path / "shifted", gt_shift_ns=3 * MS, predict=lambda gt, r: gt)
+    line = _one_line_error(*eval_cli(capsys, [tmp_path / "shifted"], bag_rig, tmp_path / "r",
+                                     "--predictions-topic", PRED_TOPIC)[::2])
+    assert "matches no cloud" in line
+
+    line = _one_line_error(*eval_cli(capsys, [tmp_path / "shifted"], bag_rig, tmp_path / "r")[::2])
+    assert "--model" in line
+    line = _one_line_error(*eval_cli(capsys, [tmp_path / "absent"], bag_rig, tmp_path / "r",
+                                     "--predictions-topic", PRED_TOPIC)[::2])
+    assert "absent" in line
+    line = _one_line_error(*eval_cli(capsys, [tmp_path / "shifted"], bag_rig, tmp_path / "r",
+                                     "--predictions-topic", PRED_TOPIC, "--bins", 5, 10)[::2])
+    assert "start at 0" in line
