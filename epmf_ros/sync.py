@@ -158,6 +158,16 @@ class ApproximateSync:
             out.append(self._emit())
         return out
 
+    def reset(self) -> None:
+        """Forget every waiting message and the clock, keeping the stats and the latched CameraInfo: for
+        when sensor time jumps back (a bag played in a loop, a simulator restarted)."""
+        self._clouds.clear()
+        self._last_emitted = self._now = None
+        for state in self._cameras.values():
+            state.stamps.clear()
+            state.images.clear()
+            state.newest_ns = None
+
     def _camera(self, name: str) -> _Camera:
         try:
             return self._cameras[name]

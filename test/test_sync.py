@@ -130,3 +130,13 @@ def test_images_first_matches_brute_force_nearest(image_stamps, cloud_stamps, sl
         near = sorted(image_stamps, key=lambda s: (abs(s - m.stamp_ns), s))
         expected = near[0] if near and abs(near[0] - m.stamp_ns) <= round(slop * NS) else None
         assert (m.matches["a"].stamp_ns if m.matches["a"] else None) == expected
+
+
+def test_reset_after_time_jumps_back_keeps_stats_and_info():
+    sync = ApproximateSync(["a"], camera_timeout=0.1)
+    sync.add_info("a", "info")
+    sync.add_image("a", 10 * NS, "late")
+    assert len(sync.add_cloud(10 * NS, "c")) == 1
+    sync.reset()
+    (out,) = sync.add_image("a", 0, "img") + sync.add_cloud(0, "again")
+    assert out.matches["a"].image == "img" and out.infos == {"a": "info"} and sync.stats.emitted == 2

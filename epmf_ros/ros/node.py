@@ -1,0 +1,297 @@
+"""The `segmenter` node: parameters -> Rig, subscriptions -> sync -> FusionPipeline -> labelled PointCloud2.
+
+Thin glue. Callbacks only stamp and queue messages; one worker thread decodes, infers and publishes, so the
+executor keeps taking messages while the network runs. Frames waiting for the worker are bounded by
+`output.max_pending`: when inference is slower than the sensor the oldest waiting frames are dropped and
+counted, never an unbounded backlog. A bad frame is dropped with one throttled warning and the next served.
+"""
+
+from __future__ import annotations
+
+import array
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
+
+from epmf_ros.errors import InputError
+from epmf_ros.fusion import FusionPipeline, ModelInputs, Segmentation
+from epmf_ros.rig import NODE_NAME, Rig, parameter_specs, rig_from_parameters
+from epmf_ros.ros.frames import AssembledFrame, assemble, make_sync
+from epmf_ros.ros.msgs.image import make_image
+from epmf_ros.ros.msgs.pointcloud import build_cloud, make_pointcloud2, pack_rgb, stamp_ns
+from epmf_ros.sync import NS, MatchedSet
+
+POLL_PERIOD = 0.05  # s between checks for timed-out clouds and a silent LiDAR
+WARN_PERIOD = 5.0  # s between two warnings about the same problem
+LATENCY_WINDOW = 500  # frames the latency percentiles are taken over
+TIME_JUMP_BACK = 1.0  # s: a cloud this much older than the newest stamp means time restarted
+
+
+class Throttle:
+    """At most one log line per problem per period; the problem is the message without its numbers."""
+
+    def __init__(self, log: Any, period: float = WARN_PERIOD):
+        self.log, self.period, self.last = log, period, {}
+
+    def warn(self, message: str) -> None:
+        key = "".join(c for c in message if not c.isdigit())
+        now = time.monotonic()
+        if now - self.last.get(key, -self.period) >= self.period:
+            self.last[key] = now
+            self.log.warning(message)
+
+
+class Segmenter(Node):
+    def __init__(self, params_file: Path | None = None):
+        super().__init__(NODE_NAME)
+        from epmf_ros.engine import Engine
+
+        self.rig = self._rig(params_file)
+        rig = self.rig
+        if rig.model_path is None:
+            raise InputError(f"{rig.source}: model.path: no model given")
+        self.engine = Engine(rig.model_path, rig.providers, rig.threads, expected_classes=len(rig.classes))
+        self.pipeline = FusionPipeline(rig, self.engine)
+        self.palette = np.array(self.engine.info.palette, dtype=np.uint8)
+        self.throttle = Throttle(self.get_logger())
+
+        self.sync = make_sync(rig)
+        self._sensor_clock = (0, 0)  # (newest sensor stamp, monotonic ns it came at): sensor time meanwhile
+        self.pending: deque[MatchedSet] = deque()
+        self.wake = threading.Condition()
+        self.running = True
+        self.counts = {"clouds": 0, "published": 0, "dropped_pending": 0, "bad": 0, "degraded": 0}
+        self.topic_counts: dict[str, int] = {}
+        self.latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self.last_cloud = time.monotonic()
+        self.last_diagnostics = (time.monotonic(), {})
+
+        self.labels_pub = self.create_publisher(PointCloud2, rig.output_topic, 5)
+        self.overlay_pubs = {
+            camera.name: self.create_publisher(Image, f"~/overlay/{camera.name}", 2) for camera in rig.cameras
+        } if rig.overlay else {}
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        qos = qos_profile_sensor_data
+        self.create_subscription(PointCloud2, rig.lidar_topic, self._on_cloud, qos)
+        for camera in rig.cameras:
+            image_type = CompressedImage if camera.compressed else Image
+            self.create_subscription(image_type, camera.image_topic,
+                                     lambda msg, name=camera.name: self._on_image(name, msg), qos)
+            self.create_subscription(CameraInfo, camera.info_topic,
+                                     lambda msg, name=camera.name: self.sync.add_info(name, msg), qos)
+        self.create_timer(POLL_PERIOD, self._on_poll)
+        self.create_timer(rig.diagnostics_period, self._publish_diagnostics)
+        self.worker = threading.Thread(target=self._work, name="segmenter-inference", daemon=True)
+        self.worker.start()
+        self.get_logger().info(
+            f"segmenting {rig.lidar_topic} with cameras {', '.join(rig.camera_names)} using {rig.model_path.name} "
+            f"({self.engine.info.kind}, {', '.join(self.engine.providers)}); output {self.labels_pub.topic_name}"
+        )
+
+    # -- parameters ---------------------------------------------------------------------------------
+    def _rig(self, params_file: Path | None) -> Rig:
+        """Declare `cameras` first (the per-camera names depend on it), then the rest; validate as a Rig."""
+        def declare(spec) -> Any:
+            descriptor = ParameterDescriptor(description=spec.description, dynamic_typing=True)
+            value = self.declare_parameter(spec.name, spec.default, descriptor).value
+            return list(value) if isinstance(value, (array.array, tuple)) else value
+
+        specs = {spec.name: spec for spec in parameter_specs([])}
+        cameras = declare(specs["cameras"])
+        names = [str(c) for c in cameras] if isinstance(cameras, list) else cameras
+        values: dict[str, Any] = {"cameras": names}
+        declared = {"cameras"}
+        for spec in parameter_specs(names if isinstance(names, list) else []):
+            if spec.name not in declared:
+                declared.add(spec.name)
+                values[spec.name] = declare(spec)
+        # Keys in the params file that no spec names: rig_from_parameters reports them (a typo, an unlisted
+        # camera). rclpy keeps the overrides it was given in a private attribute.
+        for name, parameter in getattr(self, "_parameter_overrides", {}).items():
+            if name not in declared and name != "use_sim_time":
+                values[name] = parameter.value
+        values = {k: v for k, v in values.items() if v is not None}
+        base_dir = params_file.parent if params_file else None  # model.path is relative to the rig file
+        source = str(params_file) if params_file else f"{NODE_NAME} parameters"
+        return rig_from_parameters(values, base_dir=base_dir, source=source, require_model=True)
+
+    # -- callbacks (executor thread) -----------------------------------------------------------------
+    def _count(self, topic: str) -> None:
+        self.topic_counts[topic] = self.topic_counts.get(topic, 0) + 1
+
+    def _on_cloud(self, msg: PointCloud2) -> None:
+        self.last_cloud = time.monotonic()
+        self.counts["clouds"] += 1
+        self._count(self.rig.lidar_topic)
+        stamp = stamp_ns(msg.header)
+        if self.sync.now_ns is not None and stamp < self.sync.now_ns - TIME_JUMP_BACK * NS:
+            self.throttle.warn(f"{self.rig.lidar_topic}: stamps jumped back {(self.sync.now_ns - stamp) / NS:.1f} s "
+                               "(bag loop or restart?): resynchronising")
+            self.sync.reset()
+        self._queue(self.sync.add_cloud(stamp, (msg, time.perf_counter())))
+
+    def _on_image(self, camera: str, msg: Any) -> None:
+        self._count(self.rig.camera(camera).image_topic)
+        self._queue(self.sync.add_image(camera, stamp_ns(msg.header), msg))
+
+    def _on_poll(self) -> None:
+        newest = self.sync.now_ns
+        if newest is not None:
+            if newest != self._sensor_clock[0]:
+                self._sensor_clock = (newest, time.monotonic_ns())
+            self._queue(self.sync.poll(newest + time.monotonic_ns() - self._sensor_clock[1]))
+        silent = time.monotonic() - self.last_cloud
+        if silent > self.rig.sync.lidar_timeout:
+            self.throttle.warn(f"no PointCloud2 on {self.rig.lidar_topic} for {silent:.0f} s")
+
+    def _queue(self, matched: list[MatchedSet]) -> None:
+        if not matched:
+            return
+        with self.wake:
+            self.pending.extend(matched)
+            while len(self.pending) > self.rig.max_pending:
+                self.pending.popleft()  # the oldest: the newest frame is the one worth the CPU
+                self.counts["dropped_pending"] += 1
+            self.wake.notify()
+
+    # -- inference (worker thread) ---------------------------------------------------------------------
+    def _work(self) -> None:
+        while True:
+            with self.wake:
+                while self.running and not self.pending:
+                    self.wake.wait()
+                if not self.running:
+                    return
+                matched = self.pending.popleft()
+            try:
+                self._process(matched)
+            except InputError as error:
+                self.counts["bad"] += 1
+                self.throttle.warn(f"frame at {matched.stamp_ns / NS:.3f} s dropped: {error}")
+            except Exception as error:  # never let one frame take the node down
+                self.counts["bad"] += 1
+                self.throttle.warn(f"frame at {matched.stamp_ns / NS:.3f} s dropped: "
+                                   f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}")
+
+    def _process(self, matched: MatchedSet) -> None:
+        msg, received = matched.cloud
+        assembled = assemble(MatchedSet(matched.stamp_ns, msg, matched.matches, matched.infos), self.rig)
+        segmentation = self.pipeline(assembled.frame)
+        self.labels_pub.publish(self._labelled_cloud(msg, assembled, segmentation))
+        self.latencies.append(time.perf_counter() - received)
+        self.counts["published"] += 1
+        if assembled.missing or segmentation.degraded:
+            self.counts["degraded"] += 1
+            self.throttle.warn(f"degraded frame: no image from {', '.join(assembled.missing)}")
+        for view in segmentation.views:
+            if view.camera in self.overlay_pubs:
+                self._publish_overlay(msg, assembled, view, segmentation)
+
+    def _labelled_cloud(self, msg: PointCloud2, assembled: AssembledFrame, seg: Segmentation) -> PointCloud2:
+        points = assembled.frame.points
+        colors = self.palette[np.minimum(seg.labels, len(self.palette) - 1)]
+        buffer = build_cloud(
+            {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], "intensity": points[:, 3],
+             "label": seg.labels, "confidence": seg.confidence, "rgb": pack_rgb(colors)},
+            width=assembled.cloud.width, height=assembled.cloud.height,
+        )
+        return make_pointcloud2(buffer, msg.header, is_dense=assembled.cloud.is_dense)
+
+    def _publish_overlay(self, msg: PointCloud2, assembled: AssembledFrame, view: ModelInputs,
+                         seg: Segmentation) -> None:
+        from epmf_ros.overlay import draw_points
+
+        camera_view = assembled.frame.views[view.camera]
+        intrinsics = camera_view.intrinsics
+        canvas = camera_view.image
+        if canvas is None:
+            canvas = np.zeros((intrinsics.height, intrinsics.width, 3), np.uint8)
+        rows = view.pixel // view.window.width + view.window.row
+        cols = view.pixel % view.window.width + view.window.col
+        colors = self.palette[np.minimum(seg.labels[view.index], len(self.palette) - 1)]
+        image = make_image(draw_points(canvas, rows, cols, colors), msg.header)
+        self.overlay_pubs[view.camera].publish(image)
+
+    # -- diagnostics ----------------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        since, before = self.last_diagnostics
+        rates = {topic: (count - before.get(topic, 0)) / max(now - since, 1e-6)
+                 for topic, count in self.topic_counts.items()}
+        self.last_diagnostics = (now, dict(self.topic_counts))
+        latencies = np.array(self.latencies) * 1000
+        p50, p99 = (np.percentile(latencies, [50, 99]) if len(latencies) else (float("nan"),) * 2)
+        stats = self.sync.stats
+        values = {
+            **{f"rate {topic} (Hz)": f"{rate:.2f}" for topic, rate in sorted(rates.items())},
+            "latency p50 (ms)": f"{p50:.1f}",
+            "latency p99 (ms)": f"{p99:.1f}",
+            "clouds received": self.counts["clouds"],
+            "frames published": self.counts["published"],
+            "frames dropped (inference behind)": self.counts["dropped_pending"],
+            "frames dropped (bad input)": self.counts["bad"],
+            "frames dropped (sync: late or overflow)": stats.clouds_dropped_late + stats.clouds_dropped_overflow,
+            "degraded frames": self.counts["degraded"],
+            **{f"frames without {name}": count for name, count in stats.missing.items()},
+        }
+        lidar_silent = now - self.last_cloud > self.rig.sync.lidar_timeout
+        level, message = DiagnosticStatus.OK, "ok"
+        if lidar_silent:
+            level, message = DiagnosticStatus.WARN, f"no cloud on {self.rig.lidar_topic}"
+        elif self.counts["degraded"] and rates.get(self.rig.lidar_topic):
+            level, message = DiagnosticStatus.WARN, "degraded frames (a camera silent)"
+        status = DiagnosticStatus(
+            level=level, name=f"{self.get_name()}: fusion", message=message, hardware_id=self.rig.lidar_frame,
+            values=[KeyValue(key=key, value=str(value)) for key, value in values.items()],
+        )
+        array_msg = DiagnosticArray(status=[status])
+        array_msg.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(array_msg)
+
+    def stop(self) -> None:
+        with self.wake:
+            self.running = False
+            self.wake.notify_all()
+        self.worker.join(timeout=5)
+
+
+def params_file(argv: list[str]) -> Path | None:
+    """The last --params-file given (ROS 2 reads them in order, the last one wins)."""
+    files = [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == "--params-file"]
+    return Path(files[-1]).resolve() if files else None
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv if argv is None else argv
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = Segmenter(params_file(argv))
+        rclpy.spin(node)
+    except InputError as error:
+        print(f"{NODE_NAME}: error: {error}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,298 @@
+"""The `segmenter` node over real DDS: one node process (the installed console script) for the module, frames
+published from here, labelled clouds checked against FusionPipeline run here on the same frames."""
+
+from __future__ import annotations
+
+import os
+import random
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from epmf_ros.frame import Frame
+from epmf_ros.geometry import Intrinsics
+from epmf_ros.ros.msgs.camera_info import make_camera_info
+from epmf_ros.ros.msgs.image import make_image
+from epmf_ros.ros.msgs.pointcloud import (
+    build_cloud,
+    from_pointcloud2,
+    make_header,
+    make_pointcloud2,
+    stamp_ns,
+    unpack_rgb,
+)
+
+from . import ros_helpers as rh
+from .conftest import REPO
+
+rclpy = pytest.importorskip("rclpy")
+
+SEGMENTER = Path(sys.executable).parent / "segmenter"
+MS = 1_000_000
+
+
+def export_small_model(out: Path) -> Path:
+    """`epmf export --init random --preset small`, in-process (the CLI entry point is the same function)."""
+    pytest.importorskip("torch")
+    from epmf_ros.cli import main as epmf
+
+    if epmf(["export", "--init", "random", "--preset", "small", "--out", str(out)]) != 0:
+        pytest.fail("epmf export failed")
+    return out
+
+
+class Tester:
+    """The test's side of DDS: publishers for the rig's topics, the labels and diagnostics it receives."""
+
+    __test__ = False
+
+    def __init__(self, domain: int):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import qos_profile_sensor_data
+        from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("segmenter_tester", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.clouds = self.node.create_publisher(PointCloud2, "/points", 10)
+        self.images = {name: self.node.create_publisher(Image, f"/{name}/image", 10) for name in rh.CAMERAS}
+        self.infos = {name: self.node.create_publisher(CameraInfo, f"/{name}/camera_info", 10) for name in rh.CAMERAS}
+        self.labels: dict[int, tuple[float, object]] = {}  # stamp -> (receive time, message)
+        self.diagnostics: dict[str, str] = {}
+        self.node.create_subscription(PointCloud2, "/segmenter/labels", self._on_labels, qos_profile_sensor_data)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+
+    def _on_labels(self, msg) -> None:
+        self.labels[stamp_ns(msg.header)] = (time.perf_counter(), msg)
+
+    def _on_diagnostics(self, msg) -> None:
+        for status in msg.status:
+            if status.name.startswith("segmenter"):
+                self.diagnostics = {kv.key: kv.value for kv in status.values}
+
+    def spin_until(self, condition, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return condition()
+
+    def connected(self) -> bool:
+        pubs = [self.clouds, *self.images.values(), *self.infos.values()]
+        return all(p.get_subscription_count() > 0 for p in pubs) and \
+            self.node.count_publishers("/segmenter/labels") > 0
+
+    def publish_frame(self, stamp: int, points: np.ndarray, images: dict, info=None, cloud=None) -> None:
+        """CameraInfo first, then the images (5 ms after the sweep's stamp), then the cloud."""
+        for name in images:
+            header = make_header(stamp + 5 * MS, name)
+            self.infos[name].publish(info if info is not None else make_camera_info(rh.intrinsics(), header))
+        time.sleep(0.005)
+        for name, image in images.items():
+            self.images[name].publish(image if not isinstance(image, np.ndarray)
+                                      else make_image(image, make_header(stamp + 5 * MS, name)))
+        self.clouds.publish(cloud if cloud is not None else cloud_msg(points, stamp))
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def cloud_msg(points: np.ndarray, stamp: int, width=None, height=1):
+    columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], "intensity": points[:, 3]}
+    dense = bool(np.isfinite(points).all())
+    return make_pointcloud2(build_cloud(columns, width=width, height=height), make_header(stamp, "lidar"), dense)
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    """(tester, node process, in-test pipeline, log path) sharing one random ROS domain."""
+    if not SEGMENTER.exists():
+        pytest.skip(f"{SEGMENTER} not installed: run `.venv/bin/pip install --no-deps --no-build-isolation -e .`")
+    folder = tmp_path_factory.mktemp("node")
+    model = export_small_model(folder / "small.onnx")
+    rig_file = rh.write_rig(folder, model.name)
+    domain = random.randint(1, 100)
+    saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    log = folder / "segmenter.log"
+    with open(log, "w") as out:
+        process = subprocess.Popen([str(SEGMENTER), "--ros-args", "--params-file", str(rig_file)],
+                                   stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ), cwd=REPO)
+    tester = Tester(domain)
+    from epmf_ros.engine import Engine
+    from epmf_ros.fusion import FusionPipeline
+    from epmf_ros.rig import load_rig
+
+    rig = load_rig(rig_file)
+    pipeline = FusionPipeline(rig, Engine(rig.model_path, rig.providers, rig.threads, len(rig.classes)))
+    try:
+        if not tester.spin_until(tester.connected, 30):
+            pytest.fail(f"node did not come up; its log:\n{log.read_text()}")
+        yield tester, process, pipeline, log
+    finally:
+        tester.close()
+        process.terminate()
+        try:
+            process.wait(10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+        shutil.copy(log, REPO / "out" / "segmenter-test.log") if (REPO / "out").is_dir() else None
+        for key, value in saved.items():
+            os.environ.pop(key) if value is None else os.environ.__setitem__(key, value)
+
+
+class Stamps:
+    """Stamps that only go forward across the module's tests (the node drops clouds older than the last)."""
+
+    next = time.time_ns()
+
+    @classmethod
+    def take(cls, gap_ms: int = 100) -> int:
+        cls.next += gap_ms * MS
+        return cls.next
+
+
+def expected(pipeline, points: np.ndarray, images: dict):
+    views = {c.name: c.view(images.get(c.name), rh.intrinsics(), 0) for c in pipeline.rig.cameras}
+    return pipeline(Frame(points=points, views=views))
+
+
+def answer(tester, stamp: int, timeout: float = 10.0):
+    assert tester.spin_until(lambda: stamp in tester.labels, timeout), f"no labelled cloud for stamp {stamp}"
+    msg = tester.labels[stamp][1]
+    return msg, from_pointcloud2(msg, extras=("label", "confidence", "rgb"))
+
+
+def assert_matches(cloud, points, seg):
+    np.testing.assert_array_equal(cloud.points, points)  # same points, same order
+    np.testing.assert_array_equal(cloud.extras["label"], seg.labels)
+    np.testing.assert_allclose(cloud.extras["confidence"], seg.confidence, atol=1e-6, rtol=0)
+
+
+def test_labels_match_the_pipeline_run_here(live):
+    tester, process, pipeline, _ = live
+    for seed in range(3):
+        points, images = rh.points(seed), {name: rh.image(seed + k) for k, name in enumerate(rh.CAMERAS)}
+        stamp = Stamps.take(300)
+        tester.publish_frame(stamp, points, images)
+        msg, cloud = answer(tester, stamp)
+        seg = expected(pipeline, points, images)
+        assert_matches(cloud, points, seg)
+        assert (seg.labels > 0).mean() > 0.5  # the frame is mostly seen by the cameras
+        assert [f.name for f in msg.fields] == ["x", "y", "z", "intensity", "label", "confidence", "rgb"]
+        assert [f.datatype for f in msg.fields] == [7, 7, 7, 7, 4, 7, 7] and msg.header.frame_id == "lidar"
+        palette = np.array(pipeline.engine.info.palette, np.uint8)
+        np.testing.assert_array_equal(unpack_rgb(cloud.extras["rgb"]), palette[seg.labels])
+    assert process.poll() is None
+
+
+def test_silent_camera_gives_a_blank_view(live):
+    tester, _, pipeline, _ = live
+    points = rh.points(7)
+    stamp = Stamps.take(1000)  # the left camera's last image is 1 s old: silent past the 0.4 s timeout
+    tester.publish_frame(stamp, points, {"front": rh.image(7)})
+    _, cloud = answer(tester, stamp)
+    assert_matches(cloud, points, expected(pipeline, points, {"front": rh.image(7)}))
+    assert tester.spin_until(lambda: int(tester.diagnostics.get("frames without left", 0)) >= 1, 5)
+
+
+def test_bad_inputs_are_survived_and_the_next_frame_served(live):
+    tester, process, pipeline, log = live
+
+    good = {name: rh.image(1) for name in rh.CAMERAS}
+
+    def no_y(stamp):
+        msg = cloud_msg(rh.points(1), stamp)
+        msg.fields = [f for f in msg.fields if f.name != "y"]
+        return {"cloud": msg}
+
+    def short_data(stamp):
+        msg = cloud_msg(rh.points(1), stamp)
+        msg.width += 10
+        msg.row_step += 10 * msg.point_step
+        return {"cloud": msg}
+
+    def empty(stamp):
+        return {"cloud": cloud_msg(np.zeros((0, 4), np.float32), stamp)}
+
+    def yuv(stamp):
+        msg = make_image(rh.image(1), make_header(stamp + 5 * MS, "front"))
+        msg.encoding = "yuv422"
+        return {"images": {**good, "front": msg}}
+
+    def wrong_size(stamp):
+        return {"images": {**good, "left": np.zeros((50, 100, 3), np.uint8)}}
+
+    def zero_info(stamp):
+        zero = Intrinsics(width=rh.WIDTH, height=rh.HEIGHT, K=np.zeros((3, 3)), P=np.zeros((3, 4)))
+        return {"info": make_camera_info(zero, make_header(stamp, "front"))}
+
+    problems = {no_y: "no 'y' field", short_data: "data is", empty: "is empty", yuv: "yuv422",
+                wrong_size: "100 x 50", zero_info: "all zero"}
+    for make_bad, words in problems.items():
+        bad_stamp = Stamps.take(200)
+        bad = make_bad(bad_stamp)
+        tester.publish_frame(bad_stamp, rh.points(1), bad.get("images", good), bad.get("info"), bad.get("cloud"))
+        stamp = Stamps.take(200)
+        points = rh.points(2)
+        tester.publish_frame(stamp, points, good)
+        _, cloud = answer(tester, stamp)
+        assert_matches(cloud, points, expected(pipeline, points, good))
+        assert bad_stamp not in tester.labels, make_bad.__name__
+        assert process.poll() is None, make_bad.__name__
+        assert tester.spin_until(lambda words=words: words in log.read_text(), 3), f"no warning with {words!r}"
+
+    # NaN and inf points in an organised, non-dense cloud are served: unlabelled, in place.
+    points = rh.points(3, 3000)
+    points[::7, 0] = np.nan
+    points[3::11, 2] = np.inf
+    stamp = Stamps.take(200)
+    tester.publish_frame(stamp, points, good, cloud=cloud_msg(points, stamp, width=1000, height=3))
+    msg, cloud = answer(tester, stamp)
+    assert (msg.width, msg.height, msg.is_dense) == (1000, 3, False)
+    seg = expected(pipeline, points, good)
+    assert_matches(cloud, points, seg)
+    assert (seg.labels[::7] == 0).all() and (cloud.extras["confidence"][3::11] == 0).all()
+    # LiDAR silent past sync.lidar_timeout (1 s): a warning, and the node still there.
+    assert tester.spin_until(lambda: "no PointCloud2 on /points for" in log.read_text(), 4)
+    assert process.poll() is None
+
+
+def test_flood_at_20_hz_stays_bounded_and_counts_drops(live):
+    tester, process, _, _ = live
+    assert tester.spin_until(lambda: "clouds received" in tester.diagnostics, 5)
+    before = {k: int(v) for k, v in tester.diagnostics.items() if v.isdigit()}
+    images = {name: rh.image(4) for name in rh.CAMERAS}
+    points = rh.points(4)
+    sent: dict[int, float] = {}
+    start = time.perf_counter()
+    for k in range(60):
+        stamp = Stamps.take(50)
+        sent[stamp] = time.perf_counter()
+        tester.publish_frame(stamp, points, images)
+        tester.spin_until(lambda k=k: time.perf_counter() >= start + (k + 1) * 0.05, 1)
+    tester.spin_until(lambda: False, 1.5)  # drain
+    assert process.poll() is None
+    latencies = [tester.labels[s][0] - t for s, t in sent.items() if s in tester.labels]
+    assert len(latencies) >= 10, "the node answered almost nothing"
+    assert max(latencies) < 2.0, f"latency grew to {max(latencies):.2f} s"
+    tester.spin_until(lambda: int(tester.diagnostics["clouds received"]) - before["clouds received"] >= 55, 3)
+    after = {k: int(v) for k, v in tester.diagnostics.items() if v.isdigit()}
+    delta = {k: after[k] - before.get(k, 0) for k in after}
+    accounted = delta["frames published"] + delta["frames dropped (inference behind)"] + \
+        delta["frames dropped (bad input)"] + delta["frames dropped (sync: late or overflow)"]
+    assert accounted == delta["clouds received"], delta
+    if delta["frames published"] < delta["clouds received"]:
+        assert delta["frames dropped (inference behind)"] > 0
+    print(f"flood: {len(latencies)} of 60 answered, latency p50 {np.median(latencies) * 1000:.0f} ms, "
+          f"max {max(latencies) * 1000:.0f} ms, counters {delta}")
