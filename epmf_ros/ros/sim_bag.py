@@ -1,0 +1,66 @@
+"""Simulator output as a rosbag2 (sqlite3 or mcap, Jazzy message types), recorded the way a car's bag looks.
+
+Per frame: the LiDAR PointCloud2 (x, y, z, intensity float32, ring uint16) stamped at 10 Hz; per camera an
+Image (rgb8) and its CameraInfo, triggered a fixed 12 ms after the sweep starts plus a few ms of jitter, and
+about one image in fifty lost; and the ground truth, a PointCloud2 with x, y, z and `label` (uint32 raw
+SemanticKITTI ids, instance in the upper 16 bits) on `epmf_ros.sim.ground_truth_topic(lidar topic)`,
+index-aligned with the LiDAR cloud and carrying its stamp. Record (bag) times add transport latency.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+from epmf_ros.ros.bags import BagWriter
+from epmf_ros.ros.msgs.camera_info import make_camera_info
+from epmf_ros.ros.msgs.image import make_image
+from epmf_ros.ros.msgs.pointcloud import build_cloud, make_header, make_pointcloud2
+from epmf_ros.sim import ground_truth_topic
+from epmf_ros.sim.simulate import SimFrame, Simulator
+
+CAMERA_DELAY_NS = 12_000_000  # cameras fire when the spinning LiDAR sweeps past the front
+CAMERA_JITTER_NS = 3_000_000
+IMAGE_LOSS = 0.02
+
+
+def frame_messages(frame: SimFrame, sim: Simulator, typestore, seed: int) -> list[tuple[str, object, int]]:
+    """(topic, message, record time) of one simulated frame, in record-time order."""
+    rig = sim.rig
+    rng = np.random.default_rng([seed, frame.index, 2])
+    stamp = frame.stamp_ns
+    pts = frame.scan.points
+    header = make_header(stamp, rig.lidar_frame, typestore)
+    cloud = build_cloud({"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], "intensity": pts[:, 3],
+                         "ring": frame.scan.ring.astype(np.uint16)})
+    truth = build_cloud({"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], "label": frame.scan.labels.astype(np.uint32)})
+    lidar_received = stamp + 100_000_000 + int(rng.integers(2_000_000, 8_000_000))  # after the full sweep
+    out = [(rig.lidar_topic, make_pointcloud2(cloud, header, typestore=typestore), lidar_received),
+           (ground_truth_topic(rig.lidar_topic), make_pointcloud2(truth, header, typestore=typestore),
+            lidar_received + 1)]
+    for camera in rig.cameras:
+        jitter = int(rng.integers(-CAMERA_JITTER_NS, CAMERA_JITTER_NS + 1))
+        lost = rng.random() < IMAGE_LOSS
+        received = stamp + CAMERA_DELAY_NS + jitter + int(rng.integers(20_000_000, 35_000_000))
+        if lost:
+            continue
+        cam_header = make_header(stamp + CAMERA_DELAY_NS + jitter, camera.name, typestore)
+        out.append((camera.image_topic, make_image(frame.cameras[camera.name].image, cam_header,
+                                                   typestore=typestore), received))
+        out.append((camera.info_topic, make_camera_info(camera.intrinsics, cam_header, typestore=typestore),
+                    received + 1))
+    return sorted(out, key=lambda item: item[2])
+
+
+def write_sim_bag(path: str | Path, sim: Simulator, frames: Iterable[int], storage: str = "sqlite3",
+                  progress: bool = True) -> Path:
+    """Simulate `frames` into a new bag folder at `path`."""
+    from tqdm import tqdm
+
+    frames = list(frames)
+    with BagWriter(path, storage) as bag:
+        for index in tqdm(frames, desc="epmf sim bag", unit="frame", disable=not progress):
+            bag.write_all(frame_messages(sim.frame(index), sim, bag.typestore, sim.seed))
+    return Path(path)

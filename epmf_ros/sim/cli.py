@@ -1,0 +1,111 @@
+"""`epmf sim dataset | bag | preview`: the synthetic rig from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from epmf_ros.errors import InputError
+
+DEFAULT_RIG = Path(__file__).resolve().parents[2] / "config" / "synthetic.yaml"
+
+
+def default_rig() -> Path:
+    """config/synthetic.yaml of the source tree, else of the installed package's share folder."""
+    if DEFAULT_RIG.is_file():
+        return DEFAULT_RIG
+    return Path(sys.prefix) / "share" / "epmf_ros" / "config" / "synthetic.yaml"
+
+
+def register(subparsers) -> None:
+    sim = subparsers.add_parser("sim", help="simulate a sensor rig: dataset folders, bags, previews",
+                                description="Procedural street scenes seen by a ray-cast LiDAR and rendered cameras.")
+    commands = sim.add_subparsers(dest="sim_command", metavar="SIM_COMMAND", required=True)
+    specs = {
+        "dataset": "a SemanticKITTI-layout folder (velodyne/, labels/, image_2/, calib.txt)",
+        "bag": "a rosbag2 with the LiDAR, camera and ground-truth topics",
+        "preview": "one PNG: each camera image above the labelled LiDAR projection",
+    }
+    for name, text in specs.items():
+        parser = commands.add_parser(name, help=text, description=text)
+        _one_line_errors(parser, f"epmf sim {name}")
+        parser.add_argument("--rig", type=Path, default=None, help="rig YAML (default: config/synthetic.yaml)")
+        parser.add_argument("--seed", type=int, default=0, help="same seed and rig give byte-identical output")
+        parser.add_argument("--lidar", default="hdl64e", help="beam model: hdl64e (64 beams) or hdl32e (32)")
+        parser.add_argument("--azimuth-steps", type=int, default=None, help="returns per beam and turn")
+        parser.add_argument("--max-range", type=float, default=None, help="LiDAR range limit (m)")
+        parser.add_argument("--range-noise", type=float, default=None, help="range noise, 1 sigma (m)")
+        parser.add_argument("--dropout", type=float, default=None, help="base probability a return is lost")
+        parser.add_argument("--frames-per-scene", type=int, default=1 if name != "bag" else 50,
+                            help="frames driven through each street before a new one (default 1; bag 50)")
+        if name == "preview":
+            parser.add_argument("--frame", type=int, default=0, help="frame index")
+            parser.add_argument("--out", type=Path, required=True, help="PNG file")
+        else:
+            parser.add_argument("--frames", type=int, required=True, help="number of frames")
+            parser.add_argument("--start", type=int, default=0, help="index of the first frame")
+            parser.add_argument("--out", type=Path, required=True,
+                                help="dataset folder" if name == "dataset" else "bag folder (must not exist)")
+            parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+        if name == "dataset":
+            parser.add_argument("--sequence", default="00", help="sequence folder name (default 00)")
+        if name == "bag":
+            parser.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="bag storage")
+        parser.set_defaults(run=run)
+
+
+def _one_line_errors(parser: argparse.ArgumentParser, prog: str) -> None:
+    def error(message: str) -> None:
+        print(f"{prog}: error: {message} (see --help)", file=sys.stderr)
+        sys.exit(2)
+
+    parser.error = error  # type: ignore[method-assign]
+
+
+def make_simulator(args: argparse.Namespace):
+    from epmf_ros.rig import load_rig
+    from epmf_ros.sim.lidar import beam_model
+    from epmf_ros.sim.simulate import Simulator
+
+    rig_path = args.rig or default_rig()
+    rig = load_rig(rig_path)
+    model = beam_model(args.lidar, args.azimuth_steps, args.max_range, args.range_noise, args.dropout)
+    if args.frames_per_scene < 1:
+        raise InputError(f"--frames-per-scene must be at least 1, got {args.frames_per_scene}")
+    return Simulator(rig, seed=args.seed, lidar=model, frames_per_scene=args.frames_per_scene), rig_path
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.sim_command != "preview":
+        if args.frames < 1:
+            raise InputError(f"--frames must be at least 1, got {args.frames}")
+        if args.start < 0:
+            raise InputError(f"--start must be >= 0, got {args.start}")
+    sim, rig_path = make_simulator(args)
+    began = time.perf_counter()
+    if args.sim_command == "preview":
+        import cv2
+
+        from epmf_ros.sim.preview import preview_image
+
+        if args.out.suffix.lower() != ".png":
+            raise InputError(f"--out {args.out}: expected a .png file")
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        frame = sim.frame(args.frame)
+        cv2.imwrite(str(args.out), preview_image(frame, sim.rig)[:, :, ::-1])
+        print(f"wrote {args.out} ({frame.lighting}, {len(frame.scan.points)} returns, "
+              f"{sim.frame_seconds[-1]:.3f} s to simulate)")
+        return 0
+    frames = range(args.start, args.start + args.frames)
+    if args.sim_command == "dataset":
+        from epmf_ros.sim.dataset import write_dataset
+
+        where = write_dataset(args.out, sim, frames, rig_path, args.sequence, progress=not args.no_progress)
+    else:
+        from epmf_ros.ros.sim_bag import write_sim_bag
+
+        where = write_sim_bag(args.out, sim, frames, args.storage, progress=not args.no_progress)
+    print(f"wrote {where}: {args.frames} frames in {time.perf_counter() - began:.1f} s; {sim.timing_line()}")
+    return 0

@@ -1,0 +1,103 @@
+"""A spinning LiDAR: per-beam elevations, an azimuth step, range limits, range noise, dropout, and an intensity
+from the material's reflectivity and the angle of incidence. Every return carries the label of the face it hit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from epmf_ros.errors import InputError
+from epmf_ros.sim.materials import ASPHALT, HATCH, PARKING, SIGN, albedo
+from epmf_ros.sim.raycast import Caster
+from epmf_ros.sim.scene import Scene
+
+
+@dataclass(frozen=True)
+class BeamModel:
+    name: str
+    elevations_deg: tuple[float, ...]  # top beam first; ring index = position here
+    azimuth_steps: int = 2048
+    max_range: float = 80.0
+    min_range: float = 2.0  # the ego car's own roof is never returned
+    range_noise: float = 0.02  # metres, 1 sigma
+    dropout: float = 0.01  # base probability that a return is lost
+
+    @property
+    def beams(self) -> int:
+        return len(self.elevations_deg)
+
+
+# HDL-64E: an upper block of 32 lasers at ~1/3 degree spacing and a lower block of 32 at ~1/2 degree.
+HDL64E = BeamModel("hdl64e", tuple(np.linspace(2.0, -8.33, 32)) + tuple(np.linspace(-8.87, -24.9, 32)))
+HDL32E = BeamModel("hdl32e", tuple(np.linspace(10.67, -30.67, 32)), azimuth_steps=1084, max_range=70.0)
+BEAM_MODELS = {m.name: m for m in (HDL64E, HDL32E)}
+PAINTED = (ASPHALT, PARKING, HATCH, SIGN)  # materials with retro-reflective paint (lines, sign faces)
+
+
+def beam_model(name: str, azimuth_steps: int | None = None, max_range: float | None = None,
+               range_noise: float | None = None, dropout: float | None = None) -> BeamModel:
+    """A named beam model with optional overrides; bad values raise InputError."""
+    if name not in BEAM_MODELS:
+        raise InputError(f"unknown LiDAR model {name!r} (known: {', '.join(BEAM_MODELS)})")
+    model = BEAM_MODELS[name]
+    changes = {k: v for k, v in dict(azimuth_steps=azimuth_steps, max_range=max_range, range_noise=range_noise,
+                                      dropout=dropout).items() if v is not None}
+    model = replace(model, **changes)
+    if model.azimuth_steps < 16:
+        raise InputError(f"LiDAR azimuth steps must be at least 16, got {model.azimuth_steps}")
+    if model.max_range <= model.min_range:
+        raise InputError(f"LiDAR max range must exceed {model.min_range} m, got {model.max_range}")
+    if model.range_noise < 0 or not 0 <= model.dropout < 1:
+        raise InputError("LiDAR range noise must be >= 0 and dropout in [0, 1)")
+    return model
+
+
+@dataclass(frozen=True)
+class LidarScan:
+    points: np.ndarray  # N x 4 float32: x, y, z, intensity in [0, 1], LiDAR frame
+    ring: np.ndarray  # N uint16, 0 = top beam
+    labels: np.ndarray  # N uint32: raw label | instance << 16
+
+
+def beam_directions(model: BeamModel) -> tuple[np.ndarray, np.ndarray]:
+    """Unit directions (beams x azimuth_steps rows, ring-major, azimuth sweeping clockwise from behind) and
+    the ring of each."""
+    el = np.radians(np.asarray(model.elevations_deg))[:, None]
+    az = np.pi - 2 * np.pi * (np.arange(model.azimuth_steps) + 0.5) / model.azimuth_steps
+    az = az[None, :]
+    dirs = np.stack(np.broadcast_arrays(np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)), axis=-1)
+    ring = np.repeat(np.arange(model.beams, dtype=np.uint16), model.azimuth_steps)
+    return dirs.reshape(-1, 3), ring
+
+
+def scan(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, model: BeamModel,
+         rng: np.random.Generator, directions: tuple[np.ndarray, np.ndarray] | None = None) -> LidarScan:
+    """One sweep from `pose` (4 x 4, LiDAR frame to world)."""
+    local, ring = directions if directions is not None else beam_directions(model)
+    R, t = pose[:3, :3], pose[:3, 3]
+    world_dirs = (local @ R.T).astype(np.float32)
+    distance, face = caster.cast(np.broadcast_to(t.astype(np.float32), world_dirs.shape), world_dirs)
+    hit = (distance >= model.min_range) & (distance <= model.max_range)
+    idx = np.flatnonzero(hit)
+    d, f = distance[idx], face[idx]
+    material = scene.face_material[f]
+    cos = np.abs(np.einsum("ij,ij->i", normals[f], world_dirs[idx]))
+    reflect = scene.materials.reflectivity[material]
+    painted = np.flatnonzero(np.isin(scene.materials.kind[material], PAINTED))
+    _, paint = albedo(t.astype(np.float32) + world_dirs[idx[painted]] * d[painted, None], normals[f[painted]],
+                      material[painted], scene.materials, scene.marks)
+    reflect[painted[paint]] += 0.45
+    # Lambertian return with a floor (no surface is a perfect diffuser), speckle, and a weak range falloff.
+    intensity = reflect * (0.3 + 0.7 * cos) * (1 - 0.25 * d / model.max_range)
+    intensity = np.clip(intensity * rng.normal(1.0, 0.12, len(idx)) + rng.normal(0, 0.01, len(idx)), 0, 1)
+    # Weak, far returns are lost more often: the reason clouds thin out with distance beyond beam spread.
+    p_drop = model.dropout + 0.5 * (d / model.max_range) ** 3 * (1 - np.clip(intensity * 2, 0, 1))
+    keep = rng.random(len(idx)) >= p_drop
+    d = d + rng.normal(0, model.range_noise, len(idx)) if model.range_noise > 0 else d
+    idx, d, f, intensity = idx[keep], d[keep], f[keep], intensity[keep]
+    points = np.empty((len(idx), 4), dtype=np.float32)
+    points[:, :3] = local[idx] * d[:, None]
+    points[:, 3] = intensity
+    return LidarScan(points=points, ring=ring[idx], labels=scene.face_label[f])

@@ -1,0 +1,91 @@
+"""The simulator: a rig, a beam model and a seed give a deterministic sequence of frames.
+
+Frames come in scenes of `frames_per_scene`: within a scene the ego drives along its lane at `speed`; each
+scene is a new street. Scene `k` draws from the seed and `k` only, frame `i`'s sensor noise from the seed and
+`i` only, so any frame can be made on its own and the same seed and rig give byte-identical output.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from epmf_ros.rig import Rig
+from epmf_ros.sim.camera import CameraRender, camera_model, render
+from epmf_ros.sim.lidar import HDL64E, BeamModel, LidarScan, beam_directions, scan
+from epmf_ros.sim.raycast import Caster, face_normals
+from epmf_ros.sim.scene import Scene, generate_scene
+
+LIDAR_HEIGHT = 1.73  # metres above the road, as on KITTI's car
+FRAME_PERIOD_NS = 100_000_000  # 10 Hz
+
+
+@dataclass(frozen=True)
+class SimFrame:
+    index: int
+    stamp_ns: int
+    scan: LidarScan
+    cameras: dict[str, CameraRender]
+    pose: np.ndarray  # 4 x 4 LiDAR frame to world
+    lighting: str
+
+
+class Simulator:
+    def __init__(self, rig: Rig, seed: int = 0, lidar: BeamModel = HDL64E, frames_per_scene: int = 1,
+                 speed: float = 8.0, start_ns: int = 1_700_000_000_000_000_000):
+        self.rig = rig
+        self.seed = int(seed)
+        self.lidar = lidar
+        self.frames_per_scene = max(1, int(frames_per_scene))
+        self.speed = float(speed)
+        self.start_ns = int(start_ns)
+        self._cameras = [camera_model(c) for c in rig.cameras]
+        self._beams = beam_directions(lidar)
+        self._cached: tuple[int, Scene, Caster, np.ndarray, np.ndarray] | None = None
+        self._world_dirs: list[np.ndarray] | None = None
+        self.frame_seconds: list[float] = []  # wall time of each frame made, for the timing line
+
+    def scene(self, k: int) -> tuple[Scene, Caster, np.ndarray, np.ndarray]:
+        """Scene k, its ray caster, face normals and the ego's start pose offsets (y, yaw)."""
+        if self._cached is None or self._cached[0] != k:
+            rng = np.random.default_rng([self.seed, k, 0])
+            travel = self.speed * (self.frames_per_scene - 1) * FRAME_PERIOD_NS / 1e9
+            scene = generate_scene(rng, travel)
+            offsets = np.array([scene.ego_y + rng.normal(0, 0.25), rng.normal(0, np.radians(1.5))])
+            self._cached = (k, scene, Caster(scene.vertices, scene.faces), face_normals(scene.vertices, scene.faces),
+                            offsets)
+            self._world_dirs = None
+        return self._cached[1:]
+
+    def pose(self, index: int) -> np.ndarray:
+        _, _, _, (y, yaw) = self.scene(index // self.frames_per_scene)
+        x = self.speed * (index % self.frames_per_scene) * FRAME_PERIOD_NS / 1e9
+        c, s = np.cos(yaw), np.sin(yaw)
+        pose = np.eye(4)
+        pose[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+        pose[:3, 3] = [x, y, LIDAR_HEIGHT]
+        return pose
+
+    def frame(self, index: int) -> SimFrame:
+        began = time.perf_counter()
+        scene, caster, normals, _ = self.scene(index // self.frames_per_scene)
+        pose = self.pose(index)
+        rng = np.random.default_rng([self.seed, index, 1])
+        lidar = scan(caster, scene, normals, pose, self.lidar, rng, self._beams)
+        if self._world_dirs is None:  # the heading is constant within a scene
+            self._world_dirs = [m.directions @ pose[:3, :3].T.astype(np.float32) for m in self._cameras]
+        cameras = {m.name: render(caster, scene, normals, pose, m, rng, d)
+                   for m, d in zip(self._cameras, self._world_dirs, strict=True)}
+        self.frame_seconds.append(time.perf_counter() - began)
+        return SimFrame(index, self.start_ns + index * FRAME_PERIOD_NS, lidar, cameras, pose, scene.lighting.name)
+
+    def timing_line(self) -> str:
+        """Median and spread of the simulation time per frame (scene, scan and images; no file writing)."""
+        t = np.array(self.frame_seconds)
+        if not len(t):
+            return "no frame simulated"
+        return (f"simulation {np.median(t):.3f} s/frame median (min {t.min():.3f}, max {t.max():.3f}; "
+                f"{self.lidar.beams} x {self.lidar.azimuth_steps} scan, "
+                + ", ".join(f"{m.width} x {m.height}" for m in self._cameras) + " image)")
