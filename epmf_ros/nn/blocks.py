@@ -44,11 +44,11 @@ class SparseInvariantConv(nn.Module):
     def forward(self, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         conv = self.conv
         out = conv(x * mask) + self.bias.view(1, -1, 1, 1)
-        # F.max_pool2d refuses padding > kernel/2, which the dilated 3x3 needs; pad explicitly (mask >= 0, so
-        # zero padding is the same as max-pool's -inf padding).
-        pad_h, pad_w = conv.padding
-        mask = F.max_pool2d(F.pad(mask, (pad_w, pad_w, pad_h, pad_h)), conv.kernel_size, conv.stride,
-                            dilation=conv.dilation)
+        # The dilated mask (max-pool of the mask over the conv's taps), as "any valid tap": a one-channel
+        # conv of ones. Unlike max_pool2d it accepts the dilated 3x3's padding of 2 and exports to one node.
+        taps = mask.new_ones(1, 1, *conv.kernel_size)
+        mask = (F.conv2d(mask, taps, stride=conv.stride, padding=conv.padding, dilation=conv.dilation) > 0
+                ).to(mask.dtype)
         return out * mask, mask
 
 

@@ -1,0 +1,66 @@
+"""`epmf bench`: benchmarks that print (they are not timed tests).
+
+  flops       parameters and FLOPs of a network (torch)
+  engine      per-stage latency of the ONNX Runtime engine, and PyTorch eager against it
+  preprocess  the projection and feature pipeline
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def _flops(args: argparse.Namespace) -> int:
+    import json
+
+    from epmf_ros.nn.flops import count
+    from epmf_ros.nn.presets import preset
+
+    report = count(args.model, preset(args.preset), args.height, args.width, preset=args.preset)
+    summary = report.summary()
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for key, value in summary.items():
+            print(f"{key:>17}: {value}")
+    return 0
+
+
+def _engine(args: argparse.Namespace) -> int:
+    from epmf_ros import engine_bench
+
+    return engine_bench.main(args)
+
+
+def _preprocess(args: argparse.Namespace) -> int:
+    from epmf_ros import preprocess_bench
+
+    return int(preprocess_bench.main(args) or 0)
+
+
+def register(subparsers) -> None:
+    bench = subparsers.add_parser("bench", help="benchmarks", description=__doc__,
+                                  formatter_class=argparse.RawDescriptionHelpFormatter)
+    kinds = bench.add_subparsers(dest="bench", metavar="BENCH", required=True)
+
+    flops = kinds.add_parser("flops", help="parameters and FLOPs of a network")
+    flops.add_argument("--preset", default="paper", help="network preset (paper, small)")
+    flops.add_argument("--model", default="epmf", choices=["epmf", "pmf", "lidar_only"])
+    flops.add_argument("--height", type=int, default=320, help="input height (multiple of 32)")
+    flops.add_argument("--width", type=int, default=1280, help="input width (multiple of 32)")
+    flops.add_argument("--json", action="store_true", help="print one JSON object")
+    flops.set_defaults(run=_flops)
+
+    engine = kinds.add_parser("engine", help="per-stage latency of the ONNX Runtime engine")
+    engine.add_argument("--model", required=True, metavar="MODEL.onnx")
+    engine.add_argument("--rig", required=True, metavar="RIG.yaml")
+    engine.add_argument("--frames", type=int, default=50, help="frames to time (default 50)")
+    engine.add_argument("--threads", type=int, default=None, help="intra-op threads (default: the rig's)")
+    engine.add_argument("--no-eager", action="store_true", help="skip the PyTorch eager comparison")
+    engine.add_argument("--json", action="store_true", help="print one JSON object")
+    engine.set_defaults(run=_engine)
+
+    preprocess = kinds.add_parser("preprocess", help="latency of projection, CAC and features")
+    preprocess.add_argument("--runs", type=int, default=50, help="runs to time (default 50)")
+    preprocess.add_argument("--json", action="store_true", help="print one JSON object")
+    preprocess.set_defaults(run=_preprocess)

@@ -1,0 +1,222 @@
+"""ONNX export of the inference graph (Sec. 3.6: LiDAR stream and camera encoder, no camera decoder) into
+one self-describing file, and its verification against PyTorch.
+
+The graph takes `lidar` (1, 5, h, w) and, except for the LiDAR-only baseline, `rgb` (1, 3, h, w), both
+normalised, and returns `label` (h, w int32: argmax of the LiDAR stream) and `confidence` (h, w float32:
+the LiDAR stream's maximum softmax probability). Its metadata (epmf_ros.model_info.ModelInfo, JSON under
+metadata_props["epmf_ros"]) carries everything the node needs besides the rig YAML.
+
+Checkpoints are dicts saved by torch.save with "model" (state_dict), "kind" and "net_config" (NetConfig
+fields) and optionally "preset", "classes", "palette", "lidar_mean", "lidar_std", "image_mean",
+"image_std", "feature_frame" and "trained_on" (a description of the training data).
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+import epmf_ros
+from epmf_ros.errors import InputError
+from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
+from epmf_ros.labels import CLASS_COLORS, CLASS_NAMES
+from epmf_ros.model_info import METADATA_KEY, OUTPUT_NAMES, ModelInfo, input_names
+from epmf_ros.nn.models import STRIDE, InferenceNet, LidarOnlyNet, TwoStreamNet, build_model
+from epmf_ros.nn.presets import NetConfig, preset
+from epmf_ros.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
+
+DEFAULT_OPSET = 17
+# Fraction of pixels holding a point in the random inputs of --verify: as sparse as a real projection, so
+# the sparse-invariant convolutions' masks are exercised.
+VERIFY_DENSITY = 0.15
+MAX_ABS_DIFF = 1e-4
+MIN_ARGMAX_AGREEMENT = 0.999
+
+
+def calibrated_random_model(kind: str, config: NetConfig, seed: int = 0) -> TwoStreamNet | LidarOnlyNet:
+    """An untrained network whose every BatchNorm has random affine terms and statistics measured on random
+    inputs, so that an exported graph exercises BN folding and its activations keep a sane scale."""
+    torch.manual_seed(seed)
+    model = build_model(kind, config)
+    for module in model.modules():
+        if isinstance(module, nn.BatchNorm2d):
+            nn.init.uniform_(module.weight, 0.5, 1.5)
+            nn.init.normal_(module.bias, 0.0, 0.1)
+            module.momentum = None  # cumulative average over the calibration batches
+            module.reset_running_stats()
+    model.train()
+    with torch.no_grad():
+        for _ in range(2):
+            lidar, rgb = random_inputs(config, 2 * STRIDE, 8 * STRIDE, batch=2)
+            model(lidar, rgb)
+    for module in model.modules():
+        if isinstance(module, nn.BatchNorm2d):
+            module.momentum = 0.1
+    return model.eval()
+
+
+def random_inputs(config: NetConfig, height: int, width: int, batch: int = 1, seed: int | None = None
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Normalised-looking inputs: a sparse LiDAR image (zero where no point) and a dense RGB tensor."""
+    generator = torch.Generator().manual_seed(seed) if seed is not None else None
+    lidar = torch.randn(batch, config.lidar_channels, height, width, generator=generator)
+    occupied = torch.rand(batch, 1, height, width, generator=generator) < VERIFY_DENSITY
+    rgb = torch.randn(batch, 3, height, width, generator=generator)
+    return lidar * occupied, rgb
+
+
+def load_checkpoint(path: Path) -> tuple[TwoStreamNet | LidarOnlyNet, dict]:
+    """The network of a training checkpoint and the checkpoint's other entries."""
+    if not path.is_file():
+        raise InputError(f"{path}: checkpoint not found")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as error:  # torch raises many types for a corrupt file
+        raise InputError(f"{path}: not a readable checkpoint ({type(error).__name__})") from None
+    if not isinstance(checkpoint, dict) or "model" not in checkpoint:
+        raise InputError(f"{path}: not an epmf_ros checkpoint (no 'model' entry)")
+    kind = checkpoint.get("kind", "epmf")
+    config = NetConfig.from_dict(checkpoint.get("net_config", {}))
+    try:
+        model = build_model(kind, config)
+        model.load_state_dict(checkpoint["model"])
+    except (ValueError, RuntimeError) as error:
+        raise InputError(f"{path}: weights do not fit a {kind} network: {str(error).splitlines()[0]}") from None
+    return model.eval(), checkpoint
+
+
+def model_info(model: TwoStreamNet | LidarOnlyNet, fixed_size: tuple[int, int] | None, opset: int,
+               extra: dict, preset_name: str) -> ModelInfo:
+    """The metadata: checkpoint entries where present, else the SemanticKITTI conventions."""
+    classes = tuple(extra.get("classes") or CLASS_NAMES[: model.config.classes])
+    if len(classes) != model.config.classes:
+        raise InputError(f"{len(classes)} class names for a network with {model.config.classes} outputs")
+    palette = extra.get("palette") or CLASS_COLORS[: len(classes)]
+    if len(palette) != len(classes):
+        raise InputError(f"{len(palette)} palette colours for {len(classes)} classes")
+    return ModelInfo(
+        kind=model.kind,
+        classes=classes,
+        palette=tuple(tuple(int(c) for c in rgb) for rgb in palette),
+        lidar_mean=tuple(float(v) for v in extra.get("lidar_mean", KITTI_LIDAR_MEAN)),
+        lidar_std=tuple(float(v) for v in extra.get("lidar_std", KITTI_LIDAR_STD)),
+        image_mean=tuple(float(v) for v in extra.get("image_mean", IMAGE_MEAN)),
+        image_std=tuple(float(v) for v in extra.get("image_std", IMAGE_STD)),
+        fixed_size=fixed_size,
+        stride=STRIDE,
+        preset=extra.get("preset", preset_name),
+        feature_frame=extra.get("feature_frame", "lidar"),
+        trained_on=extra.get("trained_on", "untrained (random initialisation)"),
+        input_names=input_names(model.kind),
+        net_config=model.config.to_dict(),
+        exporter_version=epmf_ros.__version__,
+        opset=opset,
+    )
+
+
+class _ExportGraph(nn.Module):
+    """InferenceNet with the batch dimension dropped from the outputs (the engine runs one view at a time)."""
+
+    def __init__(self, net: InferenceNet) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        label, confidence = self.net(lidar, rgb)
+        return label[0], confidence[0]
+
+
+def export(model: TwoStreamNet | LidarOnlyNet, out: Path, info: ModelInfo,
+           trace_size: tuple[int, int]) -> None:
+    """Write the inference graph with its metadata; dynamic height and width unless info.fixed_size."""
+    import onnx
+
+    graph = _ExportGraph(InferenceNet(model).eval())
+    lidar, rgb = random_inputs(model.config, *trace_size, seed=0)
+    args = (lidar,) if model.kind == "lidar_only" else (lidar, rgb)
+    dynamic_axes = None
+    if info.fixed_size is None:
+        dynamic_axes = {name: {2: "height", 3: "width"} for name in info.input_names}
+        dynamic_axes.update({name: {0: "height", 1: "width"} for name in OUTPUT_NAMES})
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with warnings.catch_warnings():
+        # The TorchScript exporter is deprecated in favour of dynamo, which needs onnxscript (not installed).
+        warnings.simplefilter("ignore", category=DeprecationWarning)
+        warnings.simplefilter("ignore", category=FutureWarning)
+        torch.onnx.export(graph, args, str(out), dynamo=False, input_names=list(info.input_names),
+                          output_names=list(OUTPUT_NAMES), dynamic_axes=dynamic_axes,
+                          opset_version=info.opset, do_constant_folding=True)
+    proto = onnx.load(str(out))
+    proto.producer_name = "epmf_ros"
+    proto.producer_version = epmf_ros.__version__
+    proto.doc_string = (f"EPMF inference graph ({info.kind}, preset {info.preset}); outputs label and confidence "
+                        f"({info.confidence}); metadata_props['{METADATA_KEY}'] holds the input contract.")
+    entry = proto.metadata_props.add()
+    entry.key, entry.value = METADATA_KEY, info.to_json()
+    onnx.checker.check_model(proto)
+    onnx.save(proto, str(out))
+
+
+def verify(model: TwoStreamNet | LidarOnlyNet, path: Path, size: tuple[int, int], seed: int = 1) -> dict:
+    """ONNX Runtime against PyTorch eval mode on fresh random inputs of `size`."""
+    from epmf_ros.engine import Engine
+
+    engine = Engine(path, expected_classes=model.config.classes)
+    lidar, rgb = random_inputs(model.config, *size, seed=seed)
+    with torch.no_grad():
+        label, confidence = InferenceNet(model).eval()(lidar, rgb)
+    ort_label, ort_confidence = engine.run(lidar.numpy(), None if model.kind == "lidar_only" else rgb.numpy())
+    return {
+        "max_abs_diff": float(np.abs(ort_confidence - confidence[0].numpy()).max()),
+        "argmax_agreement": float((ort_label.astype(np.int64) == label[0].numpy()).mean()),
+    }
+
+
+def _size(args) -> tuple[int, int] | None:
+    if args.dynamic and (args.height or args.width):
+        raise InputError("give either --height and --width or --dynamic, not both")
+    if args.dynamic or not (args.height or args.width):
+        return None
+    if not (args.height and args.width):
+        raise InputError("give both --height and --width")
+    if args.height % STRIDE or args.width % STRIDE:
+        raise InputError(f"--height and --width must be multiples of {STRIDE}, got {args.height} x {args.width}")
+    return args.height, args.width
+
+
+def run(args) -> int:
+    """`epmf export`."""
+    fixed_size = _size(args)
+    if args.opset < 17:
+        raise InputError(f"--opset must be 17 or newer, got {args.opset}")
+    if args.init == "random":
+        if args.checkpoint:
+            raise InputError("give either --checkpoint or --init random, not both")
+        model = calibrated_random_model(args.model, preset(args.preset, args.classes), seed=args.seed)
+        extra: dict = {"preset": args.preset}
+    elif args.checkpoint:
+        model, extra = load_checkpoint(Path(args.checkpoint))
+    else:
+        raise InputError("give --checkpoint CKPT or --init random")
+    if args.trained_on:
+        extra = {**extra, "trained_on": args.trained_on}
+    info = model_info(model, fixed_size, args.opset, extra, args.preset)
+    out = Path(args.out)
+    # Trace at the fixed size, else at a small size that is not the verify size (dynamic shapes really work).
+    export(model, out, info, fixed_size or (2 * STRIDE, 4 * STRIDE))
+    if not args.verify:
+        if not args.json:
+            print(f"wrote {out} ({info.kind}, preset {info.preset}, "
+                  f"{'dynamic size' if fixed_size is None else f'{fixed_size[0]} x {fixed_size[1]}'})")
+        return 0
+    result = verify(model, out, fixed_size or (3 * STRIDE, 10 * STRIDE))
+    passed = result["max_abs_diff"] <= MAX_ABS_DIFF and result["argmax_agreement"] >= MIN_ARGMAX_AGREEMENT
+    print(json.dumps(result) if args.json else
+          f"max_abs_diff {result['max_abs_diff']:.3g} (limit {MAX_ABS_DIFF}), argmax_agreement "
+          f"{result['argmax_agreement']:.5f} (limit {MIN_ARGMAX_AGREEMENT}): {'ok' if passed else 'FAILED'}")
+    return 0 if passed else 1
