@@ -32,6 +32,7 @@ from epmf_ros.fusion import FusionPipeline
 from epmf_ros.labels import learning_lut
 from epmf_ros.metrics import DEFAULT_EDGES, MetricsAccumulator
 from epmf_ros.rig import Rig, load_rig
+from epmf_ros.sim import ground_truth_topic
 
 STAGES = ("read", "preprocess", "inference", "metrics", "save")
 
@@ -62,7 +63,7 @@ class Settings:
     rig: str
     models: tuple[str, ...] = ()
     predictions_topic: str | None = None
-    gt_topic: str | None = None
+    gt_topic: str | None = None  # None: the simulator's, <LiDAR topic>/ground_truth
     label_map: str | None = None  # None: SemanticKITTI's learning map; "identity": already training ids
     edges: tuple[float, ...] = DEFAULT_EDGES
     max_frames: int | None = None  # per bag (or per dataset folder)
@@ -229,11 +230,10 @@ def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray, skippe
     scored on the same frames; a bag where no ground truth meets a cloud is an error."""
     from epmf_ros.ros.bags import ReadStats, read_frames  # rosbags: only when a bag is read
 
-    if not settings.gt_topic:
-        raise InputError("bags need --gt-topic (the PointCloud2 topic with the ground-truth `label` field)")
+    gt_topic = settings.gt_topic or ground_truth_topic(rig.lidar_topic)
     stats = ReadStats()
     scored = 0
-    for item in read_frames([path], rig, settings.gt_topic, settings.predictions_topic, stats, _warn):
+    for item in read_frames([path], rig, gt_topic, settings.predictions_topic, stats, _warn):
         if item.labels is None:
             skipped["without ground truth"] += 1
             continue
@@ -242,9 +242,10 @@ def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray, skippe
             continue
         scored += 1
         yield Sample(item.frame, to_training(item.labels, lut), item.predictions)
-    skipped["undecodable"] += len(stats.skipped)
+    if stats.skipped:
+        skipped["undecodable"] += len(stats.skipped)
     if scored == 0 and stats.without_gt:
-        raise InputError(f"{path}: ground truth on {settings.gt_topic} matches no cloud on {rig.lidar_topic} "
+        raise InputError(f"{path}: ground truth on {gt_topic} matches no cloud on {rig.lidar_topic} "
                          f"({stats.without_gt} clouds, none with a ground-truth cloud of the same stamp)")
     if scored == 0 and settings.predictions_topic and stats.frames:
         raise InputError(f"{path}: predictions on {settings.predictions_topic} match no cloud with ground truth")
@@ -275,13 +276,27 @@ def dataset_samples(task: Task, rig: Rig, lut: np.ndarray, skipped: Counter) -> 
         yield Sample(frame, to_training(raw, lut))
 
 
+def bag_clouds(path: str, lidar_topic: str) -> int:
+    """Clouds recorded on the LiDAR topic (from the bag's index; 0 when the topic is absent)."""
+    from epmf_ros.ros.bags import open_bag
+
+    reader = open_bag(Path(path))
+    try:
+        topic = reader.topics.get(lidar_topic)
+        return int(topic.msgcount) if topic is not None else 0
+    finally:
+        reader.close()
+
+
 def make_tasks(
-    bags: list[str] | None, dataset: str | None, workers: int, max_frames: int | None
-) -> tuple[list[Task], int | None]:
+    bags: list[str] | None, dataset: str | None, workers: int, max_frames: int | None, lidar_topic: str = ""
+) -> tuple[list[Task], int]:
     """One task per bag, or the dataset's first `max_frames` frames cut into one slice per worker; and the
-    number of frames, where it is known before reading."""
+    number of frames to expect (for the progress bar)."""
+    limit = max_frames if max_frames is not None else float("inf")
     if bags:
-        return [Task("bag", str(bag)) for bag in bags], None
+        total = sum(min(bag_clouds(bag, lidar_topic), limit) for bag in bags)
+        return [Task("bag", str(bag)) for bag in bags], int(total)
     n = dataset_length(dataset)
     if max_frames is not None:
         n = min(n, max_frames)

@@ -33,7 +33,9 @@ def register(subparsers) -> None:
     parser.add_argument("--predictions-topic", metavar="T",
                         help="also (or only) score the labels a live node recorded on this PointCloud2 topic "
                              "(its `label` field, training ids), without running a model")
-    parser.add_argument("--gt-topic", metavar="T", help="ground-truth PointCloud2 topic (default: the bag reader's)")
+    parser.add_argument("--gt-topic", metavar="T",
+                        help="ground-truth PointCloud2 topic with a `label` field (default: the simulator's, "
+                             "<LiDAR topic>/ground_truth)")
     parser.add_argument("--label-map", metavar="FILE",
                         help="raw-to-training id map: a semantic-kitti.yaml (its learning_map) or a plain YAML "
                              "mapping, or `identity` when the ground truth already is training ids "
@@ -83,7 +85,7 @@ def run(args) -> int:
         label_map=args.label_map, edges=validate_edges(args.bins), max_frames=args.max_frames,
         save_dir=args.save_predictions,
     )
-    tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames)
+    tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, rig.lidar_topic)
     start = time.perf_counter()
     with tqdm(total=total, unit="frame", desc="eval", disable=args.no_progress, file=sys.stderr) as bar:
         result = evaluate(tasks, settings, args.workers, bar.update)
