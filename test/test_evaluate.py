@@ -332,3 +332,104 @@ def test_bad_bags_exit_2_with_one_line(tmp_path, capsys, bag_rig):
     line = _one_line_error(*eval_cli(capsys, [tmp_path / "shifted"], bag_rig, tmp_path / "r",
                                      "--predictions-topic", PRED_TOPIC, "--bins", 5, 10)[::2])
     assert "start at 0" in line
+
+
+# --- on a simulator bag (`epmf sim bag`), with predictions written back onto it ------------------------
+
+SIM_RIG = CONFIG / "synthetic.yaml"
+SIM_PRED = "/segmenter/labels"
+
+
+@pytest.fixture(scope="module")
+def sim_bag(tmp_path_factory):
+    from epmf_ros.cli import main
+
+    path = tmp_path_factory.mktemp("sim") / "bag"
+    assert main(["sim", "bag", "--rig", str(SIM_RIG), "--frames", "3", "--seed", "5", "--out", str(path),
+                 "--no-progress"]) == 0
+    return path
+
+
+def with_predictions(source, target, predict):
+    """A copy of `source` plus, per ground-truth cloud, a labelled cloud like the node's output on SIM_PRED
+    carrying `predict(training ids, range_m)`; returns [(range_m, training ids)] per frame."""
+    from epmf_ros.labels import to_training_ids
+    from epmf_ros.ros.bags import BagWriter, open_bag
+    from epmf_ros.ros.msgs.pointcloud import build_cloud, from_pointcloud2, make_pointcloud2
+    from epmf_ros.sim import ground_truth_topic
+
+    gt_topic = ground_truth_topic(load_rig(SIM_RIG).lidar_topic)
+    reader = open_bag(source)
+    truth = []
+    try:
+        with BagWriter(target, "mcap") as bag:
+            for connection, timestamp, raw in reader.messages():
+                msg = reader.deserialize(raw, connection.msgtype)
+                bag.write(connection.topic, msg, timestamp)
+                if connection.topic != gt_topic:
+                    continue
+                cloud = from_pointcloud2(msg, ("label",))
+                train = to_training_ids(cloud.extras["label"]).astype(np.uint16)
+                range_m = np.linalg.norm(cloud.points[:, :3].astype(np.float64), axis=1)
+                truth.append((range_m, train))
+                p = cloud.points
+                columns = {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "intensity": p[:, 3],
+                           "label": predict(train, range_m).astype(np.uint16),
+                           "confidence": np.ones(len(p), np.float32)}
+                bag.write(SIM_PRED, make_pointcloud2(build_cloud(columns), msg.header, typestore=bag.typestore),
+                          timestamp + 1)
+    finally:
+        reader.close()
+    return truth
+
+
+def test_sim_bag_perfect_predictor_gives_100_in_every_bin(tmp_path, capsys, sim_bag):
+    import json
+
+    from epmf_ros.cli import main
+
+    with_predictions(sim_bag, tmp_path / "bag", lambda gt, r: gt)
+    rc = main(["eval", "--bag", str(tmp_path / "bag"), "--rig", str(SIM_RIG), "--predictions-topic", SIM_PRED,
+               "--report", str(tmp_path / "report"), "--no-progress"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    report = json.loads((tmp_path / "report" / "report.json").read_text())
+    assert report["frames"] == 3
+    model = report["models"][SIM_PRED]
+    assert model["overall"]["miou"] == 100.0 and len(model["overall"]["iou"]) >= 8
+    assert [b["miou"] for b in model["bins"]] == [100.0] * 7  # the simulator fills every bin
+    assert "| " + SIM_PRED + " | 100.0 | 100.0 |" in (tmp_path / "report" / "report.md").read_text()
+
+
+def test_sim_bag_wrong_predictor_scores_what_we_count_by_hand(tmp_path, capsys, sim_bag):
+    import json
+
+    from epmf_ros.cli import main
+
+    def wrong(gt, range_m):  # vegetation called terrain; everything beyond 30 m called road
+        pred = np.where(gt == 15, 17, gt)
+        return np.where(range_m >= 30, 9, pred)
+
+    truth = with_predictions(sim_bag, tmp_path / "bag", wrong)
+    rc = main(["eval", "--bag", str(tmp_path / "bag"), "--rig", str(SIM_RIG), "--predictions-topic", SIM_PRED,
+               "--report", str(tmp_path / "report"), "--no-progress", "--save-predictions", str(tmp_path / "npz")])
+    assert rc == 0, capsys.readouterr().err
+    model = json.loads((tmp_path / "report" / "report.json").read_text())["models"][SIM_PRED]
+    range_m = np.concatenate([r for r, _ in truth])
+    gt = np.concatenate([g for _, g in truth]).astype(np.int64)
+    pred = wrong(gt, range_m)
+    for b, lo in zip(model["bins"], range(0, 70, 10), strict=True):
+        inside = (range_m >= lo) & (range_m < (lo + 10 if lo < 60 else np.inf)) & (gt != 0)
+        classes = np.unique(gt[inside])
+        iou = [np.sum(inside & (gt == c) & (pred == c))
+               / np.sum(inside & ((gt == c) | (pred == c))) for c in classes]
+        assert b["points"] == inside.sum()
+        assert b["miou"] == pytest.approx(100 * np.mean(iou), abs=1e-9)
+        if lo >= 30:
+            assert set(b["iou"]) == {CLASS_NAMES[c] for c in classes}
+            assert all(v == 0.0 for name, v in b["iou"].items() if name != "road")
+    assert model["overall"]["iou"]["vegetation"] == 0.0
+    for i, (r, g) in enumerate(truth):
+        saved = np.load(tmp_path / "npz" / f"{i:06d}.npz")
+        np.testing.assert_array_equal(saved["gt"], g)
+        np.testing.assert_array_equal(saved["pred"], wrong(g, r))
