@@ -433,3 +433,73 @@ def test_sim_bag_wrong_predictor_scores_what_we_count_by_hand(tmp_path, capsys, 
         saved = np.load(tmp_path / "npz" / f"{i:06d}.npz")
         np.testing.assert_array_equal(saved["gt"], g)
         np.testing.assert_array_equal(saved["pred"], wrong(g, r))
+
+
+# --- a dataset folder through a real (tiny, hand-built) ONNX model and the Engine ----------------------
+
+
+def tiny_model(path):
+    """An ONNX graph with the exported models' contract: label = argmax over the five LiDAR channels,
+    confidence = its softmax probability (the rgb input is read, times zero)."""
+    onnx = pytest.importorskip("onnx")
+    from onnx import TensorProto, helper
+
+    from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
+    from epmf_ros.labels import CLASS_COLORS
+    from epmf_ros.model_info import METADATA_KEY, ModelInfo
+
+    lidar = helper.make_tensor_value_info("lidar", TensorProto.FLOAT, [1, 5, "h", "w"])
+    rgb = helper.make_tensor_value_info("rgb", TensorProto.FLOAT, [1, 3, "h", "w"])
+    nodes = [
+        helper.make_node("ArgMax", ["lidar"], ["label"], axis=1, keepdims=0),
+        helper.make_node("Softmax", ["lidar"], ["prob"], axis=1),
+        helper.make_node("ReduceMax", ["prob"], ["best"], axes=[1], keepdims=0),
+        helper.make_node("ReduceMean", ["rgb"], ["grey"], axes=[1], keepdims=0),
+        helper.make_node("Mul", ["grey", "zero"], ["nothing"]),
+        helper.make_node("Add", ["best", "nothing"], ["confidence"]),
+    ]
+    graph = helper.make_graph(
+        nodes, "tiny", [lidar, rgb],
+        [helper.make_tensor_value_info("label", TensorProto.INT64, [1, "h", "w"]),
+         helper.make_tensor_value_info("confidence", TensorProto.FLOAT, [1, "h", "w"])],
+        initializer=[helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0])],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    info = ModelInfo(kind="epmf", classes=CLASS_NAMES, palette=CLASS_COLORS, lidar_mean=(10.0, 9.0, 0.0, -1.2, 0.4),
+                     lidar_std=(5.0, 5.0, 4.0, 0.5, 0.2), image_mean=IMAGE_MEAN, image_std=IMAGE_STD,
+                     fixed_size=None)
+    helper.set_model_props(model, {METADATA_KEY: info.to_json()})
+    onnx.save(model, path)
+    return path
+
+
+def test_dataset_folder_through_the_engine_matches_the_pipeline(tmp_path, capsys):
+    import json
+
+    from epmf_ros.cli import main
+    from epmf_ros.dataset_folder import load_frame, open_sequence
+    from epmf_ros.engine import Engine
+
+    from . import nn_helpers
+
+    root = nn_helpers.write_folder(tmp_path / "data", frames=4)
+    rig_path = nn_helpers.write_rig(tmp_path / "rig.yaml")
+    model = tiny_model(tmp_path / "tiny.onnx")
+    common = ["eval", "--dataset", str(root), "--rig", str(rig_path), "--model", str(model), "--no-progress"]
+    assert main([*common, "--report", str(tmp_path / "one"), "--save-predictions", str(tmp_path / "npz")]) == 0
+    assert main([*common, "--report", str(tmp_path / "two"), "--workers", "2"]) == 0
+    assert main([*common, "--report", str(tmp_path / "three"), "--max-frames", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "tiny" in out and "points (%)" in out
+    one = json.loads((tmp_path / "one" / "report.json").read_text())
+    assert one == json.loads((tmp_path / "two" / "report.json").read_text())
+    assert one["frames"] == 4 and list(one["models"]) == ["tiny"]
+    assert json.loads((tmp_path / "three" / "report.json").read_text())["frames"] == 3
+    rig = load_rig(rig_path)
+    pipeline = FusionPipeline(rig, Engine(model, threads=1))
+    sequence = open_sequence(root / "sequences" / "00")
+    for i, frame_id in enumerate(sequence.frame_ids):
+        saved = np.load(tmp_path / "npz" / f"{i:06d}.npz")
+        expected = pipeline(load_frame(sequence, frame_id, rig)).labels
+        np.testing.assert_array_equal(saved["pred"], expected)
+        assert (saved["pred"] != 0).sum() > 100
