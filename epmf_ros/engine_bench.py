@@ -1,0 +1,114 @@
+"""`epmf bench engine`: per-stage latency of the deployed path on this machine, and PyTorch eager against
+ONNX Runtime on the same inputs in the same run (when torch is installed).
+
+Frames are random: an HDL-64E-like sweep and noise images at the rig's camera sizes, run through the
+same FusionPipeline the node uses (preprocess: projection, CAC, features; inference: the engine;
+postprocess: dense-to-sparse and the multi-camera merge). Eager and ONNX Runtime alternate frame by frame,
+so a busy machine slows both alike.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from epmf_ros.engine import Engine, available_cores
+from epmf_ros.errors import InputError
+from epmf_ros.frame import Frame
+from epmf_ros.fusion import FusionPipeline, dense_to_sparse, merge_views
+from epmf_ros.preprocess_bench import hdl64_like_scan
+from epmf_ros.rig import Rig, load_rig
+
+STAGES = ("preprocess", "inference", "postprocess", "total")
+WARMUP_FRAMES = 1  # beyond the engine's own warm-up: first-frame allocations at the real crop size
+
+
+def random_frame(rig: Rig, seed: int) -> Frame:
+    rng = np.random.default_rng(seed)
+    views = {}
+    for camera in rig.cameras:
+        if camera.intrinsics is None:
+            raise InputError(f"{rig.source}: camera {camera.name} has no intrinsics to make frames with")
+        shape = (camera.intrinsics.height, camera.intrinsics.width, 3)
+        views[camera.name] = camera.view(rng.integers(0, 256, shape, dtype=np.uint8))
+    return Frame(points=hdl64_like_scan(seed=seed), views=views)
+
+
+def _percentiles(seconds: list[float]) -> dict:
+    ms = np.asarray(seconds) * 1000
+    return {"p50_ms": round(float(np.median(ms)), 2), "p99_ms": round(float(np.percentile(ms, 99)), 2)}
+
+
+def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager: bool) -> dict:
+    if frames < 1:
+        raise InputError(f"--frames must be at least 1, got {frames}")
+    rig = load_rig(rig_path)
+    threads = rig.threads if threads is None else threads
+    engine = Engine(model, providers=rig.providers, threads=threads, expected_classes=len(rig.classes))
+    pipeline = FusionPipeline(rig, engine)
+    eager_run = None
+    if eager and importlib.util.find_spec("torch") is not None:
+        from epmf_ros.nn.eager import eager_runner
+
+        eager_run = eager_runner(engine.info, threads or available_cores())
+
+    times: dict[str, list[float]] = {stage: [] for stage in (*STAGES, "eager")}
+    crops = set()
+    for i in range(frames + WARMUP_FRAMES):
+        frame = random_frame(rig, seed=i)
+        start = time.perf_counter()
+        views = pipeline.prepare(frame)
+        prepared = time.perf_counter()
+        dense = [engine.run(v.lidar, v.rgb) for v in views]
+        inferred = time.perf_counter()
+        per_view = [(v.index, *dense_to_sparse(*d, v.pixel)) for v, d in zip(views, dense, strict=True)]
+        merge_views(len(frame.points), per_view)
+        done = time.perf_counter()
+        if eager_run is not None:
+            eager_start = time.perf_counter()
+            for v in views:
+                eager_run(v.lidar, v.rgb if engine.needs_rgb else None)
+            eager_time = time.perf_counter() - eager_start
+        if i < WARMUP_FRAMES:
+            continue
+        crops.update((v.window.height, v.window.width) for v in views)
+        for stage, seconds in zip(STAGES, (prepared - start, inferred - prepared, done - inferred, done - start),
+                                  strict=True):
+            times[stage].append(seconds)
+        if eager_run is not None:
+            times["eager"].append(eager_time)
+
+    result = {
+        "model": str(model), "kind": engine.info.kind, "preset": engine.info.preset, "rig": str(rig_path),
+        "frames": frames, "crops": sorted(crops), "threads": threads or available_cores(),
+        "providers": engine.providers, **{stage: _percentiles(times[stage]) for stage in STAGES},
+        "eager_inference": None, "eager_over_ort": None,
+    }
+    if eager_run is not None:
+        result["eager_inference"] = _percentiles(times["eager"])
+        result["eager_over_ort"] = round(float(np.median(times["eager"]) / np.median(times["inference"])), 3)
+    return result
+
+
+def main(args: argparse.Namespace) -> int:
+    result = measure(Path(args.model), Path(args.rig), args.frames, args.threads, not args.no_eager)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    crops = ", ".join(f"{h} x {w}" for h, w in result["crops"])
+    print(f"{result['model']} ({result['kind']}, preset {result['preset']}), {result['frames']} frames, "
+          f"crop {crops}, {result['threads']} threads, {', '.join(result['providers'])}")
+    for stage in STAGES:
+        print(f"  {stage:>12}: p50 {result[stage]['p50_ms']:8.2f} ms   p99 {result[stage]['p99_ms']:8.2f} ms")
+    if result["eager_inference"] is not None:
+        eager = result["eager_inference"]
+        print(f"  {'eager torch':>12}: p50 {eager['p50_ms']:8.2f} ms   p99 {eager['p99_ms']:8.2f} ms   "
+              f"(eager / ONNX Runtime = {result['eager_over_ort']:.2f}x)")
+    else:
+        print("  (torch not installed: no eager comparison)")
+    return 0

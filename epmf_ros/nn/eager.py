@@ -1,0 +1,28 @@
+"""PyTorch eager inference of the same graph an ONNX model holds, for `epmf bench engine`'s comparison.
+
+Built from the model's metadata (kind and network settings) with untrained weights: latency does not
+depend on the weights' values.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from epmf_ros.model_info import ModelInfo
+from epmf_ros.nn.models import InferenceNet, build_model
+from epmf_ros.nn.presets import NetConfig
+
+
+def eager_runner(info: ModelInfo, threads: int) -> Callable[[np.ndarray, np.ndarray | None], None]:
+    """A function running eval-mode PyTorch on (lidar, rgb) arrays with `threads` intra-op threads."""
+    torch.set_num_threads(threads)
+    net = InferenceNet(build_model(info.kind, NetConfig.from_dict(info.net_config))).eval()
+
+    def run(lidar: np.ndarray, rgb: np.ndarray | None) -> None:
+        with torch.inference_mode():
+            net(torch.from_numpy(lidar), None if rgb is None else torch.from_numpy(rgb))
+
+    return run

@@ -1,0 +1,31 @@
+"""`epmf bench engine` runs end to end and reports every stage (a smoke test: benchmarks are not timed)."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+
+from epmf_ros.cli import main  # noqa: E402
+
+SYNTHETIC_RIG = Path(__file__).resolve().parents[1] / "config" / "synthetic.yaml"
+
+
+def test_bench_engine_reports_stages_and_eager_ratio(tmp_path, capsys):
+    model = tmp_path / "lidar_only.onnx"
+    assert main(["export", "--init", "random", "--preset", "small", "--model", "lidar_only",
+                 "--out", str(model)]) == 0
+    capsys.readouterr()
+    assert main(["bench", "engine", "--model", str(model), "--rig", str(SYNTHETIC_RIG), "--frames", "2",
+                 "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    for stage in ("preprocess", "inference", "postprocess", "total"):
+        assert 0 < result[stage]["p50_ms"] <= result[stage]["p99_ms"]
+    assert result["eager_over_ort"] > 0 and result["kind"] == "lidar_only"
+    assert all(h % 32 == 0 and w % 32 == 0 for h, w in result["crops"])
+
+
+def test_bench_engine_bad_model_exits_2(tmp_path, capsys):
+    assert main(["bench", "engine", "--model", str(tmp_path / "none.onnx"), "--rig", str(SYNTHETIC_RIG)]) == 2
+    assert "model file not found" in capsys.readouterr().err
