@@ -12,7 +12,6 @@ worker processes and merge by addition.
 from __future__ import annotations
 
 import multiprocessing
-import os
 import queue
 import sys
 import time
@@ -26,6 +25,7 @@ import numpy as np
 import yaml
 
 from epmf_ros.dataset_folder import Sequence, load_frame, load_labels, open_sequence, sequence_dirs
+from epmf_ros.engine import Engine, available_cores
 from epmf_ros.errors import InputError
 from epmf_ros.frame import Frame
 from epmf_ros.fusion import FusionPipeline
@@ -192,9 +192,7 @@ def recorded_predictor(sample: Sample) -> np.ndarray:
     return sample.recorded
 
 
-def load_engine(path: str, rig: Rig, threads: int | None):
-    from epmf_ros.engine import Engine  # onnxruntime: only when a model is run
-
+def load_engine(path: str, rig: Rig, threads: int | None) -> Engine:
     return Engine(path, providers=rig.providers, threads=rig.threads if threads is None else threads,
                   expected_classes=len(rig.classes))
 
@@ -409,7 +407,7 @@ def evaluate(
     else:
         if settings.threads is None:
             # The workers share the cores: one ONNX Runtime thread pool per process, not N full ones.
-            settings = Settings(**{**settings.__dict__, "threads": max(1, (os.cpu_count() or 1) // workers)})
+            settings = Settings(**{**settings.__dict__, "threads": max(1, available_cores() // workers)})
         partials = _run_pool(tasks, settings, workers, progress)
     result = partials[0]
     for partial in partials[1:]:

@@ -51,8 +51,9 @@ def register(subparsers) -> None:
                         help="lower edges of the distance bins in metres, from 0; the last bin is open "
                              "(default: 0 10 20 30 40 50 60)")
     parser.add_argument("--profile", action="store_true",
-                        help="print the time spent reading and synchronising, preprocessing, in inference, "
-                             "in metrics and saving")
+                        help="print the time per stage: read (bag decoding, sync, frame assembly, label mapping), "
+                             "preprocess (projection, CAC, feature images, dense-to-sparse, merge), inference "
+                             "(ONNX Runtime), metrics, save")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
 
