@@ -156,7 +156,7 @@ def model_names(models: Iterable[str], predictions_topic: str | None) -> list[st
 class TimedEngine:
     """The engine as the pipeline sees it, with the time spent in `run` counted as inference."""
 
-    def __init__(self, engine, times: StageTimes):
+    def __init__(self, engine: Engine, times: StageTimes):
         self.info = engine.info
         self._engine = engine
         self._times = times
@@ -326,7 +326,9 @@ def score_samples(
         n_points = len(sample.frame.points)
         if len(sample.gt) != n_points:
             raise InputError(f"ground truth has {len(sample.gt)} labels for a cloud of {n_points} points")
+        start = time.perf_counter()
         range_m = point_range(sample.frame.points)
+        times.add("metrics", time.perf_counter() - start)
         for name, predict in predictors.items():
             pred = predict(sample)
             if len(pred) != n_points:

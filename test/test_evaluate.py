@@ -332,6 +332,11 @@ def test_bad_bags_exit_2_with_one_line(tmp_path, capsys, bag_rig):
     line = _one_line_error(*eval_cli(capsys, [tmp_path / "shifted"], bag_rig, tmp_path / "r",
                                      "--predictions-topic", PRED_TOPIC, "--bins", 5, 10)[::2])
     assert "start at 0" in line
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "000000.npz").write_bytes(b"")
+    line = _one_line_error(*eval_cli(capsys, [tmp_path / "shifted"], bag_rig, tmp_path / "r",
+                                     "--predictions-topic", PRED_TOPIC, "--save-predictions", tmp_path / "old")[::2])
+    assert "holds .npz files" in line
 
 
 # --- on a simulator bag (`epmf sim bag`), with predictions written back onto it ------------------------
