@@ -84,6 +84,7 @@ def record(
             counts[topic] += 1
 
         node.create_subscription(message_class(types[topic]), topic, write, matching_qos(node, topic), raw=True)
+    print(f"recording {len(topics)} topics to {out}", file=sys.stderr, flush=True)
     end = None if duration is None else time.monotonic() + duration
     try:
         while not stop and (end is None or time.monotonic() < end) and (count is None or counts[topics[0]] < count):

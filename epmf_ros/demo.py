@@ -1,0 +1,140 @@
+"""`make demo`: the whole job on the embedded default, as a user would run it on a car.
+
+Starts `segmenter` as a real ROS 2 process with config/synthetic.yaml and the shipped model, plays the demo
+bag onto its topics at sensor rate (`epmf play`), records the node's labelled output (`epmf record`),
+evaluates the recording (`epmf eval --predictions-topic`) and prints the per-distance table. Every process
+it starts is stopped on exit and on Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from epmf_ros.rig import load_rig
+
+REPO = Path(__file__).resolve().parents[1]
+RIG = REPO / "config" / "synthetic.yaml"
+BAG = REPO / "bags" / "demo"
+DEMO_SEED = 2026
+DEMO_FRAMES = 80
+GROUND_TRUTH_SUFFIX = "/ground_truth"
+
+
+def tool(name: str) -> str:
+    """A console script of this environment (the venv's bin beside the running interpreter)."""
+    path = Path(sys.executable).parent / name
+    return str(path) if path.exists() else name
+
+
+class Processes:
+    """Children started in their own process groups, all stopped (SIGINT, then SIGKILL) on close."""
+
+    def __init__(self, env: dict[str, str]):
+        self.env = env
+        self.children: list[tuple[str, subprocess.Popen]] = []
+
+    def start(self, label: str, command: list[str], log: Path) -> subprocess.Popen:
+        print(f"[demo] {label}: {' '.join(command)}", flush=True)
+        handle = log.open("w")
+        child = subprocess.Popen(command, env=self.env, stdout=handle, stderr=subprocess.STDOUT,
+                                 start_new_session=True, cwd=REPO)
+        self.children.append((label, child))
+        return child
+
+    def stop(self, child: subprocess.Popen, timeout: float = 10.0) -> None:
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGINT)
+            try:
+                child.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(child.pid, signal.SIGKILL)
+                child.wait()
+
+    def close(self) -> None:
+        for _, child in reversed(self.children):
+            self.stop(child)
+
+
+def run(command: list[str], env: dict[str, str]) -> None:
+    print(f"[demo] {' '.join(command)}", flush=True)
+    subprocess.run(command, env=env, check=True, cwd=REPO)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="make demo", description=__doc__)
+    parser.add_argument("--out", default=str(REPO / "out" / "demo"), help="folder for logs, recording and report")
+    parser.add_argument("--frames", type=int, default=DEMO_FRAMES, help="frames of a newly generated demo bag")
+    args = parser.parse_args(argv)
+
+    rig = load_rig(RIG)
+    if rig.model_path is None or not rig.model_path.is_file():
+        print(f"[demo] the shipped model {rig.model_path} is missing: see models/README.md", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    env = dict(os.environ)
+    env.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))  # not the car's bus, unless asked
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["PYTHONUNBUFFERED"] = "1"
+
+    started = time.monotonic()
+    if not BAG.exists():
+        run([tool("epmf"), "sim", "bag", "--rig", str(RIG), "--frames", str(args.frames), "--seed", str(DEMO_SEED),
+             "--storage", "mcap", "--out", str(BAG)], env)
+
+    labels_topic = "/segmenter/labels" if rig.output_topic == "~/labels" else rig.output_topic
+    record_topics = [labels_topic, rig.lidar_topic + GROUND_TRUTH_SUFFIX]
+    for camera in rig.cameras:
+        record_topics += [camera.image_topic, camera.info_topic]
+    recording = out / "recorded"
+    processes = Processes(env)
+    try:
+        processes.start("node", [tool("segmenter"), "--ros-args", "--params-file", str(RIG)], out / "segmenter.log")
+        recorder = processes.start(
+            "recorder",
+            [tool("epmf"), "record", *sum((["--topic", t] for t in [rig.lidar_topic, *record_topics]), []),
+             "--out", str(recording), "--discovery-timeout", "60"],
+            out / "record.log",
+        )
+        wait_for_log(out / "record.log", recorder, "recording")
+        run([tool("epmf"), "play", str(BAG), "--rate", "1.0"], env)
+        time.sleep(2.0)  # the last frames' labels are still on their way
+        processes.stop(recorder)
+    finally:
+        processes.close()
+
+    report = out / "report"
+    run([tool("epmf"), "eval", "--bag", str(recording), "--rig", str(RIG), "--predictions-topic", labels_topic,
+         "--report", str(report), "--no-progress"], env)
+    print(f"[demo] done in {time.monotonic() - started:.0f} s: {report}/report.md, {report}/per_distance.png; "
+          f"node log {out}/segmenter.log", flush=True)
+    return 0
+
+
+def wait_for_log(log: Path, child: subprocess.Popen, marker: str, timeout: float = 90.0) -> None:
+    """Block until a child prints `marker` (it is ready), or fail if it exits first."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if marker in log.read_text(errors="replace"):
+            return
+        if child.poll() is not None:
+            raise SystemExit(f"[demo] {log.stem} exited early:\n{log.read_text(errors='replace')[-2000:]}")
+        time.sleep(0.2)
+    raise SystemExit(f"[demo] {log.stem} did not get ready in {timeout:.0f} s (see {log})")
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:
+        sys.exit(130)
