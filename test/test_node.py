@@ -136,7 +136,7 @@ def live(tmp_path_factory):
     rig = load_rig(rig_file)
     pipeline = FusionPipeline(rig, Engine(rig.model_path, rig.providers, rig.threads, len(rig.classes)))
     try:
-        if not tester.spin_until(tester.connected, 30):
+        if not tester.spin_until(tester.connected, 30) or not warm_up(tester, pipeline):
             pytest.fail(f"node did not come up; its log:\n{log.read_text()}")
         yield tester, process, pipeline, log
     finally:
@@ -149,6 +149,22 @@ def live(tmp_path_factory):
         shutil.copy(log, REPO / "out" / "segmenter-test.log") if (REPO / "out").is_dir() else None
         for key, value in saved.items():
             os.environ.pop(key) if value is None else os.environ.__setitem__(key, value)
+
+
+def warm_up(tester, pipeline, timeout: float = 30.0) -> bool:
+    """Frames until one comes back whole: DDS discovery completes on both sides some time after the
+    publishers first see the node, and best-effort messages sent before that are lost."""
+    points, images = rh.points(99), {name: rh.image(99) for name in rh.CAMERAS}
+    want = expected(pipeline, points, images).labels
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        stamp = Stamps.take(500)
+        tester.publish_frame(stamp, points, images)
+        if tester.spin_until(lambda stamp=stamp: stamp in tester.labels, 1.0):
+            labels = from_pointcloud2(tester.labels[stamp][1], extras=("label",)).extras["label"]
+            if np.array_equal(labels, want):
+                return True
+    return False
 
 
 class Stamps:
@@ -167,15 +183,35 @@ def expected(pipeline, points: np.ndarray, images: dict):
     return pipeline(Frame(points=points, views=views))
 
 
-def answer(tester, stamp: int, timeout: float = 10.0):
-    assert tester.spin_until(lambda: stamp in tester.labels, timeout), f"no labelled cloud for stamp {stamp}"
-    msg = tester.labels[stamp][1]
-    return msg, from_pointcloud2(msg, extras=("label", "confidence", "rgb"))
+def roundtrip(tester, pipeline, points, images, cloud=None, gap_ms=300, tries=3):
+    """Publish a frame, wait for its labelled cloud and check it against the pipeline run here.
+
+    The node subscribes best-effort (sensor-data QoS), so DDS may lose a message on a loaded machine; the
+    node then rightly fuses a blank view or never sees the cloud. Only such an answer (equal to the
+    pipeline's with that camera blank), or none, is retried with a fresh stamp; any other difference fails.
+    """
+    seg = expected(pipeline, points, images)
+    for _ in range(tries):
+        stamp = Stamps.take(gap_ms)
+        tester.publish_frame(stamp, points, images, cloud=cloud(stamp) if cloud else None)
+        if not tester.spin_until(lambda stamp=stamp: stamp in tester.labels, 5):
+            continue
+        msg = tester.labels[stamp][1]
+        decoded = from_pointcloud2(msg, extras=("label", "confidence", "rgb"))
+        if not np.array_equal(decoded.extras["label"], seg.labels) and any(
+            np.array_equal(decoded.extras["label"], expected(pipeline, points, {**images, name: None}).labels)
+            for name in images
+        ):
+            continue
+        assert_matches(decoded, points, seg)
+        return msg, decoded, seg
+    pytest.fail(f"no whole answer in {tries} tries")
 
 
 def assert_matches(cloud, points, seg):
     np.testing.assert_array_equal(cloud.points, points)  # same points, same order
-    np.testing.assert_array_equal(cloud.extras["label"], seg.labels)
+    same = (cloud.extras["label"] == seg.labels).mean()
+    assert same == 1.0, f"labels differ at {(1 - same) * 100:.2f}% of points"
     np.testing.assert_allclose(cloud.extras["confidence"], seg.confidence, atol=1e-6, rtol=0)
 
 
@@ -183,11 +219,7 @@ def test_labels_match_the_pipeline_run_here(live):
     tester, process, pipeline, _ = live
     for seed in range(3):
         points, images = rh.points(seed), {name: rh.image(seed + k) for k, name in enumerate(rh.CAMERAS)}
-        stamp = Stamps.take(300)
-        tester.publish_frame(stamp, points, images)
-        msg, cloud = answer(tester, stamp)
-        seg = expected(pipeline, points, images)
-        assert_matches(cloud, points, seg)
+        msg, cloud, seg = roundtrip(tester, pipeline, points, images)
         assert (seg.labels > 0).mean() > 0.5  # the frame is mostly seen by the cameras
         assert [f.name for f in msg.fields] == ["x", "y", "z", "intensity", "label", "confidence", "rgb"]
         assert [f.datatype for f in msg.fields] == [7, 7, 7, 7, 4, 7, 7] and msg.header.frame_id == "lidar"
@@ -198,17 +230,13 @@ def test_labels_match_the_pipeline_run_here(live):
 
 def test_silent_camera_gives_a_blank_view(live):
     tester, _, pipeline, _ = live
-    points = rh.points(7)
-    stamp = Stamps.take(1000)  # the left camera's last image is 1 s old: silent past the 0.4 s timeout
-    tester.publish_frame(stamp, points, {"front": rh.image(7)})
-    _, cloud = answer(tester, stamp)
-    assert_matches(cloud, points, expected(pipeline, points, {"front": rh.image(7)}))
+    # The left camera's last image is over 1 s old: silent past the 0.4 s timeout, so a blank view.
+    roundtrip(tester, pipeline, rh.points(7), {"front": rh.image(7)}, gap_ms=1000)
     assert tester.spin_until(lambda: int(tester.diagnostics.get("frames without left", 0)) >= 1, 5)
 
 
 def test_bad_inputs_are_survived_and_the_next_frame_served(live):
     tester, process, pipeline, log = live
-
     good = {name: rh.image(1) for name in rh.CAMERAS}
 
     def no_y(stamp):
@@ -240,38 +268,44 @@ def test_bad_inputs_are_survived_and_the_next_frame_served(live):
     problems = {no_y: "no 'y' field", short_data: "data is", empty: "is empty", yuv: "yuv422",
                 wrong_size: "100 x 50", zero_info: "all zero"}
     for make_bad, words in problems.items():
-        bad_stamp = Stamps.take(200)
-        bad = make_bad(bad_stamp)
-        tester.publish_frame(bad_stamp, rh.points(1), bad.get("images", good), bad.get("info"), bad.get("cloud"))
-        stamp = Stamps.take(200)
-        points = rh.points(2)
-        tester.publish_frame(stamp, points, good)
-        _, cloud = answer(tester, stamp)
-        assert_matches(cloud, points, expected(pipeline, points, good))
-        assert bad_stamp not in tester.labels, make_bad.__name__
+        for _ in range(3):  # a lost message (best effort) means no warning yet: send the bad frame again
+            bad_stamp = Stamps.take(200)
+            bad = make_bad(bad_stamp)
+            tester.publish_frame(bad_stamp, rh.points(1), bad.get("images", good), bad.get("info"), bad.get("cloud"))
+            if tester.spin_until(lambda words=words: words in log.read_text(), 3):
+                break
+        else:
+            pytest.fail(f"no warning with {words!r} in the node's log")
         assert process.poll() is None, make_bad.__name__
-        assert tester.spin_until(lambda words=words: words in log.read_text(), 3), f"no warning with {words!r}"
+        roundtrip(tester, pipeline, rh.points(2), good, gap_ms=200)
+        assert bad_stamp not in tester.labels, make_bad.__name__
 
     # NaN and inf points in an organised, non-dense cloud are served: unlabelled, in place.
     points = rh.points(3, 3000)
     points[::7, 0] = np.nan
     points[3::11, 2] = np.inf
-    stamp = Stamps.take(200)
-    tester.publish_frame(stamp, points, good, cloud=cloud_msg(points, stamp, width=1000, height=3))
-    msg, cloud = answer(tester, stamp)
+    msg, cloud, seg = roundtrip(tester, pipeline, points, good,
+                                cloud=lambda stamp: cloud_msg(points, stamp, width=1000, height=3))
     assert (msg.width, msg.height, msg.is_dense) == (1000, 3, False)
-    seg = expected(pipeline, points, good)
-    assert_matches(cloud, points, seg)
     assert (seg.labels[::7] == 0).all() and (cloud.extras["confidence"][3::11] == 0).all()
     # LiDAR silent past sync.lidar_timeout (1 s): a warning, and the node still there.
     assert tester.spin_until(lambda: "no PointCloud2 on /points for" in log.read_text(), 4)
     assert process.poll() is None
 
 
+def counters(tester) -> dict[str, int]:
+    return {k: int(v) for k, v in tester.diagnostics.items() if v.isdigit()}
+
+
+def accounted(c: dict[str, int]) -> int:
+    return c["frames published"] + c["frames dropped (inference behind)"] + c["frames dropped (bad input)"] + \
+        c["frames dropped (sync: late or overflow)"]
+
+
 def test_flood_at_20_hz_stays_bounded_and_counts_drops(live):
     tester, process, _, _ = live
     assert tester.spin_until(lambda: "clouds received" in tester.diagnostics, 5)
-    before = {k: int(v) for k, v in tester.diagnostics.items() if v.isdigit()}
+    before = counters(tester)["clouds received"]
     images = {name: rh.image(4) for name in rh.CAMERAS}
     points = rh.points(4)
     sent: dict[int, float] = {}
@@ -281,18 +315,16 @@ def test_flood_at_20_hz_stays_bounded_and_counts_drops(live):
         sent[stamp] = time.perf_counter()
         tester.publish_frame(stamp, points, images)
         tester.spin_until(lambda k=k: time.perf_counter() >= start + (k + 1) * 0.05, 1)
-    tester.spin_until(lambda: False, 1.5)  # drain
+    # Every cloud the node took is accounted for: published, or dropped and counted.
+    assert tester.spin_until(lambda: counters(tester)["clouds received"] >= before + 50
+                             and accounted(counters(tester)) == counters(tester)["clouds received"], 5), \
+        counters(tester)
     assert process.poll() is None
     latencies = [tester.labels[s][0] - t for s, t in sent.items() if s in tester.labels]
     assert len(latencies) >= 10, "the node answered almost nothing"
     assert max(latencies) < 2.0, f"latency grew to {max(latencies):.2f} s"
-    tester.spin_until(lambda: int(tester.diagnostics["clouds received"]) - before["clouds received"] >= 55, 3)
-    after = {k: int(v) for k, v in tester.diagnostics.items() if v.isdigit()}
-    delta = {k: after[k] - before.get(k, 0) for k in after}
-    accounted = delta["frames published"] + delta["frames dropped (inference behind)"] + \
-        delta["frames dropped (bad input)"] + delta["frames dropped (sync: late or overflow)"]
-    assert accounted == delta["clouds received"], delta
-    if delta["frames published"] < delta["clouds received"]:
-        assert delta["frames dropped (inference behind)"] > 0
+    c = counters(tester)
+    if len(latencies) < 50:
+        assert c["frames dropped (inference behind)"] > 0
     print(f"flood: {len(latencies)} of 60 answered, latency p50 {np.median(latencies) * 1000:.0f} ms, "
-          f"max {max(latencies) * 1000:.0f} ms, counters {delta}")
+          f"max {max(latencies) * 1000:.0f} ms, counters {c}")
