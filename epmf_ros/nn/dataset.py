@@ -70,7 +70,8 @@ class FolderDataset(Dataset):
     Train items (`crop` set) are augmented and cropped to `crop` (h, w), so they batch. Validation items
     (`crop` None, no augmentation) keep the node's CAC window and add each view point's flat pixel and label
     (`point_pixel`, `point_label`), so metrics can be taken per point as the evaluator does.
-    Augmentation is drawn from (seed, epoch, index): reproducible across workers and resumed runs.
+    Augmentation is drawn from (seed, epoch, index): reproducible across workers and resumed runs. An index
+    past the end is item index % len (a split repeated within an epoch), with its own augmentation.
     """
 
     def __init__(self, root: str, sequences: list[str] | None, rig: Rig, info: ModelInfo,
@@ -105,7 +106,7 @@ class FolderDataset(Dataset):
 
     def prepare(self, index: int) -> tuple[ModelInputs, np.ndarray]:
         """The node's inputs for item `index` and the training id of every point of the frame."""
-        s, frame_id, camera = self.items[index]
+        s, frame_id, camera = self.items[index % len(self.items)]
         sequence = self.sequences[s]
         frame = load_frame(sequence, frame_id, self.rig, cameras=(camera,))
         labels = self.lut[load_labels(sequence, frame_id, len(frame.points)) & 0xFFFF].astype(np.int64)

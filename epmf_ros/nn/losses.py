@@ -84,10 +84,13 @@ def perception_aware_loss(
     student_logits: torch.Tensor, teacher_logits: torch.Tensor, target: torch.Tensor, tau: float = 0.7
 ) -> torch.Tensor:
     """Eq. (6)-(10) for one stream (the student) learning from the other (the teacher):
-    (1/Q) sum Omega * KL(O_student || O_teacher), Omega = max(C_teacher - C_student, 0) where C_teacher > tau.
+    (1/Q) sum Omega * D_KL, Omega = max(C_teacher - C_student, 0) where C_teacher > tau.
 
     The teacher's prediction and Omega are constants (detached): each stream's loss moves only that stream,
-    as the paper's two separate terms intend. The KL direction is the paper's, student first.
+    as the paper's two separate terms intend. The divergence is the distillation one the paper cites
+    (Hinton et al.), sum O_teacher log(O_teacher / O_student); the paper's D_KL(O~ || O) lists the student
+    first as PyTorch's kl_div(input, target) does. The other direction grows without bound where the
+    teacher is certain (log of its near-zero probabilities) and swamps the other terms.
     """
     student, _ = _labelled(student_logits, target)
     teacher, _ = _labelled(teacher_logits, target)
@@ -95,22 +98,23 @@ def perception_aware_loss(
         return student_logits.sum() * 0.0
     log_s = F.log_softmax(student.float(), dim=1)
     log_t = F.log_softmax(teacher.detach().float(), dim=1)
-    p_s = log_s.exp()
+    p_t = log_t.exp()
     with torch.no_grad():
-        c_s, c_t = confidence(p_s, dim=1), confidence(log_t.exp(), dim=1)
+        c_s, c_t = confidence(log_s.exp(), dim=1), confidence(p_t, dim=1)
         omega = torch.where(c_t > tau, (c_t - c_s).clamp(min=0.0), torch.zeros_like(c_t))  # Eq. (6), (9)
-    kl = (p_s * (log_s - log_t)).sum(1)  # D_KL(O_student || O_teacher)
+    kl = (p_t * (log_t - log_s)).sum(1)
     return (omega * kl).mean()  # Eq. (7), (10)
 
 
 def class_weights(counts: np.ndarray | Sequence[int], eps: float = 0.001) -> torch.Tensor:
-    """alpha_s = 1 / (f_s + eps) from per-class label counts (SalsaNext's inverse frequency), 0 for the
-    unlabelled class, scaled so that a labelled pixel weighs 1 on average (keeps Eq. 11's 1/K scale)."""
+    """alpha_s from per-class label counts: the inverse frequency 1 / (f_s + eps) damped by log(1 + .) and
+    scaled to a maximum of 1 (the authors' SemanticKITTI weighting), 0 for the unlabelled class. The log
+    keeps a class seen a handful of times from dominating Eq. (11)."""
     counts = np.asarray(counts, dtype=np.float64)
     freq = counts / max(counts[1:].sum(), 1.0)
-    alpha = 1.0 / (freq + eps)
+    alpha = np.log1p(1.0 / (freq + eps))
     alpha[0] = 0.0
-    alpha /= max(float((alpha * freq)[1:].sum()), 1e-12)
+    alpha /= max(float(alpha.max()), 1e-12)
     return torch.tensor(alpha, dtype=torch.float32)
 
 
