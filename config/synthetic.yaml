@@ -9,9 +9,10 @@ segmenter:
       topic: /sim/lidar/points
       frame_id: lidar
       feature_frame: lidar
-      normalization:  # (d, x, y, z, r) of the points in the camera's view, measured on simulator data
-        mean: [12.12, 10.88, 0.23, -1.04, 0.21]
-        std: [12.32, 11.47, 6.91, 0.86, 0.16]
+      normalization:  # (d, x, y, z, r) of the returns in the camera's view, measured on simulator data:
+        # epmf sim stats --rig config/synthetic.yaml --lidar hdl64e --frames 100 --seed 0
+        mean: [16.54, 15.36, 0.50, -1.06, 0.19]
+        std: [11.81, 11.53, 6.48, 0.81, 0.16]
     projection:
       min_depth: 0.1
     cameras: [image_2]

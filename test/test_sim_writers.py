@@ -183,3 +183,31 @@ def test_dataset_command_prints_the_timing_line(tmp_path, capsys):
     assert "s/frame median" in line
     assert len(list((out / "sequences" / "00" / "velodyne").glob("*.bin"))) == 2
     assert Path(out / "sequences" / "00" / "calib.txt").read_text().startswith("P2: ")
+
+
+def test_stats_command_reports_classes_and_normalisation(capsys):
+    assert main(["sim", "stats", "--frames", "2", "--azimuth-steps", "256", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "training classes present in view" in out and "lidar.normalization" in out
+
+
+@pytest.mark.parametrize("name, model", [("synthetic.yaml", "epmf_synthetic.onnx"),
+                                         ("synthetic32.yaml", "epmf_synthetic32.onnx")])
+def test_shipped_synthetic_rigs(name, model):
+    rig = load_rig(CONFIG / name)
+    (camera,) = rig.cameras
+    assert camera.name == "image_2" and camera.rectified
+    assert (camera.intrinsics.width, camera.intrinsics.height) == (1242, 375)
+    assert rig.model_path.name == model and rig.model_path.parent.name == "models"
+    kitti = load_rig(CONFIG / "kitti.yaml")
+    assert set(_keys(CONFIG / "kitti.yaml")) <= set(_keys(CONFIG / name))  # the same keys as the KITTI rig
+    assert not np.allclose(rig.lidar_mean, kitti.lidar_mean)  # measured on simulator data
+
+
+def _keys(path):
+    import yaml
+
+    from epmf_ros.rig import flatten
+
+    (section,) = yaml.safe_load(path.read_text()).values()
+    return flatten(section["ros__parameters"])

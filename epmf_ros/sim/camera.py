@@ -17,7 +17,7 @@ from epmf_ros.errors import InputError
 from epmf_ros.geometry import lidar_to_pixel_matrix
 from epmf_ros.rig import Camera
 from epmf_ros.sim.materials import albedo
-from epmf_ros.sim.raycast import Caster
+from epmf_ros.sim.raycast import Caster, rotate
 from epmf_ros.sim.scene import Scene
 
 
@@ -68,7 +68,7 @@ def render(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, 
     pose (a scene keeps its heading, so the simulator rotates them once per scene)."""
     R, t = pose[:3, :3], pose[:3, 3]
     origin = (R @ model.centre + t).astype(np.float32)
-    dirs = model.directions @ R.T.astype(np.float32) if world_dirs is None else world_dirs
+    dirs = rotate(model.directions, R) if world_dirs is None else world_dirs
     distance, face = caster.cast(np.broadcast_to(origin, dirs.shape), dirs)
     hit = np.flatnonzero(face >= 0)
     n_pix = model.width * model.height
@@ -83,7 +83,7 @@ def render(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, 
     irradiance = (light.ambient * 0.55).astype(np.float32) + (light.ambient * 0.225).astype(np.float32) * (1 + n[:, 2:])
     if light.sun_color.any():
         sun = light.sun.astype(np.float32)
-        lit = np.clip(n @ sun, 0, None)
+        lit = np.clip(n[:, 0] * sun[0] + n[:, 1] * sun[1] + n[:, 2] * sun[2], 0, None)
         active = np.flatnonzero(lit > 0)
         shadow = caster.occluded(points[active] + n[active] * np.float32(0.03), np.broadcast_to(sun, (len(active), 3)))
         lit[active[shadow]] = 0
@@ -128,7 +128,7 @@ def _night_lights(scene: Scene, points: np.ndarray, n: np.ndarray, origin: np.nd
                   forward: np.ndarray) -> np.ndarray:
     """Headlights (a cone along the ego's heading, lighting what the camera looks at) and the nearest lamps."""
     d2 = np.einsum("ij,ij->i", points - origin, points - origin)
-    cone = np.clip(dirs @ forward, 0, 1) ** 12
+    cone = np.clip(dirs[:, 0] * forward[0] + dirs[:, 1] * forward[1] + dirs[:, 2] * forward[2], 0, 1) ** 12
     head = 60.0 * cone * np.abs(np.einsum("ij,ij->i", n, dirs)) / (d2 + 4.0)
     out = np.repeat(head[:, None], 3, axis=1) * np.array([1.0, 0.97, 0.9], dtype=np.float32)
     if len(scene.lamps):

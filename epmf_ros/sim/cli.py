@@ -27,6 +27,7 @@ def register(subparsers) -> None:
         "dataset": "a SemanticKITTI-layout folder (velodyne/, labels/, image_2/, calib.txt)",
         "bag": "a rosbag2 with the LiDAR, camera and ground-truth topics",
         "preview": "one PNG: each camera image above the labelled LiDAR projection",
+        "stats": "class frequencies, lighting mix and LiDAR normalisation statistics of a set (LiDAR only)",
     }
     for name, text in specs.items():
         parser = commands.add_parser(name, help=text, description=text)
@@ -46,8 +47,9 @@ def register(subparsers) -> None:
         else:
             parser.add_argument("--frames", type=int, required=True, help="number of frames")
             parser.add_argument("--start", type=int, default=0, help="index of the first frame")
-            parser.add_argument("--out", type=Path, required=True,
-                                help="dataset folder" if name == "dataset" else "bag folder (must not exist)")
+            if name != "stats":
+                parser.add_argument("--out", type=Path, required=True,
+                                    help="dataset folder" if name == "dataset" else "bag folder (must not exist)")
             parser.add_argument("--no-progress", action="store_true", help="no progress bar")
         if name == "dataset":
             parser.add_argument("--sequence", default="00", help="sequence folder name (default 00)")
@@ -99,6 +101,11 @@ def run(args: argparse.Namespace) -> int:
               f"{sim.frame_seconds[-1]:.3f} s to simulate)")
         return 0
     frames = range(args.start, args.start + args.frames)
+    if args.sim_command == "stats":
+        from epmf_ros.sim.stats import format_statistics, set_statistics
+
+        print(format_statistics(set_statistics(sim, frames, progress=not args.no_progress)))
+        return 0
     if args.sim_command == "dataset":
         from epmf_ros.sim.dataset import write_dataset
 

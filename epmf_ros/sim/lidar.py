@@ -10,7 +10,7 @@ import numpy as np
 
 from epmf_ros.errors import InputError
 from epmf_ros.sim.materials import ASPHALT, HATCH, PARKING, SIGN, albedo
-from epmf_ros.sim.raycast import Caster
+from epmf_ros.sim.raycast import Caster, rotate
 from epmf_ros.sim.scene import Scene
 
 
@@ -69,7 +69,7 @@ def beam_directions(model: BeamModel) -> tuple[np.ndarray, np.ndarray]:
     az = az[None, :]
     dirs = np.stack(np.broadcast_arrays(np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)), axis=-1)
     ring = np.repeat(np.arange(model.beams, dtype=np.uint16), model.azimuth_steps)
-    return dirs.reshape(-1, 3), ring
+    return dirs.reshape(-1, 3).astype(np.float32), ring
 
 
 def scan(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, model: BeamModel,
@@ -77,7 +77,7 @@ def scan(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, mo
     """One sweep from `pose` (4 x 4, LiDAR frame to world)."""
     local, ring = directions if directions is not None else beam_directions(model)
     R, t = pose[:3, :3], pose[:3, 3]
-    world_dirs = (local @ R.T).astype(np.float32)
+    world_dirs = rotate(local, R)
     distance, face = caster.cast(np.broadcast_to(t.astype(np.float32), world_dirs.shape), world_dirs)
     hit = (distance >= model.min_range) & (distance <= model.max_range)
     idx = np.flatnonzero(hit)
@@ -90,7 +90,7 @@ def scan(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, mo
                       material[painted], scene.materials, scene.marks)
     reflect[painted[paint]] += 0.45
     # Lambertian return with a floor (no surface is a perfect diffuser), speckle, and a weak range falloff.
-    intensity = reflect * (0.3 + 0.7 * cos) * (1 - 0.25 * d / model.max_range)
+    intensity = 1.5 * reflect * (0.3 + 0.7 * cos) * (1 - 0.25 * d / model.max_range)
     intensity = np.clip(intensity * rng.normal(1.0, 0.12, len(idx)) + rng.normal(0, 0.01, len(idx)), 0, 1)
     # Weak, far returns are lost more often: the reason clouds thin out with distance beyond beam spread.
     p_drop = model.dropout + 0.5 * (d / model.max_range) ** 3 * (1 - np.clip(intensity * 2, 0, 1))
@@ -98,6 +98,6 @@ def scan(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, mo
     d = d + rng.normal(0, model.range_noise, len(idx)) if model.range_noise > 0 else d
     idx, d, f, intensity = idx[keep], d[keep], f[keep], intensity[keep]
     points = np.empty((len(idx), 4), dtype=np.float32)
-    points[:, :3] = local[idx] * d[:, None]
+    points[:, :3] = local[idx].astype(np.float64) * d[:, None]
     points[:, 3] = intensity
     return LidarScan(points=points, ring=ring[idx], labels=scene.face_label[f])

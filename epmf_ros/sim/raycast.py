@@ -27,9 +27,16 @@ class Caster:
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """Whether anything lies along each ray (shadow rays)."""
-        face = self._scene.run(np.ascontiguousarray(origins, dtype=np.float32),
-                               np.ascontiguousarray(directions, dtype=np.float32))
-        return face >= 0
+        # Embree's any-hit query answers 0 where something blocks the ray, -1 where nothing does.
+        hit = self._scene.run(np.ascontiguousarray(origins, dtype=np.float32),
+                              np.ascontiguousarray(directions, dtype=np.float32), query="OCCLUDED")
+        return hit >= 0
+
+
+def rotate(v: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """v @ R.T for N x 3 rows, in v's dtype (numpy's matmul with a 3 x 3 is several times slower)."""
+    R = np.asarray(R, dtype=v.dtype)
+    return v[:, :1] * R[:, 0] + v[:, 1:2] * R[:, 1] + v[:, 2:3] * R[:, 2]
 
 
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -118,11 +118,11 @@ class _Street:
     # ---- things -----------------------------------------------------------------------------------------
     def tree(self, x: float, y: float, z: float, foliage: int, bark: int) -> None:
         rng = self.rng
-        h = rng.uniform(1.8, 3.5)
-        r = rng.uniform(0.1, 0.25)
+        h = rng.uniform(1.0, 2.6)
+        r = rng.uniform(0.08, 0.22)
         self.mesh.prism([x, y, z], r, h + 0.6, bark, self.label("trunk"), sides=6)
-        cr = rng.uniform(1.4, 3.2)
-        self.mesh.blob([x, y, z + h + cr * 0.7], [cr, cr * rng.uniform(0.8, 1.2), cr * rng.uniform(0.7, 1.1)],
+        cr = rng.uniform(1.5, 3.5)
+        self.mesh.blob([x, y, z + h + cr * 0.6], [cr, cr * rng.uniform(0.8, 1.2), cr * rng.uniform(0.7, 1.1)],
                        foliage, self.label("vegetation"), rng, 0.25)
 
     def bush(self, x: float, y: float, z: float, foliage: int, low: bool) -> None:
@@ -400,15 +400,15 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
                 r = rng.random()
                 yc = y(edge + width / 2)
                 yaw = (0.0 if side < 0 else np.pi) + rng.normal(0, 0.03)
-                if r < 0.72:
+                if r < 0.5:
                     st.car(x + 2.3, yc, yaw)
-                elif r < 0.77:
+                elif r < 0.54:
                     st.two_wheeler(x + 1, yc, yaw + rng.normal(0, 0.3), motor=True, rider=False)
-                elif r < 0.8:
+                elif r < 0.555:
                     st.big_vehicle(x + 3.5, yc, yaw, "truck")
-                elif r < 0.83:
+                elif r < 0.57:
                     st.big_vehicle(x + 3.5, yc, yaw, "other-vehicle")
-                x += rng.uniform(5.2, 9.0) if r < 0.95 else rng.uniform(8, 20)
+                x += rng.uniform(5.2, 9.0) if r < 0.9 else rng.uniform(8, 20)
         edge += width
     curb = 0.0 if rng.random() < 0.3 else rng.uniform(0.08, 0.17)
     sw = rng.uniform(1.8, 4.5)
@@ -435,11 +435,11 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
         st.two_wheeler(rng.uniform(-15, st.x1), y(edge + sw - 0.5), rng.uniform(-0.3, 0.3) + np.pi / 2 * (
             rng.random() < 0.5), motor=False, rider=False)
     inner = edge + sw
-    urban = rng.random() < 0.35
-    trees = rng.random() < (0.4 if urban else 0.75)
+    urban = rng.random() < 0.25
+    trees = rng.random() < (0.5 if urban else 0.85)
     if trees:
         x = st.x0 + rng.uniform(0, 8)
-        spacing = rng.uniform(7, 14)
+        spacing = rng.uniform(6, 12)
         while x < st.x1:
             st.tree(x, y(edge + sw - rng.uniform(0.5, 1.0)), curb, foliage[0], bark)
             x += spacing * rng.uniform(0.8, 1.2)
@@ -448,7 +448,7 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
         st.strip(y(inner), y(facade), curb, walk, walk_label)
         green = 0.0
     else:
-        green = rng.uniform(3, 14)
+        green = rng.uniform(3, 18)
         facade = inner + green
         st.terrain(y(inner), y(facade), curb, terrain, cell=2.5)
         # other-ground: gravel paths and driveways crossing the green strip
@@ -458,24 +458,31 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
                               noise=0.15)
             a = rng.uniform(st.x0, st.x1)
             st.strip(y(inner), y(facade), curb + 0.13, gravel, st.label("other-ground"), a, a + rng.uniform(3, 8))
-        for _ in range(rng.poisson(green * 1.2)):
+        for _ in range(rng.poisson(green * 2.5)):
             st.bush(rng.uniform(st.x0, st.x1), y(inner + rng.uniform(0.5, green)), curb, foliage[1],
-                    low=rng.random() < 0.6)
+                    low=rng.random() < 0.5)
+        if rng.random() < 0.35:  # a hedge along the back of the sidewalk, with gaps
+            for a, b in _segments(rng, st.x0, st.x1, 6, 25):
+                if rng.random() < 0.7:
+                    st.hedge(a, b, y(inner + 0.6), curb, foliage[1])
         if rng.random() < 0.5:
             fy = inner + rng.uniform(0.3, green * 0.5)
             for a, b in _segments(rng, st.x0, st.x1, 8, 30):
-                if rng.random() < 0.6:
+                if rng.random() < 0.5:
                     st.fence(a, b, y(fy), curb)
-                elif rng.random() < 0.4:
+                elif rng.random() < 0.6:
                     st.hedge(a, b, y(fy), curb, foliage[1])
-        for _ in range(rng.poisson(green * 0.5)):
+        for _ in range(rng.poisson(green * 0.8)):
             st.tree(rng.uniform(st.x0, st.x1), y(inner + rng.uniform(1, green)), curb, foliage[0], bark)
     # buildings, with gaps showing what is behind
     for a, b in _segments(rng, st.x0, st.x1, 8, 28):
         if rng.random() < (0.85 if urban else 0.6):
             st.building(a, b - (rng.uniform(0.5, 6) if rng.random() < 0.3 else 0.0), y(facade), side, curb)
-        elif rng.random() < 0.5:
+        elif rng.random() < 0.4:
             st.fence(a, b, y(facade), curb)
+        else:  # a yard with trees
+            for _ in range(rng.integers(1, 4)):
+                st.tree(rng.uniform(a, b), y(facade + rng.uniform(1, 8)), curb, foliage[0], bark)
     st.terrain(y(facade), y(facade + 50), curb, terrain, cell=8.0)
 
 
@@ -486,15 +493,15 @@ def _traffic(st: _Street, lanes: int, lane_w: float, half: float, ego_lane: int)
         oncoming = lane >= lanes / 2
         x = rng.uniform(-45, -10)
         while x < st.x1 - 5:
-            gap = rng.uniform(8, 40)
+            gap = rng.uniform(12, 60)
             if lane == ego_lane and -10 < x < 10 + st.x1 - 100:
                 x += gap
                 continue
             yaw = (np.pi if oncoming else 0.0) + rng.normal(0, 0.02)
             r = rng.random()
-            if r < 0.8:
+            if r < 0.86:
                 st.car(x, yc + rng.normal(0, 0.2), yaw)
-            elif r < 0.87:
+            elif r < 0.9:
                 st.big_vehicle(x, yc, yaw, "truck")
             elif r < 0.93:
                 st.big_vehicle(x, yc, yaw, "other-vehicle")

@@ -15,7 +15,7 @@ import numpy as np
 from epmf_ros.rig import Rig
 from epmf_ros.sim.camera import CameraRender, camera_model, render
 from epmf_ros.sim.lidar import HDL64E, BeamModel, LidarScan, beam_directions, scan
-from epmf_ros.sim.raycast import Caster, face_normals
+from epmf_ros.sim.raycast import Caster, face_normals, rotate
 from epmf_ros.sim.scene import Scene, generate_scene
 
 LIDAR_HEIGHT = 1.73  # metres above the road, as on KITTI's car
@@ -46,6 +46,7 @@ class Simulator:
         self._cached: tuple[int, Scene, Caster, np.ndarray, np.ndarray] | None = None
         self._world_dirs: list[np.ndarray] | None = None
         self.frame_seconds: list[float] = []  # wall time of each frame made, for the timing line
+        self.frame_cpu_seconds: list[float] = []  # CPU time of this process (all threads) per frame
 
     def scene(self, k: int) -> tuple[Scene, Caster, np.ndarray, np.ndarray]:
         """Scene k, its ray caster, face normals and the ego's start pose offsets (y, yaw)."""
@@ -68,17 +69,23 @@ class Simulator:
         pose[:3, 3] = [x, y, LIDAR_HEIGHT]
         return pose
 
+    def scan(self, index: int) -> tuple[LidarScan, np.random.Generator]:
+        """Frame `index`'s LiDAR sweep alone (and the frame's noise generator, drawn past the sweep)."""
+        scene, caster, normals, _ = self.scene(index // self.frames_per_scene)
+        rng = np.random.default_rng([self.seed, index, 1])
+        return scan(caster, scene, normals, self.pose(index), self.lidar, rng, self._beams), rng
+
     def frame(self, index: int) -> SimFrame:
-        began = time.perf_counter()
+        began, began_cpu = time.perf_counter(), time.process_time()
         scene, caster, normals, _ = self.scene(index // self.frames_per_scene)
         pose = self.pose(index)
-        rng = np.random.default_rng([self.seed, index, 1])
-        lidar = scan(caster, scene, normals, pose, self.lidar, rng, self._beams)
+        lidar, rng = self.scan(index)
         if self._world_dirs is None:  # the heading is constant within a scene
-            self._world_dirs = [m.directions @ pose[:3, :3].T.astype(np.float32) for m in self._cameras]
+            self._world_dirs = [rotate(m.directions, pose[:3, :3]) for m in self._cameras]
         cameras = {m.name: render(caster, scene, normals, pose, m, rng, d)
                    for m, d in zip(self._cameras, self._world_dirs, strict=True)}
         self.frame_seconds.append(time.perf_counter() - began)
+        self.frame_cpu_seconds.append(time.process_time() - began_cpu)
         return SimFrame(index, self.start_ns + index * FRAME_PERIOD_NS, lidar, cameras, pose, scene.lighting.name)
 
     def timing_line(self) -> str:
@@ -86,6 +93,8 @@ class Simulator:
         t = np.array(self.frame_seconds)
         if not len(t):
             return "no frame simulated"
-        return (f"simulation {np.median(t):.3f} s/frame median (min {t.min():.3f}, max {t.max():.3f}; "
+        cpu = float(np.median(self.frame_cpu_seconds))
+        return (f"simulation {np.median(t):.3f} s/frame median (min {t.min():.3f}, max {t.max():.3f}, "
+                f"CPU {cpu:.3f} s; "
                 f"{self.lidar.beams} x {self.lidar.azimuth_steps} scan, "
                 + ", ".join(f"{m.width} x {m.height}" for m in self._cameras) + " image)")
