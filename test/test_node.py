@@ -328,3 +328,25 @@ def test_flood_at_20_hz_stays_bounded_and_counts_drops(live):
         assert c["frames dropped (inference behind)"] > 0
     print(f"flood: {len(latencies)} of 60 answered, latency p50 {np.median(latencies) * 1000:.0f} ms, "
           f"max {max(latencies) * 1000:.0f} ms, counters {c}")
+
+
+def test_epmf_play_feeds_the_node_from_a_bag(live, tmp_path):
+    """bag -> `epmf play` (a separate process) -> node -> labels equal to the pipeline's on the bag's frames.
+    The bag's stamps lie far in the past: the node resynchronises when time jumps back."""
+    from .test_bags import write_demo_bag
+
+    tester, process, pipeline, log = live
+    write_demo_bag(tmp_path / "bag", "mcap", frames=6, gt=False)
+    played = subprocess.run([str(SEGMENTER.parent / "epmf"), "play", str(tmp_path / "bag"), "--rate", "0.5",
+                             "--delay", "1.0"], env=dict(os.environ), capture_output=True, text=True, timeout=60)
+    assert played.returncode == 0, played.stderr
+    assert "played 30 messages" in played.stdout  # 6 clouds + 2 cameras x (image + info) x 6
+    stamps = [1_000_000_000 + k * 100 * MS for k in range(6)]
+    tester.spin_until(lambda: all(s in tester.labels for s in stamps), 3)
+    answered = [k for k, s in enumerate(stamps) if s in tester.labels]
+    assert len(answered) >= 4, f"answered only frames {answered}"
+    for k in answered:
+        cloud = from_pointcloud2(tester.labels[stamps[k]][1], extras=("label", "confidence"))
+        images = {name: rh.image(k) for name in rh.CAMERAS}
+        assert_matches(cloud, rh.points(k, 500), expected(pipeline, rh.points(k, 500), images))
+    assert "jumped back" in log.read_text() and process.poll() is None
