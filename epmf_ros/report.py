@@ -122,16 +122,14 @@ def markdown(report: dict, class_names: tuple[str, ...], sources: list[str]) -> 
 
 def plot_per_distance(report: dict, path: Path) -> None:
     """mIoU against distance, one curve per model, over bars of each bin's share of the points."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: no GUI backend, no global figure state
 
     models = report["models"]
     first = next(iter(models.values()))
     labels = [bin_label(b["range_m"]) for b in first["bins"]]
     x = np.arange(len(labels))
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4))
+    ax = fig.subplots()
     share_ax = ax.twinx()
     share_ax.bar(x, [100 * b["share"] for b in first["bins"]], color="0.88", width=0.6)
     share_ax.set_ylabel("points (%)")
@@ -143,23 +141,20 @@ def plot_per_distance(report: dict, path: Path) -> None:
     ax.set_xticks(x, labels)
     ax.set_xlabel("distance (m)")
     ax.set_ylabel("mIoU (%)")
-    ax.set_ylim(0, 100)
+    ax.set_ylim(0, 105)
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(loc="best")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def plot_confusion(accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...], path: Path) -> None:
     """Row-normalised overall confusion (recall per ground-truth class), one panel per model."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     n = len(accumulators)
-    fig, axes = plt.subplots(1, n, figsize=(7 * n, 6.5), squeeze=False)
+    fig = Figure(figsize=(7 * n, 6.5))
+    axes = fig.subplots(1, n, squeeze=False)
     for ax, (name, acc) in zip(axes[0], accumulators.items(), strict=True):
         confusion = acc.overall[1:].astype(np.float64)
         rows = confusion.sum(axis=1, keepdims=True)
@@ -173,7 +168,6 @@ def plot_confusion(accumulators: dict[str, MetricsAccumulator], class_names: tup
         fig.colorbar(image, ax=ax, fraction=0.046)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def write_report(
