@@ -508,3 +508,20 @@ def test_dataset_folder_through_the_engine_matches_the_pipeline(tmp_path, capsys
         expected = pipeline(load_frame(sequence, frame_id, rig)).labels
         np.testing.assert_array_equal(saved["pred"], expected)
         assert (saved["pred"] != 0).sum() > 100
+
+
+def test_a_model_beside_recorded_labels_on_a_two_camera_bag(tmp_path, capsys, bag_rig):
+    import json
+
+    model = tiny_model(tmp_path / "tiny.onnx")
+    write_eval_bag(tmp_path / "bag", predict=lambda gt, r: gt)
+    rc, out, err = eval_cli(capsys, [tmp_path / "bag"], bag_rig, tmp_path / "report", "--model", model,
+                            "--predictions-topic", PRED_TOPIC, "--save-predictions", tmp_path / "npz")
+    assert rc == 0, err
+    report = json.loads((tmp_path / "report" / "report.json").read_text())
+    assert list(report["models"]) == ["tiny", PRED_TOPIC] and report["frames"] == 5
+    assert report["models"][PRED_TOPIC]["overall"]["miou"] == 100.0
+    assert report["models"]["tiny"]["overall"]["miou"] < 100.0
+    assert sorted(p.name for p in (tmp_path / "npz").iterdir()) == ["segmenter_labels", "tiny"]
+    assert len(list((tmp_path / "npz" / "tiny").glob("*.npz"))) == 5
+    assert "tiny" in out and PRED_TOPIC in out
