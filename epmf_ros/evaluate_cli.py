@@ -77,12 +77,13 @@ def _check(args) -> None:
 def run(args) -> int:
     from tqdm import tqdm
 
-    from epmf_ros.evaluate import Settings, evaluate, make_tasks
+    from epmf_ros.evaluate import Settings, evaluate, label_lut, make_tasks
     from epmf_ros.report import distance_table, write_report
     from epmf_ros.rig import load_rig
 
     _check(args)
     rig = load_rig(args.rig)
+    label_lut(args.label_map)  # a bad map fails here, once, not in every worker
     settings = Settings(
         rig=args.rig, models=tuple(args.model), predictions_topic=args.predictions_topic, gt_topic=args.gt_topic,
         label_map=args.label_map, edges=validate_edges(args.bins), max_frames=args.max_frames,
@@ -101,8 +102,8 @@ def run(args) -> int:
     if result.skipped:
         print("frames not scored: " + ", ".join(f"{n} {why}" for why, n in sorted(result.skipped.items())))
     if args.profile:
-        print(f"\n{result.frames} frames in {wall:.2f} s wall, {args.workers} worker(s); stage times summed "
-              f"over workers:")
+        workers = min(args.workers, len(tasks))
+        print(f"\n{result.frames} frames in {wall:.2f} s wall, {workers} worker(s); stage times summed over workers:")
         print(result.times.table(result.frames))
     print(f"report: {args.report}/report.md")
     return 0
