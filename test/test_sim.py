@@ -53,11 +53,11 @@ def test_frames_do_not_depend_on_what_was_made_before():
     assert late.cameras["image_2"].image.tobytes() == fresh.cameras["image_2"].image.tobytes()
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_lidar_label_matches_the_rendered_label_where_the_camera_sees_the_return(seed):
+@pytest.mark.parametrize("seed, frames_per_scene, index", [(0, 1, 0), (1, 1, 0), (2, 5, 3)])
+def test_lidar_label_matches_the_rendered_label_where_the_camera_sees_the_return(seed, frames_per_scene, index):
     rig = small_rig(0.5)
     camera = rig.cameras[0]
-    frame = Simulator(rig, seed=seed, lidar=SMALL_LIDAR).frame(0)
+    frame = Simulator(rig, seed=seed, lidar=SMALL_LIDAR, frames_per_scene=frames_per_scene).frame(index)
     render = frame.cameras[camera.name]
     proj = project_points(frame.scan.points[:, :3], camera.T_cam_lidar, camera.intrinsics)
     h, w = render.labels.shape
@@ -68,6 +68,18 @@ def test_lidar_label_matches_the_rendered_label_where_the_camera_sees_the_return
     assert len(inside) > 1000 and seen.mean() > 0.8
     agree = (render.labels[rows, cols][seen] & 0xFFFF) == (frame.scan.labels[inside][seen] & 0xFFFF)
     assert agree.mean() >= 0.98, agree.mean()
+
+
+def test_traffic_moves_within_a_scene_and_the_street_does_not():
+    sim = Simulator(small_rig(), seed=6, lidar=SMALL_LIDAR, frames_per_scene=10)
+    scene = sim.scene(0)[0]
+    moving = np.linalg.norm(scene.velocities[scene.faces[:, 0]], axis=1) > 0
+    assert moving.any() and not moving.all()
+    moving_labels = set((np.unique(scene.face_label[moving]) & 0xFFFF).tolist())
+    assert moving_labels <= {RAW_ID[k] for k in ("car", "truck", "other-vehicle", "bicycle", "motorcycle",
+                                                 "bicyclist", "motorcyclist")}
+    a, b = sim.pose(0), sim.pose(9)
+    assert b[0, 3] - a[0, 3] == pytest.approx(sim.speed * 0.9)
 
 
 def test_beam_models_and_scan_layout():

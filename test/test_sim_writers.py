@@ -36,6 +36,8 @@ def test_dataset_folder_round_trips_through_the_loader(tmp_path):
         np.testing.assert_array_equal(labels, made.scan.labels)
         view = frame.views["image_2"]
         np.testing.assert_array_equal(view.image, made.cameras["image_2"].image)
+        direct = made.to_frame(rig).views["image_2"]
+        np.testing.assert_allclose(direct.intrinsics.P, view.intrinsics.P, atol=1e-9)
         camera = rig.cameras[0]
         np.testing.assert_allclose(view.T_cam_lidar, camera.T_cam_lidar, atol=1e-9)
         np.testing.assert_allclose(view.intrinsics.P, camera.intrinsics.P, atol=1e-9)
@@ -119,18 +121,23 @@ def test_bag_reads_back_with_rosbags_and_through_the_evaluators_reader(tmp_path,
 
 
 def test_image_loss_is_occasional_and_seeded(tmp_path):
+    from dataclasses import replace
+
     from epmf_ros.ros.bags import jazzy_typestore
     from epmf_ros.ros.sim_bag import frame_messages
 
     rig = small_rig(0.1)
-    sim = Simulator(rig, seed=0, lidar=SMALL_LIDAR)
+    sim = Simulator(rig, seed=0, lidar=replace(SMALL_LIDAR, azimuth_steps=64))
+    frame = sim.frame(0)
     ts = jazzy_typestore()
-    lost = 0
-    for k in range(60):
-        frame = sim.frame(k)
-        topics = [t for t, _, _ in frame_messages(frame, sim, ts, sim.seed)]
-        lost += rig.cameras[0].image_topic not in topics
-    assert 0 < lost < 6
+    lost = []
+    for k in range(300):
+        topics = [t for t, _, _ in frame_messages(replace(frame, index=k), sim, ts, sim.seed)]
+        lost.append(rig.cameras[0].image_topic not in topics)
+    assert 1 <= sum(lost) <= 15
+    again = [rig.cameras[0].image_topic not in [t for t, _, _ in frame_messages(replace(frame, index=k), sim, ts, 0)]
+             for k in range(300)]
+    assert again == lost
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:

@@ -52,9 +52,12 @@ _SPHERES = {n: _icosphere(n) for n in (0, 1)}
 
 @dataclass
 class MeshBuilder:
-    """Collects primitives; `build` returns flat arrays."""
+    """Collects primitives; `build` returns flat arrays. Primitives added while `velocity` is set move with it."""
+
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
+        self._vel: list[np.ndarray] = []
         self._verts: list[np.ndarray] = []
         self._faces: list[np.ndarray] = []
         self._mats: list[np.ndarray] = []
@@ -63,6 +66,7 @@ class MeshBuilder:
 
     def add(self, verts: np.ndarray, faces: np.ndarray, material: int, label: int) -> None:
         self._verts.append(np.asarray(verts, dtype=np.float64))
+        self._vel.append(np.broadcast_to(np.asarray(self.velocity, dtype=np.float64), (len(verts), 3)))
         self._faces.append(np.asarray(faces, dtype=np.int32) + self._count)
         self._mats.append(np.full(len(faces), material, dtype=np.int32))
         self._labels.append(np.full(len(faces), label, dtype=np.uint32))
@@ -116,9 +120,10 @@ class MeshBuilder:
         faces = np.concatenate([np.stack([a, a + 1, a + nx + 2], 1), np.stack([a, a + nx + 2, a + nx + 1], 1)])
         self.add(verts, faces, material, label)
 
-    def build(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def build(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Vertices, faces, face materials, face labels and vertex velocities."""
         return (np.concatenate(self._verts), np.concatenate(self._faces), np.concatenate(self._mats),
-                np.concatenate(self._labels))
+                np.concatenate(self._labels), np.concatenate(self._vel))
 
 
 def _place(verts: np.ndarray, center, yaw: float) -> np.ndarray:

@@ -45,6 +45,10 @@ class Scene:
     lighting: Lighting
     ego_y: float  # lateral position of the ego lane centre
     length: float  # the street runs from x = -50 to x = length
+    velocities: np.ndarray  # V x 3 m/s: traffic moves, the rest is still
+
+    def vertices_at(self, seconds: float) -> np.ndarray:
+        return self.vertices + self.velocities * seconds if seconds else self.vertices
 
 
 def _jitter(rng: np.random.Generator, color, amount: float = 0.08, hue: float = 0.015) -> np.ndarray:
@@ -316,8 +320,9 @@ def _lighting(rng: np.random.Generator) -> Lighting:
     return Lighting(name, sun, sun_color, ambient, sky_top, sky_horizon, float(noise), float(exposure))
 
 
-def generate_scene(rng: np.random.Generator, travel: float = 0.0) -> Scene:
-    """A street for an ego vehicle driving from x = 0 to x = `travel` along +x."""
+def generate_scene(rng: np.random.Generator, travel: float = 0.0, ego_speed: float = 0.0) -> Scene:
+    """A street for an ego vehicle driving from x = 0 to x = `travel` along +x at `ego_speed`; traffic in
+    its lane keeps that speed, other lanes have their own."""
     st = _Street(rng, length=travel + 100.0)
     mats = st.mats
     lanes = int(rng.choice([2, 2, 2, 3, 4]))
@@ -360,11 +365,12 @@ def generate_scene(rng: np.random.Generator, travel: float = 0.0) -> Scene:
                        reflectivity=st.reflect(0.33), noise=0.06)
     for side in (-1, 1):
         _side(st, side, half, road, road_label, terrain, foliage, bark, pole_mat)
-    _traffic(st, lanes, lane_w, half, ego_lane)
+    _traffic(st, lanes, lane_w, half, ego_lane, ego_speed)
 
-    vertices, faces, face_material, face_label = st.mesh.build()
+    vertices, faces, face_material, face_label, velocities = st.mesh.build()
     return Scene(vertices, faces, face_material, face_label, mats.arrays(), np.array(marks, dtype=np.float64),
-                 np.array(st.lamps, dtype=np.float64).reshape(-1, 3), _lighting(rng), float(ego_y), st.x1)
+                 np.array(st.lamps, dtype=np.float64).reshape(-1, 3), _lighting(rng), float(ego_y), st.x1,
+                 velocities)
 
 
 def _segments(rng: np.random.Generator, x0: float, x1: float, lo: float, hi: float):
@@ -486,15 +492,18 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
     st.terrain(y(facade), y(facade + 50), curb, terrain, cell=8.0)
 
 
-def _traffic(st: _Street, lanes: int, lane_w: float, half: float, ego_lane: int) -> None:
+def _traffic(st: _Street, lanes: int, lane_w: float, half: float, ego_lane: int, ego_speed: float) -> None:
+    """Vehicles in the lanes; one speed per lane (no one runs into anyone), oncoming lanes towards -x."""
     rng = st.rng
     for lane in range(lanes):
         yc = -half + lane_w * (lane + 0.5)
         oncoming = lane >= lanes / 2
+        speed = ego_speed if lane == ego_lane else (0.0 if rng.random() < 0.25 else rng.uniform(3, 14))
+        st.mesh.velocity = (-speed if oncoming else speed, 0.0, 0.0)
         x = rng.uniform(-45, -10)
         while x < st.x1 - 5:
             gap = rng.uniform(12, 60)
-            if lane == ego_lane and -10 < x < 10 + st.x1 - 100:
+            if lane == ego_lane and -10 < x < 10:
                 x += gap
                 continue
             yaw = (np.pi if oncoming else 0.0) + rng.normal(0, 0.02)
@@ -510,3 +519,4 @@ def _traffic(st: _Street, lanes: int, lane_w: float, half: float, ego_lane: int)
                 st.two_wheeler(x, yc + (0 if motor else (-1 if not oncoming else 1) * lane_w * 0.35), yaw,
                                motor=motor, rider=True)
             x += gap + 5
+    st.mesh.velocity = (0.0, 0.0, 0.0)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from epmf_ros.frame import Frame
 from epmf_ros.rig import Rig
 from epmf_ros.sim.camera import CameraRender, camera_model, render
 from epmf_ros.sim.lidar import HDL64E, BeamModel, LidarScan, beam_directions, scan
@@ -31,6 +32,11 @@ class SimFrame:
     pose: np.ndarray  # 4 x 4 LiDAR frame to world
     lighting: str
 
+    def to_frame(self, rig: Rig) -> Frame:
+        """The pipeline's view of this frame (what a dataset folder or a bag of it reads back as)."""
+        views = {c.name: c.view(self.cameras[c.name].image, stamp_ns=self.stamp_ns) for c in rig.cameras}
+        return Frame(points=self.scan.points, views=views, stamp_ns=self.stamp_ns)
+
 
 class Simulator:
     def __init__(self, rig: Rig, seed: int = 0, lidar: BeamModel = HDL64E, frames_per_scene: int = 1,
@@ -45,6 +51,7 @@ class Simulator:
         self._beams = beam_directions(lidar)
         self._cached: tuple[int, Scene, Caster, np.ndarray, np.ndarray] | None = None
         self._world_dirs: list[np.ndarray] | None = None
+        self._moved: tuple[int, Caster] | None = None
         self.frame_seconds: list[float] = []  # wall time of each frame made, for the timing line
         self.frame_cpu_seconds: list[float] = []  # CPU time of this process (all threads) per frame
 
@@ -53,7 +60,7 @@ class Simulator:
         if self._cached is None or self._cached[0] != k:
             rng = np.random.default_rng([self.seed, k, 0])
             travel = self.speed * (self.frames_per_scene - 1) * FRAME_PERIOD_NS / 1e9
-            scene = generate_scene(rng, travel)
+            scene = generate_scene(rng, travel, self.speed)
             offsets = np.array([scene.ego_y + rng.normal(0, 0.25), rng.normal(0, np.radians(1.5))])
             self._cached = (k, scene, Caster(scene.vertices, scene.faces), face_normals(scene.vertices, scene.faces),
                             offsets)
@@ -69,17 +76,28 @@ class Simulator:
         pose[:3, 3] = [x, y, LIDAR_HEIGHT]
         return pose
 
+    def caster(self, index: int) -> Caster:
+        """The ray caster of frame `index`'s instant: traffic has moved since the scene began."""
+        scene, caster, _, _ = self.scene(index // self.frames_per_scene)
+        seconds = (index % self.frames_per_scene) * FRAME_PERIOD_NS / 1e9
+        if not seconds or not scene.velocities.any():
+            return caster
+        if self._moved is None or self._moved[0] != index:
+            self._moved = (index, Caster(scene.vertices_at(seconds), scene.faces))
+        return self._moved[1]
+
     def scan(self, index: int) -> tuple[LidarScan, np.random.Generator]:
         """Frame `index`'s LiDAR sweep alone (and the frame's noise generator, drawn past the sweep)."""
-        scene, caster, normals, _ = self.scene(index // self.frames_per_scene)
+        scene, _, normals, _ = self.scene(index // self.frames_per_scene)
         rng = np.random.default_rng([self.seed, index, 1])
-        return scan(caster, scene, normals, self.pose(index), self.lidar, rng, self._beams), rng
+        return scan(self.caster(index), scene, normals, self.pose(index), self.lidar, rng, self._beams), rng
 
     def frame(self, index: int) -> SimFrame:
         began, began_cpu = time.perf_counter(), time.process_time()
-        scene, caster, normals, _ = self.scene(index // self.frames_per_scene)
+        scene, _, normals, _ = self.scene(index // self.frames_per_scene)
         pose = self.pose(index)
         lidar, rng = self.scan(index)
+        caster = self.caster(index)
         if self._world_dirs is None:  # the heading is constant within a scene
             self._world_dirs = [rotate(m.directions, pose[:3, :3]) for m in self._cameras]
         cameras = {m.name: render(caster, scene, normals, pose, m, rng, d)
