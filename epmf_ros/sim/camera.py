@@ -84,9 +84,7 @@ def render(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, 
     if light.sun_color.any():
         sun = light.sun.astype(np.float32)
         lit = np.clip(n[:, 0] * sun[0] + n[:, 1] * sun[1] + n[:, 2] * sun[2], 0, None)
-        active = np.flatnonzero(lit > 0)
-        shadow = caster.occluded(points[active] + n[active] * np.float32(0.03), np.broadcast_to(sun, (len(active), 3)))
-        lit[active[shadow]] = 0
+        lit[_in_shadow(caster, points, n, sun, lit > 0, hit, face, model)] = 0
         irradiance += lit[:, None] * light.sun_color.astype(np.float32)
     if light.name == "night":
         irradiance += _night_lights(scene, points, n, origin, ray, R[:, 0].astype(np.float32))
@@ -108,6 +106,26 @@ def render(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, 
     image += np.float32(0.5)
     return CameraRender(np.clip(image, 0, 255).astype(np.uint8), labels.reshape(model.height, model.width),
                         depth.reshape(model.height, model.width))
+
+
+def _in_shadow(caster: Caster, points: np.ndarray, n: np.ndarray, sun: np.ndarray, facing: np.ndarray,
+               hit: np.ndarray, face: np.ndarray, model: CameraModel) -> np.ndarray:
+    """Which hits facing the sun are shadowed. Shadow rays are cast from one pixel of each 2 x 2 block; the
+    other pixels of the block take its answer where they show the same face, else cast their own."""
+    w, h = model.width, model.height
+    rows, cols = np.divmod(hit, w)
+    anchor = (rows - rows % 2) * w + (cols - cols % 2)
+    position = np.full(w * h, -1, dtype=np.int64)
+    position[hit] = np.arange(len(hit))
+    anchor_pos = position[anchor]  # -1: the anchor pixel shows sky
+    is_anchor = anchor == hit
+    shares = ~is_anchor & (anchor_pos >= 0) & (face[np.maximum(anchor, 0)] == face[hit])
+    own = np.flatnonzero(facing & ~shares)
+    shadow = np.zeros(len(hit), dtype=bool)
+    shadow[own] = caster.occluded(points[own] + n[own] * np.float32(0.03), np.broadcast_to(sun, (len(own), 3)))
+    borrow = np.flatnonzero(facing & shares)
+    shadow[borrow] = shadow[anchor_pos[borrow]]
+    return shadow
 
 
 _NOISE_BANK: dict[tuple[int, ...], np.ndarray] = {}

@@ -54,41 +54,64 @@ class Materials:
     noise: np.ndarray
 
 
-def _lattice(x: np.ndarray) -> np.ndarray:
-    """floor(x) as wrapping uint32 lattice coordinates (through int32, so negative cells stay deterministic)."""
-    return np.floor(x).astype(np.int32).view(np.uint32)
+_TEXELS = 1024  # noise textures are 1024 x 1024 and tile
+_PER_CELL = 16  # texels per lattice cell of the smooth noise
 
 
-def hash01(ix: np.ndarray, iy: np.ndarray, seed: int = 0) -> np.ndarray:
-    """A deterministic hash of uint32 lattice coordinates, in [0, 1)."""
-    with np.errstate(over="ignore"):
-        h = (ix * np.uint32(73856093)) ^ (iy * np.uint32(19349663)) ^ np.uint32((seed * 83492791) & 0xFFFFFFFF)
-        h ^= h >> np.uint32(13)
-        h *= np.uint32(1274126177)
-        h ^= h >> np.uint32(16)
-    return (h >> np.uint32(8)).astype(np.float32) * np.float32(1 / (1 << 24))
+def _textures() -> tuple[np.ndarray, np.ndarray]:
+    """A white-noise and a smooth (smoothstep-interpolated lattice) noise texture, both in [0, 1), made once:
+    one gather per sample is several times cheaper than hashing every hit point."""
+    global _WHITE, _SMOOTH
+    if _WHITE is None:
+        rng = np.random.default_rng(0x7E47)
+        _WHITE = rng.random((_TEXELS, _TEXELS), dtype=np.float32)
+        cells = _TEXELS // _PER_CELL
+        lattice = rng.random((cells, cells), dtype=np.float32)
+        t = (np.arange(_TEXELS, dtype=np.float32) % _PER_CELL) / _PER_CELL
+        t = t * t * (3 - 2 * t)
+        i0 = np.arange(_TEXELS) // _PER_CELL
+        i1 = (i0 + 1) % cells
+        rows = lattice[i0] * (1 - t)[:, None] + lattice[i1] * t[:, None]
+        _SMOOTH = (rows[:, i0] * (1 - t) + rows[:, i1] * t).astype(np.float32)
+    return _WHITE, _SMOOTH
+
+
+_WHITE: np.ndarray | None = None
+_SMOOTH: np.ndarray | None = None
+
+
+def _texel(x: np.ndarray, scale: int, seed: int) -> np.ndarray:
+    return (np.floor(x * scale).astype(np.int64) + seed * 7919) & (_TEXELS - 1)
 
 
 def cell_hash(x: np.ndarray, y: np.ndarray, seed: int = 0) -> np.ndarray:
-    """A random value in [0, 1) per unit cell of the (x, y) plane."""
-    return hash01(_lattice(x), _lattice(y), seed)
+    """A random value in [0, 1) per unit cell of the (x, y) plane (tiles repeat every 1024 cells)."""
+    white, _ = _textures()
+    return white[_texel(y, 1, seed + 1), _texel(x, 1, seed)]
 
 
 def value_noise(x: np.ndarray, y: np.ndarray, seed: int = 0) -> np.ndarray:
-    """Smooth lattice noise in [0, 1)."""
-    fx, fy = np.floor(x), np.floor(y)
-    tx, ty = (x - fx).astype(np.float32), (y - fy).astype(np.float32)
-    tx, ty = tx * tx * (3 - 2 * tx), ty * ty * (3 - 2 * ty)
-    ix, iy = fx.astype(np.int32).view(np.uint32), fy.astype(np.int32).view(np.uint32)
-    one = np.uint32(1)
-    with np.errstate(over="ignore"):
-        a, b = hash01(ix, iy, seed), hash01(ix + one, iy, seed)
-        c, d = hash01(ix, iy + one, seed), hash01(ix + one, iy + one, seed)
-    return (a + (b - a) * tx) * (1 - ty) + (c + (d - c) * tx) * ty
+    """Smooth noise in [0, 1) with features one unit apart (repeats every 64 units)."""
+    _, smooth = _textures()
+    return smooth[_texel(y, _PER_CELL, seed + 1), _texel(x, _PER_CELL, seed)]
 
 
 def _frac(x: np.ndarray) -> np.ndarray:
     return x - np.floor(x)
+
+
+def _road_marks(x: np.ndarray, y: np.ndarray, marks: np.ndarray) -> np.ndarray:
+    """Whether each road point is painted: only the line nearest in y is tested (marks are rows of y, half
+    width, dash period and duty)."""
+    if not len(marks):
+        return np.zeros(len(x), dtype=bool)
+    marks = marks[np.argsort(marks[:, 0])].astype(np.float32)
+    centres = marks[:, 0]
+    right = np.clip(np.searchsorted(centres, y), 0, len(marks) - 1)
+    left = np.clip(right - 1, 0, len(marks) - 1)
+    nearest = np.where(np.abs(y - centres[left]) < np.abs(y - centres[right]), left, right)
+    yc, hw, period, duty = marks[nearest].T
+    return (np.abs(y - yc) < hw) & (_frac(x / period) < duty)
 
 
 def albedo(points: np.ndarray, normals: np.ndarray, material: np.ndarray, mats: Materials,
@@ -103,14 +126,13 @@ def albedo(points: np.ndarray, normals: np.ndarray, material: np.ndarray, mats: 
         sel = np.flatnonzero(kinds == kind)
         m = material[sel]
         x, y, z = points[sel, 0], points[sel, 1], points[sel, 2]
-        a, b, p, amp = mats.color_a[m], mats.color_b[m], mats.params[m], mats.noise[m][:, None]
+        a, b = np.take(mats.color_a, m, axis=0), np.take(mats.color_b, m, axis=0)
+        p, amp = np.take(mats.params, m, axis=0), np.take(mats.noise, m)[:, None]
         grain = (cell_hash(x * 23, y * 23 + z * 17, 3) - 0.5)[:, None]
         if kind == ASPHALT:
             shade = (value_noise(x * 0.7, y * 0.7, 1) - 0.5)[:, None] * 0.5 + grain * 0.8
             col = a * (1 + amp * shade * 2)
-            mark = np.zeros(len(sel), dtype=bool)
-            for yc, hw, period, duty in marks:
-                mark |= (np.abs(y - yc) < hw) & (_frac(x / period) < duty)
+            mark = _road_marks(x, y, marks)
             col[mark] = b[mark]
             paint[sel] = mark
         elif kind == PARKING:
