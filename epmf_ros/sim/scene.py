@@ -437,7 +437,7 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
         x = rng.uniform(-15, st.x1)
         for k in range(1 + (rng.random() < 0.3) * rng.integers(1, 3)):
             st.person(x + k * 0.7, y(edge + rng.uniform(0.6, sw - 0.4)), rng.uniform(0, 2 * np.pi))
-    for _ in range(rng.poisson(0.5)):
+    for _ in range(rng.poisson(0.8)):
         st.two_wheeler(rng.uniform(-15, st.x1), y(edge + sw - 0.5), rng.uniform(-0.3, 0.3) + np.pi / 2 * (
             rng.random() < 0.5), motor=False, rider=False)
     inner = edge + sw
@@ -508,15 +508,21 @@ def _traffic(st: _Street, lanes: int, lane_w: float, half: float, ego_lane: int,
                 continue
             yaw = (np.pi if oncoming else 0.0) + rng.normal(0, 0.02)
             r = rng.random()
-            if r < 0.86:
+            if r < 0.85:
                 st.car(x, yc + rng.normal(0, 0.2), yaw)
-            elif r < 0.9:
+            elif r < 0.89:
                 st.big_vehicle(x, yc, yaw, "truck")
-            elif r < 0.93:
+            elif r < 0.92:
                 st.big_vehicle(x, yc, yaw, "other-vehicle")
             else:
-                motor = rng.random() < 0.4
+                motor = rng.random() < 0.5
                 st.two_wheeler(x, yc + (0 if motor else (-1 if not oncoming else 1) * lane_w * 0.35), yaw,
                                motor=motor, rider=True)
             x += gap + 5
+    for side in (-1, 1):  # cyclists along the kerb, slower than the traffic
+        for _ in range(rng.poisson(0.6)):
+            speed = rng.uniform(3, 7)
+            st.mesh.velocity = (speed * -side, 0.0, 0.0)
+            st.two_wheeler(rng.uniform(-30, st.x1 - 10), side * (half - 0.45), np.pi * (side > 0), motor=False,
+                           rider=True)
     st.mesh.velocity = (0.0, 0.0, 0.0)
