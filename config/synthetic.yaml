@@ -11,8 +11,8 @@ segmenter:
       feature_frame: lidar
       normalization:  # (d, x, y, z, r) of the returns in the camera's view, measured on simulator data:
         # epmf sim stats --rig config/synthetic.yaml --lidar hdl64e --frames 100 --seed 0
-        mean: [16.54, 15.36, 0.50, -1.06, 0.19]
-        std: [11.81, 11.53, 6.48, 0.81, 0.16]
+        mean: [16.52, 15.33, 0.67, -1.07, 0.19]
+        std: [11.80, 11.50, 6.54, 0.81, 0.15]
     projection:
       min_depth: 0.1
     cameras: [image_2]
