@@ -27,8 +27,11 @@ def available_cores() -> int:
 
 
 def session_options(threads: int = 0):
-    """Options measured fastest on the 2-core development CPU (`epmf bench engine`): every graph
-    optimisation (conv + BN + activation fusion), one intra-op thread per core, sequential execution."""
+    """Options measured on the 2-core development CPU: every graph optimisation (conv + BN + activation
+    fusion and the blocked NCHWc layout; the extended level without the layout was slower), one intra-op
+    thread per core, sequential execution (the graph is a chain: nothing to run in parallel), and no
+    spin-waiting: the cores are shared with preprocessing, ROS and DDS threads, and with spinning threads
+    the same model ran 1.3 to 2x slower on a busy machine."""
     import onnxruntime as ort
 
     options = ort.SessionOptions()
@@ -36,6 +39,7 @@ def session_options(threads: int = 0):
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.intra_op_num_threads = threads if threads > 0 else available_cores()
     options.inter_op_num_threads = 1
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     options.log_severity_level = 3  # errors only: ORT's warnings would repeat ours
     return options
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import os
 import time
 from pathlib import Path
 
@@ -88,6 +89,8 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
         "frames": frames, "crops": sorted(crops), "threads": threads or available_cores(),
         "providers": engine.providers, **{stage: _percentiles(times[stage]) for stage in STAGES},
         "eager_inference": None, "eager_over_ort": None,
+        # Timings on a shared machine mean little without it.
+        "load_average_1min": round(os.getloadavg()[0], 2),
     }
     if eager_run is not None:
         result["eager_inference"] = _percentiles(times["eager"])
@@ -102,7 +105,8 @@ def main(args: argparse.Namespace) -> int:
         return 0
     crops = ", ".join(f"{h} x {w}" for h, w in result["crops"])
     print(f"{result['model']} ({result['kind']}, preset {result['preset']}), {result['frames']} frames, "
-          f"crop {crops}, {result['threads']} threads, {', '.join(result['providers'])}")
+          f"crop {crops}, {result['threads']} threads, {', '.join(result['providers'])}, "
+          f"load average {result['load_average_1min']}")
     for stage in STAGES:
         print(f"  {stage:>12}: p50 {result[stage]['p50_ms']:8.2f} ms   p99 {result[stage]['p99_ms']:8.2f} ms")
     if result["eager_inference"] is not None:
