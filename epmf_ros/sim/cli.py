@@ -9,14 +9,18 @@ from pathlib import Path
 
 from epmf_ros.errors import InputError
 
-DEFAULT_RIG = Path(__file__).resolve().parents[2] / "config" / "synthetic.yaml"
-
 
 def default_rig() -> Path:
     """config/synthetic.yaml of the source tree, else of the installed package's share folder."""
-    if DEFAULT_RIG.is_file():
-        return DEFAULT_RIG
-    return Path(sys.prefix) / "share" / "epmf_ros" / "config" / "synthetic.yaml"
+    here = Path(__file__).resolve()
+    candidates = [here.parents[2] / "config"]  # source tree
+    if len(here.parents) > 5:  # <prefix>/lib/pythonX.Y/site-packages/epmf_ros/sim/cli.py (colcon, pip)
+        candidates.append(here.parents[5] / "share" / "epmf_ros" / "config")
+    candidates.append(Path(sys.prefix) / "share" / "epmf_ros" / "config")
+    for folder in candidates:
+        if (folder / "synthetic.yaml").is_file():
+            return folder / "synthetic.yaml"
+    raise InputError("no --rig given and config/synthetic.yaml not found beside the package")
 
 
 def register(subparsers) -> None:
