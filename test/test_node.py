@@ -122,8 +122,10 @@ def live(tmp_path_factory):
     model = export_small_model(folder / "small.onnx")
     rig_file = rh.write_rig(folder, model.name)
     domain = random.randint(1, 100)
-    saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                            "FASTRTPS_DEFAULT_PROFILES_FILE")}
+    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                      FASTRTPS_DEFAULT_PROFILES_FILE=str(REPO / "config" / "fastdds_large_messages.xml"))
     log = folder / "segmenter.log"
     with open(log, "w") as out:
         process = subprocess.Popen([str(SEGMENTER), "--ros-args", "--params-file", str(rig_file)],
@@ -213,6 +215,25 @@ def assert_matches(cloud, points, seg):
     same = (cloud.extras["label"] == seg.labels).mean()
     assert same == 1.0, f"labels differ at {(1 - same) * 100:.2f}% of points"
     np.testing.assert_allclose(cloud.extras["confidence"], seg.confidence, atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("override, words", [
+    ({"sync.slop": -1.0}, "sync.slop: expected a number >= 0.0, got -1.0"),
+    ({"sync.slpo": 0.1}, "sync.slpo: unknown key"),
+    ({"model.path": "missing.onnx"}, "model.path: file not found"),
+    ({"camera.front.T_cam_lidar": [1.0] * 15}, "expected 16 values"),
+])
+def test_a_bad_parameter_stops_the_node_with_one_line(tmp_path, override, words):
+    if not SEGMENTER.exists():
+        pytest.skip(f"{SEGMENTER} not installed")
+    (tmp_path / "m.onnx").write_bytes(b"")
+    rig = rh.write_rig(tmp_path, "m.onnx", **override)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    result = subprocess.run([str(SEGMENTER), "--ros-args", "--params-file", str(rig)], capture_output=True,
+                            text=True, env=env, timeout=60)
+    assert result.returncode == 2
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(f"segmenter: error: {rig}: ") and words in line
 
 
 def test_labels_match_the_pipeline_run_here(live):
@@ -337,8 +358,9 @@ def test_epmf_play_feeds_the_node_from_a_bag(live, tmp_path):
 
     tester, process, pipeline, log = live
     write_demo_bag(tmp_path / "bag", "mcap", frames=6, gt=False)
-    played = subprocess.run([str(SEGMENTER.parent / "epmf"), "play", str(tmp_path / "bag"), "--rate", "0.5",
-                             "--delay", "1.0"], env=dict(os.environ), capture_output=True, text=True, timeout=60)
+    command = [str(SEGMENTER.parent / "epmf"), "play", str(tmp_path / "bag"), "--rate", "0.5",
+               "--wait-for-subscribers", "20", "--delay", "1.0"]
+    played = subprocess.run(command, env=dict(os.environ), capture_output=True, text=True, timeout=60)
     assert played.returncode == 0, played.stderr
     assert "played 30 messages" in played.stdout  # 6 clouds + 2 cameras x (image + info) x 6
     stamps = [1_000_000_000 + k * 100 * MS for k in range(6)]

@@ -65,6 +65,7 @@ class Segmenter(Node):
         self.engine = Engine(rig.model_path, rig.providers, rig.threads, expected_classes=len(rig.classes))
         self.pipeline = FusionPipeline(rig, self.engine)
         self.palette = np.array(self.engine.info.palette, dtype=np.uint8)
+        self.packed_palette = pack_rgb(self.palette)  # one lookup per point instead of packing each
         self.throttle = Throttle(self.get_logger())
 
         self.sync = make_sync(rig)
@@ -181,6 +182,8 @@ class Segmenter(Node):
                 self.counts["bad"] += 1
                 self.throttle.warn(f"frame at {matched.stamp_ns / NS:.3f} s dropped: {error}")
             except Exception as error:  # never let one frame take the node down
+                if not self.context.ok():
+                    return  # shutting down: the publishers are gone
                 self.counts["bad"] += 1
                 self.throttle.warn(f"frame at {matched.stamp_ns / NS:.3f} s dropped: "
                                    f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}")
@@ -201,10 +204,10 @@ class Segmenter(Node):
 
     def _labelled_cloud(self, msg: PointCloud2, assembled: AssembledFrame, seg: Segmentation) -> PointCloud2:
         points = assembled.frame.points
-        colors = self.palette[np.minimum(seg.labels, len(self.palette) - 1)]
+        rgb = self.packed_palette[np.minimum(seg.labels, len(self.palette) - 1)]
         buffer = build_cloud(
             {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], "intensity": points[:, 3],
-             "label": seg.labels, "confidence": seg.confidence, "rgb": pack_rgb(colors)},
+             "label": seg.labels, "confidence": seg.confidence, "rgb": rgb},
             width=assembled.cloud.width, height=assembled.cloud.height,
         )
         return make_pointcloud2(buffer, msg.header, is_dense=assembled.cloud.is_dense)

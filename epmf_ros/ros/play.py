@@ -25,6 +25,8 @@ def register(subparsers: Any) -> None:
     play.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
     play.add_argument("--delay", type=float, default=0.5,
                       help="seconds to wait after creating the publishers, for discovery (default 0.5)")
+    play.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SECONDS",
+                      help="first wait up to this long until every topic has a subscriber (default: don't)")
     play.set_defaults(run=run)
 
 
@@ -58,7 +60,10 @@ def run(args: argparse.Namespace) -> int:
         # Reliable, as `ros2 bag play` offers: it matches reliable and best-effort subscribers alike.
         publishers = {c.topic: node.create_publisher(message_class(c.msgtype), c.topic, QoSProfile(depth=10))
                       for c in connections}
-        time.sleep(args.delay)
+        deadline = time.monotonic() + args.wait_for_subscribers
+        while time.monotonic() < deadline and not all(p.get_subscription_count() for p in publishers.values()):
+            time.sleep(0.05)
+        time.sleep(args.delay)  # the subscribers' side of discovery completes a little after ours
         total = 0
         while True:
             count, seconds = _play_once(reader, connections, publishers, args.rate)

@@ -9,22 +9,23 @@ import numpy as np
 
 from epmf_ros.errors import InputError
 
-# encoding -> (channels, dtype, channel order as indices into RGB output)
-ENCODINGS: dict[str, tuple[int, np.dtype, tuple[int, ...]]] = {
-    "rgb8": (3, np.dtype(np.uint8), (0, 1, 2)),
-    "bgr8": (3, np.dtype(np.uint8), (2, 1, 0)),
-    "rgba8": (4, np.dtype(np.uint8), (0, 1, 2)),
-    "bgra8": (4, np.dtype(np.uint8), (2, 1, 0)),
-    "mono8": (1, np.dtype(np.uint8), (0, 0, 0)),
-    "8UC1": (1, np.dtype(np.uint8), (0, 0, 0)),
-    "8UC3": (3, np.dtype(np.uint8), (2, 1, 0)),  # OpenCV's default order
-    "mono16": (1, np.dtype(np.uint16), (0, 0, 0)),
-    "16UC1": (1, np.dtype(np.uint16), (0, 0, 0)),
+# encoding -> (channels, dtype, the R, G, B channels as a slice of the pixel's channels)
+ENCODINGS: dict[str, tuple[int, np.dtype, slice]] = {
+    "rgb8": (3, np.dtype(np.uint8), slice(0, 3)),
+    "bgr8": (3, np.dtype(np.uint8), slice(2, None, -1)),
+    "rgba8": (4, np.dtype(np.uint8), slice(0, 3)),
+    "bgra8": (4, np.dtype(np.uint8), slice(2, None, -1)),
+    "mono8": (1, np.dtype(np.uint8), slice(0, 1)),
+    "8UC1": (1, np.dtype(np.uint8), slice(0, 1)),
+    "8UC3": (3, np.dtype(np.uint8), slice(2, None, -1)),  # OpenCV's default order
+    "mono16": (1, np.dtype(np.uint16), slice(0, 1)),
+    "16UC1": (1, np.dtype(np.uint16), slice(0, 1)),
 }
 
 
 def from_image(msg: Any) -> np.ndarray:
-    """An Image message to H x W x 3 uint8 RGB (a copy; mono16 keeps its high byte)."""
+    """An Image message to H x W x 3 uint8 RGB: a read-only view of the message's data where the encoding
+    allows (rgb8, bgr8, rgba8, bgra8, mono8 without row padding), else a copy; mono16 keeps its high byte."""
     encoding = str(msg.encoding)
     if encoding not in ENCODINGS:
         raise InputError(f"Image encoding {encoding!r} is not supported (supported: {', '.join(ENCODINGS)})")
@@ -39,11 +40,13 @@ def from_image(msg: Any) -> np.ndarray:
     if len(raw) != step * height:
         raise InputError(f"Image data is {len(raw)} bytes, expected step {step} x height {height}")
     rows = raw.reshape(height, step)[:, :row_bytes]
-    pixels = np.ascontiguousarray(rows).view(dtype.newbyteorder(">" if msg.is_bigendian else "<"))
-    pixels = pixels.reshape(height, width, channels)
+    if step != row_bytes or dtype.itemsize > 1:
+        rows = np.ascontiguousarray(rows)
+    pixels = rows.view(dtype.newbyteorder(">" if msg.is_bigendian else "<")).reshape(height, width, channels)
     if dtype.itemsize == 2:
         pixels = (pixels >> 8).astype(np.uint8)
-    return np.ascontiguousarray(pixels[:, :, list(order)])
+    rgb = pixels[:, :, order]
+    return np.broadcast_to(rgb, (height, width, 3)) if channels == 1 else rgb
 
 
 def from_compressed_image(msg: Any) -> np.ndarray:

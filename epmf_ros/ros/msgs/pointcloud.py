@@ -57,7 +57,7 @@ class CloudBuffer:
 
     fields: tuple[Field, ...]
     point_step: int
-    data: bytes
+    data: array.array  # uint8 ('B'): what rclpy's messages hold, and a buffer numpy and rosbags read in place
     width: int
     height: int = 1
 
@@ -189,13 +189,14 @@ def build_cloud(columns: Mapping[str, np.ndarray], width: int | None = None, hei
         "offsets": [f.offset for f in fields],
         "itemsize": point_step,
     })
-    table = np.zeros(n, dtype)
-    for name, values in arrays.items():
-        table[name] = values.reshape(table[name].shape)
     width = n if width is None else width
     if width * height != n:
         raise InputError(f"width {width} x height {height} is not the {n} points given")
-    return CloudBuffer(tuple(fields), point_step, table.tobytes(), width, height)
+    data = array.array("B", bytes(n * point_step))
+    table = np.frombuffer(data, dtype) if n else np.zeros(0, dtype)  # written in place: no copy afterwards
+    for name, values in arrays.items():
+        table[name] = values.reshape(table[name].shape)
+    return CloudBuffer(tuple(fields), point_step, data, width, height)
 
 
 def pack_rgb(colors: np.ndarray) -> np.ndarray:
@@ -215,7 +216,7 @@ def make_pointcloud2(buffer: CloudBuffer, header: Any, is_dense: bool = True, ty
     if typestore is None:
         from sensor_msgs.msg import PointCloud2, PointField
 
-        data: Any = array.array("B", buffer.data)
+        data: Any = buffer.data
     else:
         PointCloud2 = typestore.types["sensor_msgs/msg/PointCloud2"]
         PointField = typestore.types["sensor_msgs/msg/PointField"]
