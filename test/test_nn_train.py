@@ -133,3 +133,13 @@ def test_bad_configs_are_one_line_errors(data, tmp_path, capsys):
     config.write_text(f"rig: {data / 'rig.yaml'}\nout: x\ndata: {{train: {{root: {data}}}}}\nepoch: 3\n")
     assert cli_main(["train", "--config", str(config)]) == 2
     assert "unknown keys epoch" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["train_synthetic.yaml", "train_synthetic_lidar_only.yaml"])
+def test_shipped_configs_parse(name):
+    from .conftest import CONFIG
+
+    config = load_config(CONFIG / name)
+    assert config.preset == "small" and config.crop[0] % 32 == 0 and config.crop[1] % 32 == 0
+    assert nh.Path(config.rig) == (CONFIG / "synthetic.yaml").resolve()
+    assert config.loss.tau == 0.7 and config.loss.perception == 0.5 and config.loss.lovasz == 1.0

@@ -223,6 +223,15 @@ def cpu_threads(config: TrainConfig, world: int) -> int:
     return config.threads or max(1, cores // world)
 
 
+def average_gradients(module: nn.Module, world: int) -> None:
+    import torch.distributed as dist
+
+    for parameter in module.parameters():
+        if parameter.grad is not None:
+            dist.all_reduce(parameter.grad)
+            parameter.grad /= world
+
+
 def _worker_init(_: int) -> None:
     torch.set_num_threads(1)  # the main process's threads do the convolutions
 
@@ -378,6 +387,8 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
             for optimizer in opts:
                 optimizer.zero_grad(set_to_none=True)
             total.backward()
+            if dist_info.world > 1:
+                average_gradients(criterion, dist_info.world)  # DDP averages only the network's
             for optimizer in opts:
                 optimizer.step()
             step += 1

@@ -1,0 +1,25 @@
+# `epmf train --config config/train_synthetic_lidar_only.yaml`: the uni-modal baseline (EPMF `small`'s LiDAR
+# stream without camera or fusion blocks; focal + Lovasz only) on the same simulator data and schedule as
+# config/train_synthetic.yaml, so the two runs compare like the paper's LiDAR-only row. Paths are relative
+# to this file. Make the data first (from the repository root):
+#   epmf sim dataset --out data/synthetic --sequence 00 --frames 600 --seed 0
+#   epmf sim dataset --out data/synthetic --sequence 01 --frames 60 --seed 1
+rig: synthetic.yaml
+model: lidar_only
+preset: small
+data:
+  train: {root: ../data/synthetic, sequences: ["00"]}
+  val: {root: ../data/synthetic, sequences: ["01"]}
+epochs: 10
+batch_size: 2
+crop: [256, 640]   # half the rig's CAC window, as for the fusion model
+lr: 0.001          # Adam (paper Sec. 4.2)
+weight_decay: 1.0e-5
+warmup_epochs: 1
+workers: 1
+threads: 0         # all cores this process may use
+seed: 0
+out: ../runs/synthetic_lidar_only_small
+trained_on: "epmf sim dataset, config/synthetic.yaml rig, sequence 00 (600 frames)"
+loss: {focal_gamma: 2.0, lovasz: 1.0, learned_weights: true}
+augment: {flip: true, scale: [1.0, 1.2], jitter: [0.4, 0.4, 0.4], rotation: 15.0}
