@@ -7,6 +7,7 @@ raw label with the instance id in the upper 16 bits (what the ground truth says)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -82,21 +83,9 @@ class MeshBuilder:
     def prism(self, center, radius: float, height: float, material: int, label: int, sides: int = 8,
               axis: str = "z", yaw: float = 0.0) -> None:
         """A closed n-gon cylinder; `center` is its bottom centre (axis z) or its middle (axis y, a wheel)."""
-        a = np.linspace(0, 2 * np.pi, sides, endpoint=False)
-        ring = np.stack([radius * np.cos(a), radius * np.sin(a)], axis=1)
-        if axis == "z":
-            bottom = np.column_stack([ring, np.zeros(sides)])
-            top = np.column_stack([ring, np.full(sides, height)])
-        else:  # along y, centred
-            bottom = np.column_stack([ring[:, 0], np.full(sides, -height / 2), ring[:, 1]])
-            top = np.column_stack([ring[:, 0], np.full(sides, height / 2), ring[:, 1]])
-        verts = np.vstack([bottom, top])
-        i = np.arange(sides)
-        j = (i + 1) % sides
-        side = np.concatenate([np.stack([i, j, j + sides], 1), np.stack([i, j + sides, i + sides], 1)])
-        caps = np.concatenate([np.stack([np.zeros(sides - 2, int), i[2:], i[1:-1]], 1),
-                               np.stack([np.full(sides - 2, sides), i[1:-1] + sides, i[2:] + sides], 1)])
-        self.add(_place(verts, center, yaw), np.concatenate([side, caps]), material, label)
+        verts, faces = _unit_prism(sides, axis)
+        scale = (radius, radius, height) if axis == "z" else (radius, height, radius)
+        self.add(_place(verts * scale, center, yaw), faces, material, label)
 
     def blob(self, center, radii, material: int, label: int, rng: np.random.Generator, roughness: float = 0.15,
              subdivisions: int = 1) -> None:
@@ -124,6 +113,24 @@ class MeshBuilder:
         """Vertices, faces, face materials, face labels and vertex velocities."""
         return (np.concatenate(self._verts), np.concatenate(self._faces), np.concatenate(self._mats),
                 np.concatenate(self._labels), np.concatenate(self._vel))
+
+
+@cache
+def _unit_prism(sides: int, axis: str) -> tuple[np.ndarray, np.ndarray]:
+    """Unit radius and height; along z from 0 to 1, or along y from -1/2 to 1/2."""
+    a = np.linspace(0, 2 * np.pi, sides, endpoint=False)
+    c, s = np.cos(a), np.sin(a)
+    if axis == "z":
+        verts = np.vstack([np.column_stack([c, s, np.zeros(sides)]), np.column_stack([c, s, np.ones(sides)])])
+    else:
+        verts = np.vstack([np.column_stack([c, np.full(sides, -0.5), s]), np.column_stack([c, np.full(sides, 0.5), s])])
+    i = np.arange(sides)
+    j = (i + 1) % sides
+    side = np.concatenate([np.stack([i, j, j + sides], 1), np.stack([i, j + sides, i + sides], 1)])
+    caps = np.concatenate([np.stack([np.zeros(sides - 2, int), i[2:], i[1:-1]], 1),
+                           np.stack([np.full(sides - 2, sides), i[1:-1] + sides, i[2:] + sides], 1)])
+    verts.setflags(write=False)
+    return verts, np.concatenate([side, caps]).astype(np.int32)
 
 
 def _place(verts: np.ndarray, center, yaw: float) -> np.ndarray:
