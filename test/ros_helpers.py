@@ -34,6 +34,7 @@ def write_rig(folder: Path, model: str | Path = "", **overrides) -> Path:
         "sync.camera_timeout": 0.4,
         "output.max_pending": 1,
         "diagnostics.period": 0.5,
+        "output.overlay": True,
     }
     for name, T in CAMERAS.items():
         params[f"camera.{name}.image_topic"] = f"/{name}/image"

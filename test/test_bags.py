@@ -113,3 +113,20 @@ def test_writer_refuses_existing_folder_and_bad_storage(tmp_path):
         BagWriter(tmp_path)
     with pytest.raises(InputError, match="sqlite3 or mcap"):
         BagWriter(tmp_path / "x", "rosbag1")
+
+
+def test_compressed_image_topics(tmp_path):
+    from epmf_ros.ros.msgs.image import make_compressed_image
+
+    with BagWriter(tmp_path / "bag") as bag:
+        ts = bag.typestore
+        for name in rh.CAMERAS:
+            header = make_header(3 * MS, name, ts)
+            bag.write(f"/{name}/camera_info", make_camera_info(rh.intrinsics(), header, ts), 1)
+            bag.write(f"/{name}/image", make_compressed_image(rh.image(0), header, "png", typestore=ts), 2)
+        bag.write("/points", cloud_msg(rh.points(0, 50), 0, ts), 3)
+    overrides = {f"camera.{name}.compressed": True for name in rh.CAMERAS}
+    (item,) = read_frames(tmp_path / "bag", rh.test_rig(tmp_path, **overrides))
+    np.testing.assert_array_equal(item.frame.views["left"].image, rh.image(0))
+    with pytest.raises(InputError, match="carries sensor_msgs/msg/CompressedImage, expected sensor_msgs/msg/Image"):
+        list(read_frames(tmp_path / "bag", rh.test_rig(tmp_path)))

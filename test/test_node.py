@@ -17,7 +17,7 @@ import pytest
 from epmf_ros.frame import Frame
 from epmf_ros.geometry import Intrinsics
 from epmf_ros.ros.msgs.camera_info import make_camera_info
-from epmf_ros.ros.msgs.image import make_image
+from epmf_ros.ros.msgs.image import from_image, make_image
 from epmf_ros.ros.msgs.pointcloud import (
     build_cloud,
     from_pointcloud2,
@@ -66,9 +66,14 @@ class Tester:
         self.images = {name: self.node.create_publisher(Image, f"/{name}/image", 10) for name in rh.CAMERAS}
         self.infos = {name: self.node.create_publisher(CameraInfo, f"/{name}/camera_info", 10) for name in rh.CAMERAS}
         self.labels: dict[int, tuple[float, object]] = {}  # stamp -> (receive time, message)
+        self.overlays: dict[str, object] = {}  # camera -> latest overlay Image
         self.diagnostics: dict[str, str] = {}
+        self.lidar_rates: list[float] = []
         self.node.create_subscription(PointCloud2, "/segmenter/labels", self._on_labels, qos_profile_sensor_data)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        for name in rh.CAMERAS:
+            self.node.create_subscription(Image, f"/segmenter/overlay/{name}",
+                                          lambda msg, name=name: self.overlays.__setitem__(name, msg), 2)
 
     def _on_labels(self, msg) -> None:
         self.labels[stamp_ns(msg.header)] = (time.perf_counter(), msg)
@@ -77,6 +82,7 @@ class Tester:
         for status in msg.status:
             if status.name.startswith("segmenter"):
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
+                self.lidar_rates.append(float(self.diagnostics.get("rate /points (Hz)", 0)))
 
     def spin_until(self, condition, timeout: float) -> bool:
         end = time.monotonic() + timeout
@@ -247,6 +253,11 @@ def test_labels_match_the_pipeline_run_here(live):
         palette = np.array(pipeline.engine.info.palette, np.uint8)
         np.testing.assert_array_equal(unpack_rgb(cloud.extras["rgb"]), palette[seg.labels])
     assert process.poll() is None
+    # output.overlay: one labelled image per camera, the size of the camera's image.
+    assert tester.spin_until(lambda: set(tester.overlays) == set(rh.CAMERAS), 5)
+    overlay = from_image(tester.overlays["front"])
+    assert overlay.shape == (rh.HEIGHT, rh.WIDTH, 3)
+    assert not np.array_equal(overlay, rh.image(2))  # points drawn on it
 
 
 def test_silent_camera_gives_a_blank_view(live):
@@ -345,6 +356,7 @@ def test_flood_at_20_hz_stays_bounded_and_counts_drops(live):
     assert len(latencies) >= 10, "the node answered almost nothing"
     assert max(latencies) < 2.0, f"latency grew to {max(latencies):.2f} s"
     c = counters(tester)
+    assert 12 < max(tester.lidar_rates) < 30, f"diagnostics said /points came at {max(tester.lidar_rates)} Hz"
     if len(latencies) < 50:
         assert c["frames dropped (inference behind)"] > 0
     print(f"flood: {len(latencies)} of 60 answered, latency p50 {np.median(latencies) * 1000:.0f} ms, "

@@ -190,6 +190,9 @@ class Segmenter(Node):
 
     def _process(self, matched: MatchedSet) -> None:
         msg, received = matched.cloud
+        if msg.header.frame_id != self.rig.lidar_frame:
+            self.throttle.warn(f"cloud frame_id {msg.header.frame_id!r} is not lidar.frame_id "
+                               f"{self.rig.lidar_frame!r}: the rig's extrinsics may not apply")
         assembled = assemble(MatchedSet(matched.stamp_ns, msg, matched.matches, matched.infos), self.rig)
         segmentation = self.pipeline(assembled.frame)
         self.labels_pub.publish(self._labelled_cloud(msg, assembled, segmentation))
