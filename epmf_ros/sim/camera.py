@@ -77,7 +77,7 @@ def render(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, 
     points = origin + ray * distance[hit, None].astype(np.float32)
     n = normals[f]
     n *= -np.sign(np.einsum("ij,ij->i", n, ray) + np.float32(1e-12))[:, None]
-    col, _ = albedo(points, n, scene.face_material[f], scene.materials, scene.marks)
+    col, _, glow = albedo(points, n, scene.face_material[f], scene.materials, scene.marks)
     light = scene.lighting
     # Sky light: a surface facing up sees the whole sky, a wall half of it.
     irradiance = (light.ambient * 0.55).astype(np.float32) + (light.ambient * 0.225).astype(np.float32) * (1 + n[:, 2:])
@@ -90,6 +90,9 @@ def render(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, 
         irradiance += _night_lights(scene, points, n, origin, ray, R[:, 0].astype(np.float32))
     radiance = np.empty((n_pix, 3), dtype=np.float32)
     radiance[hit] = col * irradiance
+    if light.name != "day":  # windows of lit rooms
+        strength = np.float32(0.9 if light.name == "night" else 0.35)
+        radiance[hit] += (glow * strength)[:, None] * np.array([1.0, 0.82, 0.55], dtype=np.float32)
     sky = np.flatnonzero(face < 0)
     up = np.clip(dirs[sky, 2:3] * 4, 0, 1)
     radiance[sky] = light.sky_horizon * (1 - up) + light.sky_top * up
@@ -155,5 +158,5 @@ def _night_lights(scene: Scene, points: np.ndarray, n: np.ndarray, origin: np.nd
             to = lamp - points
             dist2 = np.einsum("ij,ij->i", to, to)
             cos = np.clip(np.einsum("ij,ij->i", n, to) / np.sqrt(dist2), 0, None)
-            out += (25.0 * cos / (dist2 + 1.0))[:, None] * np.array([1.0, 0.8, 0.5], dtype=np.float32)
+            out += (10.0 * cos / (dist2 + 1.0))[:, None] * np.array([1.0, 0.8, 0.5], dtype=np.float32)
     return out.astype(np.float32)

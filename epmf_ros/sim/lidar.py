@@ -86,7 +86,7 @@ def scan(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, mo
     cos = np.abs(np.einsum("ij,ij->i", normals[f], world_dirs[idx]))
     reflect = scene.materials.reflectivity[material]
     painted = np.flatnonzero(np.isin(scene.materials.kind[material], PAINTED))
-    _, paint = albedo(t.astype(np.float32) + world_dirs[idx[painted]] * d[painted, None], normals[f[painted]],
+    _, paint, _ = albedo(t.astype(np.float32) + world_dirs[idx[painted]] * d[painted, None], normals[f[painted]],
                       material[painted], scene.materials, scene.marks)
     reflect[painted[paint]] += 0.45
     # Lambertian return with a floor (no surface is a perfect diffuser), speckle, and a weak range falloff.

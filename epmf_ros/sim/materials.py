@@ -115,12 +115,14 @@ def _road_marks(x: np.ndarray, y: np.ndarray, marks: np.ndarray) -> np.ndarray:
 
 
 def albedo(points: np.ndarray, normals: np.ndarray, material: np.ndarray, mats: Materials,
-           marks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Colour (n x 3, float32 in [0, 1]) and retro-reflective paint mask (lane and bay lines, sign faces) at
-    world-frame hit points. `marks` holds the road's painted lines as rows (y, half width, dash period, duty)."""
+           marks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Colour (n x 3, float32 in [0, 1]), retro-reflective paint mask (lane and bay lines, sign faces) and
+    emitted light (lit windows, in [0, 1]) at world-frame hit points. `marks` holds the road's painted lines
+    as rows (y, half width, dash period, duty)."""
     n = len(points)
     out = np.empty((n, 3), dtype=np.float32)
     paint = np.zeros(n, dtype=bool)
+    glow = np.zeros(n, dtype=np.float32)
     kinds = mats.kind[material]
     for kind in np.flatnonzero(np.bincount(kinds, minlength=1)):
         sel = np.flatnonzero(kinds == kind)
@@ -167,6 +169,7 @@ def albedo(points: np.ndarray, normals: np.ndarray, material: np.ndarray, mats: 
             pane = cell_hash(along / p[:, 2], (z - p[:, 4]) / p[:, 3], 17)[:, None]
             col = a * (1 + amp * grain * 2 + 0.04 * (value_noise(along * 0.5, z * 0.5, 18) - 0.5)[:, None])
             col = np.where(window[:, None], b * (0.7 + 0.6 * pane), col)
+            glow[sel[window]] = np.clip(pane[window, 0] - 0.55, 0, None) * 2.2  # lit rooms, after dark
             roof = np.abs(normals[sel, 2]) > 0.5
             col[roof] = a[roof] * 0.55
         elif kind == BARK:
@@ -196,4 +199,4 @@ def albedo(points: np.ndarray, normals: np.ndarray, material: np.ndarray, mats: 
             col = a * (1 + grain * amp * 2)
         out[sel] = col
     np.clip(out, 0, 1, out=out)
-    return out, paint
+    return out, paint, glow
