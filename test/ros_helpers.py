@@ -42,6 +42,8 @@ def write_rig(folder: Path, model: str | Path = "", **overrides) -> Path:
         params[f"camera.{name}.T_cam_lidar"] = [float(v) for v in T]
     params.update(overrides)
     path = folder / "rig.yaml"
+    # rcl's params-file parser refuses the anchors PyYAML writes for lists that repeat.
+    params = {key: list(value) if isinstance(value, list) else value for key, value in params.items()}
     path.write_text(yaml.safe_dump({"segmenter": {"ros__parameters": params}}))
     return path
 

@@ -297,8 +297,11 @@ def test_bad_inputs_are_survived_and_the_next_frame_served(live):
         zero = Intrinsics(width=rh.WIDTH, height=rh.HEIGHT, K=np.zeros((3, 3)), P=np.zeros((3, 4)))
         return {"info": make_camera_info(zero, make_header(stamp, "front"))}
 
+    def repeated_stamp(stamp):  # the stamp of the good frame just answered (a driver that stamps badly)
+        return {"cloud": cloud_msg(rh.points(1), stamp - 200 * MS)}
+
     problems = {no_y: "no 'y' field", short_data: "data is", empty: "is empty", yuv: "yuv422",
-                wrong_size: "100 x 50", zero_info: "all zero"}
+                wrong_size: "100 x 50", zero_info: "all zero", repeated_stamp: "is not newer"}
     for make_bad, words in problems.items():
         for _ in range(3):  # a lost message (best effort) means no warning yet: send the bad frame again
             bad_stamp = Stamps.take(200)

@@ -29,18 +29,26 @@ from epmf_ros.errors import InputError
 LARGE_MESSAGES = Path(__file__).resolve().parents[2] / "config" / "fastdds_large_messages.xml"
 
 
+class _NoAliases(yaml.SafeDumper):
+    """rcl's params-file parser refuses YAML anchors, which PyYAML writes for repeated lists."""
+
+    def ignore_aliases(self, data) -> bool:
+        return True
+
+
 def _rig_copy(rig: Path, model: Path | None, threads: int | None, folder: Path) -> Path:
-    """The rig YAML with the model path made absolute (and the threads overridden), beside nothing else."""
+    """The rig YAML with the model path made absolute (and the threads overridden), in `folder`."""
+    from epmf_ros.rig import flatten
+
     document = yaml.safe_load(rig.read_text())
     (node,) = document
-    params = document[node]["ros__parameters"]
-    params.setdefault("model", {})
-    params["model"]["path"] = str(model.resolve() if model else (rig.parent / params["model"]["path"]).resolve())
+    params = flatten(document[node]["ros__parameters"])  # ROS 2 reads dotted keys as the nested ones
+    params["model.path"] = str(model.resolve() if model else (rig.parent / params["model.path"]).resolve())
     if threads is not None:
-        params["model"]["threads"] = threads
-    params.setdefault("diagnostics", {})["period"] = 1.0
+        params["model.threads"] = threads
+    params["diagnostics.period"] = 1.0
     out = folder / rig.name
-    out.write_text(yaml.safe_dump(document))
+    out.write_text(yaml.dump({node: {"ros__parameters": params}}, Dumper=_NoAliases))
     return out
 
 

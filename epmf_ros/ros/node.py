@@ -141,7 +141,11 @@ class Segmenter(Node):
             self.throttle.warn(f"{self.rig.lidar_topic}: stamps jumped back {(self.sync.now_ns - stamp) / NS:.1f} s "
                                "(bag loop or restart?): resynchronising")
             self.sync.reset()
+        late = self.sync.stats.clouds_dropped_late
         self._queue(self.sync.add_cloud(stamp, (msg, time.perf_counter())))
+        if self.sync.stats.clouds_dropped_late > late:
+            self.throttle.warn(f"{self.rig.lidar_topic}: cloud dropped, its stamp {stamp / NS:.3f} s is not newer "
+                               "than the last cloud's (stamps must increase)")
 
     def _on_image(self, camera: str, msg: Any) -> None:
         self._count(self.rig.camera(camera).image_topic)
