@@ -11,8 +11,8 @@ segmenter:
       feature_frame: lidar
       normalization:  # (d, x, y, z, r) of the returns in the camera's view, measured on simulator data:
         # epmf sim stats --rig config/synthetic.yaml --lidar hdl64e --frames 100 --seed 0
-        mean: [16.52, 15.33, 0.67, -1.07, 0.19]
-        std: [11.80, 11.50, 6.54, 0.81, 0.15]
+        mean: [17.10, 15.86, 0.66, -1.09, 0.19]
+        std: [12.06, 11.76, 6.75, 0.82, 0.15]
     projection:
       min_depth: 0.1
     cameras: [image_2]

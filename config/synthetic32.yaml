@@ -13,8 +13,8 @@ segmenter:
       feature_frame: lidar
       normalization:  # (d, x, y, z, r) of the returns in the camera's view, measured on simulator data:
         # epmf sim stats --rig config/synthetic32.yaml --lidar hdl32e --frames 100 --seed 0
-        mean: [16.84, 15.48, 0.82, -0.17, 0.23]
-        std: [12.02, 11.47, 7.22, 2.00, 0.16]
+        mean: [17.21, 15.82, 0.72, -0.21, 0.23]
+        std: [12.04, 11.50, 7.36, 1.98, 0.16]
     projection:
       min_depth: 0.1
     cameras: [image_2]

@@ -388,7 +388,8 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
     edge = half
     y = lambda d: side * d  # noqa: E731 -- distance from the street centre to this side's y
     parked: list[tuple[float, float]] = []
-    if rng.random() < 0.6:
+    rural = rng.random() < 0.2  # a grass shoulder instead of parking and sidewalk
+    if not rural and rng.random() < 0.6:
         width = rng.uniform(2.0, 2.6)
         lot = mats.add(M.PARKING, _jitter(rng, (0.56, 0.36, 0.30), 0.08), (0.86, 0.86, 0.84),
                        params=(rng.uniform(0.15, 0.25), rng.uniform(5.5, 6.5), rng.uniform(0, 6), y(edge), 0.06),
@@ -416,14 +417,17 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
                     st.big_vehicle(x + 3.5, yc, yaw, "other-vehicle")
                 x += rng.uniform(5.2, 9.0) if r < 0.9 else rng.uniform(8, 20)
         edge += width
-    curb = 0.0 if rng.random() < 0.3 else rng.uniform(0.08, 0.17)
+    curb = 0.0 if rural or rng.random() < 0.3 else rng.uniform(0.08, 0.17)
     sw = rng.uniform(1.8, 4.5)
     walk = mats.add(M.PAVERS, _jitter(rng, [(0.66, 0.64, 0.6), (0.7, 0.63, 0.52), (0.6, 0.62, 0.64)][rng.integers(3)],
                                       0.08), None, params=(rng.uniform(0.3, 0.6), 0.06),
                     reflectivity=st.reflect(0.15), noise=0.06)
     mats.color_b[walk] = tuple(np.array(mats.color_a[walk]) * 0.65)
     walk_label = st.label("sidewalk")
-    st.strip(y(edge), y(edge + sw), curb, walk, walk_label)
+    if rural:
+        st.terrain(y(edge), y(edge + sw), 0.0, terrain, cell=2.5)
+    else:
+        st.strip(y(edge), y(edge + sw), curb, walk, walk_label)
     if curb > 0:
         st.curb(y(edge), 0.0, curb, walk, walk_label)
     # street furniture near the curb
@@ -433,7 +437,7 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
         x += rng.uniform(18, 35)
     for _ in range(rng.poisson(2.5)):
         st.sign(rng.uniform(st.x0, st.x1), y(edge + rng.uniform(0.3, 0.8)), curb)
-    for _ in range(rng.poisson(2.0)):
+    for _ in range(rng.poisson(0.3 if rural else 2.0)):
         x = rng.uniform(-15, st.x1)
         for k in range(1 + (rng.random() < 0.3) * rng.integers(1, 3)):
             st.person(x + k * 0.7, y(edge + rng.uniform(0.6, sw - 0.4)), rng.uniform(0, 2 * np.pi))
@@ -441,7 +445,7 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
         st.two_wheeler(rng.uniform(-15, st.x1), y(edge + sw - 0.5), rng.uniform(-0.3, 0.3) + np.pi / 2 * (
             rng.random() < 0.5), motor=False, rider=False)
     inner = edge + sw
-    urban = rng.random() < 0.25
+    urban = not rural and rng.random() < 0.25
     trees = rng.random() < (0.5 if urban else 0.85)
     if trees:
         x = st.x0 + rng.uniform(0, 8)
@@ -502,7 +506,7 @@ def _traffic(st: _Street, lanes: int, lane_w: float, half: float, ego_lane: int,
         st.mesh.velocity = (-speed if oncoming else speed, 0.0, 0.0)
         x = rng.uniform(-45, -10)
         while x < st.x1 - 5:
-            gap = rng.uniform(12, 60)
+            gap = rng.uniform(15, 80)
             if lane == ego_lane and -10 < x < 10:
                 x += gap
                 continue
