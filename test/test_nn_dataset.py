@@ -150,3 +150,22 @@ def test_missing_folders_are_input_errors(tmp_path, folder):
         sequence_dirs(root, ["07"])
     with pytest.raises(InputError, match="multiple of the network stride"):
         FolderDataset(str(root), ["00"], rig, model_info_for(rig, "epmf"), crop=(50, 256))
+
+
+def test_simulator_output_trains_on_the_inputs_the_node_builds(tmp_path):
+    from epmf_ros.sim.dataset import write_dataset
+    from epmf_ros.sim.simulate import Simulator
+
+    from .test_sim import SMALL_LIDAR, small_rig
+
+    rig = small_rig()
+    write_dataset(tmp_path, Simulator(rig, seed=11, lidar=SMALL_LIDAR), range(1), progress=False)
+    info = model_info_for(rig, "epmf")
+    sample = FolderDataset(str(tmp_path), ["00"], rig, info)[0]
+    made = Simulator(rig, seed=11, lidar=SMALL_LIDAR).frame(0)
+    (expected,) = FusionPipeline(rig, SimpleNamespace(info=info)).prepare(made.to_frame(rig))
+    assert torch.equal(sample["lidar"], torch.from_numpy(expected.lidar[0]))
+    assert torch.equal(sample["rgb"], torch.from_numpy(expected.rgb[0]))
+    labels = to_training_ids(made.scan.labels)
+    assert torch.equal(sample["point_label"], torch.from_numpy(labels[expected.index].astype(np.int64)))
+    assert len(sample["label"].unique()) > 5  # a street, not a test pattern
