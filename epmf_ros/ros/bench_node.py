@@ -155,6 +155,7 @@ def run(rig_path: Path, model: Path | None, rate: float, seconds: float, threads
             "end_to_end_p99_ms": round(float(np.percentile(latencies, 99)), 1) if len(latencies) else None,
             "node_latency_p50_ms": diagnostics.get("latency p50 (ms)"),
             "node_latency_p99_ms": diagnostics.get("latency p99 (ms)"),
+            "node_pipeline_p50_ms": diagnostics.get("pipeline p50 (ms)"),
             "node_clouds_received": diagnostics.get("clouds received"),
             "node_frames_published": diagnostics.get("frames published"),
             "dropped_inference_behind": diagnostics.get("frames dropped (inference behind)"),

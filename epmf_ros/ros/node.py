@@ -75,7 +75,8 @@ class Segmenter(Node):
         self.running = True
         self.counts = {"clouds": 0, "published": 0, "dropped_pending": 0, "bad": 0, "degraded": 0}
         self.topic_counts: dict[str, int] = {}
-        self.latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self.latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)  # cloud received -> labels published
+        self.pipeline_times: deque[float] = deque(maxlen=LATENCY_WINDOW)  # FusionPipeline alone
         self.last_cloud = time.monotonic()
         self.last_diagnostics = (time.monotonic(), {})
 
@@ -198,7 +199,9 @@ class Segmenter(Node):
             self.throttle.warn(f"cloud frame_id {msg.header.frame_id!r} is not lidar.frame_id "
                                f"{self.rig.lidar_frame!r}: the rig's extrinsics may not apply")
         assembled = assemble(MatchedSet(matched.stamp_ns, msg, matched.matches, matched.infos), self.rig)
+        started = time.perf_counter()
         segmentation = self.pipeline(assembled.frame)
+        self.pipeline_times.append(time.perf_counter() - started)
         self.labels_pub.publish(self._labelled_cloud(msg, assembled, segmentation))
         self.latencies.append(time.perf_counter() - received)
         self.counts["published"] += 1
@@ -241,13 +244,14 @@ class Segmenter(Node):
         rates = {topic: (count - before.get(topic, 0)) / max(now - since, 1e-6)
                  for topic, count in self.topic_counts.items()}
         self.last_diagnostics = (now, dict(self.topic_counts))
-        latencies = np.array(self.latencies) * 1000
-        p50, p99 = (np.percentile(latencies, [50, 99]) if len(latencies) else (float("nan"),) * 2)
+        p50, p99 = _percentiles(self.latencies)
+        pipeline_p50, _ = _percentiles(self.pipeline_times)
         stats = self.sync.stats
         values = {
             **{f"rate {topic} (Hz)": f"{rate:.2f}" for topic, rate in sorted(rates.items())},
             "latency p50 (ms)": f"{p50:.1f}",
             "latency p99 (ms)": f"{p99:.1f}",
+            "pipeline p50 (ms)": f"{pipeline_p50:.1f}",
             "clouds received": self.counts["clouds"],
             "frames published": self.counts["published"],
             "frames dropped (inference behind)": self.counts["dropped_pending"],
@@ -275,6 +279,14 @@ class Segmenter(Node):
             self.running = False
             self.wake.notify_all()
         self.worker.join(timeout=5)
+
+
+def _percentiles(seconds: deque[float]) -> tuple[float, float]:
+    """p50 and p99 in ms; NaN before the first frame."""
+    if not seconds:
+        return float("nan"), float("nan")
+    p50, p99 = np.percentile(np.array(seconds) * 1000, [50, 99])
+    return float(p50), float(p99)
 
 
 def params_file(argv: list[str]) -> Path | None:
