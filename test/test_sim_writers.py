@@ -220,16 +220,16 @@ def _keys(path):
     return flatten(section["ros__parameters"])
 
 
-def test_two_processes_write_byte_identical_datasets(tmp_path):
+def test_separate_processes_and_worker_counts_write_byte_identical_datasets(tmp_path):
     rig = tmp_path / "rig.yaml"
     rig.write_text((CONFIG / "synthetic.yaml").read_text().replace("width: 1242", "width: 310").replace(
         "height: 375", "height: 94"))
     outs = [tmp_path / "a", tmp_path / "b"]
-    for out in outs:
-        result = run_cli("dataset", "--rig", str(rig), "--frames", "2", "--seed", "11", "--frames-per-scene", "2",
-                         "--azimuth-steps", "512", "--out", str(out), "--no-progress")
+    for out, workers in zip(outs, ("1", "2"), strict=True):
+        result = run_cli("dataset", "--rig", str(rig), "--frames", "3", "--seed", "11", "--frames-per-scene", "2",
+                         "--azimuth-steps", "512", "--out", str(out), "--no-progress", "--workers", workers)
         assert result.returncode == 0, result.stderr
     files = sorted(p.relative_to(outs[0]) for p in outs[0].rglob("*") if p.is_file())
-    assert len(files) >= 9
+    assert len(files) >= 12
     for name in files:
         assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name

@@ -55,12 +55,13 @@ def frame_messages(frame: SimFrame, sim: Simulator, typestore, seed: int) -> lis
 
 
 def write_sim_bag(path: str | Path, sim: Simulator, frames: Iterable[int], storage: str = "sqlite3",
-                  progress: bool = True) -> Path:
-    """Simulate `frames` into a new bag folder at `path`."""
+                  progress: bool = True, workers: int = 1) -> Path:
+    """Simulate `frames` (with `workers` processes) into a new bag folder at `path`."""
     from tqdm import tqdm
 
     frames = list(frames)
     with BagWriter(path, storage) as bag:
-        for index in tqdm(frames, desc="epmf sim bag", unit="frame", disable=not progress):
-            bag.write_all(frame_messages(sim.frame(index), sim, bag.typestore, sim.seed))
+        made = sim.frames(frames, workers)
+        for frame in tqdm(made, total=len(frames), desc="epmf sim bag", unit="frame", disable=not progress):
+            bag.write_all(frame_messages(frame, sim, bag.typestore, sim.seed))
     return Path(path)

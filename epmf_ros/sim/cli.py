@@ -55,6 +55,9 @@ def register(subparsers) -> None:
                 parser.add_argument("--out", type=Path, required=True,
                                     help="dataset folder" if name == "dataset" else "bag folder (must not exist)")
             parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+            if name != "stats":
+                parser.add_argument("--workers", type=int, default=1,
+                                    help="simulating processes (output is the same for any number)")
         if name == "dataset":
             parser.add_argument("--sequence", default="00", help="sequence folder name (default 00)")
         if name == "bag":
@@ -89,6 +92,8 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--frames must be at least 1, got {args.frames}")
         if args.start < 0:
             raise InputError(f"--start must be >= 0, got {args.start}")
+        if getattr(args, "workers", 1) < 1:
+            raise InputError(f"--workers must be at least 1, got {args.workers}")
     sim, rig_path = make_simulator(args)
     began = time.perf_counter()
     if args.sim_command == "preview":
@@ -113,10 +118,12 @@ def run(args: argparse.Namespace) -> int:
     if args.sim_command == "dataset":
         from epmf_ros.sim.dataset import write_dataset
 
-        where = write_dataset(args.out, sim, frames, rig_path, args.sequence, progress=not args.no_progress)
+        where = write_dataset(args.out, sim, frames, rig_path, args.sequence, progress=not args.no_progress,
+                              workers=args.workers)
     else:
         from epmf_ros.ros.sim_bag import write_sim_bag
 
-        where = write_sim_bag(args.out, sim, frames, args.storage, progress=not args.no_progress)
+        where = write_sim_bag(args.out, sim, frames, args.storage, progress=not args.no_progress,
+                              workers=args.workers)
     print(f"wrote {where}: {args.frames} frames in {time.perf_counter() - began:.1f} s; {sim.timing_line()}")
     return 0

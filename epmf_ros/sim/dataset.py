@@ -57,7 +57,7 @@ def write_frame(sequence: Path, frame: SimFrame) -> None:
 
 
 def write_dataset(out: str | Path, sim: Simulator, frames: Iterable[int], rig_path: str | Path | None = None,
-                  sequence: str = "00", progress: bool = True) -> Path:
+                  sequence: str = "00", progress: bool = True, workers: int = 1) -> Path:
     """Simulate `frames` into a new sequence folder under `out`; returns the sequence folder."""
     from tqdm import tqdm
 
@@ -72,8 +72,8 @@ def write_dataset(out: str | Path, sim: Simulator, frames: Iterable[int], rig_pa
         _copy_rig(Path(rig_path), Path(out) / "rig.yaml")
     times, poses, lighting = [], [], []
     T = sim.rig.cameras[0].T_cam_lidar
-    for index in tqdm(frames, desc="epmf sim dataset", unit="frame", disable=not progress):
-        frame = sim.frame(index)
+    made = sim.frames(frames, workers)
+    for frame in tqdm(made, total=len(frames), desc="epmf sim dataset", unit="frame", disable=not progress):
         write_frame(seq, frame)
         times.append(f"{(frame.stamp_ns - sim.start_ns) / 1e9:.6e}")
         # KITTI poses: the first camera's pose in the world, as a 3x4 row-major matrix.

@@ -8,6 +8,7 @@ scene is a new street. Scene `k` draws from the seed and `k` only, frame `i`'s s
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,8 @@ class SimFrame:
     cameras: dict[str, CameraRender]
     pose: np.ndarray  # 4 x 4 LiDAR frame to world
     lighting: str
+    seconds: float = 0.0  # wall and CPU time it took to make
+    cpu_seconds: float = 0.0
 
     def to_frame(self, rig: Rig) -> Frame:
         """The pipeline's view of this frame (what a dataset folder or a bag of it reads back as)."""
@@ -102,9 +105,29 @@ class Simulator:
             self._world_dirs = [rotate(m.directions, pose[:3, :3]) for m in self._cameras]
         cameras = {m.name: render(caster, scene, normals, pose, m, rng, d)
                    for m, d in zip(self._cameras, self._world_dirs, strict=True)}
-        self.frame_seconds.append(time.perf_counter() - began)
-        self.frame_cpu_seconds.append(time.process_time() - began_cpu)
-        return SimFrame(index, self.start_ns + index * FRAME_PERIOD_NS, lidar, cameras, pose, scene.lighting.name)
+        seconds, cpu = time.perf_counter() - began, time.process_time() - began_cpu
+        self.frame_seconds.append(seconds)
+        self.frame_cpu_seconds.append(cpu)
+        return SimFrame(index, self.start_ns + index * FRAME_PERIOD_NS, lidar, cameras, pose, scene.lighting.name,
+                        seconds, cpu)
+
+    def frames(self, indices: Iterable[int], workers: int = 1) -> Iterator[SimFrame]:
+        """Frames in order, made by `workers` processes (each frame depends only on the seed and its index, so
+        the output is the same for any number of workers)."""
+        indices = list(indices)
+        if workers <= 1 or len(indices) < 2:
+            yield from (self.frame(i) for i in indices)
+            return
+        import multiprocessing
+
+        # spawn: a forked child would inherit Embree's thread pool mid-state
+        context = multiprocessing.get_context("spawn")
+        settings = (self.rig, self.seed, self.lidar, self.frames_per_scene, self.speed, self.start_ns)
+        with context.Pool(workers, _start_worker, settings) as pool:
+            for frame in pool.imap(_worker_frame, indices, chunksize=self.frames_per_scene):
+                self.frame_seconds.append(frame.seconds)
+                self.frame_cpu_seconds.append(frame.cpu_seconds)
+                yield frame
 
     def timing_line(self) -> str:
         """Median and spread of the simulation time per frame (scene, scan and images; no file writing)."""
@@ -116,3 +139,15 @@ class Simulator:
                 f"CPU {cpu:.3f} s; "
                 f"{self.lidar.beams} x {self.lidar.azimuth_steps} scan, "
                 + ", ".join(f"{m.width} x {m.height}" for m in self._cameras) + " image)")
+
+
+_WORKER: Simulator | None = None
+
+
+def _start_worker(rig: Rig, seed: int, lidar: BeamModel, frames_per_scene: int, speed: float, start_ns: int) -> None:
+    global _WORKER
+    _WORKER = Simulator(rig, seed, lidar, frames_per_scene, speed, start_ns)
+
+
+def _worker_frame(index: int) -> SimFrame:
+    return _WORKER.frame(index)
