@@ -228,6 +228,7 @@ def assert_matches(cloud, points, seg):
     ({"sync.slpo": 0.1}, "sync.slpo: unknown key"),
     ({"model.path": "missing.onnx"}, "model.path: file not found"),
     ({"camera.front.T_cam_lidar": [1.0] * 15}, "expected 16 values"),
+    ({}, "m.onnx: not a loadable ONNX model"),  # the rig is fine, the model file is empty
 ])
 def test_a_bad_parameter_stops_the_node_with_one_line(tmp_path, override, words):
     if not SEGMENTER.exists():
@@ -239,7 +240,8 @@ def test_a_bad_parameter_stops_the_node_with_one_line(tmp_path, override, words)
                             text=True, env=env, timeout=60)
     assert result.returncode == 2
     (line,) = result.stderr.strip().splitlines()
-    assert line.startswith(f"segmenter: error: {rig}: ") and words in line
+    assert line.startswith("segmenter: error: ") and words in line
+    assert override == {} or line.startswith(f"segmenter: error: {rig}: ")  # the rig file is named
 
 
 def test_labels_match_the_pipeline_run_here(live):
