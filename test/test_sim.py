@@ -53,9 +53,10 @@ def test_frames_do_not_depend_on_what_was_made_before():
     assert late.cameras["image_2"].image.tobytes() == fresh.cameras["image_2"].image.tobytes()
 
 
-@pytest.mark.parametrize("seed, frames_per_scene, index", [(0, 1, 0), (1, 1, 0), (2, 5, 3)])
-def test_lidar_label_matches_the_rendered_label_where_the_camera_sees_the_return(seed, frames_per_scene, index):
-    rig = small_rig(0.5)
+@pytest.mark.parametrize("seed, frames_per_scene, index, scale", [(0, 1, 0, 0.5), (1, 1, 0, 0.5), (2, 5, 3, 0.5),
+                                                                   (3, 1, 0, 1.0)])
+def test_lidar_label_matches_the_rendered_label_where_the_camera_sees_the_return(seed, frames_per_scene, index, scale):
+    rig = small_rig(scale)
     camera = rig.cameras[0]
     frame = Simulator(rig, seed=seed, lidar=SMALL_LIDAR, frames_per_scene=frames_per_scene).frame(index)
     render = frame.cameras[camera.name]

@@ -31,6 +31,7 @@ class BeamModel:
 
 # HDL-64E: an upper block of 32 lasers at ~1/3 degree spacing and a lower block of 32 at ~1/2 degree.
 HDL64E = BeamModel("hdl64e", tuple(np.linspace(2.0, -8.33, 32)) + tuple(np.linspace(-8.87, -24.9, 32)))
+# HDL-32E: 32 lasers 1.33 degrees apart; 1084 steps a turn is the density of nuScenes' LIDAR_TOP.
 HDL32E = BeamModel("hdl32e", tuple(np.linspace(10.67, -30.67, 32)), azimuth_steps=1084, max_range=70.0)
 BEAM_MODELS = {m.name: m for m in (HDL64E, HDL32E)}
 PAINTED = (ASPHALT, PARKING, HATCH, SIGN)  # materials with retro-reflective paint (lines, sign faces)
