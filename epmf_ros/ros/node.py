@@ -54,14 +54,13 @@ class Throttle:
 
 
 class Segmenter(Node):
+    """The node; a bad parameter or model raises InputError from the constructor (main prints one line)."""
+
     def __init__(self, params_file: Path | None = None):
         super().__init__(NODE_NAME)
         from epmf_ros.engine import Engine
 
-        self.rig = self._rig(params_file)
-        rig = self.rig
-        if rig.model_path is None:
-            raise InputError(f"{rig.source}: model.path: no model given")
+        self.rig = rig = self._rig(params_file)  # require_model: model.path names a file
         self.engine = Engine(rig.model_path, rig.providers, rig.threads, expected_classes=len(rig.classes))
         self.pipeline = FusionPipeline(rig, self.engine)
         self.palette = np.array(self.engine.info.palette, dtype=np.uint8)
