@@ -96,6 +96,9 @@ def render(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, 
     sky = np.flatnonzero(face < 0)
     up = np.clip(dirs[sky, 2:3] * 4, 0, 1)
     radiance[sky] = light.sky_horizon * (1 - up) + light.sky_top * up
+    sun_visible = light.name == "dusk" and not caster.occluded(origin[None], light.sun[None].astype(np.float32))[0]
+    if sun_visible:
+        _glare(radiance, dirs, light.sun.astype(np.float32), light.sun_color.astype(np.float32))
     image = radiance.reshape(model.height, model.width, 3)
     image *= np.float32(light.exposure * 255)
     image = cv2.GaussianBlur(image, (3, 3), 0.6)
@@ -109,6 +112,15 @@ def render(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, 
     image += np.float32(0.5)
     return CameraRender(np.clip(image, 0, 255).astype(np.uint8), labels.reshape(model.height, model.width),
                         depth.reshape(model.height, model.width))
+
+
+def _glare(radiance: np.ndarray, dirs: np.ndarray, sun: np.ndarray, color: np.ndarray) -> None:
+    """A low sun near the view washes the image out (veiling glare in the lens): the camera's bad moments."""
+    cos = dirs[:, 0] * sun[0] + dirs[:, 1] * sun[1] + dirs[:, 2] * sun[2]
+    if cos.max() < 0.75:
+        return
+    veil = 2.5 * np.exp((cos - 1) / 0.004) + 0.6 * np.exp((cos - 1) / 0.06)
+    radiance += veil[:, None] * color
 
 
 def _in_shadow(caster: Caster, points: np.ndarray, n: np.ndarray, sun: np.ndarray, facing: np.ndarray,
