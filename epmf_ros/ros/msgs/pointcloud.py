@@ -192,7 +192,7 @@ def build_cloud(columns: Mapping[str, np.ndarray], width: int | None = None, hei
     width = n if width is None else width
     if width * height != n:
         raise InputError(f"width {width} x height {height} is not the {n} points given")
-    data = array.array("B", bytes(n * point_step))
+    data = array.array("B", [0]) * (n * point_step)  # zeroed; repetition is ~10x faster than from bytes
     table = np.frombuffer(data, dtype) if n else np.zeros(0, dtype)  # written in place: no copy afterwards
     for name, values in arrays.items():
         table[name] = values.reshape(table[name].shape)
