@@ -73,9 +73,9 @@ def render(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, 
     hit = np.flatnonzero(face >= 0)
     n_pix = model.width * model.height
     f = face[hit]
-    ray = dirs[hit]
+    ray = np.take(dirs, hit, axis=0)  # take: several times faster than fancy indexing of rows
     points = origin + ray * distance[hit, None].astype(np.float32)
-    n = normals[f]
+    n = np.take(normals, f, axis=0)
     n *= -np.sign(np.einsum("ij,ij->i", n, ray) + np.float32(1e-12))[:, None]
     col, _, glow = albedo(points, n, scene.face_material[f], scene.materials, scene.marks)
     light = scene.lighting
@@ -89,10 +89,11 @@ def render(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, 
     if light.name == "night":
         irradiance += _night_lights(scene, points, n, origin, ray, R[:, 0].astype(np.float32))
     radiance = np.empty((n_pix, 3), dtype=np.float32)
-    radiance[hit] = col * irradiance
+    shaded = col * irradiance
     if light.name != "day":  # windows of lit rooms
         strength = np.float32(0.9 if light.name == "night" else 0.35)
-        radiance[hit] += (glow * strength)[:, None] * np.array([1.0, 0.82, 0.55], dtype=np.float32)
+        shaded += (glow * strength)[:, None] * np.array([1.0, 0.82, 0.55], dtype=np.float32)
+    radiance[hit] = shaded
     sky = np.flatnonzero(face < 0)
     up = np.clip(dirs[sky, 2:3] * 4, 0, 1)
     radiance[sky] = light.sky_horizon * (1 - up) + light.sky_top * up

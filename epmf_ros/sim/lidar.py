@@ -84,10 +84,11 @@ def scan(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, mo
     idx = np.flatnonzero(hit)
     d, f = distance[idx], face[idx]
     material = scene.face_material[f]
-    cos = np.abs(np.einsum("ij,ij->i", normals[f], world_dirs[idx]))
+    hit_dirs = np.take(world_dirs, idx, axis=0)
+    cos = np.abs(np.einsum("ij,ij->i", np.take(normals, f, axis=0), hit_dirs))
     reflect = scene.materials.reflectivity[material]
     painted = np.flatnonzero(np.isin(scene.materials.kind[material], PAINTED))
-    _, paint, _ = albedo(t.astype(np.float32) + world_dirs[idx[painted]] * d[painted, None], normals[f[painted]],
+    _, paint, _ = albedo(t.astype(np.float32) + hit_dirs[painted] * d[painted, None], normals[f[painted]],
                       material[painted], scene.materials, scene.marks)
     reflect[painted[paint]] += 0.45
     # Lambertian return with a floor (no surface is a perfect diffuser), speckle, and a weak range falloff.
@@ -99,6 +100,6 @@ def scan(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, mo
     d = d + rng.normal(0, model.range_noise, len(idx)) if model.range_noise > 0 else d
     idx, d, f, intensity = idx[keep], d[keep], f[keep], intensity[keep]
     points = np.empty((len(idx), 4), dtype=np.float32)
-    points[:, :3] = local[idx].astype(np.float64) * d[:, None]
+    points[:, :3] = np.take(local, idx, axis=0).astype(np.float64) * d[:, None]
     points[:, 3] = intensity
     return LidarScan(points=points, ring=ring[idx], labels=scene.face_label[f])
