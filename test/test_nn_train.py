@@ -123,6 +123,11 @@ def test_cli_trains_the_lidar_only_baseline_from_a_config_file(data, tmp_path):
     model, state = load_checkpoint(tmp_path / "lidar_only" / "last.pt")
     assert state["kind"] == "lidar_only" and isinstance(model, LidarOnlyNet)
     assert state["criterion"]["log_vars"].shape == (2,)  # focal + Lovasz only
+    # --resume picks up the run's last.pt: a longer run continues from epoch 2.
+    config.write_text(config.read_text().replace("epochs: 1", "epochs: 2"))
+    assert cli_main(["train", "--config", str(config), "--resume"]) == 0
+    assert [row["epoch"] for row in _history(tmp_path / "lidar_only")] == [0, 1]
+    assert torch.load(tmp_path / "lidar_only" / "last.pt", weights_only=False)["step"] == 2
 
 
 def test_bad_configs_are_one_line_errors(data, tmp_path, capsys):
