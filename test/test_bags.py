@@ -130,3 +130,18 @@ def test_compressed_image_topics(tmp_path):
     np.testing.assert_array_equal(item.frame.views["left"].image, rh.image(0))
     with pytest.raises(InputError, match="carries sensor_msgs/msg/CompressedImage, expected sensor_msgs/msg/Image"):
         list(read_frames(tmp_path / "bag", rh.test_rig(tmp_path)))
+
+
+def test_rig_intrinsics_stand_in_for_a_missing_camera_info(tmp_path):
+    with BagWriter(tmp_path / "bag") as bag:
+        ts = bag.typestore
+        for name in rh.CAMERAS:
+            bag.write(f"/{name}/image", make_image(rh.image(0), make_header(0, name, ts), typestore=ts), 1)
+        bag.write("/points", cloud_msg(rh.points(0, 50), 0, ts), 2)
+    K = [v for row in rh.K for v in row]
+    overrides = {}
+    for name in rh.CAMERAS:
+        overrides.update({f"camera.{name}.intrinsics.width": rh.WIDTH, f"camera.{name}.intrinsics.height": rh.HEIGHT,
+                          f"camera.{name}.intrinsics.K": K})
+    (item,) = read_frames(tmp_path / "bag", rh.test_rig(tmp_path, **overrides))
+    assert not item.degraded and item.frame.views["front"].intrinsics.width == rh.WIDTH
