@@ -289,7 +289,8 @@ def plot_curves(history: list[dict], path: Path) -> None:
     axes[0].set_title("training loss")
     axes[0].legend()
     if any(row.get("val_miou") is not None for row in history):
-        axes[1].plot(epochs, [100 * (row.get("val_miou") or float("nan")) for row in history], marker="o")
+        miou = [row.get("val_miou") for row in history]
+        axes[1].plot(epochs, [float("nan") if v is None else 100 * v for v in miou], marker="o")
     axes[1].set_title("validation mIoU (%)")
     axes[2].plot(epochs, [row["lr"] for row in history], marker=".")
     axes[2].set_title("learning rate (end of epoch)")
