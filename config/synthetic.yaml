@@ -11,7 +11,7 @@ segmenter:
       feature_frame: lidar
       normalization:  # (d, x, y, z, r) of the returns in the camera's view, measured on simulator data:
         # epmf sim stats --rig config/synthetic.yaml --lidar hdl64e --frames 100 --seed 0
-        mean: [17.10, 15.86, 0.66, -1.09, 0.19]
+        mean: [17.09, 15.86, 0.66, -1.09, 0.19]
         std: [12.06, 11.76, 6.75, 0.82, 0.15]
     projection:
       min_depth: 0.1

@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from epmf_ros.errors import InputError
-from epmf_ros.sim.materials import ASPHALT, HATCH, PARKING, SIGN, albedo
+from epmf_ros.sim.materials import ASPHALT, HATCH, PARKING, albedo
 from epmf_ros.sim.raycast import Caster, rotate
 from epmf_ros.sim.scene import Scene
 
@@ -34,7 +34,9 @@ HDL64E = BeamModel("hdl64e", tuple(np.linspace(2.0, -8.33, 32)) + tuple(np.linsp
 # HDL-32E: 32 lasers 1.33 degrees apart; 1084 steps a turn is the density of nuScenes' LIDAR_TOP.
 HDL32E = BeamModel("hdl32e", tuple(np.linspace(10.67, -30.67, 32)), azimuth_steps=1084, max_range=70.0)
 BEAM_MODELS = {m.name: m for m in (HDL64E, HDL32E)}
-PAINTED = (ASPHALT, PARKING, HATCH, SIGN)  # materials with retro-reflective paint (lines, sign faces)
+# Materials whose painted lines return more light. Sign faces are left out on purpose: a plate then differs
+# from its pole in the camera (colour) and in shape, not in a one-point intensity cue.
+PAINTED = (ASPHALT, PARKING, HATCH)
 
 
 def beam_model(name: str, azimuth_steps: int | None = None, max_range: float | None = None,

@@ -304,7 +304,7 @@ def _lighting(rng: np.random.Generator) -> Lighting:
         elevation = rng.uniform(np.radians(25), np.radians(65))
         sun_color, ambient = np.full(3, rng.uniform(0.65, 0.85)), np.array([0.36, 0.38, 0.42]) * rng.uniform(0.9, 1.2)
         sky_top, sky_horizon = np.array([0.35, 0.55, 0.85]), np.array([0.75, 0.82, 0.9])
-        noise, exposure = rng.uniform(1.0, 3.0), rng.uniform(0.9, 1.15)
+        noise, exposure = rng.uniform(1.0, 3.0), rng.uniform(1.0, 1.3)
     elif name == "dusk":
         elevation = rng.uniform(np.radians(2), np.radians(10))
         sun_color = np.array([1.0, 0.68, 0.42]) * rng.uniform(0.45, 0.7)
@@ -359,7 +359,7 @@ def generate_scene(rng: np.random.Generator, travel: float = 0.0, ego_speed: flo
     pole_mat = mats.add(M.METAL, _jitter(rng, [(0.55, 0.56, 0.58), (0.16, 0.2, 0.18)][rng.integers(2)]),
                         reflectivity=st.reflect(0.3))
     bark = mats.add(M.BARK, _jitter(rng, (0.32, 0.22, 0.14)), reflectivity=st.reflect(0.3))
-    foliage = [mats.add(M.FOLIAGE, _jitter(rng, (0.13, 0.31, 0.09), 0.15), _jitter(rng, (0.3, 0.5, 0.16), 0.1),
+    foliage = [mats.add(M.FOLIAGE, _jitter(rng, (0.19, 0.37, 0.13), 0.15), _jitter(rng, (0.36, 0.55, 0.2), 0.1),
                         reflectivity=st.reflect(0.35), noise=0.08) for _ in range(2)]
     terrain = mats.add(M.TERRAIN, _jitter(rng, (0.56, 0.53, 0.3), 0.1), _jitter(rng, (0.5, 0.4, 0.28), 0.1),
                        reflectivity=st.reflect(0.33), noise=0.06)
