@@ -385,6 +385,8 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
             target = batch["label"].to(device, non_blocking=True)
             output = trained(lidar, rgb) if config.model != "lidar_only" else trained(lidar)
             total, terms = criterion(output.lidar, output.camera, target)
+            if not torch.isfinite(total):
+                raise RuntimeError(f"loss is {float(total)} at step {step} (epoch {epoch + 1}): lower lr or camera_lr")
             for optimizer in opts:
                 optimizer.zero_grad(set_to_none=True)
             total.backward()
@@ -394,14 +396,15 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
                 optimizer.step()
             step += 1
             for key, value in {"total": total.detach(), **terms}.items():
-                sums[key] = sums.get(key, 0.0) + float(value)
-            bar.set_postfix(loss=f"{float(terms['task']):.3f}", refresh=False)
+                sums[key] = sums.get(key, 0.0) + value  # tensors: no device sync per step
+            if step % 10 == 0:
+                bar.set_postfix(loss=f"{float(terms['task']):.3f}", refresh=False)
         bar.close()
         train_seconds = time.perf_counter() - started
         row: dict[str, Any] = {
             "epoch": epoch, "step": step, "lr": opts[0].param_groups[0]["lr"],
             "lr_camera": opts[1].param_groups[0]["lr"] if len(opts) > 1 else None,
-            "train": {key: value / max(per_epoch, 1) for key, value in sums.items()},
+            "train": {key: float(value) / max(per_epoch, 1) for key, value in sums.items()},
             "train_seconds": round(train_seconds, 2),
             "samples_per_second": round(per_epoch * config.batch_size / max(train_seconds, 1e-9), 3),
         }
