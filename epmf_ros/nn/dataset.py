@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
-from epmf_ros.dataset_folder import Sequence, load_frame, load_labels, open_sequence, sequence_dirs
+from epmf_ros.dataset_folder import Sequence, image_path, load_frame, load_labels, open_sequence, sequence_dirs
 from epmf_ros.errors import InputError
 from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
 from epmf_ros.fusion import FusionPipeline, ModelInputs, prepare_view, validate_points
@@ -91,7 +91,8 @@ class FolderDataset(Dataset):
             for frame_id in ids:
                 if not (sequence.path / "labels" / f"{frame_id}.label").is_file():
                     continue
-                self.items += [(s, frame_id, cam) for cam in rig.camera_names if (sequence.path / cam).is_dir()]
+                self.items += [(s, frame_id, cam) for cam in rig.camera_names
+                               if image_path(sequence, cam, frame_id) is not None]
         if not self.items:
             raise InputError(f"{root}: no labelled frame with an image of camera(s) "
                              f"{', '.join(rig.camera_names)} in sequences {[q.name for q in self.sequences]}")
