@@ -75,9 +75,6 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     rig = load_rig(RIG)
-    if rig.model_path is None or not rig.model_path.is_file():
-        print(f"[demo] the shipped model {rig.model_path} is missing: see models/README.md", file=sys.stderr)
-        return 2
     out = Path(args.out)
     if out.exists():
         shutil.rmtree(out)
@@ -85,29 +82,44 @@ def main(argv: list[str] | None = None) -> int:
     env = dict(os.environ)
     env.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))  # not the car's bus, unless asked
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    # Clouds of 2 MB at 10 Hz need Fast DDS's large shared-memory segment in every process.
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(REPO / "config" / "fastdds_large_messages.xml"))
     env["PYTHONUNBUFFERED"] = "1"
 
     started = time.monotonic()
+    model = rig.model_path
+    if model is None or not model.is_file():
+        # Until a trained model ships, run the whole chain with an untrained network: the plumbing is real,
+        # the labels are noise.
+        model = out / "untrained_small.onnx"
+        print(f"[demo] no trained model at {rig.model_path}: using an UNTRAINED small EPMF, labels are noise",
+              flush=True)
+        run([tool("epmf"), "export", "--init", "random", "--preset", "small", "--out", str(model)], env)
     if not BAG.exists():
         run([tool("epmf"), "sim", "bag", "--rig", str(RIG), "--frames", str(args.frames), "--seed", str(DEMO_SEED),
              "--storage", "mcap", "--out", str(BAG)], env)
 
     labels_topic = "/segmenter/labels" if rig.output_topic == "~/labels" else rig.output_topic
-    record_topics = [labels_topic, rig.lidar_topic + GROUND_TRUTH_SUFFIX]
+    cloud = "sensor_msgs/msg/PointCloud2"
+    record_topics = [f"{rig.lidar_topic}={cloud}", f"{labels_topic}={cloud}",
+                     f"{rig.lidar_topic}{GROUND_TRUTH_SUFFIX}={cloud}"]
     for camera in rig.cameras:
-        record_topics += [camera.image_topic, camera.info_topic]
+        record_topics += [f"{camera.image_topic}=sensor_msgs/msg/Image",
+                          f"{camera.info_topic}=sensor_msgs/msg/CameraInfo"]
     recording = out / "recorded"
     processes = Processes(env)
     try:
-        processes.start("node", [tool("segmenter"), "--ros-args", "--params-file", str(RIG)], out / "segmenter.log")
+        node = processes.start("node", [tool("segmenter"), "--ros-args", "--params-file", str(RIG), "-p",
+                                 f"model.path:={model.resolve()}"], out / "segmenter.log")
         recorder = processes.start(
             "recorder",
-            [tool("epmf"), "record", *sum((["--topic", t] for t in [rig.lidar_topic, *record_topics]), []),
+            [tool("epmf"), "record", *sum((["--topic", t] for t in record_topics), []),
              "--out", str(recording), "--discovery-timeout", "60"],
             out / "record.log",
         )
         wait_for_log(out / "record.log", recorder, "recording")
-        run([tool("epmf"), "play", str(BAG), "--rate", "1.0"], env)
+        wait_for_log(out / "segmenter.log", node, "segmenting")
+        run([tool("epmf"), "play", str(BAG), "--rate", "1.0", "--delay", "2.0"], env)
         time.sleep(2.0)  # the last frames' labels are still on their way
         processes.stop(recorder)
     finally:

@@ -39,6 +39,7 @@ def record(
     SIGTERM. Returns the number of messages written per topic."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     from epmf_ros.ros.bags import jazzy_typestore
@@ -59,6 +60,12 @@ def record(
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     types: dict[str, str] = {}
+    for i, topic in enumerate(topics):
+        name, sep, msgtype = topic.partition("=")
+        topics[i] = name
+        if sep:
+            types[name] = msgtype
+    typed_up_front = set(types)
     deadline = time.monotonic() + discovery_timeout
     while not stop and len(types) < len(topics):
         known = dict(node.get_topic_names_and_types())
@@ -83,7 +90,14 @@ def record(
             writer.write(connection, time.time_ns(), bytes(data))
             counts[topic] += 1
 
-        node.create_subscription(message_class(types[topic]), topic, write, matching_qos(node, topic), raw=True)
+        # A topic typed up front may have no publisher yet: best effort hears whichever kind comes.
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT) if topic in typed_up_front else (
+            matching_qos(node, topic))
+        try:
+            cls = message_class(types[topic])
+        except (ImportError, AttributeError, ValueError):
+            raise InputError(f"{topic}: unknown message type {types[topic]!r}") from None
+        node.create_subscription(cls, topic, write, qos, raw=True)
     print(f"recording {len(topics)} topics to {out}", file=sys.stderr, flush=True)
     end = None if duration is None else time.monotonic() + duration
     try:
@@ -97,7 +111,7 @@ def record(
 
 
 def run(args: argparse.Namespace) -> int:
-    counts = record(args.topic, Path(args.out), args.storage, args.duration, args.count, args.discovery_timeout)
+    counts = record(list(args.topic), Path(args.out), args.storage, args.duration, args.count, args.discovery_timeout)
     summary = ", ".join(f"{topic}: {n}" for topic, n in counts.items())
     print(f"recorded {args.out} ({summary})", file=sys.stderr)
     return 0
@@ -108,7 +122,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "record", help="record live topics to a rosbag2 (for machines without ros2 bag)",
         description="Writes the given topics to a new rosbag2 until --duration, --count or Ctrl-C.",
     )
-    parser.add_argument("--topic", action="append", required=True, help="topic to record (repeatable)")
+    parser.add_argument("--topic", action="append", required=True, metavar="TOPIC[=TYPE]",
+                        help="topic to record (repeatable); with its type (sensor_msgs/msg/Image) it is "
+                             "subscribed at once, best effort, else after its first publisher appears")
     parser.add_argument("--out", required=True, help="the new bag folder")
     parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
