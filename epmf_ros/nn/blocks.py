@@ -44,11 +44,15 @@ class SparseInvariantConv(nn.Module):
     def forward(self, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         conv = self.conv
         out = conv(x * mask) + self.bias.view(1, -1, 1, 1)
-        # The dilated mask (max-pool of the mask over the conv's taps), as "any valid tap": a one-channel
-        # conv of ones. Unlike max_pool2d it accepts the dilated 3x3's padding of 2 and exports to one node.
-        taps = mask.new_ones(1, 1, *conv.kernel_size)
-        mask = (F.conv2d(mask, taps, stride=conv.stride, padding=conv.padding, dilation=conv.dilation) > 0
-                ).to(mask.dtype)
+        # The dilated mask: max-pool of the mask over the conv's taps. max_pool2d refuses the dilated 3x3's
+        # padding of 2; there "any valid tap" is a one-channel conv of ones (ONNX Runtime runs the max-pool
+        # in place, the conv in its blocked layout with two reorders: the max-pool where it can).
+        if all(p <= k // 2 for p, k in zip(conv.padding, conv.kernel_size, strict=True)):
+            mask = F.max_pool2d(mask, conv.kernel_size, conv.stride, conv.padding, conv.dilation)
+        else:
+            taps = mask.new_ones(1, 1, *conv.kernel_size)
+            mask = (F.conv2d(mask, taps, stride=conv.stride, padding=conv.padding, dilation=conv.dilation) > 0
+                    ).to(mask.dtype)
         return out * mask, mask
 
 

@@ -183,6 +183,12 @@ class LidarStream(nn.Module):
 
     def forward(self, x: torch.Tensor, camera: Sequence[torch.Tensor] | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor]:
+        feature, bottleneck = self.features(x, camera)
+        return self.logits(feature), bottleneck
+
+    def features(self, x: torch.Tensor, camera: Sequence[torch.Tensor] | None = None
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(the feature the 1x1 classifier `logits` reads, at input resolution; the bottleneck feature)."""
         if self.fused and camera is None:
             raise ValueError("this LiDAR stream fuses camera features; pass them")
         epmf = self.variant == "epmf"
@@ -206,4 +212,4 @@ class LidarStream(nn.Module):
         x = self.upBlock4(x, skips[0])
         if epmf:
             x = self.extraUpSample(x)
-        return self.logits(x), bottleneck
+        return x, bottleneck

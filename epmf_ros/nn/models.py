@@ -86,19 +86,19 @@ class InferenceNet(nn.Module):
         self.camera_stream_encoder = getattr(model, "camera_stream_encoder", None)
         self.lidar_stream = model.lidar_stream
 
-    def logits(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None) -> torch.Tensor:
-        if self.camera_stream_encoder is None:
-            return self.lidar_stream(lidar)[0]
-        return self.lidar_stream(lidar, self.camera_stream_encoder(rgb))[0]
-
     def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor]:
-        logits = self.logits(lidar, rgb)
-        top, label = logits.max(dim=1, keepdim=True)
-        # max softmax = 1 / sum(exp(logits - max)): the same number without ONNX Runtime's Softmax over
-        # the channel axis, which transposes the whole tensor and took half the small model's time.
-        confidence = torch.exp(logits - top).sum(dim=1).reciprocal()
-        return label[:, 0].to(torch.int32), confidence
+        camera = None if self.camera_stream_encoder is None else self.camera_stream_encoder(rgb)
+        feature, _ = self.lidar_stream.features(lidar, camera)
+        # The 1x1 classifier as a matmul on channels-last features, so that the per-pixel reductions over
+        # classes below read contiguous memory (ONNX Runtime: 24 instead of 38 ms at 256 x 1248).
+        classifier = self.lidar_stream.logits
+        logits = feature.permute(0, 2, 3, 1) @ classifier.weight.flatten(1).t() + classifier.bias
+        top, label = logits.max(dim=-1, keepdim=True)
+        # max softmax = 1 / sum(exp(logits - max)): the same number without a Softmax node, which in ONNX
+        # Runtime took half the small model's time.
+        confidence = torch.exp(logits - top).sum(dim=-1).reciprocal()
+        return label[..., 0].to(torch.int32), confidence
 
 
 def parameter_count(module: nn.Module) -> int:
