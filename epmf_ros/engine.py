@@ -30,8 +30,8 @@ def session_options(threads: int = 0):
     """Options measured on the 2-core development CPU: every graph optimisation (conv + BN + activation
     fusion and the blocked NCHWc layout; the extended level without the layout was slower), one intra-op
     thread per core, sequential execution (the graph is a chain: nothing to run in parallel), and no
-    spin-waiting: the cores are shared with preprocessing, ROS and DDS threads, and with spinning threads
-    the same model ran 1.3 to 2x slower on a busy machine."""
+    spin-waiting: the cores are shared with preprocessing, ROS and DDS threads; on an idle machine spinning
+    gained about 1 %, on a busy one the spinning threads made the same model up to 2x slower."""
     import onnxruntime as ort
 
     options = ort.SessionOptions()
