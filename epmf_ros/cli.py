@@ -9,7 +9,7 @@ import sys
 
 from epmf_ros.errors import InputError
 
-# (module, what it adds): each module has `register(subparsers)` that adds its parsers and sets `run`.
+# Each module has `register(subparsers)`, which adds its parsers and sets `run(args) -> exit code`.
 SUBCOMMAND_MODULES = (
     "epmf_ros.sim.cli",  # sim dataset | bag | preview
     "epmf_ros.nn.cli",  # train, export
@@ -27,13 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in SUBCOMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as error:
-            if error.name != name:
-                raise
-            continue  # a subcommand not built yet
-        module.register(subparsers)
+        importlib.import_module(name).register(subparsers)
     return parser
 
 
