@@ -1,7 +1,9 @@
 """The camera stream's encoder: a ResNet written out (no torchvision), with EPMF's stride-1 7x7 stem.
 
 The stem keeps full resolution, so after the max-pool the four stages give features at 1/2, 1/4, 1/8 and
-1/16 of the input: the scales of the LiDAR stream's fusion blocks (Sec. 3.2).
+1/16 of the input: the scales of the LiDAR stream's fusion blocks (Sec. 3.2). With `stem_stride=2` the
+stem does the halving instead and the max-pool keeps its input's size: the same scales, a quarter of the
+stem's work and memory traffic.
 """
 
 from __future__ import annotations
@@ -70,7 +72,8 @@ def _shortcut(in_channels: int, out_channels: int, stride: int) -> nn.Sequential
 class ResNetEncoder(nn.Module):
     """ResNet-18/34/50 trunk without the classifier; `forward` returns the four stages' features."""
 
-    def __init__(self, depth: int = 34, width: int = 64, in_channels: int = 3, dropout: float = 0.2) -> None:
+    def __init__(self, depth: int = 34, width: int = 64, in_channels: int = 3, dropout: float = 0.2,
+                 stem_stride: int = 1) -> None:
         super().__init__()
         if depth not in DEPTHS:
             raise ValueError(f"ResNet depth {depth} not supported (choose from {sorted(DEPTHS)})")
@@ -79,10 +82,11 @@ class ResNetEncoder(nn.Module):
         self.expansion = block.expansion
         self.feature_channels = [width * 2**i * block.expansion for i in range(4)]
 
-        self.conv1 = nn.Conv2d(in_channels, width, 7, stride=1, padding=3, bias=False)  # stride 1: EPMF
+        # Stride 1 is EPMF's; stem and max-pool together halve the input for either stem stride.
+        self.conv1 = nn.Conv2d(in_channels, width, 7, stride=stem_stride, padding=3, bias=False)
         self.bn1 = nn.BatchNorm2d(width)
         self.relu = nn.ReLU(inplace=True)
-        self.maxpool = nn.MaxPool2d(3, stride=2, padding=1)
+        self.maxpool = nn.MaxPool2d(3, stride=2 // stem_stride, padding=1)
         channels = width
         stages = []
         for i, count in enumerate(blocks):

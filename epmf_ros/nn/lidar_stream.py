@@ -3,9 +3,11 @@
 EPMF's version (Sec. 3.6) uses sparse-invariant convolutions in the three contextual blocks and lets the
 third one stride by 2, so the encoder runs at half resolution and one extra PixelShuffle brings the
 prediction back to the input size; its fusion blocks sit before each of the four down blocks, at 1/2, 1/4,
-1/8 and 1/16. PMF, the earlier version, keeps SalsaNext's full-resolution plain contextual blocks and fuses
-after each down block. Without camera features (`camera_channels=None`) the stream is the uni-modal
-baseline.
+1/8 and 1/16. With `input_stride=2` the first contextual block strides instead of the third: the same
+scales from there on, but no contextual block at full resolution. PMF, the earlier version, keeps
+SalsaNext's full-resolution plain contextual blocks and fuses after each down block (it has no
+down-sampling to move and ignores `input_stride`). Without camera features (`camera_channels=None`) the
+stream is the uni-modal baseline.
 """
 
 from __future__ import annotations
@@ -143,7 +145,7 @@ class LidarStream(nn.Module):
 
     def __init__(self, in_channels: int = 5, classes: int = 20, width: int = 32,
                  camera_channels: Sequence[int] | None = None, variant: str = "epmf",
-                 dropout: float = 0.2) -> None:
+                 dropout: float = 0.2, input_stride: int = 1) -> None:
         super().__init__()
         if variant not in ("epmf", "pmf"):
             raise ValueError(f"unknown LiDAR stream variant {variant!r}")
@@ -151,9 +153,10 @@ class LidarStream(nn.Module):
         self.width = width
         w = width
         if variant == "epmf":
-            self.downCntx = SparseContextBlock(in_channels, w)
+            # EPMF's extra down-sampling by 2, in the third block (the paper's) or in the first one.
+            self.downCntx = SparseContextBlock(in_channels, w, stride=input_stride)
             self.downCntx2 = SparseContextBlock(w, w)
-            self.downCntx3 = SparseContextBlock(w, w, stride=2)  # EPMF's extra down-sampling
+            self.downCntx3 = SparseContextBlock(w, w, stride=2 // input_stride)
         else:
             self.downCntx = ContextBlock(in_channels, w)
             self.downCntx2 = ContextBlock(w, w)

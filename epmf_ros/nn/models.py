@@ -33,13 +33,14 @@ class TwoStreamNet(nn.Module):
         self.config = config
         self.kind = variant
         self.camera_stream_encoder = ResNetEncoder(config.camera_depth, config.camera_width,
-                                                   dropout=config.dropout)
+                                                   dropout=config.dropout, stem_stride=config.input_stride)
         channels = self.camera_stream_encoder.feature_channels
         self.camera_stream_decoder = CameraDecoder(
             channels, config.classes, config.decoder_width,
             lidar_channels=8 * config.lidar_width if variant == "epmf" else None)
         self.lidar_stream = LidarStream(config.lidar_channels, config.classes, config.lidar_width,
-                                        camera_channels=channels, variant=variant, dropout=config.dropout)
+                                        camera_channels=channels, variant=variant, dropout=config.dropout,
+                                        input_stride=config.input_stride)
 
     def forward(self, lidar: torch.Tensor, rgb: torch.Tensor) -> TwoStreamOutput:
         features = self.camera_stream_encoder(rgb)
@@ -57,7 +58,8 @@ class LidarOnlyNet(nn.Module):
         self.config = config
         self.kind = "lidar_only"
         self.lidar_stream = LidarStream(config.lidar_channels, config.classes, config.lidar_width,
-                                        camera_channels=None, variant="epmf", dropout=config.dropout)
+                                        camera_channels=None, variant="epmf", dropout=config.dropout,
+                                        input_stride=config.input_stride)
 
     def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None) -> TwoStreamOutput:
         return TwoStreamOutput(self.lidar_stream(lidar)[0], None)

@@ -23,6 +23,10 @@ class NetConfig:
     lidar_channels: int = 5  # d, x, y, z, r
     classes: int = 20
     dropout: float = 0.2
+    # 1: EPMF's full-resolution stem and first two contextual blocks. 2: both streams halve the input in
+    # their first layer (a stride-2 camera stem, a stride-2 first sparse-invariant conv), so no layer but
+    # the output head touches full resolution; the fusion scales and the output size stay the same.
+    input_stride: int = 1
 
     @property
     def decoder_width(self) -> int:
@@ -30,6 +34,10 @@ class NetConfig:
         the authors; scaled with the camera width."""
         expansion = 4 if self.camera_depth >= 50 else 1
         return max(4, self.camera_width // 4) * expansion
+
+    def __post_init__(self) -> None:
+        if self.input_stride not in (1, 2):
+            raise InputError(f"input_stride must be 1 or 2, got {self.input_stride}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -48,7 +56,7 @@ PRESETS: dict[str, NetConfig] = {
     # 10.6 GFLOP at 256 x 1248 (paper: 325). Widths are multiples of 8, ONNX Runtime's AVX2 channel block:
     # odd widths cost the same time as the next multiple. Its time is bound by memory traffic of the
     # full-resolution layers (stem, first two contextual blocks), not by FLOPs.
-    "small": NetConfig(camera_depth=18, camera_width=8, lidar_width=8),
+    "small": NetConfig(camera_depth=18, camera_width=8, lidar_width=8, input_stride=2),
 }
 
 
