@@ -3,6 +3,7 @@
   flops       parameters and FLOPs of a network (torch)
   engine      per-stage latency of the ONNX Runtime engine, and PyTorch eager against it
   preprocess  the projection and feature pipeline
+  node        end-to-end latency and sustained rate of the running `segmenter` node over DDS
 """
 
 from __future__ import annotations
@@ -38,6 +39,19 @@ def _preprocess(args: argparse.Namespace) -> int:
     return int(preprocess_bench.main(args) or 0)
 
 
+def _node(args: argparse.Namespace) -> int:
+    # rclpy loads only here: `epmf --help` and the other benchmarks stay free of ROS.
+    from epmf_ros.ros import bench_node
+
+    argv = ["--rig", args.rig, "--rate", str(args.rate), "--seconds", str(args.seconds)]
+    if args.model is not None:
+        argv += ["--model", args.model]
+    if args.threads is not None:
+        argv += ["--threads", str(args.threads)]
+    argv += ["--default-transports"] * args.default_transports + ["--json"] * args.json
+    return bench_node.main(argv)
+
+
 def register(subparsers) -> None:
     bench = subparsers.add_parser("bench", help="benchmarks", description=__doc__,
                                   formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -64,3 +78,17 @@ def register(subparsers) -> None:
     preprocess.add_argument("--runs", type=int, default=50, help="runs to time (default 50)")
     preprocess.add_argument("--json", action="store_true", help="print one JSON object")
     preprocess.set_defaults(run=_preprocess)
+
+    node = kinds.add_parser("node", help="end-to-end latency of the running segmenter node over DDS",
+                            description="Starts the installed `segmenter` on a random local ROS domain, "
+                                        "publishes random frames at --rate and reports end-to-end latency "
+                                        "p50/p99, the node's own latency, the sustained rate and the drops.")
+    node.add_argument("--rig", required=True, metavar="RIG.yaml", help="rig YAML (its cameras need intrinsics)")
+    node.add_argument("--model", default=None, metavar="MODEL.onnx", help="default: the rig's model.path")
+    node.add_argument("--rate", type=float, default=10.0, help="input rate in Hz (default 10)")
+    node.add_argument("--seconds", type=float, default=20.0, help="seconds to publish for (default 20)")
+    node.add_argument("--threads", type=int, default=None, help="ONNX Runtime threads (default: the rig's)")
+    node.add_argument("--default-transports", action="store_true",
+                      help="Fast DDS's default transports instead of config/fastdds_large_messages.xml")
+    node.add_argument("--json", action="store_true", help="print one JSON object")
+    node.set_defaults(run=_node)
