@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from epmf_ros.nn.blocks import ASPP, conv_act_bn
@@ -26,8 +27,9 @@ class CameraDecoder(nn.Module):
     """
 
     def __init__(self, feature_channels: Sequence[int], classes: int, width: int,
-                 lidar_channels: int | None = None) -> None:
+                 lidar_channels: int | None = None, input_stride: int = 1) -> None:
         super().__init__()
+        self.input_stride = input_stride  # the encoder's first feature is at 1/(2 input_stride)
         c1, c2, c3, c4 = feature_channels
         self.fuses_lidar = lidar_channels is not None
         first_in = c4
@@ -47,11 +49,16 @@ class CameraDecoder(nn.Module):
         if self.fuses_lidar:
             if lidar_bottleneck is None:
                 raise ValueError("this decoder fuses the LiDAR bottleneck feature; pass it")
-            x = torch.cat((self.extraUpSample(lidar_bottleneck), self.aspp(f4)), dim=1)
+            # Cropped: the LiDAR stream's 1/64 map is the ceiling of half an odd 1/32 size.
+            up = self.extraUpSample(lidar_bottleneck)[..., : f4.shape[2], : f4.shape[3]]
+            x = torch.cat((up, self.aspp(f4)), dim=1)
         else:
             x = f4
         x = self.up_4a(x)
         x = self.up_3a(torch.cat((x, f3), dim=1))
         x = self.up_2a(torch.cat((x, f2), dim=1))
         x = self.up_1a(torch.cat((x, f1), dim=1))
-        return self.conv(x)
+        x = self.conv(x)
+        if self.input_stride != 1:
+            x = F.interpolate(x, scale_factor=self.input_stride, mode="bilinear")
+        return x

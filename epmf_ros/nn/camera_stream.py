@@ -1,9 +1,8 @@
 """The camera stream's encoder: a ResNet written out (no torchvision), with EPMF's stride-1 7x7 stem.
 
 The stem keeps full resolution, so after the max-pool the four stages give features at 1/2, 1/4, 1/8 and
-1/16 of the input: the scales of the LiDAR stream's fusion blocks (Sec. 3.2). With `stem_stride=2` the
-stem does the halving instead and the max-pool keeps its input's size: the same scales, a quarter of the
-stem's work and memory traffic.
+1/16 of the input: the scales of the LiDAR stream's fusion blocks (Sec. 3.2). `stem_stride=2` is the
+standard ResNet stem: features at 1/4 to 1/32, for a LiDAR stream that halves its input first too.
 """
 
 from __future__ import annotations
@@ -82,11 +81,11 @@ class ResNetEncoder(nn.Module):
         self.expansion = block.expansion
         self.feature_channels = [width * 2**i * block.expansion for i in range(4)]
 
-        # Stride 1 is EPMF's; stem and max-pool together halve the input for either stem stride.
+        # Stride 1 is EPMF's.
         self.conv1 = nn.Conv2d(in_channels, width, 7, stride=stem_stride, padding=3, bias=False)
         self.bn1 = nn.BatchNorm2d(width)
         self.relu = nn.ReLU(inplace=True)
-        self.maxpool = nn.MaxPool2d(3, stride=2 // stem_stride, padding=1)
+        self.maxpool = nn.MaxPool2d(3, stride=2, padding=1)
         channels = width
         stages = []
         for i, count in enumerate(blocks):

@@ -50,9 +50,12 @@ def calibrated_random_model(kind: str, config: NetConfig, seed: int = 0) -> TwoS
             module.momentum = None  # cumulative average over the calibration batches
             module.reset_running_stats()
     model.train()
+    # Maps of a few pixels give BatchNorm statistics that blow activations up on larger inputs: scale the
+    # calibration size with the input stride, so the deepest maps are 2 x 8 for either.
+    scale = config.input_stride
     with torch.no_grad():
         for _ in range(2):
-            lidar, rgb = random_inputs(config, 2 * STRIDE, 8 * STRIDE, batch=2)
+            lidar, rgb = random_inputs(config, 2 * STRIDE * scale, 8 * STRIDE * scale, batch=2)
             model(lidar, rgb)
     for module in model.modules():
         if isinstance(module, nn.BatchNorm2d):

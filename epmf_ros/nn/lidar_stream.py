@@ -3,11 +3,11 @@
 EPMF's version (Sec. 3.6) uses sparse-invariant convolutions in the three contextual blocks and lets the
 third one stride by 2, so the encoder runs at half resolution and one extra PixelShuffle brings the
 prediction back to the input size; its fusion blocks sit before each of the four down blocks, at 1/2, 1/4,
-1/8 and 1/16. With `input_stride=2` the first contextual block strides instead of the third: the same
-scales from there on, but no contextual block at full resolution. PMF, the earlier version, keeps
-SalsaNext's full-resolution plain contextual blocks and fuses after each down block (it has no
-down-sampling to move and ignores `input_stride`). Without camera features (`camera_channels=None`) the
-stream is the uni-modal baseline.
+1/8 and 1/16. With `input_stride=2` the first contextual block strides too: the stream works at half
+EPMF's scales (fusion at 1/4 to 1/32, beside a standard-stem camera stream) and a bilinear up-sampling
+restores the input size before the classifier. PMF, the earlier version, keeps SalsaNext's
+full-resolution plain contextual blocks and fuses after each down block. Without camera features
+(`camera_channels=None`) the stream is the uni-modal baseline.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from epmf_ros.nn.blocks import ASPP, SparseInvariantConv, conv_act_bn, validity_mask
@@ -131,7 +132,9 @@ class UpBlock(nn.Module):
         self.dropout3 = nn.Dropout2d(dropout) if drop_out else nn.Identity()
 
     def forward(self, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
-        up = self.dropout1(self.shuffle(x))
+        # Cropped to the skip: a map of odd size was pooled to the ceiling of half (only at 1/64, which
+        # `input_stride=2` reaches on widths that are multiples of 32 but not of 64).
+        up = self.dropout1(self.shuffle(x)[..., : skip.shape[2], : skip.shape[3]])
         up = self.dropout2(torch.cat((up, skip), dim=1))
         up1 = self.bn1(self.act1(self.conv1(up)))
         up2 = self.bn2(self.act2(self.conv2(up1)))
@@ -149,14 +152,16 @@ class LidarStream(nn.Module):
         super().__init__()
         if variant not in ("epmf", "pmf"):
             raise ValueError(f"unknown LiDAR stream variant {variant!r}")
+        if variant == "pmf" and input_stride != 1:
+            raise ValueError("PMF's LiDAR stream has no down-sampling to move: input_stride must be 1")
         self.variant = variant
         self.width = width
+        self.input_stride = input_stride
         w = width
         if variant == "epmf":
-            # EPMF's extra down-sampling by 2, in the third block (the paper's) or in the first one.
             self.downCntx = SparseContextBlock(in_channels, w, stride=input_stride)
             self.downCntx2 = SparseContextBlock(w, w)
-            self.downCntx3 = SparseContextBlock(w, w, stride=2 // input_stride)
+            self.downCntx3 = SparseContextBlock(w, w, stride=2)  # EPMF's extra down-sampling
         else:
             self.downCntx = ContextBlock(in_channels, w)
             self.downCntx2 = ContextBlock(w, w)
@@ -198,6 +203,7 @@ class LidarStream(nn.Module):
         fuse = (self.fusionblock_1, self.fusionblock_2, self.fusionblock_3, self.fusionblock_4) if self.fused \
             else None
 
+        size = x.shape[2:]
         x = self.downCntx3(self.downCntx2(self.downCntx(x)))
         skips = []
         for i, block in enumerate((self.resBlock1, self.resBlock2, self.resBlock3, self.resBlock4)):
@@ -215,4 +221,6 @@ class LidarStream(nn.Module):
         x = self.upBlock4(x, skips[0])
         if epmf:
             x = self.extraUpSample(x)
+        if self.input_stride != 1:
+            x = F.interpolate(x, size=size, mode="bilinear")
         return x, bottleneck

@@ -32,15 +32,17 @@ class TwoStreamNet(nn.Module):
         super().__init__()
         self.config = config
         self.kind = variant
+        # PMF's LiDAR stream has no down-sampling before its fusion blocks to move: it keeps stride 1.
+        input_stride = config.input_stride if variant == "epmf" else 1
         self.camera_stream_encoder = ResNetEncoder(config.camera_depth, config.camera_width,
-                                                   dropout=config.dropout, stem_stride=config.input_stride)
+                                                   dropout=config.dropout, stem_stride=input_stride)
         channels = self.camera_stream_encoder.feature_channels
         self.camera_stream_decoder = CameraDecoder(
             channels, config.classes, config.decoder_width,
-            lidar_channels=8 * config.lidar_width if variant == "epmf" else None)
+            lidar_channels=8 * config.lidar_width if variant == "epmf" else None, input_stride=input_stride)
         self.lidar_stream = LidarStream(config.lidar_channels, config.classes, config.lidar_width,
                                         camera_channels=channels, variant=variant, dropout=config.dropout,
-                                        input_stride=config.input_stride)
+                                        input_stride=input_stride)
 
     def forward(self, lidar: torch.Tensor, rgb: torch.Tensor) -> TwoStreamOutput:
         features = self.camera_stream_encoder(rgb)

@@ -23,9 +23,10 @@ class NetConfig:
     lidar_channels: int = 5  # d, x, y, z, r
     classes: int = 20
     dropout: float = 0.2
-    # 1: EPMF's full-resolution stem and first two contextual blocks. 2: both streams halve the input in
-    # their first layer (a stride-2 camera stem, a stride-2 first sparse-invariant conv), so no layer but
-    # the output head touches full resolution; the fusion scales and the output size stay the same.
+    # 1: EPMF's full-resolution stem and first two contextual blocks. 2 (EPMF only; PMF keeps 1): both
+    # streams halve the input in their first layer (the standard stride-2 ResNet stem, a stride-2 first
+    # sparse-invariant conv), so the network runs at half EPMF's scales and only a bilinear up-sampling
+    # and the classifier touch full resolution; inputs are still multiples of 32, outputs per pixel.
     input_stride: int = 1
 
     @property
@@ -53,9 +54,11 @@ class NetConfig:
 
 PRESETS: dict[str, NetConfig] = {
     "paper": NetConfig(),
-    # 10.6 GFLOP at 256 x 1248 (paper: 325). Widths are multiples of 8, ONNX Runtime's AVX2 channel block:
-    # odd widths cost the same time as the next multiple. Its time is bound by memory traffic of the
-    # full-resolution layers (stem, first two contextual blocks), not by FLOPs.
+    # 2.74 GFLOP at 256 x 1248 (paper: 325). Widths are multiples of 8, ONNX Runtime's AVX2 channel block:
+    # odd widths cost the same time as the next multiple. Time is bound by memory traffic, not FLOPs: at
+    # input_stride 1 (10.6 GFLOP) the full-resolution stem and contextual blocks made it 322 ms of ONNX
+    # Runtime inference on the 2-core machine (`epmf bench engine`, synthetic rig); input_stride 2 makes
+    # it 104 ms (eager 149 ms), of which ~27 ms is the full-resolution up-sampling and classifier.
     "small": NetConfig(camera_depth=18, camera_width=8, lidar_width=8, input_stride=2),
 }
 
