@@ -19,7 +19,8 @@ def _up_stage(in_channels: int, out_channels: int, kernel_size: int = 3) -> nn.S
 
 
 class CameraDecoder(nn.Module):
-    """Four up stages with skips to the encoder's features, then a 3x3 classifier at input resolution.
+    """Four up stages with skips to the encoder's features, then a 3x3 classifier at input resolution (at
+    half of it, then bilinear up-sampling, after a stride-2 stem).
 
     EPMF ("fusing high-level LiDAR features", Sec. 3.6) first runs ASPP on the last camera feature and
     concatenates the LiDAR stream's bottleneck feature, up-sampled by PixelShuffle from 1/32 to 1/16;

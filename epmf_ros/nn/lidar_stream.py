@@ -4,8 +4,8 @@ EPMF's version (Sec. 3.6) uses sparse-invariant convolutions in the three contex
 third one stride by 2, so the encoder runs at half resolution and one extra PixelShuffle brings the
 prediction back to the input size; its fusion blocks sit before each of the four down blocks, at 1/2, 1/4,
 1/8 and 1/16. With `input_stride=2` the first contextual block strides too: the stream works at half
-EPMF's scales (fusion at 1/4 to 1/32, beside a standard-stem camera stream) and a bilinear up-sampling
-restores the input size before the classifier. PMF, the earlier version, keeps SalsaNext's
+EPMF's scales (fusion at 1/4 to 1/32, beside a standard-stem camera stream) and the logits are repeated
+2 x 2 (nearest up-sampling) back to the input size. PMF, the earlier version, keeps SalsaNext's
 full-resolution plain contextual blocks and fuses after each down block. Without camera features
 (`camera_channels=None`) the stream is the uni-modal baseline.
 """
@@ -15,7 +15,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from epmf_ros.nn.blocks import ASPP, SparseInvariantConv, conv_act_bn, validity_mask
@@ -144,7 +143,7 @@ class UpBlock(nn.Module):
 
 
 class LidarStream(nn.Module):
-    """Returns (logits at input resolution, bottleneck feature at 1/32 after ASPP)."""
+    """Returns (logits at input resolution, bottleneck feature at 1/(32 input_stride) after ASPP)."""
 
     def __init__(self, in_channels: int = 5, classes: int = 20, width: int = 32,
                  camera_channels: Sequence[int] | None = None, variant: str = "epmf",
@@ -186,24 +185,26 @@ class LidarStream(nn.Module):
             )
         self.aspp = ASPP(8 * w, 8 * w)
         if variant == "epmf":
-            # Back from 1/2 to the input resolution: 4x channels, then PixelShuffle by 2.
+            # Up by 2 (to the input resolution at input_stride 1): 4x channels, then PixelShuffle by 2.
             self.extraUpSample = nn.Sequential(*conv_act_bn(w, 4 * w), nn.PixelShuffle(2))
 
     def forward(self, x: torch.Tensor, camera: Sequence[torch.Tensor] | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor]:
         feature, bottleneck = self.features(x, camera)
-        return self.logits(feature), bottleneck
+        # Nearest up-sampling commutes with the 1x1 classifier: the deployed graph classifies at 1/stride
+        # and repeats the labels, which is this function exactly at a quarter of the cost.
+        return upsample_nearest(self.logits(feature), self.input_stride), bottleneck
 
     def features(self, x: torch.Tensor, camera: Sequence[torch.Tensor] | None = None
                  ) -> tuple[torch.Tensor, torch.Tensor]:
-        """(the feature the 1x1 classifier `logits` reads, at input resolution; the bottleneck feature)."""
+        """(the feature the 1x1 classifier `logits` reads, at 1/input_stride of the input resolution; the
+        bottleneck feature)."""
         if self.fused and camera is None:
             raise ValueError("this LiDAR stream fuses camera features; pass them")
         epmf = self.variant == "epmf"
         fuse = (self.fusionblock_1, self.fusionblock_2, self.fusionblock_3, self.fusionblock_4) if self.fused \
             else None
 
-        size = x.shape[2:]
         x = self.downCntx3(self.downCntx2(self.downCntx(x)))
         skips = []
         for i, block in enumerate((self.resBlock1, self.resBlock2, self.resBlock3, self.resBlock4)):
@@ -221,6 +222,12 @@ class LidarStream(nn.Module):
         x = self.upBlock4(x, skips[0])
         if epmf:
             x = self.extraUpSample(x)
-        if self.input_stride != 1:
-            x = F.interpolate(x, size=size, mode="bilinear")
         return x, bottleneck
+
+
+def upsample_nearest(x: torch.Tensor, r: int) -> torch.Tensor:
+    """Each pixel of the last two axes repeated r x r times (Unsqueeze, Expand, Reshape in ONNX: no Resize)."""
+    if r == 1:
+        return x
+    *lead, h, w = x.shape
+    return x[..., :, None, :, None].expand(*lead, h, r, w, r).reshape(*lead, h * r, w * r)

@@ -14,7 +14,7 @@ from torch import nn
 
 from epmf_ros.nn.camera_decoder import CameraDecoder
 from epmf_ros.nn.camera_stream import ResNetEncoder
-from epmf_ros.nn.lidar_stream import LidarStream
+from epmf_ros.nn.lidar_stream import LidarStream, upsample_nearest
 from epmf_ros.nn.presets import MODEL_KINDS, NetConfig
 
 STRIDE = 32  # H and W must be multiples of this
@@ -102,7 +102,8 @@ class InferenceNet(nn.Module):
         # max softmax = 1 / sum(exp(logits - max)): the same number without a Softmax node, which in ONNX
         # Runtime took half the small model's time.
         confidence = torch.exp(logits - top).sum(dim=-1).reciprocal()
-        return label[..., 0].to(torch.int32), confidence
+        r = self.lidar_stream.input_stride
+        return upsample_nearest(label[..., 0].to(torch.int32), r), upsample_nearest(confidence, r)
 
 
 def parameter_count(module: nn.Module) -> int:
