@@ -3,7 +3,7 @@
 EPMF's version (Sec. 3.6) uses sparse-invariant convolutions in the three contextual blocks and lets the
 third one stride by 2, so the encoder runs at half resolution and one extra PixelShuffle brings the
 prediction back to the input size; its fusion blocks sit before each of the four down blocks, at 1/2, 1/4,
-1/8 and 1/16. With `input_stride=2` the first contextual block strides too: the stream works at half
+1/8 and 1/16. With `input_stride=2` the first two contextual blocks stride: the stream works at half
 EPMF's scales (fusion at 1/4 to 1/32, beside a standard-stem camera stream) and the logits are repeated
 2 x 2 (nearest up-sampling) back to the input size. PMF, the earlier version, keeps SalsaNext's
 full-resolution plain contextual blocks and fuses after each down block. Without camera features
@@ -158,9 +158,11 @@ class LidarStream(nn.Module):
         self.input_stride = input_stride
         w = width
         if variant == "epmf":
+            # EPMF's extra down-sampling is the third block's; at input_stride 2 the second block takes it,
+            # so that only the first one works at half resolution.
             self.downCntx = SparseContextBlock(in_channels, w, stride=input_stride)
-            self.downCntx2 = SparseContextBlock(w, w)
-            self.downCntx3 = SparseContextBlock(w, w, stride=2)  # EPMF's extra down-sampling
+            self.downCntx2 = SparseContextBlock(w, w, stride=input_stride)
+            self.downCntx3 = SparseContextBlock(w, w, stride=2 // input_stride)
         else:
             self.downCntx = ContextBlock(in_channels, w)
             self.downCntx2 = ContextBlock(w, w)

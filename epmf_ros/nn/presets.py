@@ -24,9 +24,10 @@ class NetConfig:
     classes: int = 20
     dropout: float = 0.2
     # 1: EPMF's full-resolution stem and first two contextual blocks. 2 (EPMF only; PMF keeps 1): both
-    # streams halve the input in their first layer (the standard stride-2 ResNet stem, a stride-2 first
-    # sparse-invariant conv), so the network runs at half EPMF's scales and the logits are repeated 2 x 2
-    # back to full resolution; inputs are still multiples of 32, outputs per pixel.
+    # streams halve the input in their first layer (the standard stride-2 ResNet stem; the first
+    # sparse-invariant conv strides, and the second contextual block takes the third's down-sampling),
+    # so the network runs at half EPMF's scales and the logits are repeated 2 x 2 back to full
+    # resolution; inputs are still multiples of 32, outputs per pixel.
     input_stride: int = 1
 
     @property
@@ -54,11 +55,11 @@ class NetConfig:
 
 PRESETS: dict[str, NetConfig] = {
     "paper": NetConfig(),
-    # 2.66 GFLOP at 256 x 1248 (paper: 325). Widths are multiples of 8, ONNX Runtime's AVX2 channel block:
+    # 2.46 GFLOP at 256 x 1248 (paper: 325). Widths are multiples of 8, ONNX Runtime's AVX2 channel block:
     # odd widths cost the same time as the next multiple. Time is bound by memory traffic, not FLOPs: at
     # input_stride 1 (10.6 GFLOP) the full-resolution stem and contextual blocks made it 322 ms of ONNX
     # Runtime inference on the 2-core machine (`epmf bench engine`, synthetic rig); input_stride 2 makes
-    # it 82 ms (eager 122 ms; LiDAR-only 67 ms), the classifier at half resolution and its labels
+    # it 73 ms (eager 108 ms; LiDAR-only 58 ms), the classifier at half resolution and its labels
     # repeated 2 x 2 (a 2 x 2 block rarely holds two returns of a 64-beam LiDAR at this rig's focal length).
     "small": NetConfig(camera_depth=18, camera_width=8, lidar_width=8, input_stride=2),
 }
