@@ -6,8 +6,9 @@ is what runs on the car. Its notion of time is the sensors' own stamps (the newe
 
 Rules, per cloud at stamp t (stamps in ns; a camera's image stamps have its `time_offset` added first):
 - for each camera, the image nearest to t, if it lies within `slop`; else that camera is missing;
-- a camera's choice is final once it has an image stamped at or after t (later ones can only be farther),
-  or once it has been silent for `camera_timeout` before t, or once time has reached t + camera_timeout;
+- a camera's choice is final once it has an image stamped at or after t (later ones can only be farther);
+  or, for a camera silent for `camera_timeout` before t, once time has reached t + slop (an image of its
+  return could still be in flight); else once time has reached t + camera_timeout;
 - clouds come out in stamp order, one matched set per cloud; a cloud older than one already emitted is
   dropped (counted), as is the oldest when more than `queue_size` wait;
 - memory is bounded: at most `queue_size` clouds and `queue_size` images per camera are kept.
@@ -105,7 +106,7 @@ class ApproximateSync:
 
     @property
     def now_ns(self) -> int | None:
-        """The newest sensor time seen (stamps and polls)."""
+        """The newest stamp of any message seen (polls do not move it)."""
         return self._now
 
     @property
@@ -147,9 +148,13 @@ class ApproximateSync:
         return out + self._release()
 
     def poll(self, now_ns: int) -> list[MatchedSet]:
-        """Let time pass without a message (the node calls this from a timer): releases timed-out clouds."""
-        self._advance(now_ns)
-        return self._release()
+        """Let time pass without a message (the node calls this from a timer): releases timed-out clouds.
+
+        The time polled is an estimate (the node extrapolates the newest stamp by the wall clock), so it is
+        not kept: a cloud arriving later is judged by message stamps and the polls after it. Else a sensor
+        clock slower than the wall (a bag played at half rate, stamps that lag) would make every new cloud
+        look timed out on arrival, before its images could come in."""
+        return self._release(now_ns)
 
     def flush(self) -> list[MatchedSet]:
         """End of input (a bag's end): every waiting cloud comes out with what is there."""
@@ -177,15 +182,21 @@ class ApproximateSync:
     def _advance(self, stamp_ns: int) -> None:
         self._now = stamp_ns if self._now is None else max(self._now, stamp_ns)
 
-    def _decided(self, state: _Camera, stamp_ns: int) -> bool:
+    def _decided(self, state: _Camera, stamp_ns: int, now_ns: int | None) -> bool:
         newest = state.newest_ns
-        if newest is not None and (newest >= stamp_ns or stamp_ns - newest > self.timeout_ns):
-            return True  # an image at or after t is in, or the camera had gone silent before t
-        return self._now is not None and self._now - stamp_ns >= self.timeout_ns
+        if newest is not None and newest >= stamp_ns:
+            return True  # an image at or after t is in: later ones can only be farther
+        now = self._now if now_ns is None else max(now_ns, self._now if self._now is not None else now_ns)
+        waited = -1 if now is None else now - stamp_ns
+        if newest is not None and stamp_ns - newest > self.timeout_ns:
+            # The camera had gone silent before t. It may just have come back with an image still in
+            # flight, so wait as long as an image that could still match (stamped up to t + slop) needs.
+            return waited >= self.slop_ns
+        return waited >= self.timeout_ns
 
-    def _release(self) -> list[MatchedSet]:
+    def _release(self, now_ns: int | None = None) -> list[MatchedSet]:
         out = []
-        while self._clouds and all(self._decided(s, self._clouds[0][0]) for s in self._cameras.values()):
+        while self._clouds and all(self._decided(s, self._clouds[0][0], now_ns) for s in self._cameras.values()):
             out.append(self._emit())
         return out
 

@@ -50,10 +50,22 @@ def test_silent_camera_does_not_hold_frames_back():
     sync.add_image("b", 0, "b0")
     for k in range(1, 4):
         sync.add_image("a", k * 100 * MS, f"a{k}")
-    # b was last heard 0.4 s before the cloud: silent, so the cloud goes out at once, b missing.
-    (out,) = sync.add_cloud(400 * MS, "c") + sync.add_image("a", 400 * MS, "a4")
+    # b was last heard 0.4 s before the cloud: silent, so the cloud waits only the slop, not the timeout.
+    assert sync.add_cloud(400 * MS, "c") + sync.add_image("a", 400 * MS, "a4") == []
+    (out,) = sync.poll(450 * MS)
     assert out.matches["a"].image == "a4" and out.matches["b"] is None
     assert sync.stats.degraded == 1 and sync.stats.missing == {"a": 0, "b": 1}
+
+
+def test_a_camera_coming_back_is_matched_though_its_image_arrives_after_the_cloud():
+    sync = ApproximateSync(["a", "b"], slop=0.05, camera_timeout=0.3)
+    sync.add_image("a", 0, "a0")
+    sync.add_image("b", 0, "b0")
+    # Both cameras silent for 1 s; then the cloud comes in just before its images.
+    assert sync.add_cloud(1000 * MS, "c") == []
+    assert sync.add_image("a", 1005 * MS, "a1") == []
+    (out,) = sync.add_image("b", 1004 * MS, "b1")
+    assert out.matches["a"].image == "a1" and out.matches["b"].image == "b1" and not out.degraded
 
 
 def test_poll_releases_after_camera_timeout():
