@@ -18,7 +18,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +28,7 @@ from epmf_ros.dataset_folder import Sequence, load_frame, load_labels, open_sequ
 from epmf_ros.engine import Engine, available_cores
 from epmf_ros.errors import InputError
 from epmf_ros.frame import Frame
-from epmf_ros.fusion import FusionPipeline
+from epmf_ros.fusion import FusionPipeline, camera_coverage
 from epmf_ros.labels import learning_lut
 from epmf_ros.metrics import DEFAULT_EDGES, MetricsAccumulator
 from epmf_ros.rig import Rig, load_rig
@@ -302,6 +302,14 @@ def make_tasks(
     return [Task("dataset", str(dataset), int(a), int(b)) for a, b in zip(bounds, bounds[1:], strict=False)], n
 
 
+def in_camera_view(samples: Iterable[Sample], rig: Rig) -> Iterator[Sample]:
+    """Score only the points some camera sees, as the paper's front-view protocol (SemanticKITTI-FV):
+    a fusion network leaves the rest unlabelled by design, so their ground truth becomes 0 (ignored)."""
+    for sample in samples:
+        covered = camera_coverage(sample.frame, rig)
+        yield replace(sample, gt=np.where(covered, sample.gt, 0).astype(sample.gt.dtype))
+
+
 def score_samples(
     samples: Iterable[Sample],
     predictors: dict[str, Predictor],
@@ -372,7 +380,8 @@ def run_task(task: Task, task_index: int, settings: Settings, progress: Callable
     if settings.save_dir:
         save = _saver(Path(settings.save_dir), task_index, several=len(predictors) > 1)
     skipped: Counter = Counter()
-    partial = score_samples(open_samples(task, settings, rig, lut, skipped), predictors, len(rig.classes),
+    samples = in_camera_view(open_samples(task, settings, rig, lut, skipped), rig)
+    partial = score_samples(samples, predictors, len(rig.classes),
                             settings.edges, times, save, settings.max_frames, progress)
     partial.skipped = skipped
     return partial

@@ -13,7 +13,8 @@ from epmf_ros.metrics import DEFAULT_EDGES, validate_edges
 DESCRIPTION = """\
 Replay rosbag2 files (sqlite3 or mcap) or a SemanticKITTI-layout dataset folder through the node's
 synchroniser and FusionPipeline, and score per-point labels against ground truth, overall and per distance
-from the LiDAR (paper Sec. 4.4). Ground truth in a bag is a PointCloud2 with a `label` field (raw ids,
+from the LiDAR (paper Sec. 4.4), on the points inside at least one camera's view (the paper's front-view
+protocol). Ground truth in a bag is a PointCloud2 with a `label` field (raw ids,
 index-aligned with the LiDAR cloud, matched by stamp). Writes REPORT/report.json, report.md,
 per_distance.png and confusion.png; IoU and mIoU are in percent, and mIoU averages the classes present in
 the ground truth of the run (or of the bin). Prints the per-distance table at the end."""

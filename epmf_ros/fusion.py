@@ -11,7 +11,7 @@ import numpy as np
 from epmf_ros.errors import InputError
 from epmf_ros.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, lidar_image, normalize_lidar
 from epmf_ros.frame import CameraView, Frame
-from epmf_ros.geometry import CropPolicy, CropWindow, cac, project_points
+from epmf_ros.geometry import CropPolicy, CropWindow, ViewGeometry, cac, project_points
 from epmf_ros.rig import Rig
 
 
@@ -66,6 +66,33 @@ def validate_points(points: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(points[:, :4], dtype=np.float32)
 
 
+def view_geometry(
+    points: np.ndarray, view: CameraView, policy: CropPolicy, min_depth: float = 0.1
+) -> tuple[np.ndarray, ViewGeometry]:
+    """Project (Eq. 1) and crop (CAC) one camera's view; non-finite points (zeroed in the returned copy)
+    stay index-aligned and out of every view."""
+    finite = None if np.isfinite(points).all() else np.isfinite(points).all(axis=1)
+    if finite is not None:
+        points = np.where(finite[:, None], points, np.float32(0.0))
+    intrinsics = view.intrinsics
+    projection = project_points(points, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
+    if finite is not None:
+        projection.in_front[~finite] = False
+    return points, cac(projection, intrinsics.width, intrinsics.height, policy)
+
+
+def camera_coverage(frame: Frame, rig: Rig) -> np.ndarray:
+    """The points inside at least one camera's CAC view: those the fusion network labels, and the points
+    a front-view evaluation scores (the paper's SemanticKITTI-FV protocol)."""
+    points = validate_points(frame.points)
+    covered = np.zeros(len(points), dtype=bool)
+    for name in rig.camera_names:
+        view = frame.views.get(name)
+        if view is not None:
+            covered[view_geometry(points, view, rig.crop, rig.min_depth)[1].index] = True
+    return covered
+
+
 def prepare_view(
     points: np.ndarray,
     view: CameraView,
@@ -84,13 +111,7 @@ def prepare_view(
                 f"camera {view.name}: image is {view.image.shape[1]} x {view.image.shape[0]} but CameraInfo "
                 f"says {intrinsics.width} x {intrinsics.height}"
             )
-    finite = None if np.isfinite(points).all() else np.isfinite(points).all(axis=1)
-    if finite is not None:
-        points = np.where(finite[:, None], points, np.float32(0.0))
-    projection = project_points(points, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
-    if finite is not None:
-        projection.in_front[~finite] = False
-    geometry = cac(projection, intrinsics.width, intrinsics.height, policy)
+    points, geometry = view_geometry(points, view, policy, min_depth)
     coords = None
     if camera_frame_features:
         coords = (points[:, :3] @ view.T_cam_lidar[:3, :3].T + view.T_cam_lidar[:3, 3]).astype(np.float32)

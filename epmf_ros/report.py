@@ -90,8 +90,10 @@ def markdown(report: dict, class_names: tuple[str, ...], sources: list[str]) -> 
         "",
         f"{report['frames']} frames from: " + ", ".join(f"`{s}`" for s in sources) + ".",
         "",
-        "IoU and mIoU are in percent. Ground truth 0 (unlabeled) is ignored; a point the model leaves "
-        "unlabelled counts as a miss. mIoU averages the classes present in the ground truth counted: the whole "
+        "IoU and mIoU are in percent. Only points inside at least one camera's view are scored (the "
+        "paper's front-view protocol: a fusion network labels no other point). Ground truth 0 (unlabeled) "
+        "is ignored; a point in view the model leaves unlabelled counts as a miss. mIoU averages the "
+        "classes present in the ground truth counted: the whole "
         "run for the first table, the bin for the second. Distance is the range from the LiDAR origin; "
         "'-' marks a class or bin without ground truth.",
         "",

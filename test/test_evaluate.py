@@ -166,9 +166,20 @@ RAW_CHOICES = np.array([0, 10, 40, 48, 50, 70, 80])  # unlabeled, car, road, sid
 MS = 1_000_000
 
 
-def write_eval_bag(path, seed=0, frames=5, n=400, predict=None, gt=True, gt_shift_ns=0, storage="sqlite3"):
+def covered(points, rig_path, intrinsics=None) -> np.ndarray:
+    """The points some camera of the rig sees: the only ones `epmf eval` scores (front-view protocol)."""
+    from epmf_ros.fusion import camera_coverage
+
+    rig = load_rig(rig_path)
+    views = {camera.name: camera.view(None, intrinsics) for camera in rig.cameras}
+    return camera_coverage(Frame(points=points, views=views), rig)
+
+
+def write_eval_bag(path, seed=0, frames=5, n=400, predict=None, gt=True, gt_shift_ns=0, storage="sqlite3",
+                   rig=None):
     """Clouds at 10 Hz with two cameras, a ground-truth cloud (raw ids) and, where `predict(gt_train, range)`
-    is given, a recorded prediction cloud (training ids) per frame. Returns [(range_m, gt_train)] per frame."""
+    is given, a recorded prediction cloud (training ids) per frame. Returns [(range_m, gt_train, scored)] per
+    frame, `scored` marking the points in a camera's view of `rig` (all of them without a rig)."""
     from epmf_ros.labels import to_training_ids
     from epmf_ros.ros.bags import BagWriter
     from epmf_ros.ros.msgs.camera_info import make_camera_info
@@ -192,7 +203,8 @@ def write_eval_bag(path, seed=0, frames=5, n=400, predict=None, gt=True, gt_shif
             raw = rng.choice(RAW_CHOICES, n).astype(np.uint32)
             train = to_training_ids(raw).astype(np.uint16)
             range_m = np.linalg.norm(points[:, :3].astype(np.float64), axis=1)
-            truth.append((range_m, train))
+            scored = covered(points, rig, rh.intrinsics()) if rig else np.ones(n, bool)
+            truth.append((range_m, train, scored))
             bag.write("/points", cloud(points, t, ts), t + 2 * MS)
             for j, name in enumerate(rh.CAMERAS):
                 header = make_header(t + 8 * MS, name, ts)
@@ -249,14 +261,15 @@ def test_wrong_recorded_predictor_scores_what_we_count_by_hand(tmp_path, capsys,
         pred = np.where(range_m > 15.0, gt % 19 + 1, gt)
         return np.where(gt == 9, 0, pred)
 
-    truth = write_eval_bag(tmp_path / "bag", seed=3, predict=wrong)
+    truth = write_eval_bag(tmp_path / "bag", seed=3, predict=wrong, rig=bag_rig)
     rc, _, err = eval_cli(capsys, [tmp_path / "bag"], bag_rig, tmp_path / "report", "--predictions-topic",
                           PRED_TOPIC, "--bins", 0, 15, 40)
     assert rc == 0, err
     report = json.loads((tmp_path / "report" / "report.json").read_text())["models"][PRED_TOPIC]
-    range_m = np.concatenate([r for r, _ in truth])
-    gt = np.concatenate([g for _, g in truth]).astype(np.int64)
+    range_m = np.concatenate([r for r, _, _ in truth])
+    gt = np.concatenate([g for _, g, _ in truth]).astype(np.int64)
     pred = wrong(gt, range_m)
+    gt = np.where(np.concatenate([s for _, _, s in truth]), gt, 0)  # only points a camera sees are scored
 
     def by_hand(inside):
         iou = {}
@@ -282,7 +295,7 @@ def test_workers_and_saved_predictions_match_a_single_process(tmp_path, capsys, 
     import json
 
     truths = [write_eval_bag(tmp_path / f"bag{i}", seed=i, frames=3, predict=lambda gt, r: gt[::-1].copy(),
-                             storage=storage) for i, storage in enumerate(["sqlite3", "mcap"])]
+                             storage=storage, rig=bag_rig) for i, storage in enumerate(["sqlite3", "mcap"])]
     bags = [tmp_path / "bag0", tmp_path / "bag1"]
     one = eval_cli(capsys, bags, bag_rig, tmp_path / "one", "--predictions-topic", PRED_TOPIC)
     two = eval_cli(capsys, bags, bag_rig, tmp_path / "two", "--predictions-topic", PRED_TOPIC, "--workers", 2,
@@ -292,9 +305,9 @@ def test_workers_and_saved_predictions_match_a_single_process(tmp_path, capsys, 
             == json.loads((tmp_path / "two" / "report.json").read_text()))
     files = sorted(p.name for p in (tmp_path / "saved").iterdir())
     assert files == [f"{i:06d}.npz" for i in range(6)]
-    for i, (range_m, gt) in enumerate(truths[0] + truths[1]):  # bags in command-line order
+    for i, (range_m, gt, scored) in enumerate(truths[0] + truths[1]):  # bags in command-line order
         saved = np.load(tmp_path / "saved" / f"{i:06d}.npz")
-        np.testing.assert_array_equal(saved["gt"], gt)
+        np.testing.assert_array_equal(saved["gt"], np.where(scored, gt, 0))
         np.testing.assert_array_equal(saved["pred"], gt[::-1])
         np.testing.assert_allclose(saved["range_m"], range_m, rtol=1e-6)
 
@@ -357,7 +370,7 @@ def sim_bag(tmp_path_factory):
 
 def with_predictions(source, target, predict):
     """A copy of `source` plus, per ground-truth cloud, a labelled cloud like the node's output on SIM_PRED
-    carrying `predict(training ids, range_m)`; returns [(range_m, training ids)] per frame."""
+    carrying `predict(training ids, range_m)`; returns [(range_m, training ids, scored)] per frame."""
     from epmf_ros.labels import to_training_ids
     from epmf_ros.ros.bags import BagWriter, open_bag
     from epmf_ros.ros.msgs.pointcloud import build_cloud, from_pointcloud2, make_pointcloud2
@@ -376,7 +389,7 @@ def with_predictions(source, target, predict):
                 cloud = from_pointcloud2(msg, ("label",))
                 train = to_training_ids(cloud.extras["label"]).astype(np.uint16)
                 range_m = np.linalg.norm(cloud.points[:, :3].astype(np.float64), axis=1)
-                truth.append((range_m, train))
+                truth.append((range_m, train, covered(cloud.points, SIM_RIG)))
                 p = cloud.points
                 columns = {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "intensity": p[:, 3],
                            "label": predict(train, range_m).astype(np.uint16),
@@ -420,9 +433,10 @@ def test_sim_bag_wrong_predictor_scores_what_we_count_by_hand(tmp_path, capsys, 
                "--report", str(tmp_path / "report"), "--no-progress", "--save-predictions", str(tmp_path / "npz")])
     assert rc == 0, capsys.readouterr().err
     model = json.loads((tmp_path / "report" / "report.json").read_text())["models"][SIM_PRED]
-    range_m = np.concatenate([r for r, _ in truth])
-    gt = np.concatenate([g for _, g in truth]).astype(np.int64)
+    range_m = np.concatenate([r for r, _, _ in truth])
+    gt = np.concatenate([g for _, g, _ in truth]).astype(np.int64)
     pred = wrong(gt, range_m)
+    gt = np.where(np.concatenate([s for _, _, s in truth]), gt, 0)  # only points a camera sees are scored
     for b, lo in zip(model["bins"], range(0, 70, 10), strict=True):
         inside = (range_m >= lo) & (range_m < (lo + 10 if lo < 60 else np.inf)) & (gt != 0)
         classes = np.unique(gt[inside])
@@ -434,9 +448,9 @@ def test_sim_bag_wrong_predictor_scores_what_we_count_by_hand(tmp_path, capsys, 
             assert set(b["iou"]) == {CLASS_NAMES[c] for c in classes}
             assert all(v == 0.0 for name, v in b["iou"].items() if name != "road")
     assert model["overall"]["iou"]["vegetation"] == 0.0
-    for i, (r, g) in enumerate(truth):
+    for i, (r, g, scored) in enumerate(truth):
         saved = np.load(tmp_path / "npz" / f"{i:06d}.npz")
-        np.testing.assert_array_equal(saved["gt"], g)
+        np.testing.assert_array_equal(saved["gt"], np.where(scored, g, 0))
         np.testing.assert_array_equal(saved["pred"], wrong(g, r))
 
 
@@ -525,3 +539,20 @@ def test_a_model_beside_recorded_labels_on_a_two_camera_bag(tmp_path, capsys, ba
     assert sorted(p.name for p in (tmp_path / "npz").iterdir()) == ["segmenter_labels", "tiny"]
     assert len(list((tmp_path / "npz" / "tiny").glob("*.npz"))) == 5
     assert "tiny" in out and PRED_TOPIC in out
+
+
+def test_only_points_a_camera_sees_are_scored():
+    """The front-view protocol: a fusion network leaves points outside every camera unlabelled by design, so
+    they are left out of the metrics rather than counted as misses."""
+    from epmf_ros.evaluate import in_camera_view
+
+    rng = np.random.default_rng(4)
+    frame, ahead = kitti_frame(rng)
+    gt = rng.integers(1, N_CLASSES, len(frame.points)).astype(np.uint16)
+    (sample,) = in_camera_view([Sample(frame, gt)], load_rig(CONFIG / "kitti.yaml"))
+    assert np.all(sample.gt[~ahead] == 0)  # behind the camera: not scored
+    seen = sample.gt != 0
+    assert seen[ahead].mean() > 0.3 and np.array_equal(sample.gt[seen], gt[seen])
+    pred = np.where(ahead, gt, 0)  # right in view, unlabelled behind: a perfect front-view score
+    partial = score_samples([Sample(frame, sample.gt, recorded=pred)], {"/labels": recorded_predictor}, N_CLASSES)
+    assert mean_iou(partial.accumulators["/labels"].overall) == pytest.approx(1.0)
