@@ -46,6 +46,6 @@ segmenter:
     output:
       topic: ~/labels
       overlay: false
-      max_pending: 2
+      max_pending: 1
     diagnostics:
       period: 1.0

@@ -62,7 +62,8 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("sync.lidar_timeout", 1.0, "double", "warn when no cloud arrived for this long (s)"),
     ParamSpec("output.topic", "~/labels", "string", "labelled PointCloud2 topic"),
     ParamSpec("output.overlay", False, "bool", "also publish one overlay Image per camera (~/overlay/<name>)"),
-    ParamSpec("output.max_pending", 2, "integer", "frames waiting for inference; older ones are dropped"),
+    ParamSpec("output.max_pending", 1, "integer",
+              "frames waiting for inference; older ones are dropped (1: always the newest, the least latency)"),
     ParamSpec("diagnostics.period", 1.0, "double", "seconds between /diagnostics messages"),
 )
 
@@ -129,7 +130,7 @@ class Rig:
     sync: SyncSettings = SyncSettings()
     output_topic: str = "~/labels"
     overlay: bool = False
-    max_pending: int = 2
+    max_pending: int = 1
     diagnostics_period: float = 1.0
     source: str = "<parameters>"
 
@@ -249,7 +250,7 @@ def rig_from_parameters(
         ),
         output_topic=get.string("output.topic", "~/labels"),
         overlay=get.boolean("output.overlay", False),
-        max_pending=get.integer("output.max_pending", 2, minimum=1),
+        max_pending=get.integer("output.max_pending", 1, minimum=1),
         diagnostics_period=get.number("diagnostics.period", 1.0, minimum=0.01),
         source=source,
     )
