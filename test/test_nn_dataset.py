@@ -88,9 +88,11 @@ def test_augmentation_moves_lidar_and_labels_together(folder):
     root, rig = folder
     info = model_info_for(rig, "epmf")
     plain = FolderDataset(str(root), ["00"], rig, info)[1]
-    source = {tuple(plain["lidar"][:, r, c].tolist()): int(plain["label"][r, c])
-              for r, c in zip(*np.nonzero(plain["label"].numpy()), strict=True)}
     dataset = FolderDataset(str(root), ["00"], rig, info, crop=(64, 256), augment=Augment(), seed=5)
+    lateral, _ = dataset.lateral
+    kept = [c for c in range(5) if c != lateral]  # a flip changes the lateral coordinate's sign
+    source = {tuple(plain["lidar"][kept, r, c].tolist()): int(plain["label"][r, c])
+              for r, c in zip(*np.nonzero(plain["label"].numpy()), strict=True)}
     for epoch in range(4):
         dataset.set_epoch(epoch)
         sample = dataset[1]
@@ -98,7 +100,7 @@ def test_augmentation_moves_lidar_and_labels_together(folder):
         occupied = sample["lidar"].ne(0).any(0)
         assert torch.equal(occupied, sample["label"] > 0)  # every labelled pixel shows a point, and back
         for r, c in zip(*np.nonzero(sample["label"].numpy()), strict=True):
-            assert source[tuple(sample["lidar"][:, r, c].tolist())] == int(sample["label"][r, c])
+            assert source[tuple(sample["lidar"][kept, r, c].tolist())] == int(sample["label"][r, c])
     # The same (seed, epoch, index) draws the same augmentation; another epoch another one.
     dataset.set_epoch(0)
     a = dataset[1]
@@ -106,6 +108,35 @@ def test_augmentation_moves_lidar_and_labels_together(folder):
     b = dataset[1]
     dataset.set_epoch(0)
     assert torch.equal(dataset[1]["rgb"], a["rgb"]) and not torch.equal(a["rgb"], b["rgb"])
+
+
+@pytest.mark.parametrize("feature_frame", ["lidar", "camera"])
+def test_flip_mirrors_the_lateral_coordinate(folder, feature_frame):
+    root, rig = folder
+    rig = replace(rig, feature_frame=feature_frame)
+    info = model_info_for(rig, "epmf")
+    plain = FolderDataset(str(root), ["00"], rig, info)[0]
+    h, w = plain["label"].shape
+    flip_only = Augment(flip=True, scale=(1.0, 1.0), jitter=(0.0, 0.0, 0.0), rotation=0.0)
+    dataset = FolderDataset(str(root), ["00"], rig, info, crop=(h, w), augment=flip_only)
+    channel = 1 if feature_frame == "camera" else 2  # camera x points right, LiDAR y left
+    norm = dataset.pipeline.normalization
+    flips = 0
+    for epoch in range(6):
+        dataset.set_epoch(epoch)
+        sample = dataset[0]
+        if torch.equal(sample["label"], plain["label"]):
+            continue
+        flips += 1
+        assert torch.equal(sample["label"], plain["label"].flip(-1))
+        occupied = sample["lidar"].ne(0).any(0)
+        metres = sample["lidar"][channel] * norm.lidar_std[channel] + norm.lidar_mean[channel]
+        source = plain["lidar"].flip(-1)[channel] * norm.lidar_std[channel] + norm.lidar_mean[channel]
+        assert torch.allclose(metres[occupied], -source[occupied], atol=1e-4)
+        assert sample["lidar"][:, ~occupied].abs().sum() == 0  # empty pixels stay exactly 0
+        others = [c for c in range(5) if c != channel]
+        assert torch.equal(sample["lidar"][others], plain["lidar"].flip(-1)[others])
+    assert flips > 0
 
 
 def test_colour_jitter_touches_only_the_image(folder):

@@ -136,8 +136,16 @@ class FolderDataset(Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, index])
         if not inputs.blank and any(self.augment.jitter):
             rgb = color_jitter(rgb, self.augment.jitter, rng, self.pipeline.normalization)
-        lidar, rgb, label = random_transform(lidar, rgb, label, self.crop, self.augment, rng)
+        lidar, rgb, label = random_transform(lidar, rgb, label, self.crop, self.augment, rng, self.lateral)
         return {"lidar": lidar, "rgb": rgb, "label": label}
+
+    @property
+    def lateral(self) -> tuple[int, float]:
+        """The LiDAR image's lateral coordinate (camera x or LiDAR y) and 2 mean / std, so a mirrored
+        normalised value is -v - 2 mean / std."""
+        channel = 1 if self.pipeline.camera_frame_features else 2
+        norm = self.pipeline.normalization
+        return channel, float(2 * norm.lidar_mean[channel] / norm.lidar_std[channel])
 
 
 def color_jitter(rgb: torch.Tensor, strength: tuple[float, float, float], rng: np.random.Generator,
@@ -159,9 +167,13 @@ def color_jitter(rgb: torch.Tensor, strength: tuple[float, float, float], rng: n
 
 
 def random_transform(lidar: torch.Tensor, rgb: torch.Tensor, label: torch.Tensor, crop: tuple[int, int],
-                     augment: Augment, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                     augment: Augment, rng: np.random.Generator, lateral: tuple[int, float] | None = None,
+                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Flip, scale about the centre, rotate about the centre, then a random `crop` of the scaled window (or
-    the centred window padded with blanks where the crop is larger); one sampling grid for all three."""
+    the centred window padded with blanks where the crop is larger); one sampling grid for all three.
+
+    A flip mirrors the scene, so the lateral coordinate `lateral = (channel, 2 mean / std)` changes sign
+    too: otherwise a flipped car on the left would carry the coordinates of one on the right."""
     h, w = label.shape
     out_h, out_w = crop
     flip = augment.flip and rng.random() < 0.5
@@ -175,7 +187,11 @@ def random_transform(lidar: torch.Tensor, rgb: torch.Tensor, label: torch.Tensor
     sparse = torch.cat((lidar, label[None].to(lidar.dtype)), 0)[None]
     sparse = F.grid_sample(sparse, grid, mode="nearest", padding_mode="zeros", align_corners=False)[0]
     rgb = F.grid_sample(rgb[None], grid, mode="bilinear", padding_mode="zeros", align_corners=False)[0]
-    return sparse[:-1].contiguous(), rgb, sparse[-1].round().long()
+    lidar = sparse[:-1].contiguous()
+    if flip and lateral is not None:
+        channel, offset_2 = lateral
+        lidar[channel] = torch.where(lidar.ne(0).any(0), -lidar[channel] - offset_2, 0.0)
+    return lidar, rgb, sparse[-1].round().long()
 
 
 def sampling_grid(h: int, w: int, out_h: int, out_w: int, scale: float, angle: float, flip: bool,
