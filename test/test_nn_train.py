@@ -112,6 +112,15 @@ def test_resuming_continues_the_same_schedule(data, tmp_path):
         assert torch.allclose(wa[key].float(), wb[key].float(), atol=1e-5), key
 
 
+def test_time_limit_stops_at_an_epoch_boundary_and_dropout_is_settable(data, tmp_path):
+    out = tmp_path / "limited"
+    train(_config(data, out, epochs=5, time_limit_minutes=1e-6, dropout=0.0,
+                  data={"train": {"root": ".", "sequences": ["00"]}}))
+    assert [row["epoch"] for row in _history(out)] == [0]  # the first epoch ends past the limit
+    state = torch.load(out / "last.pt", weights_only=False)
+    assert state["net_config"]["dropout"] == 0.0 and state["epoch"] == 1
+
+
 def test_cli_trains_the_lidar_only_baseline_from_a_config_file(data, tmp_path):
     config = tmp_path / "train.yaml"
     config.write_text(

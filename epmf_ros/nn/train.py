@@ -17,9 +17,11 @@ Config (YAML or JSON; paths relative to the config file's folder):
       train: {root: ../data/synthetic, sequences: ["00", "01"]}
       val: {root: ../data/synthetic, sequences: ["02"]}   # optional
     epochs: 20
+    time_limit_minutes: 90              # optional: start no epoch that would end past it
     batch_size: 2
     crop: [256, 1248]                   # training crop (h, w), multiples of 32
     lr: 0.001                           # both streams' peak learning rate; camera_lr overrides the camera's
+    dropout: 0.0                        # optional: the network's dropout in training (default: the preset's)
     workers: 1                          # DataLoader worker processes
     threads: 0                          # torch intra-op threads; 0: the cores this process may use
     out: ../runs/synthetic_small
@@ -72,7 +74,9 @@ class TrainConfig:
     val: DataSplit | None = None
     model: str = "epmf"
     preset: str = "small"
+    dropout: float | None = None  # the network's dropout during training; None: the preset's
     epochs: int = 20
+    time_limit_minutes: float | None = None  # a guard: no epoch starts that would end past it
     batch_size: int = 2
     crop: tuple[int, int] = (256, 1248)
     lr: float = 0.001
@@ -232,6 +236,17 @@ def average_gradients(module: nn.Module, world: int) -> None:
             parameter.grad /= world
 
 
+def over_time(mine: bool, dist_info: Distributed, device: torch.device) -> bool:
+    """One decision for all processes (any over the limit stops them all), so none waits on the others."""
+    if dist_info.world == 1:
+        return mine
+    import torch.distributed as dist
+
+    flag = torch.tensor([float(mine)], device=device)
+    dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+    return bool(flag.item())
+
+
 def _worker_init(_: int) -> None:
     torch.set_num_threads(1)  # the main process's threads do the convolutions
 
@@ -318,6 +333,8 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
     torch.set_num_threads(cpu_threads(config, dist_info.world))
     rig = load_rig(config.rig)
     net_config = preset(config.preset, classes=len(rig.classes))
+    if config.dropout is not None:
+        net_config = dataclasses.replace(net_config, dropout=float(config.dropout))
     info = model_info_for(rig, config.model, config.preset, net_config.to_dict())
     train_set = FolderDataset(config.train.root, config.train.sequences, rig, info, crop=config.crop,
                               augment=config.augment, seed=config.seed, max_frames=config.train.max_frames)
@@ -364,6 +381,7 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
     entries = checkpoint_entries(model, config, rig, info)
     from tqdm import tqdm
 
+    process_started = time.perf_counter()
     for epoch in range(start_epoch, min(config.epochs, stop_after or config.epochs)):
         started = time.perf_counter()
         train_set.set_epoch(epoch)
@@ -444,6 +462,13 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
             shown = f"val mIoU {100 * row['val_miou']:.1f} %" if row.get("val_miou") is not None else ""
             tqdm.write(f"epoch {epoch + 1}/{config.epochs}: loss {row['train']['task']:.4f} {shown} "
                        f"({row['seconds']:.0f} s)")
+        if config.time_limit_minutes is not None and epoch + 1 < config.epochs:
+            elapsed = time.perf_counter() - process_started
+            if over_time(elapsed + row["seconds"] > 60 * config.time_limit_minutes, dist_info, device):
+                if dist_info.main:
+                    tqdm.write(f"stopping after epoch {epoch + 1} of {config.epochs}: another would end past "
+                               f"time_limit_minutes {config.time_limit_minutes:g} (--resume continues)")
+                break
     if dist_info.world > 1:
         import torch.distributed as dist
 
