@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: demo test lint clean-venv
+.PHONY: demo test lint models clean-venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,26 @@ lint: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/python -m epmf_ros.demo
+
+# `make models`: the shipped models from nothing, about 90 minutes here (models/README.md): simulator data
+# (training seed 0, validation seed 1), EPMF `small` and the LiDAR-only baseline trained side by side (one
+# core each), both exported and scored per distance on the validation sequence.
+DATA := data/synthetic/sequences
+
+$(DATA)/00/sim.json: | $(STAMP)
+	$(BIN)/epmf sim dataset --rig config/synthetic.yaml --seed 0 --frames 600 --sequence 00 --out data/synthetic
+
+$(DATA)/01/sim.json: | $(STAMP)
+	$(BIN)/epmf sim dataset --rig config/synthetic.yaml --seed 1 --frames 100 --sequence 01 --out data/synthetic
+
+models: $(STAMP) $(DATA)/00/sim.json $(DATA)/01/sim.json
+	$(BIN)/epmf train --config config/train_synthetic.yaml & fusion=$$!; \
+	$(BIN)/epmf train --config config/train_synthetic_lidar_only.yaml & lidar=$$!; \
+	wait $$fusion && wait $$lidar
+	$(BIN)/epmf export --checkpoint runs/synthetic_epmf_small/best.pt --out models/epmf_synthetic.onnx --verify
+	$(BIN)/epmf export --checkpoint runs/synthetic_lidar_only_small/best.pt --out models/lidar_only_synthetic.onnx --verify
+	$(BIN)/epmf eval --dataset $(DATA)/01 --rig config/synthetic.yaml --model models/epmf_synthetic.onnx \
+		--model models/lidar_only_synthetic.onnx --report runs/validation --no-progress
 
 clean-venv:
 	rm -rf $(VENV)
