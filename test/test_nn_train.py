@@ -6,11 +6,14 @@ import pytest
 import torch
 
 from epmf_ros.cli import main as cli_main
+from epmf_ros.nn.dataset import FolderDataset, model_info_for
 from epmf_ros.nn.export import load_checkpoint
 from epmf_ros.nn.models import LidarOnlyNet
 from epmf_ros.nn.train import config_from_dict, load_config, optimizers, schedule, train
+from epmf_ros.rig import load_rig
 
 from . import nn_helpers as nh
+from . import sim_helpers as sh
 
 NO_AUGMENT = {"flip": False, "scale": [1.0, 1.0], "jitter": [0.0, 0.0, 0.0], "rotation": 0.0}
 
@@ -62,18 +65,31 @@ def test_hybrid_optimiser_splits_the_streams():
     assert not sgd_ids & adam_ids
 
 
-def test_small_preset_overfits_four_frames(data, tmp_path):
-    # The whole 64 x 320 CAC window of each frame, no augmentation: the loss must fall by at least 70 %.
+@pytest.fixture(scope="module")
+def sim_frames(tmp_path_factory):
+    return sh.write_sim_folder(tmp_path_factory.mktemp("sim4"), frames=4)
+
+
+def test_small_preset_overfits_four_simulator_frames(sim_frames, tmp_path):
+    # Four simulator frames at half the synthetic rig's image size (a 2 x 2 output block of `small` rarely
+    # holds two returns there; at a quarter, 3 % of the labelled pixels share one with another class and
+    # that alone keeps the Lovasz terms above 0.23). Each frame's whole CAC window, no augmentation: the
+    # Eq. (17) task loss (focal + Lovasz + perception-aware, both streams) must fall by at least 70 %.
+    rig = load_rig(sim_frames / "rig.yaml")
+    frames = FolderDataset(str(sim_frames), ["00"], rig, model_info_for(rig, "epmf"))
+    windows = [frames[i]["label"].shape for i in range(len(frames))]  # (indexing wraps: no iteration)
+    crop = [max(h for h, _ in windows), max(w for _, w in windows)]  # the smaller windows padded, centred
     out = tmp_path / "overfit"
-    config = _config(data, out, crop=[64, 320], epochs=8, lr=0.02, camera_lr=0.05, warmup_epochs=0.25,
+    config = _config(sim_frames, out, crop=crop, batch_size=1, epochs=50, lr=0.01, camera_lr=0.05,
+                     warmup_epochs=0.1, threads=0, dropout=0.0,
                      data={"train": {"root": ".", "sequences": ["00"], "repeat": 2},
                            "val": {"root": ".", "sequences": ["00"]}},
                      augment=NO_AUGMENT)
     train(config)
     history = _history(out)
     first, last = history[0]["train"]["task"], history[-1]["train"]["task"]
-    print(f"overfit: Eq. (17) loss {first:.3f} -> {last:.3f} ({100 * (1 - last / first):.0f} % lower); "
-          f"val mIoU {history[-1]['val_miou']}")
+    print(f"overfit: Eq. (17) task loss {first:.3f} -> {last:.3f} ({100 * (1 - last / first):.0f} % lower); "
+          f"val mIoU {history[-1]['val_miou']:.3f}")
     assert last <= 0.3 * first
     assert history[-1]["val_miou"] > history[0]["val_miou"]
     assert (out / "curves.png").stat().st_size > 0 and (out / "best.pt").is_file()

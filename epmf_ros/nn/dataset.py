@@ -102,6 +102,10 @@ class FolderDataset(Dataset):
     def __len__(self) -> int:
         return len(self.items)
 
+    def __iter__(self):
+        # Indexing wraps (repeated splits), so the default iteration protocol would never end.
+        return (self[i] for i in range(len(self)))
+
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
