@@ -57,7 +57,7 @@ def choose_providers(requested: tuple[str, ...] | list[str], available: list[str
 
 
 class Engine:
-    """`Engine(path).run(lidar, rgb) -> (labels, confidence)`; `engine.info` is the model's ModelInfo.
+    """`Engine(path).run(lidar, rgb, pixel) -> (labels, confidence)`; `engine.info` is the model's ModelInfo.
 
     A missing, corrupt or incompatible model raises InputError with one line naming the file and the problem.
     """
@@ -108,12 +108,13 @@ class Engine:
         """One run at the model's size (or a small one if dynamic): ORT allocates and plans on first use."""
         h, w = self.info.fixed_size or (2 * self.info.stride, 8 * self.info.stride)
         lidar = np.zeros((1, len(self.info.lidar_channels), h, w), dtype=np.float32)
-        self.run(lidar, np.zeros((1, 3, h, w), dtype=np.float32) if self.needs_rgb else None)
+        rgb = np.zeros((1, 3, h, w), dtype=np.float32) if self.needs_rgb else None
+        self.run(lidar, rgb, np.arange(h * w, dtype=np.int64))
 
-    def run(self, lidar: np.ndarray, rgb: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """lidar (1, 5, h, w) and rgb (1, 3, h, w) float32, normalised -> labels (h, w) uint16 and confidence
-        (h, w) float32. Without rgb a fusion model sees a blank (mean-colour) image; LiDAR-only models
-        ignore it."""
+    def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """lidar (1, 5, h, w) and rgb (1, 3, h, w) float32, normalised, and pixel (N,): the flat pixels
+        (row * w + col) to label -> labels (N,) uint16 and confidence (N,) float32. Without rgb a fusion
+        model sees a blank (mean-colour) image; LiDAR-only models ignore it."""
         lidar = np.ascontiguousarray(lidar, dtype=np.float32)
         channels = len(self.info.lidar_channels)
         if lidar.ndim != 4 or lidar.shape[:2] != (1, channels):
@@ -125,7 +126,12 @@ class Engine:
         if self.info.fixed_size is not None and (h, w) != self.info.fixed_size:
             fh, fw = self.info.fixed_size
             raise InputError(f"input size {h} x {w} but the model was exported for {fh} x {fw}")
-        feeds = {"lidar": lidar}
+        pixel = np.ascontiguousarray(pixel, dtype=np.int64)
+        if pixel.ndim != 1:
+            raise InputError(f"pixel must be a flat index array, got shape {pixel.shape}")
+        if len(pixel) and (pixel.min() < 0 or pixel.max() >= h * w):
+            raise InputError(f"pixel indices must lie in [0, {h * w}) for a {h} x {w} input")
+        feeds = {"lidar": lidar, "pixel": pixel}
         if self.needs_rgb:
             if rgb is None:
                 rgb = np.zeros((1, 3, h, w), dtype=np.float32)

@@ -3,7 +3,7 @@ ONNX Runtime on the same inputs in the same run (when torch is installed).
 
 Frames are random: an HDL-64E-like sweep and noise images at the rig's camera sizes, run through the
 same FusionPipeline the node uses (preprocess: projection, CAC, features; inference: the engine;
-postprocess: dense-to-sparse and the multi-camera merge). Eager and ONNX Runtime alternate frame by frame,
+postprocess: the multi-camera merge). Eager and ONNX Runtime alternate frame by frame,
 so a busy machine slows both alike.
 """
 
@@ -21,7 +21,7 @@ import numpy as np
 from epmf_ros.engine import Engine, available_cores
 from epmf_ros.errors import InputError
 from epmf_ros.frame import Frame
-from epmf_ros.fusion import FusionPipeline, dense_to_sparse, merge_views
+from epmf_ros.fusion import FusionPipeline, merge_views
 from epmf_ros.preprocess_bench import hdl64_like_scan
 from epmf_ros.rig import Rig, load_rig
 
@@ -65,15 +65,15 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
         start = time.perf_counter()
         views = pipeline.prepare(frame)
         prepared = time.perf_counter()
-        dense = [engine.run(v.lidar, v.rgb) for v in views]
+        labelled = [engine.run(v.lidar, v.rgb, v.pixel) for v in views]
         inferred = time.perf_counter()
-        per_view = [(v.index, *dense_to_sparse(*d, v.pixel)) for v, d in zip(views, dense, strict=True)]
+        per_view = [(v.index, *out) for v, out in zip(views, labelled, strict=True)]
         merge_views(len(frame.points), per_view)
         done = time.perf_counter()
         if eager_run is not None:
             eager_start = time.perf_counter()
             for v in views:
-                eager_run(v.lidar, v.rgb if engine.needs_rgb else None)
+                eager_run(v.lidar, v.rgb if engine.needs_rgb else None, v.pixel)
             eager_time = time.perf_counter() - eager_start
         if i < WARMUP_FRAMES:
             continue

@@ -161,10 +161,10 @@ class TimedEngine:
         self._engine = engine
         self._times = times
 
-    def run(self, lidar: np.ndarray, rgb: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         start = time.perf_counter()
         try:
-            return self._engine.run(lidar, rgb)
+            return self._engine.run(lidar, rgb, pixel)
         finally:
             self._times.add("inference", time.perf_counter() - start)
 

@@ -53,7 +53,7 @@ def register(subparsers) -> None:
                              "(default: 0 10 20 30 40 50 60)")
     parser.add_argument("--profile", action="store_true",
                         help="print the time per stage: read (bag decoding, sync, frame assembly, label mapping), "
-                             "preprocess (projection, CAC, feature images, dense-to-sparse, merge), inference "
+                             "preprocess (projection, CAC, feature images, merge), inference "
                              "(ONNX Runtime), metrics, save")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)

@@ -17,12 +17,13 @@ from epmf_ros.rig import Rig
 
 @dataclass(frozen=True)
 class ModelInputs:
-    """What the network sees of one camera view, and how to map its dense output back to the points."""
+    """What the network sees of one camera view, and where its points lie in it."""
 
     camera: str
     window: CropWindow
     index: np.ndarray  # indices of the view's points in the cloud
-    pixel: np.ndarray  # flat pixel (row * width + col) of each of those points in the window
+    pixel: np.ndarray  # flat pixel (row * width + col) of each of those points in the window: each point
+    # takes its pixel's label, occluded points included (Sec. 3.5)
     winner: np.ndarray  # the point shown at its pixel (the nearest)
     lidar: np.ndarray  # 1 x 5 x h x w, normalised
     rgb: np.ndarray  # 1 x 3 x h x w, normalised
@@ -55,7 +56,8 @@ class Engine(Protocol):
 
     info: object  # carries lidar_mean, lidar_std, image_mean, image_std, fixed_size, stride
 
-    def run(self, lidar: np.ndarray, rgb: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]: ...
+    def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 def validate_points(points: np.ndarray) -> np.ndarray:
@@ -130,13 +132,6 @@ def prepare_view(
     )
 
 
-def dense_to_sparse(
-    dense_labels: np.ndarray, dense_confidence: np.ndarray, pixel: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Every point takes the label and confidence of its pixel, occluded points included (Sec. 3.5)."""
-    return dense_labels.reshape(-1)[pixel], dense_confidence.reshape(-1)[pixel]
-
-
 def merge_views(
     n_points: int, views: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -181,8 +176,7 @@ class FusionPipeline:
         ]
 
     def infer(self, inputs: ModelInputs) -> tuple[np.ndarray, np.ndarray]:
-        dense_labels, dense_confidence = self.engine.run(inputs.lidar, inputs.rgb)
-        return dense_to_sparse(dense_labels, dense_confidence, inputs.pixel)
+        return self.engine.run(inputs.lidar, inputs.rgb, inputs.pixel)
 
     def __call__(self, frame: Frame) -> Segmentation:
         views = self.prepare(frame)

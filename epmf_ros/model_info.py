@@ -7,14 +7,15 @@ import json
 from dataclasses import asdict, dataclass, field
 
 METADATA_KEY = "epmf_ros"  # metadata_props key holding the JSON below
-FORMAT_VERSION = 1
+# 2: the graph labels the pixels it is given (input `pixel`) instead of returning full label maps.
+FORMAT_VERSION = 2
 OUTPUT_NAMES = ("label", "confidence")
 CONFIDENCE_DEFINITION = "maximum softmax probability of the LiDAR stream's prediction, in (1/classes, 1]"
 
 
 def input_names(kind: str) -> tuple[str, ...]:
-    """The LiDAR-only baseline has no camera input."""
-    return ("lidar",) if kind == "lidar_only" else ("lidar", "rgb")
+    """The LiDAR-only baseline has no camera input; `pixel` lists the flat pixels to label."""
+    return ("lidar", "pixel") if kind == "lidar_only" else ("lidar", "rgb", "pixel")
 
 
 @dataclass(frozen=True)
@@ -33,7 +34,7 @@ class ModelInfo:
     trained_on: str = ""
     lidar_channels: tuple[str, ...] = ("d", "x", "y", "z", "r")
     image_channels: str = "RGB"
-    input_names: tuple[str, ...] = ("lidar", "rgb")
+    input_names: tuple[str, ...] = ("lidar", "rgb", "pixel")
     output_names: tuple[str, ...] = OUTPUT_NAMES
     confidence: str = CONFIDENCE_DEFINITION
     net_config: dict = field(default_factory=dict)  # epmf_ros.nn.presets.NetConfig fields
@@ -52,7 +53,8 @@ class ModelInfo:
         if not isinstance(values, dict):
             raise ValueError("metadata is not a JSON object")
         if values.get("format") != FORMAT_VERSION:
-            raise ValueError(f"metadata format {values.get('format')!r}, expected {FORMAT_VERSION}")
+            raise ValueError(f"metadata format {values.get('format')!r}, expected {FORMAT_VERSION}: "
+                             "re-export the model with this version's `epmf export`")
         tuples = ("classes", "lidar_mean", "lidar_std", "image_mean", "image_std", "lidar_channels",
                   "input_names", "output_names")
         for key in tuples:

@@ -1,6 +1,6 @@
 """`epmf bench preprocess`: the time of everything around the network for one camera, on this CPU.
 
-Projection (Eq. 1) + CAC + LiDAR features + camera tensor + dense-to-sparse + merge, for a 120,000-point
+Projection (Eq. 1) + CAC + LiDAR features + camera tensor + the multi-camera merge, for a 120,000-point
 360-degree scan (an HDL-64E sweep) and a 1242 x 375 image with the KITTI calibration.
 """
 
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.fusion import Normalization, dense_to_sparse, merge_views, prepare_view
+from epmf_ros.fusion import Normalization, merge_views, prepare_view
 from epmf_ros.rig import load_rig
 
 KITTI_RIG = Path(__file__).resolve().parents[1] / "config" / "kitti.yaml"
@@ -45,9 +45,8 @@ def measure(runs: int, rig_path: Path = KITTI_RIG) -> dict:
         start = time.perf_counter()
         inputs = prepare_view(points, view, rig.crop, normalization, rig.min_depth)
         h, w = inputs.window.height, inputs.window.width
-        dense_labels = np.zeros((h, w), dtype=np.uint16)  # stands for the network's output
-        dense_confidence = np.ones((h, w), dtype=np.float32)
-        labels, confidence = dense_to_sparse(dense_labels, dense_confidence, inputs.pixel)
+        labels = np.zeros(len(inputs.pixel), dtype=np.uint16)  # stands for the network's output
+        confidence = np.ones(len(inputs.pixel), dtype=np.float32)
         merge_views(len(points), [(inputs.index, labels, confidence)])
         times.append(time.perf_counter() - start)
     ms = np.array(times[3:]) * 1000
@@ -64,7 +63,7 @@ def main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"preprocess + dense-to-sparse, {result['points']} points ({result['in_view']} in view), "
+        print(f"preprocess + merge, {result['points']} points ({result['in_view']} in view), "
               f"{result['image'][0]} x {result['image'][1]} image, crop {result['crop'][0]} x {result['crop'][1]}: "
               f"median {result['median_ms']} ms, p99 {result['p99_ms']} ms over {result['runs']} runs")
     return 0

@@ -33,18 +33,27 @@ def model(tmp_path_factory) -> Path:
 
 
 def _inputs(h=64, w=128, seed=0):
+    """lidar, rgb and the flat pixels of a point cloud's projection (some pixels twice, in any order)."""
     rng = np.random.default_rng(seed)
     lidar = rng.standard_normal((1, 5, h, w), dtype=np.float32) * (rng.random((1, 1, h, w)) < 0.2)
-    return lidar.astype(np.float32), rng.standard_normal((1, 3, h, w), dtype=np.float32)
+    pixel = rng.integers(0, h * w, h * w // 3)
+    return lidar.astype(np.float32), rng.standard_normal((1, 3, h, w), dtype=np.float32), pixel
 
 
-def test_run_returns_labels_and_confidence(model):
+def test_run_labels_the_given_pixels(model):
     engine = Engine(model, expected_classes=20)
-    labels, confidence = engine.run(*_inputs())
-    assert labels.shape == confidence.shape == (64, 128)
+    lidar, rgb, pixel = _inputs()
+    labels, confidence = engine.run(lidar, rgb, pixel)
+    assert labels.shape == confidence.shape == pixel.shape
     assert labels.dtype == np.uint16 and confidence.dtype == np.float32
     assert labels.max() < 20
     assert (confidence > 1 / 20 - 1e-6).all() and (confidence <= 1 + 1e-6).all()
+    # Each pixel's answer does not depend on which other pixels are asked for, nor in which order.
+    order = np.random.default_rng(1).permutation(len(pixel))
+    shuffled, shuffled_confidence = engine.run(lidar, rgb, pixel[order])
+    assert np.array_equal(shuffled, labels[order]) and np.allclose(shuffled_confidence, confidence[order])
+    empty, _ = engine.run(lidar, rgb, pixel[:0])
+    assert empty.shape == (0,)
     info = engine.info
     assert len(info.classes) == len(info.palette) == 20
     assert info.fixed_size is None and info.stride == 32 and info.kind == "epmf"
@@ -53,13 +62,17 @@ def test_run_returns_labels_and_confidence(model):
 
 def test_bad_input_shapes_raise_input_error(model):
     engine = Engine(model)
-    lidar, rgb = _inputs()
+    lidar, rgb, pixel = _inputs()
     with pytest.raises(InputError, match="multiple of the model's stride"):
-        engine.run(lidar[..., :100], rgb[..., :100])
+        engine.run(lidar[..., :100], rgb[..., :100], pixel)
     with pytest.raises(InputError, match="RGB tensor"):
-        engine.run(lidar, rgb[:, :, :32])
-    labels, _ = engine.run(lidar, None)  # a silent camera: a blank image stands in
-    assert labels.shape == (64, 128)
+        engine.run(lidar, rgb[:, :, :32], pixel)
+    with pytest.raises(InputError, match="pixel indices"):
+        engine.run(lidar, rgb, np.array([64 * 128]))
+    with pytest.raises(InputError, match="flat index array"):
+        engine.run(lidar, rgb, pixel.reshape(1, -1))
+    labels, _ = engine.run(lidar, None, pixel)  # a silent camera: a blank image stands in
+    assert labels.shape == pixel.shape
 
 
 def test_missing_providers_fall_back_with_one_warning(model):
@@ -82,8 +95,9 @@ def test_engine_runs_with_torch_absent(model):
         "from epmf_ros.engine import Engine\n"
         "import epmf_ros.fusion\n"
         f"engine = Engine({str(model)!r}, expected_classes=20)\n"
-        "labels, confidence = engine.run(np.zeros((1, 5, 64, 96), np.float32), np.zeros((1, 3, 64, 96), np.float32))\n"
-        "assert labels.shape == (64, 96)\n"
+        "labels, confidence = engine.run(np.zeros((1, 5, 64, 96), np.float32), np.zeros((1, 3, 64, 96), np.float32),\n"
+        "                                np.arange(64 * 96))\n"
+        "assert labels.shape == (64 * 96,)\n"
         "assert sys.modules['torch'] is None\n"
         "print('ok', engine.info.kind)\n"
     )
@@ -93,7 +107,7 @@ def test_engine_runs_with_torch_absent(model):
     assert done.stdout.strip() == "ok epmf"
 
 
-def _tiny_graph(path: Path, inputs=("lidar", "rgb"), metadata: str | None = None) -> Path:
+def _tiny_graph(path: Path, inputs=("lidar", "rgb", "pixel"), metadata: str | None = None) -> Path:
     """A valid ONNX graph with the engine's outputs, and whatever inputs and metadata a test wants."""
     graph_inputs = [helper.make_tensor_value_info(name, TensorProto.FLOAT, [1, None, None, None])
                     for name in inputs]
@@ -128,7 +142,9 @@ def _bad_models(tmp_path: Path, model: Path):
            "unreadable 'epmf_ros' metadata")
     yield "class count", model, {"expected_classes": 5}, "has 20 classes but the rig expects 5"
     yield ("input names", _tiny_graph(tmp_path / "names.onnx", ("points", "image"), json.dumps(meta)), {},
-           "inputs ['points', 'image'], expected ['lidar', 'rgb']")
+           "inputs ['points', 'image'], expected ['lidar', 'rgb', 'pixel']")
+    yield ("old format", _tiny_graph(tmp_path / "old.onnx", metadata=json.dumps({**meta, "format": 1})), {},
+           "re-export the model")
 
 
 def test_each_bad_model_gives_one_line_naming_file_and_problem(tmp_path, model):

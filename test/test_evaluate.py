@@ -42,9 +42,8 @@ class ConstantEngine:
         self.info = SimpleNamespace(lidar_mean=[0.0] * 5, lidar_std=[1.0] * 5, image_mean=(0.5,) * 3,
                                     image_std=(0.25,) * 3, fixed_size=None, stride=32, feature_frame="lidar")
 
-    def run(self, lidar, rgb):
-        h, w = lidar.shape[2:]
-        return np.full((h, w), self.label, np.uint16), np.ones((h, w), np.float32)
+    def run(self, lidar, rgb, pixel):
+        return np.full(len(pixel), self.label, np.uint16), np.ones(len(pixel), np.float32)
 
 
 def kitti_frame(rng, n=3000) -> tuple[Frame, np.ndarray]:
@@ -469,19 +468,25 @@ def tiny_model(path):
 
     lidar = helper.make_tensor_value_info("lidar", TensorProto.FLOAT, [1, 5, "h", "w"])
     rgb = helper.make_tensor_value_info("rgb", TensorProto.FLOAT, [1, 3, "h", "w"])
+    pixel = helper.make_tensor_value_info("pixel", TensorProto.INT64, ["n"])
     nodes = [
-        helper.make_node("ArgMax", ["lidar"], ["label"], axis=1, keepdims=0),
+        helper.make_node("ArgMax", ["lidar"], ["arg"], axis=1, keepdims=0),
         helper.make_node("Softmax", ["lidar"], ["prob"], axis=1),
         helper.make_node("ReduceMax", ["prob"], ["best"], axes=[1], keepdims=0),
         helper.make_node("ReduceMean", ["rgb"], ["grey"], axes=[1], keepdims=0),
         helper.make_node("Mul", ["grey", "zero"], ["nothing"]),
-        helper.make_node("Add", ["best", "nothing"], ["confidence"]),
+        helper.make_node("Add", ["best", "nothing"], ["dense_confidence"]),
+        helper.make_node("Reshape", ["arg", "flat"], ["flat_label"]),
+        helper.make_node("Reshape", ["dense_confidence", "flat"], ["flat_confidence"]),
+        helper.make_node("Gather", ["flat_label", "pixel"], ["label"]),
+        helper.make_node("Gather", ["flat_confidence", "pixel"], ["confidence"]),
     ]
     graph = helper.make_graph(
-        nodes, "tiny", [lidar, rgb],
-        [helper.make_tensor_value_info("label", TensorProto.INT64, [1, "h", "w"]),
-         helper.make_tensor_value_info("confidence", TensorProto.FLOAT, [1, "h", "w"])],
-        initializer=[helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0])],
+        nodes, "tiny", [lidar, rgb, pixel],
+        [helper.make_tensor_value_info("label", TensorProto.INT64, ["n"]),
+         helper.make_tensor_value_info("confidence", TensorProto.FLOAT, ["n"])],
+        initializer=[helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0]),
+                     helper.make_tensor("flat", TensorProto.INT64, [1], [-1])],
     )
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
     info = ModelInfo(kind="epmf", classes=CLASS_NAMES, palette=CLASS_COLORS, lidar_mean=(10.0, 9.0, 0.0, -1.2, 0.4),

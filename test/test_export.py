@@ -37,7 +37,7 @@ def test_small_epmf_dynamic_parity_and_metadata(tmp_path, capsys):
     assert len(meta["lidar_mean"]) == len(meta["lidar_std"]) == 5
     assert meta["lidar_channels"] == ["d", "x", "y", "z", "r"]
     assert len(meta["image_mean"]) == len(meta["image_std"]) == 3
-    assert meta["input_names"] == ["lidar", "rgb"] and meta["output_names"] == ["label", "confidence"]
+    assert meta["input_names"] == ["lidar", "rgb", "pixel"] and meta["output_names"] == ["label", "confidence"]
     assert meta["stride"] == 32 and meta["fixed_size"] is None
     assert (meta["kind"], meta["preset"], meta["trained_on"]) == ("epmf", "small", "nothing yet")
     assert meta["exporter_version"] == epmf_ros.__version__ and meta["opset"] >= 17
@@ -45,7 +45,7 @@ def test_small_epmf_dynamic_parity_and_metadata(tmp_path, capsys):
     # Dynamic: another size than the verify's runs too.
     engine = Engine(out, expected_classes=20)
     labels, confidence = engine.run(*_inputs(64, 128))
-    assert labels.shape == confidence.shape == (64, 128)
+    assert labels.shape == confidence.shape == (64 * 128,)
 
 
 def test_lidar_only_fixed_size_parity(tmp_path, capsys):
@@ -54,7 +54,7 @@ def test_lidar_only_fixed_size_parity(tmp_path, capsys):
                             "--height", "64", "--width", "256"))
     engine = Engine(out)
     assert engine.info.kind == "lidar_only" and engine.info.fixed_size == (64, 256)
-    assert [i.name for i in engine.session.get_inputs()] == ["lidar"]
+    assert [i.name for i in engine.session.get_inputs()] == ["lidar", "pixel"]
 
 
 @pytest.mark.slow
@@ -97,4 +97,4 @@ def _inputs(h, w):
 
     rng = np.random.default_rng(0)
     lidar = rng.standard_normal((1, 5, h, w), dtype=np.float32) * (rng.random((1, 1, h, w)) < 0.2)
-    return lidar.astype(np.float32), rng.standard_normal((1, 3, h, w), dtype=np.float32)
+    return lidar.astype(np.float32), rng.standard_normal((1, 3, h, w), dtype=np.float32), np.arange(h * w)

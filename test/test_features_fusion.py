@@ -4,7 +4,7 @@ from hypothesis import strategies as st
 
 from epmf_ros.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, crop_image, lidar_image, normalize_lidar
 from epmf_ros.frame import CameraView
-from epmf_ros.fusion import Normalization, dense_to_sparse, merge_views, prepare_view
+from epmf_ros.fusion import Normalization, merge_views, prepare_view
 from epmf_ros.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, project_points
 
 from .test_geometry import CAMERA, T_AXES
@@ -49,22 +49,21 @@ def test_camera_tensor_blank_outside_the_image_and_for_a_silent_camera():
 
 @settings(max_examples=50, deadline=None)
 @given(st.integers(1, 500), st.integers(0, 2**31 - 1))
-def test_dense_to_sparse_of_a_perfect_map_returns_every_winning_label(n, seed):
+def test_each_point_maps_to_the_pixel_it_shows_in(n, seed):
+    """The pixels handed to the engine: the winner of a pixel is the point whose LiDAR features are there,
+    and occluded points share a winner's pixel."""
     rng = np.random.default_rng(seed)
     points = np.c_[rng.uniform([1, -20, -2], [40, 20, 3], (n, 3)), rng.uniform(0, 1, n)].astype(np.float32)
-    labels = rng.integers(1, 20, n)
     view = CameraView("cam", None, CAMERA, T_AXES)
     inputs = prepare_view(points, view, CropPolicy(), NORM)
-    # A perfect dense map: each pixel carries the label of the point the LiDAR image shows there.
-    dense = np.zeros(inputs.window.height * inputs.window.width, dtype=np.int64)
-    winners = inputs.index[inputs.winner]
-    dense[inputs.pixel[inputs.winner]] = labels[winners]
-    confidence = np.ones_like(dense, dtype=np.float32)
-    sparse, conf = dense_to_sparse(dense.reshape(inputs.window.height, -1), confidence.reshape(
-        inputs.window.height, -1), inputs.pixel)
-    assert np.array_equal(sparse[inputs.winner], labels[winners])
-    # Occluded points take their pixel's label too.
-    assert np.array_equal(sparse, dense[inputs.pixel])
+    window = inputs.window
+    assert ((inputs.pixel >= 0) & (inputs.pixel < window.height * window.width)).all()
+    flat_range = inputs.lidar[0, 0].reshape(-1)  # normalisation is the identity here
+    shown = inputs.index[inputs.winner]
+    expected_range = np.linalg.norm(points[shown, :3], axis=1)
+    assert np.allclose(flat_range[inputs.pixel[inputs.winner]], expected_range, rtol=1e-5)
+    assert len(np.unique(inputs.pixel[inputs.winner])) == inputs.winner.sum()
+    assert np.isin(inputs.pixel[~inputs.winner], inputs.pixel[inputs.winner]).all()
 
 
 def test_merge_most_confident_view_wins_and_unseen_points_stay_zero():

@@ -69,7 +69,7 @@ def test_forward_shapes(kind):
     lidar, rgb = torch.randn(2, 5, 64, 96), torch.randn(2, 3, 64, 96)
     with torch.no_grad():
         out = model(lidar, rgb)
-        label, confidence = InferenceNet(model)(lidar, rgb)
+        label, confidence = InferenceNet(model).dense(lidar, rgb)
     assert out.lidar.shape == (2, 7, 64, 96)
     assert (out.camera is None) == (kind == "lidar_only")
     if out.camera is not None:
@@ -87,9 +87,51 @@ def test_resnet50_camera_stream_builds():
     assert out.camera.shape == (1, 20, 32, 64)
 
 
-def test_sparse_contextual_blocks_keep_empty_pixels_empty():
+POINT_HEAD_CONFIGS = {
+    "epmf": NetConfig(camera_depth=18, camera_width=8, lidar_width=8, classes=7),
+    "epmf stride 2": NetConfig(camera_depth=18, camera_width=8, lidar_width=8, classes=7, input_stride=2),
+    "small-like": NetConfig(camera_depth=18, camera_width=8, lidar_width=8, classes=7, input_stride=2,
+                            camera_stem_kernel=3, lidar_stem="conv"),
+}
+
+
+@pytest.mark.parametrize(("kind", "name"), [("epmf", "epmf"), ("epmf", "epmf stride 2"), ("epmf", "small-like"),
+                                            ("pmf", "epmf"), ("lidar_only", "small-like")])
+def test_point_labels_are_the_training_forward_at_their_pixels(kind, name):
+    """The deployed graph reads each point's feature from before the last PixelShuffle and the 2 x 2 repeat:
+    its labels and confidences must be the training forward's (full-resolution logits) at those pixels."""
+    torch.manual_seed(0)
+    model = build_model(kind, POINT_HEAD_CONFIGS[name]).eval()
+    for module in model.modules():  # non-trivial BN, so that a wrong channel would show
+        if isinstance(module, torch.nn.BatchNorm2d):
+            torch.nn.init.uniform_(module.weight, 0.5, 1.5)
+            torch.nn.init.normal_(module.bias, 0.0, 0.3)
+    lidar = torch.randn(2, 5, 64, 128) * (torch.rand(2, 1, 64, 128) < 0.3)
+    rgb = torch.randn(2, 3, 64, 128)
+    pixel = torch.randint(0, 64 * 128, (2, 500))
+    with torch.no_grad():
+        logits = model(lidar, rgb).lidar.flatten(2)
+        label, confidence = InferenceNet(model)(lidar, rgb, pixel)
+    expected = torch.stack([logits[b][:, pixel[b]] for b in range(2)])  # (B, S, N)
+    assert torch.equal(label.long(), expected.argmax(1))
+    assert torch.allclose(confidence, torch.softmax(expected, 1).amax(1), atol=1e-6)
+
+
+def test_network_settings_are_checked():
+    with pytest.raises(ValueError, match="camera_stem_kernel"):
+        NetConfig(camera_stem_kernel=4)
+    with pytest.raises(ValueError, match="lidar_stem"):
+        NetConfig(lidar_stem="dense")
+    with pytest.raises(ValueError, match="input_stride 2 only"):
+        build_model("lidar_only", NetConfig(lidar_width=8, lidar_stem="conv"))
+
+
+@pytest.mark.parametrize("config", [NetConfig(lidar_width=8),
+                                    NetConfig(lidar_width=8, input_stride=2, lidar_stem="conv")],
+                         ids=["context", "conv stem"])
+def test_sparse_contextual_blocks_keep_empty_pixels_empty(config):
     """Far from any point, the sparse-invariant contextual blocks output exactly zero (no bias leaks)."""
-    stream = build_model("lidar_only", NetConfig(lidar_width=8)).lidar_stream.eval()
+    stream = build_model("lidar_only", config).lidar_stream.eval()
     x = torch.zeros(1, 5, 128, 128)
     x[0, :, 5, 5] = 1.0
     with torch.no_grad():

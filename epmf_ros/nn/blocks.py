@@ -32,9 +32,12 @@ class SparseInvariantConv(nn.Module):
 
     def __init__(
         self, in_channels: int, out_channels: int, kernel_size: int = 3, padding: int = 1,
-        stride: int = 1, dilation: int = 1,
+        stride: int = 1, dilation: int = 1, input_masked: bool = False,
     ) -> None:
         super().__init__()
+        # The input is already zero outside the mask (the LiDAR image itself, or a masked output through an
+        # activation with f(0) = 0): masking it again changes nothing and costs a full-size multiply.
+        self.input_masked = input_masked
         self.conv = nn.Conv2d(in_channels, out_channels, kernel_size, stride=stride, padding=padding,
                               dilation=dilation)
         # A second bias, applied where the mask is valid (the state-dict has both).
@@ -43,7 +46,7 @@ class SparseInvariantConv(nn.Module):
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         conv = self.conv
-        out = conv(x * mask) + self.bias.view(1, -1, 1, 1)
+        out = conv(x if self.input_masked else x * mask) + self.bias.view(1, -1, 1, 1)
         # The dilated mask: max-pool of the mask over the conv's taps. max_pool2d refuses the dilated 3x3's
         # padding of 2; there "any valid tap" is a one-channel conv of ones (ONNX Runtime runs the max-pool
         # in place, the conv in its blocked layout with two reorders: the max-pool where it can).

@@ -72,7 +72,7 @@ class ResNetEncoder(nn.Module):
     """ResNet-18/34/50 trunk without the classifier; `forward` returns the four stages' features."""
 
     def __init__(self, depth: int = 34, width: int = 64, in_channels: int = 3, dropout: float = 0.2,
-                 stem_stride: int = 1) -> None:
+                 stem_stride: int = 1, stem_kernel: int = 7) -> None:
         super().__init__()
         if depth not in DEPTHS:
             raise ValueError(f"ResNet depth {depth} not supported (choose from {sorted(DEPTHS)})")
@@ -82,7 +82,8 @@ class ResNetEncoder(nn.Module):
         self.feature_channels = [width * 2**i * block.expansion for i in range(4)]
 
         # Stride 1 is EPMF's.
-        self.conv1 = nn.Conv2d(in_channels, width, 7, stride=stem_stride, padding=3, bias=False)
+        self.conv1 = nn.Conv2d(in_channels, width, stem_kernel, stride=stem_stride, padding=stem_kernel // 2,
+                               bias=False)
         self.bn1 = nn.BatchNorm2d(width)
         self.relu = nn.ReLU(inplace=True)
         self.maxpool = nn.MaxPool2d(3, stride=2, padding=1)

@@ -1,9 +1,10 @@
 """ONNX export of the inference graph (Sec. 3.6: LiDAR stream and camera encoder, no camera decoder) into
 one self-describing file, and its verification against PyTorch.
 
-The graph takes `lidar` (1, 5, h, w) and, except for the LiDAR-only baseline, `rgb` (1, 3, h, w), both
-normalised, and returns `label` (h, w int32: argmax of the LiDAR stream) and `confidence` (h, w float32:
-the LiDAR stream's maximum softmax probability). Its metadata (epmf_ros.model_info.ModelInfo, JSON under
+The graph takes `lidar` (1, 5, h, w), except for the LiDAR-only baseline `rgb` (1, 3, h, w), both
+normalised, and `pixel` (N int64: the flat pixels row * w + col to label, one per point), and returns
+`label` (N int32: argmax of the LiDAR stream) and `confidence` (N float32: the LiDAR stream's maximum
+softmax probability). Its metadata (epmf_ros.model_info.ModelInfo, JSON under
 metadata_props["epmf_ros"]) carries everything the node needs besides the rig YAML.
 
 Checkpoints are dicts saved by torch.save with "model" (state_dict), "kind" and "net_config" (NetConfig
@@ -123,15 +124,27 @@ def model_info(model: TwoStreamNet | LidarOnlyNet, fixed_size: tuple[int, int] |
 
 
 class _ExportGraph(nn.Module):
-    """InferenceNet with the batch dimension dropped from the outputs (the engine runs one view at a time)."""
+    """InferenceNet without the batch dimension (the engine runs one view at a time)."""
 
     def __init__(self, net: InferenceNet) -> None:
         super().__init__()
         self.net = net
 
-    def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        label, confidence = self.net(lidar, rgb)
+    def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None, pixel: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        label, confidence = self.net(lidar, rgb, pixel[None])
         return label[0], confidence[0]
+
+
+class _LidarOnlyExportGraph(_ExportGraph):
+    def forward(self, lidar: torch.Tensor, pixel: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return super().forward(lidar, None, pixel)
+
+
+def random_pixels(height: int, width: int, seed: int) -> torch.Tensor:
+    """Flat pixels as a projection gives them: in any order, some pixels twice (occluded points)."""
+    generator = torch.Generator().manual_seed(seed)
+    return torch.randint(0, height * width, (height * width // 4,), generator=generator)
 
 
 def export(model: TwoStreamNet | LidarOnlyNet, out: Path, info: ModelInfo,
@@ -139,13 +152,14 @@ def export(model: TwoStreamNet | LidarOnlyNet, out: Path, info: ModelInfo,
     """Write the inference graph with its metadata; dynamic height and width unless info.fixed_size."""
     import onnx
 
-    graph = _ExportGraph(InferenceNet(model).eval())
+    lidar_only = model.kind == "lidar_only"
+    graph = (_LidarOnlyExportGraph if lidar_only else _ExportGraph)(InferenceNet(model).eval())
     lidar, rgb = random_inputs(model.config, *trace_size, seed=0)
-    args = (lidar,) if model.kind == "lidar_only" else (lidar, rgb)
-    dynamic_axes = None
+    pixel = random_pixels(*trace_size, seed=0)
+    args = (lidar, pixel) if lidar_only else (lidar, rgb, pixel)
+    dynamic_axes = {name: {0: "points"} for name in (*OUTPUT_NAMES, "pixel")}
     if info.fixed_size is None:
-        dynamic_axes = {name: {2: "height", 3: "width"} for name in info.input_names}
-        dynamic_axes.update({name: {0: "height", 1: "width"} for name in OUTPUT_NAMES})
+        dynamic_axes.update({name: {2: "height", 3: "width"} for name in info.input_names if name != "pixel"})
     out.parent.mkdir(parents=True, exist_ok=True)
     with warnings.catch_warnings():
         # The TorchScript exporter is deprecated in favour of dynamo, which needs onnxscript (not installed).
@@ -157,8 +171,9 @@ def export(model: TwoStreamNet | LidarOnlyNet, out: Path, info: ModelInfo,
     proto = onnx.load(str(out))
     proto.producer_name = "epmf_ros"
     proto.producer_version = epmf_ros.__version__
-    proto.doc_string = (f"EPMF inference graph ({info.kind}, preset {info.preset}); outputs label and confidence "
-                        f"({info.confidence}); metadata_props['{METADATA_KEY}'] holds the input contract.")
+    proto.doc_string = (f"EPMF inference graph ({info.kind}, preset {info.preset}); labels the pixels `pixel` "
+                        f"with label and confidence ({info.confidence}); metadata_props['{METADATA_KEY}'] "
+                        "holds the input contract.")
     entry = proto.metadata_props.add()
     entry.key, entry.value = METADATA_KEY, info.to_json()
     onnx.checker.check_model(proto)
@@ -171,9 +186,11 @@ def verify(model: TwoStreamNet | LidarOnlyNet, path: Path, size: tuple[int, int]
 
     engine = Engine(path, expected_classes=model.config.classes)
     lidar, rgb = random_inputs(model.config, *size, seed=seed)
+    pixel = random_pixels(*size, seed=seed)
     with torch.no_grad():
-        label, confidence = InferenceNet(model).eval()(lidar, rgb)
-    ort_label, ort_confidence = engine.run(lidar.numpy(), None if model.kind == "lidar_only" else rgb.numpy())
+        label, confidence = InferenceNet(model).eval()(lidar, rgb, pixel[None])
+    ort_label, ort_confidence = engine.run(lidar.numpy(), None if model.kind == "lidar_only" else rgb.numpy(),
+                                           pixel.numpy())
     return {
         "max_abs_diff": float(np.abs(ort_confidence - confidence[0].numpy()).max()),
         "argmax_agreement": float((ort_label.astype(np.int64) == label[0].numpy()).mean()),

@@ -43,7 +43,7 @@ def count(kind: str, config: NetConfig, height: int, width: int, preset: str = "
         rgb = torch.zeros(1, 3, height, width)
     counter = FlopCounterMode(display=False, depth=None)
     with counter, torch.no_grad():
-        net(lidar, rgb)
+        net.dense(lidar, rgb)
     per_module = {name: sum(ops.values()) / 1e9 for name, ops in counter.get_flop_counts().items()}
     return FlopReport(
         preset=preset, model=kind, height=height, width=width,

@@ -5,7 +5,8 @@ third one stride by 2, so the encoder runs at half resolution and one extra Pixe
 prediction back to the input size; its fusion blocks sit before each of the four down blocks, at 1/2, 1/4,
 1/8 and 1/16. With `input_stride=2` the first two contextual blocks stride: the stream works at half
 EPMF's scales (fusion at 1/4 to 1/32, beside a standard-stem camera stream) and the logits are repeated
-2 x 2 (nearest up-sampling) back to the input size. PMF, the earlier version, keeps SalsaNext's
+2 x 2 (nearest up-sampling) back to the input size; `stem="conv"` then shrinks the first block, the only
+one at half resolution, to its first sparse-invariant conv. PMF, the earlier version, keeps SalsaNext's
 full-resolution plain contextual blocks and fuses after each down block. Without camera features
 (`camera_channels=None`) the stream is the uni-modal baseline.
 """
@@ -26,9 +27,9 @@ class SparseContextBlock(nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int, stride: int = 1) -> None:
         super().__init__()
-        self.conv1 = SparseInvariantConv(in_channels, out_channels, 3, padding=1, stride=stride)
+        self.conv1 = SparseInvariantConv(in_channels, out_channels, 3, padding=1, stride=stride, input_masked=True)
         self.act1 = nn.LeakyReLU()
-        self.conv2 = SparseInvariantConv(out_channels, out_channels, 3, padding=1)
+        self.conv2 = SparseInvariantConv(out_channels, out_channels, 3, padding=1, input_masked=True)
         self.act2 = nn.LeakyReLU()
         self.bn1 = nn.BatchNorm2d(out_channels)
         self.conv3 = SparseInvariantConv(out_channels, out_channels, 3, padding=2, dilation=2)
@@ -43,6 +44,18 @@ class SparseContextBlock(nn.Module):
         res, mask = self.conv3(res, mask)
         res = self.bn2(self.act3(res))
         return (shortcut + res) * mask
+
+
+class SparseStem(nn.Module):
+    """One sparse-invariant conv and its activation: the first contextual block's first layer alone."""
+
+    def __init__(self, in_channels: int, out_channels: int, stride: int = 1) -> None:
+        super().__init__()
+        self.conv1 = SparseInvariantConv(in_channels, out_channels, 3, padding=1, stride=stride, input_masked=True)
+        self.act1 = nn.LeakyReLU()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.act1(self.conv1(x, validity_mask(x))[0])
 
 
 class ContextBlock(nn.Module):
@@ -147,12 +160,14 @@ class LidarStream(nn.Module):
 
     def __init__(self, in_channels: int = 5, classes: int = 20, width: int = 32,
                  camera_channels: Sequence[int] | None = None, variant: str = "epmf",
-                 dropout: float = 0.2, input_stride: int = 1) -> None:
+                 dropout: float = 0.2, input_stride: int = 1, stem: str = "context") -> None:
         super().__init__()
         if variant not in ("epmf", "pmf"):
             raise ValueError(f"unknown LiDAR stream variant {variant!r}")
         if variant == "pmf" and input_stride != 1:
             raise ValueError("PMF's LiDAR stream has no down-sampling to move: input_stride must be 1")
+        if stem == "conv" and (variant != "epmf" or input_stride != 2):
+            raise ValueError("the one-conv LiDAR stem replaces EPMF's half-resolution block: input_stride 2 only")
         self.variant = variant
         self.width = width
         self.input_stride = input_stride
@@ -160,7 +175,8 @@ class LidarStream(nn.Module):
         if variant == "epmf":
             # EPMF's extra down-sampling is the third block's; at input_stride 2 the second block takes it,
             # so that only the first one works at half resolution.
-            self.downCntx = SparseContextBlock(in_channels, w, stride=input_stride)
+            first = SparseStem if stem == "conv" else SparseContextBlock
+            self.downCntx = first(in_channels, w, stride=input_stride)
             self.downCntx2 = SparseContextBlock(w, w, stride=input_stride)
             self.downCntx3 = SparseContextBlock(w, w, stride=2 // input_stride)
         else:
@@ -193,14 +209,35 @@ class LidarStream(nn.Module):
     def forward(self, x: torch.Tensor, camera: Sequence[torch.Tensor] | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor]:
         feature, bottleneck = self.features(x, camera)
-        # Nearest up-sampling commutes with the 1x1 classifier: the deployed graph classifies at 1/stride
-        # and repeats the labels, which is this function exactly at a quarter of the cost.
+        if self.variant == "epmf":
+            feature = self.extraUpSample[-1](feature)
+        # Nearest up-sampling commutes with the 1x1 classifier: classifying at 1/stride and repeating the
+        # logits is the same function as classifying the repeated features, at a quarter of the cost.
         return upsample_nearest(self.logits(feature), self.input_stride), bottleneck
+
+    def point_features(self, x: torch.Tensor, pixel: torch.Tensor,
+                       camera: Sequence[torch.Tensor] | None = None) -> torch.Tensor:
+        """The classifier's input feature (B, N, width) at the flat input pixels `pixel` (B, N) (row * W
+        + col): `forward`'s logits at those pixels are `logits` of it. It is read from before EPMF's last
+        PixelShuffle and without the 2 x 2 repeat, both mere re-indexing: nothing is computed for the
+        pixels no point falls on, and no full-resolution map is written."""
+        feature, _ = self.features(x, camera)
+        batch, channels, height, width = feature.shape
+        shuffle = 2 if self.variant == "epmf" else 1
+        row = torch.div(pixel, x.shape[3], rounding_mode="floor") // self.input_stride
+        col = pixel % x.shape[3] // self.input_stride
+        # PixelShuffle puts channel c * r^2 + i * r + j of cell (row // r, col // r) at sub-pixel (i, j).
+        sub_pixel = (row % shuffle) * shuffle + col % shuffle
+        cell = (row // shuffle) * width + col // shuffle
+        planes = feature.reshape(batch, channels // shuffle**2, shuffle**2 * height * width)
+        index = (sub_pixel * (height * width) + cell)[:, None, :].expand(-1, planes.shape[1], -1)
+        return planes.gather(2, index).transpose(1, 2)
 
     def features(self, x: torch.Tensor, camera: Sequence[torch.Tensor] | None = None
                  ) -> tuple[torch.Tensor, torch.Tensor]:
-        """(the feature the 1x1 classifier `logits` reads, at 1/input_stride of the input resolution; the
-        bottleneck feature)."""
+        """(the decoder's last feature: for EPMF before the PixelShuffle of `extraUpSample`, whose output,
+        at 1/input_stride of the input resolution, the 1x1 classifier `logits` reads; the bottleneck
+        feature)."""
         if self.fused and camera is None:
             raise ValueError("this LiDAR stream fuses camera features; pass them")
         epmf = self.variant == "epmf"
@@ -223,7 +260,7 @@ class LidarStream(nn.Module):
         x = self.upBlock3(x, skips[1])
         x = self.upBlock4(x, skips[0])
         if epmf:
-            x = self.extraUpSample(x)
+            x = self.extraUpSample[:-1](x)
         return x, bottleneck
 
 

@@ -14,7 +14,7 @@ from torch import nn
 
 from epmf_ros.nn.camera_decoder import CameraDecoder
 from epmf_ros.nn.camera_stream import ResNetEncoder
-from epmf_ros.nn.lidar_stream import LidarStream, upsample_nearest
+from epmf_ros.nn.lidar_stream import LidarStream
 from epmf_ros.nn.presets import MODEL_KINDS, NetConfig
 
 STRIDE = 32  # H and W must be multiples of this
@@ -35,14 +35,15 @@ class TwoStreamNet(nn.Module):
         # PMF's LiDAR stream has no down-sampling before its fusion blocks to move: it keeps stride 1.
         input_stride = config.input_stride if variant == "epmf" else 1
         self.camera_stream_encoder = ResNetEncoder(config.camera_depth, config.camera_width,
-                                                   dropout=config.dropout, stem_stride=input_stride)
+                                                   dropout=config.dropout, stem_stride=input_stride,
+                                                   stem_kernel=config.camera_stem_kernel)
         channels = self.camera_stream_encoder.feature_channels
         self.camera_stream_decoder = CameraDecoder(
             channels, config.classes, config.decoder_width,
             lidar_channels=8 * config.lidar_width if variant == "epmf" else None, input_stride=input_stride)
         self.lidar_stream = LidarStream(config.lidar_channels, config.classes, config.lidar_width,
                                         camera_channels=channels, variant=variant, dropout=config.dropout,
-                                        input_stride=input_stride)
+                                        input_stride=input_stride, stem=config.lidar_stem)
 
     def forward(self, lidar: torch.Tensor, rgb: torch.Tensor) -> TwoStreamOutput:
         features = self.camera_stream_encoder(rgb)
@@ -61,7 +62,7 @@ class LidarOnlyNet(nn.Module):
         self.kind = "lidar_only"
         self.lidar_stream = LidarStream(config.lidar_channels, config.classes, config.lidar_width,
                                         camera_channels=None, variant="epmf", dropout=config.dropout,
-                                        input_stride=config.input_stride)
+                                        input_stride=config.input_stride, stem=config.lidar_stem)
 
     def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None) -> TwoStreamOutput:
         return TwoStreamOutput(self.lidar_stream(lidar)[0], None)
@@ -78,8 +79,9 @@ def build_model(kind: str, config: NetConfig) -> TwoStreamNet | LidarOnlyNet:
 class InferenceNet(nn.Module):
     """The deployed graph (Sec. 3.6): camera encoder and LiDAR stream only; the camera decoder is dropped.
 
-    Outputs the per-pixel label (argmax of the LiDAR stream, Eq. (18)) and its confidence, defined as the
-    LiDAR stream's maximum softmax probability (in (1/S, 1]).
+    `forward(lidar, rgb, pixel)` labels the flat input pixels `pixel` (B, N) (row * W + col: where the
+    points fell) with the argmax of the LiDAR stream (Eq. (18)) and its confidence, the LiDAR stream's
+    maximum softmax probability (in (1/S, 1]); `dense` labels every pixel.
     """
 
     def __init__(self, model: TwoStreamNet | LidarOnlyNet) -> None:
@@ -90,20 +92,25 @@ class InferenceNet(nn.Module):
         self.camera_stream_encoder = getattr(model, "camera_stream_encoder", None)
         self.lidar_stream = model.lidar_stream
 
-    def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None
+    def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None, pixel: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor]:
         camera = None if self.camera_stream_encoder is None else self.camera_stream_encoder(rgb)
-        feature, _ = self.lidar_stream.features(lidar, camera)
-        # The 1x1 classifier as a matmul on channels-last features, so that the per-pixel reductions over
-        # classes below read contiguous memory (ONNX Runtime: 24 instead of 38 ms at 256 x 1248).
+        feature = self.lidar_stream.point_features(lidar, pixel, camera)
+        # Only the points' pixels are classified: a full map would be mostly empty pixels, and its
+        # per-pixel reductions over classes cost ONNX Runtime more than the whole camera encoder.
         classifier = self.lidar_stream.logits
-        logits = feature.permute(0, 2, 3, 1) @ classifier.weight.flatten(1).t() + classifier.bias
+        logits = feature @ classifier.weight.flatten(1).t() + classifier.bias
         top, label = logits.max(dim=-1, keepdim=True)
-        # max softmax = 1 / sum(exp(logits - max)): the same number without a Softmax node, which in ONNX
-        # Runtime took half the small model's time.
+        # max softmax = 1 / sum(exp(logits - max)): the same number without a Softmax node.
         confidence = torch.exp(logits - top).sum(dim=-1).reciprocal()
-        r = self.lidar_stream.input_stride
-        return upsample_nearest(label[..., 0].to(torch.int32), r), upsample_nearest(confidence, r)
+        return label[..., 0].to(torch.int32), confidence
+
+    def dense(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Label and confidence of every pixel, (B, H, W) each."""
+        batch, _, height, width = lidar.shape
+        pixel = torch.arange(height * width, device=lidar.device).expand(batch, -1)
+        label, confidence = self(lidar, rgb, pixel)
+        return label.reshape(batch, height, width), confidence.reshape(batch, height, width)
 
 
 def parameter_count(module: nn.Module) -> int:

@@ -2,7 +2,7 @@
 
 `paper` is the authors' EPMF (ResNet-34, LiDAR base width 32, 20 classes). `small` is sized for real time on
 the 2-core development CPU at the synthetic rig's 256 x 1248 crop; `epmf bench flops --preset small` shows
-what it costs.
+what it costs, `epmf bench engine` how long it takes.
 """
 
 from __future__ import annotations
@@ -29,6 +29,13 @@ class NetConfig:
     # so the network runs at half EPMF's scales and the logits are repeated 2 x 2 back to full
     # resolution; inputs are still multiples of 32, outputs per pixel.
     input_stride: int = 1
+    # 7: ResNet's stem. 3: the same stride at a fifth of the multiply-adds (in `small` the 7 x 7 stem alone
+    # took 6 % of the inference time).
+    camera_stem_kernel: int = 7
+    # "context": EPMF's first sparse-invariant contextual block. "conv" (EPMF at input_stride 2): one
+    # sparse-invariant conv and its activation in its place, the only layer left at half resolution; the
+    # other two contextual blocks stay.
+    lidar_stem: str = "context"
 
     @property
     def decoder_width(self) -> int:
@@ -40,6 +47,10 @@ class NetConfig:
     def __post_init__(self) -> None:
         if self.input_stride not in (1, 2):
             raise InputError(f"input_stride must be 1 or 2, got {self.input_stride}")
+        if self.camera_stem_kernel not in (3, 5, 7):
+            raise InputError(f"camera_stem_kernel must be 3, 5 or 7, got {self.camera_stem_kernel}")
+        if self.lidar_stem not in ("context", "conv"):
+            raise InputError(f"lidar_stem must be 'context' or 'conv', got {self.lidar_stem!r}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -55,13 +66,16 @@ class NetConfig:
 
 PRESETS: dict[str, NetConfig] = {
     "paper": NetConfig(),
-    # 2.46 GFLOP at 256 x 1248 (paper: 325). Widths are multiples of 8, ONNX Runtime's AVX2 channel block:
-    # odd widths cost the same time as the next multiple. Time is bound by memory traffic, not FLOPs: at
-    # input_stride 1 (10.6 GFLOP) the full-resolution stem and contextual blocks made it 322 ms of ONNX
-    # Runtime inference on the 2-core machine (`epmf bench engine`, synthetic rig); input_stride 2 makes
-    # it 73 ms (eager 108 ms; LiDAR-only 58 ms), the classifier at half resolution and its labels
-    # repeated 2 x 2 (a 2 x 2 block rarely holds two returns of a 64-beam LiDAR at this rig's focal length).
-    "small": NetConfig(camera_depth=18, camera_width=8, lidar_width=8, input_stride=2),
+    # 2.19 GFLOP at 256 x 1248: `epmf bench flops --preset small --height 256 --width 1248` (paper: 325). Widths
+    # are multiples of 8, ONNX Runtime's AVX2 channel block: odd widths cost the same time as the next
+    # multiple. Time is bound by memory traffic more than by FLOPs, so `small` moves work off the large
+    # maps: input_stride 2 (at 1 the full-resolution stem and contextual blocks made it 322 ms of ONNX
+    # Runtime inference on the 2-core machine), the classifier only at the points' pixels, and a 3 x 3
+    # camera stem and a one-conv LiDAR stem at half resolution (60 -> 49 ms, `epmf bench engine`,
+    # synthetic rig). A 2 x 2 output block rarely holds two returns of a 64-beam LiDAR at this rig's
+    # focal length.
+    "small": NetConfig(camera_depth=18, camera_width=8, lidar_width=8, input_stride=2, camera_stem_kernel=3,
+                       lidar_stem="conv"),
 }
 
 

@@ -277,10 +277,11 @@ def validate(model: TwoStreamNet | LidarOnlyNet, loader: DataLoader, n_classes: 
     confusion = np.zeros((n_classes, n_classes), dtype=np.int64)
     for batch in loader:
         rgb = batch["rgb"].to(device) if net.camera_stream_encoder is not None else None
-        labels, _ = net(batch["lidar"].to(device), rgb)
-        for dense, pixel, gt in zip(labels.cpu(), batch["point_pixel"], batch["point_label"], strict=True):
-            pred = dense.reshape(-1)[pixel]
-            confusion += confusion_matrix(pred.numpy(), gt.numpy(), n_classes)
+        # The views' point counts differ: pad each to the longest, and score only its own points.
+        pixels = nn.utils.rnn.pad_sequence(list(batch["point_pixel"]), batch_first=True)
+        labels, _ = net(batch["lidar"].to(device), rgb, pixels.to(device))
+        for pred, gt in zip(labels.cpu(), batch["point_label"], strict=True):
+            confusion += confusion_matrix(pred[: len(gt)].numpy(), gt.numpy(), n_classes)
     return confusion
 
 
