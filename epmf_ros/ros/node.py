@@ -37,6 +37,9 @@ POLL_PERIOD = 0.05  # s between checks for timed-out clouds and a silent LiDAR
 WARN_PERIOD = 5.0  # s between two warnings about the same problem
 LATENCY_WINDOW = 500  # frames the latency percentiles are taken over
 TIME_JUMP_BACK = 1.0  # s: a cloud this much older than the newest stamp means time restarted
+# s of arrivals an input rate is averaged over (at least one diagnostics period): a late diagnostics tick or
+# a burst DDS delivers at once must not read as a rate spike.
+RATE_WINDOW = 2.0
 
 
 class Throttle:
@@ -73,11 +76,11 @@ class Segmenter(Node):
         self.wake = threading.Condition()
         self.running = True
         self.counts = {"clouds": 0, "published": 0, "dropped_pending": 0, "bad": 0, "degraded": 0}
-        self.topic_counts: dict[str, int] = {}
+        self.arrivals: dict[str, deque[float]] = {}  # monotonic arrival times within the rate window
         self.latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)  # cloud received -> labels published
         self.pipeline_times: deque[float] = deque(maxlen=LATENCY_WINDOW)  # FusionPipeline alone
         self.last_cloud = time.monotonic()
-        self.last_diagnostics = (time.monotonic(), {})
+        self.rate_window = max(RATE_WINDOW, rig.diagnostics_period)
 
         self.labels_pub = self.create_publisher(PointCloud2, rig.output_topic, 5)
         self.overlay_pubs = {
@@ -130,7 +133,7 @@ class Segmenter(Node):
 
     # -- callbacks (executor thread) -----------------------------------------------------------------
     def _count(self, topic: str) -> None:
-        self.topic_counts[topic] = self.topic_counts.get(topic, 0) + 1
+        self.arrivals.setdefault(topic, deque()).append(time.monotonic())
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         self.last_cloud = time.monotonic()
@@ -239,10 +242,11 @@ class Segmenter(Node):
     # -- diagnostics ----------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
-        since, before = self.last_diagnostics
-        rates = {topic: (count - before.get(topic, 0)) / max(now - since, 1e-6)
-                 for topic, count in self.topic_counts.items()}
-        self.last_diagnostics = (now, dict(self.topic_counts))
+        rates = {}
+        for topic, times in self.arrivals.items():
+            while times and times[0] < now - self.rate_window:
+                times.popleft()
+            rates[topic] = len(times) / self.rate_window
         p50, p99 = _percentiles(self.latencies)
         pipeline_p50, _ = _percentiles(self.pipeline_times)
         stats = self.sync.stats
