@@ -153,12 +153,12 @@ def run(rig_path: Path, model: Path | None, rate: float, seconds: float, threads
             "sustained_rate_hz": round(sustained, 2),
             "end_to_end_p50_ms": round(float(np.percentile(latencies, 50)), 1) if len(latencies) else None,
             "end_to_end_p99_ms": round(float(np.percentile(latencies, 99)), 1) if len(latencies) else None,
-            "node_latency_p50_ms": diagnostics.get("latency p50 (ms)"),
-            "node_latency_p99_ms": diagnostics.get("latency p99 (ms)"),
-            "node_pipeline_p50_ms": diagnostics.get("pipeline p50 (ms)"),
-            "node_clouds_received": diagnostics.get("clouds received"),
-            "node_frames_published": diagnostics.get("frames published"),
-            "dropped_inference_behind": diagnostics.get("frames dropped (inference behind)"),
+            "node_latency_p50_ms": _number(diagnostics.get("latency p50 (ms)")),
+            "node_latency_p99_ms": _number(diagnostics.get("latency p99 (ms)")),
+            "node_pipeline_p50_ms": _number(diagnostics.get("pipeline p50 (ms)")),
+            "node_clouds_received": _number(diagnostics.get("clouds received")),
+            "node_frames_published": _number(diagnostics.get("frames published")),
+            "dropped_inference_behind": _number(diagnostics.get("frames dropped (inference behind)")),
             "transports": "default" if not large_messages else LARGE_MESSAGES.name,
             "cores": len(os.sched_getaffinity(0)), "load_average": round(os.getloadavg()[0], 2),
         }
@@ -168,6 +168,17 @@ def run(rig_path: Path, model: Path | None, rate: float, seconds: float, threads
         process.terminate()
         process.wait(10)
         log.close()
+
+def _number(value: str | None) -> int | float | str | None:
+    """A diagnostic value as a number for the report (diagnostic_msgs/KeyValue values are strings)."""
+    if value is None:
+        return None
+    for kind in (int, float):
+        try:
+            return kind(value)
+        except ValueError:
+            pass
+    return value
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -197,3 +208,4 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
