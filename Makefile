@@ -27,7 +27,7 @@ lint: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/python -m epmf_ros.demo
 
-# `make models`: the shipped models from nothing, about 90 minutes here (models/README.md): simulator data
+# `make models`: the shipped models from nothing, about 75 minutes here (models/README.md): simulator data
 # (training seed 0, validation seed 1), EPMF `small` and the LiDAR-only baseline trained side by side (one
 # core each), both exported and scored per distance on the validation sequence.
 DATA := data/synthetic/sequences

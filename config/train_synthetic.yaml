@@ -10,7 +10,7 @@ data:
   train: {root: ../data/synthetic, sequences: ["00"]}
   val: {root: ../data/synthetic, sequences: ["01"]}
 epochs: 15
-# A guard for the 90-minute budget: side by side, EPMF took 78 and LiDAR-only 50 minutes (models/README.md).
+# A guard for the 90-minute budget: side by side, EPMF took 70 and LiDAR-only 46 minutes (models/README.md).
 time_limit_minutes: 88
 batch_size: 2
 # Random crops of half the rig's 256 x 1248 CAC window: twice the steps in the same time; the network is

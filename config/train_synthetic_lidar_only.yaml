@@ -11,7 +11,7 @@ data:
   train: {root: ../data/synthetic, sequences: ["00"]}
   val: {root: ../data/synthetic, sequences: ["01"]}
 epochs: 15
-# A guard for the 90-minute budget: side by side, EPMF took 78 and LiDAR-only 50 minutes (models/README.md).
+# A guard for the 90-minute budget: side by side, EPMF took 70 and LiDAR-only 46 minutes (models/README.md).
 time_limit_minutes: 88
 batch_size: 2
 crop: [256, 640]   # half the rig's CAC window, as for the fusion model
