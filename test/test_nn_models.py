@@ -96,7 +96,7 @@ POINT_HEAD_CONFIGS = {
 
 
 @pytest.mark.parametrize(("kind", "name"), [("epmf", "epmf"), ("epmf", "epmf stride 2"), ("epmf", "small-like"),
-                                            ("pmf", "epmf"), ("lidar_only", "small-like")])
+                                            ("pmf", "epmf"), ("pmf", "small-like"), ("lidar_only", "small-like")])
 def test_point_labels_are_the_training_forward_at_their_pixels(kind, name):
     """The deployed graph reads each point's feature from before the last PixelShuffle and the 2 x 2 repeat:
     its labels and confidences must be the training forward's (full-resolution logits) at those pixels."""

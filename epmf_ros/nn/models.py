@@ -32,8 +32,10 @@ class TwoStreamNet(nn.Module):
         super().__init__()
         self.config = config
         self.kind = variant
-        # PMF's LiDAR stream has no down-sampling before its fusion blocks to move: it keeps stride 1.
+        # PMF's LiDAR stream has no down-sampling before its fusion blocks to move, nor sparse blocks: it
+        # keeps stride 1 and its plain contextual blocks.
         input_stride = config.input_stride if variant == "epmf" else 1
+        lidar_stem = config.lidar_stem if variant == "epmf" else "context"
         self.camera_stream_encoder = ResNetEncoder(config.camera_depth, config.camera_width,
                                                    dropout=config.dropout, stem_stride=input_stride,
                                                    stem_kernel=config.camera_stem_kernel)
@@ -43,7 +45,7 @@ class TwoStreamNet(nn.Module):
             lidar_channels=8 * config.lidar_width if variant == "epmf" else None, input_stride=input_stride)
         self.lidar_stream = LidarStream(config.lidar_channels, config.classes, config.lidar_width,
                                         camera_channels=channels, variant=variant, dropout=config.dropout,
-                                        input_stride=input_stride, stem=config.lidar_stem)
+                                        input_stride=input_stride, stem=lidar_stem)
 
     def forward(self, lidar: torch.Tensor, rgb: torch.Tensor) -> TwoStreamOutput:
         features = self.camera_stream_encoder(rgb)
