@@ -29,7 +29,7 @@ from epmf_ros.engine import Engine, available_cores
 from epmf_ros.errors import InputError
 from epmf_ros.frame import Frame
 from epmf_ros.fusion import FusionPipeline, camera_coverage
-from epmf_ros.labels import learning_lut
+from epmf_ros.labels import LEARNING_MAPS, learning_lut
 from epmf_ros.metrics import DEFAULT_EDGES, MetricsAccumulator
 from epmf_ros.rig import Rig, load_rig
 from epmf_ros.sim import ground_truth_topic
@@ -114,10 +114,13 @@ class Partial:
 
 
 def label_lut(spec: str | None) -> np.ndarray:
-    """Raw label id (lower 16 bits) -> training id: SemanticKITTI's learning map by default, `identity`, or
-    a YAML file with a `learning_map` (semantic-kitti.yaml) or a plain {raw: training} mapping."""
+    """Raw label id (lower 16 bits) -> training id: SemanticKITTI's learning map by default, a named map
+    (`semantickitti`, `nuscenes`), `identity`, or a YAML file with a `learning_map` (semantic-kitti.yaml) or
+    a plain {raw: training} mapping."""
     if spec is None:
         return learning_lut()
+    if spec in LEARNING_MAPS:
+        return learning_lut(LEARNING_MAPS[spec])
     if spec == "identity":
         return np.arange(1 << 16, dtype=np.uint16)
     path = Path(spec)

@@ -37,10 +37,10 @@ def register(subparsers) -> None:
     parser.add_argument("--gt-topic", metavar="T",
                         help="ground-truth PointCloud2 topic with a `label` field (default: the simulator's, "
                              "<LiDAR topic>/ground_truth)")
-    parser.add_argument("--label-map", metavar="FILE",
-                        help="raw-to-training id map: a semantic-kitti.yaml (its learning_map) or a plain YAML "
-                             "mapping, or `identity` when the ground truth already is training ids "
-                             "(default: SemanticKITTI's learning map)")
+    parser.add_argument("--label-map", metavar="MAP",
+                        help="raw-to-training id map: `semantickitti`, `nuscenes` (lidarseg's 32 raw ids to its 16 "
+                             "classes), a semantic-kitti.yaml (its learning_map) or a plain YAML mapping, or "
+                             "`identity` when the ground truth already is training ids (default: semantickitti)")
     parser.add_argument("--report", required=True, metavar="DIR", help="folder for the report")
     parser.add_argument("--save-predictions", metavar="DIR",
                         help="write NNNNNN.npz per frame (pred, gt training ids, range_m; index-aligned); "

@@ -1,7 +1,9 @@
-"""The SemanticKITTI label set: raw ids, the 20 training classes, the learning map and the palette.
+"""The label sets the package knows: raw ids, training classes, learning maps and palettes.
 
-Facts from semantic-kitti.yaml (the SemanticKITTI API's class definition); training id 0 is "unlabeled"
-and is ignored by losses and metrics.
+SemanticKITTI: facts from semantic-kitti.yaml (the SemanticKITTI API's class definition). nuScenes-lidarseg:
+the devkit's 32 raw categories, mapped by name to the 16 classes of the lidarseg benchmark as the EPMF
+authors' loader does (shared/reference/AUTHORS-CHECKPOINTS.md, section 2), with the devkit's colours.
+In both, training id 0 is "unlabeled" / "ignore" and is ignored by losses and metrics.
 """
 
 from __future__ import annotations
@@ -53,3 +55,45 @@ def learning_lut(mapping: dict[int, int] | None = None) -> np.ndarray:
 def to_training_ids(raw: np.ndarray, mapping: dict[int, int] | None = None) -> np.ndarray:
     """Raw SemanticKITTI labels (uint32 with the instance id in the upper 16 bits) to training ids."""
     return learning_lut(mapping)[np.asarray(raw).astype(np.uint32) & 0xFFFF]
+
+
+NUSCENES_RAW_LABELS: dict[int, str] = {
+    0: "noise", 1: "animal", 2: "human.pedestrian.adult", 3: "human.pedestrian.child",
+    4: "human.pedestrian.construction_worker", 5: "human.pedestrian.personal_mobility",
+    6: "human.pedestrian.police_officer", 7: "human.pedestrian.stroller", 8: "human.pedestrian.wheelchair",
+    9: "movable_object.barrier", 10: "movable_object.debris", 11: "movable_object.pushable_pullable",
+    12: "movable_object.trafficcone", 13: "static_object.bicycle_rack", 14: "vehicle.bicycle",
+    15: "vehicle.bus.bendy", 16: "vehicle.bus.rigid", 17: "vehicle.car", 18: "vehicle.construction",
+    19: "vehicle.emergency.ambulance", 20: "vehicle.emergency.police", 21: "vehicle.motorcycle",
+    22: "vehicle.trailer", 23: "vehicle.truck", 24: "flat.driveable_surface", 25: "flat.other",
+    26: "flat.sidewalk", 27: "flat.terrain", 28: "static.manmade", 29: "static.other",
+    30: "static.vegetation", 31: "vehicle.ego",
+}
+
+NUSCENES_CLASS_NAMES: tuple[str, ...] = (
+    "ignore", "barrier", "bicycle", "bus", "car", "construction_vehicle", "motorcycle", "pedestrian",
+    "traffic_cone", "trailer", "truck", "driveable_surface", "other_flat", "sidewalk", "terrain",
+    "manmade", "vegetation",
+)
+
+# Raw ids not listed (noise, animal, personal mobility, stroller, wheelchair, debris, pushable, bicycle rack,
+# emergency vehicles, static.other, ego) are ignored.
+NUSCENES_LEARNING_MAP: dict[int, int] = {
+    raw: 0 for raw in NUSCENES_RAW_LABELS
+} | {
+    9: 1, 14: 2, 15: 3, 16: 3, 17: 4, 18: 5, 21: 6, 2: 7, 3: 7, 4: 7, 6: 7, 12: 8, 22: 9, 23: 10,
+    24: 11, 25: 12, 26: 13, 27: 14, 28: 15, 30: 16,
+}
+
+# RGB of each training class: the devkit's colour of its (main) fine category.
+NUSCENES_CLASS_COLORS: tuple[tuple[int, int, int], ...] = (
+    (0, 0, 0), (112, 128, 144), (220, 20, 60), (255, 127, 80), (255, 158, 0), (233, 150, 70),
+    (255, 61, 99), (0, 0, 230), (47, 79, 79), (255, 140, 0), (255, 99, 71), (0, 207, 191),
+    (175, 0, 75), (75, 0, 75), (112, 180, 60), (222, 184, 135), (0, 175, 0),
+)
+
+# The raw-to-training maps a command line may name (`--label-map semantickitti|nuscenes`).
+LEARNING_MAPS: dict[str, dict[int, int]] = {
+    "semantickitti": LEARNING_MAP,
+    "nuscenes": NUSCENES_LEARNING_MAP,
+}
