@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from epmf_ros.dataset_folder import Sequence, load_frame, load_labels, open_sequence, sequence_dirs
+from epmf_ros.datasets.semantickitti import Sequence, load_frame, load_labels, open_sequence, sequence_dirs
 from epmf_ros.engine import Engine, available_cores
 from epmf_ros.errors import InputError
 from epmf_ros.frame import Frame
@@ -32,7 +32,7 @@ from epmf_ros.fusion import FusionPipeline, camera_coverage
 from epmf_ros.labels import LEARNING_MAPS, learning_lut
 from epmf_ros.metrics import DEFAULT_EDGES, MetricsAccumulator
 from epmf_ros.rig import Rig, load_rig
-from epmf_ros.sim import ground_truth_topic
+from epmf_ros.topics import ground_truth_topic
 
 STAGES = ("read", "preprocess", "inference", "metrics", "save")
 

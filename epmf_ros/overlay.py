@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from epmf_ros.drawing import draw_points
 from epmf_ros.errors import InputError
 from epmf_ros.frame import CameraView
 from epmf_ros.geometry import CropPolicy, CropWindow, ViewGeometry, cac, project_points
@@ -21,20 +22,6 @@ def depth_colors(depth: np.ndarray, max_depth: float = 60.0) -> np.ndarray:
     scaled = np.clip(depth / max_depth * 255, 0, 255).astype(np.uint8)
     bgr = cv2.applyColorMap(255 - scaled, cv2.COLORMAP_JET).reshape(-1, 3)
     return bgr[:, ::-1].copy()
-
-
-def draw_points(
-    image: np.ndarray, rows: np.ndarray, cols: np.ndarray, colors: np.ndarray, radius: int = 1
-) -> np.ndarray:
-    """A copy of the image with a (2 radius + 1)-pixel square per point, far points drawn first."""
-    out = image.copy()
-    H, W = out.shape[:2]
-    for dr in range(-radius, radius + 1):
-        for dc in range(-radius, radius + 1):
-            r, c = rows + dr, cols + dc
-            ok = (r >= 0) & (r < H) & (c >= 0) & (c < W)
-            out[r[ok], c[ok]] = colors[ok]
-    return out
 
 
 def draw_window(image: np.ndarray, window: CropWindow, color: tuple[int, int, int] = (255, 255, 255)) -> np.ndarray:

@@ -373,7 +373,7 @@ def with_predictions(source, target, predict):
     from epmf_ros.labels import to_training_ids
     from epmf_ros.ros.bags import BagWriter, open_bag
     from epmf_ros.ros.msgs.pointcloud import build_cloud, from_pointcloud2, make_pointcloud2
-    from epmf_ros.sim import ground_truth_topic
+    from epmf_ros.topics import ground_truth_topic
 
     gt_topic = ground_truth_topic(load_rig(SIM_RIG).lidar_topic)
     reader = open_bag(source)
@@ -501,7 +501,7 @@ def test_dataset_folder_through_the_engine_matches_the_pipeline(tmp_path, capsys
     import json
 
     from epmf_ros.cli import main
-    from epmf_ros.dataset_folder import load_frame, open_sequence
+    from epmf_ros.datasets.semantickitti import load_frame, open_sequence
     from epmf_ros.engine import Engine
 
     from . import nn_helpers

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from epmf_ros.dataset_folder import calib_camera, load_frame, open_sequence, read_calib, sequence_dirs
+from epmf_ros.datasets.semantickitti import calib_camera, load_frame, open_sequence, read_calib, sequence_dirs
 from epmf_ros.errors import InputError
 from epmf_ros.fusion import FusionPipeline
 from epmf_ros.geometry import project_points

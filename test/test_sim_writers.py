@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from epmf_ros import dataset_folder as dsf
 from epmf_ros.cli import main
+from epmf_ros.datasets import semantickitti as dsf
 from epmf_ros.geometry import project_points
 from epmf_ros.rig import load_rig
-from epmf_ros.sim import ground_truth_topic
 from epmf_ros.sim.dataset import write_dataset
 from epmf_ros.sim.simulate import FRAME_PERIOD_NS, Simulator
+from epmf_ros.topics import ground_truth_topic
 
 from .conftest import CONFIG, REPO
 from .test_sim import SMALL_LIDAR, small_rig

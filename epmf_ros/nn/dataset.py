@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
-from epmf_ros.dataset_folder import Sequence, image_path, load_frame, load_labels, open_sequence, sequence_dirs
+from epmf_ros.datasets.semantickitti import Sequence, image_path, load_frame, load_labels, open_sequence, sequence_dirs
 from epmf_ros.errors import InputError
 from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
 from epmf_ros.fusion import FusionPipeline, ModelInputs, prepare_view, validate_points

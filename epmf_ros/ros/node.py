@@ -226,7 +226,7 @@ class Segmenter(Node):
 
     def _publish_overlay(self, msg: PointCloud2, assembled: AssembledFrame, view: ModelInputs,
                          seg: Segmentation) -> None:
-        from epmf_ros.overlay import draw_points
+        from epmf_ros.drawing import draw_points
 
         camera_view = assembled.frame.views[view.camera]
         intrinsics = camera_view.intrinsics

@@ -1,4 +1,4 @@
-"""Simulator output as a SemanticKITTI-layout dataset folder, readable by epmf_ros.dataset_folder:
+"""Simulator output as a SemanticKITTI-layout dataset folder, readable by epmf_ros.datasets.semantickitti:
 
     <out>/sequences/<NN>/velodyne/<id>.bin   float32 x, y, z, intensity
     <out>/sequences/<NN>/labels/<id>.label   uint32 raw label | instance << 16
@@ -25,7 +25,7 @@ from epmf_ros.sim.simulate import SimFrame, Simulator
 
 
 def calib_lines(rig: Rig) -> list[str]:
-    """calib.txt in KITTI's format (`KEY: v v v ...`), with the keys dataset_folder.calib_camera reads."""
+    """calib.txt in KITTI's format (`KEY: v v v ...`), with the keys datasets.semantickitti.calib_camera reads."""
     lines: list[str] = []
     shared: tuple[np.ndarray, np.ndarray] | None = None
     for camera in rig.cameras:
