@@ -65,6 +65,12 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("output.max_pending", 1, "integer",
               "frames waiting for inference; older ones are dropped (1: always the newest, the least latency)"),
     ParamSpec("diagnostics.period", 1.0, "double", "seconds between /diagnostics messages"),
+    ParamSpec("ego_motion.topic", "", "string",
+              "nav_msgs/Odometry of the vehicle pose in a fixed frame; when set, each camera's T_cam_lidar is "
+              "formed at the camera's stamp (ego-motion compensation); empty: the static extrinsics"),
+    ParamSpec("ego_motion.T_ego_lidar", None, "double_array",
+              "LiDAR-to-vehicle transform (4x4 row-major) of the frame the poses are of; default identity "
+              "(the poses are the LiDAR's own)"),
 )
 
 CAMERA_PARAMETERS: tuple[ParamSpec, ...] = (
@@ -132,6 +138,8 @@ class Rig:
     overlay: bool = False
     max_pending: int = 1
     diagnostics_period: float = 1.0
+    ego_topic: str = ""  # empty: no ego-motion compensation
+    T_ego_lidar: np.ndarray = field(default_factory=lambda: np.eye(4))
     source: str = "<parameters>"
 
     def camera(self, name: str) -> Camera:
@@ -252,6 +260,8 @@ def rig_from_parameters(
         overlay=get.boolean("output.overlay", False),
         max_pending=get.integer("output.max_pending", 1, minimum=1),
         diagnostics_period=get.number("diagnostics.period", 1.0, minimum=0.01),
+        ego_topic=get.string("ego_motion.topic", ""),
+        T_ego_lidar=_rigid(get, "ego_motion.T_ego_lidar"),
         source=source,
     )
 
@@ -299,6 +309,17 @@ def _camera(get: _Getter, name: str) -> Camera:
         time_offset=get.number(key + "time_offset", 0.0),
         intrinsics=_intrinsics(get, key + "intrinsics."),
     )
+
+
+def _rigid(get: _Getter, key: str) -> np.ndarray:
+    """An optional 4x4 row-major rigid transform (identity when unset)."""
+    T = get.matrix(key, (4, 4))
+    if T is None:
+        return np.eye(4)
+    R = T[:3, :3]
+    if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6) or np.abs(R.T @ R - np.eye(3)).max() > 1e-4:
+        raise InputError(f"{get.source}: {key}: not a rigid transform (orthonormal rotation, last row 0 0 0 1)")
+    return T
 
 
 def _intrinsics(get: _Getter, key: str) -> Intrinsics | None:

@@ -13,6 +13,12 @@ Rules, per cloud at stamp t (stamps in ns; a camera's image stamps have its `tim
   dropped (counted), as is the oldest when more than `queue_size` wait;
 - memory is bounded: at most `queue_size` clouds and `queue_size` images per camera are kept.
 CameraInfo is latched per camera (vehicles publish it beside every image): the latest one wins.
+
+Ego motion (`ego_motion=True`): vehicle poses (4 x 4, vehicle to world) fed by `add_pose` are looked up at
+the cloud's stamp and at each matched image's (shifted) stamp, interpolated between the poses around it
+(epmf_ros.ego_motion.PoseBuffer), and come out in the MatchedSet. A cloud also waits until a pose stamped at
+or after t + slop + the largest camera offset is in (every matched image is then covered), or time has
+reached t + camera_timeout; a stamp the poses do not cover gets None (no compensation for that camera).
 """
 
 from __future__ import annotations
@@ -22,6 +28,8 @@ from collections import deque
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
+
+from epmf_ros.ego_motion import PoseBuffer
 
 NS = 1_000_000_000
 
@@ -43,6 +51,8 @@ class MatchedSet:
     cloud: Any
     matches: dict[str, Match | None]
     infos: dict[str, Any]  # latest CameraInfo per camera, also for cameras without an image
+    lidar_pose: Any = None  # vehicle pose at the cloud's stamp (ego_motion only), or None
+    camera_poses: dict[str, Any] = field(default_factory=dict)  # vehicle pose at each matched image's stamp
 
     @property
     def missing(self) -> tuple[str, ...]:
@@ -84,6 +94,7 @@ class ApproximateSync:
         slop: float = 0.05,
         camera_timeout: float = 0.5,
         time_offsets: Mapping[str, float] | None = None,
+        ego_motion: bool = False,
     ):
         if queue_size < 1:
             raise ValueError("queue_size must be at least 1")
@@ -98,6 +109,8 @@ class ApproximateSync:
         self._clouds: deque[tuple[int, Any]] = deque()  # sorted by stamp
         self._last_emitted: int | None = None
         self._now: int | None = None
+        self._poses = PoseBuffer() if ego_motion else None
+        self._pose_lead_ns = self.slop_ns + max((abs(c.offset_ns) for c in self._cameras.values()), default=0)
         self.stats = SyncStats(missing={name: 0 for name in self._cameras})
 
     @property
@@ -115,6 +128,14 @@ class ApproximateSync:
 
     def add_info(self, camera: str, info: Any) -> None:
         self._camera(camera).info = info
+
+    def add_pose(self, stamp_ns: int, pose: Any) -> list[MatchedSet]:
+        """A vehicle pose (4 x 4 array, vehicle to world) at `stamp_ns`; ignored without ego_motion."""
+        if self._poses is None:
+            return []
+        self._poses.add(stamp_ns, pose)
+        self._advance(stamp_ns)
+        return self._release()
 
     def add_image(self, camera: str, stamp_ns: int, image: Any) -> list[MatchedSet]:
         state = self._camera(camera)
@@ -172,6 +193,8 @@ class ApproximateSync:
             state.stamps.clear()
             state.images.clear()
             state.newest_ns = None
+        if self._poses is not None:
+            self._poses.clear()
 
     def _camera(self, name: str) -> _Camera:
         try:
@@ -196,9 +219,19 @@ class ApproximateSync:
 
     def _release(self, now_ns: int | None = None) -> list[MatchedSet]:
         out = []
-        while self._clouds and all(self._decided(s, self._clouds[0][0], now_ns) for s in self._cameras.values()):
+        while self._clouds and all(self._decided(s, self._clouds[0][0], now_ns) for s in self._cameras.values()) \
+                and self._poses_decided(self._clouds[0][0], now_ns):
             out.append(self._emit())
         return out
+
+    def _poses_decided(self, stamp_ns: int, now_ns: int | None) -> bool:
+        if self._poses is None:
+            return True
+        newest = self._poses.newest_ns
+        if newest is not None and newest >= stamp_ns + self._pose_lead_ns:
+            return True
+        now = self._now if now_ns is None else max(now_ns, self._now if self._now is not None else now_ns)
+        return now is not None and now - stamp_ns >= self.timeout_ns
 
     def _emit(self) -> MatchedSet:
         stamp_ns, cloud = self._clouds.popleft()
@@ -206,7 +239,14 @@ class ApproximateSync:
         self._last_emitted = stamp_ns
         for state in self._cameras.values():
             self._prune(state)
-        result = MatchedSet(stamp_ns, cloud, matches, {name: s.info for name, s in self._cameras.items()})
+        infos = {name: s.info for name, s in self._cameras.items()}
+        if self._poses is None:
+            result = MatchedSet(stamp_ns, cloud, matches, infos)
+        else:
+            camera_poses = {name: self._poses.at(match.stamp_ns + self._cameras[name].offset_ns)
+                            for name, match in matches.items() if match is not None}
+            result = MatchedSet(stamp_ns, cloud, matches, infos, self._poses.at(stamp_ns), camera_poses)
+            self._poses.prune(stamp_ns - self._pose_lead_ns)
         self.stats.emitted += 1
         if result.degraded:
             self.stats.degraded += 1

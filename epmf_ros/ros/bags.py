@@ -27,6 +27,7 @@ from epmf_ros.errors import InputError
 from epmf_ros.frame import Frame
 from epmf_ros.rig import Rig
 from epmf_ros.ros.frames import assemble, make_sync
+from epmf_ros.ros.msgs.odometry import ODOMETRY, from_odometry
 from epmf_ros.ros.msgs.pointcloud import from_pointcloud2, stamp_ns
 from epmf_ros.sync import MatchedSet
 
@@ -94,6 +95,8 @@ def read_frames(
     The bag must hold the rig's LiDAR topic and every camera's image topic; CameraInfo topics are optional
     when the rig gives intrinsics. gt_topic (a PointCloud2 with a `label` field, may be the LiDAR topic
     itself) and predictions_topic (`label` and `confidence` fields) are matched to clouds by header stamp.
+    When the rig names an ego_motion.topic and the bag has it, its nav_msgs/Odometry poses go to the
+    synchroniser, and each camera's T_cam_lidar is formed at the camera's stamp (epmf_ros.ego_motion).
     A frame that cannot be decoded is skipped with one line to `on_skip` (default: a logged warning) and
     in `stats.skipped`. A missing, unreadable or truncated bag, or one without the topics, is an InputError.
     """
@@ -136,10 +139,16 @@ def _read_bag(
         if absent:
             raise InputError(f"{path}: bag has no topic {', '.join(absent)} (topics: {', '.join(sorted(topics))})")
         _check_types(path, topics, rig)
+        ego = bool(rig.ego_topic) and rig.ego_topic in topics
+        if ego:
+            if topics[rig.ego_topic].msgtype != ODOMETRY:
+                raise InputError(f"{path}: topic {rig.ego_topic} carries {topics[rig.ego_topic].msgtype}, "
+                                 f"expected {ODOMETRY}")
+            roles[rig.ego_topic] = ("pose", None)
         wanted = set(roles) | {t for t in (gt_topic, predictions_topic) if t}
         connections = [c for c in reader.connections if c.topic in wanted]
 
-        sync = make_sync(rig)
+        sync = make_sync(rig, ego_motion=ego)
         gt = _StampJoin(gt_topic, rig.lidar_topic == gt_topic)
         predictions = _StampJoin(predictions_topic, False)
         held: deque[MatchedSet] = deque()  # emitted sets waiting for their ground truth or predictions
@@ -171,6 +180,8 @@ def _read_bag(
                 held.extend(sync.add_image(camera, stamp_ns(msg.header), msg))
             elif kind == "info":
                 sync.add_info(camera, msg)
+            elif kind == "pose":
+                held.extend(sync.add_pose(stamp_ns(msg.header), from_odometry(msg, rig.ego_topic)))
             yield from release()
         held.extend(sync.flush())
         yield from release(final=True)

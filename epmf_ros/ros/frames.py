@@ -4,8 +4,9 @@ the pipeline's plain arrays, so both see every frame the same way."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
+from epmf_ros.ego_motion import compensated
 from epmf_ros.errors import InputError
 from epmf_ros.frame import Frame
 from epmf_ros.rig import Rig
@@ -15,14 +16,16 @@ from epmf_ros.ros.msgs.pointcloud import Cloud, from_pointcloud2
 from epmf_ros.sync import ApproximateSync, MatchedSet
 
 
-def make_sync(rig: Rig) -> ApproximateSync:
-    """The synchroniser the rig's sync settings and camera time offsets describe."""
+def make_sync(rig: Rig, ego_motion: bool | None = None) -> ApproximateSync:
+    """The synchroniser the rig's sync settings and camera time offsets describe; it takes vehicle poses when
+    the rig names an ego_motion.topic (or as `ego_motion` says: a bag without that topic)."""
     return ApproximateSync(
         rig.camera_names,
         queue_size=rig.sync.queue_size,
         slop=rig.sync.slop,
         camera_timeout=rig.sync.camera_timeout,
         time_offsets={camera.name: camera.time_offset for camera in rig.cameras},
+        ego_motion=bool(rig.ego_topic) if ego_motion is None else ego_motion,
     )
 
 
@@ -55,7 +58,13 @@ def assemble(matched: MatchedSet, rig: Rig, extras: Sequence[str] = ()) -> Assem
                 image = decode(match.image)
             except InputError as error:
                 raise InputError(f"camera {camera.name}: {error}") from None
-        views[camera.name] = camera.view(image, intrinsics, match.stamp_ns if match else 0)
+        view = camera.view(image, intrinsics, match.stamp_ns if match else 0)
+        pose = matched.camera_poses.get(camera.name)
+        if pose is not None and matched.lidar_pose is not None:
+            # the Frame carries the transform at this camera's stamp, so fusion needs no notion of time
+            view = replace(view, T_cam_lidar=compensated(camera.T_cam_lidar, rig.T_ego_lidar,
+                                                         matched.lidar_pose, pose))
+        views[camera.name] = view
     frame = Frame(points=cloud.points, views=views, stamp_ns=matched.stamp_ns)
     return AssembledFrame(frame, cloud, tuple(missing))
 

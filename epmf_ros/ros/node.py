@@ -95,6 +95,10 @@ class Segmenter(Node):
                                      lambda msg, name=camera.name: self._on_image(name, msg), qos)
             self.create_subscription(CameraInfo, camera.info_topic,
                                      lambda msg, name=camera.name: self.sync.add_info(name, msg), qos)
+        if rig.ego_topic:  # ego-motion compensation: poses go to the synchroniser beside the sensors
+            from nav_msgs.msg import Odometry
+
+            self.create_subscription(Odometry, rig.ego_topic, self._on_pose, qos)
         self.create_timer(POLL_PERIOD, self._on_poll)
         self.create_timer(rig.diagnostics_period, self._publish_diagnostics)
         self.worker = threading.Thread(target=self._work, name="segmenter-inference", daemon=True)
@@ -153,6 +157,14 @@ class Segmenter(Node):
     def _on_image(self, camera: str, msg: Any) -> None:
         self._count(self.rig.camera(camera).image_topic)
         self._queue(self.sync.add_image(camera, stamp_ns(msg.header), msg))
+
+    def _on_pose(self, msg: Any) -> None:
+        from epmf_ros.ros.msgs.odometry import from_odometry
+
+        try:
+            self._queue(self.sync.add_pose(stamp_ns(msg.header), from_odometry(msg, self.rig.ego_topic)))
+        except InputError as error:
+            self.throttle.warn(str(error))
 
     def _on_poll(self) -> None:
         newest = self.sync.now_ns
