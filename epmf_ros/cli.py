@@ -18,6 +18,7 @@ SUBCOMMAND_MODULES = (
     "epmf_ros.bench",  # bench preprocess | engine | flops
     "epmf_ros.ros.play",  # play
     "epmf_ros.ros.record",  # record
+    "epmf_ros.ros.convert",  # convert semantickitti | nuscenes
 )
 
 

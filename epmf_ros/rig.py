@@ -350,6 +350,42 @@ def _intrinsics(get: _Getter, key: str) -> Intrinsics | None:
     return intrinsics
 
 
+def rig_document(rig: Rig, note: str = "") -> str:
+    """A Rig as a YAML file load_rig reads back (what `epmf convert` writes beside a bag), comment first."""
+    def flat(matrix: np.ndarray) -> list[float]:
+        return [float(v) for v in np.asarray(matrix).reshape(-1)]
+
+    cameras = {}
+    for camera in rig.cameras:
+        entry: dict[str, Any] = {"image_topic": camera.image_topic, "info_topic": camera.info_topic,
+                                 "compressed": camera.compressed, "rectified": camera.rectified,
+                                 "time_offset": camera.time_offset, "T_cam_lidar": flat(camera.T_cam_lidar)}
+        if camera.intrinsics is not None:
+            i = camera.intrinsics
+            entry["intrinsics"] = {"width": i.width, "height": i.height, "K": flat(i.K), "D": flat(i.D),
+                                   "distortion_model": i.distortion_model, "R": flat(i.R), "P": flat(i.P)}
+        cameras[camera.name] = entry
+    params: dict[str, Any] = {
+        "lidar": {"topic": rig.lidar_topic, "frame_id": rig.lidar_frame, "feature_frame": rig.feature_frame,
+                  "normalization": {"mean": flat(rig.lidar_mean), "std": flat(rig.lidar_std)}},
+        "projection": {"min_depth": rig.min_depth},
+        "cameras": list(rig.camera_names),
+        "camera": cameras,
+        "classes": list(rig.classes),
+        "crop": {"stride": rig.crop.stride, "size": list(rig.crop.size or (0, 0)),
+                 "extend_above": rig.crop.extend_above},
+        "sync": {"queue_size": rig.sync.queue_size, "slop": rig.sync.slop,
+                 "camera_timeout": rig.sync.camera_timeout, "lidar_timeout": rig.sync.lidar_timeout},
+    }
+    if rig.model_path is not None:
+        params["model"] = {"path": str(rig.model_path)}
+    if rig.ego_topic:
+        params["ego_motion"] = {"topic": rig.ego_topic, "T_ego_lidar": flat(rig.T_ego_lidar)}
+    comment = "".join(f"# {line}\n" for line in note.splitlines())
+    document = {NODE_NAME: {"ros__parameters": params}}
+    return comment + yaml.safe_dump(document, sort_keys=False, width=200, default_flow_style=None)
+
+
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrix of a unit quaternion [x, y, z, w]."""
     x, y, z, w = q

@@ -169,3 +169,23 @@ def load_labels(sequence: Sequence, frame_id: str, n_points: int | None = None) 
     if n_points is not None and len(labels) != n_points:
         raise InputError(f"{path}: {len(labels)} labels for a cloud of {n_points} points")
     return labels
+
+
+def read_times(sequence: Sequence) -> np.ndarray | None:
+    """times.txt: one time in seconds per frame of the sequence (None when the file is absent)."""
+    path = sequence.path / "times.txt"
+    if not path.is_file():
+        return None
+    try:
+        times = np.array([float(line) for line in path.read_text().split()], dtype=np.float64)
+    except ValueError:
+        raise InputError(f"{path}: expected one number (seconds) per line") from None
+    if len(times) < len(sequence.frame_ids):
+        raise InputError(f"{path}: {len(times)} times for {len(sequence.frame_ids)} scans in velodyne/")
+    return times
+
+
+def frame_stamp_ns(times: np.ndarray | None, position: int) -> int:
+    """The stamp of the sequence's scan at `position` (times.txt line), or 10 Hz from 0 without times.txt."""
+    seconds = times[position] if times is not None else position / 10
+    return round(float(seconds) * 1e9)

@@ -27,7 +27,14 @@ def from_odometry(msg: Any, where: str = "Odometry") -> np.ndarray:
 
 
 def make_odometry(pose: np.ndarray, header: Any, child_frame_id: str, typestore: Any = None) -> Any:
-    """An Odometry message (rclpy's, or the rosbags typestore's) carrying `pose`, zero twist and covariance."""
+    """An Odometry message (rclpy's, or the rosbags typestore's) carrying `pose` (4 x 4)."""
+    return make_odometry_tq(pose[:3, 3], matrix_quaternion(pose[:3, :3]), header, child_frame_id, typestore)
+
+
+def make_odometry_tq(translation: Any, quaternion_xyzw: Any, header: Any, child_frame_id: str,
+                     typestore: Any = None) -> Any:
+    """An Odometry message with this position and orientation (kept as given, so that a reader forms the
+    very matrix the source's numbers give), zero twist and covariance."""
     if typestore is None:
         import geometry_msgs.msg as geometry
         from nav_msgs.msg import Odometry
@@ -38,8 +45,8 @@ def make_odometry(pose: np.ndarray, header: Any, child_frame_id: str, typestore:
         types = {name: typestore.types[f"geometry_msgs/msg/{name}"] for name in TYPES}
         Odometry = typestore.types[ODOMETRY]
         covariance = np.zeros(36)
-    x, y, z = (float(v) for v in pose[:3, 3])
-    qx, qy, qz, qw = (float(v) for v in matrix_quaternion(pose[:3, :3]))
+    x, y, z = (float(v) for v in translation)
+    qx, qy, qz, qw = (float(v) for v in quaternion_xyzw)
     zero = types["Vector3"](x=0.0, y=0.0, z=0.0)
     return Odometry(
         header=header, child_frame_id=child_frame_id,
