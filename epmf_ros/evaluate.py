@@ -2,11 +2,11 @@
 (paper Sec. 4.4).
 
 A source is a rosbag2 file (read by epmf_ros.ros.bags, imported only when a bag is opened, so this module
-imports no ROS) or a SemanticKITTI-layout dataset folder. Either yields Samples: a Frame, its ground truth
-as training ids and, for `--predictions-topic`, the labels a live node recorded. Every predictor (an ONNX
-model run through FusionPipeline, or the recorded labels) is scored on every Sample into its own
-MetricsAccumulator. Work splits into Tasks (one per bag, or a slice of a dataset folder) that run in
-worker processes and merge by addition.
+imports no ROS), a SemanticKITTI-layout dataset folder or a nuScenes dataroot (epmf_ros.datasets). Each
+yields Samples: a Frame, its ground truth as training ids and, for `--predictions-topic`, the labels a live
+node recorded. Every predictor (an ONNX model run through FusionPipeline, or the recorded labels) is scored
+on every Sample into its own MetricsAccumulator. Work splits into Tasks (one per bag, or a slice of a
+dataset) that run in worker processes and merge by addition.
 """
 
 from __future__ import annotations
@@ -24,17 +24,26 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from epmf_ros.datasets.semantickitti import Sequence, load_frame, load_labels, open_sequence, sequence_dirs
+from epmf_ros.datasets import nuscenes
+from epmf_ros.datasets.semantickitti import (
+    frame_stamp_ns,
+    load_frame,
+    load_labels,
+    open_sequence,
+    read_times,
+    sequence_dirs,
+)
 from epmf_ros.engine import Engine, available_cores
 from epmf_ros.errors import InputError
 from epmf_ros.frame import Frame
 from epmf_ros.fusion import FusionPipeline, camera_coverage
 from epmf_ros.labels import LEARNING_MAPS, learning_lut
-from epmf_ros.metrics import DEFAULT_EDGES, MetricsAccumulator
+from epmf_ros.metrics import DEFAULT_EDGES, MetricsAccumulator, confusion_matrix, mean_iou
 from epmf_ros.rig import Rig, load_rig
 from epmf_ros.topics import ground_truth_topic
 
 STAGES = ("read", "preprocess", "inference", "metrics", "save")
+PROTOCOLS = ("all-cameras", "front-view")  # fuse and score every rig camera, or only its first (front) one
 
 
 @dataclass(frozen=True)
@@ -44,6 +53,7 @@ class Sample:
     frame: Frame
     gt: np.ndarray
     recorded: np.ndarray | None = None  # training ids a live node published for this cloud
+    source: str = ""  # the bag, or the dataset's sequence or scene, the frame came from
 
 
 @dataclass(frozen=True)
@@ -69,6 +79,10 @@ class Settings:
     max_frames: int | None = None  # per bag (or per dataset folder)
     save_dir: str | None = None
     threads: int | None = None  # ONNX Runtime intra-op threads; None: the rig's
+    protocol: str = "all-cameras"  # see PROTOCOLS
+    per_frame: bool = False  # keep one FrameRow per frame and predictor
+    version: str | None = None  # nuScenes table version; None: the only one under the dataroot
+    scenes: tuple[str, ...] = ()  # nuScenes scenes to evaluate; empty: all
 
 
 @dataclass
@@ -93,6 +107,17 @@ class StageTimes:
         return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class FrameRow:
+    """One frame's score for one predictor (`--per-frame`)."""
+
+    name: str
+    stamp_ns: int
+    source: str
+    points: int  # points scored (ground truth not 0)
+    miou: float  # fraction, over the classes in this frame's ground truth; NaN without labelled points
+
+
 @dataclass
 class Partial:
     """What one Task produced; partials merge into the run's result."""
@@ -102,6 +127,7 @@ class Partial:
     frames: int = 0
     saved: dict[str, list[Path]] = field(default_factory=dict)  # model name -> npz files, in frame order
     skipped: Counter = field(default_factory=Counter)  # frames not scored, by reason
+    rows: list[FrameRow] = field(default_factory=list)  # per frame, with Settings.per_frame
 
     def merge(self, other: Partial) -> Partial:
         return Partial(
@@ -110,6 +136,7 @@ class Partial:
             self.frames + other.frames,
             {name: files + other.saved.get(name, []) for name, files in self.saved.items()},
             self.skipped + other.skipped,
+            self.rows + other.rows,
         )
 
 
@@ -222,7 +249,7 @@ def open_samples(task: Task, settings: Settings, rig: Rig, lut: np.ndarray, skip
     `skipped` by reason."""
     if task.kind == "bag":
         return bag_samples(task.path, settings, rig, lut, skipped)
-    return dataset_samples(task, rig, lut, skipped)
+    return dataset_samples(task, rig, lut, skipped, settings)
 
 
 def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
@@ -242,7 +269,7 @@ def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray, skippe
             skipped["without recorded prediction"] += 1
             continue
         scored += 1
-        yield Sample(item.frame, to_training(item.labels, lut), item.predictions)
+        yield Sample(item.frame, to_training(item.labels, lut), item.predictions, Path(path).name)
     if stats.skipped:
         skipped["undecodable"] += len(stats.skipped)
     if scored == 0 and stats.without_gt:
@@ -256,25 +283,48 @@ def _warn(line: str) -> None:
     print(line, file=sys.stderr)
 
 
-def dataset_frames(root: str) -> list[tuple[Sequence, str]]:
-    """Every (sequence, frame id) of a dataset folder, sequences in name order."""
-    return [(sequence, frame_id) for path in sequence_dirs(root)
-            for sequence in [open_sequence(path)] for frame_id in sequence.frame_ids]
+def dataset_frames(root: str, settings: Settings | None = None) -> list:
+    """Every frame of a dataset: (sequence, position) of a SemanticKITTI-layout folder, sequences in name
+    order; or the keyframes of a nuScenes dataroot, scenes in the order given (or by name)."""
+    if nuscenes.is_dataroot(root):
+        version = settings.version if settings and settings.version else nuscenes.find_version(root)
+        dataset = nuscenes.NuScenes(root, version)
+        scenes = list(settings.scenes) if settings and settings.scenes else sorted(dataset.scenes)
+        return [key for scene in scenes for key in dataset.keyframes(scene)]
+    if settings is not None and settings.scenes:
+        raise InputError(f"{root}: --scene is for nuScenes; this is a SemanticKITTI-layout folder")
+    return [(sequence, i) for path in sequence_dirs(root)
+            for sequence in [open_sequence(path)] for i in range(len(sequence.frame_ids))]
 
 
-def dataset_length(root: str) -> int:
-    return len(dataset_frames(root))
+def dataset_length(root: str, settings: Settings | None = None) -> int:
+    return len(dataset_frames(root, settings))
 
 
-def dataset_samples(task: Task, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
-    """Frames [start, stop) of a dataset folder; frames without a labels/ file are skipped."""
-    for sequence, frame_id in dataset_frames(task.path)[task.start:task.stop]:
+def dataset_samples(task: Task, rig: Rig, lut: np.ndarray, skipped: Counter,
+                    settings: Settings | None = None) -> Iterator[Sample]:
+    """Frames [start, stop) of a dataset; frames without ground truth (labels/, lidarseg) are skipped."""
+    times: dict[Path, np.ndarray | None] = {}
+    for item in dataset_frames(task.path, settings)[task.start:task.stop]:
+        if isinstance(item, nuscenes.Keyframe):
+            if item.labels is None:
+                skipped["without ground truth"] += 1
+                continue
+            frame = nuscenes.load_frame(item, rig.camera_names)
+            raw = nuscenes.read_labels(item.labels, len(frame.points))
+            yield Sample(frame, to_training(raw, lut), source=item.scene)
+            continue
+        sequence, position = item
+        frame_id = sequence.frame_ids[position]
         frame = load_frame(sequence, frame_id, rig)
         raw = load_labels(sequence, frame_id, len(frame.points))
         if raw is None:
             skipped["without ground truth"] += 1
             continue
-        yield Sample(frame, to_training(raw, lut))
+        if sequence.path not in times:
+            times[sequence.path] = read_times(sequence)
+        frame = replace(frame, stamp_ns=frame_stamp_ns(times[sequence.path], position))
+        yield Sample(frame, to_training(raw, lut), source=sequence.name)
 
 
 def bag_clouds(path: str, lidar_topic: str) -> int:
@@ -290,7 +340,8 @@ def bag_clouds(path: str, lidar_topic: str) -> int:
 
 
 def make_tasks(
-    bags: list[str] | None, dataset: str | None, workers: int, max_frames: int | None, lidar_topic: str = ""
+    bags: list[str] | None, dataset: str | None, workers: int, max_frames: int | None, lidar_topic: str = "",
+    settings: Settings | None = None,
 ) -> tuple[list[Task], int]:
     """One task per bag, or the dataset's first `max_frames` frames cut into one slice per worker; and the
     number of frames to expect (for the progress bar)."""
@@ -298,7 +349,7 @@ def make_tasks(
     if bags:
         total = sum(min(bag_clouds(bag, lidar_topic), limit) for bag in bags)
         return [Task("bag", str(bag)) for bag in bags], int(total)
-    n = dataset_length(dataset)
+    n = dataset_length(dataset, settings)
     if max_frames is not None:
         n = min(n, max_frames)
     bounds = np.linspace(0, n, max(1, min(workers, n)) + 1).round().astype(int)
@@ -319,11 +370,13 @@ def score_samples(
     n_classes: int,
     edges: tuple[float, ...] = DEFAULT_EDGES,
     times: StageTimes | None = None,
-    save: Callable[[int, str, np.ndarray, np.ndarray, np.ndarray], Path] | None = None,
+    save: Callable[..., Path] | None = None,
     max_frames: int | None = None,
     progress: Callable[[int], None] | None = None,
+    per_frame: bool = False,
 ) -> Partial:
-    """Score every predictor on every sample; `save(frame_index, name, pred, gt, range_m)` keeps them."""
+    """Score every predictor on every sample; `save(frame_index, name, pred, gt, range_m, tag)` keeps them
+    (tag: the frame's source and stamp); `per_frame` keeps a FrameRow per frame and predictor."""
     times = times or StageTimes()
     partial = Partial({name: MetricsAccumulator(n_classes, edges) for name in predictors}, times,
                       saved={name: [] for name in predictors})
@@ -346,10 +399,16 @@ def score_samples(
                 raise InputError(f"{name}: {len(pred)} predicted labels for a cloud of {n_points} points")
             start = time.perf_counter()
             partial.accumulators[name].add(pred, sample.gt, range_m)
+            if per_frame:
+                n_classes_frame = partial.accumulators[name].n_classes
+                miou = mean_iou(confusion_matrix(pred, sample.gt, n_classes_frame))
+                partial.rows.append(FrameRow(name, sample.frame.stamp_ns, sample.source,
+                                             int(np.count_nonzero(sample.gt)), miou))
             times.add("metrics", time.perf_counter() - start)
             if save is not None:
                 start = time.perf_counter()
-                partial.saved[name].append(save(partial.frames, name, pred, sample.gt, range_m))
+                tag = f"{safe_name(sample.source) if sample.source else 'frame'}_{sample.frame.stamp_ns}"
+                partial.saved[name].append(save(partial.frames, name, pred, sample.gt, range_m, tag))
                 times.add("save", time.perf_counter() - start)
         partial.frames += 1
         if progress is not None:
@@ -358,10 +417,10 @@ def score_samples(
 
 
 def _saver(directory: Path, task_index: int, several: bool):
-    def save(frame: int, name: str, pred: np.ndarray, gt: np.ndarray, range_m: np.ndarray) -> Path:
+    def save(frame: int, name: str, pred: np.ndarray, gt: np.ndarray, range_m: np.ndarray, tag: str = "") -> Path:
         folder = directory / safe_name(name) if several else directory
         folder.mkdir(parents=True, exist_ok=True)
-        path = folder / f".part-{task_index:04d}-{frame:06d}.npz"
+        path = folder / f".part-{task_index:04d}-{frame:06d}_{tag}.npz"
         np.savez(path, pred=pred.astype(np.uint16), gt=gt.astype(np.uint16), range_m=range_m.astype(np.float32))
         return path
 
@@ -375,7 +434,7 @@ def safe_name(name: str) -> str:
 
 def run_task(task: Task, task_index: int, settings: Settings, progress: Callable[[int], None] | None = None) -> Partial:
     """One worker's job: open the rig and the engines, replay the task's samples, score them."""
-    rig = load_rig(settings.rig)
+    rig = protocol_rig(load_rig(settings.rig), settings.protocol)
     lut = label_lut(settings.label_map)
     times = StageTimes()
     predictors = build_predictors(settings, rig, times)
@@ -385,16 +444,25 @@ def run_task(task: Task, task_index: int, settings: Settings, progress: Callable
     skipped: Counter = Counter()
     samples = in_camera_view(open_samples(task, settings, rig, lut, skipped), rig)
     partial = score_samples(samples, predictors, len(rig.classes),
-                            settings.edges, times, save, settings.max_frames, progress)
+                            settings.edges, times, save, settings.max_frames, progress, settings.per_frame)
     partial.skipped = skipped
     return partial
 
 
+def protocol_rig(rig: Rig, protocol: str) -> Rig:
+    """The rig the protocol fuses and scores with: all its cameras, or only the first (the front view)."""
+    if protocol not in PROTOCOLS:
+        raise InputError(f"--protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
+    return rig if protocol == "all-cameras" else replace(rig, cameras=rig.cameras[:1])
+
+
 def number_saved(partial: Partial) -> None:
-    """Give the saved files their final names, NNNNNN.npz in run order (bags in command-line order)."""
+    """Give the saved files their final names, NNNNNN_<source>_<stamp ns>.npz: run order (bags in
+    command-line order), then the bag (or sequence, scene) and the frame's stamp."""
     for files in partial.saved.values():
         for i, path in enumerate(files):
-            path.rename(path.with_name(f"{i:06d}.npz"))
+            tag = path.stem.partition("_")[2]
+            path.rename(path.with_name(f"{i:06d}_{tag}.npz" if tag else f"{i:06d}.npz"))
 
 
 _progress_queue = None

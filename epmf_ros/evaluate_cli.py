@@ -11,7 +11,8 @@ from epmf_ros.errors import InputError
 from epmf_ros.metrics import DEFAULT_EDGES, validate_edges
 
 DESCRIPTION = """\
-Replay rosbag2 files (sqlite3 or mcap) or a SemanticKITTI-layout dataset folder through the node's
+Replay rosbag2 files (sqlite3 or mcap), a SemanticKITTI-layout dataset folder or a nuScenes dataroot
+(lidarseg, with --label-map nuscenes) through the node's
 synchroniser and FusionPipeline, and score per-point labels against ground truth, overall and per distance
 from the LiDAR (paper Sec. 4.4), on the points inside at least one camera's view (the paper's front-view
 protocol). Ground truth in a bag is a PointCloud2 with a `label` field (raw ids,
@@ -27,7 +28,9 @@ def register(subparsers) -> None:
     )
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--bag", action="append", metavar="BAG", help="a rosbag2 (folder or file); repeatable")
-    source.add_argument("--dataset", metavar="DIR", help="a SemanticKITTI-layout dataset folder")
+    source.add_argument("--dataset", metavar="DIR",
+                        help="a SemanticKITTI-layout dataset folder, or a nuScenes dataroot "
+                             "(v1.0-*/ tables, lidarseg/)")
     parser.add_argument("--rig", required=True, metavar="RIG", help="the rig YAML (topics, cameras, crop)")
     parser.add_argument("--model", action="append", default=[], metavar="MODEL",
                         help="an ONNX model from `epmf export`; repeatable, one report entry each (its file stem)")
@@ -43,8 +46,18 @@ def register(subparsers) -> None:
                              "`identity` when the ground truth already is training ids (default: semantickitti)")
     parser.add_argument("--report", required=True, metavar="DIR", help="folder for the report")
     parser.add_argument("--save-predictions", metavar="DIR",
-                        help="write NNNNNN.npz per frame (pred, gt training ids, range_m; index-aligned); "
+                        help="write NNNNNN_<bag or sequence>_<stamp ns>.npz per frame (pred, gt training ids, "
+                             "range_m; index-aligned); "
                              "with several models, one subfolder per model")
+    parser.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
+    parser.add_argument("--scene", action="append", default=[], metavar="NAME",
+                        help="a nuScenes scene to evaluate; repeatable (default: every scene of the version)")
+    parser.add_argument("--protocol", choices=("all-cameras", "front-view"), default="all-cameras",
+                        help="fuse and score the points of every rig camera (default), or of its first (front) "
+                             "camera only, the paper's front-view protocol")
+    parser.add_argument("--per-frame", action="store_true",
+                        help="add a per-frame table (stamp, source, points, mIoU) and the five worst frames to "
+                             "report.md, and per_frame.csv")
     parser.add_argument("--max-frames", type=int, metavar="N", help="at most N frames of each bag (or the dataset)")
     parser.add_argument("--workers", type=int, default=1, metavar="N",
                         help="worker processes; bags (or slices of the dataset) are split between them")
@@ -79,7 +92,7 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from epmf_ros.evaluate import Settings, evaluate, label_lut, make_tasks
-    from epmf_ros.report import distance_table, write_report
+    from epmf_ros.report import distance_table, write_per_frame, write_report
     from epmf_ros.rig import load_rig
 
     _check(args)
@@ -88,9 +101,10 @@ def run(args) -> int:
     settings = Settings(
         rig=args.rig, models=tuple(args.model), predictions_topic=args.predictions_topic, gt_topic=args.gt_topic,
         label_map=args.label_map, edges=validate_edges(args.bins), max_frames=args.max_frames,
-        save_dir=args.save_predictions,
+        save_dir=args.save_predictions, protocol=args.protocol, per_frame=args.per_frame, version=args.version,
+        scenes=tuple(args.scene),
     )
-    tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, rig.lidar_topic)
+    tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, rig.lidar_topic, settings)
     start = time.perf_counter()
     with tqdm(total=total, unit="frame", desc="eval", disable=args.no_progress, file=sys.stderr) as bar:
         result = evaluate(tasks, settings, args.workers, bar.update)
@@ -99,6 +113,8 @@ def run(args) -> int:
         raise InputError("no frame to evaluate: no cloud with ground truth in " + ", ".join(t.path for t in tasks))
     sources = [task.path for task in tasks if task.start == 0]
     report = write_report(Path(args.report), result.accumulators, rig.classes, sources)
+    if args.per_frame:
+        write_per_frame(Path(args.report), result.rows)
     print(distance_table(report))
     if result.skipped:
         print("frames not scored: " + ", ".join(f"{n} {why}" for why, n in sorted(result.skipped.items())))

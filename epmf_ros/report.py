@@ -184,3 +184,25 @@ def write_report(
     plot_per_distance(report, directory / "per_distance.png")
     plot_confusion(accumulators, class_names, directory / "confusion.png")
     return report
+
+
+def write_per_frame(directory: Path, rows: list, worst: int = 5) -> None:
+    """`--per-frame`: per_frame.csv, and report.md gains the per-frame table and the `worst` frames by
+    mIoU of each predictor. Rows are epmf_ros.evaluate.FrameRow (name, stamp_ns, source, points, miou)."""
+    directory = Path(directory)
+    lines = ["model,stamp_ns,source,points,miou_percent"]
+    lines += [f"{r.name},{r.stamp_ns},{r.source},{r.points},{_percent(r.miou)}" for r in rows]
+    (directory / "per_frame.csv").write_text("\n".join(lines) + "\n")
+    md = []
+    for name in dict.fromkeys(r.name for r in rows):
+        mine = [r for r in rows if r.name == name]
+        scored = sorted((r for r in mine if not np.isnan(r.miou)), key=lambda r: r.miou)
+        md += [f"\n## {name}: the {min(worst, len(scored))} worst frames\n",
+               _md_row(["stamp (s)", "source", "points", "mIoU"]), _md_row(["---"] * 4)]
+        md += [_md_row([f"{r.stamp_ns / 1e9:.6f}", r.source, str(r.points), _cell(_percent(r.miou))])
+               for r in scored[:worst]]
+        md += [f"\n## {name}: per frame\n", _md_row(["stamp (s)", "source", "points", "mIoU"]),
+               _md_row(["---"] * 4)]
+        md += [_md_row([f"{r.stamp_ns / 1e9:.6f}", r.source, str(r.points), _cell(_percent(r.miou))]) for r in mine]
+    with open(directory / "report.md", "a") as report:
+        report.write("\n".join(md) + "\n")

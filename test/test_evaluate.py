@@ -111,9 +111,9 @@ def test_saved_predictions_are_index_aligned_and_numbered_in_order(tmp_path):
     second = score_samples(samples[2:], {"t": recorded_predictor}, N_CLASSES, save=_saver(tmp_path, 1, False))
     merged = first.merge(second)
     number_saved(merged)
-    assert sorted(p.name for p in tmp_path.iterdir()) == [f"{i:06d}.npz" for i in range(4)]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"{i:06d}_frame_0.npz" for i in range(4)]
     for i, sample in enumerate(samples):
-        data = np.load(tmp_path / f"{i:06d}.npz")
+        data = np.load(tmp_path / f"{i:06d}_frame_0.npz")
         np.testing.assert_array_equal(data["pred"], sample.recorded)
         np.testing.assert_array_equal(data["gt"], sample.gt)
         np.testing.assert_allclose(data["range_m"], np.linalg.norm(sample.frame.points[:, :3], axis=1), rtol=1e-6)
@@ -303,9 +303,11 @@ def test_workers_and_saved_predictions_match_a_single_process(tmp_path, capsys, 
     assert (json.loads((tmp_path / "one" / "report.json").read_text())
             == json.loads((tmp_path / "two" / "report.json").read_text()))
     files = sorted(p.name for p in (tmp_path / "saved").iterdir())
-    assert files == [f"{i:06d}.npz" for i in range(6)]
+    assert [name.split("_")[:2] for name in files] == [[f"{i:06d}", f"bag{i // 3}"] for i in range(6)]
+    stamps = [int(name[:-4].rsplit("_", 1)[1]) for name in files]
+    assert stamps[:3] == sorted(stamps[:3]) and stamps[3:] == sorted(stamps[3:])  # each bag's frames by stamp
     for i, (range_m, gt, scored) in enumerate(truths[0] + truths[1]):  # bags in command-line order
-        saved = np.load(tmp_path / "saved" / f"{i:06d}.npz")
+        saved = np.load(tmp_path / "saved" / files[i])
         np.testing.assert_array_equal(saved["gt"], np.where(scored, gt, 0))
         np.testing.assert_array_equal(saved["pred"], gt[::-1])
         np.testing.assert_allclose(saved["range_m"], range_m, rtol=1e-6)
@@ -448,7 +450,8 @@ def test_sim_bag_wrong_predictor_scores_what_we_count_by_hand(tmp_path, capsys, 
             assert all(v == 0.0 for name, v in b["iou"].items() if name != "road")
     assert model["overall"]["iou"]["vegetation"] == 0.0
     for i, (r, g, scored) in enumerate(truth):
-        saved = np.load(tmp_path / "npz" / f"{i:06d}.npz")
+        (path,) = (tmp_path / "npz").glob(f"{i:06d}_bag_*.npz")
+        saved = np.load(path)
         np.testing.assert_array_equal(saved["gt"], np.where(scored, g, 0))
         np.testing.assert_array_equal(saved["pred"], wrong(g, r))
 
@@ -523,7 +526,8 @@ def test_dataset_folder_through_the_engine_matches_the_pipeline(tmp_path, capsys
     pipeline = FusionPipeline(rig, Engine(model, threads=1))
     sequence = open_sequence(root / "sequences" / "00")
     for i, frame_id in enumerate(sequence.frame_ids):
-        saved = np.load(tmp_path / "npz" / f"{i:06d}.npz")
+        (path,) = (tmp_path / "npz").glob(f"{i:06d}_00_*.npz")  # run order, sequence, stamp from times.txt
+        saved = np.load(path)
         expected = pipeline(load_frame(sequence, frame_id, rig)).labels
         np.testing.assert_array_equal(saved["pred"], expected)
         assert (saved["pred"] != 0).sum() > 100
