@@ -5,6 +5,9 @@ Image (rgb8) and its CameraInfo, triggered a fixed 12 ms after the sweep starts 
 about one image in fifty lost; and the ground truth, a PointCloud2 with x, y, z and `label` (uint32 raw
 SemanticKITTI ids, instance in the upper 16 bits) on `epmf_ros.topics.ground_truth_topic(lidar topic)`,
 index-aligned with the LiDAR cloud and carrying its stamp. Record (bag) times add transport latency.
+With a simulator camera delay (`epmf sim bag --camera-delay-ms`), the images carry their exposure stamp
+(sweep + delay, no jitter) and the LiDAR's pose in the world at both stamps goes on epmf_ros.topics.EGO_POSE_TOPIC
+(nav_msgs/Odometry, child frame the LiDAR's: a rig with `ego_motion.topic` and T_ego_lidar = I compensates).
 """
 
 from __future__ import annotations
@@ -17,9 +20,10 @@ import numpy as np
 from epmf_ros.ros.bags import BagWriter
 from epmf_ros.ros.msgs.camera_info import make_camera_info
 from epmf_ros.ros.msgs.image import make_image
+from epmf_ros.ros.msgs.odometry import make_odometry
 from epmf_ros.ros.msgs.pointcloud import build_cloud, make_header, make_pointcloud2
 from epmf_ros.sim.simulate import SimFrame, Simulator
-from epmf_ros.topics import ground_truth_topic
+from epmf_ros.topics import EGO_POSE_TOPIC, ground_truth_topic
 
 CAMERA_DELAY_NS = 12_000_000  # cameras fire when the spinning LiDAR sweeps past the front
 CAMERA_JITTER_NS = 3_000_000
@@ -40,8 +44,14 @@ def frame_messages(frame: SimFrame, sim: Simulator, typestore, seed: int) -> lis
     out = [(rig.lidar_topic, make_pointcloud2(cloud, header, typestore=typestore), lidar_received),
            (ground_truth_topic(rig.lidar_topic), make_pointcloud2(truth, header, typestore=typestore),
             lidar_received + 1)]
+    if sim.camera_delay_ns:
+        for pose, at in ((frame.pose, stamp), (frame.camera_pose, frame.camera_stamp_ns)):
+            odometry = make_odometry(pose, make_header(at, "world", typestore), rig.lidar_frame, typestore)
+            out.append((EGO_POSE_TOPIC, odometry, at + 1_000_000))
     for camera in rig.cameras:
         jitter = int(rng.integers(-CAMERA_JITTER_NS, CAMERA_JITTER_NS + 1))
+        if sim.camera_delay_ns:  # the image shows the ego at exactly this stamp
+            jitter = sim.camera_delay_ns - CAMERA_DELAY_NS
         lost = rng.random() < IMAGE_LOSS
         received = stamp + CAMERA_DELAY_NS + jitter + int(rng.integers(20_000_000, 35_000_000))
         if lost:

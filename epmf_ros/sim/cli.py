@@ -62,6 +62,10 @@ def register(subparsers) -> None:
             parser.add_argument("--sequence", default="00", help="sequence folder name (default 00)")
         if name == "bag":
             parser.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="bag storage")
+            parser.add_argument("--speed", type=float, default=8.0, help="ego speed along the lane, m/s (default 8)")
+            parser.add_argument("--camera-delay-ms", type=float, default=0.0,
+                                help="cameras expose this long after the sweep's stamp, from the moved ego; the bag "
+                                     "then carries ego poses on /ego_pose (default 0: the classic bag)")
         parser.set_defaults(run=run)
 
 
@@ -83,7 +87,12 @@ def make_simulator(args: argparse.Namespace):
     model = beam_model(args.lidar, args.azimuth_steps, args.max_range, args.range_noise, args.dropout)
     if args.frames_per_scene < 1:
         raise InputError(f"--frames-per-scene must be at least 1, got {args.frames_per_scene}")
-    return Simulator(rig, seed=args.seed, lidar=model, frames_per_scene=args.frames_per_scene), rig_path
+    speed, delay_ms = getattr(args, "speed", 8.0), getattr(args, "camera_delay_ms", 0.0)
+    if speed < 0 or not 0 <= delay_ms < 100:
+        raise InputError(f"--speed must be >= 0 and --camera-delay-ms in [0, 100), got {speed} and {delay_ms}")
+    sim = Simulator(rig, seed=args.seed, lidar=model, frames_per_scene=args.frames_per_scene, speed=speed,
+                    camera_delay_ns=round(delay_ms * 1e6))
+    return sim, rig_path
 
 
 def run(args: argparse.Namespace) -> int:

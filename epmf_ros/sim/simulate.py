@@ -1,8 +1,10 @@
 """The simulator: a rig, a beam model and a seed give a deterministic sequence of frames.
 
 Frames come in scenes of `frames_per_scene`: within a scene the ego drives along its lane at `speed`; each
-scene is a new street. Scene `k` draws from the seed and `k` only, frame `i`'s sensor noise from the seed and
-`i` only, so any frame can be made on its own and the same seed and rig give byte-identical output.
+scene is a new street. With `camera_delay_ns` the cameras expose that long after the sweep's stamp, from where
+the ego has moved to by then (other traffic stays where the sweep saw it, so only the ego's motion differs).
+Scene `k` draws from the seed and `k` only, frame `i`'s sensor noise from the seed and `i` only, so any
+frame can be made on its own and the same seed and rig give byte-identical output.
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ class SimFrame:
     lighting: str
     seconds: float = 0.0  # wall and CPU time it took to make
     cpu_seconds: float = 0.0
+    camera_pose: np.ndarray | None = None  # LiDAR frame to world at the cameras' exposure (None: `pose`)
+    camera_stamp_ns: int | None = None  # the cameras' exposure time (None: `stamp_ns`)
 
     def to_frame(self, rig: Rig) -> Frame:
         """The pipeline's view of this frame (what a dataset folder or a bag of it reads back as)."""
@@ -43,13 +47,14 @@ class SimFrame:
 
 class Simulator:
     def __init__(self, rig: Rig, seed: int = 0, lidar: BeamModel = HDL64E, frames_per_scene: int = 1,
-                 speed: float = 8.0, start_ns: int = 1_700_000_000_000_000_000):
+                 speed: float = 8.0, start_ns: int = 1_700_000_000_000_000_000, camera_delay_ns: int = 0):
         self.rig = rig
         self.seed = int(seed)
         self.lidar = lidar
         self.frames_per_scene = max(1, int(frames_per_scene))
         self.speed = float(speed)
         self.start_ns = int(start_ns)
+        self.camera_delay_ns = int(camera_delay_ns)
         self._cameras = [camera_model(c) for c in rig.cameras]
         self._beams = beam_directions(lidar)
         self._cached: tuple[int, Scene, Caster, np.ndarray, np.ndarray] | None = None
@@ -79,6 +84,12 @@ class Simulator:
         pose[:3, 3] = [x, y, LIDAR_HEIGHT]
         return pose
 
+    def pose_at(self, index: int, offset_ns: int) -> np.ndarray:
+        """The ego's pose `offset_ns` after frame `index`'s stamp (it drives straight along x)."""
+        pose = self.pose(index)
+        pose[0, 3] += self.speed * offset_ns / 1e9
+        return pose
+
     def caster(self, index: int) -> Caster:
         """The ray caster of frame `index`'s instant: traffic has moved since the scene began."""
         scene, caster, _, _ = self.scene(index // self.frames_per_scene)
@@ -103,13 +114,15 @@ class Simulator:
         caster = self.caster(index)
         if self._world_dirs is None:  # the heading is constant within a scene
             self._world_dirs = [rotate(m.directions, pose[:3, :3]) for m in self._cameras]
-        cameras = {m.name: render(caster, scene, normals, pose, m, rng, d)
+        camera_pose = self.pose_at(index, self.camera_delay_ns) if self.camera_delay_ns else pose
+        cameras = {m.name: render(caster, scene, normals, camera_pose, m, rng, d)
                    for m, d in zip(self._cameras, self._world_dirs, strict=True)}
         seconds, cpu = time.perf_counter() - began, time.process_time() - began_cpu
         self.frame_seconds.append(seconds)
         self.frame_cpu_seconds.append(cpu)
-        return SimFrame(index, self.start_ns + index * FRAME_PERIOD_NS, lidar, cameras, pose, scene.lighting.name,
-                        seconds, cpu)
+        stamp = self.start_ns + index * FRAME_PERIOD_NS
+        return SimFrame(index, stamp, lidar, cameras, pose, scene.lighting.name, seconds, cpu,
+                        camera_pose, stamp + self.camera_delay_ns)
 
     def frames(self, indices: Iterable[int], workers: int = 1) -> Iterator[SimFrame]:
         """Frames in order, made by `workers` processes (each frame depends only on the seed and its index, so
@@ -122,7 +135,8 @@ class Simulator:
 
         # spawn: a forked child would inherit Embree's thread pool mid-state
         context = multiprocessing.get_context("spawn")
-        settings = (self.rig, self.seed, self.lidar, self.frames_per_scene, self.speed, self.start_ns)
+        settings = (self.rig, self.seed, self.lidar, self.frames_per_scene, self.speed, self.start_ns,
+                    self.camera_delay_ns)
         with context.Pool(workers, _start_worker, settings) as pool:
             for frame in pool.imap(_worker_frame, indices, chunksize=self.frames_per_scene):
                 self.frame_seconds.append(frame.seconds)
@@ -144,9 +158,10 @@ class Simulator:
 _WORKER: Simulator | None = None
 
 
-def _start_worker(rig: Rig, seed: int, lidar: BeamModel, frames_per_scene: int, speed: float, start_ns: int) -> None:
+def _start_worker(rig: Rig, seed: int, lidar: BeamModel, frames_per_scene: int, speed: float, start_ns: int,
+                  camera_delay_ns: int) -> None:
     global _WORKER
-    _WORKER = Simulator(rig, seed, lidar, frames_per_scene, speed, start_ns)
+    _WORKER = Simulator(rig, seed, lidar, frames_per_scene, speed, start_ns, camera_delay_ns)
 
 
 def _worker_frame(index: int) -> SimFrame:
