@@ -134,7 +134,8 @@ class ApproximateSync:
         if self._poses is None:
             return []
         self._poses.add(stamp_ns, pose)
-        self._advance(stamp_ns)
+        # Poses do not move the clock: a localisation running ahead of the sensors must not time out a
+        # camera whose image is still on its way.
         return self._release()
 
     def add_image(self, camera: str, stamp_ns: int, image: Any) -> list[MatchedSet]:

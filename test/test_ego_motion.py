@@ -77,3 +77,12 @@ def test_sync_without_ego_motion_ignores_poses():
     sync.add_cloud(NS, "cloud")
     out = sync.add_image("cam", NS, "image")
     assert len(out) == 1 and out[0].lidar_pose is None
+
+
+def test_poses_running_ahead_do_not_time_out_a_camera():
+    sync = ApproximateSync(["cam"], slop=0.03, camera_timeout=0.4, ego_motion=True)
+    sync.add_image("cam", 0, "old")
+    sync.add_pose(NS + NS // 10, yaw_pose(1, 0))  # localisation 100 ms ahead of the sweep to come
+    assert sync.add_cloud(NS, "cloud") == []  # the camera was silent, but the sensors' time has not passed
+    (matched,) = sync.add_image("cam", NS + 5_000_000, "image")
+    assert matched.matches["cam"].image == "image"

@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 from collections import deque
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -212,7 +213,7 @@ class Segmenter(Node):
         if msg.header.frame_id != self.rig.lidar_frame:
             self.throttle.warn(f"cloud frame_id {msg.header.frame_id!r} is not lidar.frame_id "
                                f"{self.rig.lidar_frame!r}: the rig's extrinsics may not apply")
-        assembled = assemble(MatchedSet(matched.stamp_ns, msg, matched.matches, matched.infos), self.rig)
+        assembled = assemble(replace(matched, cloud=msg), self.rig)  # keeps the ego poses the sync found
         started = time.perf_counter()
         segmentation = self.pipeline(assembled.frame)
         self.pipeline_times.append(time.perf_counter() - started)
