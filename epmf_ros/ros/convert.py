@@ -102,7 +102,9 @@ def progress(total: int, desc: str, enabled: bool) -> Any:
 
 def kitti_rig(sequence: Any, cameras: list[str], compressed: bool) -> Any:
     """The rig of a SemanticKITTI sequence: P<k> as P and K, R = R0_rect (identity in SemanticKITTI's
-    calib.txt), T_cam_lidar = Tr, as the authors project (P2 . Tr)."""
+    calib.txt), T_cam_lidar = Tr, as the authors project (P2 . Tr); the image size from the first image."""
+    import cv2
+
     from epmf_ros.datasets.semantickitti import calib_camera, image_path
     from epmf_ros.geometry import Intrinsics
     from epmf_ros.rig import Camera, Rig
@@ -111,16 +113,15 @@ def kitti_rig(sequence: Any, cameras: list[str], compressed: bool) -> Any:
     for name in cameras:
         calib = calib_camera(sequence.calib, name)
         if calib is None:
-            raise InputError(f"{sequence.path}/calib.txt: no P{name[6:] if name.startswith('image_') else '_' + name} "
-                             f"for camera {name}")
-        first = image_path(sequence, name, sequence.frame_ids[0]) if sequence.frame_ids else None
-        if first is None:
-            raise InputError(f"{sequence.path}/{name}: no image for frame {sequence.frame_ids[0]}")
-        import cv2
-
-        height, width = cv2.imread(str(first), cv2.IMREAD_UNCHANGED).shape[:2]
+            key = f"P{name[6:]}" if name.startswith("image_") else f"P_{name}"
+            raise InputError(f"{sequence.path}/calib.txt: no {key} for camera {name}")
+        first = image_path(sequence, name, sequence.frame_ids[0])
+        image = None if first is None else cv2.imread(str(first), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            raise InputError(f"{sequence.path}/{name}: no readable image for frame {sequence.frame_ids[0]}")
         P, R, T = calib
-        intrinsics = Intrinsics(width=width, height=height, K=P[:, :3].copy(), P=P, R=R, D=np.zeros(5))
+        intrinsics = Intrinsics(width=image.shape[1], height=image.shape[0], K=P[:, :3].copy(), P=P, R=R,
+                                D=np.zeros(5))
         image_topic = f"/kitti/{name}/image_raw" + ("/compressed" if compressed else "")
         rig_cameras.append(Camera(name, image_topic, f"/kitti/{name}/camera_info", T, rectified=True,
                                   compressed=compressed, intrinsics=intrinsics))
