@@ -18,7 +18,7 @@ class CameraView:
     name: str
     image: np.ndarray | None
     intrinsics: Intrinsics
-    T_cam_lidar: np.ndarray  # 4 x 4, LiDAR frame to camera frame
+    T_cam_lidar: np.ndarray  # 4 x 4, LiDAR frame to camera frame (at the image's stamp when ego poses are known)
     rectified: bool = True
     stamp_ns: int = 0
 
