@@ -65,6 +65,12 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("output.max_pending", 1, "integer",
               "frames waiting for inference; older ones are dropped (1: always the newest, the least latency)"),
     ParamSpec("diagnostics.period", 1.0, "double", "seconds between /diagnostics messages"),
+    ParamSpec("ego_motion.topic", "", "string",
+              "nav_msgs/Odometry of the vehicle pose in a fixed frame; when set, each camera's T_cam_lidar is "
+              "formed at the camera's stamp (ego-motion compensation); empty: the static extrinsics"),
+    ParamSpec("ego_motion.T_ego_lidar", None, "double_array",
+              "LiDAR-to-vehicle transform (4x4 row-major) of the frame the poses are of; default identity "
+              "(the poses are the LiDAR's own)"),
 )
 
 CAMERA_PARAMETERS: tuple[ParamSpec, ...] = (
@@ -132,6 +138,8 @@ class Rig:
     overlay: bool = False
     max_pending: int = 1
     diagnostics_period: float = 1.0
+    ego_topic: str = ""  # empty: no ego-motion compensation
+    T_ego_lidar: np.ndarray = field(default_factory=lambda: np.eye(4))
     source: str = "<parameters>"
 
     def camera(self, name: str) -> Camera:
@@ -252,6 +260,8 @@ def rig_from_parameters(
         overlay=get.boolean("output.overlay", False),
         max_pending=get.integer("output.max_pending", 1, minimum=1),
         diagnostics_period=get.number("diagnostics.period", 1.0, minimum=0.01),
+        ego_topic=get.string("ego_motion.topic", ""),
+        T_ego_lidar=_rigid(get, "ego_motion.T_ego_lidar"),
         source=source,
     )
 
@@ -301,6 +311,17 @@ def _camera(get: _Getter, name: str) -> Camera:
     )
 
 
+def _rigid(get: _Getter, key: str) -> np.ndarray:
+    """An optional 4x4 row-major rigid transform (identity when unset)."""
+    T = get.matrix(key, (4, 4))
+    if T is None:
+        return np.eye(4)
+    R = T[:3, :3]
+    if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6) or np.abs(R.T @ R - np.eye(3)).max() > 1e-4:
+        raise InputError(f"{get.source}: {key}: not a rigid transform (orthonormal rotation, last row 0 0 0 1)")
+    return T
+
+
 def _intrinsics(get: _Getter, key: str) -> Intrinsics | None:
     width = get.integer(key + "width", None)
     height = get.integer(key + "height", None)
@@ -327,6 +348,42 @@ def _intrinsics(get: _Getter, key: str) -> Intrinsics | None:
     )
     intrinsics.validate(f"{get.source}: {key[:-1]}")
     return intrinsics
+
+
+def rig_document(rig: Rig, note: str = "") -> str:
+    """A Rig as a YAML file load_rig reads back (what `epmf convert` writes beside a bag), comment first."""
+    def flat(matrix: np.ndarray) -> list[float]:
+        return [float(v) for v in np.asarray(matrix).reshape(-1)]
+
+    cameras = {}
+    for camera in rig.cameras:
+        entry: dict[str, Any] = {"image_topic": camera.image_topic, "info_topic": camera.info_topic,
+                                 "compressed": camera.compressed, "rectified": camera.rectified,
+                                 "time_offset": camera.time_offset, "T_cam_lidar": flat(camera.T_cam_lidar)}
+        if camera.intrinsics is not None:
+            i = camera.intrinsics
+            entry["intrinsics"] = {"width": i.width, "height": i.height, "K": flat(i.K), "D": flat(i.D),
+                                   "distortion_model": i.distortion_model, "R": flat(i.R), "P": flat(i.P)}
+        cameras[camera.name] = entry
+    params: dict[str, Any] = {
+        "lidar": {"topic": rig.lidar_topic, "frame_id": rig.lidar_frame, "feature_frame": rig.feature_frame,
+                  "normalization": {"mean": flat(rig.lidar_mean), "std": flat(rig.lidar_std)}},
+        "projection": {"min_depth": rig.min_depth},
+        "cameras": list(rig.camera_names),
+        "camera": cameras,
+        "classes": list(rig.classes),
+        "crop": {"stride": rig.crop.stride, "size": list(rig.crop.size or (0, 0)),
+                 "extend_above": rig.crop.extend_above},
+        "sync": {"queue_size": rig.sync.queue_size, "slop": rig.sync.slop,
+                 "camera_timeout": rig.sync.camera_timeout, "lidar_timeout": rig.sync.lidar_timeout},
+    }
+    if rig.model_path is not None:
+        params["model"] = {"path": str(rig.model_path)}
+    if rig.ego_topic:
+        params["ego_motion"] = {"topic": rig.ego_topic, "T_ego_lidar": flat(rig.T_ego_lidar)}
+    comment = "".join(f"# {line}\n" for line in note.splitlines())
+    document = {NODE_NAME: {"ros__parameters": params}}
+    return comment + yaml.safe_dump(document, sort_keys=False, width=200, default_flow_style=None)
 
 
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:

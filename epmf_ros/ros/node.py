@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 from collections import deque
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -95,6 +96,10 @@ class Segmenter(Node):
                                      lambda msg, name=camera.name: self._on_image(name, msg), qos)
             self.create_subscription(CameraInfo, camera.info_topic,
                                      lambda msg, name=camera.name: self.sync.add_info(name, msg), qos)
+        if rig.ego_topic:  # ego-motion compensation: poses go to the synchroniser beside the sensors
+            from nav_msgs.msg import Odometry
+
+            self.create_subscription(Odometry, rig.ego_topic, self._on_pose, qos)
         self.create_timer(POLL_PERIOD, self._on_poll)
         self.create_timer(rig.diagnostics_period, self._publish_diagnostics)
         self.worker = threading.Thread(target=self._work, name="segmenter-inference", daemon=True)
@@ -154,6 +159,14 @@ class Segmenter(Node):
         self._count(self.rig.camera(camera).image_topic)
         self._queue(self.sync.add_image(camera, stamp_ns(msg.header), msg))
 
+    def _on_pose(self, msg: Any) -> None:
+        from epmf_ros.ros.msgs.odometry import from_odometry
+
+        try:
+            self._queue(self.sync.add_pose(stamp_ns(msg.header), from_odometry(msg, self.rig.ego_topic)))
+        except InputError as error:
+            self.throttle.warn(str(error))
+
     def _on_poll(self) -> None:
         newest = self.sync.now_ns
         if newest is not None:
@@ -200,7 +213,7 @@ class Segmenter(Node):
         if msg.header.frame_id != self.rig.lidar_frame:
             self.throttle.warn(f"cloud frame_id {msg.header.frame_id!r} is not lidar.frame_id "
                                f"{self.rig.lidar_frame!r}: the rig's extrinsics may not apply")
-        assembled = assemble(MatchedSet(matched.stamp_ns, msg, matched.matches, matched.infos), self.rig)
+        assembled = assemble(replace(matched, cloud=msg), self.rig)  # keeps the ego poses the sync found
         started = time.perf_counter()
         segmentation = self.pipeline(assembled.frame)
         self.pipeline_times.append(time.perf_counter() - started)
@@ -226,7 +239,7 @@ class Segmenter(Node):
 
     def _publish_overlay(self, msg: PointCloud2, assembled: AssembledFrame, view: ModelInputs,
                          seg: Segmentation) -> None:
-        from epmf_ros.overlay import draw_points
+        from epmf_ros.drawing import draw_points
 
         camera_view = assembled.frame.views[view.camera]
         intrinsics = camera_view.intrinsics
