@@ -15,6 +15,7 @@ from epmf_ros.nn.losses import (
     focal_loss,
     lovasz_softmax,
     perception_aware_loss,
+    perception_aware_loss_authors,
 )
 
 
@@ -187,3 +188,115 @@ def test_gradients_reach_both_streams_and_the_fusion_blocks():
     for i in range(1, 5):
         block = getattr(model.lidar_stream, f"fusionblock_{i}")
         assert reached(block), f"fusion block {i} got no gradient"
+
+
+# ---- the authors' recipe -------------------------------------------------------------------------------
+
+
+def _logits_of(*probabilities):
+    """(1, S, 1, N) logits whose softmax over S is each given distribution (one per pixel)."""
+    return torch.tensor(probabilities, dtype=torch.float32).log().T[None, :, None, :]
+
+
+def test_authors_focal_clamps_p_at_1e_minus_6():
+    # Pixel 1: class 2 at p = e^-25 / (2 + e^-25), about 7e-12; pixel 2: class 1 at p = 0.8; pixel 3 unlabelled.
+    rows = torch.stack([torch.tensor([0.0, 0.0, -25.0]), torch.tensor([0.1, 0.8, 0.1]).log(), torch.zeros(3)])
+    logits = rows.T[None, :, :, None]  # (1, 3, 3, 1)
+    target = torch.tensor([[[2], [1], [0]]])
+    clamped = -math.log(1e-6)  # (1 - 7e-12)^2 = 1 to 1e-11: FL = -log(1e-6) = 13.8155
+    expected = (clamped + 0.2 ** 2 * -math.log(0.8)) / 2  # (1/K) sum over the K = 2 labelled pixels
+    got = focal_loss(logits, target, p_min=1e-6)
+    assert got.item() == pytest.approx(expected, rel=1e-6)
+    assert got.item() == pytest.approx(6.912218, rel=1e-6)
+    assert focal_loss(logits, target).item() == pytest.approx((25 + math.log(2) + 0.04 * -math.log(0.8)) / 2,
+                                                              rel=1e-4)  # log-softmax: unbounded
+    logits.requires_grad_()
+    focal_loss(logits, target, p_min=1e-6).backward()
+    assert logits.grad[0, :, 0, 0].abs().max() < 1e-9  # below the clamp: no gradient through the log
+
+
+def test_authors_perception_loss_hand_computed_over_every_pixel_and_class():
+    # S = 2, Q = 2 pixels, neither labelled. Pixel 1: the teacher is sure (0.99, 0.01), the student not at
+    # all (0.5, 0.5); pixel 2: the teacher is unsure (0.5, 0.5), under tau.
+    teacher = _logits_of((0.99, 0.01), (0.5, 0.5))
+    student = _logits_of((0.5, 0.5), (0.9, 0.1))
+    h_t = -(0.99 * math.log(0.99) + 0.01 * math.log(0.01)) / math.log(2)  # Eq. (5): 0.080793
+    omega = (1 - h_t) - 0.0  # Eq. (6): C_teacher - C_student = 0.919207 (C_teacher >= 0.7)
+    kl = 0.99 * math.log(0.99 / 0.5) + 0.01 * math.log(0.01 / 0.5)  # 0.637146
+    expected = (omega * kl + 0.0) / (2 * 2)  # Eq. (7) with 1/Q, and the mean over the S = 2 classes
+    got = perception_aware_loss_authors(student, teacher, tau=0.7)
+    assert got.item() == pytest.approx(expected, rel=1e-5)
+    assert got.item() == pytest.approx(0.146416, rel=1e-4)
+    # The other direction: pixel 2's student (C = 1 - H(0.9) = 0.531) is under tau, pixel 1's teacher is not
+    # more sure than the student there: 0.
+    assert perception_aware_loss_authors(teacher, student, tau=0.7).item() == 0.0
+    # tau is inclusive (the authors' >=): a teacher exactly at the threshold still teaches.
+    assert perception_aware_loss_authors(student, teacher, tau=1 - h_t - 1e-7).item() == pytest.approx(
+        expected, rel=1e-4)
+
+
+def test_authors_perception_loss_detaches_nothing():
+    # Autograd against central differences of the loss in both inputs: a detached teacher or Omega would
+    # give other (for the teacher: no) gradients.
+    gen = torch.Generator().manual_seed(0)
+    teacher = (torch.randn(1, 3, 2, 2, generator=gen, dtype=torch.float64) * 0.3)
+    teacher[:, 0] += 4.0  # confident (C > 0.7), away from the threshold
+    student = torch.randn(1, 3, 2, 2, generator=gen, dtype=torch.float64) * 0.5
+    t, s = teacher.clone().requires_grad_(), student.clone().requires_grad_()
+    perception_aware_loss_authors(s, t).backward()
+    assert t.grad.abs().max() > 1e-4
+    cases = ((lambda x: perception_aware_loss_authors(x, teacher), student, s.grad),
+             (lambda x: perception_aware_loss_authors(student, x), teacher, t.grad))
+    for loss_of, value, grad in cases:
+        for index in [(0, 0, 0, 0), (0, 1, 1, 0), (0, 2, 0, 1), (0, 0, 1, 1)]:
+            up, down = value.clone(), value.clone()
+            up[index] += 1e-2
+            down[index] -= 1e-2
+            numeric = (loss_of(up) - loss_of(down)).item() / 2e-2
+            assert grad[index].item() == pytest.approx(numeric, rel=2e-2, abs=2e-5), index
+
+
+def test_authors_class_weights_use_eps_1e_minus_8():
+    counts = np.array([500, 90, 10])  # unlabelled, then two classes: f = 0.9, 0.1
+    alpha = class_weights(counts, eps=1e-8).numpy()
+    w1, w2 = 1 / (0.9 + 1e-8), 1 / (0.1 + 1e-8)
+    assert alpha[0] == 0.0 and alpha[2] == pytest.approx(1.0)
+    assert alpha[1] == pytest.approx(math.log(1 + w1) / math.log(1 + w2), rel=1e-6)  # 0.311612
+    assert alpha[1] == pytest.approx(0.311612, rel=1e-5)
+
+
+def test_authors_uncertainty_weighting_from_one_sixth():
+    lidar, target = _random_batch(seed=1)
+    camera, _ = _random_batch(seed=2)
+    loss = EPMFLoss(recipe="authors")
+    assert loss.log_vars is None and torch.allclose(loss.sigmas, torch.full((6,), 1 / 6))
+    total, terms = loss(lidar, camera, target)
+    plain = sum(terms[name] for name in loss.names)  # no lambda, gamma: the learned weights replace them
+    # L / (2 sigma^2) + log(1 + sigma^2) per term at sigma = 1/6: 18 L + log(37/36).
+    assert total.item() == pytest.approx(18 * plain.item() + 6 * math.log(37 / 36), rel=1e-6)
+    total.backward()
+    assert loss.sigmas.grad.abs().min() > 0
+
+    baseline = EPMFLoss(camera=False, recipe="authors")
+    with torch.no_grad():
+        baseline.sigmas.copy_(torch.tensor([0.5, 2.0]))
+    total, terms = baseline(lidar, None, target)
+    expected = (terms["lidar_focal"] / 0.5 + math.log(1.25) + terms["lidar_lovasz"] / 8 + math.log(5))
+    assert total.item() == pytest.approx(expected.item(), rel=1e-6)
+    assert baseline.weights().tolist() == pytest.approx([2.0, 0.125])
+
+
+def test_authors_perception_terms_see_unlabelled_pixels_and_epmf_ros_does_not():
+    lidar, target = _random_batch(seed=3)
+    camera, _ = _random_batch(seed=4)
+    changed = torch.where((target == 0)[:, None], 0.0, camera)  # only pixels with no label
+    for recipe, differs in (("authors", True), ("epmf_ros", False)):
+        loss = EPMFLoss(recipe=recipe)
+        a, b = loss.terms(lidar, camera, target), loss.terms(lidar, changed, target)
+        assert (a["lidar_perception"] != b["lidar_perception"]).item() is differs, recipe
+        assert torch.equal(a["camera_focal"], b["camera_focal"])
+
+
+def test_unknown_recipe_is_refused():
+    with pytest.raises(ValueError, match="recipe 'paper'"):
+        EPMFLoss(recipe="paper")
