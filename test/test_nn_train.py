@@ -1,7 +1,9 @@
 """`epmf train`: the small preset learns, checkpoints round-trip, and a resumed run is the same run."""
 
 import json
+import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -47,6 +49,22 @@ def test_schedule_warms_up_then_decays_to_zero():
     assert factors[-1] < 0.01
 
 
+def test_warm_restarts_follow_sgdr_cycles():
+    # 10 steps an epoch, no warm-up, cycles of 2 then 4 epochs (20, 40 steps), floor 0.1 of the peak.
+    config = _config(nh.Path("."), "x", epochs=6, warmup_epochs=0,
+                     schedule={"kind": "restarts", "cycle_epochs": 2, "cycle_mult": 2, "min_factor": 0.1})
+    factor = lambda step: schedule(step, 10, config)  # noqa: E731
+    cos = lambda t, n: 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * t / n))  # noqa: E731
+    assert factor(0) == pytest.approx(1.0) and factor(10) == pytest.approx(0.55)  # half a cycle: the middle
+    assert factor(19) == pytest.approx(cos(19, 20))
+    assert factor(20) == pytest.approx(1.0)  # the restart
+    assert factor(40) == pytest.approx(0.55) and factor(59) == pytest.approx(cos(39, 40))
+    assert factor(59) < 0.11
+    # The default stays the paper's single cosine to 0.
+    plain = _config(nh.Path("."), "x", epochs=6, warmup_epochs=0)
+    assert schedule(30, 10, plain) == pytest.approx(0.5) and schedule(59, 10, plain) < 0.001
+
+
 def test_hybrid_optimiser_splits_the_streams():
     from epmf_ros.nn.losses import EPMFLoss
     from epmf_ros.nn.models import build_model
@@ -63,6 +81,96 @@ def test_hybrid_optimiser_splits_the_streams():
     adam_ids = {id(p) for g in adam.param_groups for p in g["params"]}
     assert {id(p) for p in model.lidar_stream.parameters()} <= adam_ids  # fusion blocks included
     assert not sgd_ids & adam_ids
+
+
+def test_authors_recipe_uses_adamw_and_channel_dropout_in_the_camera_stream():
+    from epmf_ros.nn.losses import EPMFLoss
+    from epmf_ros.nn.models import build_model
+    from epmf_ros.nn.presets import preset
+    from epmf_ros.nn.train import use_channel_dropout
+
+    model = build_model("epmf", preset("small"))
+    criterion = EPMFLoss(recipe="authors")
+    adam, sgd = optimizers(model, criterion, _config(nh.Path("."), "x", recipe="authors"))
+    assert isinstance(adam, torch.optim.AdamW) and isinstance(sgd, torch.optim.SGD)
+    assert [g["weight_decay"] for g in adam.param_groups] == [1e-5, 1e-5]  # the sigmas decay too
+    assert not isinstance(optimizers(model, EPMFLoss(), _config(nh.Path("."), "x"))[0], torch.optim.AdamW)
+    use_channel_dropout(model)
+    dropout = model.camera_stream_encoder.dropout
+    assert isinstance(dropout, torch.nn.Dropout2d) and dropout.p == 0.2
+    dropped = dropout.train()(torch.ones(1, 64, 4, 4))
+    per_channel = dropped.flatten(2)
+    assert torch.equal(per_channel.min(2).values, per_channel.max(2).values)  # whole channels on or off
+    assert (per_channel[0, :, 0] == 0).any() and (per_channel[0, :, 0] == 1.25).any()
+
+
+def test_authors_recipe_trains_and_checkpoints_its_weights(data, tmp_path):
+    out = tmp_path / "authors"
+    train(_config(data, out, epochs=1, recipe="authors", data={"train": {"root": ".", "sequences": ["00"]}}))
+    state = torch.load(out / "last.pt", weights_only=False)
+    assert state["config"]["recipe"] == "authors"
+    assert state["criterion"]["sigmas"].shape == (6,) and "log_vars" not in state["criterion"]
+    rig = load_rig(data / "rig.yaml")
+    counts = FolderDataset(str(data), ["00"], rig, model_info_for(rig, "epmf")).class_counts()
+    weight = np.log1p(1 / (counts[1:] / counts[1:].sum() + 1e-8))  # a class absent here weighs log(1 + 1e8)
+    assert state["criterion"]["alpha"][1:].numpy() == pytest.approx(weight / weight.max(), rel=1e-5)
+    assert state["criterion"]["alpha"][0] == 0.0
+    weights = _history(out)[0]["loss_weights"]  # 1 / (2 sigma^2) after one epoch, near 18
+    assert len(weights) == 6 and all(5 < w < 60 for w in weights.values())
+
+
+def test_best_checkpoint_is_the_epoch_of_the_highest_validation_miou(data, tmp_path, monkeypatch):
+    import epmf_ros.nn.train as train_module
+
+    scores = iter([0.2, 0.6, 0.4])  # validation mIoU of epochs 1, 2, 3
+
+    def fake_validate(model, loader, n_classes, device):
+        confusion = np.zeros((n_classes, n_classes), dtype=np.int64)
+        hit = int(round(100 * next(scores)))
+        confusion[1, 1], confusion[1, 2] = hit, 100 - hit  # the mIoU grows with hit
+        return confusion
+
+    monkeypatch.setattr(train_module, "validate", fake_validate)
+    out = tmp_path / "best"
+    train(_config(data, out, epochs=3, data={"train": {"root": ".", "sequences": ["00"]},
+                                              "val": {"root": ".", "sequences": ["01"]}}))
+    best = torch.load(out / "best.pt", weights_only=False)
+    last = torch.load(out / "last.pt", weights_only=False)
+    assert best["epoch"] == 2 and last["epoch"] == 3
+    assert best["metrics"]["val_miou"] == pytest.approx(_history(out)[1]["val_miou"])
+    assert max(row["val_miou"] for row in _history(out)) == best["metrics"]["val_miou"]
+
+
+def test_class_aware_sampling_weighs_the_items_by_their_classes_in_view(data, tmp_path, monkeypatch, capsys):
+    import epmf_ros.nn.train as train_module
+    from epmf_ros.nn.sampling import Sampling, repeat_factors, weighted_epoch
+
+    rig = load_rig(data / "rig.yaml")
+    frames = FolderDataset(str(data), ["00"], rig, model_info_for(rig, "epmf"))
+    counts = frames.view_class_counts()
+    inputs, labels = frames.prepare(2)
+    assert counts[2].sum() == len(inputs.index) and counts.shape == (4, 20)
+    assert counts[2, 5] == (labels[inputs.index] == 5).sum()
+    drawn = []
+
+    def spy(weights, length, generator):
+        order = weighted_epoch(weights, length, generator)
+        drawn.append((weights, order))
+        return order
+
+    monkeypatch.setattr(train_module, "weighted_epoch", spy)
+    # These frames hold the same four classes each; only item 2 holds 2000 or more car points.
+    settings = {"kind": "class_aware", "threshold": 1.0, "power": 1.0, "min_points": 2000}
+    for out in (tmp_path / "a", tmp_path / "b"):
+        train(_config(data, out, epochs=2, sampling=settings, data={"train": {"root": ".", "sequences": ["00"]}}))
+    assert "class-aware sampling:" in capsys.readouterr().out
+    expected = repeat_factors(counts, Sampling(**settings))
+    assert (counts[:, 1] >= 2000).tolist() == [False, False, True, False]
+    assert expected.tolist() == pytest.approx([1, 1, 4, 1])  # f_car = 1/4: r = 1 / (1/4)
+    assert len(drawn) == 4 and all(w == pytest.approx(expected) and len(o) == 4 for w, o in drawn)
+    assert [o for _, o in drawn[:2]] == [o for _, o in drawn[2:]]  # the same seed draws the same epochs
+    assert _history(tmp_path / "a")[-1]["train"]["task"] == pytest.approx(
+        _history(tmp_path / "b")[-1]["train"]["task"], rel=1e-5)
 
 
 @pytest.fixture(scope="module")

@@ -128,6 +128,15 @@ class FolderDataset(Dataset):
             counts += np.bincount(ids, minlength=len(counts))[: len(counts)]
         return counts
 
+    def view_class_counts(self) -> np.ndarray:
+        """(items, classes) labelled points per training class in each item's view (its CAC window), what
+        class-aware sampling weighs the items by."""
+        counts = np.zeros((len(self.items), len(self.rig.classes)), dtype=np.int64)
+        for index in range(len(self.items)):
+            inputs, labels = self.prepare(index)
+            counts[index] = np.bincount(labels[inputs.index], minlength=counts.shape[1])[: counts.shape[1]]
+        return counts
+
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         inputs, labels = self.prepare(index)
         lidar = torch.from_numpy(inputs.lidar[0])

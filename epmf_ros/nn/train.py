@@ -3,8 +3,15 @@
 
 The hybrid optimiser: SGD with Nesterov momentum 0.9 for the camera stream, Adam for the LiDAR stream (its
 fusion blocks included) and the loss's uncertainty weights; weight decay 1e-5; one learning-rate schedule,
-a function of the global step only (linear warm-up over the first epoch, then cosine to 0), so a resumed run
-continues it exactly. Each epoch: train, validate (mIoU per point over the view's points, as the evaluator
+a function of the global step only (linear warm-up over the first epoch, then cosine to 0, or cosine cycles
+with warm restarts: nn/schedule.py), so a resumed run continues it exactly. `best.pt` is the epoch of the
+highest validation mIoU (the lowest training loss without a validation split).
+
+Two recipes: `epmf_ros` (the shipped models') and `authors`, the authors' public training code: their loss
+variants (nn/losses.py), class weights with eps 1e-8, AdamW in place of Adam (the uncertainty weights decay
+with the LiDAR stream there), and channel dropout (Dropout2d) after the camera stream's last two stages.
+
+Each epoch: train, validate (mIoU per point over the view's points, as the evaluator
 counts), write `last.pt` (and `best.pt` on a new best), one JSON line in `metrics.jsonl` and `curves.png`.
 Under torchrun (WORLD_SIZE > 1) the same loop runs with DistributedDataParallel; rank 0 writes.
 
@@ -26,8 +33,11 @@ Config (YAML or JSON; paths relative to the config file's folder):
     threads: 0                          # torch intra-op threads; 0: the cores this process may use
     out: ../runs/synthetic_small
     seed: 0
+    recipe: epmf_ros                    # epmf_ros | authors
     loss: {tau: 0.7, lovasz: 1.0, perception: 0.5, focal_gamma: 2.0, learned_weights: true}
     augment: {flip: true, scale: [1.0, 1.2], jitter: [0.4, 0.4, 0.4], rotation: 15.0}
+    schedule: {kind: cosine}            # or {kind: restarts, cycle_epochs: 5, cycle_mult: 2, min_factor: 0}
+    sampling: {kind: uniform}           # or {kind: class_aware, threshold: 0.1, power: 0.5, min_points: 10}
 """
 
 from __future__ import annotations
@@ -50,9 +60,11 @@ from torch.utils.data import DataLoader, Subset
 from epmf_ros.errors import InputError
 from epmf_ros.metrics import confusion_matrix, iou_per_class, mean_iou
 from epmf_ros.nn.dataset import Augment, FolderDataset, collate, model_info_for
-from epmf_ros.nn.losses import EPMFLoss, LossSettings, class_weights
+from epmf_ros.nn.losses import AUTHORS_CLASS_EPS, RECIPES, EPMFLoss, LossSettings, class_weights
 from epmf_ros.nn.models import InferenceNet, LidarOnlyNet, TwoStreamNet, build_model
 from epmf_ros.nn.presets import MODEL_KINDS, preset
+from epmf_ros.nn.sampling import Sampling, repeat_factors, weighted_epoch
+from epmf_ros.nn.schedule import Schedule, lr_factor
 from epmf_ros.rig import load_rig
 
 CAMERA_MODULES = ("camera_stream_encoder", "camera_stream_decoder")
@@ -91,6 +103,9 @@ class TrainConfig:
     loss: LossSettings = field(default_factory=LossSettings)
     augment: Augment = field(default_factory=Augment)
     trained_on: str = ""
+    recipe: str = "epmf_ros"  # epmf_ros | authors (the module docstring)
+    schedule: Schedule = field(default_factory=Schedule)
+    sampling: Sampling = field(default_factory=Sampling)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -140,13 +155,17 @@ def config_from_dict(values: dict[str, Any], base: Path, source: str = "<config>
         loss = LossSettings(**(values.pop("loss", None) or {}))
         augment = values.pop("augment", None) or {}
         augment = Augment(**{k: tuple(v) if isinstance(v, list) else v for k, v in augment.items()})
-    except TypeError as error:
+        schedule_ = Schedule(**(values.pop("schedule", None) or {}))
+        sampling = Sampling(**(values.pop("sampling", None) or {}))
+    except (TypeError, ValueError) as error:
         raise InputError(f"{source}: {error}") from None
     config = TrainConfig(
         **{**values, "rig": where(values["rig"]), "out": where(values["out"]),
            "crop": tuple(int(v) for v in values.get("crop", (256, 1248)))},
         train=split("train", data["train"]), val=split("val", data["val"]) if data.get("val") else None,
-        loss=loss, augment=augment)
+        loss=loss, augment=augment, schedule=schedule_, sampling=sampling)
+    if config.recipe not in RECIPES:
+        raise InputError(f"{source}: recipe: {config.recipe!r} is not one of {', '.join(RECIPES)}")
     if config.model not in MODEL_KINDS:
         raise InputError(f"{source}: model: {config.model!r} is not one of {', '.join(MODEL_KINDS)}")
     for key in ("epochs", "batch_size"):
@@ -158,23 +177,21 @@ def config_from_dict(values: dict[str, Any], base: Path, source: str = "<config>
 
 
 def schedule(step: int, steps_per_epoch: int, config: TrainConfig) -> float:
-    """Learning-rate factor at a global step: linear warm-up, then cosine decay to 0 at the last step."""
-    total = config.epochs * steps_per_epoch
-    warmup = min(int(round(config.warmup_epochs * steps_per_epoch)), total - 1)
-    if step < warmup:
-        return (step + 1) / warmup
-    return 0.5 * (1.0 + math.cos(math.pi * (step - warmup) / max(total - warmup, 1)))
+    """Learning-rate factor at a global step: linear warm-up, then the config's cosine (nn/schedule.py)."""
+    return lr_factor(step, steps_per_epoch, config.epochs, config.warmup_epochs, config.schedule)
 
 
 def optimizers(model: nn.Module, criterion: nn.Module, config: TrainConfig) -> list[torch.optim.Optimizer]:
-    """The hybrid optimiser: SGD + Nesterov for the camera stream, Adam for the rest (Sec. 4.2)."""
+    """The hybrid optimiser: SGD + Nesterov for the camera stream, Adam for the rest (Sec. 4.2); the authors'
+    recipe: AdamW, its weight decay on the loss's uncertainty weights too (one group in their code)."""
     camera = [p for name, p in model.named_parameters() if name.split(".")[0] in CAMERA_MODULES]
     lidar = [p for name, p in model.named_parameters() if name.split(".")[0] not in CAMERA_MODULES]
     adam_groups = [{"params": lidar, "weight_decay": config.weight_decay}]
     extra = list(criterion.parameters())
-    if extra:
-        adam_groups.append({"params": extra, "weight_decay": 0.0})  # uncertainty weights are not decayed
-    result = [torch.optim.Adam(adam_groups, lr=config.lr)]
+    authors = config.recipe == "authors"
+    if extra:  # epmf_ros: the uncertainty weights are not decayed
+        adam_groups.append({"params": extra, "weight_decay": config.weight_decay if authors else 0.0})
+    result = [(torch.optim.AdamW if authors else torch.optim.Adam)(adam_groups, lr=config.lr)]
     if camera:
         result.append(torch.optim.SGD(camera, lr=config.camera_lr or config.lr, momentum=config.momentum,
                                       nesterov=True, weight_decay=config.weight_decay))
@@ -245,6 +262,14 @@ def over_time(mine: bool, dist_info: Distributed, device: torch.device) -> bool:
     flag = torch.tensor([float(mine)], device=device)
     dist.all_reduce(flag, op=dist.ReduceOp.MAX)
     return bool(flag.item())
+
+
+def use_channel_dropout(model: nn.Module) -> None:
+    """The authors' recipe: the camera stream drops whole channels (Dropout2d) at the same rate. Training only:
+    inference has no dropout, so the exported graph is the same."""
+    encoder = getattr(model, "camera_stream_encoder", None)
+    if encoder is not None and isinstance(encoder.dropout, nn.Dropout):
+        encoder.dropout = nn.Dropout2d(encoder.dropout.p)
 
 
 def _worker_init(_: int) -> None:
@@ -349,8 +374,11 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
 
     torch.manual_seed(config.seed)
     model = build_model(config.model, net_config).to(device)
-    criterion = EPMFLoss(config.loss, class_weights(train_set.class_counts()),
-                         camera=config.model != "lidar_only").to(device)
+    authors = config.recipe == "authors"
+    if authors:
+        use_channel_dropout(model)
+    alpha = class_weights(train_set.class_counts(), **({"eps": AUTHORS_CLASS_EPS} if authors else {}))
+    criterion = EPMFLoss(config.loss, alpha, camera=config.model != "lidar_only", recipe=config.recipe).to(device)
     opts = optimizers(model, criterion, config)
     out = Path(config.out)
     start_epoch, step, best = 0, 0, -math.inf
@@ -375,6 +403,12 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
 
     shard = list(range(dist_info.rank, len(train_set) * config.train.repeat, dist_info.world))
     per_epoch = len(shard) // config.batch_size
+    weights = None
+    if config.sampling.kind == "class_aware":
+        weights = repeat_factors(train_set.view_class_counts(), config.sampling)
+        if dist_info.main:
+            print(f"class-aware sampling: {int((weights > 1).sum())} of {len(weights)} items repeated, "
+                  f"weights up to {weights.max():.2f}")
     if dist_info.main:
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1, default=list))
@@ -390,7 +424,12 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
         # repeats exactly what an uninterrupted one would have done.
         generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
         torch.manual_seed(config.seed * 100_003 + epoch)
-        loader = DataLoader(Subset(train_set, shard), batch_size=config.batch_size, shuffle=True, drop_last=True,
+        if weights is None:
+            subset, shuffle = Subset(train_set, shard), True
+        else:  # one draw for all processes (same generator), each takes its share
+            order = weighted_epoch(weights, len(train_set) * config.train.repeat, generator)
+            subset, shuffle = Subset(train_set, order[dist_info.rank::dist_info.world]), False
+        loader = DataLoader(subset, batch_size=config.batch_size, shuffle=shuffle, drop_last=True,
                             num_workers=config.workers, generator=generator, collate_fn=collate,
                             worker_init_fn=_worker_init, pin_memory=device.type == "cuda")
         trained.train()
@@ -427,9 +466,8 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
             "train_seconds": round(train_seconds, 2),
             "samples_per_second": round(per_epoch * config.batch_size / max(train_seconds, 1e-9), 3),
         }
-        if criterion.log_vars is not None:
-            row["loss_weights"] = dict(zip(criterion.names, torch.exp(-criterion.log_vars.detach()).tolist(),
-                                           strict=True))
+        if criterion.log_vars is not None or criterion.sigmas is not None:
+            row["loss_weights"] = dict(zip(criterion.names, criterion.weights().tolist(), strict=True))
         score = -row["train"]["task"]
         if val_set is not None:
             mine = Subset(val_set, range(dist_info.rank, len(val_set), dist_info.world))
