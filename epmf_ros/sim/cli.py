@@ -45,6 +45,12 @@ def register(subparsers) -> None:
         parser.add_argument("--dropout", type=float, default=None, help="base probability a return is lost")
         parser.add_argument("--frames-per-scene", type=int, default=1 if name != "bag" else 50,
                             help="frames driven through each street before a new one (default 1; bag 50)")
+        parser.add_argument("--rare", type=float, default=1.0, metavar="FACTOR",
+                            help="place every rare class (riders, two-wheelers, pedestrians and their groups, "
+                                 "signs, poles, fences) FACTOR times as often (default 1: the default streets)")
+        parser.add_argument("--place", action="append", default=[], metavar="NAME=VALUE",
+                            help="one placement setting after --rare, e.g. riders=4 (repeatable): "
+                                 + ", ".join(PLACEMENT_NAMES))
         if name == "preview":
             parser.add_argument("--frame", type=int, default=0, help="frame index")
             parser.add_argument("--out", type=Path, required=True, help="PNG file")
@@ -73,6 +79,31 @@ def _one_line_errors(parser: argparse.ArgumentParser, prog: str) -> None:
     parser.error = error  # type: ignore[method-assign]
 
 
+PLACEMENT_NAMES = ("riders", "two_wheelers", "pedestrians", "group_chance", "group_size_max", "signs", "poles",
+                   "fences")
+
+
+def placement_from_args(rare: float, place: list[str]):
+    """The scene generator's rare-class settings from --rare and --place NAME=VALUE."""
+    import dataclasses
+
+    from epmf_ros.sim.scene import Placement
+
+    values = {}
+    for item in place:
+        name, sep, value = item.partition("=")
+        if not sep or name not in PLACEMENT_NAMES:
+            raise InputError(f"--place {item}: expected NAME=VALUE with NAME one of {', '.join(PLACEMENT_NAMES)}")
+        try:
+            values[name] = int(value) if name == "group_size_max" else float(value)
+        except ValueError:
+            raise InputError(f"--place {item}: {value!r} is not a number") from None
+    try:
+        return dataclasses.replace(Placement.rare(rare), **values)
+    except ValueError as error:
+        raise InputError(f"--rare / --place: {error}") from None
+
+
 def make_simulator(args: argparse.Namespace):
     from epmf_ros.rig import load_rig
     from epmf_ros.sim.lidar import beam_model
@@ -83,7 +114,9 @@ def make_simulator(args: argparse.Namespace):
     model = beam_model(args.lidar, args.azimuth_steps, args.max_range, args.range_noise, args.dropout)
     if args.frames_per_scene < 1:
         raise InputError(f"--frames-per-scene must be at least 1, got {args.frames_per_scene}")
-    return Simulator(rig, seed=args.seed, lidar=model, frames_per_scene=args.frames_per_scene), rig_path
+    placement = placement_from_args(args.rare, args.place)
+    return Simulator(rig, seed=args.seed, lidar=model, frames_per_scene=args.frames_per_scene,
+                     placement=placement), rig_path
 
 
 def run(args: argparse.Namespace) -> int:

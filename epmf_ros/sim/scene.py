@@ -4,6 +4,10 @@ z up, ground at z = 0), with every SemanticKITTI class a car meets, labelled wit
 A cross-section is drawn per side: road lanes with painted lines, an optional parking strip flush with the
 road, a sidewalk with a curb (sometimes flush), then a green strip of terrain and low vegetation with trees,
 fences and buildings behind. Then poles, signs, parked and moving vehicles, two-wheelers and people.
+
+`Placement` sets how often the rare classes appear (1 = the default streets, the draws of which it leaves
+unchanged). Things are placed uniformly along the street (0 to about 100 m ahead of the ego) and the light
+is drawn apart from them, so a knob adds its class at every distance and in every light.
 """
 
 from __future__ import annotations
@@ -19,6 +23,50 @@ from epmf_ros.sim.mesh import MeshBuilder
 LIGHTINGS = ("day", "dusk", "night")
 LIGHTING_WEIGHTS = (0.6, 0.25, 0.15)
 TILE = 6.0  # metres: the longest edge of a ground triangle
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Rates of the rare classes, as multiples of the default streets' (multipliers) or as chances.
+
+    riders: bicyclists and motorcyclists in the lanes (8 % of the traffic by default) and cyclists along
+    the kerb; two_wheelers: parked motorcycles and bicycles (no rider); pedestrians: people on the sidewalks;
+    group_chance / group_size_max: the chance a pedestrian walks with others and the largest group; signs:
+    sign plates on their posts; poles: street lamps (the spacing divided by it); fences: fence lines in the
+    green strips and between buildings (chances multiplied, at most 1).
+    """
+
+    riders: float = 1.0
+    two_wheelers: float = 1.0
+    pedestrians: float = 1.0
+    group_chance: float = 0.3
+    group_size_max: int = 3
+    signs: float = 1.0
+    poles: float = 1.0
+    fences: float = 1.0
+
+    def __post_init__(self) -> None:
+        limits = {"riders": 10.0, "two_wheelers": 8.0, "pedestrians": 20.0, "signs": 20.0, "poles": 10.0,
+                  "fences": 10.0}
+        for name, top in limits.items():
+            if not 0.0 <= getattr(self, name) <= top:
+                raise ValueError(f"placement {name} must be in [0, {top:g}], got {getattr(self, name)}")
+        if self.poles <= 0.0:
+            raise ValueError("placement poles must be above 0 (it divides the street lamps' spacing)")
+        if not 0.0 <= self.group_chance <= 1.0 or not 2 <= self.group_size_max <= 12:
+            raise ValueError("placement group_chance must be in [0, 1] and group_size_max in [2, 12]")
+
+    @classmethod
+    def rare(cls, factor: float) -> Placement:
+        """Every rare class `factor` times as often; groups of pedestrians up to 5, as often as not."""
+        if factor == 1.0:
+            return cls()
+        return cls(riders=factor, two_wheelers=factor, pedestrians=factor, signs=factor, poles=factor,
+                   fences=factor, group_chance=min(1.0, 0.3 * factor), group_size_max=5 if factor > 1 else 3)
+
+
+def _chance(base: float, factor: float) -> float:
+    return min(1.0, base * factor)
 
 
 @dataclass(frozen=True)
@@ -320,9 +368,10 @@ def _lighting(rng: np.random.Generator) -> Lighting:
     return Lighting(name, sun, sun_color, ambient, sky_top, sky_horizon, float(noise), float(exposure))
 
 
-def generate_scene(rng: np.random.Generator, travel: float = 0.0, ego_speed: float = 0.0) -> Scene:
+def generate_scene(rng: np.random.Generator, travel: float = 0.0, ego_speed: float = 0.0,
+                   placement: Placement = Placement()) -> Scene:
     """A street for an ego vehicle driving from x = 0 to x = `travel` along +x at `ego_speed`; traffic in
-    its lane keeps that speed, other lanes have their own."""
+    its lane keeps that speed, other lanes have their own; rare classes as often as `placement` says."""
     st = _Street(rng, length=travel + 100.0)
     mats = st.mats
     lanes = int(rng.choice([2, 2, 2, 3, 4]))
@@ -364,8 +413,8 @@ def generate_scene(rng: np.random.Generator, travel: float = 0.0, ego_speed: flo
     terrain = mats.add(M.TERRAIN, _jitter(rng, (0.56, 0.53, 0.3), 0.1), _jitter(rng, (0.5, 0.4, 0.28), 0.1),
                        reflectivity=st.reflect(0.33), noise=0.06)
     for side in (-1, 1):
-        _side(st, side, half, road, road_label, terrain, foliage, bark, pole_mat)
-    _traffic(st, lanes, lane_w, half, ego_lane, ego_speed)
+        _side(st, side, half, road, road_label, terrain, foliage, bark, pole_mat, placement)
+    _traffic(st, lanes, lane_w, half, ego_lane, ego_speed, placement)
 
     vertices, faces, face_material, face_label, velocities = st.mesh.build()
     return Scene(vertices, faces, face_material, face_label, mats.arrays(), np.array(marks, dtype=np.float64),
@@ -383,8 +432,10 @@ def _segments(rng: np.random.Generator, x0: float, x1: float, lo: float, hi: flo
 
 
 def _side(st: _Street, side: int, half: float, road: int, road_label: int, terrain: int, foliage: list[int],
-          bark: int, pole_mat: int) -> None:
+          bark: int, pole_mat: int, place: Placement) -> None:
     rng, mats = st.rng, st.mats
+    # Parked: car, motorcycle, truck, other-vehicle, then a gap; the motorcycles' share grows by `extra`.
+    extra = 0.04 * (place.two_wheelers - 1.0)
     edge = half
     y = lambda d: side * d  # noqa: E731 -- distance from the street centre to this side's y
     parked: list[tuple[float, float]] = []
@@ -409,11 +460,11 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
                 yaw = (0.0 if side < 0 else np.pi) + rng.normal(0, 0.03)
                 if r < 0.5:
                     st.car(x + 2.3, yc, yaw)
-                elif r < 0.54:
+                elif r < 0.54 + extra:
                     st.two_wheeler(x + 1, yc, yaw + rng.normal(0, 0.3), motor=True, rider=False)
-                elif r < 0.555:
+                elif r < 0.555 + extra:
                     st.big_vehicle(x + 3.5, yc, yaw, "truck")
-                elif r < 0.57:
+                elif r < 0.57 + extra:
                     st.big_vehicle(x + 3.5, yc, yaw, "other-vehicle")
                 x += rng.uniform(5.2, 9.0) if r < 0.9 else rng.uniform(8, 20)
         edge += width
@@ -434,14 +485,14 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
     x = st.x0 + rng.uniform(0, 15)
     while x < st.x1:
         st.lamp(x, y(edge + 0.4), curb, side, pole_mat)
-        x += rng.uniform(18, 35)
-    for _ in range(rng.poisson(2.5)):
+        x += rng.uniform(18 / place.poles, 35 / place.poles)
+    for _ in range(rng.poisson(2.5 * place.signs)):
         st.sign(rng.uniform(st.x0, st.x1), y(edge + rng.uniform(0.3, 0.8)), curb)
-    for _ in range(rng.poisson(0.3 if rural else 2.0)):
+    for _ in range(rng.poisson((0.3 if rural else 2.0) * place.pedestrians)):
         x = rng.uniform(-15, st.x1)
-        for k in range(1 + (rng.random() < 0.3) * rng.integers(1, 3)):
+        for k in range(1 + (rng.random() < place.group_chance) * rng.integers(1, place.group_size_max)):
             st.person(x + k * 0.7, y(edge + rng.uniform(0.6, sw - 0.4)), rng.uniform(0, 2 * np.pi))
-    for _ in range(rng.poisson(0.8)):
+    for _ in range(rng.poisson(0.8 * place.two_wheelers)):
         st.two_wheeler(rng.uniform(-15, st.x1), y(edge + sw - 0.5), rng.uniform(-0.3, 0.3) + np.pi / 2 * (
             rng.random() < 0.5), motor=False, rider=False)
     inner = edge + sw
@@ -475,10 +526,10 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
             for a, b in _segments(rng, st.x0, st.x1, 6, 25):
                 if rng.random() < 0.7:
                     st.hedge(a, b, y(inner + 0.6), curb, foliage[1])
-        if rng.random() < 0.5:
+        if rng.random() < _chance(0.5, place.fences):
             fy = inner + rng.uniform(0.3, green * 0.5)
             for a, b in _segments(rng, st.x0, st.x1, 8, 30):
-                if rng.random() < 0.5:
+                if rng.random() < _chance(0.5, place.fences):
                     st.fence(a, b, y(fy), curb)
                 elif rng.random() < 0.6:
                     st.hedge(a, b, y(fy), curb, foliage[1])
@@ -488,7 +539,7 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
     for a, b in _segments(rng, st.x0, st.x1, 8, 28):
         if rng.random() < (0.85 if urban else 0.6):
             st.building(a, b - (rng.uniform(0.5, 6) if rng.random() < 0.3 else 0.0), y(facade), side, curb)
-        elif rng.random() < 0.4:
+        elif rng.random() < _chance(0.4, place.fences):
             st.fence(a, b, y(facade), curb)
         else:  # a yard with trees
             for _ in range(rng.integers(1, 4)):
@@ -496,9 +547,11 @@ def _side(st: _Street, side: int, half: float, road: int, road_label: int, terra
     st.terrain(y(facade), y(facade + 50), curb, terrain, cell=8.0)
 
 
-def _traffic(st: _Street, lanes: int, lane_w: float, half: float, ego_lane: int, ego_speed: float) -> None:
+def _traffic(st: _Street, lanes: int, lane_w: float, half: float, ego_lane: int, ego_speed: float,
+             place: Placement) -> None:
     """Vehicles in the lanes; one speed per lane (no one runs into anyone), oncoming lanes towards -x."""
     rng = st.rng
+    extra = 0.08 * (place.riders - 1.0)  # the two-wheelers' share (8 %) grows at the cars' expense
     for lane in range(lanes):
         yc = -half + lane_w * (lane + 0.5)
         oncoming = lane >= lanes / 2
@@ -512,11 +565,11 @@ def _traffic(st: _Street, lanes: int, lane_w: float, half: float, ego_lane: int,
                 continue
             yaw = (np.pi if oncoming else 0.0) + rng.normal(0, 0.02)
             r = rng.random()
-            if r < 0.85:
+            if r < 0.85 - extra:
                 st.car(x, yc + rng.normal(0, 0.2), yaw)
-            elif r < 0.89:
+            elif r < 0.89 - extra:
                 st.big_vehicle(x, yc, yaw, "truck")
-            elif r < 0.92:
+            elif r < 0.92 - extra:
                 st.big_vehicle(x, yc, yaw, "other-vehicle")
             else:
                 motor = rng.random() < 0.5
@@ -524,7 +577,7 @@ def _traffic(st: _Street, lanes: int, lane_w: float, half: float, ego_lane: int,
                                motor=motor, rider=True)
             x += gap + 5
     for side in (-1, 1):  # cyclists along the kerb, slower than the traffic
-        for _ in range(rng.poisson(0.6)):
+        for _ in range(rng.poisson(0.6 * place.riders)):
             speed = rng.uniform(3, 7)
             st.mesh.velocity = (speed * -side, 0.0, 0.0)
             st.two_wheeler(rng.uniform(-30, st.x1 - 10), side * (half - 0.45), np.pi * (side > 0), motor=False,

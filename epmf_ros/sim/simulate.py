@@ -18,7 +18,7 @@ from epmf_ros.rig import Rig
 from epmf_ros.sim.camera import CameraRender, camera_model, render
 from epmf_ros.sim.lidar import HDL64E, BeamModel, LidarScan, beam_directions, scan
 from epmf_ros.sim.raycast import Caster, face_normals, rotate
-from epmf_ros.sim.scene import Scene, generate_scene
+from epmf_ros.sim.scene import Placement, Scene, generate_scene
 
 LIDAR_HEIGHT = 1.73  # metres above the road, as on KITTI's car
 FRAME_PERIOD_NS = 100_000_000  # 10 Hz
@@ -43,8 +43,10 @@ class SimFrame:
 
 class Simulator:
     def __init__(self, rig: Rig, seed: int = 0, lidar: BeamModel = HDL64E, frames_per_scene: int = 1,
-                 speed: float = 8.0, start_ns: int = 1_700_000_000_000_000_000):
+                 speed: float = 8.0, start_ns: int = 1_700_000_000_000_000_000,
+                 placement: Placement | None = None):
         self.rig = rig
+        self.placement = placement or Placement()  # how often the scenes hold the rare classes
         self.seed = int(seed)
         self.lidar = lidar
         self.frames_per_scene = max(1, int(frames_per_scene))
@@ -63,7 +65,7 @@ class Simulator:
         if self._cached is None or self._cached[0] != k:
             rng = np.random.default_rng([self.seed, k, 0])
             travel = self.speed * (self.frames_per_scene - 1) * FRAME_PERIOD_NS / 1e9
-            scene = generate_scene(rng, travel, self.speed)
+            scene = generate_scene(rng, travel, self.speed, self.placement)
             offsets = np.array([scene.ego_y + rng.normal(0, 0.25), rng.normal(0, np.radians(1.5))])
             self._cached = (k, scene, Caster(scene.vertices, scene.faces), face_normals(scene.vertices, scene.faces),
                             offsets)
@@ -122,7 +124,7 @@ class Simulator:
 
         # spawn: a forked child would inherit Embree's thread pool mid-state
         context = multiprocessing.get_context("spawn")
-        settings = (self.rig, self.seed, self.lidar, self.frames_per_scene, self.speed, self.start_ns)
+        settings = (self.rig, self.seed, self.lidar, self.frames_per_scene, self.speed, self.start_ns, self.placement)
         with context.Pool(workers, _start_worker, settings) as pool:
             for frame in pool.imap(_worker_frame, indices, chunksize=self.frames_per_scene):
                 self.frame_seconds.append(frame.seconds)
@@ -144,9 +146,10 @@ class Simulator:
 _WORKER: Simulator | None = None
 
 
-def _start_worker(rig: Rig, seed: int, lidar: BeamModel, frames_per_scene: int, speed: float, start_ns: int) -> None:
+def _start_worker(rig: Rig, seed: int, lidar: BeamModel, frames_per_scene: int, speed: float, start_ns: int,
+                  placement: Placement) -> None:
     global _WORKER
-    _WORKER = Simulator(rig, seed, lidar, frames_per_scene, speed, start_ns)
+    _WORKER = Simulator(rig, seed, lidar, frames_per_scene, speed, start_ns, placement)
 
 
 def _worker_frame(index: int) -> SimFrame:
