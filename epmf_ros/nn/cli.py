@@ -41,6 +41,9 @@ def register(subparsers) -> None:
     export.add_argument("--model", default="epmf", choices=MODEL_KINDS, help="network for --init random")
     export.add_argument("--classes", type=int, default=None, help="class count for --init random (default 20)")
     export.add_argument("--seed", type=int, default=0, help="seed of --init random")
+    export.add_argument("--set", action="append", default=[], metavar="NAME=INT",
+                        help="a network setting of --init random over the preset's, e.g. lidar_width=16 "
+                             "(repeatable; to time a candidate size before training it)")
     export.add_argument("--height", type=int, help="fixed input height (multiple of 32)")
     export.add_argument("--width", type=int, help="fixed input width (multiple of 32)")
     export.add_argument("--dynamic", action="store_true", help="dynamic height and width (the default)")

@@ -28,7 +28,7 @@ from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
 from epmf_ros.labels import CLASS_COLORS, CLASS_NAMES
 from epmf_ros.model_info import METADATA_KEY, OUTPUT_NAMES, ModelInfo, input_names
 from epmf_ros.nn.models import STRIDE, InferenceNet, LidarOnlyNet, TwoStreamNet, build_model
-from epmf_ros.nn.presets import NetConfig, preset
+from epmf_ros.nn.presets import NetConfig, parse_settings, preset, with_settings
 from epmf_ros.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
 
 DEFAULT_OPSET = 17
@@ -217,7 +217,8 @@ def run(args) -> int:
     if args.init == "random":
         if args.checkpoint:
             raise InputError("give either --checkpoint or --init random, not both")
-        model = calibrated_random_model(args.model, preset(args.preset, args.classes), seed=args.seed)
+        config = with_settings(preset(args.preset, args.classes), parse_settings(getattr(args, "set", [])))
+        model = calibrated_random_model(args.model, config, seed=args.seed)
         extra: dict = {"preset": args.preset}
     elif args.checkpoint:
         model, extra = load_checkpoint(Path(args.checkpoint))

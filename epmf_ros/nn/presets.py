@@ -79,6 +79,30 @@ PRESETS: dict[str, NetConfig] = {
 }
 
 
+def with_settings(config: NetConfig, values: dict) -> NetConfig:
+    """`config` with some fields replaced (a training config's `net:`, `epmf export --set`), checked as a
+    whole: an unknown name or a bad value is an InputError."""
+    try:
+        return NetConfig.from_dict({**config.to_dict(), **values})
+    except TypeError as error:
+        raise InputError(f"network settings: {error}") from None
+
+
+def parse_settings(items: list[str]) -> dict:
+    """NAME=VALUE strings to NetConfig values of their fields' types (int, float or str)."""
+    kinds = {f.name: type(f.default) for f in dataclasses.fields(NetConfig)}
+    values = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or name not in kinds:
+            raise InputError(f"--set {item}: expected NAME=VALUE with NAME one of {', '.join(kinds)}")
+        try:
+            values[name] = kinds[name](text)
+        except ValueError:
+            raise InputError(f"--set {item}: {text!r} is not a {kinds[name].__name__}") from None
+    return values
+
+
 def preset(name: str, classes: int | None = None) -> NetConfig:
     """The named preset, optionally with another class count."""
     if name not in PRESETS:

@@ -29,6 +29,7 @@ Config (YAML or JSON; paths relative to the config file's folder):
     crop: [256, 1248]                   # training crop (h, w), multiples of 32
     lr: 0.001                           # both streams' peak learning rate; camera_lr overrides the camera's
     dropout: 0.0                        # optional: the network's dropout in training (default: the preset's)
+    net: {lidar_width: 16}              # optional: network settings over the preset's (nn/presets.py)
     workers: 1                          # DataLoader worker processes
     threads: 0                          # torch intra-op threads; 0: the cores this process may use
     out: ../runs/synthetic_small
@@ -62,7 +63,7 @@ from epmf_ros.metrics import confusion_matrix, iou_per_class, mean_iou
 from epmf_ros.nn.dataset import Augment, FolderDataset, collate, model_info_for
 from epmf_ros.nn.losses import AUTHORS_CLASS_EPS, RECIPES, EPMFLoss, LossSettings, class_weights
 from epmf_ros.nn.models import InferenceNet, LidarOnlyNet, TwoStreamNet, build_model
-from epmf_ros.nn.presets import MODEL_KINDS, preset
+from epmf_ros.nn.presets import MODEL_KINDS, NetConfig, preset, with_settings
 from epmf_ros.nn.sampling import Sampling, repeat_factors, weighted_epoch
 from epmf_ros.nn.schedule import Schedule, lr_factor
 from epmf_ros.rig import load_rig
@@ -87,6 +88,7 @@ class TrainConfig:
     model: str = "epmf"
     preset: str = "small"
     dropout: float | None = None  # the network's dropout during training; None: the preset's
+    net: dict = field(default_factory=dict)  # NetConfig fields over the preset's, e.g. {lidar_width: 16}
     epochs: int = 20
     time_limit_minutes: float | None = None  # a guard: no epoch starts that would end past it
     batch_size: int = 2
@@ -164,6 +166,12 @@ def config_from_dict(values: dict[str, Any], base: Path, source: str = "<config>
            "crop": tuple(int(v) for v in values.get("crop", (256, 1248)))},
         train=split("train", data["train"]), val=split("val", data["val"]) if data.get("val") else None,
         loss=loss, augment=augment, schedule=schedule_, sampling=sampling)
+    if not isinstance(config.net, dict):
+        raise InputError(f"{source}: net: expected a mapping of network settings")
+    try:
+        with_settings(NetConfig(), config.net)  # names and values, before any data is read
+    except InputError as error:
+        raise InputError(f"{source}: net: {error}") from None
     if config.recipe not in RECIPES:
         raise InputError(f"{source}: recipe: {config.recipe!r} is not one of {', '.join(RECIPES)}")
     if config.model not in MODEL_KINDS:
@@ -358,7 +366,7 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
     device = pick_device(config, dist_info)
     torch.set_num_threads(cpu_threads(config, dist_info.world))
     rig = load_rig(config.rig)
-    net_config = preset(config.preset, classes=len(rig.classes))
+    net_config = with_settings(preset(config.preset, classes=len(rig.classes)), config.net)
     if config.dropout is not None:
         net_config = dataclasses.replace(net_config, dropout=float(config.dropout))
     info = model_info_for(rig, config.model, config.preset, net_config.to_dict())
