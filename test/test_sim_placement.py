@@ -59,6 +59,13 @@ def test_each_knob_raises_its_classes_and_zero_removes_them(default_faces, knob,
         assert all(none[name] == 0 for name in classes), (knob, none)
 
 
+def test_riders_on_motorcycles(default_faces):
+    kerb = _faces_per_class(replace(Placement(), kerb_motor_share=1.0))
+    assert kerb["motorcyclist"] > 1.5 * max(default_faces["motorcyclist"], 1)
+    assert kerb["bicyclist"] < default_faces["bicyclist"]
+    assert _faces_per_class(replace(Placement(), motor_share=0.0))["motorcyclist"] == 0
+
+
 def test_groups_of_pedestrians():
     alone = _faces_per_class(replace(Placement(), group_chance=0.0))["person"]
     crowds = _faces_per_class(replace(Placement(), group_chance=1.0, group_size_max=6))["person"]

@@ -79,8 +79,8 @@ def _one_line_errors(parser: argparse.ArgumentParser, prog: str) -> None:
     parser.error = error  # type: ignore[method-assign]
 
 
-PLACEMENT_NAMES = ("riders", "two_wheelers", "pedestrians", "group_chance", "group_size_max", "signs", "poles",
-                   "fences")
+PLACEMENT_NAMES = ("riders", "motor_share", "kerb_motor_share", "two_wheelers", "pedestrians", "group_chance",
+                   "group_size_max", "signs", "poles", "fences")
 
 
 def placement_from_args(rare: float, place: list[str]):

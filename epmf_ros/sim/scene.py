@@ -30,13 +30,16 @@ class Placement:
     """Rates of the rare classes, as multiples of the default streets' (multipliers) or as chances.
 
     riders: bicyclists and motorcyclists in the lanes (8 % of the traffic by default) and cyclists along
-    the kerb; two_wheelers: parked motorcycles and bicycles (no rider); pedestrians: people on the sidewalks;
-    group_chance / group_size_max: the chance a pedestrian walks with others and the largest group; signs:
-    sign plates on their posts; poles: street lamps (the spacing divided by it); fences: fence lines in the
-    green strips and between buildings (chances multiplied, at most 1).
+    the kerb; motor_share / kerb_motor_share: the share of those on motorcycles (0.5 and 0);
+    two_wheelers: parked motorcycles and bicycles (no rider); pedestrians: people on the sidewalks;
+    group_chance / group_size_max: the chance a pedestrian walks with others and the largest group;
+    signs: sign plates on their posts; poles: street lamps (the spacing divided by it); fences: fence lines
+    in the green strips and between buildings (chances multiplied, at most 1).
     """
 
     riders: float = 1.0
+    motor_share: float = 0.5
+    kerb_motor_share: float = 0.0
     two_wheelers: float = 1.0
     pedestrians: float = 1.0
     group_chance: float = 0.3
@@ -53,16 +56,21 @@ class Placement:
                 raise ValueError(f"placement {name} must be in [0, {top:g}], got {getattr(self, name)}")
         if self.poles <= 0.0:
             raise ValueError("placement poles must be above 0 (it divides the street lamps' spacing)")
+        if not (0.0 <= self.motor_share <= 1.0 and 0.0 <= self.kerb_motor_share <= 1.0):
+            raise ValueError("placement motor_share and kerb_motor_share must be in [0, 1]")
         if not 0.0 <= self.group_chance <= 1.0 or not 2 <= self.group_size_max <= 12:
             raise ValueError("placement group_chance must be in [0, 1] and group_size_max in [2, 12]")
 
     @classmethod
     def rare(cls, factor: float) -> Placement:
-        """Every rare class `factor` times as often; groups of pedestrians up to 5, as often as not."""
+        """Every rare class `factor` times as often; above 1, pedestrians in groups of up to 5 more often and
+        half the kerb's riders on motorcycles (motorcyclists are the rarest class)."""
         if factor == 1.0:
             return cls()
+        more = factor > 1
         return cls(riders=factor, two_wheelers=factor, pedestrians=factor, signs=factor, poles=factor,
-                   fences=factor, group_chance=min(1.0, 0.3 * factor), group_size_max=5 if factor > 1 else 3)
+                   fences=factor, group_chance=min(1.0, 0.3 * factor), group_size_max=5 if more else 3,
+                   kerb_motor_share=0.5 if more else 0.0)
 
 
 def _chance(base: float, factor: float) -> float:
@@ -572,7 +580,7 @@ def _traffic(st: _Street, lanes: int, lane_w: float, half: float, ego_lane: int,
             elif r < 0.92 - extra:
                 st.big_vehicle(x, yc, yaw, "other-vehicle")
             else:
-                motor = rng.random() < 0.5
+                motor = rng.random() < place.motor_share
                 st.two_wheeler(x, yc + (0 if motor else (-1 if not oncoming else 1) * lane_w * 0.35), yaw,
                                motor=motor, rider=True)
             x += gap + 5
@@ -580,6 +588,7 @@ def _traffic(st: _Street, lanes: int, lane_w: float, half: float, ego_lane: int,
         for _ in range(rng.poisson(0.6 * place.riders)):
             speed = rng.uniform(3, 7)
             st.mesh.velocity = (speed * -side, 0.0, 0.0)
-            st.two_wheeler(rng.uniform(-30, st.x1 - 10), side * (half - 0.45), np.pi * (side > 0), motor=False,
+            motor = place.kerb_motor_share > 0 and rng.random() < place.kerb_motor_share  # no draw by default
+            st.two_wheeler(rng.uniform(-30, st.x1 - 10), side * (half - 0.45), np.pi * (side > 0), motor=motor,
                            rider=True)
     st.mesh.velocity = (0.0, 0.0, 0.0)
