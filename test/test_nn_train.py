@@ -273,7 +273,8 @@ def test_bad_configs_are_one_line_errors(data, tmp_path, capsys):
     assert "unknown keys epoch" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("name", ["train_synthetic.yaml", "train_synthetic_lidar_only.yaml"])
+@pytest.mark.parametrize("name", ["train_synthetic.yaml", "train_synthetic_lidar_only.yaml",
+                                  "train_synthetic_authors.yaml"])
 def test_shipped_configs_parse(name):
     from .conftest import CONFIG
 
@@ -281,3 +282,16 @@ def test_shipped_configs_parse(name):
     assert config.preset == "small" and config.crop[0] % 32 == 0 and config.crop[1] % 32 == 0
     assert nh.Path(config.rig) == (CONFIG / "synthetic.yaml").resolve()
     assert config.loss.tau == 0.7 and config.loss.perception == 0.5 and config.loss.lovasz == 1.0
+
+
+def test_shipped_configs_keep_todays_recipe_and_the_candidate_takes_the_authors():
+    from .conftest import CONFIG
+
+    for name in ("train_synthetic.yaml", "train_synthetic_lidar_only.yaml"):
+        config = load_config(CONFIG / name)
+        assert config.recipe == "epmf_ros" and config.schedule.kind == "cosine"
+        assert config.sampling.kind == "uniform" and config.net == {}
+    candidate = load_config(CONFIG / "train_synthetic_authors.yaml")
+    assert candidate.recipe == "authors" and candidate.dropout is None  # the preset's 0.2
+    assert candidate.schedule.kind == "restarts" and candidate.epochs == 5 + 10 + 20
+    assert candidate.sampling.kind == "class_aware"

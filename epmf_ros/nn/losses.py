@@ -124,6 +124,21 @@ def perception_aware_loss(
     return (omega * kl).mean()  # Eq. (7), (9)
 
 
+def _authors_stream(logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One stream's (log O, O, log O of O clamped at 1e-8, C) for the authors' perception-aware losses."""
+    log_p = F.log_softmax(logits.float(), 1)
+    p = log_p.exp()
+    return log_p, p, p.clamp(min=1e-8).log(), confidence(p, dim=1, eps=1e-8)  # Eq. (5)
+
+
+def _authors_term(student: tuple, teacher: tuple, tau: float) -> torch.Tensor:
+    _, _, log_s, c_s = student
+    log_t, p_t, _, c_t = teacher
+    omega = (c_t - c_s).clamp(min=0.0) * (c_t >= tau)  # Eq. (6), (8)
+    kl = p_t * (log_t - log_s)  # per class: D_KL's summand
+    return (omega[:, None] * kl).mean()  # Eq. (7), (9): 1/Q, and 1/S from the mean over classes
+
+
 def perception_aware_loss_authors(student_logits: torch.Tensor, teacher_logits: torch.Tensor,
                                   tau: float = 0.7) -> torch.Tensor:
     """Eq. (6)-(9) as the authors' training code computes them, on whole (B, S, H, W) predictions:
@@ -134,14 +149,14 @@ def perception_aware_loss_authors(student_logits: torch.Tensor, teacher_logits: 
     p clamped at 1e-8. O_teacher log O_teacher is taken with the teacher's log-softmax: the same value, and
     a finite gradient where a probability underflows to 0.
     """
-    p_s = torch.softmax(student_logits.float(), 1)
-    log_t = F.log_softmax(teacher_logits.float(), 1)
-    p_t = log_t.exp()
-    log_s = p_s.clamp(min=1e-8).log()
-    c_s, c_t = confidence(p_s, dim=1, eps=1e-8), confidence(p_t, dim=1, eps=1e-8)  # Eq. (5)
-    omega = (c_t - c_s).clamp(min=0.0) * (c_t >= tau)  # Eq. (6), (8)
-    kl = p_t * (log_t - log_s)  # per class: D_KL's summand
-    return (omega[:, None] * kl).mean()  # Eq. (7), (9): 1/Q, and 1/S from the mean over classes
+    return _authors_term(_authors_stream(student_logits), _authors_stream(teacher_logits), tau)
+
+
+def perception_aware_losses_authors(lidar_logits: torch.Tensor, camera_logits: torch.Tensor,
+                                    tau: float = 0.7) -> tuple[torch.Tensor, torch.Tensor]:
+    """(L~per, L_per) of the authors' recipe, each stream's softmax and confidence computed once."""
+    lidar, camera = _authors_stream(lidar_logits), _authors_stream(camera_logits)
+    return _authors_term(lidar, camera, tau), _authors_term(camera, lidar, tau)
 
 
 def class_weights(counts: np.ndarray | Sequence[int], eps: float = 0.001) -> torch.Tensor:
@@ -219,8 +234,8 @@ class EPMFLoss(nn.Module):
             terms["camera_focal"] = focal_loss(camera, labels, self.alpha, s.focal_gamma, p_min)
             terms["camera_lovasz"] = lovasz_softmax(torch.softmax(camera.float(), 1), labels)
             if self.recipe == "authors":  # every pixel of the whole predictions
-                terms["lidar_perception"] = perception_aware_loss_authors(lidar_logits, camera_logits, s.tau)
-                terms["camera_perception"] = perception_aware_loss_authors(camera_logits, lidar_logits, s.tau)
+                terms["lidar_perception"], terms["camera_perception"] = perception_aware_losses_authors(
+                    lidar_logits, camera_logits, s.tau)
             else:
                 terms["lidar_perception"] = perception_aware_loss(lidar, camera, labels, s.tau)
                 terms["camera_perception"] = perception_aware_loss(camera, lidar, labels, s.tau)
