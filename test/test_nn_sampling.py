@@ -29,11 +29,16 @@ def test_repeat_factors_hand_computed():
 def test_weighted_epochs_draw_in_proportion_and_repeat_for_a_seed():
     weights = np.array([1.0, 1.0, 4.0, 2.0])
     draws = weighted_epoch(weights, 40_000, torch.Generator().manual_seed(5))
-    share = np.bincount(draws, minlength=4) / 40_000
+    share = np.bincount(np.array(draws) % 4, minlength=4) / 40_000
     assert share == pytest.approx(weights / weights.sum(), abs=0.01)
     again = weighted_epoch(weights, 100, torch.Generator().manual_seed(5))
     assert again == weighted_epoch(weights, 100, torch.Generator().manual_seed(5))
     assert again != weighted_epoch(weights, 100, torch.Generator().manual_seed(6))
+
+
+def test_repeated_draws_of_an_item_get_their_own_index():
+    # Item 1 only (weight 0 elsewhere): its draws are 1, 1 + 3, 1 + 6, ... (the same item, other augmentation).
+    assert weighted_epoch(np.array([0.0, 1.0, 0.0]), 4, torch.Generator().manual_seed(0)) == [1, 4, 7, 10]
 
 
 def test_bad_sampling_settings_are_refused():

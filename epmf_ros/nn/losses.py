@@ -242,14 +242,14 @@ class EPMFLoss(nn.Module):
         return terms
 
     def weights(self) -> torch.Tensor:
-        """The multiplier each term's value gets in the objective now (for the training log)."""
+        """The learned weights for the training log: exp(-s) (epmf_ros, multiplying c_k L_k), 1 / (2 sigma^2)
+        (authors, multiplying L_k), 1 without learned weights."""
         with torch.no_grad():
             if self.log_vars is not None:
-                s = self.log_vars.clamp(-self.settings.log_var_limit, self.settings.log_var_limit)
-                return torch.exp(-s) * torch.tensor(self.coefficients)
+                return torch.exp(-self.log_vars)
             if self.sigmas is not None:
                 return 1.0 / (2.0 * self.sigmas ** 2)
-            return torch.tensor(self.coefficients)
+            return torch.ones(len(self.names))
 
     def forward(self, lidar_logits: torch.Tensor, camera_logits: torch.Tensor | None,
                 target: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:

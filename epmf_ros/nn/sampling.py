@@ -42,7 +42,14 @@ def repeat_factors(counts: np.ndarray, sampling: Sampling) -> np.ndarray:
 
 
 def weighted_epoch(weights: np.ndarray, length: int, generator: torch.Generator) -> list[int]:
-    """The item indices of one epoch: `length` draws in proportion to `weights`, with replacement."""
+    """The item indices of one epoch: `length` draws in proportion to `weights`, with replacement. The k-th
+    draw of item i in the epoch is index i + k * len(weights): the same item (FolderDataset's indices wrap)
+    with its own augmentation and crop, which hang on the index."""
     draws = torch.multinomial(torch.as_tensor(weights, dtype=torch.float64), length, replacement=True,
-                              generator=generator)
-    return draws.tolist()
+                              generator=generator).numpy()
+    seen = np.zeros(len(weights), dtype=np.int64)
+    indices = np.empty_like(draws)
+    for position, item in enumerate(draws):  # one step per draw of the epoch, not per point
+        indices[position] = item + seen[item] * len(weights)
+        seen[item] += 1
+    return indices.tolist()
