@@ -11,8 +11,8 @@ Two recipes: `epmf_ros` (the shipped models') and `authors`, the authors' public
 variants (nn/losses.py), class weights with eps 1e-8, AdamW in place of Adam (the uncertainty weights decay
 with the LiDAR stream there), and channel dropout (Dropout2d) after the camera stream's last two stages.
 
-Each epoch: train, validate (mIoU per point over the view's points, as the evaluator
-counts), write `last.pt` (and `best.pt` on a new best), one JSON line in `metrics.jsonl` and `curves.png`.
+Each epoch: train, validate (mIoU per point over the view's points, as the evaluator counts), write
+`last.pt` (and `best.pt` on a new best), one JSON line in `metrics.jsonl` and `curves.png`.
 Under torchrun (WORLD_SIZE > 1) the same loop runs with DistributedDataParallel; rank 0 writes.
 
 Config (YAML or JSON; paths relative to the config file's folder):
