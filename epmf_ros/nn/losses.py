@@ -10,8 +10,9 @@ Two recipes (`EPMFLoss(recipe=...)`, the training config's `recipe`):
   learned weights stand in for lambda and gamma); focal on p clamped at 1e-6; class weights with eps 1e-8.
 
 Conventions: logits are (B, S, H, W) (or (P, S) rows with (P,) labels); the label image is (B, H, W) int64
-with 0 = unlabelled, and only labelled pixels count anywhere (the paper's K, and its Q taken over labelled
-pixels: a pixel with no point has no target and no LiDAR evidence).
+with 0 = unlabelled, and only labelled pixels count (the paper's K, and in "epmf_ros" its Q taken over
+labelled pixels: a pixel with no point has no target and no LiDAR evidence), except in the authors'
+perception-aware terms.
 """
 
 from __future__ import annotations
