@@ -103,3 +103,16 @@ def test_placement_options_are_checked():
             placement_from_args(1.0, bad)
     with pytest.raises(InputError, match="riders"):
         placement_from_args(20.0, [])
+
+
+def test_worker_processes_use_the_same_placement(tmp_path):
+    from . import sim_helpers as sh
+
+    rig = load_rig(sh.write_scaled_rig(tmp_path / "rig.yaml", 0.25))
+    lidar = replace(HDL64E, azimuth_steps=256)
+    sim = Simulator(rig, seed=2, lidar=lidar, placement=Placement.rare(5.0))
+    alone = [f.scan.labels for f in sim.frames(range(2))]
+    pooled = [f.scan.labels for f in sim.frames(range(2), workers=2)]
+    default = [f.scan.labels for f in Simulator(rig, seed=2, lidar=lidar).frames(range(2))]
+    assert all(np.array_equal(a, b) for a, b in zip(alone, pooled, strict=True))
+    assert not all(np.array_equal(a, b) for a, b in zip(alone, default, strict=True))
