@@ -116,3 +116,20 @@ def test_worker_processes_use_the_same_placement(tmp_path):
     default = [f.scan.labels for f in Simulator(rig, seed=2, lidar=lidar).frames(range(2))]
     assert all(np.array_equal(a, b) for a, b in zip(alone, pooled, strict=True))
     assert not all(np.array_equal(a, b) for a, b in zip(alone, default, strict=True))
+
+
+def test_the_dataset_records_a_placement_that_is_not_the_default(tmp_path):
+    import json
+
+    from epmf_ros.sim.dataset import write_dataset
+
+    from . import sim_helpers as sh
+
+    rig = load_rig(sh.write_scaled_rig(tmp_path / "rig.yaml", 0.25))
+    lidar = replace(HDL64E, azimuth_steps=256)
+    for name, placement in (("rare", Placement.rare(3.0)), ("default", Placement())):
+        write_dataset(tmp_path / name, Simulator(rig, seed=2, lidar=lidar, placement=placement), range(1),
+                      progress=False)
+    rare = json.loads((tmp_path / "rare" / "sequences" / "00" / "sim.json").read_text())
+    assert rare["placement"]["riders"] == 3.0 and rare["placement"]["kerb_motor_share"] == 0.5
+    assert "placement" not in json.loads((tmp_path / "default" / "sequences" / "00" / "sim.json").read_text())

@@ -4,12 +4,13 @@
     <out>/sequences/<NN>/labels/<id>.label   uint32 raw label | instance << 16
     <out>/sequences/<NN>/<camera>/<id>.png   RGB (camera image_2 on the default rig)
     <out>/sequences/<NN>/calib.txt           P2, R0_rect, Tr (KITTI's keys; P_<name>... for other names)
-    <out>/sequences/<NN>/times.txt, poses.txt, sim.json (seed, LiDAR model, lighting per frame)
+    <out>/sequences/<NN>/times.txt, poses.txt, sim.json (seed, LiDAR model, lighting per frame, placement)
     <out>/rig.yaml                           the rig that was simulated
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Iterable
 from pathlib import Path
@@ -21,6 +22,7 @@ import yaml
 from epmf_ros.errors import InputError
 from epmf_ros.geometry import Intrinsics
 from epmf_ros.rig import Rig
+from epmf_ros.sim.scene import Placement
 from epmf_ros.sim.simulate import SimFrame, Simulator
 
 
@@ -84,6 +86,8 @@ def write_dataset(out: str | Path, sim: Simulator, frames: Iterable[int], rig_pa
     meta = {"seed": sim.seed, "lidar": sim.lidar.name, "beams": sim.lidar.beams,
             "azimuth_steps": sim.lidar.azimuth_steps, "max_range": sim.lidar.max_range,
             "frames_per_scene": sim.frames_per_scene, "frames": frames, "lighting": lighting}
+    if sim.placement != Placement():  # rare-class knobs: recorded when set, so default output is unchanged
+        meta["placement"] = dataclasses.asdict(sim.placement)
     (seq / "sim.json").write_text(json.dumps(meta, indent=1) + "\n")
     return seq
 
