@@ -195,16 +195,34 @@ def recorded_predictor(sample: Sample) -> np.ndarray:
     return sample.recorded
 
 
-def load_engine(path: str, rig: Rig, threads: int | None) -> Engine:
+def load_engine(path: str, rig: Rig, threads: int | None, warmup: bool = True) -> Engine:
     return Engine(path, providers=rig.providers, threads=rig.threads if threads is None else threads,
-                  expected_classes=len(rig.classes))
+                  expected_classes=len(rig.classes) if rig.classes_given else None, warmup=warmup)
 
 
-def build_predictors(settings: Settings, rig: Rig, times: StageTimes) -> dict[str, Predictor]:
+def common_classes(infos: dict[str, object], rig: Rig) -> tuple[str, ...]:
+    """The class set a run scores in: the models' (ModelInfo by model path; they must agree), else the rig's."""
+    sets = {info.classes for info in infos.values()}
+    if len(sets) > 1:
+        raise InputError("the models have different class sets: "
+                         + "; ".join(f"{path}: {len(info.classes)} classes" for path, info in infos.items()))
+    return sets.pop() if sets else rig.classes
+
+
+def run_classes(settings: Settings, rig: Rig) -> tuple[str, ...]:
+    """common_classes of the run's models, read without running them."""
+    return common_classes({path: load_engine(path, rig, 1, warmup=False).info for path in settings.models}, rig)
+
+
+def build_predictors(settings: Settings, rig: Rig, times: StageTimes, infos: dict | None = None
+                     ) -> dict[str, Predictor]:
+    """One predictor per model (and the recorded labels); `infos` receives each model's ModelInfo by path."""
     predictors: dict[str, Predictor] = {}
     names = model_names(settings.models, settings.predictions_topic)
     for name, path in zip(names, settings.models, strict=False):
         engine = load_engine(path, rig, settings.threads)
+        if infos is not None:
+            infos[path] = engine.info
         predictors[name] = model_predictor(FusionPipeline(rig, TimedEngine(engine, times)), times)
     if settings.predictions_topic:
         predictors[names[-1]] = recorded_predictor
@@ -305,11 +323,12 @@ def make_tasks(
     return [Task("dataset", str(dataset), int(a), int(b)) for a, b in zip(bounds, bounds[1:], strict=False)], n
 
 
-def in_camera_view(samples: Iterable[Sample], rig: Rig) -> Iterator[Sample]:
-    """Score only the points some camera sees, as the paper's front-view protocol (SemanticKITTI-FV):
-    a fusion network leaves the rest unlabelled by design, so their ground truth becomes 0 (ignored)."""
+def in_camera_view(samples: Iterable[Sample], rig: Rig, info: object | None = None) -> Iterator[Sample]:
+    """Score only the points some camera sees (as the model's input contract keeps them, given its
+    `info`), as the paper's front-view protocol (SemanticKITTI-FV): a fusion network leaves the rest
+    unlabelled by design, so their ground truth becomes 0 (ignored)."""
     for sample in samples:
-        covered = camera_coverage(sample.frame, rig)
+        covered = camera_coverage(sample.frame, rig, info)
         yield replace(sample, gt=np.where(covered, sample.gt, 0).astype(sample.gt.dtype))
 
 
@@ -378,13 +397,16 @@ def run_task(task: Task, task_index: int, settings: Settings, progress: Callable
     rig = load_rig(settings.rig)
     lut = label_lut(settings.label_map)
     times = StageTimes()
-    predictors = build_predictors(settings, rig, times)
+    infos: dict = {}
+    predictors = build_predictors(settings, rig, times, infos)
+    classes = common_classes(infos, rig)
+    info = next(iter(infos.values()), None)  # the first model's contract says which points are in view
     save = None
     if settings.save_dir:
         save = _saver(Path(settings.save_dir), task_index, several=len(predictors) > 1)
     skipped: Counter = Counter()
-    samples = in_camera_view(open_samples(task, settings, rig, lut, skipped), rig)
-    partial = score_samples(samples, predictors, len(rig.classes),
+    samples = in_camera_view(open_samples(task, settings, rig, lut, skipped), rig, info)
+    partial = score_samples(samples, predictors, len(classes),
                             settings.edges, times, save, settings.max_frames, progress)
     partial.skipped = skipped
     return partial

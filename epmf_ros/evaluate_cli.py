@@ -78,7 +78,7 @@ def _check(args) -> None:
 def run(args) -> int:
     from tqdm import tqdm
 
-    from epmf_ros.evaluate import Settings, evaluate, label_lut, make_tasks
+    from epmf_ros.evaluate import Settings, evaluate, label_lut, make_tasks, run_classes
     from epmf_ros.report import distance_table, write_report
     from epmf_ros.rig import load_rig
 
@@ -90,6 +90,7 @@ def run(args) -> int:
         label_map=args.label_map, edges=validate_edges(args.bins), max_frames=args.max_frames,
         save_dir=args.save_predictions,
     )
+    classes = run_classes(settings, rig)  # the models' class set: names in the report
     tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, rig.lidar_topic)
     start = time.perf_counter()
     with tqdm(total=total, unit="frame", desc="eval", disable=args.no_progress, file=sys.stderr) as bar:
@@ -98,7 +99,7 @@ def run(args) -> int:
     if result.frames == 0:
         raise InputError("no frame to evaluate: no cloud with ground truth in " + ", ".join(t.path for t in tasks))
     sources = [task.path for task in tasks if task.start == 0]
-    report = write_report(Path(args.report), result.accumulators, rig.classes, sources)
+    report = write_report(Path(args.report), result.accumulators, classes, sources)
     print(distance_table(report))
     if result.skipped:
         print("frames not scored: " + ", ".join(f"{n} {why}" for why, n in sorted(result.skipped.items())))

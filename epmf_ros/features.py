@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from epmf_ros.geometry import CropWindow, ViewGeometry
+from epmf_ros.model_info import PixelWinner
 
 # ImageNet statistics: the camera stream's input convention (RGB in [0, 1], then standardised).
 IMAGE_MEAN = (0.485, 0.456, 0.406)
@@ -41,18 +42,28 @@ class LidarImage:
         return dense.reshape(5, self.height, self.width)
 
 
-def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None = None) -> LidarImage:
-    """Scatter the view's points into the window, the nearest point winning each pixel.
+def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None = None,
+                depth_from_xyz: bool = False, winner: PixelWinner = "nearest") -> LidarImage:
+    """Scatter the view's points into the window, the nearest point (or, `winner="last"`, the last in
+    cloud order) winning each pixel.
 
     `xyz` replaces the points' own coordinates as the x, y, z channels (camera-frame features); the
-    range d is always measured from the LiDAR.
+    range d is measured from the LiDAR, or with `depth_from_xyz` from the origin of `xyz` (the camera).
     """
     pts = points[view.index]
     coords = pts[:, :3] if xyz is None else xyz[view.index]
-    rng = np.sqrt(np.einsum("ij,ij->i", pts[:, :3], pts[:, :3]))
+    ranged = coords if depth_from_xyz else pts[:, :3]
+    rng = np.sqrt(np.einsum("ij,ij->i", ranged, ranged))
     pixel = view.rows * view.window.width + view.cols
-    # Sort by pixel, then by range (mm steps): the first point of each run of equal pixels is the nearest.
-    order = np.argsort(pixel * (1 << 24) + np.minimum(rng * 1000, (1 << 24) - 1).astype(np.int64), kind="stable")
+    if winner == "last":
+        # The authors' plain scatter: the last write of a pixel stays. view.index ascends, so reversed
+        # cloud order puts the last point of each pixel first in a stable sort.
+        reverse = np.arange(len(pixel))[::-1]
+        order = reverse[np.argsort(pixel[::-1], kind="stable")]
+    else:
+        # Sort by pixel, then by range (mm steps): the first point of each run of equal pixels is the nearest.
+        key = pixel * (1 << 24) + np.minimum(rng * 1000, (1 << 24) - 1).astype(np.int64)
+        order = np.argsort(key, kind="stable")
     sorted_pixel = pixel[order]
     first = np.empty(len(order), dtype=bool)
     first[:1] = True
@@ -76,11 +87,16 @@ def normalize_lidar(image: LidarImage, mean: np.ndarray, std: np.ndarray) -> np.
     return dense.reshape(5, image.height, image.width)
 
 
-def image_region(shape: tuple[int, ...], window: CropWindow) -> tuple[tuple[slice, slice], tuple[slice, slice]] | None:
-    """The part of the window inside an image of `shape`: (image slices, window slices), or None."""
+def image_region(shape: tuple[int, ...], window: CropWindow, content: CropWindow | None = None
+                 ) -> tuple[tuple[slice, slice], tuple[slice, slice]] | None:
+    """The part of the window inside an image of `shape` (and inside `content`, when given): (image
+    slices, window slices), or None."""
     H, W = shape[:2]
     r0, r1 = max(window.row, 0), min(window.row + window.height, H)
     c0, c1 = max(window.col, 0), min(window.col + window.width, W)
+    if content is not None:
+        r0, r1 = max(r0, content.row), min(r1, content.row + content.height)
+        c0, c1 = max(c0, content.col), min(c1, content.col + content.width)
     if r1 <= r0 or c1 <= c0:
         return None
     src = (slice(r0, r1), slice(c0, c1))
@@ -105,11 +121,13 @@ def camera_tensor(
     window: CropWindow,
     mean: tuple[float, ...] = IMAGE_MEAN,
     std: tuple[float, ...] = IMAGE_STD,
+    content: CropWindow | None = None,
 ) -> np.ndarray:
-    """The 3 x h x w standardised RGB tensor of the window; outside the image, and for a silent camera
-    (`image` None), 0: the dataset mean colour, i.e. a blank image."""
+    """The 3 x h x w standardised RGB tensor of the window; outside the image (and outside `content`,
+    the part of the window that shows it, when given), and for a silent camera (`image` None), 0: the
+    dataset mean colour, i.e. a blank image (black under unit scaling, mean 0 and std 1)."""
     out = np.zeros((3, window.height, window.width), dtype=np.float32)
-    region = None if image is None else image_region(image.shape, window)
+    region = None if image is None else image_region(image.shape, window, content)
     if region is not None:
         src, dst = region
         pixels = image[src]

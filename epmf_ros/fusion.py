@@ -3,7 +3,7 @@ from sensor data to labels, shared by the node, the evaluator, training and expo
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -11,7 +11,8 @@ import numpy as np
 from epmf_ros.errors import InputError
 from epmf_ros.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, lidar_image, normalize_lidar
 from epmf_ros.frame import CameraView, Frame
-from epmf_ros.geometry import CropPolicy, CropWindow, ViewGeometry, cac, project_points
+from epmf_ros.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, keep_mask, project_points
+from epmf_ros.model_info import DepthOrigin, InputContract, PixelWinner
 from epmf_ros.rig import Rig
 
 
@@ -51,10 +52,22 @@ class Segmentation:
         return any(view.blank for view in self.views)
 
 
+@dataclass(frozen=True)
+class ViewRules:
+    """How one camera's inputs are built: the model's input contract (epmf_ros.model_info.InputContract)
+    applied to that camera of the rig."""
+
+    policy: CropPolicy
+    resize: tuple[float, float] = (1.0, 1.0)  # (rows, cols) scale of the image and of K and P
+    camera_frame_features: bool = False
+    depth_origin: DepthOrigin = "lidar"
+    winner: PixelWinner = "nearest"
+
+
 class Engine(Protocol):
     """What the pipeline needs of an inference engine (epmf_ros.engine.Engine is the real one)."""
 
-    info: object  # carries lidar_mean, lidar_std, image_mean, image_std, fixed_size, stride
+    info: object  # an epmf_ros.model_info.ModelInfo (or an object with its fields; contract optional)
 
     def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray]: ...
@@ -71,8 +84,8 @@ def validate_points(points: np.ndarray) -> np.ndarray:
 def view_geometry(
     points: np.ndarray, view: CameraView, policy: CropPolicy, min_depth: float = 0.1
 ) -> tuple[np.ndarray, ViewGeometry]:
-    """Project (Eq. 1) and crop (CAC) one camera's view; non-finite points (zeroed in the returned copy)
-    stay index-aligned and out of every view."""
+    """Project (Eq. 1), keep (the policy's rule) and crop (CAC, or the policy's canvas) one camera's view;
+    non-finite points (zeroed in the returned copy) stay index-aligned and out of every view."""
     finite = None if np.isfinite(points).all() else np.isfinite(points).all(axis=1)
     if finite is not None:
         points = np.where(finite[:, None], points, np.float32(0.0))
@@ -80,18 +93,82 @@ def view_geometry(
     projection = project_points(points, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
     if finite is not None:
         projection.in_front[~finite] = False
-    return points, cac(projection, intrinsics.width, intrinsics.height, policy)
+    keep = None
+    if policy.keep != "image":
+        keep = keep_mask(points, projection, view.T_cam_lidar, intrinsics.width, intrinsics.height, policy)
+    return points, cac(projection, intrinsics.width, intrinsics.height, policy, keep)
 
 
-def camera_coverage(frame: Frame, rig: Rig) -> np.ndarray:
-    """The points inside at least one camera's CAC view: those the fusion network labels, and the points
-    a front-view evaluation scores (the paper's SemanticKITTI-FV protocol)."""
+def resize_view(view: CameraView, scale: tuple[float, float]) -> CameraView:
+    """The view as a model that resizes this camera sees it: the image resized to (int(rows * H),
+    int(cols * W)) with antialiased bilinear filtering (PIL's, as torchvision's Resize on the authors'
+    PIL images), and K and P scaled by the same factors, so points project into the resized image."""
+    rows, cols = scale
+    if (rows, cols) == (1.0, 1.0):
+        return view
+    intrinsics = view.intrinsics
+    height, width = int(rows * intrinsics.height), int(cols * intrinsics.width)
+    if height < 1 or width < 1:
+        raise InputError(f"camera {view.name}: resizing {intrinsics.width} x {intrinsics.height} by {scale} "
+                         "leaves no pixel")
+    to_resized = np.diag([cols, rows, 1.0])
+    resized = Intrinsics(width=width, height=height, K=to_resized @ intrinsics.K, P=to_resized @ intrinsics.P,
+                         R=intrinsics.R, D=intrinsics.D, distortion_model=intrinsics.distortion_model)
+    image = None
+    if view.image is not None:
+        from PIL import Image
+
+        image = np.asarray(Image.fromarray(view.image).resize((width, height), Image.Resampling.BILINEAR))
+    return replace(view, image=image, intrinsics=resized)
+
+
+def view_rules(rig: Rig, info: object) -> dict[str, ViewRules]:
+    """The model's input contract applied to each camera of the rig; InputError when a rig camera is not
+    one the contract names."""
+    contract: InputContract = getattr(info, "contract", None) or InputContract()
+    unfit = contract.unfit_camera(rig.camera_names)
+    if unfit is not None:
+        raise InputError(f"{rig.source}: camera {unfit} is not one the model was made for "
+                         f"({', '.join(c.name for c in contract.cameras)})")
+    stride = int(getattr(info, "stride", 32))
+    fixed = getattr(info, "fixed_size", None)
+    base = CropPolicy(
+        stride=contract.pad_multiple or max(rig.crop.stride, stride),
+        size=tuple(fixed) if fixed else (rig.crop.size if contract.canvas == "cac" else None),
+        extend_above=rig.crop.extend_above if contract.keep == "image" else 0,
+        keep=contract.keep,
+        canvas=contract.canvas,
+        rounding=contract.pixel_rounding,
+        min_lidar_x=contract.min_lidar_x,
+    )
+    camera_frame = getattr(info, "feature_frame", "lidar") == "camera"
+    rules = {}
+    for name in rig.camera_names:
+        camera = contract.camera(name)
+        rules[name] = ViewRules(
+            policy=replace(base, half_angle=camera.half_angle),
+            resize=tuple(camera.resize),
+            camera_frame_features=camera_frame,
+            depth_origin=contract.depth_origin,
+            winner=contract.pixel_winner,
+        )
+    return rules
+
+
+def camera_coverage(frame: Frame, rig: Rig, info: object | None = None) -> np.ndarray:
+    """The points inside at least one camera's view (CAC's, or the one `info`'s contract keeps): those the
+    fusion network labels, and the points a front-view evaluation scores (the paper's SemanticKITTI-FV
+    protocol)."""
     points = validate_points(frame.points)
+    rules = view_rules(rig, info) if info is not None else None
     covered = np.zeros(len(points), dtype=bool)
     for name in rig.camera_names:
         view = frame.views.get(name)
         if view is not None:
-            covered[view_geometry(points, view, rig.crop, rig.min_depth)[1].index] = True
+            policy = rig.crop if rules is None else rules[name].policy
+            if rules is not None:
+                view = resize_view(replace(view, image=None), rules[name].resize)
+            covered[view_geometry(points, view, policy, rig.min_depth)[1].index] = True
     return covered
 
 
@@ -102,8 +179,12 @@ def prepare_view(
     normalization: Normalization,
     min_depth: float = 0.1,
     camera_frame_features: bool = False,
+    resize: tuple[float, float] = (1.0, 1.0),
+    depth_origin: DepthOrigin = "lidar",
+    winner: PixelWinner = "nearest",
 ) -> ModelInputs:
-    """Project (Eq. 1), crop (CAC) and build the two input tensors for one camera."""
+    """Project (Eq. 1), crop (CAC) and build the two input tensors for one camera; `resize`, `depth_origin`
+    and `winner` as ViewRules (a model's input contract) say."""
     intrinsics = view.intrinsics
     if view.image is not None:
         if view.image.ndim != 3 or view.image.shape[2] != 3:
@@ -113,13 +194,16 @@ def prepare_view(
                 f"camera {view.name}: image is {view.image.shape[1]} x {view.image.shape[0]} but CameraInfo "
                 f"says {intrinsics.width} x {intrinsics.height}"
             )
+    view = resize_view(view, resize)
     points, geometry = view_geometry(points, view, policy, min_depth)
     coords = None
     if camera_frame_features:
         coords = (points[:, :3] @ view.T_cam_lidar[:3, :3].T + view.T_cam_lidar[:3, 3]).astype(np.float32)
-    scan = lidar_image(points, geometry, coords)
+    scan = lidar_image(points, geometry, coords, depth_from_xyz=coords is not None and depth_origin == "camera",
+                       winner=winner)
     lidar = normalize_lidar(scan, normalization.lidar_mean, normalization.lidar_std)[None]
-    rgb = camera_tensor(view.image, geometry.window, normalization.image_mean, normalization.image_std)[None]
+    rgb = camera_tensor(view.image, geometry.window, normalization.image_mean, normalization.image_std,
+                        geometry.content)[None]
     return ModelInputs(
         camera=view.name,
         window=geometry.window,
@@ -154,26 +238,37 @@ class FusionPipeline:
         self.rig = rig
         self.engine = engine
         info = engine.info
+        unit = getattr(getattr(info, "contract", None), "image_scaling", "imagenet") == "unit"
         self.normalization = Normalization(
             lidar_mean=np.asarray(info.lidar_mean), lidar_std=np.asarray(info.lidar_std),
-            image_mean=tuple(info.image_mean), image_std=tuple(info.image_std),
+            image_mean=(0.0, 0.0, 0.0) if unit else tuple(info.image_mean),
+            image_std=(1.0, 1.0, 1.0) if unit else tuple(info.image_std),
         )
-        self.camera_frame_features = getattr(info, "feature_frame", "lidar") == "camera"
-        fixed = getattr(info, "fixed_size", None)
-        self.policy = CropPolicy(
-            stride=max(rig.crop.stride, int(getattr(info, "stride", 32))),
-            size=tuple(fixed) if fixed else rig.crop.size,
-            extend_above=rig.crop.extend_above,
-        )
+        self.rules = view_rules(rig, info)  # raises when the rig's cameras do not fit the model
+        first = self.rules[rig.camera_names[0]]
+        # The first camera's policy and feature frame, for callers that build one view by hand.
+        self.policy = first.policy
+        self.camera_frame_features = first.camera_frame_features
+
+    def prepare_view(self, points: np.ndarray, view: CameraView) -> ModelInputs:
+        """One camera's inputs under the model's contract (`points` already validated)."""
+        rules = self.rules.get(view.name)
+        if rules is None:
+            raise InputError(f"camera {view.name} is not a camera of the rig {self.rig.source}")
+        return prepare_view(points, view, rules.policy, self.normalization, self.rig.min_depth,
+                            rules.camera_frame_features, rules.resize, rules.depth_origin, rules.winner)
 
     def prepare(self, frame: Frame) -> list[ModelInputs]:
         points = validate_points(frame.points)
         return [
-            prepare_view(points, view, self.policy, self.normalization, self.rig.min_depth,
-                         self.camera_frame_features)
+            self.prepare_view(points, view)
             for name in self.rig.camera_names
             if (view := frame.views.get(name)) is not None
         ]
+
+    def coverage(self, frame: Frame) -> np.ndarray:
+        """The points some camera's view keeps under the model's contract (camera_coverage)."""
+        return camera_coverage(frame, self.rig, self.engine.info)
 
     def infer(self, inputs: ModelInputs) -> tuple[np.ndarray, np.ndarray]:
         return self.engine.run(inputs.lidar, inputs.rgb, inputs.pixel)

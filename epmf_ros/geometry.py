@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from epmf_ros.errors import InputError
+from epmf_ros.model_info import Canvas, KeepRule, PixelRounding
 
 DISTORTION_MODELS = ("plumb_bob", "rational_polynomial", "equidistant", "none", "")
 
@@ -72,12 +73,19 @@ class CropWindow:
 
 @dataclass(frozen=True)
 class CropPolicy:
-    """How CAC sizes its window: a multiple of `stride`, or exactly `size` (a fixed-size model); the window
-    may reach `extend_above` rows above the image when the LiDAR sees higher than the camera."""
+    """Which points a view keeps and the window (canvas) it shows them in, as a model's input contract says
+    (epmf_ros.model_info.InputContract: the meaning of keep, canvas and rounding). The `cac` canvas is a
+    multiple of `stride`, or exactly `size` (a fixed-size model), and may reach `extend_above` rows above
+    the image when the LiDAR sees higher than the camera; the other canvases are multiples of `stride`."""
 
     stride: int = 32
     size: tuple[int, int] | None = None  # (height, width)
     extend_above: int = 0
+    keep: KeepRule = "image"
+    canvas: Canvas = "cac"
+    rounding: PixelRounding = "floor"
+    half_angle: float | None = None  # degrees, for keep "sector"
+    min_lidar_x: float = 0.5  # metres, for keep "kitti"
 
 
 def homogeneous(matrix: np.ndarray) -> np.ndarray:
@@ -173,21 +181,56 @@ def fov_mask(projection: Projection, width: int, height: int, extend_above: int 
         )
 
 
-def crop_window(rows: np.ndarray, cols: np.ndarray, width: int, height: int, policy: CropPolicy) -> CropWindow:
-    """CAC's cropping: the rows and columns covered by projected points, padded to a multiple of the
-    stride (or padded or cut to the fixed model size). With no point in view, the bottom of the image."""
-    top_limit = -policy.extend_above
+def keep_mask(points: np.ndarray, projection: Projection, T_cam_lidar: np.ndarray, width: int, height: int,
+              policy: CropPolicy) -> np.ndarray:
+    """The points a view keeps under the policy's keep rule (InputContract.keep)."""
+    if policy.keep == "image":
+        return fov_mask(projection, width, height, policy.extend_above)
+    if policy.keep == "kitti":
+        # The authors' SemanticKITTI rule: in front of the LiDAR, then strictly inside the image.
+        with np.errstate(invalid="ignore"):
+            return (projection.in_front & (points[:, 0] > policy.min_lidar_x) & (projection.u > 0)
+                    & (projection.u < width) & (projection.v > 0) & (projection.v < height))
+    if policy.keep == "sector":
+        # The authors' nuScenes rule: a horizontal sector around the optical axis, above or below the image
+        # or beside it alike (the canvas reaches there, black).
+        R, t = T_cam_lidar[:3, :3], T_cam_lidar[:3, 3]
+        x_cam = points[:, :3] @ R[0] + t[0]
+        z_cam = points[:, :3] @ R[2] + t[2]
+        angle = np.degrees(np.arctan2(x_cam, z_cam))
+        return projection.in_front & (np.abs(angle) <= policy.half_angle)
+    raise InputError(f"unknown keep rule {policy.keep!r}")
+
+
+def _cover(rows: np.ndarray, cols: np.ndarray, width: int, height: int) -> tuple[int, int, int, int]:
+    """[r0, r1) x [c0, c1) covered by the points' pixels; the whole image when there is none."""
     if len(rows):
-        r0, r1 = int(rows.min()), int(rows.max()) + 1
-        c0, c1 = int(cols.min()), int(cols.max()) + 1
-    else:
-        r0, r1, c0, c1 = 0, height, 0, width
+        return int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1
+    return 0, height, 0, width
+
+
+def _ceil_to(n: int, multiple: int) -> int:
+    return -(-n // multiple) * multiple
+
+
+def crop_window(rows: np.ndarray, cols: np.ndarray, width: int, height: int, policy: CropPolicy) -> CropWindow:
+    """The view's window under the policy's canvas rule (see CropPolicy); for `cac`, CAC's cropping: the
+    rows and columns covered by projected points, padded to a multiple of the stride (or padded or cut to
+    the fixed model size). With no point in view, the bottom of the image."""
+    s = policy.stride
+    if policy.canvas == "image":
+        h, w = _ceil_to(height, s), _ceil_to(width, s)
+        return CropWindow(row=-((h - height) // 2), col=-((w - width) // 2), height=h, width=w)
+    r0, r1, c0, c1 = _cover(rows, cols, width, height)
+    if policy.canvas == "points":
+        # The authors' nuScenes canvas: rows padded at the bottom only, columns floor(p / 2) on the left.
+        h, w = _ceil_to(r1 - r0, s), _ceil_to(c1 - c0, s)
+        return CropWindow(row=r0, col=c0 - (w - (c1 - c0)) // 2, height=h, width=w)
+    top_limit = -policy.extend_above
     if policy.size is not None:
         h, w = policy.size
     else:
-        s = policy.stride
-        h = -(-(r1 - r0) // s) * s
-        w = -(-(c1 - c0) // s) * s
+        h, w = _ceil_to(r1 - r0, s), _ceil_to(c1 - c0, s)
     return CropWindow(
         row=_place(r0, r1, h, top_limit, height),
         col=_place(c0, c1, w, 0, width),
@@ -204,7 +247,6 @@ def _place(lo: int, hi: int, size: int, limit_lo: int, limit_hi: int) -> int:
     return max(start, limit_lo)
 
 
-
 @dataclass(frozen=True)
 class ViewGeometry:
     """The points one camera keeps after CAC, their pixels in window coordinates, and the window."""
@@ -213,17 +255,25 @@ class ViewGeometry:
     rows: np.ndarray
     cols: np.ndarray
     window: CropWindow
+    content: CropWindow | None = None  # the part of the window showing the image; None: all of it
 
 
-def cac(projection: Projection, width: int, height: int, policy: CropPolicy) -> ViewGeometry:
-    """Cross-modal alignment and cropping (Sec. 3.1): keep the points in the camera's view and the window
-    they cover. A fixed-size window smaller than that cover drops the points it cuts off."""
-    index = np.flatnonzero(fov_mask(projection, width, height, policy.extend_above))
-    v = np.floor(projection.v[index]).astype(np.int64)
-    u = np.floor(projection.u[index]).astype(np.int64)
+def cac(projection: Projection, width: int, height: int, policy: CropPolicy, keep: np.ndarray | None = None
+        ) -> ViewGeometry:
+    """Cross-modal alignment and cropping (Sec. 3.1): keep the points in the camera's view (`keep`, else
+    those in the image) and the window they cover. A fixed-size window smaller than that cover drops the
+    points it cuts off."""
+    index = np.flatnonzero(fov_mask(projection, width, height, policy.extend_above) if keep is None else keep)
+    round_down = np.trunc if policy.rounding == "trunc" else np.floor
+    v = round_down(projection.v[index]).astype(np.int64)
+    u = round_down(projection.u[index]).astype(np.int64)
     window = crop_window(v, u, width, height, policy)
+    content = None
+    if policy.canvas == "points":
+        r0, r1, c0, c1 = _cover(v, u, width, height)
+        content = CropWindow(row=r0, col=c0, height=r1 - r0, width=c1 - c0)
     rows, cols = v - window.row, u - window.col
     inside = (rows >= 0) & (rows < window.height) & (cols >= 0) & (cols < window.width)
     if not inside.all():
         index, rows, cols = index[inside], rows[inside], cols[inside]
-    return ViewGeometry(index=index, rows=rows, cols=cols, window=window)
+    return ViewGeometry(index=index, rows=rows, cols=cols, window=window, content=content)

@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field
+from typing import Literal, get_args
 
 METADATA_KEY = "epmf_ros"  # metadata_props key holding the JSON below
 # 2: the graph labels the pixels it is given (input `pixel`) instead of returning full label maps.
-FORMAT_VERSION = 2
+# 3: the input contract (`contract`); a format-2 file reads as the default contract, its behaviour then.
+FORMAT_VERSION = 3
+READABLE_FORMATS = (2, 3)
 OUTPUT_NAMES = ("label", "confidence")
 CONFIDENCE_DEFINITION = "maximum softmax probability of the LiDAR stream's prediction, in (1/classes, 1]"
 
@@ -16,6 +19,102 @@ CONFIDENCE_DEFINITION = "maximum softmax probability of the LiDAR stream's predi
 def input_names(kind: str) -> tuple[str, ...]:
     """The LiDAR-only baseline has no camera input; `pixel` lists the flat pixels to label."""
     return ("lidar", "pixel") if kind == "lidar_only" else ("lidar", "rgb", "pixel")
+
+
+ImageScaling = Literal["imagenet", "unit"]  # RGB / 255 then ImageNet-standardised, or RGB / 255 alone
+DepthOrigin = Literal["lidar", "camera"]  # where the d channel is measured from
+KeepRule = Literal["image", "sector", "kitti"]
+Canvas = Literal["cac", "points", "image"]
+PixelWinner = Literal["nearest", "last"]  # which of several points sharing a pixel is shown there
+PixelRounding = Literal["floor", "trunc"]
+CLOSED_SETS = {"image_scaling": ImageScaling, "depth_origin": DepthOrigin, "keep": KeepRule, "canvas": Canvas,
+               "pixel_winner": PixelWinner, "pixel_rounding": PixelRounding}
+
+
+@dataclass(frozen=True)
+class CameraContract:
+    """What the model expects of one camera, by its name (nuScenes names CAM_FRONT, ... for the authors').
+
+    `resize` (row scale, column scale) resizes the image to (int(rows * H), int(cols * W)) with antialiased
+    bilinear filtering and scales K and P alike, so points project into the resized image. `half_angle`
+    (degrees) is the sector of the `sector` keep rule: |atan2(x_cam, z_cam)| <= half_angle."""
+
+    name: str
+    resize: tuple[float, float] = (1.0, 1.0)
+    half_angle: float | None = None
+
+
+@dataclass(frozen=True)
+class InputContract:
+    """How a model's inputs are built from sensor data; the defaults are epmf_ros's own conventions (and
+    what every model exported before the contract existed gets).
+
+    - image_scaling: `imagenet` standardises RGB / 255 with ModelInfo.image_mean/std; `unit` feeds RGB / 255
+      (black outside the image).
+    - depth_origin: d is the range from the LiDAR, or (`camera`, with camera-frame features) from the camera.
+    - keep: `image` keeps points that project into the image (rows above it up to the rig's crop.extend_above);
+      `sector` keeps camera depth > min_depth and |horizontal angle| <= the camera's half_angle, inside the
+      image or not; `kitti` keeps LiDAR x > min_lidar_x and 0 < u < W, 0 < v < H strictly.
+    - canvas: `cac` is the CAC window over the points, padded centred to pad_multiple and clamped into the
+      image; `points` is the points' bounding box padded at the bottom (rows) and floor(p / 2) on the left
+      (columns), never clamped, with image content only inside the box; `image` is the whole image padded
+      centred (floor(p / 2) before) to the smallest multiple that covers it.
+    - pad_multiple: the canvas's height and width are multiples of this; 0: the model's stride, or the rig's
+      crop.stride where larger.
+    - pixel_winner: `nearest` shows the nearest point of a pixel, `last` the last in cloud order.
+    - pixel_rounding: how a projected (u, v) becomes a pixel: floor, or truncation toward zero.
+    - cameras: per-camera entries; when given, every rig camera must be one of them.
+    """
+
+    image_scaling: ImageScaling = "imagenet"
+    depth_origin: DepthOrigin = "lidar"
+    keep: KeepRule = "image"
+    canvas: Canvas = "cac"
+    pad_multiple: int = 0
+    pixel_winner: PixelWinner = "nearest"
+    pixel_rounding: PixelRounding = "floor"
+    min_lidar_x: float = 0.5
+    cameras: tuple[CameraContract, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name, closed_set in CLOSED_SETS.items():
+            allowed = get_args(closed_set)
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"contract {name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
+        if self.pad_multiple < 0:
+            raise ValueError(f"contract pad_multiple: {self.pad_multiple} is negative")
+        names = [camera.name for camera in self.cameras]
+        if len(set(names)) != len(names):
+            raise ValueError("contract cameras: names repeat")
+        for camera in self.cameras:
+            if len(camera.resize) != 2 or not all(0 < s <= 8 for s in camera.resize):
+                raise ValueError(f"contract camera {camera.name}: resize {camera.resize} is not two scales in (0, 8]")
+        if self.keep == "sector":
+            missing = [camera.name for camera in self.cameras if camera.half_angle is None]
+            if not self.cameras or missing:
+                raise ValueError("contract keep 'sector' needs a half_angle for every camera"
+                                 + (f" ({', '.join(missing)} has none)" if missing else ""))
+
+    def camera(self, name: str) -> CameraContract:
+        """The entry of a camera; a camera the contract does not name gets the defaults."""
+        for camera in self.cameras:
+            if camera.name == name:
+                return camera
+        return CameraContract(name)
+
+    def unfit_camera(self, names: tuple[str, ...] | list[str]) -> str | None:
+        """The first of a rig's cameras this contract does not name (None when all fit, or none are named)."""
+        known = {camera.name for camera in self.cameras}
+        return next((name for name in names if known and name not in known), None)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> InputContract:
+        values = dict(values)
+        cameras = tuple(
+            CameraContract(name=str(c["name"]), resize=tuple(float(s) for s in c.get("resize", (1.0, 1.0))),
+                           half_angle=None if c.get("half_angle") is None else float(c["half_angle"]))
+            for c in values.pop("cameras", ()))
+        return cls(**values, cameras=cameras)
 
 
 @dataclass(frozen=True)
@@ -42,6 +141,7 @@ class ModelInfo:
     exporter_version: str = ""
     opset: int = 17
     format: int = FORMAT_VERSION
+    contract: InputContract = InputContract()
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -52,9 +152,11 @@ class ModelInfo:
         values = json.loads(text)
         if not isinstance(values, dict):
             raise ValueError("metadata is not a JSON object")
-        if values.get("format") != FORMAT_VERSION:
-            raise ValueError(f"metadata format {values.get('format')!r}, expected {FORMAT_VERSION}: "
-                             "re-export the model with this version's `epmf export`")
+        if values.get("format") not in READABLE_FORMATS:
+            raise ValueError(f"metadata format {values.get('format')!r}, expected one of "
+                             f"{', '.join(map(str, READABLE_FORMATS))}: re-export the model with this version's "
+                             "`epmf export`")
+        values["contract"] = InputContract.from_dict(values.get("contract") or {})
         tuples = ("classes", "lidar_mean", "lidar_std", "image_mean", "image_std", "lidar_channels",
                   "input_names", "output_names")
         for key in tuples:
@@ -67,4 +169,6 @@ class ModelInfo:
             raise ValueError(f"{len(info.classes)} classes but {len(info.palette)} palette colours")
         if len(info.lidar_mean) != len(info.lidar_channels) or len(info.lidar_std) != len(info.lidar_channels):
             raise ValueError("LiDAR normalisation does not have one mean and std per channel")
+        if info.contract.image_scaling == "unit" and (any(info.image_mean) or any(v != 1 for v in info.image_std)):
+            raise ValueError("contract image_scaling 'unit' but image_mean/std are not 0 and 1")
         return info

@@ -127,6 +127,7 @@ class Rig:
     providers: tuple[str, ...] = ("CPUExecutionProvider",)
     threads: int = 0
     classes: tuple[str, ...] = CLASS_NAMES
+    classes_given: bool = False  # the file names its classes; else the model's class set is used
     sync: SyncSettings = SyncSettings()
     output_topic: str = "~/labels"
     overlay: bool = False
@@ -242,6 +243,7 @@ def rig_from_parameters(
         providers=tuple(get.list("model.providers", str) or ["CPUExecutionProvider"]),
         threads=get.integer("model.threads", 0, minimum=0),
         classes=classes,
+        classes_given=values.get("classes") is not None,
         sync=SyncSettings(
             queue_size=get.integer("sync.queue_size", 10, minimum=1),
             slop=get.number("sync.slop", 0.05, minimum=0.0),

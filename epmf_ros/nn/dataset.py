@@ -22,7 +22,7 @@ from torch.utils.data import Dataset
 from epmf_ros.dataset_folder import Sequence, image_path, load_frame, load_labels, open_sequence, sequence_dirs
 from epmf_ros.errors import InputError
 from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
-from epmf_ros.fusion import FusionPipeline, ModelInputs, prepare_view, validate_points
+from epmf_ros.fusion import FusionPipeline, ModelInputs, validate_points
 from epmf_ros.labels import CLASS_COLORS, learning_lut
 from epmf_ros.model_info import ModelInfo
 from epmf_ros.rig import Rig
@@ -116,8 +116,7 @@ class FolderDataset(Dataset):
         frame = load_frame(sequence, frame_id, self.rig, cameras=(camera,))
         labels = self.lut[load_labels(sequence, frame_id, len(frame.points)) & 0xFFFF].astype(np.int64)
         p = self.pipeline
-        inputs = prepare_view(validate_points(frame.points), frame.views[camera], p.policy, p.normalization,
-                              self.rig.min_depth, p.camera_frame_features)
+        inputs = p.prepare_view(validate_points(frame.points), frame.views[camera])
         return inputs, labels
 
     def class_counts(self) -> np.ndarray:

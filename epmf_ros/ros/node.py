@@ -64,7 +64,9 @@ class Segmenter(Node):
         from epmf_ros.engine import Engine
 
         self.rig = rig = self._rig(params_file)  # require_model: model.path names a file
-        self.engine = Engine(rig.model_path, rig.providers, rig.threads, expected_classes=len(rig.classes))
+        # The model's class set (ids, names, palette) is the node's; a rig that names classes must agree.
+        self.engine = Engine(rig.model_path, rig.providers, rig.threads,
+                             expected_classes=len(rig.classes) if rig.classes_given else None)
         self.pipeline = FusionPipeline(rig, self.engine)
         self.palette = np.array(self.engine.info.palette, dtype=np.uint8)
         self.packed_palette = pack_rgb(self.palette)  # one lookup per point instead of packing each
