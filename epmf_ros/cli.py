@@ -12,7 +12,7 @@ from epmf_ros.errors import InputError
 # Each module has `register(subparsers)`, which adds its parsers and sets `run(args) -> exit code`.
 SUBCOMMAND_MODULES = (
     "epmf_ros.sim.cli",  # sim dataset | bag | preview
-    "epmf_ros.nn.cli",  # train, export
+    "epmf_ros.nn.cli",  # train, export, import
     "epmf_ros.evaluate_cli",  # eval
     "epmf_ros.overlay",  # overlay
     "epmf_ros.bench",  # bench preprocess | engine | flops

@@ -1,4 +1,4 @@
-"""`epmf train` and `epmf export`. torch is imported only inside the run functions, so `epmf --help` and
+"""`epmf train`, `epmf export` and `epmf import`. torch is imported only inside the run functions, so `epmf --help` and
 the other subcommands start without it."""
 
 from __future__ import annotations
@@ -18,6 +18,12 @@ def _export(args: argparse.Namespace) -> int:
     from epmf_ros.nn import export
 
     return export.run(args)
+
+
+def _import(args: argparse.Namespace) -> int:
+    from epmf_ros.nn import authors
+
+    return authors.run(args)
 
 
 def register(subparsers) -> None:
@@ -50,3 +56,19 @@ def register(subparsers) -> None:
                         help="compare ONNX Runtime with PyTorch on random inputs; exit 1 if they disagree")
     export.add_argument("--json", action="store_true", help="print the verification result as JSON")
     export.set_defaults(run=_export)
+
+    importer = subparsers.add_parser(
+        "import", help="import the EPMF authors' released checkpoints into an ONNX model",
+        description="Read one of the authors' released files (a bare PyTorch state_dict, best_IOU_model.pth), "
+                    "load it strictly into the paper-size network and export one ONNX file whose metadata "
+                    "carries the profile's classes, palette, normalisation and input contract.")
+    importer.add_argument("--authors-checkpoint", required=True, metavar="FILE", help="the authors' .pth file")
+    importer.add_argument("--profile", required=True, choices=["semantickitti-pmf", "nuscenes-epmf"],
+                          help="which released model the file is: SemanticKITTI PMF-ResNet34 or nuScenes "
+                               "EPMF-ResNet34")
+    importer.add_argument("--out", required=True, metavar="MODEL.onnx")
+    importer.add_argument("--verify", action="store_true",
+                          help="compare ONNX Runtime with the eager network on random inputs; exit 1 if they "
+                               "disagree")
+    importer.add_argument("--json", action="store_true", help="print the verification result as JSON")
+    importer.set_defaults(run=_import)

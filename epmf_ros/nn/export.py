@@ -26,7 +26,7 @@ import epmf_ros
 from epmf_ros.errors import InputError
 from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
 from epmf_ros.labels import CLASS_COLORS, CLASS_NAMES
-from epmf_ros.model_info import METADATA_KEY, OUTPUT_NAMES, ModelInfo, input_names
+from epmf_ros.model_info import METADATA_KEY, OUTPUT_NAMES, InputContract, ModelInfo, input_names
 from epmf_ros.nn.models import STRIDE, InferenceNet, LidarOnlyNet, TwoStreamNet, build_model
 from epmf_ros.nn.presets import NetConfig, preset
 from epmf_ros.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
@@ -96,7 +96,8 @@ def load_checkpoint(path: Path) -> tuple[TwoStreamNet | LidarOnlyNet, dict]:
 
 def model_info(model: TwoStreamNet | LidarOnlyNet, fixed_size: tuple[int, int] | None, opset: int,
                extra: dict, preset_name: str) -> ModelInfo:
-    """The metadata: checkpoint entries where present, else the SemanticKITTI conventions."""
+    """The metadata: checkpoint entries where present (the input contract under "contract"), else the
+    SemanticKITTI conventions and the default contract."""
     classes = tuple(extra.get("classes") or CLASS_NAMES[: model.config.classes])
     if len(classes) != model.config.classes:
         raise InputError(f"{len(classes)} class names for a network with {model.config.classes} outputs")
@@ -112,7 +113,7 @@ def model_info(model: TwoStreamNet | LidarOnlyNet, fixed_size: tuple[int, int] |
         image_mean=tuple(float(v) for v in extra.get("image_mean", IMAGE_MEAN)),
         image_std=tuple(float(v) for v in extra.get("image_std", IMAGE_STD)),
         fixed_size=fixed_size,
-        stride=STRIDE,
+        stride=int(extra.get("stride", STRIDE)),
         preset=extra.get("preset", preset_name),
         feature_frame=extra.get("feature_frame", "lidar"),
         trained_on=extra.get("trained_on", "untrained (random initialisation)"),
@@ -120,6 +121,7 @@ def model_info(model: TwoStreamNet | LidarOnlyNet, fixed_size: tuple[int, int] |
         net_config=model.config.to_dict(),
         exporter_version=epmf_ros.__version__,
         opset=opset,
+        contract=extra.get("contract", InputContract()),
     )
 
 
@@ -153,7 +155,9 @@ def export(model: TwoStreamNet | LidarOnlyNet, out: Path, info: ModelInfo,
     import onnx
 
     lidar_only = model.kind == "lidar_only"
-    graph = (_LidarOnlyExportGraph if lidar_only else _ExportGraph)(InferenceNet(model).eval())
+    # The wrapper in eval mode too: torch.onnx.export restores the wrapper's mode afterwards, and a wrapper
+    # left in training mode would switch the caller's network (shared submodules) to training.
+    graph = (_LidarOnlyExportGraph if lidar_only else _ExportGraph)(InferenceNet(model).eval()).eval()
     lidar, rgb = random_inputs(model.config, *trace_size, seed=0)
     pixel = random_pixels(*trace_size, seed=0)
     args = (lidar, pixel) if lidar_only else (lidar, rgb, pixel)

@@ -1,0 +1,196 @@
+"""The EPMF authors' released checkpoints (shared/reference/AUTHORS-CHECKPOINTS.md): `epmf import` reads
+one, loads it strictly into our `pmf` or `paper` network (they carry the authors' parameter names) and
+exports one self-describing ONNX file whose metadata holds the profile's classes, normalisation and input
+contract, so the pipeline builds the inputs exactly as the authors' evaluation code does.
+
+The released files are bare state_dicts (`best_IOU_model.pth`). The authors' networks end in a softmax;
+ours return logits: the same argmax, and the exported confidence is the same maximum probability.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from epmf_ros.errors import InputError
+from epmf_ros.labels import CLASS_COLORS, CLASS_NAMES, NUSCENES_CLASS_COLORS, NUSCENES_CLASS_NAMES
+from epmf_ros.model_info import CameraContract, InputContract
+from epmf_ros.nn.export import export, model_info, random_inputs, random_pixels
+from epmf_ros.nn.models import TwoStreamNet, build_model
+from epmf_ros.nn.presets import preset
+from epmf_ros.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
+
+# nuScenes cameras the authors resize to 0.5 rows x 0.6 columns (900 x 1600 -> 450 x 960); CAM_BACK stays.
+NUSCENES_RESIZED = (0.5, 0.6)
+# Half-angles (degrees) of the authors' horizontal keep sectors (dataset_nuscenes_v2.py:137-144).
+NUSCENES_SECTORS = {"CAM_FRONT": 35.0, "CAM_FRONT_RIGHT": 40.0, "CAM_BACK_RIGHT": 45.0, "CAM_BACK": 50.0,
+                    "CAM_BACK_LEFT": 45.0, "CAM_FRONT_LEFT": 40.0}
+
+
+@dataclass(frozen=True)
+class Profile:
+    """One released checkpoint: the network it fits and everything around its weights."""
+
+    name: str
+    kind: str  # pmf | epmf
+    classes: tuple[str, ...]
+    palette: tuple[tuple[int, int, int], ...]
+    lidar_mean: tuple[float, ...]
+    lidar_std: tuple[float, ...]
+    feature_frame: str
+    stride: int  # the network's: PMF's ResNet needs multiples of 16, EPMF's extra context block 32
+    contract: InputContract
+    trained_on: str
+
+
+PROFILES: dict[str, Profile] = {
+    "semantickitti-pmf": Profile(
+        name="semantickitti-pmf", kind="pmf", classes=CLASS_NAMES, palette=CLASS_COLORS,
+        lidar_mean=KITTI_LIDAR_MEAN, lidar_std=KITTI_LIDAR_STD, feature_frame="lidar", stride=16,
+        # The whole image padded centred to the smallest multiple of 16 covering it: the authors' fixed
+        # 7-row, 3-column pad for sequence 08's 370 x 1226 images (-> 384 x 1232), and any other size.
+        contract=InputContract(image_scaling="unit", depth_origin="lidar", keep="kitti", canvas="image",
+                               pad_multiple=16, pixel_winner="last", pixel_rounding="trunc"),
+        trained_on="the authors' SemanticKITTI-PMF-ResNet34 (reported 63.9 mIoU on SemanticKITTI-FV val)",
+    ),
+    "nuscenes-epmf": Profile(
+        name="nuscenes-epmf", kind="epmf", classes=NUSCENES_CLASS_NAMES, palette=NUSCENES_CLASS_COLORS,
+        lidar_mean=(12.87, 0.01, 0.44, 11.97, 19.07), lidar_std=(13.21, 6.05, 1.96, 12.50, 21.23),
+        feature_frame="camera", stride=32,
+        contract=InputContract(
+            image_scaling="unit", depth_origin="camera", keep="sector", canvas="points", pad_multiple=64,
+            pixel_winner="last", pixel_rounding="trunc",
+            cameras=tuple(CameraContract(name, (1.0, 1.0) if name == "CAM_BACK" else NUSCENES_RESIZED, angle)
+                          for name, angle in NUSCENES_SECTORS.items())),
+        trained_on="the authors' nuScenes-EPMF-ResNet34 (reported 80.6 mIoU on nuScenes val)",
+    ),
+}
+
+
+def profile(name: str) -> Profile:
+    if name not in PROFILES:
+        raise InputError(f"unknown profile {name!r} (choose from {', '.join(PROFILES)})")
+    return PROFILES[name]
+
+
+def build_network(p: Profile) -> TwoStreamNet:
+    """The profile's network (paper size: ResNet-34, LiDAR width 32) with untrained weights."""
+    return build_model(p.kind, preset("paper", len(p.classes)))
+
+
+def read_state_dict(path: Path) -> dict[str, torch.Tensor]:
+    """A bare state_dict from a .pth file, without a `module.` prefix (DataParallel's)."""
+    if not path.is_file():
+        raise InputError(f"{path}: checkpoint not found")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises many types for a file it cannot read
+        raise InputError(f"{path}: not a PyTorch checkpoint ({type(error).__name__})") from None
+    if not isinstance(state, Mapping) or not state:
+        raise InputError(f"{path}: not a state_dict (a {type(state).__name__}, expected name -> tensor)")
+    if not all(isinstance(v, torch.Tensor) for v in state.values()):
+        hint = (" (a training checkpoint with entries " + ", ".join(map(str, list(state)[:4]))
+                + ": the released file is the bare best_IOU_model.pth)")
+        raise InputError(f"{path}: not a bare state_dict{hint}")
+    prefix = "module."
+    if all(str(k).startswith(prefix) for k in state):
+        state = {k[len(prefix):]: v for k, v in state.items()}
+    return dict(state)
+
+
+def first_mismatch(state: Mapping[str, torch.Tensor], expected: Mapping[str, torch.Tensor]) -> str | None:
+    """The first tensor, in the network's order, that is missing or has another shape; then the first
+    the network does not have. None when the file fits."""
+    for name, tensor in expected.items():
+        if name not in state:
+            return f"missing tensor {name}"
+        if tuple(state[name].shape) != tuple(tensor.shape):
+            return (f"tensor {name} has shape {list(state[name].shape)}, the network expects "
+                    f"{list(tensor.shape)}")
+    extra = next((name for name in state if name not in expected), None)
+    return None if extra is None else f"unexpected tensor {extra}"
+
+
+def load_authors_checkpoint(path: Path, p: Profile) -> TwoStreamNet:
+    """The profile's network with the file's weights, loaded strictly; InputError (one line) naming the
+    first tensor that does not fit, or the profile the file belongs to."""
+    state = read_state_dict(path)
+    model = build_network(p)
+    problem = first_mismatch(state, model.state_dict())
+    if problem is not None:
+        for other in PROFILES.values():
+            if other.name != p.name and first_mismatch(state, build_network(other).state_dict()) is None:
+                raise InputError(f"{path}: a {other.name} checkpoint, not {p.name} "
+                                 f"(use --profile {other.name})")
+        raise InputError(f"{path}: does not fit the {p.name} network ({p.kind}, ResNet-34, "
+                         f"{len(p.classes)} classes): {problem}")
+    model.load_state_dict(state, strict=True)
+    return model.eval()
+
+
+TRACE_SIZE = (32, 64)  # small: a paper-size forward costs seconds on a CPU
+
+
+def verify_size(p: Profile) -> tuple[int, int]:
+    """A small input allowed by the network and other than the traced one (the graph's size is dynamic):
+    for PMF a multiple of 16 that 32 does not divide."""
+    return (48, 80) if p.stride == 16 else (32, 96)
+
+
+def compare_with_eager(model: TwoStreamNet, path: Path, size: tuple[int, int], seed: int = 1) -> dict:
+    """ONNX Runtime's per-point labels and confidence against the eager network's softmax (what the
+    authors' forward returns): argmax agreement and the largest probability difference."""
+    from epmf_ros.engine import Engine
+
+    engine = Engine(path, warmup=False)
+    lidar, rgb = random_inputs(model.config, *size, seed=seed)
+    pixel = random_pixels(*size, seed=seed)
+    with torch.no_grad():
+        probabilities = model(lidar, rgb).lidar.softmax(dim=1)[0].flatten(1)[:, pixel]
+    top, label = probabilities.max(dim=0)
+    ort_label, ort_confidence = engine.run(lidar.numpy(), rgb.numpy(), pixel.numpy())
+    return {
+        "points": int(len(pixel)),
+        "argmax_agreement": float((ort_label.astype(np.int64) == label.numpy()).mean()),
+        "max_abs_diff": float(np.abs(ort_confidence - top.numpy()).max()),
+        "confidence_range": [float(ort_confidence.min()), float(ort_confidence.max())],
+    }
+
+
+def import_checkpoint(path: Path, profile_name: str, out: Path) -> tuple[TwoStreamNet, Profile]:
+    """Read, load strictly, export with the profile's metadata; the loaded network for verification."""
+    p = profile(profile_name)
+    model = load_authors_checkpoint(path, p)
+    extra = {
+        "classes": p.classes, "palette": p.palette, "lidar_mean": p.lidar_mean, "lidar_std": p.lidar_std,
+        "image_mean": (0.0, 0.0, 0.0), "image_std": (1.0, 1.0, 1.0), "feature_frame": p.feature_frame,
+        "stride": p.stride, "contract": p.contract, "preset": f"authors:{p.name}",
+        "trained_on": f"{p.trained_on}; imported from {path.name}",
+    }
+    info = model_info(model, None, 17, extra, "paper")
+    export(model, out, info, TRACE_SIZE)
+    return model.eval(), p
+
+
+MAX_PROBABILITY_DIFF = 1e-5
+
+
+def run(args) -> int:
+    """`epmf import`."""
+    out = Path(args.out)
+    model, p = import_checkpoint(Path(args.authors_checkpoint), args.profile, out)
+    if not args.verify:
+        print(f"wrote {out} ({p.name}: {p.kind}, {len(p.classes)} classes)")
+        return 0
+    result = compare_with_eager(model, out, verify_size(p))
+    passed = result["argmax_agreement"] == 1.0 and result["max_abs_diff"] <= MAX_PROBABILITY_DIFF
+    print(json.dumps(result) if args.json else
+          f"wrote {out} ({p.name}); ONNX Runtime vs eager softmax on {result['points']} points: argmax agreement "
+          f"{result['argmax_agreement']:.5f}, max probability diff {result['max_abs_diff']:.3g} "
+          f"(limit {MAX_PROBABILITY_DIFF}): {'ok' if passed else 'FAILED'}")
+    return 0 if passed else 1

@@ -1,0 +1,145 @@
+"""`epmf import`: the authors' released file format (a bare state_dict with their parameter names) into one
+ONNX file with the profile's classes and input contract; ONNX Runtime against the eager network's softmax;
+every wrong file a one-line error and exit 2.
+
+The paper-size networks are built once per module (about 10 s for both profiles on the 2-core machine)."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import subprocess
+import sys
+
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("onnx")
+
+from epmf_ros.cli import main  # noqa: E402
+from epmf_ros.engine import Engine  # noqa: E402
+from epmf_ros.labels import CLASS_NAMES, NUSCENES_CLASS_COLORS, NUSCENES_CLASS_NAMES  # noqa: E402
+from epmf_ros.nn.authors import PROFILES, build_network, verify_size  # noqa: E402
+
+from .conftest import REPO  # noqa: E402
+
+
+def authors_like_state_dict(profile: str, seed: int) -> dict:
+    """Random weights of the profile's network under the authors' names, with BatchNorm statistics and a
+    classifier scale that make the probabilities spread (untrained defaults give nearly uniform ones)."""
+    torch.manual_seed(seed)
+    model = build_network(PROFILES[profile])
+    with torch.no_grad():
+        for module in model.modules():
+            if isinstance(module, torch.nn.BatchNorm2d):
+                module.weight.uniform_(0.5, 1.5)
+                module.bias.normal_(0.0, 0.1)
+                module.running_mean.normal_(0.0, 0.1)
+                module.running_var.uniform_(0.5, 2.0)
+        model.lidar_stream.logits.weight.mul_(20.0)
+        model.lidar_stream.logits.bias.normal_(0.0, 1.0)
+    return model.state_dict()
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """Per profile: the authors-format .pth (nuScenes' with DataParallel's `module.` prefix), its state_dict,
+    the imported ONNX model and what `--verify --json` printed: ONNX Runtime's per-point labels and
+    confidence against the eager network's softmax on the same random inputs."""
+    root = tmp_path_factory.mktemp("authors")
+    made = {}
+    for i, (name, prefix) in enumerate((("semantickitti-pmf", ""), ("nuscenes-epmf", "module."))):
+        state = authors_like_state_dict(name, seed=i)
+        pth = root / f"{name}.pth"
+        torch.save({prefix + k: v for k, v in state.items()}, pth)
+        onnx_path = root / f"{name}.onnx"
+        stdout = io.StringIO()
+        with contextlib.redirect_stdout(stdout):
+            rc = main(["import", "--authors-checkpoint", str(pth), "--profile", name, "--out", str(onnx_path),
+                       "--verify", "--json"])
+        made[name] = (pth, state, onnx_path, rc, json.loads(stdout.getvalue().strip().splitlines()[-1]))
+    return made
+
+
+@pytest.mark.parametrize("name", ["semantickitti-pmf", "nuscenes-epmf"])
+def test_imported_graph_labels_equal_the_eager_argmax(files, name):
+    *_, rc, result = files[name]
+    assert rc == 0
+    assert result["points"] == verify_size(PROFILES[name])[0] * verify_size(PROFILES[name])[1] // 4
+    assert result["argmax_agreement"] == 1.0
+    assert result["max_abs_diff"] <= 1e-5
+    low, high = result["confidence_range"]
+    assert high - low > 0.05  # the probabilities spread: the comparison means something
+
+
+def test_imported_metadata_carries_classes_and_contract(files):
+    pmf = Engine(files["semantickitti-pmf"][2], warmup=False).info
+    assert pmf.kind == "pmf" and pmf.classes == CLASS_NAMES and pmf.stride == 16
+    assert pmf.contract.keep == "kitti" and pmf.contract.canvas == "image" and pmf.contract.pad_multiple == 16
+    assert pmf.contract.image_scaling == "unit" and pmf.image_mean == (0.0, 0.0, 0.0)
+    assert pmf.feature_frame == "lidar" and pmf.lidar_mean == (12.12, 10.88, 0.23, -1.04, 0.21)
+    nus = Engine(files["nuscenes-epmf"][2], warmup=False).info
+    assert nus.kind == "epmf" and nus.classes == NUSCENES_CLASS_NAMES and len(nus.classes) == 17
+    assert nus.palette == NUSCENES_CLASS_COLORS
+    assert nus.feature_frame == "camera" and nus.contract.depth_origin == "camera"
+    assert nus.contract.keep == "sector" and nus.contract.canvas == "points" and nus.contract.pad_multiple == 64
+    assert nus.contract.pixel_winner == "last"
+    assert nus.contract.camera("CAM_BACK").resize == (1.0, 1.0)
+    assert nus.contract.camera("CAM_FRONT").resize == (0.5, 0.6)
+    assert {c.name: c.half_angle for c in nus.contract.cameras} == {
+        "CAM_FRONT": 35.0, "CAM_FRONT_RIGHT": 40.0, "CAM_BACK_RIGHT": 45.0, "CAM_BACK": 50.0,
+        "CAM_BACK_LEFT": 45.0, "CAM_FRONT_LEFT": 40.0}
+
+
+def _wrong_files(files, root):
+    """(file, profile, words the one-line error must hold)."""
+    pmf_pth, pmf_state, *_ = files["semantickitti-pmf"]
+    nus_pth, *_ = files["nuscenes-epmf"]
+    text = root / "notes.pth"
+    text.write_text("not a checkpoint\n")
+    wrapped = root / "checkpoint.pth"
+    torch.save({"model": {"w": torch.zeros(1)}, "optimizer": {}, "epoch": 3}, wrapped)
+    listed = root / "list.pth"
+    torch.save([torch.zeros(1)], listed)
+    first = next(iter(pmf_state))
+    # Small files: the check stops at the first tensor that does not fit, in the network's order.
+    reshaped = root / "reshaped.pth"
+    torch.save({first: torch.zeros(2, 2)}, reshaped)
+    missing_name = list(pmf_state)[10]
+    missing = root / "missing.pth"
+    torch.save(dict(list(pmf_state.items())[:10]), missing)
+    extra = root / "extra.pth"
+    torch.save({**pmf_state, "head.weight": torch.zeros(1)}, extra)
+    return [
+        (root / "absent.pth", "semantickitti-pmf", ["not found"]),
+        (text, "semantickitti-pmf", ["not a PyTorch checkpoint"]),
+        (wrapped, "semantickitti-pmf", ["not a bare state_dict", "best_IOU_model.pth"]),
+        (listed, "semantickitti-pmf", ["not a state_dict"]),
+        (reshaped, "semantickitti-pmf", [first, "[2, 2]"]),
+        (missing, "semantickitti-pmf", ["missing tensor", missing_name]),
+        (extra, "semantickitti-pmf", ["unexpected tensor head.weight"]),
+        (pmf_pth, "nuscenes-epmf", ["a semantickitti-pmf checkpoint", "--profile semantickitti-pmf"]),
+        (nus_pth, "semantickitti-pmf", ["a nuscenes-epmf checkpoint", "--profile nuscenes-epmf"]),
+    ]
+
+
+def test_each_wrong_file_exits_2_with_one_line_naming_the_problem(files, tmp_path, capsys):
+    for path, name, words in _wrong_files(files, tmp_path):
+        rc = main(["import", "--authors-checkpoint", str(path), "--profile", name, "--out", str(tmp_path / "x.onnx")])
+        err = capsys.readouterr().err
+        assert rc == 2, (path, err)
+        assert len(err.strip().splitlines()) == 1, err
+        for word in words:
+            assert word in err, (word, err)
+    assert not (tmp_path / "x.onnx").exists()
+
+
+def test_the_command_line_exits_2_on_a_wrong_file(tmp_path):
+    bad = tmp_path / "bad.pth"
+    bad.write_bytes(b"\x00" * 16)
+    result = subprocess.run([sys.executable, "-m", "epmf_ros.cli", "import", "--authors-checkpoint", str(bad),
+                             "--profile", "nuscenes-epmf", "--out", str(tmp_path / "m.onnx")],
+                            cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and "not a PyTorch checkpoint" in result.stderr
