@@ -1,6 +1,14 @@
 # nuScenes rig: Velodyne HDL-32E (LIDAR_TOP) and six undistorted 1600 x 900 cameras.
 # Calibration of sample n015-2018-07-24-11-22-45+0800 at 1532402927.647951 s: T_cam_lidar takes
 # LIDAR_TOP points into each camera frame; the images are undistorted, so P = [K | 0] and R = I.
+# The model is the authors' nuScenes EPMF-ResNet34, imported (not shipped; see README, "The authors'
+# released models"):
+#   epmf import --authors-checkpoint best_IOU_model.pth --profile nuscenes-epmf --out models/epmf_nuscenes.onnx
+# Its metadata carries the 17 classes (nuScenes-lidarseg's 16 + ignore) and the input contract, which names
+# these cameras: every camera but CAM_BACK resized to 450 x 960, points kept by horizontal sector, canvases
+# padded to multiples of 64. Cameras are listed in the authors' order (it decides exact confidence ties).
+# Intensity is fed as nuScenes stores it (0..255); the authors' ego-motion compensation between sweep and
+# exposure is not applied live (one static T_cam_lidar per camera).
 segmenter:
   ros__parameters:
     lidar:
@@ -13,7 +21,7 @@ segmenter:
         std: [13.21, 6.05, 1.96, 12.50, 21.23]
     projection:
       min_depth: 0.1
-    cameras: [CAM_FRONT, CAM_FRONT_RIGHT, CAM_FRONT_LEFT, CAM_BACK, CAM_BACK_LEFT, CAM_BACK_RIGHT]
+    cameras: [CAM_FRONT, CAM_FRONT_RIGHT, CAM_BACK_RIGHT, CAM_BACK, CAM_BACK_LEFT, CAM_FRONT_LEFT]
     camera:
       CAM_FRONT:
         image_topic: /CAM_FRONT/image_rect_compressed
@@ -105,12 +113,12 @@ segmenter:
           distortion_model: plumb_bob
           R: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
           P: [1259.513741, 0.0, 807.2529054, 0.0, 0.0, 1259.513741, 501.1957988, 0.0, 0.0, 0.0, 1.0, 0.0]
-    crop:
+    crop:  # for models with the default contract (CAC); the imported model's contract sets its own canvas
       stride: 32
       size: [0, 0]
       extend_above: 0
     model:
-      path: ../models/epmf_synthetic.onnx
+      path: ../models/epmf_nuscenes.onnx
       providers: [CPUExecutionProvider]
       threads: 0
     sync:

@@ -174,3 +174,14 @@ def test_default_contract_policy_is_the_rigs_crop_as_before():
                            stride=32, fixed_size=None)  # an engine's info without a contract
     pipeline = FusionPipeline(rig, SimpleNamespace(info=info))
     assert pipeline.policy == CropPolicy(stride=32, size=rig.crop.size, extend_above=rig.crop.extend_above)
+
+
+def test_semantickitti_rig_with_the_pmf_profile_gives_the_authors_384_x_1232_input():
+    pipeline = _rig_pipeline(profile_info(PROFILES["semantickitti-pmf"]), "semantickitti.yaml")
+    camera = pipeline.rig.cameras[0]
+    assert np.array_equal(camera.intrinsics.R, np.eye(3))  # P2 . Tr: no R0_rect in SemanticKITTI's calib.txt
+    points = np.array([[10.0, 0.0, -1.0, 0.2], [30.0, 5.0, 0.0, 0.1], [0.3, 0.0, 0.0, 0.5]], dtype=np.float32)
+    frame = Frame(points, {"image_2": camera.view(np.zeros((370, 1226, 3), np.uint8))})
+    (view,) = pipeline.prepare(frame)
+    assert (view.window.row, view.window.col, view.window.height, view.window.width) == (-7, -3, 384, 1232)
+    assert view.index.tolist() == [0, 1]  # LiDAR x 0.3 <= 0.5 is not kept
