@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from epmf_ros.errors import InputError
-from epmf_ros.metrics import DEFAULT_EDGES, validate_edges
+from epmf_ros.metrics import DEFAULT_EDGES, SCORES, validate_edges
 
 DESCRIPTION = """\
 Replay rosbag2 files (sqlite3 or mcap) or a SemanticKITTI-layout dataset folder through the node's
@@ -42,6 +42,10 @@ def register(subparsers) -> None:
                              "classes), a semantic-kitti.yaml (its learning_map) or a plain YAML mapping, or "
                              "`identity` when the ground truth already is training ids (default: semantickitti)")
     parser.add_argument("--report", required=True, metavar="DIR", help="folder for the report")
+    parser.add_argument("--score", choices=SCORES, default="ours",
+                        help="ours (default): a prediction of 0 is a miss, mIoU over the classes in the ground "
+                             "truth; authors: the EPMF authors' metric, predictions of 0 dropped too, mIoU over "
+                             "every class 1..C-1 (absent ones count 0); the report says which")
     parser.add_argument("--save-predictions", metavar="DIR",
                         help="write NNNNNN.npz per frame (pred, gt training ids, range_m; index-aligned); "
                              "with several models, one subfolder per model")
@@ -99,7 +103,7 @@ def run(args) -> int:
     if result.frames == 0:
         raise InputError("no frame to evaluate: no cloud with ground truth in " + ", ".join(t.path for t in tasks))
     sources = [task.path for task in tasks if task.start == 0]
-    report = write_report(Path(args.report), result.accumulators, classes, sources)
+    report = write_report(Path(args.report), result.accumulators, classes, sources, args.score)
     print(distance_table(report))
     if result.skipped:
         print("frames not scored: " + ", ".join(f"{n} {why}" for why, n in sorted(result.skipped.items())))

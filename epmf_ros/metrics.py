@@ -5,6 +5,11 @@ Rows of a confusion matrix are ground truth, columns are predictions, both train
 averages the classes 1..C-1 present in the ground truth counted (a bin's mIoU: that bin's ground truth),
 so a class a scene never shows neither helps nor hurts. Values here are fractions in [0, 1]; the report
 prints percent, like the paper.
+
+The EPMF authors' metric (`score="authors"`, their pc_processor/metrics/iou_eval.py) differs twice:
+predictions of 0 are dropped as well as ground truth 0, and mIoU is the mean over every class 1..C-1, a
+class absent from both ground truth and predictions counting 0. On a full validation set the two agree
+unless the model predicts 0; on a few frames the authors' is lower.
 """
 
 from __future__ import annotations
@@ -86,6 +91,33 @@ def mean_iou(confusion: np.ndarray) -> float:
     if classes.size == 0:
         return float("nan")
     return float(iou_per_class(confusion)[classes].mean())
+
+
+SCORES = ("ours", "authors")
+SCORE_DEFINITIONS = {
+    "ours": "ground truth 0 ignored, a prediction of 0 a miss; mIoU over the classes present in the ground truth",
+    "authors": "the EPMF authors' metric: ground truth 0 and predictions of 0 both dropped; mIoU over every "
+               "class 1..C-1, an absent class counting 0",
+}
+
+
+def authors_iou(confusion: np.ndarray) -> np.ndarray:
+    """IoU per class with predictions of 0 dropped, and 0 (not NaN) where a class has no union."""
+    confusion = np.array(confusion, dtype=np.float64)
+    confusion[0, :] = 0
+    confusion[:, 0] = 0
+    tp = np.diag(confusion)
+    union = confusion.sum(axis=0) + confusion.sum(axis=1) - tp
+    return np.divide(tp, union, out=np.zeros_like(tp), where=union > 0)
+
+
+def scored_iou(confusion: np.ndarray, score: str = "ours") -> tuple[np.ndarray, np.ndarray]:
+    """(IoU per class, the classes mIoU averages) under a score of SCORES."""
+    if score == "authors":
+        return authors_iou(confusion), np.arange(1, np.asarray(confusion).shape[0])
+    if score != "ours":
+        raise InputError(f"unknown score {score!r} (choose from {', '.join(SCORES)})")
+    return iou_per_class(confusion), present_classes(confusion)
 
 
 @dataclass

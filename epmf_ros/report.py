@@ -12,42 +12,47 @@ from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.metrics import MetricsAccumulator, bin_bounds, iou_per_class, mean_iou, present_classes
+from epmf_ros.metrics import SCORE_DEFINITIONS, MetricsAccumulator, bin_bounds, scored_iou
 
 
 def _percent(value: float) -> float | None:
     return None if math.isnan(value) else 100.0 * value
 
 
-def _scores(confusion: np.ndarray, class_names: tuple[str, ...]) -> dict:
-    iou = iou_per_class(confusion)
+def _scores(confusion: np.ndarray, class_names: tuple[str, ...], score: str = "ours") -> dict:
+    iou, classes = scored_iou(confusion, score)
+    counted = confusion.sum() > 0 and classes.size > 0
     return {
         "points": int(confusion.sum()),
-        "miou": _percent(mean_iou(confusion)),
-        "iou": {class_names[c]: 100.0 * float(iou[c]) for c in present_classes(confusion)},
+        "miou": _percent(float(iou[classes].mean()) if counted else float("nan")),
+        "iou": {class_names[c]: 100.0 * float(iou[c]) for c in classes},
     }
 
 
-def model_summary(acc: MetricsAccumulator, class_names: tuple[str, ...]) -> dict:
+def model_summary(acc: MetricsAccumulator, class_names: tuple[str, ...], score: str = "ours") -> dict:
     """One model's "overall" and "bins" entries of report.json."""
     if len(class_names) != acc.n_classes:
         raise ValueError(f"{len(class_names)} class names for {acc.n_classes} classes")
     bins = []
     for (lo, hi), confusion, share in zip(bin_bounds(acc.edges), acc.confusion, acc.shares, strict=True):
-        scores = _scores(confusion, class_names)
+        scores = _scores(confusion, class_names, score)
         bins.append({"range_m": [lo, hi], "points": scores["points"], "share": float(share),
                      "miou": scores["miou"], "iou": scores["iou"]})
-    return {"overall": _scores(acc.overall, class_names), "bins": bins}
+    return {"overall": _scores(acc.overall, class_names, score), "bins": bins}
 
 
-def build_report(accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...]) -> dict:
-    """The report.json tree; every model was evaluated on the same frames."""
+def build_report(accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...],
+                 score: str = "ours") -> dict:
+    """The report.json tree; every model was evaluated on the same frames, scored by `score` (SCORES)."""
     frames = {acc.frames for acc in accumulators.values()}
     if len(frames) != 1:
         raise ValueError(f"models were evaluated on different frame counts: {sorted(frames)}")
     return {
         "frames": frames.pop(),
-        "models": {name: model_summary(acc, class_names) for name, acc in accumulators.items()},
+        "score": score,
+        "score_definition": SCORE_DEFINITIONS[score],
+        "classes": list(class_names),
+        "models": {name: model_summary(acc, class_names, score) for name, acc in accumulators.items()},
     }
 
 
@@ -92,10 +97,12 @@ def markdown(report: dict, class_names: tuple[str, ...], sources: list[str]) -> 
         "",
         "IoU and mIoU are in percent. Only points inside at least one camera's view are scored (the "
         "paper's front-view protocol: a fusion network labels no other point). Ground truth 0 (unlabeled) "
-        "is ignored; a point in view the model leaves unlabelled counts as a miss. mIoU averages the "
-        "classes present in the ground truth counted: the whole "
-        "run for the first table, the bin for the second. Distance is the range from the LiDAR origin; "
-        "'-' marks a class or bin without ground truth.",
+        "is ignored. Under the default score a point in view the model leaves unlabelled counts as a miss "
+        "and mIoU averages the classes present in the ground truth counted (the whole run for the first "
+        "table, the bin for the second); the score line below says which was used. Distance is the range "
+        "from the LiDAR origin; '-' marks a class or bin without ground truth.",
+        "",
+        f"Score: **{report.get('score', 'ours')}** ({SCORE_DEFINITIONS[report.get('score', 'ours')]}).",
         "",
         "## Per-class IoU (%)",
         "",
@@ -173,12 +180,13 @@ def plot_confusion(accumulators: dict[str, MetricsAccumulator], class_names: tup
 
 
 def write_report(
-    directory: Path, accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...], sources: list[str]
+    directory: Path, accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...], sources: list[str],
+    score: str = "ours",
 ) -> dict:
     """Write the report folder; returns the report.json tree."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    report = build_report(accumulators, class_names)
+    report = build_report(accumulators, class_names, score)
     (directory / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     (directory / "report.md").write_text(markdown(report, class_names, sources))
     plot_per_distance(report, directory / "per_distance.png")
