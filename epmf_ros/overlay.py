@@ -59,6 +59,25 @@ def view_overlay(points: np.ndarray, view: CameraView, geometry: ViewGeometry, c
     return draw_window(out, geometry.window)
 
 
+def canvas_overlay(points: np.ndarray, view: CameraView, geometry: ViewGeometry, colors: np.ndarray) -> np.ndarray:
+    """view_overlay on a picture large enough for both the image and the window (a model's canvas may reach
+    beyond the image: black there), so every point the model keeps is drawn."""
+    intrinsics = view.intrinsics
+    window = geometry.window
+    top, left = min(0, window.row), min(0, window.col)
+    bottom = max(intrinsics.height, window.row + window.height)
+    right = max(intrinsics.width, window.col + window.width)
+    picture = np.zeros((bottom - top, right - left, 3), np.uint8)
+    if view.image is not None:
+        picture[-top:-top + intrinsics.height, -left:-left + intrinsics.width] = view.image
+    rows = geometry.rows + window.row - top
+    cols = geometry.cols + window.col - left
+    order = np.argsort(-np.linalg.norm(points[geometry.index, :3], axis=1))
+    out = draw_points(picture, rows[order], cols[order], colors[order])
+    shifted = CropWindow(window.row - top, window.col - left, window.height, window.width)
+    return draw_window(out, shifted)
+
+
 def read_points(path: Path, columns: int) -> np.ndarray:
     if not path.is_file():
         raise InputError(f"{path}: points file not found")
@@ -96,10 +115,19 @@ def run(args: argparse.Namespace) -> int:
         rig.camera(name)
         images[name] = read_image(Path(file))
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     policy = CropPolicy(stride=rig.crop.stride, size=rig.crop.size, extend_above=rig.crop.extend_above)
-    seen = np.zeros(len(points), dtype=np.int32)
+    rules = None
     report: dict = {"points": int(len(points)), "cameras": {}}
+    if args.model:
+        from epmf_ros.engine import Engine
+        from epmf_ros.fusion import view_rules
+
+        info = Engine(args.model, warmup=False).info
+        rules = view_rules(rig, info)  # raises when the rig's cameras do not fit the model
+        report["model"] = {"path": str(args.model), "classes": len(info.classes), "keep": info.contract.keep,
+                           "canvas": info.contract.canvas, "pad_multiple": rules[rig.camera_names[0]].policy.stride}
+    out.mkdir(parents=True, exist_ok=True)
+    seen = np.zeros(len(points), dtype=np.int32)
     for camera in rig.cameras:
         image = images.get(camera.name)
         if camera.intrinsics is None:
@@ -110,23 +138,42 @@ def run(args: argparse.Namespace) -> int:
                 f"{camera.intrinsics.width} x {camera.intrinsics.height}"
             )
         view = camera.view(image)
-        projection = project_points(points[:, :3], view.T_cam_lidar, view.intrinsics, view.rectified, rig.min_depth)
-        geometry = cac(projection, view.intrinsics.width, view.intrinsics.height, policy)
+        if rules is None:
+            projection = project_points(points[:, :3], view.T_cam_lidar, view.intrinsics, view.rectified,
+                                        rig.min_depth)
+            geometry = cac(projection, view.intrinsics.width, view.intrinsics.height, policy)
+            picture = view_overlay(points, view, geometry, depth_colors(projection.depth[geometry.index]))
+        else:
+            # What the model will look at: its resize, keep rule and canvas (the pipeline's own functions).
+            from epmf_ros.fusion import resize_view, view_geometry
+
+            view = resize_view(view, rules[camera.name].resize)
+            _, geometry = view_geometry(points, view, rules[camera.name].policy, rig.min_depth)
+            depth = points[geometry.index, :3] @ view.T_cam_lidar[2, :3] + view.T_cam_lidar[2, 3]
+            picture = canvas_overlay(points, view, geometry, depth_colors(depth))
         seen[geometry.index] += 1
-        picture = view_overlay(points, view, geometry, depth_colors(projection.depth[geometry.index]))
         cv2.imwrite(str(out / f"{camera.name}.png"), picture[:, :, ::-1])
         report["cameras"][camera.name] = {"in_view": int(len(geometry.index)), "crop": geometry.window.as_dict()}
+        if rules is not None:
+            report["cameras"][camera.name]["image"] = {"height": view.intrinsics.height,
+                                                       "width": view.intrinsics.width}
+            report["cameras"][camera.name]["resize"] = list(rules[camera.name].resize)
     report["in_any_view"] = int((seen >= 1).sum())
     report["in_two_or_more"] = int((seen >= 2).sum())
     if args.json:
         print(json.dumps(report))
     else:
+        if "model" in report:
+            model = report["model"]
+            print(f"{model['path']}: keeps points by rule '{model['keep']}', canvas '{model['canvas']}' "
+                  f"(multiples of {model['pad_multiple']})")
         print(f"{report['points']} points, {report['in_any_view']} in a camera view, "
               f"{report['in_two_or_more']} in two or more; overlays in {out}/")
         for name, cam in report["cameras"].items():
             crop = cam["crop"]
-            print(f"  {name}: {cam['in_view']} in view, crop {crop['height']} x {crop['width']} "
-                  f"at row {crop['row']}, col {crop['col']}")
+            seen_as = f" of the {cam['image']['height']} x {cam['image']['width']} image" if "image" in cam else ""
+            print(f"  {name}: {cam['in_view']} in view, {'canvas' if seen_as else 'crop'} {crop['height']} x "
+                  f"{crop['width']} at row {crop['row']}, col {crop['col']}{seen_as}")
     return 0
 
 
@@ -141,5 +188,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--image", action="append", default=[], metavar="CAMERA=FILE",
                         help="the image of one camera (repeatable); cameras without one are drawn on black")
     parser.add_argument("--out", required=True, help="folder for the PNGs")
+    parser.add_argument("--model", metavar="MODEL.onnx",
+                        help="show what this model looks at: the points its input contract keeps and its canvas "
+                             "per camera (after its resize; black where the canvas reaches beyond the image)")
     parser.add_argument("--json", action="store_true", help="print the counts as JSON")
     parser.set_defaults(run=run)
