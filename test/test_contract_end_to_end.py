@@ -83,7 +83,7 @@ def test_overlay_shows_what_the_model_keeps_and_its_canvas(realdata, contract_mo
     assert report["cameras"]["CAM_BACK"]["image"] == {"height": 900, "width": 1600}
     picture = cv2.imread(str(tmp_path / "CAM_FRONT.png"))
     assert picture.shape[:2] == (95 + 512, 1088)  # the image and the canvas beyond it, black there
-    assert not picture[:95, :53].any()  # left of the image, above the canvas: black
+    assert not picture[:92, :50].any()  # left of the image, above the canvas (and its outline): black
 
 
 def test_overlay_refuses_a_rig_whose_cameras_the_model_does_not_know(realdata, contract_model, tmp_path):
