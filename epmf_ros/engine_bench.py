@@ -50,7 +50,8 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
         raise InputError(f"--frames must be at least 1, got {frames}")
     rig = load_rig(rig_path)
     threads = rig.threads if threads is None else threads
-    engine = Engine(model, providers=rig.providers, threads=threads, expected_classes=len(rig.classes))
+    engine = Engine(model, providers=rig.providers, threads=threads,
+                    expected_classes=len(rig.classes) if rig.classes_given else None)
     pipeline = FusionPipeline(rig, engine)
     eager_run = None
     if eager and importlib.util.find_spec("torch") is not None:
