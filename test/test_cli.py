@@ -8,7 +8,7 @@ import pytest
 from .conftest import REPO
 
 SUBCOMMANDS = [
-    ["sim"], ["sim", "dataset"], ["sim", "bag"], ["sim", "preview"], ["train"], ["export"], ["eval"],
+    ["sim"], ["sim", "dataset"], ["sim", "bag"], ["sim", "preview"], ["train"], ["export"], ["import"], ["eval"],
     ["overlay"], ["bench"], ["bench", "preprocess"], ["bench", "engine"], ["bench", "flops"], ["play"], ["record"],
 ]
 
