@@ -160,7 +160,9 @@ def camera_coverage(frame: Frame, rig: Rig, info: object | None = None) -> np.nd
     fusion network labels, and the points a front-view evaluation scores (the paper's SemanticKITTI-FV
     protocol)."""
     points = validate_points(frame.points)
-    rules = view_rules(rig, info) if info is not None else None
+    # Models with the default contract are scored where they always were: the rig's CAC views.
+    contract = getattr(info, "contract", None)
+    rules = view_rules(rig, info) if contract is not None and contract != InputContract() else None
     covered = np.zeros(len(points), dtype=bool)
     for name in rig.camera_names:
         view = frame.views.get(name)
