@@ -39,3 +39,22 @@ def test_report_says_which_score_it_used(tmp_path):
         assert f"Score: **{score}**" in (tmp_path / score / "report.md").read_text()
         assert report == saved
     assert set(saved["models"]["m"]["overall"]["iou"]) == {"a", "b", "c"}  # authors: every class, absent ones 0
+
+
+def test_eval_scores_in_the_models_class_set_and_refuses_models_that_disagree():
+    from types import SimpleNamespace
+
+    from epmf_ros.errors import InputError
+    from epmf_ros.evaluate import common_classes
+    from epmf_ros.labels import CLASS_NAMES, NUSCENES_CLASS_NAMES
+    from epmf_ros.rig import load_rig
+
+    from .conftest import CONFIG
+
+    rig = load_rig(CONFIG / "nuscenes.yaml")  # names no classes: the model's are used
+    assert not rig.classes_given and rig.classes == CLASS_NAMES
+    nuscenes = SimpleNamespace(classes=NUSCENES_CLASS_NAMES)
+    assert common_classes({"a.onnx": nuscenes, "b.onnx": nuscenes}, rig) == NUSCENES_CLASS_NAMES
+    assert common_classes({}, rig) == CLASS_NAMES  # recorded labels only: the rig's
+    with pytest.raises(InputError, match="different class sets"):
+        common_classes({"a.onnx": nuscenes, "b.onnx": SimpleNamespace(classes=CLASS_NAMES)}, rig)
