@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 
 from epmf_ros.nn.presets import MODEL_KINDS, PRESETS
+from epmf_ros.profiles import PROFILES
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -63,7 +64,7 @@ def register(subparsers) -> None:
                     "load it strictly into the paper-size network and export one ONNX file whose metadata "
                     "carries the profile's classes, palette, normalisation and input contract.")
     importer.add_argument("--authors-checkpoint", required=True, metavar="FILE", help="the authors' .pth file")
-    importer.add_argument("--profile", required=True, choices=["semantickitti-pmf", "nuscenes-epmf"],
+    importer.add_argument("--profile", required=True, choices=list(PROFILES),
                           help="which released model the file is: SemanticKITTI PMF-ResNet34 or nuScenes "
                                "EPMF-ResNet34")
     importer.add_argument("--out", required=True, metavar="MODEL.onnx")
