@@ -171,4 +171,6 @@ class ModelInfo:
             raise ValueError("LiDAR normalisation does not have one mean and std per channel")
         if info.contract.image_scaling == "unit" and (any(info.image_mean) or any(v != 1 for v in info.image_std)):
             raise ValueError("contract image_scaling 'unit' but image_mean/std are not 0 and 1")
+        if info.contract.depth_origin == "camera" and info.feature_frame != "camera":
+            raise ValueError("contract depth_origin 'camera' needs camera-frame features (feature_frame camera)")
         return info

@@ -59,6 +59,10 @@ def test_contract_round_trips_and_rejects_values_outside_its_closed_sets():
     values["image_mean"] = [0.5, 0.5, 0.5]
     with pytest.raises(ValueError, match="unit"):
         ModelInfo.from_json(json.dumps(values))
+    values = json.loads(nuscenes.to_json())
+    values["feature_frame"] = "lidar"
+    with pytest.raises(ValueError, match="depth_origin"):
+        ModelInfo.from_json(json.dumps(values))
 
 
 def test_image_canvas_pads_centred_to_the_smallest_multiple_covering_the_image():
