@@ -9,6 +9,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from PIL import Image
 
 from epmf_ros.errors import InputError
@@ -189,3 +191,16 @@ def test_semantickitti_rig_with_the_pmf_profile_gives_the_authors_384_x_1232_inp
     (view,) = pipeline.prepare(frame)
     assert (view.window.row, view.window.col, view.window.height, view.window.width) == (-7, -3, 384, 1232)
     assert view.index.tolist() == [0, 1]  # LiDAR x 0.3 <= 0.5 is not kept
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(1, 300), st.integers(0, 2**31 - 1))
+def test_last_winner_is_the_authors_plain_scatter_in_cloud_order(n, seed):
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-5, 5, (n, 4)).astype(np.float32)
+    rows, cols = rng.integers(0, 4, n), rng.integers(0, 5, n)  # few pixels: many collisions
+    geometry = ViewGeometry(index=np.arange(n), rows=rows, cols=cols, window=CropWindow(0, 0, 4, 5))
+    expected = np.zeros((5, 4, 5), dtype=np.float32)
+    for i in range(n):  # the reference: write every point in cloud order, the last write stays
+        expected[:, rows[i], cols[i]] = [np.linalg.norm(points[i, :3]), *points[i, :3], points[i, 3]]
+    assert np.allclose(lidar_image(points, geometry, winner="last").features, expected, atol=1e-5)
