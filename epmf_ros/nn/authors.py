@@ -1,7 +1,8 @@
 """The EPMF authors' released checkpoints (shared/reference/AUTHORS-CHECKPOINTS.md): `epmf import` reads
 one, loads it strictly into our `pmf` or `paper` network (they carry the authors' parameter names) and
 exports one self-describing ONNX file whose metadata holds the profile's classes, normalisation and input
-contract, so the pipeline builds the inputs exactly as the authors' evaluation code does.
+contract, so the pipeline builds the inputs as the authors' evaluation code does (what it leaves to the
+data: AUTHORS-CHECKPOINTS.md and the README).
 
 The released files are bare state_dicts (`best_IOU_model.pth`). The authors' networks end in a softmax;
 ours return logits: the same argmax, and the exported confidence is the same maximum probability.
