@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from epmf_ros.errors import InputError
-from epmf_ros.metrics import DEFAULT_EDGES, validate_edges
+from epmf_ros.metrics import DEFAULT_EDGES, SCORES, validate_edges
 
 DESCRIPTION = """\
 Replay rosbag2 files (sqlite3 or mcap), a SemanticKITTI-layout dataset folder or a nuScenes dataroot
@@ -45,6 +45,10 @@ def register(subparsers) -> None:
                              "classes), a semantic-kitti.yaml (its learning_map) or a plain YAML mapping, or "
                              "`identity` when the ground truth already is training ids (default: semantickitti)")
     parser.add_argument("--report", required=True, metavar="DIR", help="folder for the report")
+    parser.add_argument("--score", choices=SCORES, default="ours",
+                        help="ours (default): a prediction of 0 is a miss, mIoU over the classes in the ground "
+                             "truth; authors: the EPMF authors' metric, predictions of 0 dropped too, mIoU over "
+                             "every class 1..C-1 (absent ones count 0); the report says which")
     parser.add_argument("--save-predictions", metavar="DIR",
                         help="write NNNNNN_<bag or sequence>_<stamp ns>.npz per frame (pred, gt training ids, "
                              "range_m; index-aligned); "
@@ -91,7 +95,7 @@ def _check(args) -> None:
 def run(args) -> int:
     from tqdm import tqdm
 
-    from epmf_ros.evaluate import Settings, evaluate, label_lut, make_tasks
+    from epmf_ros.evaluate import Settings, evaluate, label_lut, make_tasks, run_classes
     from epmf_ros.report import distance_table, write_per_frame, write_report
     from epmf_ros.rig import load_rig
 
@@ -104,6 +108,7 @@ def run(args) -> int:
         save_dir=args.save_predictions, protocol=args.protocol, per_frame=args.per_frame, version=args.version,
         scenes=tuple(args.scene),
     )
+    classes = run_classes(settings, rig)  # the models' class set: names in the report
     tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, rig.lidar_topic, settings)
     start = time.perf_counter()
     with tqdm(total=total, unit="frame", desc="eval", disable=args.no_progress, file=sys.stderr) as bar:
@@ -112,7 +117,7 @@ def run(args) -> int:
     if result.frames == 0:
         raise InputError("no frame to evaluate: no cloud with ground truth in " + ", ".join(t.path for t in tasks))
     sources = [task.path for task in tasks if task.start == 0]
-    report = write_report(Path(args.report), result.accumulators, rig.classes, sources)
+    report = write_report(Path(args.report), result.accumulators, classes, sources, args.score)
     if args.per_frame:
         write_per_frame(Path(args.report), result.rows)
     print(distance_table(report))
