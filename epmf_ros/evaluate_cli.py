@@ -9,6 +9,7 @@ from pathlib import Path
 
 from epmf_ros.errors import InputError
 from epmf_ros.metrics import DEFAULT_EDGES, validate_edges
+from epmf_ros.outputs import output_folder
 
 DESCRIPTION = """\
 Replay rosbag2 files (sqlite3 or mcap) or a SemanticKITTI-layout dataset folder through the node's
@@ -73,6 +74,9 @@ def _check(args) -> None:
     for path in [*(args.bag or []), *([args.dataset] if args.dataset else []), *args.model, args.rig]:
         if not Path(path).exists():
             raise InputError(f"{path}: no such file or folder")
+    output_folder(args.report, "--report")  # before the evaluation, not after it
+    if args.save_predictions:
+        output_folder(args.save_predictions, "--save-predictions")
 
 
 def run(args) -> int:

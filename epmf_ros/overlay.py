@@ -12,6 +12,7 @@ import numpy as np
 from epmf_ros.errors import InputError
 from epmf_ros.frame import CameraView
 from epmf_ros.geometry import CropPolicy, CropWindow, ViewGeometry, cac, project_points
+from epmf_ros.outputs import output_folder, write_image
 
 
 def depth_colors(depth: np.ndarray, max_depth: float = 60.0) -> np.ndarray:
@@ -82,10 +83,9 @@ def read_image(path: Path) -> np.ndarray:
 
 
 def run(args: argparse.Namespace) -> int:
-    import cv2
-
     from epmf_ros.rig import load_rig
 
+    out = output_folder(args.out, "--out")
     rig = load_rig(args.rig)
     points = read_points(Path(args.points), args.point_columns)
     images: dict[str, np.ndarray] = {}
@@ -95,7 +95,6 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--image {item!r}: expected CAMERA=FILE")
         rig.camera(name)
         images[name] = read_image(Path(file))
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     policy = CropPolicy(stride=rig.crop.stride, size=rig.crop.size, extend_above=rig.crop.extend_above)
     seen = np.zeros(len(points), dtype=np.int32)
@@ -114,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         geometry = cac(projection, view.intrinsics.width, view.intrinsics.height, policy)
         seen[geometry.index] += 1
         picture = view_overlay(points, view, geometry, depth_colors(projection.depth[geometry.index]))
-        cv2.imwrite(str(out / f"{camera.name}.png"), picture[:, :, ::-1])
+        write_image(out / f"{camera.name}.png", picture)
         report["cameras"][camera.name] = {"in_view": int(len(geometry.index)), "crop": geometry.window.as_dict()}
     report["in_any_view"] = int((seen >= 1).sum())
     report["in_two_or_more"] = int((seen >= 2).sum())

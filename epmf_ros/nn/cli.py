@@ -4,7 +4,9 @@ the other subcommands start without it."""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
+from epmf_ros.errors import InputError
 from epmf_ros.nn.presets import MODEL_KINDS, PRESETS
 
 
@@ -15,6 +17,11 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
+    from epmf_ros.outputs import output_file
+
+    output_file(args.out, "--out")  # before torch loads and the graph is traced
+    if args.checkpoint and not Path(args.checkpoint).is_file():
+        raise InputError(f"{args.checkpoint}: checkpoint file not found")
     from epmf_ros.nn import export
 
     return export.run(args)

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from epmf_ros.errors import InputError
+from epmf_ros.ros.interrupt import StopRequest, init_rclpy
 
 
 def register(subparsers: Any) -> None:
@@ -20,11 +21,11 @@ def register(subparsers: Any) -> None:
                     "`ros2 bag play` on a machine without ros2cli.",
     )
     play.add_argument("bag", metavar="BAG", help="rosbag2 folder")
-    play.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1.0)")
+    play.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
     play.add_argument("--loop", action="store_true", help="start again at the end, until interrupted")
     play.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
     play.add_argument("--delay", type=float, default=0.5,
-                      help="seconds to wait after creating the publishers, for discovery (default 0.5)")
+                      help="seconds to wait after creating the publishers, for discovery")
     play.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SECONDS",
                       help="first wait up to this long until every topic has a subscriber (default: don't)")
     play.set_defaults(run=run)
@@ -54,38 +55,40 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"{args.bag}: bag has no topic {', '.join(missing)}")
     if not connections:
         raise InputError(f"{args.bag}: bag holds no messages")
-    rclpy.init()
-    try:
-        node = rclpy.create_node("epmf_play")
-        # Reliable, as `ros2 bag play` offers: it matches reliable and best-effort subscribers alike.
-        publishers = {c.topic: node.create_publisher(message_class(c.msgtype), c.topic, QoSProfile(depth=10))
-                      for c in connections}
-        deadline = time.monotonic() + args.wait_for_subscribers
-        while time.monotonic() < deadline and not all(p.get_subscription_count() for p in publishers.values()):
-            time.sleep(0.05)
-        time.sleep(args.delay)  # the subscribers' side of discovery completes a little after ours
-        total = 0
-        while True:
-            count, seconds = _play_once(reader, connections, publishers, args.rate)
-            total += count
-            print(f"played {count} messages in {seconds:.1f} s from {args.bag}", flush=True)
-            if not args.loop:
-                break
-        return 0 if total else 1
-    finally:
-        reader.close()
-        rclpy.try_shutdown()
+    with StopRequest() as stop:
+        init_rclpy()
+        try:
+            node = rclpy.create_node("epmf_play")
+            # Reliable, as `ros2 bag play` offers: it matches reliable and best-effort subscribers alike.
+            publishers = {c.topic: node.create_publisher(message_class(c.msgtype), c.topic, QoSProfile(depth=10))
+                          for c in connections}
+            deadline = time.monotonic() + args.wait_for_subscribers
+            while time.monotonic() < deadline and not stop.requested and not all(
+                    p.get_subscription_count() for p in publishers.values()):
+                time.sleep(0.05)
+            stop.sleep(args.delay)  # the subscribers' side of discovery completes a little after ours
+            total = 0
+            while not stop.requested:
+                count, seconds = _play_once(reader, connections, publishers, args.rate, stop)
+                total += count
+                ended = " (interrupted)" if stop.requested else ""
+                print(f"played {count} messages in {seconds:.1f} s from {args.bag}{ended}", flush=True)
+                if not args.loop:
+                    break
+            return 0 if total or stop.requested else 1
+        finally:
+            reader.close()
+            rclpy.try_shutdown()
 
 
-def _play_once(reader: Any, connections: list, publishers: dict, rate: float) -> tuple[int, float]:
+def _play_once(reader: Any, connections: list, publishers: dict, rate: float, stop: StopRequest) -> tuple[int, float]:
     start = time.monotonic()
     first = None
     count = 0
     for connection, timestamp, raw in reader.messages(connections=connections):
         first = timestamp if first is None else first
-        delay = start + (timestamp - first) / 1e9 / rate - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
+        if stop.sleep(start + (timestamp - first) / 1e9 / rate - time.monotonic()):
+            break
         publishers[connection.topic].publish(bytes(raw))
         count += 1
     return count, time.monotonic() - start

@@ -4,20 +4,48 @@ node's labelled output with it, then evaluates the recording)."""
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
-import signal
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from epmf_ros.errors import InputError
+from epmf_ros.outputs import output_folder
+from epmf_ros.ros.interrupt import StopRequest, init_rclpy
 
 
 def message_class(msgtype: str) -> Any:
     """`sensor_msgs/msg/PointCloud2` -> the rclpy message class."""
     package, _, name = msgtype.split("/")
     return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+def checked_type(topic: str, msgtype: str, typestore: Any) -> str:
+    """A message type both the bag writer and rclpy know, or an InputError with the nearest known name."""
+    if msgtype not in typestore.types:
+        close = difflib.get_close_matches(msgtype, list(typestore.types), n=1, cutoff=0.6)
+        hint = f" (did you mean {close[0]}?)" if close else " (expected package/msg/Name, e.g. sensor_msgs/msg/Image)"
+        raise InputError(f"{topic}: unknown message type {msgtype!r}{hint}")
+    try:
+        message_class(msgtype)
+    except (ImportError, AttributeError, ValueError):
+        raise InputError(f"{topic}: message type {msgtype} is not installed in this ROS environment") from None
+    return msgtype
+
+
+def parse_topics(topics: list[str], typestore: Any) -> tuple[list[str], dict[str, str]]:
+    """`TOPIC[=TYPE]` arguments -> the topic names, and the types given up front (checked)."""
+    names, types = [], {}
+    for item in topics:
+        name, sep, msgtype = item.partition("=")
+        if not name.startswith("/"):
+            raise InputError(f"--topic {item!r}: expected an absolute topic name such as /points")
+        names.append(name)
+        if sep:
+            types[name] = checked_type(name, msgtype, typestore)
+    return names, types
 
 
 def matching_qos(node: Any, topic: str) -> Any:
@@ -31,82 +59,75 @@ def matching_qos(node: Any, topic: str) -> Any:
     return QoSProfile(depth=100, reliability=policy)
 
 
+def discover(node: Any, executor: Any, topics: list[str], types: dict[str, str], stop: StopRequest,
+             timeout: float, typestore: Any) -> dict[str, str]:
+    """The type of every topic, from its first publisher; fewer when a stop is requested meanwhile."""
+    types = dict(types)
+    deadline = time.monotonic() + timeout
+    while not stop.requested and len(types) < len(topics):
+        known = dict(node.get_topic_names_and_types())
+        for topic in topics:
+            if topic in known and topic not in types and node.get_publishers_info_by_topic(topic):
+                types[topic] = checked_type(topic, known[topic][0], typestore)
+        if len(types) < len(topics) and time.monotonic() > deadline:
+            missing = ", ".join(t for t in topics if t not in types)
+            raise InputError(f"no publisher appeared within {timeout:.0f} s on: {missing}")
+        executor.spin_once(timeout_sec=0.1)
+    return types
+
+
 def record(
     topics: list[str], out: Path, storage: str = "mcap", duration: float | None = None, count: int | None = None,
     discovery_timeout: float = 30.0,
 ) -> dict[str, int]:
     """Record `topics` until `duration` seconds pass, `count` messages of the first topic arrive, or SIGINT /
-    SIGTERM. Returns the number of messages written per topic."""
-    import rclpy
+    SIGTERM. Returns the number of messages written per topic. Interrupted at any moment after the bag is
+    opened, the bag is closed whole (metadata included), with the topics known by then, possibly empty."""
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     from epmf_ros.ros.bags import jazzy_typestore
 
-    if out.exists():
-        raise InputError(f"{out}: exists already; a bag is written to a new folder")
+    output_folder(out, "--out", new=True)
+    typestore = jazzy_typestore()
+    topics, typed_up_front = parse_topics(topics, typestore)
     plugins = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}
-    rclpy.init()
-    node = rclpy.create_node("epmf_record")
-    stop = False
+    counts = dict.fromkeys(topics, 0)
+    with StopRequest() as stop:
+        import rclpy
 
-    def request_stop(*_: Any) -> None:
-        nonlocal stop
-        stop = True
+        init_rclpy()
+        node = rclpy.create_node("epmf_record")
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        writer = None
+        try:
+            types = discover(node, executor, topics, typed_up_front, stop, discovery_timeout, typestore)
+            writer = Writer(out, version=Writer.VERSION_LATEST, storage_plugin=plugins[storage])
+            writer.open()
+            for topic in (t for t in topics if t in types):
+                connection = writer.add_connection(topic, types[topic], typestore=typestore)
 
-    signal.signal(signal.SIGTERM, request_stop)
-    signal.signal(signal.SIGINT, request_stop)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    types: dict[str, str] = {}
-    for i, topic in enumerate(topics):
-        name, sep, msgtype = topic.partition("=")
-        topics[i] = name
-        if sep:
-            types[name] = msgtype
-    typed_up_front = set(types)
-    deadline = time.monotonic() + discovery_timeout
-    while not stop and len(types) < len(topics):
-        known = dict(node.get_topic_names_and_types())
-        for topic in topics:
-            if topic in known and topic not in types and node.get_publishers_info_by_topic(topic):
-                types[topic] = known[topic][0]
-        if time.monotonic() > deadline:
-            missing = ", ".join(t for t in topics if t not in types)
+                def write(data: bytes, topic: str = topic, connection: Any = connection) -> None:
+                    writer.write(connection, time.time_ns(), bytes(data))
+                    counts[topic] += 1
+
+                # A topic typed up front may have no publisher yet: best effort hears whichever kind comes.
+                qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT) \
+                    if topic in typed_up_front else matching_qos(node, topic)
+                node.create_subscription(message_class(types[topic]), topic, write, qos, raw=True)
+            if not stop.requested:
+                print(f"recording {len(types)} topics to {out}", file=sys.stderr, flush=True)
+            end = None if duration is None else time.monotonic() + duration
+            while not stop.requested and (end is None or time.monotonic() < end) and (
+                    count is None or counts[topics[0]] < count):
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            if writer is not None:
+                writer.close()
             node.destroy_node()
             rclpy.try_shutdown()
-            raise InputError(f"no publisher appeared within {discovery_timeout:.0f} s on: {missing}")
-        executor.spin_once(timeout_sec=0.1)
-
-    writer = Writer(out, version=Writer.VERSION_LATEST, storage_plugin=plugins[storage])
-    writer.open()
-    typestore = jazzy_typestore()
-    counts = dict.fromkeys(topics, 0)
-    for topic in topics:
-        connection = writer.add_connection(topic, types[topic], typestore=typestore)
-
-        def write(data: bytes, topic: str = topic, connection: Any = connection) -> None:
-            writer.write(connection, time.time_ns(), bytes(data))
-            counts[topic] += 1
-
-        # A topic typed up front may have no publisher yet: best effort hears whichever kind comes.
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT) if topic in typed_up_front else (
-            matching_qos(node, topic))
-        try:
-            cls = message_class(types[topic])
-        except (ImportError, AttributeError, ValueError):
-            raise InputError(f"{topic}: unknown message type {types[topic]!r}") from None
-        node.create_subscription(cls, topic, write, qos, raw=True)
-    print(f"recording {len(topics)} topics to {out}", file=sys.stderr, flush=True)
-    end = None if duration is None else time.monotonic() + duration
-    try:
-        while not stop and (end is None or time.monotonic() < end) and (count is None or counts[topics[0]] < count):
-            executor.spin_once(timeout_sec=0.05)
-    finally:
-        writer.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
     return counts
 
 
@@ -130,5 +151,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--count", type=int, help="stop after this many messages of the first topic")
     parser.add_argument("--discovery-timeout", type=float, default=30.0,
-                        help="seconds to wait for each topic's first publisher (default 30)")
+                        help="seconds to wait for each topic's first publisher")
     parser.set_defaults(run=run)

@@ -35,7 +35,6 @@ def register(subparsers) -> None:
     }
     for name, text in specs.items():
         parser = commands.add_parser(name, help=text, description=text)
-        _one_line_errors(parser, f"epmf sim {name}")
         parser.add_argument("--rig", type=Path, default=None, help="rig YAML (default: config/synthetic.yaml)")
         parser.add_argument("--seed", type=int, default=0, help="same seed and rig give byte-identical output")
         parser.add_argument("--lidar", default="hdl64e", help="beam model: hdl64e (64 beams) or hdl32e (32)")
@@ -65,14 +64,6 @@ def register(subparsers) -> None:
         parser.set_defaults(run=run)
 
 
-def _one_line_errors(parser: argparse.ArgumentParser, prog: str) -> None:
-    def error(message: str) -> None:
-        print(f"{prog}: error: {message} (see --help)", file=sys.stderr)
-        sys.exit(2)
-
-    parser.error = error  # type: ignore[method-assign]
-
-
 def make_simulator(args: argparse.Namespace):
     from epmf_ros.rig import load_rig
     from epmf_ros.sim.lidar import beam_model
@@ -86,6 +77,18 @@ def make_simulator(args: argparse.Namespace):
     return Simulator(rig, seed=args.seed, lidar=model, frames_per_scene=args.frames_per_scene), rig_path
 
 
+def check_output(args: argparse.Namespace) -> None:
+    """Where the result goes is checked before anything is simulated."""
+    from epmf_ros.outputs import output_file, output_folder
+
+    if args.sim_command == "preview":
+        if args.out.suffix.lower() != ".png":
+            raise InputError(f"--out {args.out}: expected a .png file")
+        output_file(args.out, "--out")
+    elif args.sim_command in ("dataset", "bag"):
+        output_folder(args.out, "--out", new=args.sim_command == "bag")
+
+
 def run(args: argparse.Namespace) -> int:
     if args.sim_command != "preview":
         if args.frames < 1:
@@ -94,18 +97,16 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--start must be >= 0, got {args.start}")
         if getattr(args, "workers", 1) < 1:
             raise InputError(f"--workers must be at least 1, got {args.workers}")
+    check_output(args)
     sim, rig_path = make_simulator(args)
     began = time.perf_counter()
     if args.sim_command == "preview":
-        import cv2
-
+        from epmf_ros.outputs import write_image
         from epmf_ros.sim.preview import preview_image
 
-        if args.out.suffix.lower() != ".png":
-            raise InputError(f"--out {args.out}: expected a .png file")
         args.out.parent.mkdir(parents=True, exist_ok=True)
         frame = sim.frame(args.frame)
-        cv2.imwrite(str(args.out), preview_image(frame, sim.rig)[:, :, ::-1])
+        write_image(args.out, preview_image(frame, sim.rig))
         print(f"wrote {args.out} ({frame.lighting}, {len(frame.scan.points)} returns, "
               f"{sim.frame_seconds[-1]:.3f} s to simulate)")
         return 0

@@ -20,6 +20,7 @@ import yaml
 
 from epmf_ros.errors import InputError
 from epmf_ros.geometry import Intrinsics
+from epmf_ros.outputs import write_image
 from epmf_ros.rig import Rig
 from epmf_ros.sim.simulate import SimFrame, Simulator
 
@@ -52,8 +53,7 @@ def write_frame(sequence: Path, frame: SimFrame) -> None:
     frame.scan.points.astype("<f4").tofile(sequence / "velodyne" / f"{name}.bin")
     frame.scan.labels.astype("<u4").tofile(sequence / "labels" / f"{name}.label")
     for camera, render in frame.cameras.items():
-        cv2.imwrite(str(sequence / camera / f"{name}.png"), np.ascontiguousarray(render.image[:, :, ::-1]),
-                    [cv2.IMWRITE_PNG_COMPRESSION, 3])
+        write_image(sequence / camera / f"{name}.png", render.image, [cv2.IMWRITE_PNG_COMPRESSION, 3])
 
 
 def write_dataset(out: str | Path, sim: Simulator, frames: Iterable[int], rig_path: str | Path | None = None,

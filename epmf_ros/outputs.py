@@ -1,0 +1,66 @@
+"""Output paths, checked before the work starts, and writers that check they wrote.
+
+A command that cannot put its result where it was told must say so at once, in one line, and leave nothing
+half-written: not after an hour of evaluation, and not with "wrote" printed over a file that never came.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from epmf_ros.errors import InputError
+
+
+def output_folder(path: str | Path, option: str, new: bool = False) -> Path:
+    """A folder the command will create or fill (`new`: it must not exist yet, as a bag's)."""
+    path = Path(path)
+    if new and path.exists():
+        raise InputError(f"{option} {path}: exists already; choose a new folder")
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{option} {path}: is a file, not a folder")
+    _check_writable(path, option)
+    return path
+
+
+def output_file(path: str | Path, option: str) -> Path:
+    """A file the command will write (replacing an older one), in a folder it may create."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{option} {path}: is a folder, expected a file name")
+    _check_writable(path.parent, option, path)
+    return path
+
+
+def _check_writable(folder: Path, option: str, shown: Path | None = None) -> None:
+    """The nearest existing folder at or above `folder` takes a new file: tried, not guessed from the mode
+    bits, since root passes every permission check and still cannot write /proc or a read-only mount."""
+    shown = folder if shown is None else shown
+    existing = folder
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise InputError(f"{option} {shown}: {existing} is a file, not a folder")
+    try:
+        handle, probe = tempfile.mkstemp(prefix=".epmf-write-check-", dir=existing)
+    except OSError as error:
+        raise InputError(f"{option} {shown}: cannot write in {existing} ({error.strerror})") from None
+    os.close(handle)
+    os.unlink(probe)
+
+
+def write_image(path: str | Path, rgb: np.ndarray, params: list[int] | None = None) -> Path:
+    """Write H x W x 3 uint8 RGB as PNG or JPEG (by suffix); an InputError when nothing was written."""
+    import cv2
+
+    path = Path(path)
+    try:
+        ok = cv2.imwrite(str(path), np.ascontiguousarray(rgb[:, :, ::-1]), params or [])
+    except cv2.error as error:
+        raise InputError(f"{path}: could not be written ({str(error).strip().splitlines()[-1]})") from None
+    if not ok or not path.is_file():
+        raise InputError(f"{path}: could not be written (an unwritable place, or not a .png or .jpg name?)")
+    return path
