@@ -7,6 +7,7 @@ This is the only module that knows the YAML keys. The node declares the paramete
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -196,8 +197,7 @@ def rig_from_parameters(
     known = {spec.name for spec in parameter_specs(names)}
     for key in values:
         if key not in known:
-            hint = " (a camera not listed in `cameras`?)" if key.startswith("camera.") else ""
-            raise InputError(f"{source}: {key}: unknown key{hint}")
+            raise InputError(f"{source}: {key}: unknown key{_unknown_key_hint(key, names, known)}")
 
     mean = get.vector("lidar.normalization.mean", 5, KITTI_LIDAR_MEAN)
     std = get.vector("lidar.normalization.std", 5, KITTI_LIDAR_STD)
@@ -254,6 +254,27 @@ def rig_from_parameters(
         diagnostics_period=get.number("diagnostics.period", 1.0, minimum=0.01),
         source=source,
     )
+
+
+def _unknown_key_hint(key: str, cameras: list[str], known: set[str]) -> str:
+    """Why a key is unknown: the nearest known key, or a camera `cameras` does not list (and the listed name
+    it may be a typo of)."""
+    def closest(word: str, choices: list[str] | set[str]) -> str | None:
+        found = difflib.get_close_matches(word, sorted(choices), n=1, cutoff=0.6)
+        return found[0] if found else None
+
+    if key.startswith("camera.") and key.count(".") >= 2:
+        camera, rest = key.split(".", 2)[1:]
+        if camera in cameras:
+            near = closest(rest, [spec.name for spec in CAMERA_PARAMETERS])
+            return f" (did you mean camera.{camera}.{near}?)" if near else ""
+        near_camera = closest(camera, cameras)
+        if near_camera and camera not in cameras:
+            return (f" (camera {camera!r} is not in `cameras` [{', '.join(cameras)}]: "
+                    f"is {near_camera!r} a typo of it, or the other way round?)")
+        return f" (camera {camera!r} is not listed in `cameras` [{', '.join(cameras)}])"
+    near = closest(key, {name for name in known if not name.startswith("camera.")})
+    return f" (did you mean {near}?)" if near else ""
 
 
 def _camera(get: _Getter, name: str) -> Camera:

@@ -124,3 +124,21 @@ def test_parameter_specs_cover_every_key_of_the_shipped_rigs():
         specs = {spec.name: spec for spec in parameter_specs(params["cameras"])}
         assert set(flatten(params)) <= set(specs)
         assert all(spec.description for spec in specs.values())
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        (edited(camera__front__image_topc="/x"), "camera.front.image_topc: unknown key (did you mean "
+                                                 "camera.front.image_topic?)"),
+        (edited(sync__slpo=0.1), "sync.slpo: unknown key (did you mean sync.slop?)"),
+        (edited(lidar__normalisation={"mean": [0.0] * 5}),
+         "did you mean lidar.normalization.mean?"),
+        (edited(cameras=["frnt"]), "camera 'front' is not in `cameras` [frnt]: is 'frnt' a typo of it"),
+        (edited(camera__rear__image_topic="/rear"), "camera 'rear' is not listed in `cameras` [front]"),
+    ],
+)
+def test_a_typo_is_answered_with_the_closest_known_key(tmp_path, params, message):
+    with pytest.raises(InputError) as error:
+        load_rig(write(tmp_path, params))
+    assert message in str(error.value) and "\n" not in str(error.value)
