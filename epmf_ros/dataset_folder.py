@@ -25,6 +25,7 @@ import numpy as np
 from epmf_ros.errors import InputError
 from epmf_ros.frame import CameraView, Frame
 from epmf_ros.geometry import Intrinsics, homogeneous
+from epmf_ros.plausibility import check_point_file
 from epmf_ros.rig import Rig
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -107,10 +108,7 @@ def calib_camera(calib: dict[str, np.ndarray], camera: str) -> tuple[np.ndarray,
 
 
 def read_points(path: Path) -> np.ndarray:
-    data = np.fromfile(path, dtype=np.float32)
-    if data.size % 4:
-        raise InputError(f"{path}: size is not a multiple of 4 float32 (x, y, z, intensity)")
-    return data.reshape(-1, 4)
+    return check_point_file(path, np.fromfile(path, dtype=np.float32), 4)  # x, y, z, intensity
 
 
 def read_image(path: Path) -> np.ndarray:

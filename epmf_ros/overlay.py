@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from epmf_ros.errors import InputError
 from epmf_ros.frame import CameraView
 from epmf_ros.geometry import CropPolicy, CropWindow, ViewGeometry, cac, project_points
 from epmf_ros.outputs import output_folder, write_image
+from epmf_ros.plausibility import check_point_file, extrinsic_warning
 
 
 def depth_colors(depth: np.ndarray, max_depth: float = 60.0) -> np.ndarray:
@@ -66,9 +68,7 @@ def read_points(path: Path, columns: int) -> np.ndarray:
     raw = np.fromfile(path, dtype=np.float32)
     if columns < 4:
         raise InputError(f"--point-columns must be at least 4 (x, y, z, intensity), got {columns}")
-    if raw.size == 0 or raw.size % columns:
-        raise InputError(f"{path}: {raw.size} float32 values are not rows of {columns} columns")
-    return raw.reshape(-1, columns)[:, :4]
+    return check_point_file(path, raw, columns)[:, :4]
 
 
 def read_image(path: Path) -> np.ndarray:
@@ -115,6 +115,9 @@ def run(args: argparse.Namespace) -> int:
         picture = view_overlay(points, view, geometry, depth_colors(projection.depth[geometry.index]))
         write_image(out / f"{camera.name}.png", picture)
         report["cameras"][camera.name] = {"in_view": int(len(geometry.index)), "crop": geometry.window.as_dict()}
+        warning = extrinsic_warning(points, view, rig.min_depth)
+        if warning:
+            print(f"epmf overlay: warning: {warning}", file=sys.stderr)
     report["in_any_view"] = int((seen >= 1).sum())
     report["in_two_or_more"] = int((seen >= 2).sum())
     if args.json:

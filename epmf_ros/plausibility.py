@@ -1,0 +1,89 @@
+"""Input that parses but is probably not what the user meant: a 5-column cloud file read as 4 columns, an
+extrinsic that puts no point in a camera's view, intensities on another scale than the model's.
+
+Each check is cheap and answers one line that names the likely cause, so a wrong setting is caught at the
+first frame instead of as a silently poor score.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from epmf_ros.errors import InputError
+from epmf_ros.frame import CameraView
+from epmf_ros.geometry import fov_mask, project_points
+
+# A LiDAR return further than this is no measurement (and its square overflows nothing in float32).
+PLAUSIBLE_RANGE_M = 1000.0
+ALMOST_NONE = 0.005  # share of a cloud in a camera's view below which the extrinsic is suspect
+# The model's intensity normalisation is off when the cloud's typical intensity lies this many standard
+# deviations from the mean it was trained with (uint8 0-255 against a 0-1 reflectance is ~1000).
+INTENSITY_SIGMAS = 20.0
+
+
+def check_point_file(path: Path, raw: np.ndarray, columns: int) -> np.ndarray:
+    """A flat float32 cloud file as N x `columns`, or an InputError when that reading cannot be right: a size
+    that is not whole rows, a nuScenes-like ring column read as coordinates, or points kilometres away."""
+    if raw.size == 0 or raw.size % columns:
+        hint = f" (it divides into rows of {other}: pass --point-columns {other})" \
+            if (other := _other_columns(raw.size, columns)) else ""
+        raise InputError(f"{path}: {raw.size * 4} bytes are not rows of {columns} float32 columns{hint}")
+    points = raw.reshape(-1, columns)
+    if columns == 4 and raw.size % 5 == 0 and looks_like_ring(raw.reshape(-1, 5)[:, 4]):
+        raise InputError(f"{path}: read as 4 float32 columns, but every 5th value is a small whole number "
+                         "(a ring index, as nuScenes stores x, y, z, intensity, ring): pass --point-columns 5")
+    with np.errstate(invalid="ignore"):  # NaN rows (an organised cloud's lost returns) are not "far"
+        far = (np.abs(points[:, :3]) > PLAUSIBLE_RANGE_M).any(axis=1)
+    if far.mean() > 0.1:
+        raise InputError(f"{path}: {far.mean():.0%} of the points read as {columns} float32 columns lie beyond "
+                         f"{PLAUSIBLE_RANGE_M:.0f} m: not this layout (--point-columns)?")
+    return points
+
+
+def looks_like_ring(column: np.ndarray) -> bool:
+    """Small non-negative whole numbers with some variety: a beam index, not a coordinate."""
+    if len(column) < 8:
+        return False
+    with np.errstate(invalid="ignore"):
+        whole = np.isfinite(column).all() and (column >= 0).all() and (column < 256).all() \
+            and (column == np.round(column)).all()
+    return bool(whole) and len(np.unique(column[:1000])) > 1
+
+
+def _other_columns(size: int, columns: int) -> int | None:
+    return next((c for c in (4, 5, 6) if c != columns and size % c == 0), None)
+
+
+def view_share(points: np.ndarray, view: CameraView, T_cam_lidar: np.ndarray, min_depth: float = 0.1) -> float:
+    """The share of the points that land in the camera's image through T_cam_lidar (Eq. 1)."""
+    intrinsics = view.intrinsics
+    projection = project_points(points[:, :3], T_cam_lidar, intrinsics, view.rectified, min_depth)
+    return float(fov_mask(projection, intrinsics.width, intrinsics.height).mean()) if len(points) else 0.0
+
+
+def extrinsic_warning(points: np.ndarray, view: CameraView, min_depth: float = 0.1) -> str | None:
+    """A line when almost no point falls in the camera's view, suggesting the inverse transform when it
+    would put many more in view (a camera-to-LiDAR matrix given for T_cam_lidar); None when all is well."""
+    share = view_share(points, view, view.T_cam_lidar, min_depth)
+    if share >= ALMOST_NONE or len(points) == 0:
+        return None
+    line = f"camera {view.name}: only {share:.1%} of the points fall in its view"
+    inverse = view_share(points, view, np.linalg.inv(view.T_cam_lidar), min_depth)
+    if inverse >= max(10 * share, ALMOST_NONE * 4):
+        return f"{line}; the inverse of its T_cam_lidar puts {inverse:.0%} in view: is it camera-to-LiDAR?"
+    return f"{line}: check its T_cam_lidar (LiDAR frame to camera frame: camera x right, y down, z forward)"
+
+
+def intensity_warning(intensity: np.ndarray, mean: float, std: float, source: str) -> str | None:
+    """A line when the cloud's intensities sit far outside the model's normalisation (mean, std of the
+    intensity channel), such as a driver's raw uint8 0-255 against a model trained on 0-1 reflectance."""
+    finite = intensity[np.isfinite(intensity)]
+    if len(finite) == 0 or std <= 0:
+        return None
+    typical = float(np.percentile(finite, 95))
+    if abs(typical - mean) <= INTENSITY_SIGMAS * std:
+        return None
+    return (f"{source}: intensities reach {typical:.3g} (95th percentile) but the model normalises intensity with "
+            f"mean {mean:.3g}, std {std:.3g}: scale the driver's intensity to the model's range (see README)")

@@ -1,0 +1,76 @@
+"""Input that parses but cannot be what the user meant is caught with one line naming the likely cause."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from epmf_ros.cli import main as epmf
+from epmf_ros.errors import InputError
+from epmf_ros.plausibility import check_point_file, intensity_warning
+
+from . import ros_helpers as rh
+from .conftest import REPO
+
+NUSCENES_BIN = REPO.parent / "shared" / "realdata" / "nuscenes_n015_1532402927" / "LIDAR_TOP.bin"
+
+
+def five_columns(n: int) -> np.ndarray:
+    """x, y, z, intensity (0-255), ring (0-31), as nuScenes stores a sweep."""
+    rng = np.random.default_rng(0)
+    xyz = rng.normal(0, 15, (n, 3))
+    return np.column_stack([xyz, rng.integers(0, 256, n), rng.integers(0, 32, n)]).astype(np.float32)
+
+
+def test_a_five_column_file_read_as_four_is_refused_with_the_fix():
+    raw = five_columns(4000).reshape(-1)  # 20,000 values: whole rows of 4 as well
+    with pytest.raises(InputError, match="ring index.*pass --point-columns 5"):
+        check_point_file("cloud.bin", raw, 4)
+    assert check_point_file("cloud.bin", raw, 5).shape == (4000, 5)
+
+
+def test_a_size_that_is_not_whole_rows_names_the_layout_it_fits():
+    with pytest.raises(InputError, match="not rows of 4 float32 columns .*pass --point-columns 5"):
+        check_point_file("cloud.bin", five_columns(4001).reshape(-1), 4)
+
+
+def test_a_real_four_column_cloud_passes():
+    points = rh.points(0)
+    assert check_point_file("cloud.bin", points.reshape(-1), 4).shape == points.shape
+
+
+def test_the_real_nuscenes_sweep_without_point_columns_is_refused(tmp_path, capsys):
+    if not NUSCENES_BIN.is_file():
+        pytest.skip(f"{NUSCENES_BIN} absent")
+    code = epmf(["overlay", "--rig", str(REPO / "config" / "nuscenes.yaml"), "--points", str(NUSCENES_BIN),
+                 "--out", str(tmp_path / "o")])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and "--point-columns 5" in line and not (tmp_path / "o").exists()
+
+
+def overlay_rig(tmp_path, T_front):
+    intrinsics = {f"camera.{name}.intrinsics.{key}": value for name in rh.CAMERAS for key, value in
+                  {"width": rh.WIDTH, "height": rh.HEIGHT, "K": sum(rh.K, [])}.items()}
+    return rh.write_rig(tmp_path, **intrinsics, **{"camera.front.T_cam_lidar": [float(v) for v in T_front]})
+
+
+def test_an_inverted_extrinsic_is_named_with_the_inverse_suggested(tmp_path, capsys):
+    T = np.array(rh.T_FRONT, float).reshape(4, 4)
+    (tmp_path / "points.bin").write_bytes(rh.points(0).tobytes())
+    rig = overlay_rig(tmp_path, np.linalg.inv(T).ravel())
+    args = ["overlay", "--rig", str(rig), "--points", str(tmp_path / "points.bin"), "--out", str(tmp_path / "o")]
+    assert epmf(args) == 0
+    err = capsys.readouterr().err
+    assert "epmf overlay: warning: camera front: only" in err and "inverse of its T_cam_lidar puts" in err
+    assert "camera left" not in err  # its extrinsic is right
+    args[2] = str(overlay_rig(tmp_path, T.ravel()))
+    assert epmf(args) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_intensities_on_another_scale_than_the_model_are_named():
+    mean, std = 0.21, 0.16  # SemanticKITTI's reflectance in [0, 1]
+    raw_uint8 = np.random.default_rng(0).integers(0, 256, 5000).astype(np.float32)
+    line = intensity_warning(raw_uint8, mean, std, "/points")
+    assert line.startswith("/points: intensities reach") and "mean 0.21" in line
+    assert intensity_warning(raw_uint8 / 255, mean, std, "/points") is None
