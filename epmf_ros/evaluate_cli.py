@@ -85,9 +85,11 @@ def run(args) -> int:
     from epmf_ros.evaluate import Settings, evaluate, label_lut, make_tasks
     from epmf_ros.report import distance_table, write_report
     from epmf_ros.rig import load_rig
+    from epmf_ros.rig_fit import check_sources
 
     _check(args)
     rig = load_rig(args.rig)
+    check_sources(args.bag, args.dataset, rig)  # a rig that fits no camera would score nothing
     label_lut(args.label_map)  # a bad map fails here, once, not in every worker
     settings = Settings(
         rig=args.rig, models=tuple(args.model), predictions_topic=args.predictions_topic, gt_topic=args.gt_topic,

@@ -561,3 +561,38 @@ def test_only_points_a_camera_sees_are_scored():
     pred = np.where(ahead, gt, 0)  # right in view, unlabelled behind: a perfect front-view score
     partial = score_samples([Sample(frame, sample.gt, recorded=pred)], {"/labels": recorded_predictor}, N_CLASSES)
     assert mean_iou(partial.accumulators["/labels"].overall) == pytest.approx(1.0)
+
+
+def test_a_rig_whose_cameras_fit_no_dataset_folder_stops_with_one_line(tmp_path, capsys):
+    from epmf_ros.cli import main
+
+    from . import ros_helpers as rh
+
+    sequence = tmp_path / "data" / "sequences" / "00"
+    for folder in ("velodyne", "labels", "image_2"):
+        (sequence / folder).mkdir(parents=True)
+    (sequence / "velodyne" / "000000.bin").write_bytes(rh.points(0).tobytes())
+    rig = rh.write_rig(tmp_path)  # cameras front and left
+    model = CONFIG.parent / "models" / "epmf_synthetic.onnx"
+    rc = main(["eval", "--dataset", str(tmp_path / "data"), "--rig", str(rig), "--model", str(model),
+               "--report", str(tmp_path / "r"), "--no-progress"])
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and "rig's cameras (front, left)" in line and "folders found: image_2, labels, velodyne" in line
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("override, words", [
+    ({"lidar.topic": "/velodyne_points"}, "no /velodyne_points (the rig's lidar.topic) in the bag; its topics: "),
+    ({"camera.front.image_topic": "/cam0/image", "camera.left.image_topic": "/cam1/image"},
+     "no image topic for camera front, left (the rig's cameras: front: /cam0/image; left: /cam1/image)"),
+    ({"camera.left.image_topic": "/cam1/image"}, "no image topic for camera left (the rig's cameras: front: "),
+])
+def test_a_rig_whose_topics_a_bag_lacks_stops_with_one_line(tmp_path, capsys, override, words):
+    from . import ros_helpers as rh
+
+    write_eval_bag(tmp_path / "bag", frames=1, predict=lambda gt, r: gt)
+    rig = rh.write_rig(tmp_path, **override)
+    rc, _, err = eval_cli(capsys, [tmp_path / "bag"], rig, tmp_path / "r", "--predictions-topic", PRED_TOPIC)
+    (line,) = err.strip().splitlines()
+    assert rc == 2 and words in line and "/front/image" in line  # what the bag has
+

@@ -1,0 +1,63 @@
+"""Does a rig fit the data it is asked to evaluate? A rig whose cameras match none of a dataset's image
+folders, or whose topics a bag does not have, would score nothing and look like a result; it stops here
+with one line naming what was expected and what was found."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterable
+from pathlib import Path
+
+from epmf_ros.errors import InputError
+from epmf_ros.rig import Rig
+
+
+def check_sources(bags: Iterable[str] | None, dataset: str | None, rig: Rig) -> None:
+    """Raise InputError when the rig cannot fit a source; a line on stderr when only some cameras miss."""
+    for bag in bags or ():
+        check_topics(bag, rig, bag_topics(bag))
+    if dataset:
+        for sequence in sequence_folders(Path(dataset)):
+            check_folders(sequence, rig)
+
+
+def bag_topics(bag: str) -> set[str]:
+    from epmf_ros.ros.bags import open_bag  # rosbags: only when a bag is checked
+
+    reader = open_bag(Path(bag))
+    try:
+        return set(reader.topics)
+    finally:
+        reader.close()
+
+
+def check_topics(source: str, rig: Rig, topics: set[str]) -> None:
+    if rig.lidar_topic not in topics:
+        raise InputError(f"{source}: no {rig.lidar_topic} (the rig's lidar.topic) in the bag; "
+                         f"its topics: {', '.join(sorted(topics)) or 'none'}")
+    missing = [camera for camera in rig.cameras if camera.image_topic not in topics]
+    if missing:  # the bag reader needs every camera's image topic
+        expected = "; ".join(f"{c.name}: {c.image_topic}" for c in rig.cameras)
+        raise InputError(f"{source}: the bag has no image topic for camera {', '.join(c.name for c in missing)} "
+                         f"(the rig's cameras: {expected}); its topics: {', '.join(sorted(topics))}")
+
+
+def sequence_folders(root: Path) -> list[Path]:
+    """The SemanticKITTI layout's sequence folders (those with velodyne/), or `root` when it is one."""
+    if (root / "velodyne").is_dir():
+        return [root]
+    return sorted(path.parent for path in (root / "sequences").glob("*/velodyne") if path.is_dir())
+
+
+def check_folders(sequence: Path, rig: Rig) -> None:
+    folders = sorted(path.name for path in sequence.iterdir() if path.is_dir())
+    missing = [name for name in rig.camera_names if name not in folders]
+    if len(missing) == len(rig.camera_names):
+        raise InputError(f"{sequence}: no image folder for any of the rig's cameras ({', '.join(rig.camera_names)}); "
+                         f"folders found: {', '.join(folders)} (rename the cameras in the rig, or the folders)")
+    for name in missing:
+        _warn(f"{sequence}: camera {name} has no image folder: its points stay unscored")
+
+
+def _warn(line: str) -> None:
+    print(f"epmf eval: warning: {line}", file=sys.stderr)
