@@ -9,13 +9,21 @@ import numpy as np
 from epmf_ros.errors import InputError
 from epmf_ros.geometry import Intrinsics
 
+# The largest image a CameraInfo may declare unless the rig says otherwise (`input.max_image_pixels`):
+# everything downstream (the CAC window, the feature images) is sized from it.
+MAX_IMAGE_PIXELS = 4096 * 4096
 
-def from_camera_info(msg: Any, where: str = "CameraInfo") -> Intrinsics:
+
+def from_camera_info(msg: Any, where: str = "CameraInfo", max_pixels: int = MAX_IMAGE_PIXELS) -> Intrinsics:
     """Validated intrinsics. Drivers of uncalibrated or mono cameras leave P or R zero: then P = [K | 0] and
-    R = I; an all-zero CameraInfo (or one with no focal length) is an InputError."""
-    K = np.asarray(msg.k, dtype=np.float64).reshape(3, 3)
-    P = np.asarray(msg.p, dtype=np.float64).reshape(3, 4)
-    R = np.asarray(msg.r, dtype=np.float64).reshape(3, 3)
+    R = I; an all-zero CameraInfo (or one with no focal length) is an InputError, and so is one whose
+    width x height exceeds `max_pixels` (its size would set the size of every buffer after it)."""
+    width, height = int(msg.width), int(msg.height)
+    if width > 0 and height > 0 and width * height > max_pixels:
+        raise InputError(f"{where}: image size {width} x {height} exceeds the limit of {max_pixels} pixels "
+                         "(input.max_image_pixels)")
+    K, P, R = (_matrix(values, shape, name, where) for values, shape, name in
+               ((msg.k, (3, 3), "K"), (msg.p, (3, 4), "P"), (msg.r, (3, 3), "R")))
     if not K.any() and not P.any():
         raise InputError(f"{where}: K and P are all zero (an uncalibrated camera?)")
     if not P.any():
@@ -24,12 +32,24 @@ def from_camera_info(msg: Any, where: str = "CameraInfo") -> Intrinsics:
         K = P[:, :3].copy()
     if not R.any():
         R = np.eye(3)
-    intrinsics = Intrinsics(
-        width=int(msg.width), height=int(msg.height), K=K, P=P, R=R,
-        D=np.asarray(msg.d, dtype=np.float64), distortion_model=str(msg.distortion_model),
-    )
+    try:
+        D = np.asarray(msg.d, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: D is not a list of numbers") from None
+    intrinsics = Intrinsics(width=width, height=height, K=K, P=P, R=R, D=D,
+                            distortion_model=str(msg.distortion_model))
     intrinsics.validate(where)
     return intrinsics
+
+
+def _matrix(values: Any, shape: tuple[int, int], name: str, where: str) -> np.ndarray:
+    try:
+        flat = np.asarray(values, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: {name} is not a list of numbers") from None
+    if flat.size != shape[0] * shape[1]:
+        raise InputError(f"{where}: {name} has {flat.size} values, expected {shape[0] * shape[1]}")
+    return flat.reshape(shape)
 
 
 def make_camera_info(intrinsics: Intrinsics, header: Any, typestore: Any = None) -> Any:

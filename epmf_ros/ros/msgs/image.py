@@ -49,17 +49,53 @@ def from_image(msg: Any) -> np.ndarray:
     return np.broadcast_to(rgb, (height, width, 3)) if channels == 1 else rgb
 
 
+# Decoded bytes per compressed byte that a real jpeg or png reaches (deflate tops out near 1032:1); a header
+# claiming more is a decompression bomb, refused before the decoder allocates for it.
+MAX_EXPANSION = 1100
+MAX_COMPRESSED_PIXELS = 1 << 26  # 64 MP, whatever the ratio
+
+
 def from_compressed_image(msg: Any) -> np.ndarray:
     """A CompressedImage (jpeg or png) to H x W x 3 uint8 RGB."""
     import cv2
 
     data = np.frombuffer(msg.data, dtype=np.uint8)
+    what = f"CompressedImage ({msg.format or 'no format'})"
     if len(data) == 0:
-        raise InputError(f"CompressedImage ({msg.format or 'no format'}) has no data")
-    decoded = cv2.imdecode(data, cv2.IMREAD_COLOR)
+        raise InputError(f"{what} has no data")
+    size = compressed_size(data.tobytes()[:1 << 16])
+    if size is None:
+        raise InputError(f"{what} could not be decoded as jpeg or png (no jpeg or png header)")
+    width, height = size
+    if width * height * 3 > MAX_EXPANSION * len(data) or width * height > MAX_COMPRESSED_PIXELS:
+        raise InputError(f"{what} claims {width} x {height} pixels in {len(data)} bytes: refused")
+    try:
+        decoded = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    except cv2.error:
+        decoded = None
     if decoded is None:
-        raise InputError(f"CompressedImage ({msg.format or 'no format'}) could not be decoded as jpeg or png")
+        raise InputError(f"{what} could not be decoded as jpeg or png")
     return np.ascontiguousarray(decoded[:, :, ::-1])
+
+
+def compressed_size(head: bytes) -> tuple[int, int] | None:
+    """(width, height) from a png's IHDR or a jpeg's frame header, without decoding; None for neither."""
+    if head.startswith(b"\x89PNG\r\n\x1a\n") and len(head) >= 24 and head[12:16] == b"IHDR":
+        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    if not head.startswith(b"\xff\xd8"):
+        return None
+    at = 2
+    while at + 9 <= len(head):  # walk the marker segments to the first start-of-frame
+        if head[at] != 0xFF:
+            return None
+        marker = head[at + 1]
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7 or marker == 0xFF:
+            at += 1 if marker == 0xFF else 2
+            continue
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+            return int.from_bytes(head[at + 7:at + 9], "big"), int.from_bytes(head[at + 5:at + 7], "big")
+        at += 2 + int.from_bytes(head[at + 2:at + 4], "big")
+    return None
 
 
 def make_image(rgb: np.ndarray, header: Any, encoding: str = "rgb8", typestore: Any = None) -> Any:

@@ -80,9 +80,12 @@ def point_dtype(fields: Sequence[Any], point_step: int, big_endian: bool) -> np.
             raise InputError(f"PointCloud2 field {f.name!r}: unknown datatype {f.datatype}")
         base = DATATYPES[f.datatype].newbyteorder(order)
         count = max(int(f.count), 1)
+        # Checked before numpy sees it: a count of 2**32 - 1 is no layout, and numpy's complaint names no field.
+        if f.offset < 0 or f.offset + base.itemsize * count > point_step:
+            size = f"count {count} x {base.itemsize} bytes" if count > 1 else f"{base.itemsize} bytes"
+            raise InputError(f"PointCloud2 field {f.name!r} ({size} at offset {f.offset}) overruns point_step "
+                             f"{point_step}")
         dtype = base if count == 1 else np.dtype((base, (count,)))
-        if f.offset < 0 or f.offset + dtype.itemsize > point_step:
-            raise InputError(f"PointCloud2 field {f.name!r} at offset {f.offset} overruns point_step {point_step}")
         if f.name in names:
             raise InputError(f"PointCloud2 field {f.name!r} appears twice")
         names.append(f.name)
