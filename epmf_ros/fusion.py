@@ -68,12 +68,27 @@ def validate_points(points: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(points[:, :4], dtype=np.float32)
 
 
+# A coordinate beyond this is no LiDAR return but a corrupt value (1e37 m squared overflows float32).
+MAX_COORDINATE_M = 1e5
+
+
+def usable_points(points: np.ndarray) -> np.ndarray | None:
+    """Per point, whether it is a measurement: finite, coordinates within MAX_COORDINATE_M. None when every
+    point is (the usual case, decided in one pass). Other points stay index-aligned, labelled 0."""
+    xyz = points[:, :3]
+    with np.errstate(invalid="ignore"):  # NaN fails every comparison: the slow path then finds it
+        if len(points) == 0 or (xyz.min() >= -MAX_COORDINATE_M and xyz.max() <= MAX_COORDINATE_M
+                                and np.isfinite(points[:, 3]).all()):
+            return None
+        return np.isfinite(points).all(axis=1) & (np.abs(xyz) <= MAX_COORDINATE_M).all(axis=1)
+
+
 def view_geometry(
     points: np.ndarray, view: CameraView, policy: CropPolicy, min_depth: float = 0.1
 ) -> tuple[np.ndarray, ViewGeometry]:
-    """Project (Eq. 1) and crop (CAC) one camera's view; non-finite points (zeroed in the returned copy)
-    stay index-aligned and out of every view."""
-    finite = None if np.isfinite(points).all() else np.isfinite(points).all(axis=1)
+    """Project (Eq. 1) and crop (CAC) one camera's view; unusable points (non-finite or absurdly far, zeroed
+    in the returned copy) stay index-aligned and out of every view."""
+    finite = usable_points(points)
     if finite is not None:
         points = np.where(finite[:, None], points, np.float32(0.0))
     intrinsics = view.intrinsics

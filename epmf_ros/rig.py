@@ -21,6 +21,9 @@ from epmf_ros.geometry import CropPolicy, Intrinsics
 from epmf_ros.labels import CLASS_NAMES
 
 NODE_NAME = "segmenter"
+# The largest image a CameraInfo may declare (`input.max_image_pixels`): the CAC window and the feature images
+# are sized from it, so a message claiming 40000 x 40000 must not get that far.
+MAX_IMAGE_PIXELS = 4096 * 4096
 
 # SemanticKITTI's LiDAR feature statistics (d, x, y, z, r), as the EPMF authors computed them.
 KITTI_LIDAR_MEAN = (12.12, 10.88, 0.23, -1.04, 0.21)
@@ -66,6 +69,8 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("output.max_pending", 1, "integer",
               "frames waiting for inference; older ones are dropped (1: always the newest, the least latency)"),
     ParamSpec("diagnostics.period", 1.0, "double", "seconds between /diagnostics messages"),
+    ParamSpec("input.max_image_pixels", MAX_IMAGE_PIXELS, "integer",
+              "largest width x height a CameraInfo may declare; a larger one is dropped, the last good one kept"),
 )
 
 CAMERA_PARAMETERS: tuple[ParamSpec, ...] = (
@@ -133,6 +138,7 @@ class Rig:
     overlay: bool = False
     max_pending: int = 1
     diagnostics_period: float = 1.0
+    max_image_pixels: int = MAX_IMAGE_PIXELS
     source: str = "<parameters>"
 
     def camera(self, name: str) -> Camera:
@@ -252,6 +258,7 @@ def rig_from_parameters(
         overlay=get.boolean("output.overlay", False),
         max_pending=get.integer("output.max_pending", 1, minimum=1),
         diagnostics_period=get.number("diagnostics.period", 1.0, minimum=0.01),
+        max_image_pixels=get.integer("input.max_image_pixels", MAX_IMAGE_PIXELS, minimum=1),
         source=source,
     )
 

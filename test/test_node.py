@@ -68,6 +68,7 @@ class Tester:
         self.labels: dict[int, tuple[float, object]] = {}  # stamp -> (receive time, message)
         self.overlays: dict[str, object] = {}  # camera -> latest overlay Image
         self.diagnostics: dict[str, str] = {}
+        self.levels: list[tuple[int, str]] = []  # (level, message) of every status received
         self.lidar_rates: list[float] = []
         self.node.create_subscription(PointCloud2, "/segmenter/labels", self._on_labels, qos_profile_sensor_data)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
@@ -82,6 +83,8 @@ class Tester:
         for status in msg.status:
             if status.name.startswith("segmenter"):
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
+                self.levels.append((int.from_bytes(status.level, "little") if isinstance(status.level, bytes)
+                                    else int(status.level), status.message))
                 self.lidar_rates.append(float(self.diagnostics.get("rate /points (Hz)", 0)))
 
     def spin_until(self, condition, timeout: float) -> bool:
@@ -97,9 +100,11 @@ class Tester:
         return all(p.get_subscription_count() > 0 for p in pubs) and \
             self.node.count_publishers("/segmenter/labels") > 0
 
-    def publish_frame(self, stamp: int, points: np.ndarray, images: dict, info=None, cloud=None) -> None:
-        """CameraInfo first, then the images (5 ms after the sweep's stamp), then the cloud."""
-        for name in images:
+    def publish_frame(self, stamp: int, points: np.ndarray, images: dict, info=None, cloud=None,
+                      send_info: bool = True) -> None:
+        """CameraInfo first (unless not `send_info`), then the images (5 ms after the sweep's stamp), then the
+        cloud."""
+        for name in images if send_info else ():
             header = make_header(stamp + 5 * MS, name)
             self.infos[name].publish(info if info is not None else make_camera_info(rh.intrinsics(), header))
         time.sleep(0.005)
@@ -304,6 +309,7 @@ def test_bad_inputs_are_survived_and_the_next_frame_served(live):
 
     problems = {no_y: "no 'y' field", short_data: "data is", empty: "is empty", yuv: "yuv422",
                 wrong_size: "100 x 50", zero_info: "all zero", repeated_stamp: "is not newer"}
+    served_anyway = {zero_info}  # a bad CameraInfo is dropped and the last good one serves the frame
     for make_bad, words in problems.items():
         for _ in range(3):  # a lost message (best effort) means no warning yet: send the bad frame again
             bad_stamp = Stamps.take(200)
@@ -315,7 +321,7 @@ def test_bad_inputs_are_survived_and_the_next_frame_served(live):
             pytest.fail(f"no warning with {words!r} in the node's log")
         assert process.poll() is None, make_bad.__name__
         roundtrip(tester, pipeline, rh.points(2), good, gap_ms=200)
-        assert bad_stamp not in tester.labels, make_bad.__name__
+        assert make_bad in served_anyway or bad_stamp not in tester.labels, make_bad.__name__
 
     # NaN and inf points in an organised, non-dense cloud are served: unlabelled, in place.
     points = rh.points(3, 3000)
@@ -368,6 +374,162 @@ def test_flood_at_20_hz_stays_bounded_and_counts_drops(live):
           f"max {max(latencies) * 1000:.0f} ms, counters {c}")
 
 
+# -- hostile input, hostile clocks, Ctrl-C (issue 15) ---------------------------------------------------------
+
+def answered_whole(tester, pipeline, points, images, publish, tries=3, expect=None) -> bool:
+    """`publish(stamp)` sends a frame; True once an answer equals the pipeline's on `images` (or on
+    `expect`, the images the node should have used). Retries only frames that got no answer at all."""
+    want = expected(pipeline, points, images if expect is None else expect).labels
+    for _ in range(tries):
+        stamp = Stamps.take(300)
+        publish(stamp)
+        if tester.spin_until(lambda stamp=stamp: stamp in tester.labels, 5):
+            labels = from_pointcloud2(tester.labels[stamp][1], extras=("label",)).extras["label"]
+            if np.array_equal(labels, want):
+                return True
+    return False
+
+
+def peak_memory_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    pytest.skip("no VmHWM in /proc")
+
+
+def test_a_huge_camera_info_is_dropped_with_memory_bounded_and_the_next_frame_served(live):
+    tester, process, pipeline, log = live
+    points, good = rh.points(5), {name: rh.image(5) for name in rh.CAMERAS}
+    roundtrip(tester, pipeline, points, good)  # a good CameraInfo is latched
+    before = peak_memory_mb(process.pid)
+    huge = Intrinsics.from_k(np.array(rh.K), 40_000, 40_000)  # a sane K, an absurd size, no image of it
+
+    def huge_info_then_frame(stamp):
+        tester.infos["front"].publish(make_camera_info(huge, make_header(stamp, "front")))
+        time.sleep(0.02)
+        tester.publish_frame(stamp, points, good, send_info=False)
+
+    assert answered_whole(tester, pipeline, points, good, huge_info_then_frame)  # the last good one served
+    assert "camera front: CameraInfo: image size 40000 x 40000 exceeds" in log.read_text()
+    assert peak_memory_mb(process.pid) - before < 200, "the node allocated for the claimed size"
+    assert process.poll() is None
+
+
+def test_diagnostics_return_to_ok_once_the_cameras_are_back(live):
+    tester, _, pipeline, _ = live
+    roundtrip(tester, pipeline, rh.points(7), {"front": rh.image(7)}, gap_ms=1000)  # left silent: degraded
+    assert tester.spin_until(lambda: tester.levels and tester.levels[-1][0] == 1, 3), tester.levels[-3:]
+    mark = len(tester.levels)
+    images = {name: rh.image(7) for name in rh.CAMERAS}
+    for _ in range(20):  # whole frames at 5 Hz for 4 s, longer than the 2 s window
+        tester.publish_frame(Stamps.take(200), rh.points(7), images)
+        tester.spin_until(lambda: False, 0.2)
+    assert (0, "ok") in tester.levels[mark:], tester.levels[mark:]
+    assert int(tester.diagnostics["degraded frames"]) >= 1  # the counts stay
+
+
+def test_unusable_points_are_published_unlabelled_counted_and_warned_once(live):
+    tester, _, pipeline, log = live
+    good = {name: rh.image(8) for name in rh.CAMERAS}
+    for points in (rh.points(8) * np.float32(1e37), np.full((3000, 4), np.nan, np.float32)):
+        _, cloud, _ = roundtrip(tester, pipeline, points, good,
+                                cloud=lambda stamp, points=points: cloud_msg(points, stamp))
+        assert not cloud.extras["label"].any() and not cloud.extras["confidence"].any()
+    text = log.read_text()
+    assert "/points: no point of the cloud is finite and within range: published unlabelled" in text
+    assert "RuntimeWarning" not in text  # no overflow: such values never reach the arithmetic
+    assert tester.spin_until(lambda: int(tester.diagnostics.get(
+        "points unusable (not finite or out of range)", 0)) >= 6000, 3)
+
+
+def test_a_camera_clock_ahead_is_named_and_the_other_camera_still_served(live):
+    tester, _, pipeline, log = live
+    points = rh.points(9)
+
+    def left_ten_seconds_ahead(stamp):
+        images = {"front": make_image(rh.image(9), make_header(stamp + 5 * MS, "front")),
+                  "left": make_image(rh.image(9), make_header(stamp + 10_005 * MS, "left"))}
+        tester.publish_frame(stamp, points, images)
+
+    assert answered_whole(tester, pipeline, points, {}, left_ten_seconds_ahead, expect={"front": rh.image(9)})
+    text = log.read_text()
+    assert "/left/image: stamps 10.0 s ahead of the LiDAR's clock (/points)" in text or \
+        "/left/image: stamps 9.9 s ahead of the LiDAR's clock (/points)" in text
+
+
+def test_one_far_future_cloud_does_not_cost_the_next_frame_its_images(live):
+    tester, _, pipeline, log = live
+    points, good = rh.points(10), {name: rh.image(10) for name in rh.CAMERAS}
+    roundtrip(tester, pipeline, points, good)
+
+    def future_cloud_then_frame(stamp):
+        tester.clouds.publish(cloud_msg(points, stamp + 100 * 1_000_000_000))
+        time.sleep(0.02)
+        tester.publish_frame(stamp, points, good)
+
+    assert answered_whole(tester, pipeline, points, good, future_cloud_then_frame)
+    assert "cloud stamped 100." in log.read_text() and "ahead of the LiDAR's clock" in log.read_text()
+
+
+def test_integer_intensities_far_from_the_models_normalisation_are_named(live):
+    tester, _, pipeline, log = live
+    points = rh.points(11)
+    points[:, 3] = np.round(points[:, 3] * 255)  # a driver's raw uint8 reflectivity
+
+    def uint8_cloud(stamp):
+        columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], "intensity": points[:, 3].astype(np.uint8)}
+        return make_pointcloud2(build_cloud(columns), make_header(stamp, "lidar"), True)
+
+    roundtrip(tester, pipeline, points, {name: rh.image(11) for name in rh.CAMERAS}, cloud=uint8_cloud)
+    assert tester.spin_until(lambda: "/points: intensities reach 2" in log.read_text(), 3)
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--params-file", "/nonexistent/rig.yaml"], "/nonexistent/rig.yaml: params file not found"),
+    (["--params-file", "{broken}"], "not valid YAML"),
+    (["-p", "no-equals-sign"], "RCLError"),
+])
+def test_start_up_failures_are_one_line(tmp_path, argv, words):
+    if not SEGMENTER.exists():
+        pytest.skip(f"{SEGMENTER} not installed")
+    (tmp_path / "broken.yaml").write_text("segmenter: {ros__parameters: [unclosed\n")
+    argv = [arg.format(broken=tmp_path / "broken.yaml") for arg in argv]
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    result = subprocess.run([str(SEGMENTER), "--ros-args", *argv], capture_output=True, text=True, env=env,
+                            timeout=60)
+    assert result.returncode in (1, 2), result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith("segmenter: error: ") and words in line
+
+
+def test_repeated_sigints_shut_the_node_down_quietly(live, tmp_path):
+    """`ros2 launch` passes Ctrl-C on as a second SIGINT, which lands inside the shutdown."""
+    import signal
+
+    _, _, _, log = live
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(101, 200)))  # apart from the module's node
+    out = tmp_path / "second.log"
+    with open(out, "w") as handle:
+        node = subprocess.Popen([str(SEGMENTER), "--ros-args", "--params-file", str(log.parent / "rig.yaml")],
+                                stdout=handle, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+    try:
+        end = time.monotonic() + 60
+        while "segmenting" not in out.read_text() and time.monotonic() < end and node.poll() is None:
+            time.sleep(0.1)
+        assert "segmenting" in out.read_text(), out.read_text()
+        # ros2 launch's double SIGINT, and more: one every millisecond until the node is gone, so that some
+        # land inside every step of the shutdown (two, at a fixed gap, hit it only sometimes).
+        end = time.monotonic() + 3
+        while node.poll() is None and time.monotonic() < end:
+            node.send_signal(signal.SIGINT)
+            time.sleep(0.001)
+        assert node.wait(20) == 0, out.read_text()
+    finally:
+        node.kill() if node.poll() is None else None
+    text = out.read_text()
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
+
+
 def test_epmf_play_feeds_the_node_from_a_bag(live, tmp_path):
     """bag -> `epmf play` (a separate process) -> node -> labels equal to the pipeline's on the bag's frames.
     The bag's stamps lie far in the past: the node resynchronises when time jumps back."""
@@ -389,3 +551,4 @@ def test_epmf_play_feeds_the_node_from_a_bag(live, tmp_path):
         images = {name: rh.image(k) for name in rh.CAMERAS}
         assert_matches(cloud, rh.points(k, 500), expected(pipeline, rh.points(k, 500), images))
     assert "jumped back" in log.read_text() and process.poll() is None
+

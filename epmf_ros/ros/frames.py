@@ -8,7 +8,8 @@ from dataclasses import dataclass
 
 from epmf_ros.errors import InputError
 from epmf_ros.frame import Frame
-from epmf_ros.rig import Rig
+from epmf_ros.geometry import Intrinsics
+from epmf_ros.rig import Camera, Rig
 from epmf_ros.ros.msgs.camera_info import from_camera_info
 from epmf_ros.ros.msgs.image import from_compressed_image, from_image
 from epmf_ros.ros.msgs.pointcloud import Cloud, from_pointcloud2
@@ -33,6 +34,18 @@ class AssembledFrame:
     missing: tuple[str, ...]  # cameras fused with a blank image, or left out for want of calibration
 
 
+def camera_intrinsics(info: object, camera: Camera, rig: Rig) -> Intrinsics:
+    """A camera's CameraInfo, validated and held to the rig before anything is sized from it: to the rig's
+    image size where the rig gives intrinsics, else to `input.max_image_pixels`."""
+    where = f"camera {camera.name}: CameraInfo"
+    intrinsics = from_camera_info(info, where, rig.max_image_pixels)
+    expected = camera.intrinsics
+    if expected is not None and (intrinsics.width, intrinsics.height) != (expected.width, expected.height):
+        raise InputError(f"{where} says {intrinsics.width} x {intrinsics.height}, the rig's intrinsics "
+                         f"{expected.width} x {expected.height}")
+    return intrinsics
+
+
 def assemble(matched: MatchedSet, rig: Rig, extras: Sequence[str] = ()) -> AssembledFrame:
     """Decode the cloud and each matched image; a camera without an image gets a blank one (image None).
     A camera with neither CameraInfo nor rig intrinsics is left out (its points stay unlabelled)."""
@@ -42,7 +55,7 @@ def assemble(matched: MatchedSet, rig: Rig, extras: Sequence[str] = ()) -> Assem
     views, missing = {}, list(matched.missing)
     for camera in rig.cameras:
         info = matched.infos.get(camera.name)
-        intrinsics = from_camera_info(info, f"camera {camera.name}: CameraInfo") if info is not None else None
+        intrinsics = camera_intrinsics(info, camera, rig) if info is not None else None
         if intrinsics is None and camera.intrinsics is None:
             if camera.name not in missing:
                 missing.append(camera.name)

@@ -9,9 +9,13 @@ counted, never an unbounded backlog. A bad frame is dropped with one throttled w
 from __future__ import annotations
 
 import array
+import os
+import signal
 import sys
+import tempfile
 import threading
 import time
+import warnings
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -26,17 +30,19 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 
 from epmf_ros.errors import InputError
-from epmf_ros.fusion import FusionPipeline, ModelInputs, Segmentation
+from epmf_ros.fusion import FusionPipeline, ModelInputs, Segmentation, usable_points
+from epmf_ros.plausibility import intensity_warning
 from epmf_ros.rig import NODE_NAME, Rig, parameter_specs, rig_from_parameters
-from epmf_ros.ros.frames import AssembledFrame, assemble, make_sync
+from epmf_ros.ros.frames import AssembledFrame, assemble, camera_intrinsics, make_sync
 from epmf_ros.ros.msgs.image import make_image
 from epmf_ros.ros.msgs.pointcloud import build_cloud, make_pointcloud2, pack_rgb, stamp_ns
+from epmf_ros.stamp_guard import Action, StampGuard
 from epmf_ros.sync import NS, MatchedSet
 
 POLL_PERIOD = 0.05  # s between checks for timed-out clouds and a silent LiDAR
 WARN_PERIOD = 5.0  # s between two warnings about the same problem
 LATENCY_WINDOW = 500  # frames the latency percentiles are taken over
-TIME_JUMP_BACK = 1.0  # s: a cloud this much older than the newest stamp means time restarted
+STAMP_TOLERANCE = 1.0  # s a stamp may be off the LiDAR's clock (a cloud this much older: time restarted)
 # s of arrivals an input rate is averaged over (at least one diagnostics period): a late diagnostics tick or
 # a burst DDS delivers at once must not read as a rate spike.
 RATE_WINDOW = 2.0
@@ -69,13 +75,19 @@ class Segmenter(Node):
         self.palette = np.array(self.engine.info.palette, dtype=np.uint8)
         self.packed_palette = pack_rgb(self.palette)  # one lookup per point instead of packing each
         self.throttle = Throttle(self.get_logger())
+        # numpy's RuntimeWarnings (and any other) go to the ROS log, throttled, not raw to stderr.
+        warnings.showwarning = self._show_warning
+        self.intensity_checked = False  # warn once when the rig's intensities are not the model's scale
 
         self.sync = make_sync(rig)
+        self.guard = StampGuard(rig.lidar_topic, STAMP_TOLERANCE)
         self._sensor_clock = (0, 0)  # (newest sensor stamp, monotonic ns it came at): sensor time meanwhile
         self.pending: deque[MatchedSet] = deque()
         self.wake = threading.Condition()
         self.running = True
-        self.counts = {"clouds": 0, "published": 0, "dropped_pending": 0, "bad": 0, "degraded": 0}
+        self.counts = {"clouds": 0, "published": 0, "dropped_pending": 0, "bad": 0, "degraded": 0,
+                       "bad_stamp": 0, "bad_info": 0, "unusable_points": 0}
+        self.degraded_at: deque[float] = deque()  # monotonic times of recent degraded frames
         self.arrivals: dict[str, deque[float]] = {}  # monotonic arrival times within the rate window
         self.latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)  # cloud received -> labels published
         self.pipeline_times: deque[float] = deque(maxlen=LATENCY_WINDOW)  # FusionPipeline alone
@@ -94,7 +106,7 @@ class Segmenter(Node):
             self.create_subscription(image_type, camera.image_topic,
                                      lambda msg, name=camera.name: self._on_image(name, msg), qos)
             self.create_subscription(CameraInfo, camera.info_topic,
-                                     lambda msg, name=camera.name: self.sync.add_info(name, msg), qos)
+                                     lambda msg, name=camera.name: self._on_info(name, msg), qos)
         self.create_timer(POLL_PERIOD, self._on_poll)
         self.create_timer(rig.diagnostics_period, self._publish_diagnostics)
         self.worker = threading.Thread(target=self._work, name="segmenter-inference", daemon=True)
@@ -140,9 +152,18 @@ class Segmenter(Node):
         self.counts["clouds"] += 1
         self._count(self.rig.lidar_topic)
         stamp = stamp_ns(msg.header)
-        if self.sync.now_ns is not None and stamp < self.sync.now_ns - TIME_JUMP_BACK * NS:
-            self.throttle.warn(f"{self.rig.lidar_topic}: stamps jumped back {(self.sync.now_ns - stamp) / NS:.1f} s "
-                               "(bag loop or restart?): resynchronising")
+        verdict = self.guard.cloud(stamp, time.monotonic_ns())
+        if verdict.action is Action.DROP:
+            self.counts["bad_stamp"] += 1
+            self.throttle.warn(verdict.reason)
+            return
+        if verdict.action is Action.RESYNC:
+            self.throttle.warn(verdict.reason)
+            self.sync.reset()
+        elif self.sync.now_ns is not None and self.sync.now_ns - stamp > STAMP_TOLERANCE * NS:
+            # Images taken before the LiDAR's clock was known, stamped far ahead of it: forget them.
+            self.throttle.warn(f"images stamped {(self.sync.now_ns - stamp) / NS:.1f} s ahead of the first cloud "
+                               f"on {self.rig.lidar_topic}: resynchronising")
             self.sync.reset()
         late = self.sync.stats.clouds_dropped_late
         self._queue(self.sync.add_cloud(stamp, (msg, time.perf_counter())))
@@ -151,8 +172,30 @@ class Segmenter(Node):
                                "than the last cloud's (stamps must increase)")
 
     def _on_image(self, camera: str, msg: Any) -> None:
-        self._count(self.rig.camera(camera).image_topic)
-        self._queue(self.sync.add_image(camera, stamp_ns(msg.header), msg))
+        settings = self.rig.camera(camera)
+        self._count(settings.image_topic)
+        stamp = stamp_ns(msg.header)
+        verdict = self.guard.image(settings.image_topic, stamp + round(settings.time_offset * NS),
+                                   time.monotonic_ns())
+        if verdict.action is Action.DROP:
+            self.counts["bad_stamp"] += 1
+            self.throttle.warn(verdict.reason)
+            return
+        self._queue(self.sync.add_image(camera, stamp, msg))
+
+    def _on_info(self, camera: str, msg: CameraInfo) -> None:
+        """Checked before it is latched: a bad one is dropped and the last good one stays in use."""
+        try:
+            camera_intrinsics(msg, self.rig.camera(camera), self.rig)
+        except InputError as error:
+            self.counts["bad_info"] += 1
+            self.throttle.warn(f"{error}: dropped, keeping the last good one")
+            return
+        self.sync.add_info(camera, msg)
+
+    def _show_warning(self, message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                      file: Any = None, line: str | None = None) -> None:
+        self.throttle.warn(f"{category.__name__}: {message} ({Path(filename).name}:{lineno})")
 
     def _on_poll(self) -> None:
         newest = self.sync.now_ns
@@ -201,6 +244,7 @@ class Segmenter(Node):
             self.throttle.warn(f"cloud frame_id {msg.header.frame_id!r} is not lidar.frame_id "
                                f"{self.rig.lidar_frame!r}: the rig's extrinsics may not apply")
         assembled = assemble(MatchedSet(matched.stamp_ns, msg, matched.matches, matched.infos), self.rig)
+        self._check_points(assembled.frame.points)
         started = time.perf_counter()
         segmentation = self.pipeline(assembled.frame)
         self.pipeline_times.append(time.perf_counter() - started)
@@ -209,10 +253,31 @@ class Segmenter(Node):
         self.counts["published"] += 1
         if assembled.missing or segmentation.degraded:
             self.counts["degraded"] += 1
+            self.degraded_at.append(time.monotonic())
             self.throttle.warn(f"degraded frame: no image from {', '.join(assembled.missing)}")
         for view in segmentation.views:
             if view.camera in self.overlay_pubs:
                 self._publish_overlay(msg, assembled, view, segmentation)
+
+    def _check_points(self, points: np.ndarray) -> None:
+        """Count the points that are no measurement (they stay in place, label 0, confidence 0), and look once
+        whether the rig's intensities are on the model's scale."""
+        usable = usable_points(points)
+        if usable is not None:
+            unusable = int(len(points) - usable.sum())
+            self.counts["unusable_points"] += unusable
+            if unusable == len(points):
+                self.throttle.warn(f"{self.rig.lidar_topic}: no point of the cloud is finite and within range: "
+                                   "published unlabelled")
+        info = self.engine.info
+        if not self.intensity_checked and "r" in info.lidar_channels:
+            k = info.lidar_channels.index("r")
+            intensity = points[::64, 3] if usable is None else points[usable][::64, 3]  # a sample is enough
+            warning = intensity_warning(intensity, float(info.lidar_mean[k]), float(info.lidar_std[k]),
+                                        self.rig.lidar_topic)
+            if warning:
+                self.intensity_checked = True
+                self.get_logger().warning(warning)
 
     def _labelled_cloud(self, msg: PointCloud2, assembled: AssembledFrame, seg: Segmentation) -> PointCloud2:
         points = assembled.frame.points
@@ -262,12 +327,18 @@ class Segmenter(Node):
             "frames dropped (sync: late or overflow)": stats.clouds_dropped_late + stats.clouds_dropped_overflow,
             "degraded frames": self.counts["degraded"],
             **{f"frames without {name}": count for name, count in stats.missing.items()},
+            "messages dropped (stamp off the LiDAR's clock)": self.counts["bad_stamp"],
+            "CameraInfo dropped (invalid or too large)": self.counts["bad_info"],
+            "points unusable (not finite or out of range)": self.counts["unusable_points"],
         }
+        # The level says how the node is doing now: degraded frames of the last rate window, not ever.
+        while self.degraded_at and self.degraded_at[0] < now - self.rate_window:
+            self.degraded_at.popleft()
         lidar_silent = now - self.last_cloud > self.rig.sync.lidar_timeout
         level, message = DiagnosticStatus.OK, "ok"
         if lidar_silent:
             level, message = DiagnosticStatus.WARN, f"no cloud on {self.rig.lidar_topic}"
-        elif self.counts["degraded"] and rates.get(self.rig.lidar_topic):
+        elif self.degraded_at:
             level, message = DiagnosticStatus.WARN, "degraded frames (a camera silent)"
         status = DiagnosticStatus(
             level=level, name=f"{self.get_name()}: fusion", message=message, hardware_id=self.rig.lidar_frame,
@@ -278,10 +349,12 @@ class Segmenter(Node):
         self.diagnostics_pub.publish(array_msg)
 
     def stop(self) -> None:
+        """Idempotent: the worker is told once and joined; calling again does nothing more."""
         with self.wake:
             self.running = False
             self.wake.notify_all()
-        self.worker.join(timeout=5)
+        if self.worker.is_alive() and self.worker is not threading.current_thread():
+            self.worker.join(timeout=5)
 
 
 def _percentiles(seconds: deque[float]) -> tuple[float, float]:
@@ -298,11 +371,77 @@ def params_file(argv: list[str]) -> Path | None:
     return Path(files[-1]).resolve() if files else None
 
 
+def check_params_files(argv: list[str]) -> None:
+    """Every --params-file exists and is YAML, checked here so that rcl's 13-line error never shows."""
+    import yaml
+
+    for i, arg in enumerate(argv):
+        if arg != "--params-file":
+            continue
+        if i + 1 >= len(argv):
+            raise InputError("--params-file: no file given")
+        path = Path(argv[i + 1])
+        if not path.is_file():
+            raise InputError(f"{path}: params file not found")
+        try:
+            yaml.safe_load(path.read_text())
+        except (yaml.YAMLError, UnicodeDecodeError) as error:
+            raise InputError(f"{path}: not valid YAML ({str(error).splitlines()[0]})") from None
+
+
+class _FirstInterruptOnly:
+    """SIGINT / SIGTERM handler: the first one stops the node (KeyboardInterrupt), later ones are ignored.
+
+    Under `ros2 launch`, Ctrl-C comes twice (the terminal's and launch's own); the second lands during the
+    shutdown and must not turn it into a traceback. Installed before rclpy.init, so rclpy's own handler
+    (which wakes the executor) chains to it."""
+
+    def __init__(self) -> None:
+        self.seen = 0
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        self.seen += 1
+        if self.seen == 1:
+            raise KeyboardInterrupt
+
+
+def init_quietly(argv: list[str]) -> None:
+    """rclpy.init; when it fails, rcl's own log line on stderr is held back (the caller prints one line)."""
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as captured:
+        os.dup2(captured.fileno(), 2)
+        try:
+            rclpy.init(args=argv)
+            failed = False
+        except BaseException:
+            failed = True
+            raise
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            if not failed:
+                captured.seek(0)
+                sys.stderr.write(captured.read().decode(errors="replace"))
+
+
+def _shutdown(node: Segmenter | None) -> None:
+    if node is not None:
+        node.stop()
+        node.destroy_node()
+    rclpy.try_shutdown()
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Exit 0 after Ctrl-C, 2 with one line for bad input (parameters, params files, the model), 1 with one
+    line for any other start-up failure."""
     argv = sys.argv if argv is None else argv
-    rclpy.init(args=argv)
+    interrupts = _FirstInterruptOnly()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, interrupts)
     node = None
     try:
+        check_params_files(argv)
+        init_quietly(argv)
         node = Segmenter(params_file(argv))
         rclpy.spin(node)
     except InputError as error:
@@ -310,11 +449,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception as error:  # rcl, DDS, ONNX Runtime failing at start: one line, as for bad input
+        text = str(error).strip().splitlines()
+        print(f"{NODE_NAME}: error: {type(error).__name__}: {text[0] if text else ''}", file=sys.stderr)
+        return 1
     finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        interrupts.seen += 1  # from here on every signal is ignored, the first included
+        _shutdown(node)
+        # Python resets its own handlers to the default (death by SIGINT) while the interpreter finalises,
+        # but leaves SIG_IGN alone: a late Ctrl-C must not kill a process that is exiting cleanly.
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
     return 0
 
 
