@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from epmf_ros.cli import build_parser, has_default
 from epmf_ros.cli import main as epmf
@@ -36,6 +37,8 @@ WALK: list[tuple[str, list[str]]] = [
     ("sim preview", ["sim", "preview", "--out", f"{UNWRITABLE}/p.png"]),
     ("sim stats", ["sim", "stats", "--rig", "{missing}", "--frames", "1"]),
     ("train", ["train", "--config", "{missing}"]),
+    ("train", ["train", "--config", "{tmp}/config-out-existing.yaml"]),  # its `out` is {file}
+    ("train", ["train", "--config", f"{{tmp}}/config-out-{UNWRITABLE.strip('/').replace('/', '-')}.yaml"]),
     ("export", ["export", "--checkpoint", "{missing}", "--out", "{tmp}/m.onnx"]),
     ("export", ["export", "--init", "random", "--out", "{file}/m.onnx"]),
     ("export", ["export", "--init", "random", "--out", f"{UNWRITABLE}/m.onnx"]),
@@ -60,6 +63,9 @@ def files_under(folder: Path) -> dict[str, int]:
 @pytest.mark.parametrize("command, argv", WALK, ids=[" ".join(argv) for _, argv in WALK])
 def test_a_bad_path_is_one_line_and_exit_2_with_nothing_written(tmp_path, capsys, command, argv):
     (tmp_path / "existing").write_text("not a folder\n")
+    for name, out in (("existing", tmp_path / "existing"), (UNWRITABLE.strip("/").replace("/", "-"), UNWRITABLE)):
+        config = {"rig": RIG, "out": str(out), "data": {"train": {"root": str(tmp_path)}}}
+        (tmp_path / f"config-out-{name}.yaml").write_text(yaml.safe_dump(config))
     values = {"missing": str(tmp_path / "missing.yaml"), "file": str(tmp_path / "existing"), "tmp": str(tmp_path)}
     argv = [arg.format(**values) for arg in argv]
     before = files_under(tmp_path)
@@ -68,7 +74,8 @@ def test_a_bad_path_is_one_line_and_exit_2_with_nothing_written(tmp_path, capsys
     assert code == 2, err
     (line,) = err.strip().splitlines()
     assert line.startswith(f"epmf {command}: error: ")
-    bad = [arg for arg in argv if "missing" in arg or "existing" in arg or UNWRITABLE in arg][-1]
+    bad = [arg for arg in argv if any(word in arg for word in ("missing", "existing", UNWRITABLE,
+                                                                UNWRITABLE.strip("/").replace("/", "-")))][-1]
     assert bad in line  # the path at fault is named
     assert files_under(tmp_path) == before  # nothing half-written
     assert not Path(UNWRITABLE).exists()

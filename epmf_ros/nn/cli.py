@@ -12,6 +12,9 @@ from epmf_ros.nn.presets import MODEL_KINDS, PRESETS
 
 def _train(args: argparse.Namespace) -> int:
     from epmf_ros.nn import train
+    from epmf_ros.outputs import output_folder
+
+    output_folder(train.load_config(args.config).out, f"{args.config}: out")  # before the data is read
 
     return int(train.main(args) or 0)
 
