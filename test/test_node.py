@@ -342,7 +342,7 @@ def counters(tester) -> dict[str, int]:
 
 def accounted(c: dict[str, int]) -> int:
     return c["frames published"] + c["frames dropped (inference behind)"] + c["frames dropped (bad input)"] + \
-        c["frames dropped (sync: late or overflow)"]
+        c["frames dropped (sync: late or overflow)"] + c["frames dropped (stamp off the LiDAR's clock)"]
 
 
 def test_flood_at_20_hz_stays_bounded_and_counts_drops(live):

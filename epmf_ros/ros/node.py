@@ -86,7 +86,7 @@ class Segmenter(Node):
         self.wake = threading.Condition()
         self.running = True
         self.counts = {"clouds": 0, "published": 0, "dropped_pending": 0, "bad": 0, "degraded": 0,
-                       "bad_stamp": 0, "bad_info": 0, "unusable_points": 0}
+                       "off_clock_clouds": 0, "off_clock_images": 0, "bad_info": 0, "unusable_points": 0}
         self.degraded_at: deque[float] = deque()  # monotonic times of recent degraded frames
         self.arrivals: dict[str, deque[float]] = {}  # monotonic arrival times within the rate window
         self.latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)  # cloud received -> labels published
@@ -154,7 +154,7 @@ class Segmenter(Node):
         stamp = stamp_ns(msg.header)
         verdict = self.guard.cloud(stamp, time.monotonic_ns())
         if verdict.action is Action.DROP:
-            self.counts["bad_stamp"] += 1
+            self.counts["off_clock_clouds"] += 1
             self.throttle.warn(verdict.reason)
             return
         if verdict.action is Action.RESYNC:
@@ -178,7 +178,7 @@ class Segmenter(Node):
         verdict = self.guard.image(settings.image_topic, stamp + round(settings.time_offset * NS),
                                    time.monotonic_ns())
         if verdict.action is Action.DROP:
-            self.counts["bad_stamp"] += 1
+            self.counts["off_clock_images"] += 1
             self.throttle.warn(verdict.reason)
             return
         self._queue(self.sync.add_image(camera, stamp, msg))
@@ -327,7 +327,8 @@ class Segmenter(Node):
             "frames dropped (sync: late or overflow)": stats.clouds_dropped_late + stats.clouds_dropped_overflow,
             "degraded frames": self.counts["degraded"],
             **{f"frames without {name}": count for name, count in stats.missing.items()},
-            "messages dropped (stamp off the LiDAR's clock)": self.counts["bad_stamp"],
+            "frames dropped (stamp off the LiDAR's clock)": self.counts["off_clock_clouds"],
+            "images dropped (stamp off the LiDAR's clock)": self.counts["off_clock_images"],
             "CameraInfo dropped (invalid or too large)": self.counts["bad_info"],
             "points unusable (not finite or out of range)": self.counts["unusable_points"],
         }
