@@ -35,9 +35,9 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
 def has_default(action: argparse.Action) -> bool:
     """An option whose default is worth showing (not unset, not off, not empty)."""
-    default = action.default
-    return bool(action.option_strings) and default is not argparse.SUPPRESS and default not in (None, False, "") \
-        and default != []
+    default = action.default  # identity, not equality: a default of 0 is worth showing, False (a flag) not
+    return bool(action.option_strings) and all(default is not none for none in (argparse.SUPPRESS, None, False)) \
+        and default not in ("", [])
 
 
 def _one_line_errors(parser: argparse.ArgumentParser) -> None:
