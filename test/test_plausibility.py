@@ -74,3 +74,11 @@ def test_intensities_on_another_scale_than_the_model_are_named():
     line = intensity_warning(raw_uint8, mean, std, "/points")
     assert line.startswith("/points: intensities reach") and "mean 0.21" in line
     assert intensity_warning(raw_uint8 / 255, mean, std, "/points") is None
+
+
+def test_an_identity_extrinsic_is_named(tmp_path, capsys):
+    (tmp_path / "points.bin").write_bytes(rh.points(0).tobytes())
+    rig = overlay_rig(tmp_path, np.eye(4).ravel())
+    assert epmf(["overlay", "--rig", str(rig), "--points", str(tmp_path / "points.bin"), "--out",
+                 str(tmp_path / "o")]) == 0
+    assert "camera front: only 0.0% of the points fall in its view: check its T_cam_lidar" in capsys.readouterr().err
