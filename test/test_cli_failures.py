@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -24,7 +25,8 @@ MODEL = str(REPO / "models" / "epmf_synthetic.onnx")
 UNWRITABLE = "/proc/epmf-unwritable"  # even root cannot create anything in /proc
 
 # (subcommand, argv). {missing}: a path that does not exist; {file}: an existing file standing where a folder
-# must be; {tmp}: the test's (existing, writable) folder. Subcommands added to `epmf` get their rows here.
+# must be; {tmp}: the test's (existing, writable) folder; {points}: a valid cloud file. Subcommands added to
+# `epmf` get their rows here.
 WALK: list[tuple[str, list[str]]] = [
     ("sim dataset", ["sim", "dataset", "--rig", "{missing}", "--frames", "1", "--out", "{tmp}/data"]),
     ("sim dataset", ["sim", "dataset", "--frames", "1", "--out", "{file}"]),
@@ -46,8 +48,8 @@ WALK: list[tuple[str, list[str]]] = [
     ("eval", ["eval", "--bag", "{tmp}", "--rig", RIG, "--model", MODEL, "--report", "{file}"]),
     ("eval", ["eval", "--bag", "{tmp}", "--rig", RIG, "--model", MODEL, "--report", f"{UNWRITABLE}/report"]),
     ("overlay", ["overlay", "--rig", RIG, "--points", "{missing}", "--out", "{tmp}/overlay"]),
-    ("overlay", ["overlay", "--rig", RIG, "--points", "{file}", "--out", "{file}"]),
-    ("overlay", ["overlay", "--rig", RIG, "--points", "{file}", "--out", f"{UNWRITABLE}/overlay"]),
+    ("overlay", ["overlay", "--rig", RIG, "--points", "{points}", "--out", "{file}"]),
+    ("overlay", ["overlay", "--rig", RIG, "--points", "{points}", "--out", f"{UNWRITABLE}/overlay"]),
     ("bench engine", ["bench", "engine", "--model", "{missing}", "--rig", RIG]),
     ("bench node", ["bench", "node", "--rig", "{missing}"]),
     ("play", ["play", "{missing}"]),
@@ -66,7 +68,9 @@ def test_a_bad_path_is_one_line_and_exit_2_with_nothing_written(tmp_path, capsys
     for name, out in (("existing", tmp_path / "existing"), (UNWRITABLE.strip("/").replace("/", "-"), UNWRITABLE)):
         config = {"rig": RIG, "out": str(out), "data": {"train": {"root": str(tmp_path)}}}
         (tmp_path / f"config-out-{name}.yaml").write_text(yaml.safe_dump(config))
-    values = {"missing": str(tmp_path / "missing.yaml"), "file": str(tmp_path / "existing"), "tmp": str(tmp_path)}
+    (tmp_path / "points.bin").write_bytes(np.random.default_rng(0).normal(0, 10, (100, 4)).astype(np.float32))
+    values = {"missing": str(tmp_path / "missing.yaml"), "file": str(tmp_path / "existing"), "tmp": str(tmp_path),
+              "points": str(tmp_path / "points.bin")}
     argv = [arg.format(**values) for arg in argv]
     before = files_under(tmp_path)
     code = epmf(argv)
