@@ -174,22 +174,36 @@ def test_record_with_an_unknown_type_is_one_line(tmp_path, capsys, ros_env, msgt
     assert not (tmp_path / "bag").exists()
 
 
-def interrupted(command: list[str], env: dict, after: float, signals: int = 1) -> subprocess.CompletedProcess:
+def interrupted(command: list[str], env: dict, ready: str, stream: str, signals: int = 1) -> tuple[int, str, str]:
+    """Run `epmf command`, send SIGINT(s) once `ready` shows on its `stream` (stdout or stderr): exit code,
+    stdout, stderr."""
+    import threading
+
     process = subprocess.Popen([sys.executable, "-m", "epmf_ros.cli", *command], cwd=REPO, env=env, text=True,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    time.sleep(after)
+    seen = {"stdout": [], "stderr": []}
+    threads = [threading.Thread(target=lambda name=name: seen[name].extend(getattr(process, name)), daemon=True)
+               for name in seen]
+    for thread in threads:
+        thread.start()
+    end = time.monotonic() + 20
+    while not any(ready in line for line in list(seen[stream])) and process.poll() is None and time.monotonic() < end:
+        time.sleep(0.05)
     for _ in range(signals):
         process.send_signal(signal.SIGINT)
         time.sleep(0.05)
-    out, err = process.communicate(timeout=30)
-    return subprocess.CompletedProcess(command, process.returncode, out, err)
+    code = process.wait(30)
+    for thread in threads:
+        thread.join(5)
+    return code, "".join(seen["stdout"]), "".join(seen["stderr"])
 
 
 def test_ctrl_c_before_discovery_leaves_a_valid_empty_bag(tmp_path, ros_env):
     from epmf_ros.ros.bags import open_bag
 
-    result = interrupted(["record", "--topic", "/nobody/publishes", "--out", str(tmp_path / "bag")], ros_env, 3.0)
-    assert result.returncode == 0 and "Traceback" not in result.stderr, result.stderr
+    code, _, err = interrupted(["record", "--topic", "/nobody/publishes", "--out", str(tmp_path / "bag")], ros_env,
+                               "waiting up to 30 s for a publisher on /nobody/publishes", "stderr")
+    assert code == 0 and "Traceback" not in err, err
     assert (tmp_path / "bag" / "metadata.yaml").is_file()
     reader = open_bag(tmp_path / "bag")
     assert reader.message_count == 0
@@ -200,6 +214,7 @@ def test_ctrl_c_on_a_looping_play_ends_quietly(tmp_path, ros_env):
     from .test_bags import write_demo_bag
 
     write_demo_bag(tmp_path / "bag", "mcap", frames=3, gt=False)
-    result = interrupted(["play", str(tmp_path / "bag"), "--loop", "--delay", "0"], ros_env, 4.0, signals=2)
-    assert result.returncode == 0 and "Traceback" not in result.stderr and not result.stderr.strip(), result.stderr
-    assert result.stdout.strip().splitlines()[-1].endswith("(interrupted)")
+    code, out, err = interrupted(["play", str(tmp_path / "bag"), "--loop", "--delay", "0"], ros_env, "played", "stdout",
+                                 signals=2)
+    assert code == 0 and not err.strip(), err  # no traceback, no RCLError
+    assert out.strip().splitlines()[-1].endswith("(interrupted)")

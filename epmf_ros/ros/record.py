@@ -64,6 +64,9 @@ def discover(node: Any, executor: Any, topics: list[str], types: dict[str, str],
     """The type of every topic, from its first publisher; fewer when a stop is requested meanwhile."""
     types = dict(types)
     deadline = time.monotonic() + timeout
+    if len(types) < len(topics):
+        waiting = ", ".join(t for t in topics if t not in types)
+        print(f"waiting up to {timeout:.0f} s for a publisher on {waiting}", file=sys.stderr, flush=True)
     while not stop.requested and len(types) < len(topics):
         known = dict(node.get_topic_names_and_types())
         for topic in topics:
