@@ -31,6 +31,7 @@ from epmf_ros.frame import Frame
 from epmf_ros.fusion import FusionPipeline, camera_coverage
 from epmf_ros.labels import LEARNING_MAPS, learning_lut
 from epmf_ros.metrics import DEFAULT_EDGES, MetricsAccumulator
+from epmf_ros.plausibility import extrinsic_warning
 from epmf_ros.rig import Rig, load_rig
 from epmf_ros.sim import ground_truth_topic
 
@@ -308,7 +309,11 @@ def make_tasks(
 def in_camera_view(samples: Iterable[Sample], rig: Rig) -> Iterator[Sample]:
     """Score only the points some camera sees, as the paper's front-view protocol (SemanticKITTI-FV):
     a fusion network leaves the rest unlabelled by design, so their ground truth becomes 0 (ignored)."""
-    for sample in samples:
+    for k, sample in enumerate(samples):
+        if k == 0:  # a wrong extrinsic scores (almost) nothing: say so at the first frame, not in the table
+            for view in sample.frame.views.values():
+                if warning := extrinsic_warning(sample.frame.points, view, rig.min_depth):
+                    _warn(f"epmf eval: warning: {warning}")
         covered = camera_coverage(sample.frame, rig)
         yield replace(sample, gt=np.where(covered, sample.gt, 0).astype(sample.gt.dtype))
 

@@ -596,3 +596,14 @@ def test_a_rig_whose_topics_a_bag_lacks_stops_with_one_line(tmp_path, capsys, ov
     (line,) = err.strip().splitlines()
     assert rc == 2 and words in line and "/front/image" in line  # what the bag has
 
+
+
+def test_an_inverted_extrinsic_is_named_at_the_first_frame(tmp_path, capsys):
+    from . import ros_helpers as rh
+
+    write_eval_bag(tmp_path / "bag", frames=2, predict=lambda gt, r: gt)
+    inverted = np.linalg.inv(np.array(rh.T_FRONT, float).reshape(4, 4)).ravel().tolist()
+    rig = rh.write_rig(tmp_path, **{"camera.front.T_cam_lidar": inverted})
+    rc, _, err = eval_cli(capsys, [tmp_path / "bag"], rig, tmp_path / "r", "--predictions-topic", PRED_TOPIC)
+    assert rc == 0 and err.count("epmf eval: warning: camera front: only") == 1, err
+    assert "the inverse of its T_cam_lidar puts" in err and "camera left" not in err
