@@ -8,10 +8,7 @@ import numpy as np
 
 from epmf_ros.errors import InputError
 from epmf_ros.geometry import Intrinsics
-
-# The largest image a CameraInfo may declare unless the rig says otherwise (`input.max_image_pixels`):
-# everything downstream (the CAC window, the feature images) is sized from it.
-MAX_IMAGE_PIXELS = 4096 * 4096
+from epmf_ros.rig import MAX_IMAGE_PIXELS
 
 
 def from_camera_info(msg: Any, where: str = "CameraInfo", max_pixels: int = MAX_IMAGE_PIXELS) -> Intrinsics:
