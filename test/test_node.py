@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import random
+import re
 import shutil
 import subprocess
 import sys
@@ -452,9 +453,9 @@ def test_a_camera_clock_ahead_is_named_and_the_other_camera_still_served(live):
         tester.publish_frame(stamp, points, images)
 
     assert answered_whole(tester, pipeline, points, {}, left_ten_seconds_ahead, expect={"front": rh.image(9)})
-    text = log.read_text()
-    assert "/left/image: stamps 10.0 s ahead of the LiDAR's clock (/points)" in text or \
-        "/left/image: stamps 9.9 s ahead of the LiDAR's clock (/points)" in text
+    # By how much, against the LiDAR's clock run on by the wall clock since its last cloud (DDS delays blur it).
+    offsets = re.findall(r"/left/image: stamps (\d+\.\d) s ahead of the LiDAR's clock \(/points\)", log.read_text())
+    assert offsets and all(9.0 <= float(off) <= 10.5 for off in offsets), offsets
 
 
 def test_one_far_future_cloud_does_not_cost_the_next_frame_its_images(live):
