@@ -9,6 +9,7 @@ from pathlib import Path
 
 from epmf_ros.errors import InputError
 from epmf_ros.metrics import DEFAULT_EDGES, SCORES, validate_edges
+from epmf_ros.outputs import output_folder
 
 DESCRIPTION = """\
 Replay rosbag2 files (sqlite3 or mcap), a SemanticKITTI-layout dataset folder or a nuScenes dataroot
@@ -90,6 +91,9 @@ def _check(args) -> None:
     for path in [*(args.bag or []), *([args.dataset] if args.dataset else []), *args.model, args.rig]:
         if not Path(path).exists():
             raise InputError(f"{path}: no such file or folder")
+    output_folder(args.report, "--report")  # before the evaluation, not after it
+    if args.save_predictions:
+        output_folder(args.save_predictions, "--save-predictions")
 
 
 def run(args) -> int:
@@ -98,9 +102,11 @@ def run(args) -> int:
     from epmf_ros.evaluate import Settings, evaluate, label_lut, make_tasks, run_classes
     from epmf_ros.report import distance_table, write_per_frame, write_report
     from epmf_ros.rig import load_rig
+    from epmf_ros.rig_fit import check_sources
 
     _check(args)
     rig = load_rig(args.rig)
+    check_sources(args.bag, args.dataset, rig)  # a rig that fits no camera would score nothing
     label_lut(args.label_map)  # a bad map fails here, once, not in every worker
     settings = Settings(
         rig=args.rig, models=tuple(args.model), predictions_topic=args.predictions_topic, gt_topic=args.gt_topic,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,8 @@ from epmf_ros.drawing import draw_points
 from epmf_ros.errors import InputError
 from epmf_ros.frame import CameraView
 from epmf_ros.geometry import CropPolicy, CropWindow, ViewGeometry, cac, project_points
+from epmf_ros.outputs import output_folder, write_image
+from epmf_ros.plausibility import check_point_file, extrinsic_warning
 
 
 def depth_colors(depth: np.ndarray, max_depth: float = 60.0) -> np.ndarray:
@@ -71,9 +74,7 @@ def read_points(path: Path, columns: int) -> np.ndarray:
     raw = np.fromfile(path, dtype=np.float32)
     if columns < 4:
         raise InputError(f"--point-columns must be at least 4 (x, y, z, intensity), got {columns}")
-    if raw.size == 0 or raw.size % columns:
-        raise InputError(f"{path}: {raw.size} float32 values are not rows of {columns} columns")
-    return raw.reshape(-1, columns)[:, :4]
+    return check_point_file(path, raw, columns)[:, :4]
 
 
 def read_image(path: Path) -> np.ndarray:
@@ -88,10 +89,9 @@ def read_image(path: Path) -> np.ndarray:
 
 
 def run(args: argparse.Namespace) -> int:
-    import cv2
-
     from epmf_ros.rig import load_rig
 
+    out = output_folder(args.out, "--out")
     rig = load_rig(args.rig)
     points = read_points(Path(args.points), args.point_columns)
     images: dict[str, np.ndarray] = {}
@@ -101,7 +101,6 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--image {item!r}: expected CAMERA=FILE")
         rig.camera(name)
         images[name] = read_image(Path(file))
-    out = Path(args.out)
     policy = CropPolicy(stride=rig.crop.stride, size=rig.crop.size, extend_above=rig.crop.extend_above)
     rules = None
     report: dict = {"points": int(len(points)), "cameras": {}}
@@ -139,12 +138,15 @@ def run(args: argparse.Namespace) -> int:
             depth = points[geometry.index, :3] @ view.T_cam_lidar[2, :3] + view.T_cam_lidar[2, 3]
             picture = canvas_overlay(points, view, geometry, depth_colors(depth))
         seen[geometry.index] += 1
-        cv2.imwrite(str(out / f"{camera.name}.png"), picture[:, :, ::-1])
+        write_image(out / f"{camera.name}.png", picture)
         report["cameras"][camera.name] = {"in_view": int(len(geometry.index)), "crop": geometry.window.as_dict()}
         if rules is not None:
             report["cameras"][camera.name]["image"] = {"height": view.intrinsics.height,
                                                        "width": view.intrinsics.width}
             report["cameras"][camera.name]["resize"] = list(rules[camera.name].resize)
+        warning = extrinsic_warning(points, view, rig.min_depth)
+        if warning:
+            print(f"epmf overlay: warning: {warning}", file=sys.stderr)
     report["in_any_view"] = int((seen >= 1).sum())
     report["in_two_or_more"] = int((seen >= 2).sum())
     if args.json:

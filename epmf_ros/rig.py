@@ -7,6 +7,7 @@ This is the only module that knows the YAML keys. The node declares the paramete
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,9 @@ from epmf_ros.geometry import CropPolicy, Intrinsics
 from epmf_ros.labels import CLASS_NAMES
 
 NODE_NAME = "segmenter"
+# The largest image a CameraInfo may declare (`input.max_image_pixels`): the CAC window and the feature images
+# are sized from it, so a message claiming 40000 x 40000 must not get that far.
+MAX_IMAGE_PIXELS = 4096 * 4096
 
 # SemanticKITTI's LiDAR feature statistics (d, x, y, z, r), as the EPMF authors computed them.
 KITTI_LIDAR_MEAN = (12.12, 10.88, 0.23, -1.04, 0.21)
@@ -71,6 +75,8 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("ego_motion.T_ego_lidar", None, "double_array",
               "LiDAR-to-vehicle transform (4x4 row-major) of the frame the poses are of; default identity "
               "(the poses are the LiDAR's own)"),
+    ParamSpec("input.max_image_pixels", MAX_IMAGE_PIXELS, "integer",
+              "largest width x height a CameraInfo may declare; a larger one is dropped, the last good one kept"),
 )
 
 CAMERA_PARAMETERS: tuple[ParamSpec, ...] = (
@@ -141,6 +147,7 @@ class Rig:
     diagnostics_period: float = 1.0
     ego_topic: str = ""  # empty: no ego-motion compensation
     T_ego_lidar: np.ndarray = field(default_factory=lambda: np.eye(4))
+    max_image_pixels: int = MAX_IMAGE_PIXELS
     source: str = "<parameters>"
 
     def camera(self, name: str) -> Camera:
@@ -205,8 +212,7 @@ def rig_from_parameters(
     known = {spec.name for spec in parameter_specs(names)}
     for key in values:
         if key not in known:
-            hint = " (a camera not listed in `cameras`?)" if key.startswith("camera.") else ""
-            raise InputError(f"{source}: {key}: unknown key{hint}")
+            raise InputError(f"{source}: {key}: unknown key{_unknown_key_hint(key, names, known)}")
 
     mean = get.vector("lidar.normalization.mean", 5, KITTI_LIDAR_MEAN)
     std = get.vector("lidar.normalization.std", 5, KITTI_LIDAR_STD)
@@ -264,8 +270,30 @@ def rig_from_parameters(
         diagnostics_period=get.number("diagnostics.period", 1.0, minimum=0.01),
         ego_topic=get.string("ego_motion.topic", ""),
         T_ego_lidar=_rigid(get, "ego_motion.T_ego_lidar"),
+        max_image_pixels=get.integer("input.max_image_pixels", MAX_IMAGE_PIXELS, minimum=1),
         source=source,
     )
+
+
+def _unknown_key_hint(key: str, cameras: list[str], known: set[str]) -> str:
+    """Why a key is unknown: the nearest known key, or a camera `cameras` does not list (and the listed name
+    it may be a typo of)."""
+    def closest(word: str, choices: list[str] | set[str]) -> str | None:
+        found = difflib.get_close_matches(word, sorted(choices), n=1, cutoff=0.6)
+        return found[0] if found else None
+
+    if key.startswith("camera.") and key.count(".") >= 2:
+        camera, rest = key.split(".", 2)[1:]
+        if camera in cameras:
+            near = closest(rest, [spec.name for spec in CAMERA_PARAMETERS])
+            return f" (did you mean camera.{camera}.{near}?)" if near else ""
+        near_camera = closest(camera, cameras)
+        if near_camera and camera not in cameras:
+            return (f" (camera {camera!r} is not in `cameras` [{', '.join(cameras)}]: "
+                    f"is {near_camera!r} a typo of it, or the other way round?)")
+        return f" (camera {camera!r} is not listed in `cameras` [{', '.join(cameras)}])"
+    near = closest(key, {name for name in known if not name.startswith("camera.")})
+    return f" (did you mean {near}?)" if near else ""
 
 
 def _camera(get: _Getter, name: str) -> Camera:
