@@ -7,8 +7,9 @@
 # Its metadata carries the 17 classes (nuScenes-lidarseg's 16 + ignore) and the input contract, which names
 # these cameras: every camera but CAM_BACK resized to 450 x 960, points kept by horizontal sector, canvases
 # padded to multiples of 64. Cameras are listed in the authors' order (it decides exact confidence ties).
-# Intensity is fed as nuScenes stores it (0..255); the authors' ego-motion compensation between sweep and
-# exposure is not applied live (one static T_cam_lidar per camera).
+# Intensity is fed as nuScenes stores it (0..255). The authors' ego-motion compensation between sweep and
+# exposure needs the vehicle's pose: set ego_motion.topic (and T_ego_lidar) to use it; the rig.yaml that
+# `epmf convert nuscenes` writes into a bag does. Off here: one static T_cam_lidar per camera.
 segmenter:
   ros__parameters:
     lidar:

@@ -257,7 +257,7 @@ def test_semantickitti_bad_input_stops_with_one_line_and_no_bag(tmp_path, capsys
     scan = seq / "velodyne" / "000002.bin"
     good = scan.read_bytes()
     scan.write_bytes(good[:-2])
-    assert "not a multiple of 4" in _fails_cleanly(capsys, tmp_path, "semantickitti", str(seq))
+    assert "are not rows of 4 float32 columns" in _fails_cleanly(capsys, tmp_path, "semantickitti", str(seq))
     scan.write_bytes(good)
     label = seq / "labels" / "000002.label"
     label.write_bytes(label.read_bytes()[:-8])

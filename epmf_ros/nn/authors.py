@@ -128,7 +128,9 @@ MAX_PROBABILITY_DIFF = 1e-5
 
 def run(args) -> int:
     """`epmf import`."""
-    out = Path(args.out)
+    from epmf_ros.outputs import output_file
+
+    out = output_file(args.out, "--out")  # before the checkpoint is read and the graph traced
     model, p = import_checkpoint(Path(args.authors_checkpoint), args.profile, out)
     if not args.verify:
         print(f"wrote {out} ({p.name}: {p.kind}, {len(p.classes)} classes)")

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from epmf_ros.errors import InputError
+from epmf_ros.outputs import output_folder
 from epmf_ros.topics import EGO_POSE_TOPIC, ground_truth_topic
 
 KITTI_LIDAR_TOPIC = "/kitti/velo/pointcloud"
@@ -166,6 +167,7 @@ def convert_semantickitti(args: argparse.Namespace) -> int:
     from epmf_ros.datasets.semantickitti import frame_stamp_ns, open_sequence, read_times
     from epmf_ros.rig import rig_document
 
+    out = output_folder(args.out, "--out", new=True)  # before any frame is read
     folder = Path(args.sequence)
     if not (folder / "velodyne").is_dir():
         raise InputError(f"{folder}: not a SemanticKITTI sequence folder (no velodyne/)")
@@ -177,7 +179,6 @@ def convert_semantickitti(args: argparse.Namespace) -> int:
     times = read_times(sequence)
     positions = frame_range(args.frames, len(sequence.frame_ids))
     rig = kitti_rig(sequence, args.images, args.compressed)
-    out = Path(args.out)
     start = time.perf_counter()
     with new_bag(out, args.storage) as bag, progress(len(positions), "convert", not args.no_progress) as bar:
         for i in positions:
@@ -289,6 +290,7 @@ def convert_nuscenes(args: argparse.Namespace) -> int:
     from epmf_ros.datasets.nuscenes import NuScenes
     from epmf_ros.rig import rig_document
 
+    out = output_folder(args.out, "--out", new=True)  # before the tables are read
     ds = NuScenes(args.dataroot, args.version)
     scenes = list(dict.fromkeys(args.scene))
     for scene in scenes:
@@ -297,7 +299,6 @@ def convert_nuscenes(args: argparse.Namespace) -> int:
     events = [event for scene in scenes for event in nuscenes_events(ds, scene, args.sweeps)]
     events = [e for e in events if e[1] == rig.lidar_topic.strip("/") or e[1] in rig.camera_names]
     clouds = sum(1 for e in events if e[1] == rig.lidar_topic.strip("/"))
-    out = Path(args.out)
     start = time.perf_counter()
     posed: set[int] = set()
     with new_bag(out, args.storage) as bag, progress(clouds, "convert", not args.no_progress) as bar:
