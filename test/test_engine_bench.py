@@ -29,3 +29,20 @@ def test_bench_engine_reports_stages_and_eager_ratio(tmp_path, capsys):
 def test_bench_engine_bad_model_exits_2(tmp_path, capsys):
     assert main(["bench", "engine", "--model", str(tmp_path / "none.onnx"), "--rig", str(SYNTHETIC_RIG)]) == 2
     assert "model file not found" in capsys.readouterr().err
+
+
+def test_the_eager_benchmark_leaves_subnormal_floats_to_the_caller():
+    """The eager runner flushes denormals while it runs (the processor's flag), not for the rest of the process:
+    a later float computation in the same process (hypothesis' float strategies refuse to run) keeps them."""
+    import numpy as np
+
+    from epmf_ros.engine import Engine
+    from epmf_ros.nn.eager import eager_runner
+
+    info = Engine(str(Path(__file__).resolve().parents[1] / "models" / "epmf_synthetic.onnx"), warmup=False).info
+    run = eager_runner(info, threads=1)
+    lidar = np.zeros((1, 5, 64, 128), np.float32)
+    rgb = np.zeros((1, 3, 64, 128), np.float32)
+    run(lidar, rgb, np.arange(10))
+    tiny = np.array([np.finfo(np.float32).smallest_subnormal], np.float32)
+    assert tiny[0] > 0 and (tiny * np.float32(1.0))[0] > 0
