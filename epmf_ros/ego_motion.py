@@ -22,15 +22,20 @@ import numpy as np
 MAX_GAP_NS = 500_000_000  # poses further apart than this are not interpolated between
 
 
-def pose_matrix(translation: Sequence[float], quaternion_xyzw: Sequence[float]) -> np.ndarray:
-    """4 x 4 rigid transform from a translation and a unit quaternion [x, y, z, w]."""
+def quaternion_to_matrix(quaternion_xyzw: Sequence[float]) -> np.ndarray:
+    """3 x 3 rotation matrix of a quaternion [x, y, z, w] (normalised first)."""
     x, y, z, w = np.asarray(quaternion_xyzw, dtype=np.float64) / np.linalg.norm(quaternion_xyzw)
-    T = np.eye(4)
-    T[:3, :3] = [
+    return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
+    ])
+
+
+def pose_matrix(translation: Sequence[float], quaternion_xyzw: Sequence[float]) -> np.ndarray:
+    """4 x 4 rigid transform from a translation and a unit quaternion [x, y, z, w]."""
+    T = np.eye(4)
+    T[:3, :3] = quaternion_to_matrix(quaternion_xyzw)
     T[:3, 3] = translation
     return T
 

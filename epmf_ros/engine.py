@@ -14,8 +14,9 @@ import numpy as np
 
 from epmf_ros.errors import InputError
 from epmf_ros.model_info import METADATA_KEY, OUTPUT_NAMES, ModelInfo, input_names
+from epmf_ros.rig_params import CPU_PROVIDER, default_of
 
-DEFAULT_PROVIDERS = ("CPUExecutionProvider",)
+DEFAULT_PROVIDERS = tuple(default_of("model.providers"))
 
 
 def available_cores() -> int:
@@ -49,7 +50,7 @@ def choose_providers(requested: tuple[str, ...] | list[str], available: list[str
     chosen = [p for p in requested if p in available]
     missing = [p for p in requested if p not in available]
     if not chosen:
-        chosen = ["CPUExecutionProvider"]
+        chosen = [CPU_PROVIDER]
     if missing:
         warnings.warn(f"ONNX Runtime providers not installed: {', '.join(missing)}; using {', '.join(chosen)}",
                       RuntimeWarning, stacklevel=3)

@@ -1,8 +1,9 @@
 """The sensor rig: one YAML per rig, in ROS 2 params-file form, parsed into a validated `Rig`.
 
-This is the only module that knows the YAML keys. The node declares the parameters listed by
-`parameter_specs` and hands their values to `rig_from_parameters`; the tools read the same file with
-`load_rig`. Nested maps in the file are the dotted parameter names ROS 2 uses (`camera.front.image_topic`).
+This is the only module that knows the YAML keys. Each key's type, default, range and description live
+once, in `rig_params.py`; the node declares the parameters listed by `parameter_specs` and hands their
+values to `rig_from_parameters`; the tools read the same file with `load_rig`. Nested maps in the file are
+the dotted parameter names ROS 2 uses (`camera.front.image_topic`).
 """
 
 from __future__ import annotations
@@ -15,87 +16,28 @@ from typing import Any
 import numpy as np
 import yaml
 
+from epmf_ros.ego_motion import pose_matrix
 from epmf_ros.errors import InputError
 from epmf_ros.frame import CameraView
 from epmf_ros.geometry import CropPolicy, Intrinsics
-from epmf_ros.labels import CLASS_NAMES
-
-NODE_NAME = "segmenter"
-# The largest image a CameraInfo may declare (`input.max_image_pixels`): the CAC window and the feature images
-# are sized from it, so a message claiming 40000 x 40000 must not get that far.
-MAX_IMAGE_PIXELS = 4096 * 4096
-
-# SemanticKITTI's LiDAR feature statistics (d, x, y, z, r), as the EPMF authors computed them.
-KITTI_LIDAR_MEAN = (12.12, 10.88, 0.23, -1.04, 0.21)
-KITTI_LIDAR_STD = (12.32, 11.47, 6.91, 0.86, 0.16)
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    name: str
-    default: Any  # None: optional, no default (its ROS type comes from `kind`)
-    kind: str  # string | bool | integer | double | double_array | string_array | integer_array
-    description: str
-
-
-RIG_PARAMETERS: tuple[ParamSpec, ...] = (
-    ParamSpec("lidar.topic", "/points", "string", "PointCloud2 topic of the LiDAR"),
-    ParamSpec("lidar.frame_id", "lidar", "string", "frame of the LiDAR cloud, for the output header check"),
-    ParamSpec("lidar.normalization.mean", list(KITTI_LIDAR_MEAN), "double_array",
-              "mean of the (d, x, y, z, r) LiDAR features, used when training on this rig"),
-    ParamSpec("lidar.normalization.std", list(KITTI_LIDAR_STD), "double_array",
-              "standard deviation of the (d, x, y, z, r) LiDAR features"),
-    ParamSpec("lidar.feature_frame", "lidar", "string",
-              "frame of the x, y, z feature channels: lidar, or camera (view-invariant, for multi-camera rigs)"),
-    ParamSpec("projection.min_depth", 0.1, "double", "points nearer than this camera depth (m) are not projected"),
-    ParamSpec("cameras", None, "string_array", "names of the cameras; each has its camera.<name>.* keys"),
-    ParamSpec("crop.stride", 32, "integer", "the CAC window is padded to a multiple of this (the net's stride)"),
-    ParamSpec("crop.size", [0, 0], "integer_array",
-              "fixed CAC window [height, width] for a fixed-size model; [0, 0] sizes it to the points"),
-    ParamSpec("crop.extend_above", 0, "integer",
-              "rows above the image the window may cover when the LiDAR sees higher than the camera"),
-    ParamSpec("model.path", "", "string", "ONNX model, relative to this file's folder"),
-    ParamSpec("model.providers", ["CPUExecutionProvider"], "string_array",
-              "ONNX Runtime execution providers, in order of preference"),
-    ParamSpec("model.threads", 0, "integer", "intra-op threads of the ONNX Runtime session; 0 = all cores"),
-    ParamSpec("classes", list(CLASS_NAMES), "string_array", "training class names; index 0 is unlabelled"),
-    ParamSpec("sync.queue_size", 10, "integer", "messages kept per topic while waiting for a match"),
-    ParamSpec("sync.slop", 0.05, "double", "largest stamp difference (s) between a cloud and an image"),
-    ParamSpec("sync.camera_timeout", 0.5, "double",
-              "a camera silent this long (s) is fused with a blank image and the frame flagged degraded"),
-    ParamSpec("sync.lidar_timeout", 1.0, "double", "warn when no cloud arrived for this long (s)"),
-    ParamSpec("output.topic", "~/labels", "string", "labelled PointCloud2 topic"),
-    ParamSpec("output.overlay", False, "bool", "also publish one overlay Image per camera (~/overlay/<name>)"),
-    ParamSpec("output.max_pending", 1, "integer",
-              "frames waiting for inference; older ones are dropped (1: always the newest, the least latency)"),
-    ParamSpec("diagnostics.period", 1.0, "double", "seconds between /diagnostics messages"),
-    ParamSpec("ego_motion.topic", "", "string",
-              "nav_msgs/Odometry of the vehicle pose in a fixed frame; when set, each camera's T_cam_lidar is "
-              "formed at the camera's stamp (ego-motion compensation); empty: the static extrinsics"),
-    ParamSpec("ego_motion.T_ego_lidar", None, "double_array",
-              "LiDAR-to-vehicle transform (4x4 row-major) of the frame the poses are of; default identity "
-              "(the poses are the LiDAR's own)"),
-    ParamSpec("input.max_image_pixels", MAX_IMAGE_PIXELS, "integer",
-              "largest width x height a CameraInfo may declare; a larger one is dropped, the last good one kept"),
+from epmf_ros.rig_params import (
+    CAMERA_PARAMETERS,
+    KITTI_LIDAR_MEAN,
+    KITTI_LIDAR_STD,
+    MAX_IMAGE_PIXELS,
+    NODE_NAME,
+    RIG_PARAMETERS,
+    ParamSpec,
+    ParamValues,
+    default_of,
+    parameter_specs,
 )
 
-CAMERA_PARAMETERS: tuple[ParamSpec, ...] = (
-    ParamSpec("image_topic", None, "string", "sensor_msgs/Image (or CompressedImage) topic"),
-    ParamSpec("info_topic", None, "string", "sensor_msgs/CameraInfo topic"),
-    ParamSpec("compressed", False, "bool", "the image topic carries sensor_msgs/CompressedImage (jpeg, png)"),
-    ParamSpec("T_cam_lidar", None, "double_array", "LiDAR-to-camera transform, 4x4 row-major (16 values)"),
-    ParamSpec("translation", None, "double_array", "LiDAR-to-camera translation [x, y, z] (m), with rotation"),
-    ParamSpec("rotation", None, "double_array", "LiDAR-to-camera rotation quaternion [x, y, z, w]"),
-    ParamSpec("rectified", True, "bool", "the image is rectified (use P . R); else K and D are applied"),
-    ParamSpec("time_offset", 0.0, "double", "added to the image stamp before matching it with a cloud (s)"),
-    ParamSpec("intrinsics.width", None, "integer", "image width, for offline use (CameraInfo wins live)"),
-    ParamSpec("intrinsics.height", None, "integer", "image height, for offline use"),
-    ParamSpec("intrinsics.K", None, "double_array", "3x3 camera matrix, row-major"),
-    ParamSpec("intrinsics.D", None, "double_array", "distortion coefficients"),
-    ParamSpec("intrinsics.distortion_model", "plumb_bob", "string", "plumb_bob, rational_polynomial, ..."),
-    ParamSpec("intrinsics.R", None, "double_array", "3x3 rectification rotation, row-major"),
-    ParamSpec("intrinsics.P", None, "double_array", "3x4 projection matrix, row-major"),
-)
+__all__ = [
+    "CAMERA_PARAMETERS", "KITTI_LIDAR_MEAN", "KITTI_LIDAR_STD", "MAX_IMAGE_PIXELS", "NODE_NAME", "RIG_PARAMETERS",
+    "Camera", "ParamSpec", "Rig", "SyncSettings", "flatten", "load_rig", "parameter_specs", "rig_document",
+    "rig_from_parameters",
+]
 
 
 @dataclass(frozen=True)
@@ -104,9 +46,9 @@ class Camera:
     image_topic: str
     info_topic: str
     T_cam_lidar: np.ndarray
-    rectified: bool = True
-    compressed: bool = False
-    time_offset: float = 0.0
+    rectified: bool = default_of("rectified", camera=True)
+    compressed: bool = default_of("compressed", camera=True)
+    time_offset: float = default_of("time_offset", camera=True)
     intrinsics: Intrinsics | None = None
 
     def view(self, image: np.ndarray | None, intrinsics: Intrinsics | None = None, stamp_ns: int = 0) -> CameraView:
@@ -119,35 +61,41 @@ class Camera:
 
 @dataclass(frozen=True)
 class SyncSettings:
-    queue_size: int = 10
-    slop: float = 0.05
-    camera_timeout: float = 0.5
-    lidar_timeout: float = 1.0
+    queue_size: int = default_of("sync.queue_size")
+    slop: float = default_of("sync.slop")
+    camera_timeout: float = default_of("sync.camera_timeout")
+    lidar_timeout: float = default_of("sync.lidar_timeout")
+
+
+def _default_crop() -> CropPolicy:
+    size = default_of("crop.size")
+    return CropPolicy(stride=default_of("crop.stride"), size=None if size == [0, 0] else tuple(size),
+                      extend_above=default_of("crop.extend_above"))
 
 
 @dataclass(frozen=True)
 class Rig:
     cameras: tuple[Camera, ...]
-    lidar_topic: str = "/points"
-    lidar_frame: str = "lidar"
-    lidar_mean: np.ndarray = field(default_factory=lambda: np.array(KITTI_LIDAR_MEAN))
-    lidar_std: np.ndarray = field(default_factory=lambda: np.array(KITTI_LIDAR_STD))
-    feature_frame: str = "lidar"
-    min_depth: float = 0.1
-    crop: CropPolicy = CropPolicy()
+    lidar_topic: str = default_of("lidar.topic")
+    lidar_frame: str = default_of("lidar.frame_id")
+    lidar_mean: np.ndarray = field(default_factory=lambda: np.array(default_of("lidar.normalization.mean")))
+    lidar_std: np.ndarray = field(default_factory=lambda: np.array(default_of("lidar.normalization.std")))
+    feature_frame: str = default_of("lidar.feature_frame")
+    min_depth: float = default_of("projection.min_depth")
+    crop: CropPolicy = field(default_factory=_default_crop)
     model_path: Path | None = None
-    providers: tuple[str, ...] = ("CPUExecutionProvider",)
-    threads: int = 0
-    classes: tuple[str, ...] = CLASS_NAMES
+    providers: tuple[str, ...] = tuple(default_of("model.providers"))
+    threads: int = default_of("model.threads")
+    classes: tuple[str, ...] = tuple(default_of("classes"))
     classes_given: bool = False  # the file names its classes; else the model's class set is used
     sync: SyncSettings = SyncSettings()
-    output_topic: str = "~/labels"
-    overlay: bool = False
-    max_pending: int = 1
-    diagnostics_period: float = 1.0
-    ego_topic: str = ""  # empty: no ego-motion compensation
+    output_topic: str = default_of("output.topic")
+    overlay: bool = default_of("output.overlay")
+    max_pending: int = default_of("output.max_pending")
+    diagnostics_period: float = default_of("diagnostics.period")
+    ego_topic: str = default_of("ego_motion.topic")  # empty: no ego-motion compensation
     T_ego_lidar: np.ndarray = field(default_factory=lambda: np.eye(4))
-    max_image_pixels: int = MAX_IMAGE_PIXELS
+    max_image_pixels: int = default_of("input.max_image_pixels")
     source: str = "<parameters>"
 
     def camera(self, name: str) -> Camera:
@@ -191,88 +139,99 @@ def flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
     return flat
 
 
-def parameter_specs(camera_names: list[str] | tuple[str, ...]) -> list[ParamSpec]:
-    """Every parameter a rig with these cameras has, with its default and description."""
-    specs = list(RIG_PARAMETERS)
-    for name in camera_names:
-        specs += [ParamSpec(f"camera.{name}.{s.name}", s.default, s.kind, s.description) for s in CAMERA_PARAMETERS]
-    return specs
-
-
 def rig_from_parameters(
     values: dict[str, Any], base_dir: Path | None = None, source: str = "<parameters>", require_model: bool = False
 ) -> Rig:
-    """Validate flat parameter values (dotted names) into a Rig. Unset values take their defaults."""
-    get = _Getter(values, source)
-    names = get.list("cameras", str, required=True)
+    """Validate flat parameter values (dotted names) into a Rig.
+
+    Unset values take the table's defaults (rig_params.py). Raises InputError naming `source` and the key
+    for a missing, mistyped, out-of-range or unknown key.
+    """
+    names = ParamValues(values, source).value("cameras")
     if not names:
         raise InputError(f"{source}: cameras: at least one camera is needed")
     if len(set(names)) != len(names):
         raise InputError(f"{source}: cameras: names repeat")
-    known = {spec.name for spec in parameter_specs(names)}
+    get = ParamValues(values, source, names)
     for key in values:
-        if key not in known:
-            raise InputError(f"{source}: {key}: unknown key{_unknown_key_hint(key, names, known)}")
-
-    mean = get.vector("lidar.normalization.mean", 5, KITTI_LIDAR_MEAN)
-    std = get.vector("lidar.normalization.std", 5, KITTI_LIDAR_STD)
-    if np.any(std <= 0):
-        raise InputError(f"{source}: lidar.normalization.std: every value must be positive")
-    size = get.list("crop.size", int) or [0, 0]
-    if len(size) != 2 or min(size) < 0:
-        raise InputError(f"{source}: crop.size: expected [height, width], got {size}")
-    stride = get.integer("crop.stride", 32, minimum=1)
-    if size != [0, 0] and (size[0] % stride or size[1] % stride or 0 in size):
-        raise InputError(f"{source}: crop.size: {size} is not a positive multiple of crop.stride {stride}")
-    crop = CropPolicy(
-        stride=stride,
-        size=None if size == [0, 0] else (size[0], size[1]),
-        extend_above=get.integer("crop.extend_above", 0, minimum=0),
-    )
-    model = get.string("model.path", "")
-    model_path = None
-    if model:
-        model_path = Path(model) if Path(model).is_absolute() or base_dir is None else (base_dir / model).resolve()
-        if require_model and not model_path.is_file():
-            raise InputError(f"{source}: model.path: file not found: {model_path}")
-    elif require_model:
-        raise InputError(f"{source}: model.path: no model given")
-    feature_frame = get.string("lidar.feature_frame", "lidar")
-    if feature_frame not in ("lidar", "camera"):
-        raise InputError(f"{source}: lidar.feature_frame: expected lidar or camera, got {feature_frame!r}")
-    classes = tuple(get.list("classes", str) or CLASS_NAMES)
-    if len(classes) < 2:
-        raise InputError(f"{source}: classes: need at least two (index 0 is unlabelled)")
-
+        if key not in get.specs:
+            raise InputError(f"{source}: {key}: unknown key{_unknown_key_hint(key, names, set(get.specs))}")
+    mean, std = _normalization(get)
     return Rig(
         cameras=tuple(_camera(get, name) for name in names),
-        lidar_topic=get.string("lidar.topic", "/points"),
-        lidar_frame=get.string("lidar.frame_id", "lidar"),
+        lidar_topic=get.value("lidar.topic"),
+        lidar_frame=get.value("lidar.frame_id"),
         lidar_mean=mean,
         lidar_std=std,
-        feature_frame=feature_frame,
-        min_depth=get.number("projection.min_depth", 0.1, minimum=0.0),
-        crop=crop,
-        model_path=model_path,
-        providers=tuple(get.list("model.providers", str) or ["CPUExecutionProvider"]),
-        threads=get.integer("model.threads", 0, minimum=0),
-        classes=classes,
+        feature_frame=_feature_frame(get),
+        min_depth=get.value("projection.min_depth"),
+        crop=_crop(get),
+        model_path=_model_path(get, base_dir, require_model),
+        providers=tuple(get.value_or_default("model.providers")),
+        threads=get.value("model.threads"),
+        classes=_classes(get),
         classes_given=values.get("classes") is not None,
         sync=SyncSettings(
-            queue_size=get.integer("sync.queue_size", 10, minimum=1),
-            slop=get.number("sync.slop", 0.05, minimum=0.0),
-            camera_timeout=get.number("sync.camera_timeout", 0.5, minimum=0.0),
-            lidar_timeout=get.number("sync.lidar_timeout", 1.0, minimum=0.0),
+            queue_size=get.value("sync.queue_size"),
+            slop=get.value("sync.slop"),
+            camera_timeout=get.value("sync.camera_timeout"),
+            lidar_timeout=get.value("sync.lidar_timeout"),
         ),
-        output_topic=get.string("output.topic", "~/labels"),
-        overlay=get.boolean("output.overlay", False),
-        max_pending=get.integer("output.max_pending", 1, minimum=1),
-        diagnostics_period=get.number("diagnostics.period", 1.0, minimum=0.01),
-        ego_topic=get.string("ego_motion.topic", ""),
+        output_topic=get.value("output.topic"),
+        overlay=get.value("output.overlay"),
+        max_pending=get.value("output.max_pending"),
+        diagnostics_period=get.value("diagnostics.period"),
+        ego_topic=get.value("ego_motion.topic"),
         T_ego_lidar=_rigid(get, "ego_motion.T_ego_lidar"),
-        max_image_pixels=get.integer("input.max_image_pixels", MAX_IMAGE_PIXELS, minimum=1),
+        max_image_pixels=get.value("input.max_image_pixels"),
         source=source,
     )
+
+
+def _normalization(get: ParamValues) -> tuple[np.ndarray, np.ndarray]:
+    mean = get.vector("lidar.normalization.mean", 5)
+    std = get.vector("lidar.normalization.std", 5)
+    if np.any(std <= 0):
+        raise InputError(f"{get.source}: lidar.normalization.std: every value must be positive")
+    return mean, std
+
+
+def _crop(get: ParamValues) -> CropPolicy:
+    size = get.value_or_default("crop.size")
+    if len(size) != 2 or min(size) < 0:
+        raise InputError(f"{get.source}: crop.size: expected [height, width], got {size}")
+    stride = get.value("crop.stride")
+    if size != [0, 0] and (size[0] % stride or size[1] % stride or 0 in size):
+        raise InputError(f"{get.source}: crop.size: {size} is not a positive multiple of crop.stride {stride}")
+    return CropPolicy(stride=stride, size=None if size == [0, 0] else (size[0], size[1]),
+                      extend_above=get.value("crop.extend_above"))
+
+
+def _model_path(get: ParamValues, base_dir: Path | None, require_model: bool) -> Path | None:
+    """model.path, relative to the rig file's folder; with `require_model`, a file that exists."""
+    model = get.value("model.path")
+    if not model:
+        if require_model:
+            raise InputError(f"{get.source}: model.path: no model given")
+        return None
+    path = Path(model) if Path(model).is_absolute() or base_dir is None else (base_dir / model).resolve()
+    if require_model and not path.is_file():
+        raise InputError(f"{get.source}: model.path: file not found: {path}")
+    return path
+
+
+def _feature_frame(get: ParamValues) -> str:
+    feature_frame = get.value("lidar.feature_frame")
+    if feature_frame not in ("lidar", "camera"):
+        raise InputError(f"{get.source}: lidar.feature_frame: expected lidar or camera, got {feature_frame!r}")
+    return feature_frame
+
+
+def _classes(get: ParamValues) -> tuple[str, ...]:
+    classes = tuple(get.value_or_default("classes"))
+    if len(classes) < 2:
+        raise InputError(f"{get.source}: classes: need at least two (index 0 is unlabelled)")
+    return classes
 
 
 def _unknown_key_hint(key: str, cameras: list[str], known: set[str]) -> str:
@@ -296,13 +255,26 @@ def _unknown_key_hint(key: str, cameras: list[str], known: set[str]) -> str:
     return f" (did you mean {near}?)" if near else ""
 
 
-def _camera(get: _Getter, name: str) -> Camera:
+def _camera(get: ParamValues, name: str) -> Camera:
     key = f"camera.{name}."
-    image_topic = get.string(key + "image_topic", None, required=True)
-    info_topic = get.string(key + "info_topic", None, required=True)
-    matrix = get.list(key + "T_cam_lidar", float)
-    translation = get.list(key + "translation", float)
-    rotation = get.list(key + "rotation", float)
+    return Camera(
+        name=name,
+        image_topic=get.value(key + "image_topic"),
+        info_topic=get.value(key + "info_topic"),
+        T_cam_lidar=_extrinsic(get, name),
+        rectified=get.value(key + "rectified"),
+        compressed=get.value(key + "compressed"),
+        time_offset=get.value(key + "time_offset"),
+        intrinsics=_intrinsics(get, key + "intrinsics."),
+    )
+
+
+def _extrinsic(get: ParamValues, name: str) -> np.ndarray:
+    """camera.<name>.T_cam_lidar (4x4 row-major), or translation + rotation (a quaternion [x, y, z, w])."""
+    key = f"camera.{name}."
+    matrix = get.value(key + "T_cam_lidar")
+    translation = get.value(key + "translation")
+    rotation = get.value(key + "rotation")
     if matrix is not None and (translation is not None or rotation is not None):
         raise InputError(f"{get.source}: {key}T_cam_lidar: give either T_cam_lidar or translation + rotation")
     if matrix is not None:
@@ -319,9 +291,7 @@ def _camera(get: _Getter, name: str) -> Camera:
         norm = float(np.linalg.norm(rotation))
         if abs(norm - 1.0) > 1e-3:
             raise InputError(f"{get.source}: {key}rotation: quaternion norm is {norm:.4f}, not 1")
-        T = np.eye(4)
-        T[:3, :3] = quaternion_to_matrix(np.array(rotation) / norm)
-        T[:3, 3] = translation
+        T = pose_matrix(translation, rotation)
     else:
         raise InputError(f"{get.source}: camera {name}: no extrinsics (T_cam_lidar, or translation + rotation)")
     R = T[:3, :3]
@@ -329,19 +299,10 @@ def _camera(get: _Getter, name: str) -> Camera:
     if error > 1e-4 or np.linalg.det(R) < 0:
         what = "T_cam_lidar" if matrix is not None else "rotation"
         raise InputError(f"{get.source}: {key}{what}: rotation is not orthonormal (|R^T R - I| = {error:.2g})")
-    return Camera(
-        name=name,
-        image_topic=image_topic,
-        info_topic=info_topic,
-        T_cam_lidar=T,
-        rectified=get.boolean(key + "rectified", True),
-        compressed=get.boolean(key + "compressed", False),
-        time_offset=get.number(key + "time_offset", 0.0),
-        intrinsics=_intrinsics(get, key + "intrinsics."),
-    )
+    return T
 
 
-def _rigid(get: _Getter, key: str) -> np.ndarray:
+def _rigid(get: ParamValues, key: str) -> np.ndarray:
     """An optional 4x4 row-major rigid transform (identity when unset)."""
     T = get.matrix(key, (4, 4))
     if T is None:
@@ -352,9 +313,10 @@ def _rigid(get: _Getter, key: str) -> np.ndarray:
     return T
 
 
-def _intrinsics(get: _Getter, key: str) -> Intrinsics | None:
-    width = get.integer(key + "width", None)
-    height = get.integer(key + "height", None)
+def _intrinsics(get: ParamValues, key: str) -> Intrinsics | None:
+    """camera.<name>.intrinsics.*: None when none is given; width, height and K or P when any is."""
+    width = get.value(key + "width")
+    height = get.value(key + "height")
     K = get.matrix(key + "K", (3, 3))
     P = get.matrix(key + "P", (3, 4))
     if width is None and height is None and K is None and P is None:
@@ -366,15 +328,14 @@ def _intrinsics(get: _Getter, key: str) -> Intrinsics | None:
     if P is None:
         P = np.hstack([K, np.zeros((3, 1))])
     R = get.matrix(key + "R", (3, 3))
-    D = get.list(key + "D", float) or []
     intrinsics = Intrinsics(
         width=width,
         height=height,
         K=K,
         P=P,
         R=np.eye(3) if R is None else R,
-        D=np.array(D, dtype=np.float64),
-        distortion_model=get.string(key + "distortion_model", "plumb_bob"),
+        D=np.array(get.value(key + "D") or [], dtype=np.float64),
+        distortion_model=get.value(key + "distortion_model"),
     )
     intrinsics.validate(f"{get.source}: {key[:-1]}")
     return intrinsics
@@ -414,105 +375,3 @@ def rig_document(rig: Rig, note: str = "") -> str:
     comment = "".join(f"# {line}\n" for line in note.splitlines())
     document = {NODE_NAME: {"ros__parameters": params}}
     return comment + yaml.safe_dump(document, sort_keys=False, width=200, default_flow_style=None)
-
-
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion [x, y, z, w]."""
-    x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-class _Getter:
-    """Typed access to flat parameter values, with one-line errors naming the key."""
-
-    def __init__(self, values: dict[str, Any], source: str):
-        self.values = values
-        self.source = source
-
-    def _raw(self, key: str, required: bool) -> Any:
-        value = self.values.get(key)
-        if value is None and required:
-            raise InputError(f"{self.source}: {key}: missing")
-        return value
-
-    def _fail(self, key: str, expected: str, value: Any) -> None:
-        raise InputError(f"{self.source}: {key}: expected {expected}, got {value!r}")
-
-    def string(self, key: str, default: str | None, required: bool = False) -> str | None:
-        value = self._raw(key, required)
-        if value is None:
-            return default
-        if not isinstance(value, str):
-            self._fail(key, "a string", value)
-        return value
-
-    def boolean(self, key: str, default: bool) -> bool:
-        value = self._raw(key, False)
-        if value is None:
-            return default
-        if not isinstance(value, bool):
-            self._fail(key, "true or false", value)
-        return value
-
-    def integer(self, key: str, default: int | None, minimum: int | None = None) -> int | None:
-        value = self._raw(key, False)
-        if value is None:
-            return default
-        if isinstance(value, bool) or not isinstance(value, int):
-            self._fail(key, "an integer", value)
-        if minimum is not None and value < minimum:
-            self._fail(key, f"an integer >= {minimum}", value)
-        return value
-
-    def number(self, key: str, default: float, minimum: float | None = None) -> float:
-        value = self._raw(key, False)
-        if value is None:
-            return default
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-            self._fail(key, "a number", value)
-        if minimum is not None and value < minimum:
-            self._fail(key, f"a number >= {minimum}", value)
-        return float(value)
-
-    def list(self, key: str, kind: type, required: bool = False) -> list | None:
-        value = self._raw(key, required)
-        if value is None:
-            return None
-        if not isinstance(value, (list, tuple)):
-            self._fail(key, "a list", value)
-        out = []
-        for item in value:
-            if kind is float and isinstance(item, (int, float)) and not isinstance(item, bool):
-                if not np.isfinite(item):
-                    self._fail(key, "finite numbers", value)
-                out.append(float(item))
-            elif kind is int and isinstance(item, int) and not isinstance(item, bool):
-                out.append(item)
-            elif kind is str and isinstance(item, str):
-                out.append(item)
-            else:
-                self._fail(key, f"a list of {kind.__name__}", value)
-        return out
-
-    def vector(self, key: str, length: int, default: tuple[float, ...]) -> np.ndarray:
-        value = self.list(key, float)
-        if value is None:
-            return np.array(default, dtype=np.float64)
-        if len(value) != length:
-            raise InputError(f"{self.source}: {key}: expected {length} values, got {len(value)}")
-        return np.array(value, dtype=np.float64)
-
-    def matrix(self, key: str, shape: tuple[int, int]) -> np.ndarray | None:
-        value = self.list(key, float)
-        if value is None:
-            return None
-        if len(value) != shape[0] * shape[1]:
-            raise InputError(
-                f"{self.source}: {key}: expected a {shape[0]}x{shape[1]} matrix ({shape[0] * shape[1]} values), "
-                f"got {len(value)} values"
-            )
-        return np.array(value, dtype=np.float64).reshape(shape)

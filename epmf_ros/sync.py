@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from epmf_ros.ego_motion import PoseBuffer
+from epmf_ros.rig_params import default_of
 
 NS = 1_000_000_000
 
@@ -90,9 +91,9 @@ class ApproximateSync:
     def __init__(
         self,
         cameras: Iterable[str],
-        queue_size: int = 10,
-        slop: float = 0.05,
-        camera_timeout: float = 0.5,
+        queue_size: int = default_of("sync.queue_size"),
+        slop: float = default_of("sync.slop"),
+        camera_timeout: float = default_of("sync.camera_timeout"),
         time_offsets: Mapping[str, float] | None = None,
         ego_motion: bool = False,
     ):

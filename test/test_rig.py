@@ -5,7 +5,8 @@ import pytest
 import yaml
 
 from epmf_ros.errors import InputError
-from epmf_ros.rig import load_rig, parameter_specs, quaternion_to_matrix
+from epmf_ros.ego_motion import quaternion_to_matrix
+from epmf_ros.rig import load_rig, parameter_specs
 
 from .conftest import CONFIG
 

@@ -1,0 +1,234 @@
+"""The rig's parameters, each written once: name, type, default, range and description.
+
+`RIG_PARAMETERS` and `CAMERA_PARAMETERS` are the one source. `ParamValues` reads flat parameter values
+(dotted names) against them, so the rig parser takes every default, type check and bound from the table;
+the node builds its ROS parameter descriptors from the same entries (`epmf_ros/ros/parameters.py`), and
+the dataclasses of `rig.py` take their defaults through `default_of`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from epmf_ros.errors import InputError
+from epmf_ros.labels import CLASS_NAMES
+
+NODE_NAME = "segmenter"
+# The largest image a CameraInfo may declare (`input.max_image_pixels`): the CAC window and the feature images
+# are sized from it, so a message claiming 40000 x 40000 must not get that far.
+MAX_IMAGE_PIXELS = 4096 * 4096
+CPU_PROVIDER = "CPUExecutionProvider"  # every ONNX Runtime build has it
+
+# SemanticKITTI's LiDAR feature statistics (d, x, y, z, r), as the EPMF authors computed them.
+KITTI_LIDAR_MEAN = (12.12, 10.88, 0.23, -1.04, 0.21)
+KITTI_LIDAR_STD = (12.32, 11.47, 6.91, 0.86, 0.16)
+
+
+class Kind(str, Enum):
+    """A parameter's type, named as ROS 2 names parameter types."""
+
+    STRING = "string"
+    BOOL = "bool"
+    INTEGER = "integer"
+    DOUBLE = "double"
+    STRING_ARRAY = "string_array"
+    INTEGER_ARRAY = "integer_array"
+    DOUBLE_ARRAY = "double_array"
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    kind: Kind
+    default: Any  # None: optional, no default
+    description: str
+    minimum: float | None = None  # inclusive bounds, numbers only
+    maximum: float | None = None
+    required: bool = False
+
+
+RIG_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("lidar.topic", Kind.STRING, "/points", "PointCloud2 topic of the LiDAR"),
+    ParamSpec("lidar.frame_id", Kind.STRING, "lidar", "frame of the LiDAR cloud, for the output header check"),
+    ParamSpec("lidar.normalization.mean", Kind.DOUBLE_ARRAY, list(KITTI_LIDAR_MEAN),
+              "mean of the (d, x, y, z, r) LiDAR features, used when training on this rig"),
+    ParamSpec("lidar.normalization.std", Kind.DOUBLE_ARRAY, list(KITTI_LIDAR_STD),
+              "standard deviation of the (d, x, y, z, r) LiDAR features"),
+    ParamSpec("lidar.feature_frame", Kind.STRING, "lidar",
+              "frame of the x, y, z feature channels: lidar, or camera (view-invariant, for multi-camera rigs)"),
+    ParamSpec("projection.min_depth", Kind.DOUBLE, 0.1, "points nearer than this camera depth (m) are not projected",
+              minimum=0.0),
+    ParamSpec("cameras", Kind.STRING_ARRAY, None, "names of the cameras; each has its camera.<name>.* keys",
+              required=True),
+    ParamSpec("crop.stride", Kind.INTEGER, 32, "the CAC window is padded to a multiple of this (the net's stride)",
+              minimum=1),
+    ParamSpec("crop.size", Kind.INTEGER_ARRAY, [0, 0],
+              "fixed CAC window [height, width] for a fixed-size model; [0, 0] sizes it to the points"),
+    ParamSpec("crop.extend_above", Kind.INTEGER, 0,
+              "rows above the image the window may cover when the LiDAR sees higher than the camera", minimum=0),
+    ParamSpec("model.path", Kind.STRING, "", "ONNX model, relative to this file's folder"),
+    ParamSpec("model.providers", Kind.STRING_ARRAY, [CPU_PROVIDER],
+              "ONNX Runtime execution providers, in order of preference"),
+    ParamSpec("model.threads", Kind.INTEGER, 0, "intra-op threads of the ONNX Runtime session; 0 = all cores",
+              minimum=0),
+    ParamSpec("classes", Kind.STRING_ARRAY, list(CLASS_NAMES), "training class names; index 0 is unlabelled"),
+    ParamSpec("sync.queue_size", Kind.INTEGER, 10, "messages kept per topic while waiting for a match", minimum=1),
+    ParamSpec("sync.slop", Kind.DOUBLE, 0.05, "largest stamp difference (s) between a cloud and an image", minimum=0.0),
+    ParamSpec("sync.camera_timeout", Kind.DOUBLE, 0.5,
+              "a camera silent this long (s) is fused with a blank image and the frame flagged degraded",
+              minimum=0.0),
+    ParamSpec("sync.lidar_timeout", Kind.DOUBLE, 1.0, "warn when no cloud arrived for this long (s)", minimum=0.0),
+    ParamSpec("output.topic", Kind.STRING, "~/labels", "labelled PointCloud2 topic"),
+    ParamSpec("output.overlay", Kind.BOOL, False, "also publish one overlay Image per camera (~/overlay/<name>)"),
+    ParamSpec("output.max_pending", Kind.INTEGER, 1,
+              "frames waiting for inference; older ones are dropped (1: always the newest, the least latency)",
+              minimum=1),
+    ParamSpec("diagnostics.period", Kind.DOUBLE, 1.0, "seconds between /diagnostics messages", minimum=0.01),
+    ParamSpec("ego_motion.topic", Kind.STRING, "",
+              "nav_msgs/Odometry of the vehicle pose in a fixed frame; when set, each camera's T_cam_lidar is "
+              "formed at the camera's stamp (ego-motion compensation); empty: the static extrinsics"),
+    ParamSpec("ego_motion.T_ego_lidar", Kind.DOUBLE_ARRAY, None,
+              "LiDAR-to-vehicle transform (4x4 row-major) of the frame the poses are of; default identity "
+              "(the poses are the LiDAR's own)"),
+    ParamSpec("input.max_image_pixels", Kind.INTEGER, MAX_IMAGE_PIXELS,
+              "largest width x height a CameraInfo may declare; a larger one is dropped, the last good one kept",
+              minimum=1),
+)
+
+# Per camera, named camera.<name>.<entry name>.
+CAMERA_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("image_topic", Kind.STRING, None, "sensor_msgs/Image (or CompressedImage) topic", required=True),
+    ParamSpec("info_topic", Kind.STRING, None, "sensor_msgs/CameraInfo topic", required=True),
+    ParamSpec("compressed", Kind.BOOL, False, "the image topic carries sensor_msgs/CompressedImage (jpeg, png)"),
+    ParamSpec("T_cam_lidar", Kind.DOUBLE_ARRAY, None, "LiDAR-to-camera transform, 4x4 row-major (16 values)"),
+    ParamSpec("translation", Kind.DOUBLE_ARRAY, None, "LiDAR-to-camera translation [x, y, z] (m), with rotation"),
+    ParamSpec("rotation", Kind.DOUBLE_ARRAY, None, "LiDAR-to-camera rotation quaternion [x, y, z, w]"),
+    ParamSpec("rectified", Kind.BOOL, True, "the image is rectified (use P . R); else K and D are applied"),
+    ParamSpec("time_offset", Kind.DOUBLE, 0.0, "added to the image stamp before matching it with a cloud (s)"),
+    ParamSpec("intrinsics.width", Kind.INTEGER, None, "image width, for offline use (CameraInfo wins live)"),
+    ParamSpec("intrinsics.height", Kind.INTEGER, None, "image height, for offline use"),
+    ParamSpec("intrinsics.K", Kind.DOUBLE_ARRAY, None, "3x3 camera matrix, row-major"),
+    ParamSpec("intrinsics.D", Kind.DOUBLE_ARRAY, None, "distortion coefficients"),
+    ParamSpec("intrinsics.distortion_model", Kind.STRING, "plumb_bob", "plumb_bob, rational_polynomial, ..."),
+    ParamSpec("intrinsics.R", Kind.DOUBLE_ARRAY, None, "3x3 rectification rotation, row-major"),
+    ParamSpec("intrinsics.P", Kind.DOUBLE_ARRAY, None, "3x4 projection matrix, row-major"),
+)
+
+
+def parameter_specs(camera_names: list[str] | tuple[str, ...]) -> list[ParamSpec]:
+    """Every parameter a rig with these cameras has, with its default and description."""
+    specs = list(RIG_PARAMETERS)
+    for name in camera_names:
+        specs += [replace(spec, name=f"camera.{name}.{spec.name}") for spec in CAMERA_PARAMETERS]
+    return specs
+
+
+def default_of(name: str, camera: bool = False) -> Any:
+    """The table's default of one parameter (a per-camera one by its entry name, with `camera`)."""
+    table = CAMERA_PARAMETERS if camera else RIG_PARAMETERS
+    (spec,) = (spec for spec in table if spec.name == name)
+    return spec.default
+
+
+_ELEMENT = {Kind.STRING_ARRAY: str, Kind.INTEGER_ARRAY: int, Kind.DOUBLE_ARRAY: float}
+
+
+class ParamValues:
+    """Flat parameter values read against the table: default, type and bounds from each key's spec, and
+    one-line errors naming the source and the key."""
+
+    def __init__(self, values: dict[str, Any], source: str, cameras: list[str] | tuple[str, ...] = ()):
+        self.values = values
+        self.source = source
+        self.specs = {spec.name: spec for spec in parameter_specs(cameras)}
+
+    def value(self, key: str) -> Any:
+        """The value of `key` checked against its spec's type and bounds; its default when unset."""
+        spec = self.specs[key]
+        value = self.values.get(key)
+        if value is None:
+            if spec.required:
+                raise InputError(f"{self.source}: {key}: missing")
+            return list(spec.default) if isinstance(spec.default, list) else spec.default
+        if spec.kind is Kind.STRING:
+            return self._string(key, value)
+        if spec.kind is Kind.BOOL:
+            return self._boolean(key, value)
+        if spec.kind is Kind.INTEGER:
+            return self._bounded(spec, self._integer(key, value), "an integer")
+        if spec.kind is Kind.DOUBLE:
+            return self._bounded(spec, self._number(key, value), "a number")
+        return self._list(key, value, _ELEMENT[spec.kind])
+
+    def value_or_default(self, key: str) -> Any:
+        """As `value`, with an empty list read as unset."""
+        value = self.value(key)
+        return value if value else list(self.specs[key].default)
+
+    def vector(self, key: str, length: int) -> np.ndarray:
+        value = self.value(key)
+        if len(value) != length:
+            raise InputError(f"{self.source}: {key}: expected {length} values, got {len(value)}")
+        return np.array(value, dtype=np.float64)
+
+    def matrix(self, key: str, shape: tuple[int, int]) -> np.ndarray | None:
+        value = self.value(key)
+        if value is None:
+            return None
+        if len(value) != shape[0] * shape[1]:
+            raise InputError(
+                f"{self.source}: {key}: expected a {shape[0]}x{shape[1]} matrix ({shape[0] * shape[1]} values), "
+                f"got {len(value)} values"
+            )
+        return np.array(value, dtype=np.float64).reshape(shape)
+
+    def fail(self, key: str, expected: str, value: Any) -> None:
+        raise InputError(f"{self.source}: {key}: expected {expected}, got {value!r}")
+
+    def _string(self, key: str, value: Any) -> str:
+        if not isinstance(value, str):
+            self.fail(key, "a string", value)
+        return value
+
+    def _boolean(self, key: str, value: Any) -> bool:
+        if not isinstance(value, bool):
+            self.fail(key, "true or false", value)
+        return value
+
+    def _integer(self, key: str, value: Any) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            self.fail(key, "an integer", value)
+        return value
+
+    def _number(self, key: str, value: Any) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+            self.fail(key, "a number", value)
+        return value
+
+    def _bounded(self, spec: ParamSpec, value: int | float, what: str) -> int | float:
+        if spec.minimum is not None and value < spec.minimum:
+            self.fail(spec.name, f"{what} >= {spec.minimum}", value)
+        if spec.maximum is not None and value > spec.maximum:
+            self.fail(spec.name, f"{what} <= {spec.maximum}", value)
+        return float(value) if spec.kind is Kind.DOUBLE else value
+
+    def _list(self, key: str, value: Any, element: type) -> list:
+        if not isinstance(value, (list, tuple)):
+            self.fail(key, "a list", value)
+        out = []
+        for item in value:
+            if element is float and isinstance(item, (int, float)) and not isinstance(item, bool):
+                if not np.isfinite(item):
+                    self.fail(key, "finite numbers", value)
+                out.append(float(item))
+            elif element is int and isinstance(item, int) and not isinstance(item, bool):
+                out.append(item)
+            elif element is str and isinstance(item, str):
+                out.append(item)
+            else:
+                self.fail(key, f"a list of {element.__name__}", value)
+        return out
