@@ -86,7 +86,7 @@ class Tester:
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
                 self.levels.append((int.from_bytes(status.level, "little") if isinstance(status.level, bytes)
                                     else int(status.level), status.message))
-                self.lidar_rates.append(float(self.diagnostics.get("rate /points (Hz)", 0)))
+                self.lidar_rates.append(float(self.diagnostics.get("rate/points", 0)))
 
     def spin_until(self, condition, timeout: float) -> bool:
         end = time.monotonic() + timeout
@@ -272,7 +272,7 @@ def test_silent_camera_gives_a_blank_view(live):
     tester, _, pipeline, _ = live
     # The left camera's last image is over 1 s old: silent past the 0.4 s timeout, so a blank view.
     roundtrip(tester, pipeline, rh.points(7), {"front": rh.image(7)}, gap_ms=1000)
-    assert tester.spin_until(lambda: int(tester.diagnostics.get("frames without left", 0)) >= 1, 5)
+    assert tester.spin_until(lambda: int(tester.diagnostics.get("camera/left/missing", 0)) >= 1, 5)
 
 
 def test_bad_inputs_are_survived_and_the_next_frame_served(live):
@@ -342,14 +342,14 @@ def counters(tester) -> dict[str, int]:
 
 
 def accounted(c: dict[str, int]) -> int:
-    return c["frames published"] + c["frames dropped (inference behind)"] + c["frames dropped (bad input)"] + \
-        c["frames dropped (sync: late or overflow)"] + c["frames dropped (stamp off the LiDAR's clock)"]
+    return c["frames/published"] + c["frames/dropped/inference_behind"] + c["frames/dropped/bad_input"] + \
+        c["frames/dropped/sync"] + c["frames/dropped/off_clock"]
 
 
 def test_flood_at_20_hz_stays_bounded_and_counts_drops(live):
     tester, process, _, _ = live
-    assert tester.spin_until(lambda: "clouds received" in tester.diagnostics, 5)
-    before = counters(tester)["clouds received"]
+    assert tester.spin_until(lambda: "clouds/received" in tester.diagnostics, 5)
+    before = counters(tester)["clouds/received"]
     images = {name: rh.image(4) for name in rh.CAMERAS}
     points = rh.points(4)
     sent: dict[int, float] = {}
@@ -360,8 +360,8 @@ def test_flood_at_20_hz_stays_bounded_and_counts_drops(live):
         tester.publish_frame(stamp, points, images)
         tester.spin_until(lambda k=k: time.perf_counter() >= start + (k + 1) * 0.05, 1)
     # Every cloud the node took is accounted for: published, or dropped and counted.
-    assert tester.spin_until(lambda: counters(tester)["clouds received"] >= before + 50
-                             and accounted(counters(tester)) == counters(tester)["clouds received"], 5), \
+    assert tester.spin_until(lambda: counters(tester)["clouds/received"] >= before + 50
+                             and accounted(counters(tester)) == counters(tester)["clouds/received"], 5), \
         counters(tester)
     assert process.poll() is None
     latencies = [tester.labels[s][0] - t for s, t in sent.items() if s in tester.labels]
@@ -370,7 +370,7 @@ def test_flood_at_20_hz_stays_bounded_and_counts_drops(live):
     c = counters(tester)
     assert 12 < max(tester.lidar_rates) < 30, f"diagnostics said /points came at {max(tester.lidar_rates)} Hz"
     if len(latencies) < 50:
-        assert c["frames dropped (inference behind)"] > 0
+        assert c["frames/dropped/inference_behind"] > 0
     print(f"flood: {len(latencies)} of 60 answered, latency p50 {np.median(latencies) * 1000:.0f} ms, "
           f"max {max(latencies) * 1000:.0f} ms, counters {c}")
 
@@ -426,7 +426,7 @@ def test_diagnostics_return_to_ok_once_the_cameras_are_back(live):
         tester.publish_frame(Stamps.take(200), rh.points(7), images)
         tester.spin_until(lambda: False, 0.2)
     assert (0, "ok") in tester.levels[mark:], tester.levels[mark:]
-    assert int(tester.diagnostics["degraded frames"]) >= 1  # the counts stay
+    assert int(tester.diagnostics["frames/degraded"]) >= 1  # the counts stay
 
 
 def test_unusable_points_are_published_unlabelled_counted_and_warned_once(live):
@@ -439,8 +439,7 @@ def test_unusable_points_are_published_unlabelled_counted_and_warned_once(live):
     text = log.read_text()
     assert "/points: no point of the cloud is finite and within range: published unlabelled" in text
     assert "RuntimeWarning" not in text  # no overflow: such values never reach the arithmetic
-    assert tester.spin_until(lambda: int(tester.diagnostics.get(
-        "points unusable (not finite or out of range)", 0)) >= 6000, 3)
+    assert tester.spin_until(lambda: int(tester.diagnostics.get("points/unusable", 0)) >= 6000, 3)
 
 
 def test_a_camera_clock_ahead_is_named_and_the_other_camera_still_served(live):

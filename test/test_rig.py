@@ -1,12 +1,16 @@
+import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from epmf_ros.errors import InputError
+from epmf_ros import rig_params
 from epmf_ros.ego_motion import quaternion_to_matrix
-from epmf_ros.rig import load_rig, parameter_specs
+from epmf_ros.errors import InputError
+from epmf_ros.rig import Camera, Rig, SyncSettings, flatten, load_rig, parameter_specs, rig_from_parameters
+from epmf_ros.rig_params import Kind, default_of
 
 from .conftest import CONFIG
 
@@ -143,3 +147,72 @@ def test_a_typo_is_answered_with_the_closest_known_key(tmp_path, params, message
     with pytest.raises(InputError) as error:
         load_rig(write(tmp_path, params))
     assert message in str(error.value) and "\n" not in str(error.value)
+
+
+# -- one table: every parameter's default, type and range come from rig_params -------------------------------
+
+def minimal_values() -> dict:
+    """MINIMAL as flat parameters, with intrinsics (the other intrinsics.* keys are read only with them)."""
+    intrinsics = {"width": 640, "height": 480, "K": [500.0, 0, 320, 0, 500, 240, 0, 0, 1]}
+    return flatten(edited(camera__front__intrinsics=intrinsics))
+
+
+WRONG_TYPE = {Kind.STRING: 3, Kind.BOOL: "yes", Kind.INTEGER: "x", Kind.DOUBLE: "x", Kind.STRING_ARRAY: "x",
+              Kind.INTEGER_ARRAY: "x", Kind.DOUBLE_ARRAY: "x"}
+
+
+@pytest.mark.parametrize("spec", parameter_specs(["front"]), ids=lambda spec: spec.name)
+def test_the_parser_takes_each_parameters_type_and_bounds_from_the_table(spec):
+    with pytest.raises(InputError, match=re.escape(f"{spec.name}: expected")):
+        rig_from_parameters({**minimal_values(), spec.name: WRONG_TYPE[spec.kind]})
+    if spec.minimum is not None:
+        below = spec.minimum - 1
+        with pytest.raises(InputError, match=re.escape(f"{spec.name}: expected ") + f".* >= {spec.minimum}, got"):
+            rig_from_parameters({**minimal_values(), spec.name: below})
+        rig_from_parameters({**minimal_values(), spec.name: spec.minimum})  # the bound itself is in range
+
+
+def same_fields(a, b) -> list[str]:
+    """The dataclass fields on which a and b differ (arrays compared by value)."""
+    def same(x, y) -> bool:
+        return np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y
+
+    return [name for name in type(a).__dataclass_fields__ if not same(getattr(a, name), getattr(b, name))]
+
+
+def test_the_dataclass_defaults_are_the_parsers():
+    parsed = rig_from_parameters(flatten(MINIMAL))
+    assert same_fields(Rig(cameras=parsed.cameras, source=parsed.source), parsed) == []
+    assert parsed.sync == SyncSettings() and parsed.lidar_topic == default_of("lidar.topic")
+    camera = parsed.cameras[0]
+    assert same_fields(Camera(camera.name, camera.image_topic, camera.info_topic, camera.T_cam_lidar), camera) == []
+
+
+def test_a_changed_table_entry_changes_the_parser_and_the_ros_descriptor(monkeypatch):
+    changed = tuple(replace(spec, default=0.07, minimum=0.02, maximum=0.5) if spec.name == "sync.slop" else
+                    replace(spec, kind=Kind.INTEGER, default=7) if spec.name == "lidar.topic" else spec
+                    for spec in rig_params.RIG_PARAMETERS)
+    monkeypatch.setattr(rig_params, "RIG_PARAMETERS", changed)
+    rig = rig_from_parameters(minimal_values())
+    assert rig.sync.slop == 0.07 and rig.lidar_topic == 7  # defaults
+    with pytest.raises(InputError, match=r"sync.slop: expected a number >= 0.02, got 0.01"):
+        rig_from_parameters({**minimal_values(), "sync.slop": 0.01})
+    with pytest.raises(InputError, match=r"sync.slop: expected a number <= 0.5, got 0.6"):
+        rig_from_parameters({**minimal_values(), "sync.slop": 0.6})
+    with pytest.raises(InputError, match=r"lidar.topic: expected an integer, got '/points'"):  # type
+        rig_from_parameters({**minimal_values(), "lidar.topic": "/points"})
+
+    pytest.importorskip("rcl_interfaces")
+    from rcl_interfaces.msg import ParameterType
+
+    from epmf_ros.ros.parameters import descriptor
+
+    specs = {spec.name: spec for spec in rig_params.parameter_specs(["front"])}
+    slop = descriptor(specs["sync.slop"])
+    assert slop.type == ParameterType.PARAMETER_DOUBLE and slop.read_only
+    assert (slop.floating_point_range[0].from_value, slop.floating_point_range[0].to_value) == (0.02, 0.5)
+    assert slop.description == specs["sync.slop"].description
+    assert descriptor(specs["lidar.topic"]).type == ParameterType.PARAMETER_INTEGER
+    stride = descriptor(specs["crop.stride"])
+    assert stride.type == ParameterType.PARAMETER_INTEGER and stride.integer_range[0].from_value == 1
+    assert descriptor(specs["camera.front.T_cam_lidar"]).type == ParameterType.PARAMETER_DOUBLE_ARRAY

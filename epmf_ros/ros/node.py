@@ -8,7 +8,6 @@ counted, never an unbounded backlog. A bad frame is dropped with one throttled w
 
 from __future__ import annotations
 
-import array
 import os
 import signal
 import sys
@@ -17,14 +16,13 @@ import threading
 import time
 import warnings
 from collections import deque
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -37,8 +35,9 @@ from epmf_ros.rig import NODE_NAME, Rig, parameter_specs, rig_from_parameters
 from epmf_ros.ros.frames import AssembledFrame, assemble, camera_intrinsics, make_sync
 from epmf_ros.ros.msgs.image import make_image
 from epmf_ros.ros.msgs.pointcloud import build_cloud, make_pointcloud2, pack_rgb, stamp_ns
+from epmf_ros.ros.parameters import declare, given_parameters
 from epmf_ros.stamp_guard import Action, StampGuard
-from epmf_ros.sync import NS, MatchedSet
+from epmf_ros.sync import NS, MatchedSet, SyncStats
 
 POLL_PERIOD = 0.05  # s between checks for timed-out clouds and a silent LiDAR
 WARN_PERIOD = 5.0  # s between two warnings about the same problem
@@ -47,6 +46,21 @@ STAMP_TOLERANCE = 1.0  # s a stamp may be off the LiDAR's clock (a cloud this mu
 # s of arrivals an input rate is averaged over (at least one diagnostics period): a late diagnostics tick or
 # a burst DDS delivers at once must not read as a rate spike.
 RATE_WINDOW = 2.0
+
+
+@dataclass
+class NodeCounts:
+    """What the node counted since it started; the synchroniser counts its own drops (SyncStats)."""
+
+    clouds: int = 0
+    published: int = 0
+    dropped_behind: int = 0  # inference slower than the LiDAR: the oldest waiting frame made way
+    dropped_bad: int = 0  # bad input, or any error while processing the frame
+    degraded: int = 0  # published with a camera missing
+    off_clock_clouds: int = 0
+    off_clock_images: int = 0
+    bad_info: int = 0  # CameraInfo invalid or too large
+    unusable_points: int = 0  # not finite or out of range: published unlabelled
 
 
 class Throttle:
@@ -67,7 +81,8 @@ class Segmenter(Node):
     """The node; a bad parameter or model raises InputError from the constructor (main prints one line)."""
 
     def __init__(self, params_file: Path | None = None):
-        super().__init__(NODE_NAME)
+        # Every value the node is started with is declared as given, so the rig is validated from public API.
+        super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True)
         from epmf_ros.engine import Engine
 
         self.rig = rig = self._rig(params_file)  # require_model: model.path names a file
@@ -88,8 +103,7 @@ class Segmenter(Node):
         self.pending: deque[MatchedSet] = deque()
         self.wake = threading.Condition()
         self.running = True
-        self.counts = {"clouds": 0, "published": 0, "dropped_pending": 0, "bad": 0, "degraded": 0,
-                       "off_clock_clouds": 0, "off_clock_images": 0, "bad_info": 0, "unusable_points": 0}
+        self.counts = NodeCounts()
         self.degraded_at: deque[float] = deque()  # monotonic times of recent degraded frames
         self.arrivals: dict[str, deque[float]] = {}  # monotonic arrival times within the rate window
         self.latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)  # cloud received -> labels published
@@ -125,30 +139,14 @@ class Segmenter(Node):
 
     # -- parameters ---------------------------------------------------------------------------------
     def _rig(self, params_file: Path | None) -> Rig:
-        """Declare `cameras` first (the per-camera names depend on it), then the rest; validate as a Rig."""
-        def declare(spec) -> Any:
-            descriptor = ParameterDescriptor(description=spec.description, dynamic_typing=True)
-            value = self.declare_parameter(spec.name, spec.default, descriptor).value
-            return list(value) if isinstance(value, (array.array, tuple)) else value
-
-        specs = {spec.name: spec for spec in parameter_specs([])}
-        cameras = declare(specs["cameras"])
-        names = [str(c) for c in cameras] if isinstance(cameras, list) else cameras
-        values: dict[str, Any] = {"cameras": names}
-        declared = {"cameras"}
-        for spec in parameter_specs(names if isinstance(names, list) else []):
-            if spec.name not in declared:
-                declared.add(spec.name)
-                values[spec.name] = declare(spec)
-        # Keys in the params file that no spec names: rig_from_parameters reports them (a typo, an unlisted
-        # camera). rclpy keeps the overrides it was given in a private attribute.
-        for name, parameter in getattr(self, "_parameter_overrides", {}).items():
-            if name not in declared and name != "use_sim_time":
-                values[name] = parameter.value
-        values = {k: v for k, v in values.items() if v is not None}
+        """Validate the values the node was started with as a Rig (a typo, an unlisted camera or a bad value
+        is one InputError naming the file and the key), then declare that rig's parameters, typed by the table."""
+        given = given_parameters(self)
         base_dir = params_file.parent if params_file else None  # model.path is relative to the rig file
         source = str(params_file) if params_file else f"{NODE_NAME} parameters"
-        return rig_from_parameters(values, base_dir=base_dir, source=source, require_model=True)
+        rig = rig_from_parameters(given, base_dir=base_dir, source=source, require_model=True)
+        declare(self, parameter_specs(rig.camera_names), given)
+        return rig
 
     # -- callbacks (executor thread) -----------------------------------------------------------------
     def _count(self, topic: str) -> None:
@@ -156,12 +154,12 @@ class Segmenter(Node):
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         self.last_cloud = time.monotonic()
-        self.counts["clouds"] += 1
+        self.counts.clouds += 1
         self._count(self.rig.lidar_topic)
         stamp = stamp_ns(msg.header)
         verdict = self.guard.cloud(stamp, time.monotonic_ns())
         if verdict.action is Action.DROP:
-            self.counts["off_clock_clouds"] += 1
+            self.counts.off_clock_clouds += 1
             self.throttle.warn(verdict.reason)
             return
         if verdict.action is Action.RESYNC:
@@ -185,7 +183,7 @@ class Segmenter(Node):
         verdict = self.guard.image(settings.image_topic, stamp + round(settings.time_offset * NS),
                                    time.monotonic_ns())
         if verdict.action is Action.DROP:
-            self.counts["off_clock_images"] += 1
+            self.counts.off_clock_images += 1
             self.throttle.warn(verdict.reason)
             return
         self._queue(self.sync.add_image(camera, stamp, msg))
@@ -195,7 +193,7 @@ class Segmenter(Node):
         try:
             camera_intrinsics(msg, self.rig.camera(camera), self.rig)
         except InputError as error:
-            self.counts["bad_info"] += 1
+            self.counts.bad_info += 1
             self.throttle.warn(f"{error}: dropped, keeping the last good one")
             return
         self.sync.add_info(camera, msg)
@@ -229,7 +227,7 @@ class Segmenter(Node):
             self.pending.extend(matched)
             while len(self.pending) > self.rig.max_pending:
                 self.pending.popleft()  # the oldest: the newest frame is the one worth the CPU
-                self.counts["dropped_pending"] += 1
+                self.counts.dropped_behind += 1
             self.wake.notify()
 
     # -- inference (worker thread) ---------------------------------------------------------------------
@@ -244,12 +242,12 @@ class Segmenter(Node):
             try:
                 self._process(matched)
             except InputError as error:
-                self.counts["bad"] += 1
+                self.counts.dropped_bad += 1
                 self.throttle.warn(f"frame at {matched.stamp_ns / NS:.3f} s dropped: {error}")
             except Exception as error:  # never let one frame take the node down
                 if not self.context.ok():
                     return  # shutting down: the publishers are gone
-                self.counts["bad"] += 1
+                self.counts.dropped_bad += 1
                 self.throttle.warn(f"frame at {matched.stamp_ns / NS:.3f} s dropped: "
                                    f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}")
 
@@ -265,9 +263,9 @@ class Segmenter(Node):
         self.pipeline_times.append(time.perf_counter() - started)
         self.labels_pub.publish(self._labelled_cloud(msg, assembled, segmentation))
         self.latencies.append(time.perf_counter() - received)
-        self.counts["published"] += 1
+        self.counts.published += 1
         if assembled.missing or segmentation.degraded:
-            self.counts["degraded"] += 1
+            self.counts.degraded += 1
             self.degraded_at.append(time.monotonic())
             self.throttle.warn(f"degraded frame: no image from {', '.join(assembled.missing)}")
         for view in segmentation.views:
@@ -280,7 +278,7 @@ class Segmenter(Node):
         usable = usable_points(points)
         if usable is not None:
             unusable = int(len(points) - usable.sum())
-            self.counts["unusable_points"] += unusable
+            self.counts.unusable_points += unusable
             if unusable == len(points):
                 self.throttle.warn(f"{self.rig.lidar_topic}: no point of the cloud is finite and within range: "
                                    "published unlabelled")
@@ -313,7 +311,7 @@ class Segmenter(Node):
         canvas = camera_view.image
         if canvas is None:
             canvas = np.zeros((intrinsics.height, intrinsics.width, 3), np.uint8)
-        rows = view.pixel // view.window.width + view.window.row
+        rows = view.pixel // view.window.width + view.window.row  # flat pixel, decoded
         cols = view.pixel % view.window.width + view.window.col
         colors = self.palette[np.minimum(seg.labels[view.index], len(self.palette) - 1)]
         image = make_image(draw_points(canvas, rows, cols, colors), msg.header)
@@ -327,26 +325,7 @@ class Segmenter(Node):
             while times and times[0] < now - self.rate_window:
                 times.popleft()
             rates[topic] = len(times) / self.rate_window
-        p50, p99 = _percentiles(self.latencies)
-        pipeline_p50, _ = _percentiles(self.pipeline_times)
-        stats = self.sync.stats
-        values = {
-            **{f"rate {topic} (Hz)": f"{rate:.2f}" for topic, rate in sorted(rates.items())},
-            "latency p50 (ms)": f"{p50:.1f}",
-            "latency p99 (ms)": f"{p99:.1f}",
-            "pipeline p50 (ms)": f"{pipeline_p50:.1f}",
-            "clouds received": self.counts["clouds"],
-            "frames published": self.counts["published"],
-            "frames dropped (inference behind)": self.counts["dropped_pending"],
-            "frames dropped (bad input)": self.counts["bad"],
-            "frames dropped (sync: late or overflow)": stats.clouds_dropped_late + stats.clouds_dropped_overflow,
-            "degraded frames": self.counts["degraded"],
-            **{f"frames without {name}": count for name, count in stats.missing.items()},
-            "frames dropped (stamp off the LiDAR's clock)": self.counts["off_clock_clouds"],
-            "images dropped (stamp off the LiDAR's clock)": self.counts["off_clock_images"],
-            "CameraInfo dropped (invalid or too large)": self.counts["bad_info"],
-            "points unusable (not finite or out of range)": self.counts["unusable_points"],
-        }
+        values = diagnostic_values(self.counts, self.sync.stats, rates, self.latencies, self.pipeline_times)
         # The level says how the node is doing now: degraded frames of the last rate window, not ever.
         while self.degraded_at and self.degraded_at[0] < now - self.rate_window:
             self.degraded_at.popleft()
@@ -371,6 +350,31 @@ class Segmenter(Node):
             self.wake.notify_all()
         if self.worker.is_alive() and self.worker is not threading.current_thread():
             self.worker.join(timeout=5)
+
+
+def diagnostic_values(counts: NodeCounts, stats: SyncStats, rates: dict[str, float], latencies: deque[float],
+                      pipeline_times: deque[float]) -> dict[str, str | int]:
+    """The /diagnostics key-value pairs, namespaced (README.md, "/diagnostics" gives the units): input rates
+    in Hz, latencies in ms, then the counts since start."""
+    p50, p99 = _percentiles(latencies)
+    pipeline_p50, _ = _percentiles(pipeline_times)
+    return {
+        **{f"rate/{topic.lstrip('/')}": f"{rate:.2f}" for topic, rate in sorted(rates.items())},
+        "latency/p50": f"{p50:.1f}",
+        "latency/p99": f"{p99:.1f}",
+        "pipeline/p50": f"{pipeline_p50:.1f}",
+        "clouds/received": counts.clouds,
+        "frames/published": counts.published,
+        "frames/dropped/inference_behind": counts.dropped_behind,
+        "frames/dropped/bad_input": counts.dropped_bad,
+        "frames/dropped/sync": stats.clouds_dropped_late + stats.clouds_dropped_overflow,
+        "frames/dropped/off_clock": counts.off_clock_clouds,
+        "frames/degraded": counts.degraded,
+        **{f"camera/{name}/missing": count for name, count in stats.missing.items()},
+        "images/dropped/off_clock": counts.off_clock_images,
+        "camera_info/dropped": counts.bad_info,
+        "points/unusable": counts.unusable_points,
+    }
 
 
 def _percentiles(seconds: deque[float]) -> tuple[float, float]:
