@@ -29,7 +29,7 @@ from epmf_ros.rig import Rig
 from epmf_ros.ros.frames import assemble, make_sync
 from epmf_ros.ros.msgs.odometry import ODOMETRY, from_odometry
 from epmf_ros.ros.msgs.pointcloud import from_pointcloud2, stamp_ns
-from epmf_ros.sync import MatchedSet
+from epmf_ros.sync import NS, MatchedSet
 
 log = logging.getLogger(__name__)
 
@@ -203,7 +203,7 @@ def _frame(
             labels = found[0] if found else None
         recorded = predictions.take(matched.stamp_ns, ("label", "confidence"), n)
     except InputError as error:
-        reason = f"{path}: frame at {matched.stamp_ns / 1e9:.6f} s skipped: {error}"
+        reason = f"{path}: frame at {matched.stamp_ns / NS:.6f} s skipped: {error}"
         stats.skipped.append(reason)
         on_skip(reason)
         return None

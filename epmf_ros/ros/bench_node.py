@@ -18,12 +18,15 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
 
 from epmf_ros.errors import InputError
+from epmf_ros.sync import NS
 
 # Fast DDS profile with a shared-memory segment that holds a whole sweep (see the file).
 LARGE_MESSAGES = Path(__file__).resolve().parents[2] / "config" / "fastdds_large_messages.xml"
@@ -52,122 +55,189 @@ def _rig_copy(rig: Path, model: Path | None, threads: int | None, folder: Path) 
     return out
 
 
-def run(rig_path: Path, model: Path | None, rate: float, seconds: float, threads: int | None,
-        large_messages: bool = True) -> dict:
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+@dataclass
+class _Messages:
+    """One frame of the bench as rclpy messages, restamped before each publish."""
 
+    points: int
+    cameras: dict[str, str]  # name -> "WIDTHxHEIGHT"
+    cloud: Any
+    images: dict[str, Any]
+    infos: dict[str, Any]
+
+    def stamp(self, stamp: int) -> None:
+        sec, nanosec = divmod(stamp, NS)
+        for msg in (self.cloud, *self.images.values(), *self.infos.values()):
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+
+
+def _messages(rig: Any) -> _Messages:
+    """A random frame at the rig's camera sizes (engine_bench.random_frame) as messages."""
     from epmf_ros.engine_bench import random_frame
-    from epmf_ros.rig import load_rig
     from epmf_ros.ros.msgs.camera_info import make_camera_info
     from epmf_ros.ros.msgs.image import make_image
-    from epmf_ros.ros.msgs.pointcloud import build_cloud, make_header, make_pointcloud2, stamp_ns
+    from epmf_ros.ros.msgs.pointcloud import build_cloud, make_header, make_pointcloud2
 
+    frame = random_frame(rig, seed=0)
+    points = frame.points
+    columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], "intensity": points[:, 3]}
+    return _Messages(
+        points=len(points),
+        cameras={name: f"{v.intrinsics.width}x{v.intrinsics.height}" for name, v in frame.views.items()},
+        cloud=make_pointcloud2(build_cloud(columns), make_header(0, rig.lidar_frame)),
+        images={name: make_image(view.image, make_header(0, name)) for name, view in frame.views.items()},
+        infos={name: make_camera_info(view.intrinsics, make_header(0, name)) for name, view in frame.views.items()},
+    )
+
+
+def _start_segmenter(rig_file: Path, domain: int, large_messages: bool) -> tuple[subprocess.Popen, Any]:
+    """The installed `segmenter` on `domain` (localhost only), logging beside the rig file."""
     segmenter = Path(sys.executable).parent / "segmenter"
     if not segmenter.exists():
         raise InputError(f"{segmenter} not installed: pip install --no-deps --no-build-isolation -e .")
-    folder = Path(tempfile.mkdtemp(prefix="bench_node_"))
-    rig_file = _rig_copy(rig_path, model, threads, folder)
-    rig = load_rig(rig_file, require_model=True)
-    frame = random_frame(rig, seed=0)
-    points = frame.points
-    cloud = make_pointcloud2(build_cloud({"x": points[:, 0], "y": points[:, 1], "z": points[:, 2],
-                                          "intensity": points[:, 3]}), make_header(0, rig.lidar_frame))
-    images = {name: make_image(view.image, make_header(0, name)) for name, view in frame.views.items()}
-    infos = {name: make_camera_info(view.intrinsics, make_header(0, name)) for name, view in frame.views.items()}
-
-    domain = random.randint(101, 200)
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     if large_messages:
         os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(LARGE_MESSAGES)
-    env = dict(os.environ)
-    log = open(folder / "segmenter.log", "w")
+    log = open(rig_file.parent / "segmenter.log", "w")
     process = subprocess.Popen([str(segmenter), "--ros-args", "--params-file", str(rig_file)],
-                               stdout=log, stderr=subprocess.STDOUT, env=env)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain)
-    node = rclpy.create_node("bench_node", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    received: dict[int, float] = {}
-    diagnostics: dict[str, str] = {}
+                               stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ))
+    return process, log
 
-    def on_labels(msg):
-        received[stamp_ns(msg.header)] = time.perf_counter()
 
-    def on_diagnostics(msg):
+class _Probe:
+    """The bench's side of DDS: publishers for the rig's topics, the labels and diagnostics it hears."""
+
+    def __init__(self, rig: Any, domain: int):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("bench_node", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received: dict[int, float] = {}  # stamp -> perf_counter when its labels came
+        self.diagnostics: dict[str, str] = {}
+        # reliable: count what the node sent
+        self.node.create_subscription(PointCloud2, "/segmenter/labels", self._on_labels, 10)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        self.cloud_pub = self.node.create_publisher(PointCloud2, rig.lidar_topic, 5)
+        self.image_pubs = {c.name: self.node.create_publisher(Image, c.image_topic, 5) for c in rig.cameras}
+        self.info_pubs = {c.name: self.node.create_publisher(CameraInfo, c.info_topic, 5) for c in rig.cameras}
+
+    def _on_labels(self, msg: Any) -> None:
+        from epmf_ros.ros.msgs.pointcloud import stamp_ns
+
+        self.received[stamp_ns(msg.header)] = time.perf_counter()
+
+    def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:
             if status.name.startswith("segmenter"):
-                diagnostics.update({kv.key: kv.value for kv in status.values})
+                self.diagnostics.update({kv.key: kv.value for kv in status.values})
 
-    node.create_subscription(PointCloud2, "/segmenter/labels", on_labels, 10)  # reliable: count what the node sent
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
-    cloud_pub = node.create_publisher(PointCloud2, rig.lidar_topic, 5)
-    image_pubs = {c.name: node.create_publisher(Image, c.image_topic, 5) for c in rig.cameras}
-    info_pubs = {c.name: node.create_publisher(CameraInfo, c.info_topic, 5) for c in rig.cameras}
+    def connected(self) -> bool:
+        return self.node.count_publishers("/segmenter/labels") > 0 and self.cloud_pub.get_subscription_count() > 0
 
-    def spin_for(duration: float) -> None:
+    def spin_for(self, duration: float) -> None:
         end = time.perf_counter() + duration
         while time.perf_counter() < end:
-            executor.spin_once(timeout_sec=max(0.0, min(0.005, end - time.perf_counter())))
+            self.executor.spin_once(timeout_sec=max(0.0, min(0.005, end - time.perf_counter())))
 
-    def publish(stamp: int) -> None:
-        sec, nanosec = divmod(stamp, 1_000_000_000)
-        for msg in (cloud, *images.values(), *infos.values()):
-            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-        for name in images:
-            info_pubs[name].publish(infos[name])
-            image_pubs[name].publish(images[name])
-        cloud_pub.publish(cloud)
+    def publish(self, messages: _Messages, stamp: int) -> None:
+        """CameraInfo and image of every camera, then the cloud, all stamped `stamp`."""
+        messages.stamp(stamp)
+        for name in messages.images:
+            self.info_pubs[name].publish(messages.infos[name])
+            self.image_pubs[name].publish(messages.images[name])
+        self.cloud_pub.publish(messages.cloud)
 
+    def close(self) -> None:
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def _wait_for_node(probe: _Probe, process: subprocess.Popen, messages: _Messages, log_path: Path) -> None:
+    """Until the node and the probe see each other, then five warm-up frames (discovery completes, first-frame
+    allocations)."""
+    deadline = time.monotonic() + 60
+    while not probe.connected():
+        if process.poll() is not None or time.monotonic() > deadline:
+            raise InputError(f"segmenter did not start: {log_path.read_text()[-400:]}")
+        probe.spin_for(0.1)
+    for _ in range(5):
+        probe.publish(messages, time.time_ns())
+        probe.spin_for(1.0)
+    probe.received.clear()
+
+
+def _flood(probe: _Probe, messages: _Messages, rate: float, count: int) -> list[tuple[float, float]]:
+    """`count` frames at `rate`; the (latency, arrival) of each one answered, in seconds."""
+    sent: dict[int, float] = {}
+    period = 1.0 / rate
+    start = time.perf_counter()
+    for k in range(count):
+        stamp = time.time_ns()
+        sent[stamp] = time.perf_counter()
+        probe.publish(messages, stamp)
+        probe.spin_for(max(0.0, start + (k + 1) * period - time.perf_counter()))
+    probe.spin_for(2.0)
+    return sorted((probe.received[s] - t, probe.received[s]) for s, t in sent.items() if s in probe.received)
+
+
+def _report(rig_path: Path, rig: Any, messages: _Messages, rate: float, count: int,
+            answered: list[tuple[float, float]], diagnostics: dict[str, str], large_messages: bool) -> dict:
+    """The figures: end-to-end latency and sustained rate measured here, the node's own from /diagnostics."""
+    from epmf_ros.engine import available_cores
+
+    latencies = np.array([latency for latency, _ in answered]) * 1000
+    arrivals = sorted(at for _, at in answered)
+    sustained = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0]) if len(arrivals) > 1 else 0.0
+    return {
+        "rig": str(rig_path), "model": rig.model_path.name, "points": messages.points,
+        "cameras": messages.cameras,
+        "input_rate_hz": rate, "frames_sent": count, "frames_answered": len(answered),
+        "sustained_rate_hz": round(sustained, 2),
+        "end_to_end_p50_ms": round(float(np.percentile(latencies, 50)), 1) if len(latencies) else None,
+        "end_to_end_p99_ms": round(float(np.percentile(latencies, 99)), 1) if len(latencies) else None,
+        "node_latency_p50_ms": _number(diagnostics.get("latency/p50")),
+        "node_latency_p99_ms": _number(diagnostics.get("latency/p99")),
+        "node_pipeline_p50_ms": _number(diagnostics.get("pipeline/p50")),
+        "node_clouds_received": _number(diagnostics.get("clouds/received")),
+        "node_frames_published": _number(diagnostics.get("frames/published")),
+        "dropped_inference_behind": _number(diagnostics.get("frames/dropped/inference_behind")),
+        "transports": "default" if not large_messages else LARGE_MESSAGES.name,
+        "cores": available_cores(), "load_average": round(os.getloadavg()[0], 2),
+    }
+
+
+def run(rig_path: Path, model: Path | None, rate: float, seconds: float, threads: int | None,
+        large_messages: bool = True) -> dict:
+    """Start the node, flood it with `rate` Hz of frames for `seconds`, and return the figures (module
+    docstring). Raises InputError when the node is not installed or does not start."""
+    from epmf_ros.rig import load_rig
+
+    folder = Path(tempfile.mkdtemp(prefix="bench_node_"))
+    rig_file = _rig_copy(rig_path, model, threads, folder)
+    rig = load_rig(rig_file, require_model=True)
+    messages = _messages(rig)
+    domain = random.randint(101, 200)
+    process, log = _start_segmenter(rig_file, domain, large_messages)
+    probe = _Probe(rig, domain)
     try:
-        deadline = time.monotonic() + 60
-        while node.count_publishers("/segmenter/labels") == 0 or cloud_pub.get_subscription_count() == 0:
-            if process.poll() is not None or time.monotonic() > deadline:
-                raise InputError(f"segmenter did not start: {(folder / 'segmenter.log').read_text()[-400:]}")
-            spin_for(0.1)
-        for _ in range(5):  # warm-up: discovery completes, first-frame allocations
-            publish(time.time_ns())
-            spin_for(1.0)
-        received.clear()
-        sent: dict[int, float] = {}
-        period = 1.0 / rate
-        start = time.perf_counter()
+        _wait_for_node(probe, process, messages, Path(log.name))
         count = int(seconds * rate)
-        for k in range(count):
-            stamp = time.time_ns()
-            sent[stamp] = time.perf_counter()
-            publish(stamp)
-            spin_for(max(0.0, start + (k + 1) * period - time.perf_counter()))
-        spin_for(2.0)
-        answered = sorted((received[s] - t, received[s]) for s, t in sent.items() if s in received)
-        latencies = np.array([latency for latency, _ in answered]) * 1000
-        arrivals = sorted(at for _, at in answered)
-        sustained = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0]) if len(arrivals) > 1 else 0.0
-        return {
-            "rig": str(rig_path), "model": rig.model_path.name, "points": int(len(points)),
-            "cameras": {name: f"{v.intrinsics.width}x{v.intrinsics.height}" for name, v in frame.views.items()},
-            "input_rate_hz": rate, "frames_sent": count, "frames_answered": len(answered),
-            "sustained_rate_hz": round(sustained, 2),
-            "end_to_end_p50_ms": round(float(np.percentile(latencies, 50)), 1) if len(latencies) else None,
-            "end_to_end_p99_ms": round(float(np.percentile(latencies, 99)), 1) if len(latencies) else None,
-            "node_latency_p50_ms": _number(diagnostics.get("latency/p50")),
-            "node_latency_p99_ms": _number(diagnostics.get("latency/p99")),
-            "node_pipeline_p50_ms": _number(diagnostics.get("pipeline/p50")),
-            "node_clouds_received": _number(diagnostics.get("clouds/received")),
-            "node_frames_published": _number(diagnostics.get("frames/published")),
-            "dropped_inference_behind": _number(diagnostics.get("frames/dropped/inference_behind")),
-            "transports": "default" if not large_messages else LARGE_MESSAGES.name,
-            "cores": len(os.sched_getaffinity(0)), "load_average": round(os.getloadavg()[0], 2),
-        }
+        answered = _flood(probe, messages, rate, count)
+        return _report(rig_path, rig, messages, rate, count, answered, probe.diagnostics, large_messages)
     finally:
-        node.destroy_node()
-        rclpy.shutdown(context=context)
+        probe.close()
         process.terminate()
         process.wait(10)
         log.close()
+
 
 def _number(value: str | None) -> int | float | str | None:
     """A diagnostic value as a number for the report (diagnostic_msgs/KeyValue values are strings)."""

@@ -12,6 +12,7 @@ from typing import Any
 
 from epmf_ros.errors import InputError
 from epmf_ros.ros.interrupt import StopRequest, init_rclpy
+from epmf_ros.sync import NS
 
 
 def register(subparsers: Any) -> None:
@@ -87,7 +88,7 @@ def _play_once(reader: Any, connections: list, publishers: dict, rate: float, st
     count = 0
     for connection, timestamp, raw in reader.messages(connections=connections):
         first = timestamp if first is None else first
-        if stop.sleep(start + (timestamp - first) / 1e9 / rate - time.monotonic()):
+        if stop.sleep(start + (timestamp - first) / NS / rate - time.monotonic()):
             break
         publishers[connection.topic].publish(bytes(raw))
         count += 1

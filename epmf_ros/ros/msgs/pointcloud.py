@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from epmf_ros.errors import InputError
+from epmf_ros.sync import NS
 
 # sensor_msgs/PointField datatypes.
 INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
@@ -68,7 +69,7 @@ class CloudBuffer:
 
 def stamp_ns(header: Any) -> int:
     """A std_msgs/Header's stamp in nanoseconds."""
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+    return int(header.stamp.sec) * NS + int(header.stamp.nanosec)
 
 
 def point_dtype(fields: Sequence[Any], point_step: int, big_endian: bool) -> np.dtype:
@@ -245,4 +246,4 @@ def make_header(stamp: int, frame_id: str, typestore: Any = None) -> Any:
     else:
         Time = typestore.types["builtin_interfaces/msg/Time"]
         Header = typestore.types["std_msgs/msg/Header"]
-    return Header(stamp=Time(sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000), frame_id=frame_id)
+    return Header(stamp=Time(sec=stamp // NS, nanosec=stamp % NS), frame_id=frame_id)
