@@ -8,6 +8,7 @@ import difflib
 import importlib
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -87,7 +88,6 @@ def record(
     SIGTERM. Returns the number of messages written per topic. Interrupted at any moment after the bag is
     opened, the bag is closed whole (metadata included), with the topics known by then, possibly empty."""
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     from epmf_ros.ros.bags import jazzy_typestore
@@ -110,28 +110,40 @@ def record(
             writer = Writer(out, version=Writer.VERSION_LATEST, storage_plugin=plugins[storage])
             writer.open()
             for topic in (t for t in topics if t in types):
-                connection = writer.add_connection(topic, types[topic], typestore=typestore)
-
-                def write(data: bytes, topic: str = topic, connection: Any = connection) -> None:
-                    writer.write(connection, time.time_ns(), bytes(data))
-                    counts[topic] += 1
-
-                # A topic typed up front may have no publisher yet: best effort hears whichever kind comes.
-                qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT) \
-                    if topic in typed_up_front else matching_qos(node, topic)
-                node.create_subscription(message_class(types[topic]), topic, write, qos, raw=True)
+                _subscribe(node, writer, topic, types[topic], topic in typed_up_front, typestore, counts)
             if not stop.requested:
                 print(f"recording {len(types)} topics to {out}", file=sys.stderr, flush=True)
-            end = None if duration is None else time.monotonic() + duration
-            while not stop.requested and (end is None or time.monotonic() < end) and (
-                    count is None or counts[topics[0]] < count):
-                executor.spin_once(timeout_sec=0.05)
+            _spin_until_done(executor, stop, duration, lambda: count is not None and counts[topics[0]] >= count)
         finally:
             if writer is not None:
                 writer.close()
             node.destroy_node()
             rclpy.try_shutdown()
     return counts
+
+
+def _subscribe(node: Any, writer: Any, topic: str, msgtype: str, typed_up_front: bool, typestore: Any,
+               counts: dict[str, int]) -> None:
+    """Write every message of `topic` to the bag as it comes (raw bytes, receive time), counted."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    connection = writer.add_connection(topic, msgtype, typestore=typestore)
+
+    def write(data: bytes) -> None:
+        writer.write(connection, time.time_ns(), bytes(data))
+        counts[topic] += 1
+
+    # A topic typed up front may have no publisher yet: best effort hears whichever kind comes.
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT) if typed_up_front \
+        else matching_qos(node, topic)
+    node.create_subscription(message_class(msgtype), topic, write, qos, raw=True)
+
+
+def _spin_until_done(executor: Any, stop: StopRequest, duration: float | None, enough: Callable[[], bool]) -> None:
+    """Spin until a stop is requested, `duration` seconds pass, or `enough()`."""
+    end = None if duration is None else time.monotonic() + duration
+    while not stop.requested and (end is None or time.monotonic() < end) and not enough():
+        executor.spin_once(timeout_sec=0.05)
 
 
 def run(args: argparse.Namespace) -> int:
