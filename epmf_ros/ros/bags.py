@@ -128,27 +128,9 @@ def _read_bag(
 ) -> Iterator[BagFrame]:
     reader = open_bag(path)
     try:
-        topics = reader.topics
-        roles: dict[str, tuple[str, str | None]] = {rig.lidar_topic: ("cloud", None)}
-        for camera in rig.cameras:
-            roles[camera.image_topic] = ("image", camera.name)
-            roles[camera.info_topic] = ("info", camera.name)
-        needed = [rig.lidar_topic] + [camera.image_topic for camera in rig.cameras]
-        needed += [t for t in (gt_topic, predictions_topic) if t]
-        absent = [t for t in needed if t not in topics]
-        if absent:
-            raise InputError(f"{path}: bag has no topic {', '.join(absent)} (topics: {', '.join(sorted(topics))})")
-        _check_types(path, topics, rig)
-        ego = bool(rig.ego_topic) and rig.ego_topic in topics
-        if ego:
-            if topics[rig.ego_topic].msgtype != ODOMETRY:
-                raise InputError(f"{path}: topic {rig.ego_topic} carries {topics[rig.ego_topic].msgtype}, "
-                                 f"expected {ODOMETRY}")
-            roles[rig.ego_topic] = ("pose", None)
+        roles = _roles(path, reader.topics, rig, gt_topic, predictions_topic)
         wanted = set(roles) | {t for t in (gt_topic, predictions_topic) if t}
-        connections = [c for c in reader.connections if c.topic in wanted]
-
-        sync = make_sync(rig, ego_motion=ego)
+        sync = make_sync(rig, ego_motion=rig.ego_topic in roles)
         gt = _StampJoin(gt_topic, rig.lidar_topic == gt_topic)
         predictions = _StampJoin(predictions_topic, False)
         held: deque[MatchedSet] = deque()  # emitted sets waiting for their ground truth or predictions
@@ -159,16 +141,7 @@ def _read_bag(
                 if item is not None:
                     yield item
 
-        messages = reader.messages(connections=connections)
-        while True:
-            try:
-                connection, _, raw = next(messages)
-                msg = reader.deserialize(raw, connection.msgtype)
-            except StopIteration:
-                break
-            except Exception as error:  # truncated or corrupt storage: sqlite3, mcap and CDR errors alike
-                raise InputError(f"{path}: bag is truncated or corrupt ({_one_line(error)})") from None
-            topic = connection.topic
+        for topic, msg in _messages(path, reader, [c for c in reader.connections if c.topic in wanted]):
             if topic == gt_topic:
                 gt.add(msg)
             if topic == predictions_topic:
@@ -187,6 +160,42 @@ def _read_bag(
         yield from release(final=True)
     finally:
         reader.close()
+
+
+def _roles(path: Path, topics: dict[str, Any], rig: Rig, gt_topic: str | None,
+           predictions_topic: str | None) -> dict[str, tuple[str, str | None]]:
+    """topic -> (role, camera) of the rig's topics in the bag: cloud, image, info, and pose when the rig's
+    ego-motion topic is there. An InputError when a topic the rig (or the caller) needs is absent or mistyped."""
+    roles: dict[str, tuple[str, str | None]] = {rig.lidar_topic: ("cloud", None)}
+    for camera in rig.cameras:
+        roles[camera.image_topic] = ("image", camera.name)
+        roles[camera.info_topic] = ("info", camera.name)
+    needed = [rig.lidar_topic] + [camera.image_topic for camera in rig.cameras]
+    needed += [t for t in (gt_topic, predictions_topic) if t]
+    absent = [t for t in needed if t not in topics]
+    if absent:
+        raise InputError(f"{path}: bag has no topic {', '.join(absent)} (topics: {', '.join(sorted(topics))})")
+    _check_types(path, topics, rig)
+    if rig.ego_topic and rig.ego_topic in topics:
+        if topics[rig.ego_topic].msgtype != ODOMETRY:
+            raise InputError(f"{path}: topic {rig.ego_topic} carries {topics[rig.ego_topic].msgtype}, "
+                             f"expected {ODOMETRY}")
+        roles[rig.ego_topic] = ("pose", None)
+    return roles
+
+
+def _messages(path: Path, reader: Any, connections: list[Any]) -> Iterator[tuple[str, Any]]:
+    """(topic, deserialised message) in bag order; storage that breaks off is an InputError naming the bag."""
+    messages = reader.messages(connections=connections)
+    while True:
+        try:
+            connection, _, raw = next(messages)
+            msg = reader.deserialize(raw, connection.msgtype)
+        except StopIteration:
+            return
+        except Exception as error:  # truncated or corrupt storage: sqlite3, mcap and CDR errors alike
+            raise InputError(f"{path}: bag is truncated or corrupt ({_one_line(error)})") from None
+        yield connection.topic, msg
 
 
 def _frame(
