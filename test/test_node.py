@@ -130,39 +130,42 @@ def live(tmp_path_factory):
     """(tester, node process, in-test pipeline, log path) sharing one random ROS domain."""
     if not SEGMENTER.exists():
         pytest.skip(f"{SEGMENTER} not installed: run `.venv/bin/pip install --no-deps --no-build-isolation -e .`")
-    folder = tmp_path_factory.mktemp("node")
-    model = export_small_model(folder / "small.onnx")
-    rig_file = rh.write_rig(folder, model.name)
-    domain = random.randint(1, 100)
-    saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
-                                            "FASTRTPS_DEFAULT_PROFILES_FILE")}
-    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                      FASTRTPS_DEFAULT_PROFILES_FILE=str(REPO / "config" / "fastdds_large_messages.xml"))
-    log = folder / "segmenter.log"
-    with open(log, "w") as out:
-        process = subprocess.Popen([str(SEGMENTER), "--ros-args", "--params-file", str(rig_file)],
-                                   stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ), cwd=REPO)
-    tester = Tester(domain)
     from epmf_ros.engine import Engine
     from epmf_ros.fusion import FusionPipeline
     from epmf_ros.rig import load_rig
 
+    folder = tmp_path_factory.mktemp("node")
+    model = export_small_model(folder / "small.onnx")
+    rig_file = rh.write_rig(folder, model.name)
     rig = load_rig(rig_file)
     pipeline = FusionPipeline(rig, Engine(rig.model_path, rig.providers, rig.threads, len(rig.classes)))
-    try:
-        if not tester.spin_until(tester.connected, 30) or not warm_up(tester, pipeline):
-            pytest.fail(f"node did not come up; its log:\n{log.read_text()}")
-        yield tester, process, pipeline, log
-    finally:
-        tester.close()
-        process.terminate()
+    domain = random.randint(1, 100)
+    log = folder / "segmenter.log"
+    with pytest.MonkeyPatch.context() as patch:  # the environment is restored when the module is done
+        patch.setenv("ROS_DOMAIN_ID", str(domain))
+        patch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        patch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(REPO / "config" / "fastdds_large_messages.xml"))
+        with open(log, "w") as out:
+            process = subprocess.Popen([str(SEGMENTER), "--ros-args", "--params-file", str(rig_file)],
+                                       stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ), cwd=REPO)
+        tester = Tester(domain)
         try:
-            process.wait(10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-        shutil.copy(log, REPO / "out" / "segmenter-test.log") if (REPO / "out").is_dir() else None
-        for key, value in saved.items():
-            os.environ.pop(key) if value is None else os.environ.__setitem__(key, value)
+            if not tester.spin_until(tester.connected, 30) or not warm_up(tester, pipeline):
+                pytest.fail(f"node did not come up; its log:\n{log.read_text()}")
+            yield tester, process, pipeline, log
+        finally:
+            tester.close()
+            stop(process)
+            if (REPO / "out").is_dir():
+                shutil.copy(log, REPO / "out" / "segmenter-test.log")
+
+
+def stop(process: subprocess.Popen) -> None:
+    process.terminate()
+    try:
+        process.wait(10)
+    except subprocess.TimeoutExpired:
+        process.kill()
 
 
 def warm_up(tester, pipeline, timeout: float = 30.0) -> bool:
@@ -275,60 +278,83 @@ def test_silent_camera_gives_a_blank_view(live):
     assert tester.spin_until(lambda: int(tester.diagnostics.get("camera/left/missing", 0)) >= 1, 5)
 
 
+# -- bad inputs: each builder gives publish_frame's arguments for one bad frame at `stamp` --------------------
+
+def good_images() -> dict[str, np.ndarray]:
+    return {name: rh.image(1) for name in rh.CAMERAS}
+
+
+def cloud_without_y(stamp: int) -> dict:
+    msg = cloud_msg(rh.points(1), stamp)
+    msg.fields = [f for f in msg.fields if f.name != "y"]
+    return {"cloud": msg}
+
+
+def cloud_with_short_data(stamp: int) -> dict:
+    msg = cloud_msg(rh.points(1), stamp)
+    msg.width += 10
+    msg.row_step += 10 * msg.point_step
+    return {"cloud": msg}
+
+
+def empty_cloud(stamp: int) -> dict:
+    return {"cloud": cloud_msg(np.zeros((0, 4), np.float32), stamp)}
+
+
+def yuv_image(stamp: int) -> dict:
+    msg = make_image(rh.image(1), make_header(stamp + 5 * MS, "front"))
+    msg.encoding = "yuv422"
+    return {"images": {**good_images(), "front": msg}}
+
+
+def image_of_the_wrong_size(stamp: int) -> dict:
+    return {"images": {**good_images(), "left": np.zeros((50, 100, 3), np.uint8)}}
+
+
+def all_zero_camera_info(stamp: int) -> dict:
+    zero = Intrinsics(width=rh.WIDTH, height=rh.HEIGHT, K=np.zeros((3, 3)), P=np.zeros((3, 4)))
+    return {"info": make_camera_info(zero, make_header(stamp, "front"))}
+
+
+def repeated_stamp(stamp: int) -> dict:
+    """The stamp of the good frame just answered (a driver that stamps badly)."""
+    return {"cloud": cloud_msg(rh.points(1), stamp - 200 * MS)}
+
+
+BAD_INPUTS = {cloud_without_y: "no 'y' field", cloud_with_short_data: "data is", empty_cloud: "is empty",
+              yuv_image: "yuv422", image_of_the_wrong_size: "100 x 50", all_zero_camera_info: "all zero",
+              repeated_stamp: "is not newer"}
+SERVED_ANYWAY = {all_zero_camera_info}  # a bad CameraInfo is dropped and the last good one serves the frame
+
+
+def send_until_warned(tester, log: Path, make_bad, words: str, tries: int = 3) -> int:
+    """Publish the bad frame until the node's log names the problem; its stamp. A lost message (best effort)
+    means no warning yet, so the frame is sent again."""
+    for _ in range(tries):
+        stamp = Stamps.take(200)
+        bad = make_bad(stamp)
+        tester.publish_frame(stamp, rh.points(1), bad.get("images", good_images()), bad.get("info"), bad.get("cloud"))
+        if tester.spin_until(lambda: words in log.read_text(), 3):
+            return stamp
+    pytest.fail(f"no warning with {words!r} in the node's log")
+
+
 def test_bad_inputs_are_survived_and_the_next_frame_served(live):
     tester, process, pipeline, log = live
-    good = {name: rh.image(1) for name in rh.CAMERAS}
-
-    def no_y(stamp):
-        msg = cloud_msg(rh.points(1), stamp)
-        msg.fields = [f for f in msg.fields if f.name != "y"]
-        return {"cloud": msg}
-
-    def short_data(stamp):
-        msg = cloud_msg(rh.points(1), stamp)
-        msg.width += 10
-        msg.row_step += 10 * msg.point_step
-        return {"cloud": msg}
-
-    def empty(stamp):
-        return {"cloud": cloud_msg(np.zeros((0, 4), np.float32), stamp)}
-
-    def yuv(stamp):
-        msg = make_image(rh.image(1), make_header(stamp + 5 * MS, "front"))
-        msg.encoding = "yuv422"
-        return {"images": {**good, "front": msg}}
-
-    def wrong_size(stamp):
-        return {"images": {**good, "left": np.zeros((50, 100, 3), np.uint8)}}
-
-    def zero_info(stamp):
-        zero = Intrinsics(width=rh.WIDTH, height=rh.HEIGHT, K=np.zeros((3, 3)), P=np.zeros((3, 4)))
-        return {"info": make_camera_info(zero, make_header(stamp, "front"))}
-
-    def repeated_stamp(stamp):  # the stamp of the good frame just answered (a driver that stamps badly)
-        return {"cloud": cloud_msg(rh.points(1), stamp - 200 * MS)}
-
-    problems = {no_y: "no 'y' field", short_data: "data is", empty: "is empty", yuv: "yuv422",
-                wrong_size: "100 x 50", zero_info: "all zero", repeated_stamp: "is not newer"}
-    served_anyway = {zero_info}  # a bad CameraInfo is dropped and the last good one serves the frame
-    for make_bad, words in problems.items():
-        for _ in range(3):  # a lost message (best effort) means no warning yet: send the bad frame again
-            bad_stamp = Stamps.take(200)
-            bad = make_bad(bad_stamp)
-            tester.publish_frame(bad_stamp, rh.points(1), bad.get("images", good), bad.get("info"), bad.get("cloud"))
-            if tester.spin_until(lambda words=words: words in log.read_text(), 3):
-                break
-        else:
-            pytest.fail(f"no warning with {words!r} in the node's log")
+    for make_bad, words in BAD_INPUTS.items():
+        bad_stamp = send_until_warned(tester, log, make_bad, words)
         assert process.poll() is None, make_bad.__name__
-        roundtrip(tester, pipeline, rh.points(2), good, gap_ms=200)
-        assert make_bad in served_anyway or bad_stamp not in tester.labels, make_bad.__name__
+        roundtrip(tester, pipeline, rh.points(2), good_images(), gap_ms=200)
+        assert make_bad in SERVED_ANYWAY or bad_stamp not in tester.labels, make_bad.__name__
 
+
+def test_non_finite_points_are_served_in_place_and_a_silent_lidar_is_warned(live):
+    tester, process, pipeline, log = live
     # NaN and inf points in an organised, non-dense cloud are served: unlabelled, in place.
     points = rh.points(3, 3000)
     points[::7, 0] = np.nan
     points[3::11, 2] = np.inf
-    msg, cloud, seg = roundtrip(tester, pipeline, points, good,
+    msg, cloud, seg = roundtrip(tester, pipeline, points, good_images(),
                                 cloud=lambda stamp: cloud_msg(points, stamp, width=1000, height=3))
     assert (msg.width, msg.height, msg.is_dense) == (1000, 3, False)
     assert (seg.labels[::7] == 0).all() and (cloud.extras["confidence"][3::11] == 0).all()

@@ -252,6 +252,7 @@ def _number(value: str | None) -> int | float | str | None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print its figures (one JSON object with --json); 2 with one line for bad input."""
     parser = argparse.ArgumentParser(prog="bench_node", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rig", required=True, type=Path, help="rig YAML (its cameras need intrinsics)")

@@ -16,6 +16,7 @@ from epmf_ros.sync import NS
 
 
 def register(subparsers: Any) -> None:
+    """The `epmf play` subcommand and its options."""
     play = subparsers.add_parser(
         "play", help="publish a bag's topics on their recorded schedule",
         description="Publish a rosbag2 (sqlite3 or mcap) with rclpy on its recorded schedule, like "
@@ -42,6 +43,8 @@ def message_class(msgtype: str) -> type:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Publish the bag (once, or `--loop` until interrupted); 0 when it played or Ctrl-C stopped it, 1 when
+    nothing was played."""
     if not args.rate > 0:
         raise InputError(f"--rate must be positive, got {args.rate}")
     import rclpy

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import difflib
-import importlib
 import sys
 import time
 from collections.abc import Callable
@@ -15,12 +14,7 @@ from typing import Any
 from epmf_ros.errors import InputError
 from epmf_ros.outputs import output_folder
 from epmf_ros.ros.interrupt import StopRequest, init_rclpy
-
-
-def message_class(msgtype: str) -> Any:
-    """`sensor_msgs/msg/PointCloud2` -> the rclpy message class."""
-    package, _, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{package}.msg"), name)
+from epmf_ros.ros.play import message_class
 
 
 def checked_type(topic: str, msgtype: str, typestore: Any) -> str:
@@ -31,7 +25,7 @@ def checked_type(topic: str, msgtype: str, typestore: Any) -> str:
         raise InputError(f"{topic}: unknown message type {msgtype!r}{hint}")
     try:
         message_class(msgtype)
-    except (ImportError, AttributeError, ValueError):
+    except (InputError, ValueError):
         raise InputError(f"{topic}: message type {msgtype} is not installed in this ROS environment") from None
     return msgtype
 
@@ -154,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """The `epmf record` subcommand and its options."""
     parser = subparsers.add_parser(
         "record", help="record live topics to a rosbag2 (for machines without ros2 bag)",
         description="Writes the given topics to a new rosbag2 until --duration, --count or Ctrl-C.",
