@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         run([tool("epmf"), "sim", "bag", "--rig", str(RIG), "--frames", str(args.frames), "--seed", str(DEMO_SEED),
              "--storage", "mcap", "--out", str(BAG)], env)
 
-    labels_topic = "/segmenter/labels" if rig.output_topic == "~/labels" else rig.output_topic
+    labels_topic = rig.labels_topic
     cloud = "sensor_msgs/msg/PointCloud2"
     record_topics = [f"{rig.lidar_topic}={cloud}", f"{labels_topic}={cloud}",
                      f"{rig.lidar_topic}{GROUND_TRUTH_SUFFIX}={cloud}"]

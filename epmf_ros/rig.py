@@ -108,6 +108,12 @@ class Rig:
     def camera_names(self) -> tuple[str, ...]:
         return tuple(camera.name for camera in self.cameras)
 
+    @property
+    def labels_topic(self) -> str:
+        """output.topic as the node publishes it (named NODE_NAME, root namespace): `~/labels` is /segmenter/labels."""
+        private = self.output_topic.startswith("~/")
+        return f"/{NODE_NAME}/{self.output_topic[2:]}" if private else self.output_topic
+
 
 def load_rig(path: str | Path, require_model: bool = False) -> Rig:
     """Read and validate a rig YAML; every problem raises InputError naming the file and the key."""

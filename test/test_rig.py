@@ -216,3 +216,8 @@ def test_a_changed_table_entry_changes_the_parser_and_the_ros_descriptor(monkeyp
     stride = descriptor(specs["crop.stride"])
     assert stride.type == ParameterType.PARAMETER_INTEGER and stride.integer_range[0].from_value == 1
     assert descriptor(specs["camera.front.T_cam_lidar"]).type == ParameterType.PARAMETER_DOUBLE_ARRAY
+
+
+def test_the_labels_topic_is_the_nodes_private_topic_resolved():
+    assert rig_from_parameters(flatten(MINIMAL)).labels_topic == "/segmenter/labels"
+    assert rig_from_parameters({**flatten(MINIMAL), "output.topic": "/out"}).labels_topic == "/out"

@@ -121,7 +121,8 @@ class _Probe:
         self.received: dict[int, float] = {}  # stamp -> perf_counter when its labels came
         self.diagnostics: dict[str, str] = {}
         # reliable: count what the node sent
-        self.node.create_subscription(PointCloud2, "/segmenter/labels", self._on_labels, 10)
+        self.labels_topic = rig.labels_topic
+        self.node.create_subscription(PointCloud2, self.labels_topic, self._on_labels, 10)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self.cloud_pub = self.node.create_publisher(PointCloud2, rig.lidar_topic, 5)
         self.image_pubs = {c.name: self.node.create_publisher(Image, c.image_topic, 5) for c in rig.cameras}
@@ -138,7 +139,7 @@ class _Probe:
                 self.diagnostics.update({kv.key: kv.value for kv in status.values})
 
     def connected(self) -> bool:
-        return self.node.count_publishers("/segmenter/labels") > 0 and self.cloud_pub.get_subscription_count() > 0
+        return self.node.count_publishers(self.labels_topic) > 0 and self.cloud_pub.get_subscription_count() > 0
 
     def spin_for(self, duration: float) -> None:
         end = time.perf_counter() + duration
