@@ -271,6 +271,36 @@ def test_labels_match_the_pipeline_run_here(live):
     assert not np.array_equal(overlay, rh.image(2))  # points drawn on it
 
 
+def test_ros2_param_describe_shows_each_parameters_type_and_range_from_the_table(live):
+    """What `ros2 param describe /segmenter sync.slop` asks: the node's describe_parameters service."""
+    from rcl_interfaces.msg import ParameterType
+    from rcl_interfaces.srv import DescribeParameters, SetParameters
+    from rclpy.parameter import Parameter
+
+    from epmf_ros.rig_params import parameter_specs
+
+    tester, _, _, _ = live
+    client = tester.node.create_client(DescribeParameters, "/segmenter/describe_parameters")
+    assert client.wait_for_service(timeout_sec=10)
+    names = ["sync.slop", "crop.stride", "camera.left.T_cam_lidar"]
+    future = client.call_async(DescribeParameters.Request(names=names))
+    assert tester.spin_until(future.done, 10)
+    slop, stride, extrinsic = future.result().descriptors
+    specs = {spec.name: spec for spec in parameter_specs(list(rh.CAMERAS))}
+    assert slop.type == ParameterType.PARAMETER_DOUBLE and slop.read_only
+    assert slop.floating_point_range[0].from_value == specs["sync.slop"].minimum
+    assert slop.description == specs["sync.slop"].description
+    assert stride.type == ParameterType.PARAMETER_INTEGER
+    assert stride.integer_range[0].from_value == specs["crop.stride"].minimum
+    assert extrinsic.type == ParameterType.PARAMETER_DOUBLE_ARRAY
+    # Read once at start: a set is refused rather than silently ignored.
+    setter = tester.node.create_client(SetParameters, "/segmenter/set_parameters")
+    assert setter.wait_for_service(timeout_sec=10)
+    future = setter.call_async(SetParameters.Request(parameters=[Parameter("sync.slop", value=0.2).to_parameter_msg()]))
+    assert tester.spin_until(future.done, 10)
+    assert not future.result().results[0].successful
+
+
 def test_silent_camera_gives_a_blank_view(live):
     tester, _, pipeline, _ = live
     # The left camera's last image is over 1 s old: silent past the 0.4 s timeout, so a blank view.
