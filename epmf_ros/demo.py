@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from epmf_ros.rig import load_rig
+from epmf_ros.rig import Rig, load_rig
 
 REPO = Path(__file__).resolve().parents[1]
 RIG = REPO / "config" / "synthetic.yaml"
@@ -69,6 +69,8 @@ def run(command: list[str], env: dict[str, str]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the demo (module docstring); 0 when the report is written. A failing step raises
+    CalledProcessError, after every child has been stopped."""
     parser = argparse.ArgumentParser(prog="make demo", description=__doc__)
     parser.add_argument("--out", default=str(REPO / "out" / "demo"), help="folder for logs, recording and report")
     parser.add_argument("--frames", type=int, default=DEMO_FRAMES, help="frames of a newly generated demo bag")
@@ -79,14 +81,33 @@ def main(argv: list[str] | None = None) -> int:
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
+    env = demo_environment()
+    started = time.monotonic()
+    model = model_and_bag(rig, out, args.frames, env)
+    recording = out / "recorded"
+    run_live(env, model, out, record_topics(rig), recording)
+
+    report = out / "report"
+    run([tool("epmf"), "eval", "--bag", str(recording), "--rig", str(RIG), "--predictions-topic", rig.labels_topic,
+         "--report", str(report), "--no-progress"], env)
+    print(f"[demo] done in {time.monotonic() - started:.0f} s: {report}/report.md, {report}/per_distance.png; "
+          f"node log {out}/segmenter.log", flush=True)
+    return 0
+
+
+def demo_environment() -> dict[str, str]:
+    """This environment, on a ROS domain and transport of the demo's own unless the caller chose them."""
     env = dict(os.environ)
     env.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))  # not the car's bus, unless asked
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     # Clouds of 2 MB at 10 Hz need Fast DDS's large shared-memory segment in every process.
     env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(REPO / "config" / "fastdds_large_messages.xml"))
     env["PYTHONUNBUFFERED"] = "1"
+    return env
 
-    started = time.monotonic()
+
+def model_and_bag(rig: Rig, out: Path, frames: int, env: dict[str, str]) -> Path:
+    """The model the node runs (the rig's, or an untrained one written to `out`); the demo bag made if absent."""
     model = rig.model_path
     if model is None or not model.is_file():
         # Until a trained model ships, run the whole chain with an untrained network: the plumbing is real,
@@ -96,24 +117,30 @@ def main(argv: list[str] | None = None) -> int:
               flush=True)
         run([tool("epmf"), "export", "--init", "random", "--preset", "small", "--out", str(model)], env)
     if not BAG.exists():
-        run([tool("epmf"), "sim", "bag", "--rig", str(RIG), "--frames", str(args.frames), "--seed", str(DEMO_SEED),
+        run([tool("epmf"), "sim", "bag", "--rig", str(RIG), "--frames", str(frames), "--seed", str(DEMO_SEED),
              "--storage", "mcap", "--out", str(BAG)], env)
+    return model
 
-    labels_topic = rig.labels_topic
+
+def record_topics(rig: Rig) -> list[str]:
+    """`TOPIC=TYPE` for `epmf record`: the cloud, the node's labels, the ground truth and every camera."""
     cloud = "sensor_msgs/msg/PointCloud2"
-    record_topics = [f"{rig.lidar_topic}={cloud}", f"{labels_topic}={cloud}",
-                     f"{rig.lidar_topic}{GROUND_TRUTH_SUFFIX}={cloud}"]
+    topics = [f"{rig.lidar_topic}={cloud}", f"{rig.labels_topic}={cloud}",
+              f"{rig.lidar_topic}{GROUND_TRUTH_SUFFIX}={cloud}"]
     for camera in rig.cameras:
-        record_topics += [f"{camera.image_topic}=sensor_msgs/msg/Image",
-                          f"{camera.info_topic}=sensor_msgs/msg/CameraInfo"]
-    recording = out / "recorded"
+        topics += [f"{camera.image_topic}=sensor_msgs/msg/Image", f"{camera.info_topic}=sensor_msgs/msg/CameraInfo"]
+    return topics
+
+
+def run_live(env: dict[str, str], model: Path, out: Path, topics: list[str], recording: Path) -> None:
+    """The node and the recorder as processes, the bag played onto the node; every child stopped after."""
     processes = Processes(env)
     try:
         node = processes.start("node", [tool("segmenter"), "--ros-args", "--params-file", str(RIG), "-p",
                                  f"model.path:={model.resolve()}"], out / "segmenter.log")
         recorder = processes.start(
             "recorder",
-            [tool("epmf"), "record", *sum((["--topic", t] for t in record_topics), []),
+            [tool("epmf"), "record", *sum((["--topic", t] for t in topics), []),
              "--out", str(recording), "--discovery-timeout", "60"],
             out / "record.log",
         )
@@ -124,13 +151,6 @@ def main(argv: list[str] | None = None) -> int:
         processes.stop(recorder)
     finally:
         processes.close()
-
-    report = out / "report"
-    run([tool("epmf"), "eval", "--bag", str(recording), "--rig", str(RIG), "--predictions-topic", labels_topic,
-         "--report", str(report), "--no-progress"], env)
-    print(f"[demo] done in {time.monotonic() - started:.0f} s: {report}/report.md, {report}/per_distance.png; "
-          f"node log {out}/segmenter.log", flush=True)
-    return 0
 
 
 def wait_for_log(log: Path, child: subprocess.Popen, marker: str, timeout: float = 90.0) -> None:

@@ -81,7 +81,8 @@ class Segmenter(Node):
     """The node; a bad parameter or model raises InputError from the constructor (main prints one line)."""
 
     def __init__(self, params_file: Path | None = None):
-        # Every value the node is started with is declared as given, so the rig is validated from public API.
+        # rclpy declares each value the node is started with as given (its public way to show them); _rig
+        # validates them and declares the rig's parameters again, typed and ranged by the table.
         super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True)
         from epmf_ros.engine import Engine
 
