@@ -33,10 +33,10 @@ from epmf_ros.rig_params import (
     parameter_specs,
 )
 
-__all__ = [
-    "CAMERA_PARAMETERS", "KITTI_LIDAR_MEAN", "KITTI_LIDAR_STD", "MAX_IMAGE_PIXELS", "NODE_NAME", "RIG_PARAMETERS",
-    "Camera", "ParamSpec", "Rig", "SyncSettings", "flatten", "load_rig", "parameter_specs", "rig_document",
-    "rig_from_parameters",
+__all__ = [  # the table's names too, for the modules that import them from here
+    "CAMERA_PARAMETERS", "KITTI_LIDAR_MEAN", "KITTI_LIDAR_STD", "MAX_IMAGE_PIXELS", "NODE_NAME",
+    "RIG_PARAMETERS", "Camera", "ParamSpec", "Rig", "SyncSettings", "flatten", "load_rig", "parameter_specs",
+    "rig_document", "rig_from_parameters",
 ]
 
 
@@ -110,7 +110,8 @@ class Rig:
 
     @property
     def labels_topic(self) -> str:
-        """output.topic as the node publishes it (named NODE_NAME, root namespace): `~/labels` is /segmenter/labels."""
+        """output.topic as the node publishes it (named NODE_NAME, in the root namespace): `~/labels` is
+        /segmenter/labels."""
         private = self.output_topic.startswith("~/")
         return f"/{NODE_NAME}/{self.output_topic[2:]}" if private else self.output_topic
 

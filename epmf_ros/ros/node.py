@@ -141,7 +141,8 @@ class Segmenter(Node):
     # -- parameters ---------------------------------------------------------------------------------
     def _rig(self, params_file: Path | None) -> Rig:
         """Validate the values the node was started with as a Rig (a typo, an unlisted camera or a bad value
-        is one InputError naming the file and the key), then declare that rig's parameters, typed by the table."""
+        is one InputError naming the file and the key), then declare that rig's parameters, typed by the
+        table."""
         given = given_parameters(self)
         base_dir = params_file.parent if params_file else None  # model.path is relative to the rig file
         source = str(params_file) if params_file else f"{NODE_NAME} parameters"

@@ -32,8 +32,12 @@ ROS_OWN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"
 
 def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     """The ROS descriptor of one table entry: type, description, range (numbers with a bound), read-only."""
-    described = ParameterDescriptor(name=spec.name, type=PARAMETER_TYPES[spec.kind], description=spec.description,
-                                    read_only=True)
+    described = ParameterDescriptor(
+        name=spec.name,
+        type=PARAMETER_TYPES[spec.kind],
+        description=spec.description,
+        read_only=True,
+    )
     if spec.minimum is None and spec.maximum is None:
         return described
     if spec.kind is Kind.DOUBLE:
