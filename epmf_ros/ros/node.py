@@ -8,15 +8,13 @@ counted, never an unbounded backlog. A bad frame is dropped with one throttled w
 
 from __future__ import annotations
 
-import os
 import signal
 import sys
-import tempfile
 import threading
 import time
 import warnings
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -32,12 +30,14 @@ from epmf_ros.errors import InputError
 from epmf_ros.fusion import FusionPipeline, ModelInputs, Segmentation, usable_points
 from epmf_ros.plausibility import intensity_warning
 from epmf_ros.rig import NODE_NAME, Rig, parameter_specs, rig_from_parameters
+from epmf_ros.ros.diagnostics import NodeCounts, diagnostic_values
 from epmf_ros.ros.frames import AssembledFrame, assemble, camera_intrinsics, make_sync
 from epmf_ros.ros.msgs.image import make_image
 from epmf_ros.ros.msgs.pointcloud import build_cloud, make_pointcloud2, pack_rgb, stamp_ns
 from epmf_ros.ros.parameters import declare, given_parameters
+from epmf_ros.ros.startup import FirstInterruptOnly, check_params_files, init_quietly, params_file
 from epmf_ros.stamp_guard import Action, StampGuard
-from epmf_ros.sync import NS, MatchedSet, SyncStats
+from epmf_ros.sync import NS, MatchedSet
 
 POLL_PERIOD = 0.05  # s between checks for timed-out clouds and a silent LiDAR
 WARN_PERIOD = 5.0  # s between two warnings about the same problem
@@ -46,21 +46,6 @@ STAMP_TOLERANCE = 1.0  # s a stamp may be off the LiDAR's clock (a cloud this mu
 # s of arrivals an input rate is averaged over (at least one diagnostics period): a late diagnostics tick or
 # a burst DDS delivers at once must not read as a rate spike.
 RATE_WINDOW = 2.0
-
-
-@dataclass
-class NodeCounts:
-    """What the node counted since it started; the synchroniser counts its own drops (SyncStats)."""
-
-    clouds: int = 0
-    published: int = 0
-    dropped_behind: int = 0  # inference slower than the LiDAR: the oldest waiting frame made way
-    dropped_bad: int = 0  # bad input, or any error while processing the frame
-    degraded: int = 0  # published with a camera missing
-    off_clock_clouds: int = 0
-    off_clock_images: int = 0
-    bad_info: int = 0  # CameraInfo invalid or too large
-    unusable_points: int = 0  # not finite or out of range: published unlabelled
 
 
 class Throttle:
@@ -354,98 +339,6 @@ class Segmenter(Node):
             self.worker.join(timeout=5)
 
 
-def diagnostic_values(counts: NodeCounts, stats: SyncStats, rates: dict[str, float], latencies: deque[float],
-                      pipeline_times: deque[float]) -> dict[str, str | int]:
-    """The /diagnostics key-value pairs, namespaced (README.md, "/diagnostics" gives the units): input rates
-    in Hz, latencies in ms, then the counts since start."""
-    p50, p99 = _percentiles(latencies)
-    pipeline_p50, _ = _percentiles(pipeline_times)
-    return {
-        **{f"rate/{topic.lstrip('/')}": f"{rate:.2f}" for topic, rate in sorted(rates.items())},
-        "latency/p50": f"{p50:.1f}",
-        "latency/p99": f"{p99:.1f}",
-        "pipeline/p50": f"{pipeline_p50:.1f}",
-        "clouds/received": counts.clouds,
-        "frames/published": counts.published,
-        "frames/dropped/inference_behind": counts.dropped_behind,
-        "frames/dropped/bad_input": counts.dropped_bad,
-        "frames/dropped/sync": stats.clouds_dropped_late + stats.clouds_dropped_overflow,
-        "frames/dropped/off_clock": counts.off_clock_clouds,
-        "frames/degraded": counts.degraded,
-        **{f"camera/{name}/missing": count for name, count in stats.missing.items()},
-        "images/dropped/off_clock": counts.off_clock_images,
-        "camera_info/dropped": counts.bad_info,
-        "points/unusable": counts.unusable_points,
-    }
-
-
-def _percentiles(seconds: deque[float]) -> tuple[float, float]:
-    """p50 and p99 in ms; NaN before the first frame."""
-    if not seconds:
-        return float("nan"), float("nan")
-    p50, p99 = np.percentile(np.array(seconds) * 1000, [50, 99])
-    return float(p50), float(p99)
-
-
-def params_file(argv: list[str]) -> Path | None:
-    """The last --params-file given (ROS 2 reads them in order, the last one wins)."""
-    files = [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == "--params-file"]
-    return Path(files[-1]).resolve() if files else None
-
-
-def check_params_files(argv: list[str]) -> None:
-    """Every --params-file exists and is YAML, checked here so that rcl's 13-line error never shows."""
-    import yaml
-
-    for i, arg in enumerate(argv):
-        if arg != "--params-file":
-            continue
-        if i + 1 >= len(argv):
-            raise InputError("--params-file: no file given")
-        path = Path(argv[i + 1])
-        if not path.is_file():
-            raise InputError(f"{path}: params file not found")
-        try:
-            yaml.safe_load(path.read_text())
-        except (yaml.YAMLError, UnicodeDecodeError) as error:
-            raise InputError(f"{path}: not valid YAML ({str(error).splitlines()[0]})") from None
-
-
-class _FirstInterruptOnly:
-    """SIGINT / SIGTERM handler: the first one stops the node (KeyboardInterrupt), later ones are ignored.
-
-    Under `ros2 launch`, Ctrl-C comes twice (the terminal's and launch's own); the second lands during the
-    shutdown and must not turn it into a traceback. Installed before rclpy.init, so rclpy's own handler
-    (which wakes the executor) chains to it."""
-
-    def __init__(self) -> None:
-        self.seen = 0
-
-    def __call__(self, signum: int, frame: Any) -> None:
-        self.seen += 1
-        if self.seen == 1:
-            raise KeyboardInterrupt
-
-
-def init_quietly(argv: list[str]) -> None:
-    """rclpy.init; when it fails, rcl's own log line on stderr is held back (the caller prints one line)."""
-    saved = os.dup(2)
-    with tempfile.TemporaryFile() as captured:
-        os.dup2(captured.fileno(), 2)
-        try:
-            rclpy.init(args=argv)
-            failed = False
-        except BaseException:
-            failed = True
-            raise
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            if not failed:
-                captured.seek(0)
-                sys.stderr.write(captured.read().decode(errors="replace"))
-
-
 def _shutdown(node: Segmenter | None) -> None:
     if node is not None:
         node.stop()
@@ -457,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
     """Exit 0 after Ctrl-C, 2 with one line for bad input (parameters, params files, the model), 1 with one
     line for any other start-up failure."""
     argv = sys.argv if argv is None else argv
-    interrupts = _FirstInterruptOnly()
+    interrupts = FirstInterruptOnly()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, interrupts)
     node = None
