@@ -393,6 +393,23 @@ def test_non_finite_points_are_served_in_place_and_a_silent_lidar_is_warned(live
     assert process.poll() is None
 
 
+def test_diagnostic_keys_are_namespaced_and_the_readme_lists_each():
+    from collections import deque
+
+    from epmf_ros.ros.diagnostics import NodeCounts, diagnostic_values
+    from epmf_ros.sync import SyncStats
+
+    values = diagnostic_values(NodeCounts(published=3), SyncStats(missing={"front": 2}), {"/points": 10.0},
+                               deque([0.01]), deque([0.005]))
+    assert values["frames/published"] == 3 and values["camera/front/missing"] == 2
+    assert values["rate/points"] == "10.00" and values["latency/p50"] == "10.0"
+    readme = (REPO / "README.md").read_text()
+    for key in values:
+        assert " " not in key and "(" not in key, key
+        general = key.replace("/front/", "/<name>/").replace("rate/points", "rate/<topic>")
+        assert f"`{general}`" in readme, general
+
+
 def counters(tester) -> dict[str, int]:
     return {k: int(v) for k, v in tester.diagnostics.items() if v.isdigit()}
 
