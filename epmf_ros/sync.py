@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from epmf_ros.ego_motion import PoseBuffer
+from epmf_ros.rig_params import default_of
 
 NS = 1_000_000_000
 
@@ -90,9 +91,9 @@ class ApproximateSync:
     def __init__(
         self,
         cameras: Iterable[str],
-        queue_size: int = 10,
-        slop: float = 0.05,
-        camera_timeout: float = 0.5,
+        queue_size: int = default_of("sync.queue_size"),
+        slop: float = default_of("sync.slop"),
+        camera_timeout: float = default_of("sync.camera_timeout"),
         time_offsets: Mapping[str, float] | None = None,
         ego_motion: bool = False,
     ):
@@ -139,6 +140,7 @@ class ApproximateSync:
         return self._release()
 
     def add_image(self, camera: str, stamp_ns: int, image: Any) -> list[MatchedSet]:
+        """Queue one image of `camera` (its own stamp; the camera's offset is added here); the sets now due."""
         state = self._camera(camera)
         shifted = stamp_ns + state.offset_ns
         self.stats.images_in += 1
@@ -156,6 +158,7 @@ class ApproximateSync:
         return self._release()
 
     def add_cloud(self, stamp_ns: int, cloud: Any) -> list[MatchedSet]:
+        """Queue one cloud; the sets now due, the oldest clouds first when more than `queue_size` wait."""
         self.stats.clouds_in += 1
         stamps = [stamp for stamp, _ in self._clouds]
         if (self._last_emitted is not None and stamp_ns <= self._last_emitted) or stamp_ns in stamps:

@@ -29,7 +29,7 @@ from epmf_ros.rig import Rig
 from epmf_ros.ros.frames import assemble, make_sync
 from epmf_ros.ros.msgs.odometry import ODOMETRY, from_odometry
 from epmf_ros.ros.msgs.pointcloud import from_pointcloud2, stamp_ns
-from epmf_ros.sync import MatchedSet
+from epmf_ros.sync import NS, MatchedSet
 
 log = logging.getLogger(__name__)
 
@@ -128,27 +128,9 @@ def _read_bag(
 ) -> Iterator[BagFrame]:
     reader = open_bag(path)
     try:
-        topics = reader.topics
-        roles: dict[str, tuple[str, str | None]] = {rig.lidar_topic: ("cloud", None)}
-        for camera in rig.cameras:
-            roles[camera.image_topic] = ("image", camera.name)
-            roles[camera.info_topic] = ("info", camera.name)
-        needed = [rig.lidar_topic] + [camera.image_topic for camera in rig.cameras]
-        needed += [t for t in (gt_topic, predictions_topic) if t]
-        absent = [t for t in needed if t not in topics]
-        if absent:
-            raise InputError(f"{path}: bag has no topic {', '.join(absent)} (topics: {', '.join(sorted(topics))})")
-        _check_types(path, topics, rig)
-        ego = bool(rig.ego_topic) and rig.ego_topic in topics
-        if ego:
-            if topics[rig.ego_topic].msgtype != ODOMETRY:
-                raise InputError(f"{path}: topic {rig.ego_topic} carries {topics[rig.ego_topic].msgtype}, "
-                                 f"expected {ODOMETRY}")
-            roles[rig.ego_topic] = ("pose", None)
+        roles = _roles(path, reader.topics, rig, gt_topic, predictions_topic)
         wanted = set(roles) | {t for t in (gt_topic, predictions_topic) if t}
-        connections = [c for c in reader.connections if c.topic in wanted]
-
-        sync = make_sync(rig, ego_motion=ego)
+        sync = make_sync(rig, ego_motion=rig.ego_topic in roles)
         gt = _StampJoin(gt_topic, rig.lidar_topic == gt_topic)
         predictions = _StampJoin(predictions_topic, False)
         held: deque[MatchedSet] = deque()  # emitted sets waiting for their ground truth or predictions
@@ -159,16 +141,7 @@ def _read_bag(
                 if item is not None:
                     yield item
 
-        messages = reader.messages(connections=connections)
-        while True:
-            try:
-                connection, _, raw = next(messages)
-                msg = reader.deserialize(raw, connection.msgtype)
-            except StopIteration:
-                break
-            except Exception as error:  # truncated or corrupt storage: sqlite3, mcap and CDR errors alike
-                raise InputError(f"{path}: bag is truncated or corrupt ({_one_line(error)})") from None
-            topic = connection.topic
+        for topic, msg in _messages(path, reader, [c for c in reader.connections if c.topic in wanted]):
             if topic == gt_topic:
                 gt.add(msg)
             if topic == predictions_topic:
@@ -189,6 +162,42 @@ def _read_bag(
         reader.close()
 
 
+def _roles(path: Path, topics: dict[str, Any], rig: Rig, gt_topic: str | None,
+           predictions_topic: str | None) -> dict[str, tuple[str, str | None]]:
+    """topic -> (role, camera) of the rig's topics in the bag: cloud, image, info, and pose when the rig's
+    ego-motion topic is there. An InputError when a topic the rig (or the caller) needs is absent or mistyped."""
+    roles: dict[str, tuple[str, str | None]] = {rig.lidar_topic: ("cloud", None)}
+    for camera in rig.cameras:
+        roles[camera.image_topic] = ("image", camera.name)
+        roles[camera.info_topic] = ("info", camera.name)
+    needed = [rig.lidar_topic] + [camera.image_topic for camera in rig.cameras]
+    needed += [t for t in (gt_topic, predictions_topic) if t]
+    absent = [t for t in needed if t not in topics]
+    if absent:
+        raise InputError(f"{path}: bag has no topic {', '.join(absent)} (topics: {', '.join(sorted(topics))})")
+    _check_types(path, topics, rig)
+    if rig.ego_topic and rig.ego_topic in topics:
+        if topics[rig.ego_topic].msgtype != ODOMETRY:
+            raise InputError(f"{path}: topic {rig.ego_topic} carries {topics[rig.ego_topic].msgtype}, "
+                             f"expected {ODOMETRY}")
+        roles[rig.ego_topic] = ("pose", None)
+    return roles
+
+
+def _messages(path: Path, reader: Any, connections: list[Any]) -> Iterator[tuple[str, Any]]:
+    """(topic, deserialised message) in bag order; storage that breaks off is an InputError naming the bag."""
+    messages = reader.messages(connections=connections)
+    while True:
+        try:
+            connection, _, raw = next(messages)
+            msg = reader.deserialize(raw, connection.msgtype)
+        except StopIteration:
+            return
+        except Exception as error:  # truncated or corrupt storage: sqlite3, mcap and CDR errors alike
+            raise InputError(f"{path}: bag is truncated or corrupt ({_one_line(error)})") from None
+        yield connection.topic, msg
+
+
 def _frame(
     path: Path, matched: MatchedSet, rig: Rig, gt: _StampJoin, predictions: _StampJoin, stats: ReadStats,
     on_skip: Callable[[str], None],
@@ -203,7 +212,7 @@ def _frame(
             labels = found[0] if found else None
         recorded = predictions.take(matched.stamp_ns, ("label", "confidence"), n)
     except InputError as error:
-        reason = f"{path}: frame at {matched.stamp_ns / 1e9:.6f} s skipped: {error}"
+        reason = f"{path}: frame at {matched.stamp_ns / NS:.6f} s skipped: {error}"
         stats.skipped.append(reason)
         on_skip(reason)
         return None

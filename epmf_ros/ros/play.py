@@ -12,9 +12,11 @@ from typing import Any
 
 from epmf_ros.errors import InputError
 from epmf_ros.ros.interrupt import StopRequest, init_rclpy
+from epmf_ros.sync import NS
 
 
 def register(subparsers: Any) -> None:
+    """The `epmf play` subcommand and its options."""
     play = subparsers.add_parser(
         "play", help="publish a bag's topics on their recorded schedule",
         description="Publish a rosbag2 (sqlite3 or mcap) with rclpy on its recorded schedule, like "
@@ -41,6 +43,8 @@ def message_class(msgtype: str) -> type:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Publish the bag (once, or `--loop` until interrupted); 0 when it played or Ctrl-C stopped it, 1 when
+    nothing was played."""
     if not args.rate > 0:
         raise InputError(f"--rate must be positive, got {args.rate}")
     import rclpy
@@ -87,7 +91,7 @@ def _play_once(reader: Any, connections: list, publishers: dict, rate: float, st
     count = 0
     for connection, timestamp, raw in reader.messages(connections=connections):
         first = timestamp if first is None else first
-        if stop.sleep(start + (timestamp - first) / 1e9 / rate - time.monotonic()):
+        if stop.sleep(start + (timestamp - first) / NS / rate - time.monotonic()):
             break
         publishers[connection.topic].publish(bytes(raw))
         count += 1
