@@ -22,8 +22,8 @@ segmenter:
     cameras: [image_2]
     camera:
       image_2:
-        image_topic: /kitti/camera_color_left/image_raw
-        info_topic: /kitti/camera_color_left/camera_info
+        image_topic: /kitti/image_2/image_raw
+        info_topic: /kitti/image_2/camera_info
         rectified: true
         # Tr of calib.txt (sequences 04-12), completed with [0, 0, 0, 1]
         T_cam_lidar: [-0.001857739385241, -0.9999659513510, -0.008039975204516, -0.004784029760483, -0.006481465826011, 0.008051860151134, -0.9999466081774, -0.07337429464231, 0.9999773098287, -0.001805528627661, -0.006496203536139, -0.3339968064433, 0.0, 0.0, 0.0, 1.0]

@@ -16,6 +16,7 @@ from epmf_ros.geometry import project_points
 from epmf_ros.rig import load_rig
 from epmf_ros.topics import EGO_POSE_TOPIC, ground_truth_topic
 
+from .conftest import REPO
 from .dataset_fixtures import (
     kitti_calib,
     kitti_from_realdata,
@@ -120,6 +121,18 @@ def test_semantickitti_raw_images_decode_to_the_png(tmp_path):
     assert image.encoding == "rgb8"
     pixels = np.frombuffer(bytes(image.data), np.uint8).reshape(image.height, image.width, 3)
     assert np.array_equal(pixels, cv2.imread(str(seq / "image_2" / "000000.png"))[:, :, ::-1])
+
+
+def test_a_converted_semantickitti_bag_plays_into_the_shipped_semantickitti_rig(tmp_path):
+    """The node started on config/semantickitti.yaml hears a converted bag's topics as they are."""
+    seq = write_kitti_sequence(tmp_path / "08", frames=1)
+    assert convert("semantickitti", str(seq), "--out", str(tmp_path / "bag")) == 0
+    converted, shipped = load_rig(tmp_path / "bag" / "rig.yaml"), load_rig(REPO / "config" / "semantickitti.yaml")
+    assert converted.lidar_topic == shipped.lidar_topic
+    assert converted.camera_names == shipped.camera_names
+    for camera in shipped.cameras:
+        assert converted.camera(camera.name).image_topic == camera.image_topic
+        assert converted.camera(camera.name).info_topic == camera.info_topic
 
 
 def test_kitti_realdata_through_a_bag_keeps_every_point_in_the_image(realdata, tmp_path):
