@@ -6,7 +6,6 @@ Confidence is the LiDAR stream's maximum softmax probability at each pixel (epmf
 
 from __future__ import annotations
 
-import os
 import warnings
 from pathlib import Path
 
@@ -14,16 +13,9 @@ import numpy as np
 
 from epmf_ros.errors import InputError
 from epmf_ros.model_info import METADATA_KEY, OUTPUT_NAMES, ModelInfo, input_names
+from epmf_ros.system import available_cores
 
 DEFAULT_PROVIDERS = ("CPUExecutionProvider",)
-
-
-def available_cores() -> int:
-    """Cores this process may run on (the affinity mask, not the machine's count)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def session_options(threads: int = 0):

@@ -18,12 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.engine import Engine, available_cores
+from epmf_ros.engine import Engine
 from epmf_ros.errors import InputError
 from epmf_ros.frame import Frame
 from epmf_ros.fusion import FusionPipeline, merge_views
 from epmf_ros.preprocess_bench import hdl64_like_scan
 from epmf_ros.rig import Rig, load_rig
+from epmf_ros.system import available_cores
 
 STAGES = ("preprocess", "inference", "postprocess", "total")
 WARMUP_FRAMES = 1  # beyond the engine's own warm-up: first-frame allocations at the real crop size

@@ -33,13 +33,14 @@ from epmf_ros.datasets.semantickitti import (
     read_times,
     sequence_dirs,
 )
-from epmf_ros.engine import Engine, available_cores
+from epmf_ros.engine import Engine
 from epmf_ros.errors import InputError
 from epmf_ros.frame import Frame
 from epmf_ros.fusion import FusionPipeline, camera_coverage
 from epmf_ros.labels import LEARNING_MAPS, learning_lut
 from epmf_ros.metrics import DEFAULT_EDGES, MetricsAccumulator, confusion_matrix, mean_iou
 from epmf_ros.rig import Rig, load_rig
+from epmf_ros.system import available_cores
 from epmf_ros.topics import ground_truth_topic
 
 STAGES = ("read", "preprocess", "inference", "metrics", "save")

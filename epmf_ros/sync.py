@@ -30,8 +30,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from epmf_ros.ego_motion import PoseBuffer
+from epmf_ros.system import NS_PER_S
 
-NS = 1_000_000_000
+NS = NS_PER_S  # the short name the node uses
 
 
 @dataclass(frozen=True)
@@ -99,13 +100,13 @@ class ApproximateSync:
         if queue_size < 1:
             raise ValueError("queue_size must be at least 1")
         offsets = dict(time_offsets or {})
-        self._cameras = {name: _Camera(offset_ns=round(offsets.get(name, 0.0) * NS)) for name in cameras}
+        self._cameras = {name: _Camera(offset_ns=round(offsets.get(name, 0.0) * NS_PER_S)) for name in cameras}
         unknown = set(offsets) - set(self._cameras)
         if unknown:
             raise ValueError(f"time offsets for unknown cameras: {', '.join(sorted(unknown))}")
         self.queue_size = queue_size
-        self.slop_ns = round(slop * NS)
-        self.timeout_ns = round(camera_timeout * NS)
+        self.slop_ns = round(slop * NS_PER_S)
+        self.timeout_ns = round(camera_timeout * NS_PER_S)
         self._clouds: deque[tuple[int, Any]] = deque()  # sorted by stamp
         self._last_emitted: int | None = None
         self._now: int | None = None

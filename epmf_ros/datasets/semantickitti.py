@@ -26,6 +26,7 @@ from epmf_ros.errors import InputError
 from epmf_ros.frame import CameraView, Frame
 from epmf_ros.geometry import Intrinsics, homogeneous
 from epmf_ros.rig import Rig
+from epmf_ros.system import NS_PER_S
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
@@ -188,4 +189,4 @@ def read_times(sequence: Sequence) -> np.ndarray | None:
 def frame_stamp_ns(times: np.ndarray | None, position: int) -> int:
     """The stamp of the sequence's scan at `position` (times.txt line), or 10 Hz from 0 without times.txt."""
     seconds = times[position] if times is not None else position / 10
-    return round(float(seconds) * 1e9)
+    return round(float(seconds) * NS_PER_S)

@@ -24,6 +24,7 @@ from epmf_ros.geometry import Intrinsics
 from epmf_ros.rig import Rig
 from epmf_ros.sim.scene import Placement
 from epmf_ros.sim.simulate import SimFrame, Simulator
+from epmf_ros.system import NS_PER_S
 
 
 def calib_lines(rig: Rig) -> list[str]:
@@ -77,7 +78,7 @@ def write_dataset(out: str | Path, sim: Simulator, frames: Iterable[int], rig_pa
     made = sim.frames(frames, workers)
     for frame in tqdm(made, total=len(frames), desc="epmf sim dataset", unit="frame", disable=not progress):
         write_frame(seq, frame)
-        times.append(f"{(frame.stamp_ns - sim.start_ns) / 1e9:.6e}")
+        times.append(f"{(frame.stamp_ns - sim.start_ns) / NS_PER_S:.6e}")
         # KITTI poses: the first camera's pose in the world, as a 3x4 row-major matrix.
         poses.append(" ".join(f"{v:.9e}" for v in (frame.pose @ np.linalg.inv(T))[:3].ravel()))
         lighting.append(frame.lighting)

@@ -21,6 +21,7 @@ from epmf_ros.sim.camera import CameraRender, camera_model, render
 from epmf_ros.sim.lidar import HDL64E, BeamModel, LidarScan, beam_directions, scan
 from epmf_ros.sim.raycast import Caster, face_normals, rotate
 from epmf_ros.sim.scene import Placement, Scene, generate_scene
+from epmf_ros.system import NS_PER_S
 
 LIDAR_HEIGHT = 1.73  # metres above the road, as on KITTI's car
 FRAME_PERIOD_NS = 100_000_000  # 10 Hz
@@ -69,7 +70,7 @@ class Simulator:
         """Scene k, its ray caster, face normals and the ego's start pose offsets (y, yaw)."""
         if self._cached is None or self._cached[0] != k:
             rng = np.random.default_rng([self.seed, k, 0])
-            travel = self.speed * (self.frames_per_scene - 1) * FRAME_PERIOD_NS / 1e9
+            travel = self.speed * (self.frames_per_scene - 1) * FRAME_PERIOD_NS / NS_PER_S
             scene = generate_scene(rng, travel, self.speed, self.placement)
             offsets = np.array([scene.ego_y + rng.normal(0, 0.25), rng.normal(0, np.radians(1.5))])
             self._cached = (k, scene, Caster(scene.vertices, scene.faces), face_normals(scene.vertices, scene.faces),
@@ -79,7 +80,7 @@ class Simulator:
 
     def pose(self, index: int) -> np.ndarray:
         _, _, _, (y, yaw) = self.scene(index // self.frames_per_scene)
-        x = self.speed * (index % self.frames_per_scene) * FRAME_PERIOD_NS / 1e9
+        x = self.speed * (index % self.frames_per_scene) * FRAME_PERIOD_NS / NS_PER_S
         c, s = np.cos(yaw), np.sin(yaw)
         pose = np.eye(4)
         pose[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
@@ -89,13 +90,13 @@ class Simulator:
     def pose_at(self, index: int, offset_ns: int) -> np.ndarray:
         """The ego's pose `offset_ns` after frame `index`'s stamp (it drives straight along x)."""
         pose = self.pose(index)
-        pose[0, 3] += self.speed * offset_ns / 1e9
+        pose[0, 3] += self.speed * offset_ns / NS_PER_S
         return pose
 
     def caster(self, index: int) -> Caster:
         """The ray caster of frame `index`'s instant: traffic has moved since the scene began."""
         scene, caster, _, _ = self.scene(index // self.frames_per_scene)
-        seconds = (index % self.frames_per_scene) * FRAME_PERIOD_NS / 1e9
+        seconds = (index % self.frames_per_scene) * FRAME_PERIOD_NS / NS_PER_S
         if not seconds or not scene.velocities.any():
             return caster
         if self._moved is None or self._moved[0] != index:
