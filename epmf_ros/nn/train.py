@@ -15,6 +15,9 @@ Each epoch: train, validate (mIoU per point over the view's points, as the evalu
 `last.pt` (and `best.pt` on a new best), one JSON line in `metrics.jsonl` and `curves.png`.
 Under torchrun (WORLD_SIZE > 1) the same loop runs with DistributedDataParallel; rank 0 writes.
 
+This module is the loop; the config is nn/train_config.py, the optimisers nn/optim.py, the process group
+nn/distributed.py, checkpoints nn/checkpoints.py, `metrics.jsonl` and the plot nn/curves.py.
+
 Config (YAML or JSON; paths relative to the config file's folder):
 
     rig: synthetic.yaml                 # rig YAML: calibration fallback, normalisation, CAC policy, classes
@@ -46,260 +49,241 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-import yaml
 from torch import nn
 from torch.utils.data import DataLoader, Subset
 
 from epmf_ros.errors import InputError
 from epmf_ros.metrics import confusion_matrix, iou_per_class, mean_iou
-from epmf_ros.nn.dataset import Augment, FolderDataset, collate, model_info_for
-from epmf_ros.nn.losses import AUTHORS_CLASS_EPS, RECIPES, EPMFLoss, LossSettings, class_weights
+from epmf_ros.model_info import ModelInfo
+from epmf_ros.nn.checkpoints import Progress, checkpoint_entries, checkpoint_state, restore, save_checkpoint
+from epmf_ros.nn.curves import plot_curves, read_history, write_history
+from epmf_ros.nn.dataset import FolderDataset, collate, model_info_for
+from epmf_ros.nn.distributed import (
+    Distributed,
+    any_process,
+    average_gradients,
+    cpu_threads,
+    end_distributed,
+    pick_device,
+    setup_distributed,
+    sum_over_processes,
+)
+from epmf_ros.nn.losses import AUTHORS_CLASS_EPS, EPMFLoss, class_weights
 from epmf_ros.nn.models import InferenceNet, LidarOnlyNet, TwoStreamNet, build_model
-from epmf_ros.nn.presets import MODEL_KINDS, NetConfig, preset, with_settings
-from epmf_ros.nn.sampling import Sampling, repeat_factors, weighted_epoch
-from epmf_ros.nn.schedule import Schedule, lr_factor
-from epmf_ros.rig import load_rig
-
-CAMERA_MODULES = ("camera_stream_encoder", "camera_stream_decoder")
-
-
-@dataclass(frozen=True)
-class DataSplit:
-    root: str
-    sequences: tuple[str, ...] | None = None
-    max_frames: int | None = None  # per sequence (quick runs)
-    repeat: int = 1  # passes over the split per epoch (tiny data sets: fewer, longer epochs)
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    rig: str
-    train: DataSplit
-    out: str
-    val: DataSplit | None = None
-    model: str = "epmf"
-    preset: str = "small"
-    dropout: float | None = None  # the network's dropout during training; None: the preset's
-    net: dict = field(default_factory=dict)  # NetConfig fields over the preset's, e.g. {lidar_width: 16}
-    epochs: int = 20
-    time_limit_minutes: float | None = None  # a guard: no epoch starts that would end past it
-    batch_size: int = 2
-    crop: tuple[int, int] = (256, 1248)
-    lr: float = 0.001
-    camera_lr: float | None = None
-    weight_decay: float = 1e-5
-    momentum: float = 0.9
-    warmup_epochs: float = 1.0
-    workers: int = 1
-    threads: int = 0
-    seed: int = 0
-    device: str = "auto"  # auto | cpu | cuda
-    loss: LossSettings = field(default_factory=LossSettings)
-    augment: Augment = field(default_factory=Augment)
-    trained_on: str = ""
-    recipe: str = "epmf_ros"  # epmf_ros | authors (the module docstring)
-    schedule: Schedule = field(default_factory=Schedule)
-    sampling: Sampling = field(default_factory=Sampling)
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-
-def load_config(path: str | Path) -> TrainConfig:
-    """Read and validate a training config; every problem is an InputError naming the file and key."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: config file not found")
-    try:
-        values = yaml.safe_load(path.read_text())  # JSON is YAML
-    except yaml.YAMLError as error:
-        raise InputError(f"{path}: not valid YAML or JSON ({str(error).splitlines()[0]})") from None
-    if not isinstance(values, dict):
-        raise InputError(f"{path}: expected a mapping of settings")
-    return config_from_dict(values, path.parent, str(path))
-
-
-def config_from_dict(values: dict[str, Any], base: Path, source: str = "<config>") -> TrainConfig:
-    values = dict(values)
-
-    def where(path: str) -> str:
-        return str(Path(path) if Path(path).is_absolute() else (base / path).resolve())
-
-    def split(name: str, item: Any) -> DataSplit:
-        if not isinstance(item, dict) or "root" not in item:
-            raise InputError(f"{source}: data.{name}: expected {{root: FOLDER, sequences: [...]}}")
-        unknown = set(item) - {"root", "sequences", "max_frames", "repeat"}
-        if unknown:
-            raise InputError(f"{source}: data.{name}: unknown keys {', '.join(sorted(unknown))}")
-        sequences = item.get("sequences")
-        return DataSplit(where(str(item["root"])), tuple(str(s) for s in sequences) if sequences else None,
-                         item.get("max_frames"), int(item.get("repeat", 1)))
-
-    data = values.pop("data", None)
-    if not isinstance(data, dict) or "train" not in data:
-        raise InputError(f"{source}: data.train: missing")
-    for key in ("rig", "out"):
-        if not isinstance(values.get(key), str):
-            raise InputError(f"{source}: {key}: missing (a path)")
-    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
-    unknown = set(values) - set(fields)
-    if unknown:
-        raise InputError(f"{source}: unknown keys {', '.join(sorted(unknown))}")
-    try:
-        loss = LossSettings(**(values.pop("loss", None) or {}))
-        augment = values.pop("augment", None) or {}
-        augment = Augment(**{k: tuple(v) if isinstance(v, list) else v for k, v in augment.items()})
-        schedule_ = Schedule(**(values.pop("schedule", None) or {}))
-        sampling = Sampling(**(values.pop("sampling", None) or {}))
-    except (TypeError, ValueError) as error:
-        raise InputError(f"{source}: {error}") from None
-    config = TrainConfig(
-        **{**values, "rig": where(values["rig"]), "out": where(values["out"]),
-           "crop": tuple(int(v) for v in values.get("crop", (256, 1248)))},
-        train=split("train", data["train"]), val=split("val", data["val"]) if data.get("val") else None,
-        loss=loss, augment=augment, schedule=schedule_, sampling=sampling)
-    if not isinstance(config.net, dict):
-        raise InputError(f"{source}: net: expected a mapping of network settings")
-    try:
-        with_settings(NetConfig(), config.net)  # names and values, before any data is read
-    except InputError as error:
-        raise InputError(f"{source}: net: {error}") from None
-    if config.recipe not in RECIPES:
-        raise InputError(f"{source}: recipe: {config.recipe!r} is not one of {', '.join(RECIPES)}")
-    if config.model not in MODEL_KINDS:
-        raise InputError(f"{source}: model: {config.model!r} is not one of {', '.join(MODEL_KINDS)}")
-    for key in ("epochs", "batch_size"):
-        if not isinstance(getattr(config, key), int) or getattr(config, key) < 1:
-            raise InputError(f"{source}: {key}: expected a positive integer")
-    if len(config.crop) != 2 or min(config.crop) <= 0:
-        raise InputError(f"{source}: crop: expected [height, width]")
-    return config
-
-
-def schedule(step: int, steps_per_epoch: int, config: TrainConfig) -> float:
-    """Learning-rate factor at a global step: linear warm-up, then the config's cosine (nn/schedule.py)."""
-    return lr_factor(step, steps_per_epoch, config.epochs, config.warmup_epochs, config.schedule)
-
-
-def optimizers(model: nn.Module, criterion: nn.Module, config: TrainConfig) -> list[torch.optim.Optimizer]:
-    """The hybrid optimiser: SGD + Nesterov for the camera stream, Adam for the rest (Sec. 4.2); the authors'
-    recipe: AdamW, its weight decay on the loss's uncertainty weights too (one group in their code)."""
-    camera = [p for name, p in model.named_parameters() if name.split(".")[0] in CAMERA_MODULES]
-    lidar = [p for name, p in model.named_parameters() if name.split(".")[0] not in CAMERA_MODULES]
-    adam_groups = [{"params": lidar, "weight_decay": config.weight_decay}]
-    extra = list(criterion.parameters())
-    authors = config.recipe == "authors"
-    if extra:  # epmf_ros: the uncertainty weights are not decayed
-        adam_groups.append({"params": extra, "weight_decay": config.weight_decay if authors else 0.0})
-    result = [(torch.optim.AdamW if authors else torch.optim.Adam)(adam_groups, lr=config.lr)]
-    if camera:
-        result.append(torch.optim.SGD(camera, lr=config.camera_lr or config.lr, momentum=config.momentum,
-                                      nesterov=True, weight_decay=config.weight_decay))
-    for optimizer in result:
-        for group in optimizer.param_groups:
-            group["base_lr"] = group["lr"]
-    return result
-
-
-def set_lr(optimizers_: list[torch.optim.Optimizer], factor: float) -> None:
-    for optimizer in optimizers_:
-        for group in optimizer.param_groups:
-            group["lr"] = group["base_lr"] * factor
+from epmf_ros.nn.optim import optimizers, schedule, set_lr
+from epmf_ros.nn.presets import NetConfig, preset, with_settings
+from epmf_ros.nn.sampling import repeat_factors, weighted_epoch
+from epmf_ros.nn.train_config import TrainConfig, load_config
+from epmf_ros.rig import Rig, load_rig
 
 
 @dataclass
-class Distributed:
-    world: int = 1
-    rank: int = 0
-    local_rank: int = 0
+class Run:
+    """One training process's state: what `prepare_run` builds, then what the epochs advance."""
+
+    config: TrainConfig
+    processes: Distributed
+    device: torch.device
+    rig: Rig
+    info: ModelInfo
+    net_config: NetConfig
+    train_set: FolderDataset
+    val_set: FolderDataset | None
+    model: TwoStreamNet | LidarOnlyNet
+    criterion: EPMFLoss
+    optimizers: list[torch.optim.Optimizer]
+    progress: Progress = dataclasses.field(default_factory=Progress)
+    trained: nn.Module | None = None  # the model, or its DistributedDataParallel wrapper
+    shard: list[int] = dataclasses.field(default_factory=list)  # this process's items of a uniform epoch
+    per_epoch: int = 0  # optimiser steps per epoch
+    weights: np.ndarray | None = None  # class-aware sampling's weight per item; None: uniform
+    history: list[dict] = dataclasses.field(default_factory=list)  # metrics rows (rank 0)
 
     @property
-    def main(self) -> bool:
-        return self.rank == 0
+    def out(self) -> Path:
+        return Path(self.config.out)
 
 
-def setup_distributed(device_kind: str) -> Distributed:
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world <= 1:
-        return Distributed()
-    import torch.distributed as dist
-
-    dist.init_process_group("nccl" if device_kind == "cuda" else "gloo")
-    return Distributed(world, dist.get_rank(), int(os.environ.get("LOCAL_RANK", "0")))
+def main(args) -> int:
+    config = load_config(args.config)
+    resume = getattr(args, "resume", None)
+    if resume is True:
+        resume = Path(config.out) / "last.pt"
+    return train(config, Path(resume) if resume else None)
 
 
-def pick_device(config: TrainConfig, dist_info: Distributed | None = None) -> torch.device:
-    kind = config.device
-    if kind == "auto":
-        kind = "cuda" if torch.cuda.is_available() else "cpu"
-    if kind == "cuda":
-        if not torch.cuda.is_available():
-            raise InputError("device: cuda requested but no CUDA device is available")
-        return torch.device("cuda", dist_info.local_rank if dist_info else 0)
-    return torch.device("cpu")
+def train(config: TrainConfig, resume: Path | None = None, stop_after: int | None = None) -> int:
+    """Run (or continue) one training; returns 0. `stop_after` ends this process after that many epochs
+    (of the whole run) as an interruption would, leaving the schedule of `config.epochs` in place."""
+    run = prepare_run(config)
+    if resume is not None:
+        run.progress = restore(resume, run.model, run.criterion, run.optimizers, config.model, run.net_config,
+                               run.device)
+        if run.progress.epoch >= config.epochs:
+            print(f"{resume}: already trained for {run.progress.epoch} of {config.epochs} epochs; nothing to do")
+            return 0
+    begin_epochs(run)
+    process_started = time.perf_counter()
+    for epoch in range(run.progress.epoch, min(config.epochs, stop_after or config.epochs)):
+        started = time.perf_counter()
+        row = train_epoch(run, epoch)
+        score = validate_epoch(run, row)
+        row["seconds"] = round(time.perf_counter() - started, 2)
+        save_epoch(run, epoch, row, score)
+        if out_of_time(run, epoch, time.perf_counter() - process_started + row["seconds"]):
+            break
+    end_distributed(run.processes)
+    return 0
 
 
-def cpu_threads(config: TrainConfig, world: int) -> int:
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return config.threads or max(1, cores // world)
+def prepare_run(config: TrainConfig) -> Run:
+    """The process group, device and threads; the rig, the data sets, the network, the loss, the optimisers."""
+    processes = setup_distributed("cuda" if config.device != "cpu" and torch.cuda.is_available() else "cpu")
+    device = pick_device(config.device, processes)
+    torch.set_num_threads(cpu_threads(config.threads, processes.world))
+    rig = load_rig(config.rig)
+    net_config = with_settings(preset(config.preset, classes=len(rig.classes)), config.net)
+    if config.dropout is not None:
+        net_config = dataclasses.replace(net_config, dropout=float(config.dropout))
+    info = model_info_for(rig, config.model, config.preset, net_config.to_dict())
+    train_set = FolderDataset(config.train.root, config.train.sequences, rig, info, crop=config.crop,
+                              augment=config.augment, seed=config.seed, max_frames=config.train.max_frames)
+    val_set = None
+    if config.val is not None:
+        val_set = FolderDataset(config.val.root, config.val.sequences, rig, info,
+                                max_frames=config.val.max_frames)
+    if len(train_set) < config.batch_size * processes.world:
+        raise InputError(f"{len(train_set)} training samples, fewer than one batch of {config.batch_size}"
+                         + (f" per each of {processes.world} processes" if processes.world > 1 else ""))
+
+    torch.manual_seed(config.seed)
+    model = build_model(config.model, net_config).to(device)
+    authors = config.recipe == "authors"
+    if authors:
+        use_channel_dropout(model)
+    alpha = class_weights(train_set.class_counts(), **({"eps": AUTHORS_CLASS_EPS} if authors else {}))
+    criterion = EPMFLoss(config.loss, alpha, camera=config.model != "lidar_only", recipe=config.recipe).to(device)
+    return Run(config, processes, device, rig, info, net_config, train_set, val_set, model, criterion,
+               optimizers(model, criterion, config))
 
 
-def average_gradients(module: nn.Module, world: int) -> None:
-    import torch.distributed as dist
-
-    for parameter in module.parameters():
-        if parameter.grad is not None:
-            dist.all_reduce(parameter.grad)
-            parameter.grad /= world
-
-
-def over_time(mine: bool, dist_info: Distributed, device: torch.device) -> bool:
-    """One decision for all processes (any over the limit stops them all), so none waits on the others."""
-    if dist_info.world == 1:
-        return mine
-    import torch.distributed as dist
-
-    flag = torch.tensor([float(mine)], device=device)
-    dist.all_reduce(flag, op=dist.ReduceOp.MAX)
-    return bool(flag.item())
-
-
-def use_channel_dropout(model: nn.Module) -> None:
-    """The authors' recipe: the camera stream drops whole channels (Dropout2d) at the same rate. Training only:
-    inference has no dropout, so the exported graph is the same."""
-    encoder = getattr(model, "camera_stream_encoder", None)
-    if encoder is not None and isinstance(encoder.dropout, nn.Dropout):
-        encoder.dropout = nn.Dropout2d(encoder.dropout.p)
+def begin_epochs(run: Run) -> None:
+    """What the epochs share: the DDP wrapper, this process's shard, the sampling weights, the out folder
+    (with config.json) and the history so far."""
+    config, processes = run.config, run.processes
+    run.trained = run.model
+    if processes.world > 1:
+        run.trained = nn.parallel.DistributedDataParallel(
+            run.model, device_ids=[run.device.index] if run.device.type == "cuda" else None)
+    run.shard = list(range(processes.rank, len(run.train_set) * config.train.repeat, processes.world))
+    run.per_epoch = len(run.shard) // config.batch_size
+    if config.sampling.kind == "class_aware":
+        run.weights = repeat_factors(run.train_set.view_class_counts(), config.sampling)
+        if processes.main:
+            print(f"class-aware sampling: {int((run.weights > 1).sum())} of {len(run.weights)} items repeated, "
+                  f"weights up to {run.weights.max():.2f}")
+    if processes.main:
+        run.out.mkdir(parents=True, exist_ok=True)
+        (run.out / "config.json").write_text(json.dumps(config.to_dict(), indent=1, default=list))
+        run.history = read_history(run.out / "metrics.jsonl", run.progress.epoch)
 
 
-def _worker_init(_: int) -> None:
-    torch.set_num_threads(1)  # the main process's threads do the convolutions
+def epoch_loader(run: Run, epoch: int) -> DataLoader:
+    """This process's batches of the epoch, uniform or class-aware."""
+    config, processes = run.config, run.processes
+    run.train_set.set_epoch(epoch)
+    # Every draw of the epoch (order, augmentation, dropout) hangs on (seed, epoch): a resumed run
+    # repeats exactly what an uninterrupted one would have done.
+    generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
+    torch.manual_seed(config.seed * 100_003 + epoch)
+    if run.weights is None:
+        subset, shuffle = Subset(run.train_set, run.shard), True
+    else:  # one draw for all processes (same generator), each takes its share
+        order = weighted_epoch(run.weights, len(run.train_set) * config.train.repeat, generator)
+        subset, shuffle = Subset(run.train_set, order[processes.rank::processes.world]), False
+    return DataLoader(subset, batch_size=config.batch_size, shuffle=shuffle, drop_last=True,
+                      num_workers=config.workers, generator=generator, collate_fn=collate,
+                      worker_init_fn=_worker_init, pin_memory=run.device.type == "cuda")
 
 
-def checkpoint_entries(model: nn.Module, config: TrainConfig, rig, info) -> dict:
-    """What `epmf export` reads from a checkpoint besides the weights."""
-    return {
-        "kind": model.kind, "net_config": model.config.to_dict(), "preset": config.preset,
-        "classes": list(info.classes), "palette": [list(c) for c in info.palette],
-        "lidar_mean": list(info.lidar_mean), "lidar_std": list(info.lidar_std),
-        "image_mean": list(info.image_mean), "image_std": list(info.image_std),
-        "feature_frame": info.feature_frame,
-        "trained_on": config.trained_on or f"{config.train.root} {list(config.train.sequences or [])}",
+def train_epoch(run: Run, epoch: int) -> dict[str, Any]:
+    """One pass of optimiser steps; returns the epoch's metrics row so far (losses averaged per step)."""
+    from tqdm import tqdm
+
+    config = run.config
+    started = time.perf_counter()
+    loader = epoch_loader(run, epoch)
+    run.trained.train()
+    sums: dict[str, float] = {}
+    bar = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", disable=None if run.processes.main else True,
+               dynamic_ncols=True, leave=False)
+    for batch in bar:
+        set_lr(run.optimizers, schedule(run.progress.step, run.per_epoch, config))
+        total, terms = train_step(run, batch, epoch)
+        run.progress.step += 1
+        for key, value in {"total": total.detach(), **terms}.items():
+            sums[key] = sums.get(key, 0.0) + value  # tensors: no device sync per step
+        if run.progress.step % 10 == 0:
+            bar.set_postfix(loss=f"{float(terms['task']):.3f}", refresh=False)
+    bar.close()
+    seconds = time.perf_counter() - started
+    opts = run.optimizers
+    row: dict[str, Any] = {
+        "epoch": epoch, "step": run.progress.step, "lr": opts[0].param_groups[0]["lr"],
+        "lr_camera": opts[1].param_groups[0]["lr"] if len(opts) > 1 else None,
+        "train": {key: float(value) / max(run.per_epoch, 1) for key, value in sums.items()},
+        "train_seconds": round(seconds, 2),
+        "samples_per_second": round(run.per_epoch * config.batch_size / max(seconds, 1e-9), 3),
     }
+    criterion = run.criterion
+    if criterion.log_vars is not None or criterion.sigmas is not None:
+        row["loss_weights"] = dict(zip(criterion.names, criterion.weights().tolist(), strict=True))
+    return row
 
 
-def save_checkpoint(path: Path, state: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
-    tmp.replace(path)  # never a half-written last.pt
+def train_step(run: Run, batch: dict, epoch: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Forward, the loss (Eq. 17), backward and one step of every optimiser; returns (total, terms)."""
+    lidar = batch["lidar"].to(run.device, non_blocking=True)
+    rgb = batch["rgb"].to(run.device, non_blocking=True)
+    target = batch["label"].to(run.device, non_blocking=True)
+    output = run.trained(lidar, rgb) if run.config.model != "lidar_only" else run.trained(lidar)
+    total, terms = run.criterion(output.lidar, output.camera, target)
+    if not torch.isfinite(total):
+        raise RuntimeError(f"loss is {float(total)} at step {run.progress.step} (epoch {epoch + 1}): "
+                           "lower lr or camera_lr")
+    for optimizer in run.optimizers:
+        optimizer.zero_grad(set_to_none=True)
+    total.backward()
+    if run.processes.world > 1:
+        average_gradients(run.criterion, run.processes.world)  # DDP averages only the network's
+    for optimizer in run.optimizers:
+        optimizer.step()
+    return total, terms
+
+
+def validate_epoch(run: Run, row: dict[str, Any]) -> float:
+    """Adds the validation mIoU and IoUs to `row`; returns the epoch's score for `best.pt` (the mIoU, or
+    minus the training loss without a validation split)."""
+    if run.val_set is None:
+        return -row["train"]["task"]
+    processes = run.processes
+    mine = Subset(run.val_set, range(processes.rank, len(run.val_set), processes.world))
+    loader = DataLoader(mine, batch_size=1, num_workers=run.config.workers, collate_fn=collate,
+                        worker_init_fn=_worker_init)
+    confusion = validate(run.model, loader, len(run.rig.classes), run.device)
+    confusion = sum_over_processes(confusion, processes, run.device)
+    miou = mean_iou(confusion)
+    row["val_miou"] = None if math.isnan(miou) else miou
+    row["val_iou"] = {name: (None if math.isnan(v) else v)
+                      for name, v in zip(run.rig.classes, iou_per_class(confusion).tolist(), strict=True)}
+    return miou if not math.isnan(miou) else -math.inf
 
 
 @torch.no_grad()
@@ -318,206 +302,52 @@ def validate(model: TwoStreamNet | LidarOnlyNet, loader: DataLoader, n_classes: 
     return confusion
 
 
-def read_history(path: Path, before_epoch: int) -> list[dict]:
-    if not path.is_file():
-        return []
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    return [row for row in rows if row["epoch"] < before_epoch]
-
-
-def plot_curves(history: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    epochs = [row["epoch"] + 1 for row in history]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    axes[0].plot(epochs, [row["train"]["task"] for row in history], marker="o", label="Eq. (17) sum")
-    axes[0].plot(epochs, [row["train"]["lidar_focal"] for row in history], marker=".", label="LiDAR focal")
-    axes[0].set_title("training loss")
-    axes[0].legend()
-    if any(row.get("val_miou") is not None for row in history):
-        miou = [row.get("val_miou") for row in history]
-        axes[1].plot(epochs, [float("nan") if v is None else 100 * v for v in miou], marker="o")
-    axes[1].set_title("validation mIoU (%)")
-    axes[2].plot(epochs, [row["lr"] for row in history], marker=".")
-    axes[2].set_title("learning rate (end of epoch)")
-    for ax in axes:
-        ax.set_xlabel("epoch")
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def main(args) -> int:
-    config = load_config(args.config)
-    resume = getattr(args, "resume", None)
-    if resume is True:
-        resume = Path(config.out) / "last.pt"
-    return train(config, Path(resume) if resume else None)
-
-
-def train(config: TrainConfig, resume: Path | None = None, stop_after: int | None = None) -> int:
-    """Run (or continue) one training; returns 0. `stop_after` ends this process after that many epochs
-    (of the whole run) as an interruption would, leaving the schedule of `config.epochs` in place."""
-    dist_info = setup_distributed("cuda" if config.device != "cpu" and torch.cuda.is_available() else "cpu")
-    device = pick_device(config, dist_info)
-    torch.set_num_threads(cpu_threads(config, dist_info.world))
-    rig = load_rig(config.rig)
-    net_config = with_settings(preset(config.preset, classes=len(rig.classes)), config.net)
-    if config.dropout is not None:
-        net_config = dataclasses.replace(net_config, dropout=float(config.dropout))
-    info = model_info_for(rig, config.model, config.preset, net_config.to_dict())
-    train_set = FolderDataset(config.train.root, config.train.sequences, rig, info, crop=config.crop,
-                              augment=config.augment, seed=config.seed, max_frames=config.train.max_frames)
-    val_set = None
-    if config.val is not None:
-        val_set = FolderDataset(config.val.root, config.val.sequences, rig, info,
-                                max_frames=config.val.max_frames)
-    if len(train_set) < config.batch_size * dist_info.world:
-        raise InputError(f"{len(train_set)} training samples, fewer than one batch of {config.batch_size}"
-                         + (f" per each of {dist_info.world} processes" if dist_info.world > 1 else ""))
-
-    torch.manual_seed(config.seed)
-    model = build_model(config.model, net_config).to(device)
-    authors = config.recipe == "authors"
-    if authors:
-        use_channel_dropout(model)
-    alpha = class_weights(train_set.class_counts(), **({"eps": AUTHORS_CLASS_EPS} if authors else {}))
-    criterion = EPMFLoss(config.loss, alpha, camera=config.model != "lidar_only", recipe=config.recipe).to(device)
-    opts = optimizers(model, criterion, config)
-    out = Path(config.out)
-    start_epoch, step, best = 0, 0, -math.inf
-    if resume is not None:
-        if not resume.is_file():
-            raise InputError(f"{resume}: checkpoint to resume from not found")
-        state = torch.load(resume, map_location=device, weights_only=False)
-        if state.get("kind") != config.model or state.get("net_config") != net_config.to_dict():
-            raise InputError(f"{resume}: a {state.get('kind')} network of another size than this config's")
-        model.load_state_dict(state["model"])
-        criterion.load_state_dict(state["criterion"])
-        for optimizer, saved in zip(opts, state["optimizers"], strict=True):
-            optimizer.load_state_dict(saved)
-        start_epoch, step, best = state["epoch"], state["step"], state["best"]
-        if start_epoch >= config.epochs:
-            print(f"{resume}: already trained for {start_epoch} of {config.epochs} epochs; nothing to do")
-            return 0
-    trained = model
-    if dist_info.world > 1:
-        trained = nn.parallel.DistributedDataParallel(
-            model, device_ids=[device.index] if device.type == "cuda" else None)
-
-    shard = list(range(dist_info.rank, len(train_set) * config.train.repeat, dist_info.world))
-    per_epoch = len(shard) // config.batch_size
-    weights = None
-    if config.sampling.kind == "class_aware":
-        weights = repeat_factors(train_set.view_class_counts(), config.sampling)
-        if dist_info.main:
-            print(f"class-aware sampling: {int((weights > 1).sum())} of {len(weights)} items repeated, "
-                  f"weights up to {weights.max():.2f}")
-    if dist_info.main:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1, default=list))
-    history = read_history(out / "metrics.jsonl", start_epoch) if dist_info.main else []
-    entries = checkpoint_entries(model, config, rig, info)
+def save_epoch(run: Run, epoch: int, row: dict[str, Any], score: float) -> None:
+    """Rank 0: `last.pt`, `best.pt` on a new best, the metrics line, the curves and one line of progress."""
+    run.progress.epoch = epoch + 1
+    if not run.processes.main:
+        return
     from tqdm import tqdm
 
-    process_started = time.perf_counter()
-    for epoch in range(start_epoch, min(config.epochs, stop_after or config.epochs)):
-        started = time.perf_counter()
-        train_set.set_epoch(epoch)
-        # Every draw of the epoch (order, augmentation, dropout) hangs on (seed, epoch): a resumed run
-        # repeats exactly what an uninterrupted one would have done.
-        generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
-        torch.manual_seed(config.seed * 100_003 + epoch)
-        if weights is None:
-            subset, shuffle = Subset(train_set, shard), True
-        else:  # one draw for all processes (same generator), each takes its share
-            order = weighted_epoch(weights, len(train_set) * config.train.repeat, generator)
-            subset, shuffle = Subset(train_set, order[dist_info.rank::dist_info.world]), False
-        loader = DataLoader(subset, batch_size=config.batch_size, shuffle=shuffle, drop_last=True,
-                            num_workers=config.workers, generator=generator, collate_fn=collate,
-                            worker_init_fn=_worker_init, pin_memory=device.type == "cuda")
-        trained.train()
-        sums: dict[str, float] = {}
-        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", disable=None if dist_info.main else True,
-                   dynamic_ncols=True, leave=False)
-        for batch in bar:
-            set_lr(opts, schedule(step, per_epoch, config))
-            lidar = batch["lidar"].to(device, non_blocking=True)
-            rgb = batch["rgb"].to(device, non_blocking=True)
-            target = batch["label"].to(device, non_blocking=True)
-            output = trained(lidar, rgb) if config.model != "lidar_only" else trained(lidar)
-            total, terms = criterion(output.lidar, output.camera, target)
-            if not torch.isfinite(total):
-                raise RuntimeError(f"loss is {float(total)} at step {step} (epoch {epoch + 1}): lower lr or camera_lr")
-            for optimizer in opts:
-                optimizer.zero_grad(set_to_none=True)
-            total.backward()
-            if dist_info.world > 1:
-                average_gradients(criterion, dist_info.world)  # DDP averages only the network's
-            for optimizer in opts:
-                optimizer.step()
-            step += 1
-            for key, value in {"total": total.detach(), **terms}.items():
-                sums[key] = sums.get(key, 0.0) + value  # tensors: no device sync per step
-            if step % 10 == 0:
-                bar.set_postfix(loss=f"{float(terms['task']):.3f}", refresh=False)
-        bar.close()
-        train_seconds = time.perf_counter() - started
-        row: dict[str, Any] = {
-            "epoch": epoch, "step": step, "lr": opts[0].param_groups[0]["lr"],
-            "lr_camera": opts[1].param_groups[0]["lr"] if len(opts) > 1 else None,
-            "train": {key: float(value) / max(per_epoch, 1) for key, value in sums.items()},
-            "train_seconds": round(train_seconds, 2),
-            "samples_per_second": round(per_epoch * config.batch_size / max(train_seconds, 1e-9), 3),
-        }
-        if criterion.log_vars is not None or criterion.sigmas is not None:
-            row["loss_weights"] = dict(zip(criterion.names, criterion.weights().tolist(), strict=True))
-        score = -row["train"]["task"]
-        if val_set is not None:
-            mine = Subset(val_set, range(dist_info.rank, len(val_set), dist_info.world))
-            confusion = validate(model, DataLoader(mine, batch_size=1, num_workers=config.workers,
-                                                   collate_fn=collate, worker_init_fn=_worker_init),
-                                 len(rig.classes), device)
-            if dist_info.world > 1:
-                import torch.distributed as dist
+    progress = run.progress
+    improved = score > progress.best
+    progress.best = max(progress.best, score)
+    state = checkpoint_state(checkpoint_entries(run.model, run.config, run.rig, run.info), run.model,
+                             run.criterion, run.optimizers, progress, run.config, row)
+    save_checkpoint(run.out / "last.pt", state)
+    if improved:
+        save_checkpoint(run.out / "best.pt", state)
+    run.history.append(row)
+    write_history(run.history, run.out / "metrics.jsonl")
+    plot_curves(run.history, run.out / "curves.png")
+    shown = f"val mIoU {100 * row['val_miou']:.1f} %" if row.get("val_miou") is not None else ""
+    tqdm.write(f"epoch {epoch + 1}/{run.config.epochs}: loss {row['train']['task']:.4f} {shown} "
+               f"({row['seconds']:.0f} s)")
 
-                reduced = torch.from_numpy(confusion).to(device)
-                dist.all_reduce(reduced)
-                confusion = reduced.cpu().numpy()
-            miou = mean_iou(confusion)
-            row["val_miou"] = None if math.isnan(miou) else miou
-            row["val_iou"] = {name: (None if math.isnan(v) else v)
-                              for name, v in zip(rig.classes, iou_per_class(confusion).tolist(), strict=True)}
-            score = miou if not math.isnan(miou) else -math.inf
-        row["seconds"] = round(time.perf_counter() - started, 2)
-        if dist_info.main:
-            improved = score > best
-            best = max(best, score)
-            state = {**entries, "model": model.state_dict(), "criterion": criterion.state_dict(),
-                     "optimizers": [o.state_dict() for o in opts], "epoch": epoch + 1, "step": step,
-                     "best": best, "config": config.to_dict(), "metrics": row}
-            save_checkpoint(out / "last.pt", state)
-            if improved:
-                save_checkpoint(out / "best.pt", state)
-            history.append(row)
-            (out / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in history))
-            plot_curves(history, out / "curves.png")
-            shown = f"val mIoU {100 * row['val_miou']:.1f} %" if row.get("val_miou") is not None else ""
-            tqdm.write(f"epoch {epoch + 1}/{config.epochs}: loss {row['train']['task']:.4f} {shown} "
-                       f"({row['seconds']:.0f} s)")
-        if config.time_limit_minutes is not None and epoch + 1 < config.epochs:
-            elapsed = time.perf_counter() - process_started
-            if over_time(elapsed + row["seconds"] > 60 * config.time_limit_minutes, dist_info, device):
-                if dist_info.main:
-                    tqdm.write(f"stopping after epoch {epoch + 1} of {config.epochs}: another would end past "
-                               f"time_limit_minutes {config.time_limit_minutes:g} (--resume continues)")
-                break
-    if dist_info.world > 1:
-        import torch.distributed as dist
 
-        dist.destroy_process_group()
-    return 0
+def out_of_time(run: Run, epoch: int, end_of_next: float) -> bool:
+    """Whether another epoch, ending `end_of_next` seconds after the process started (if it takes as long
+    as this one), would end past `time_limit_minutes`; one answer for all processes."""
+    config = run.config
+    if config.time_limit_minutes is None or epoch + 1 >= config.epochs:
+        return False
+    if not any_process(end_of_next > 60 * config.time_limit_minutes, run.processes, run.device):
+        return False
+    if run.processes.main:
+        from tqdm import tqdm
+
+        tqdm.write(f"stopping after epoch {epoch + 1} of {config.epochs}: another would end past "
+                   f"time_limit_minutes {config.time_limit_minutes:g} (--resume continues)")
+    return True
+
+
+def use_channel_dropout(model: nn.Module) -> None:
+    """The authors' recipe: the camera stream drops whole channels (Dropout2d) at the same rate. Training only:
+    inference has no dropout, so the exported graph is the same."""
+    encoder = getattr(model, "camera_stream_encoder", None)
+    if encoder is not None and isinstance(encoder.dropout, nn.Dropout):
+        encoder.dropout = nn.Dropout2d(encoder.dropout.p)
+
+
+def _worker_init(_: int) -> None:
+    torch.set_num_threads(1)  # the main process's threads do the convolutions
