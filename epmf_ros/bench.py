@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 
+from epmf_ros.model_info import MODEL_KINDS, ModelKind
+
 
 def _flops(args: argparse.Namespace) -> int:
     import json
@@ -59,7 +61,7 @@ def register(subparsers) -> None:
 
     flops = kinds.add_parser("flops", help="parameters and FLOPs of a network")
     flops.add_argument("--preset", default="paper", help="network preset (paper, small)")
-    flops.add_argument("--model", default="epmf", choices=["epmf", "pmf", "lidar_only"])
+    flops.add_argument("--model", default=ModelKind.EPMF.value, choices=MODEL_KINDS)
     flops.add_argument("--height", type=int, default=320, help="input height (multiple of 32)")
     flops.add_argument("--width", type=int, default=1280, help="input width (multiple of 32)")
     flops.add_argument("--json", action="store_true", help="print one JSON object")

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from epmf_ros.geometry import CropWindow, ViewGeometry
+from epmf_ros.geometry import CropWindow, ViewGeometry, flat_pixel
 from epmf_ros.model_info import PixelWinner
 
 # ImageNet statistics: the camera stream's input convention (RGB in [0, 1], then standardised).
@@ -54,7 +54,7 @@ def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None =
     coords = pts[:, :3] if xyz is None else xyz[view.index]
     ranged = coords if depth_from_xyz else pts[:, :3]
     rng = np.sqrt(np.einsum("ij,ij->i", ranged, ranged))
-    pixel = view.rows * view.window.width + view.cols
+    pixel = flat_pixel(view.rows, view.cols, view.window.width)
     if winner == "last":
         # The authors' plain scatter: the last write of a pixel stays. view.index ascends, so reversed
         # cloud order puts the last point of each pixel first in a stable sort.

@@ -71,6 +71,18 @@ class CropWindow:
         return {"row": self.row, "col": self.col, "height": self.height, "width": self.width}
 
 
+# Every H x W image here (the LiDAR image, the network's maps, ModelInputs.pixel) is indexed row-major: the
+# flat pixel of (row, col) is row * width + col. Both directions work on numpy arrays and torch tensors.
+def flat_pixel(rows, cols, width: int):
+    """(row, col) -> flat pixel, row * width + col."""
+    return rows * width + cols
+
+
+def unflat_pixel(flat, width: int):
+    """Flat pixel -> (row, col), for pixels >= 0."""
+    return flat // width, flat % width
+
+
 @dataclass(frozen=True)
 class CropPolicy:
     """Which points a view keeps and the window (canvas) it shows them in, as a model's input contract says

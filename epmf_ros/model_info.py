@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field
+from enum import Enum
 from typing import Literal, get_args
 
 METADATA_KEY = "epmf_ros"  # metadata_props key holding the JSON below
@@ -16,9 +17,24 @@ OUTPUT_NAMES = ("label", "confidence")
 CONFIDENCE_DEFINITION = "maximum softmax probability of the LiDAR stream's prediction, in (1/classes, 1]"
 
 
+class ModelKind(str, Enum):
+    """The networks `epmf train` and `epmf export` build, and the metadata's `kind`. str-valued: configs,
+    checkpoints and the metadata JSON keep the plain strings."""
+
+    EPMF = "epmf"
+    PMF = "pmf"  # the authors' earlier version
+    LIDAR_ONLY = "lidar_only"  # EPMF's LiDAR stream without fusion blocks
+
+    def __str__(self) -> str:
+        return self.value
+
+
+MODEL_KINDS = tuple(kind.value for kind in ModelKind)
+
+
 def input_names(kind: str) -> tuple[str, ...]:
     """The LiDAR-only baseline has no camera input; `pixel` lists the flat pixels to label."""
-    return ("lidar", "pixel") if kind == "lidar_only" else ("lidar", "rgb", "pixel")
+    return ("lidar", "pixel") if kind == ModelKind.LIDAR_ONLY else ("lidar", "rgb", "pixel")
 
 
 ImageScaling = Literal["imagenet", "unit"]  # RGB / 255 then ImageNet-standardised, or RGB / 255 alone

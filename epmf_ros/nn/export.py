@@ -26,7 +26,7 @@ import epmf_ros
 from epmf_ros.errors import InputError
 from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
 from epmf_ros.labels import CLASS_COLORS, CLASS_NAMES
-from epmf_ros.model_info import METADATA_KEY, OUTPUT_NAMES, InputContract, ModelInfo, input_names
+from epmf_ros.model_info import METADATA_KEY, OUTPUT_NAMES, InputContract, ModelInfo, ModelKind, input_names
 from epmf_ros.nn.models import STRIDE, InferenceNet, LidarOnlyNet, TwoStreamNet, build_model
 from epmf_ros.nn.presets import NetConfig, parse_settings, preset, with_settings
 from epmf_ros.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
@@ -84,7 +84,7 @@ def load_checkpoint(path: Path) -> tuple[TwoStreamNet | LidarOnlyNet, dict]:
         raise InputError(f"{path}: not a readable checkpoint ({type(error).__name__})") from None
     if not isinstance(checkpoint, dict) or "model" not in checkpoint:
         raise InputError(f"{path}: not an epmf_ros checkpoint (no 'model' entry)")
-    kind = checkpoint.get("kind", "epmf")
+    kind = checkpoint.get("kind", ModelKind.EPMF.value)
     config = NetConfig.from_dict(checkpoint.get("net_config", {}))
     try:
         model = build_model(kind, config)
@@ -154,7 +154,7 @@ def export(model: TwoStreamNet | LidarOnlyNet, out: Path, info: ModelInfo,
     """Write the inference graph with its metadata; dynamic height and width unless info.fixed_size."""
     import onnx
 
-    lidar_only = model.kind == "lidar_only"
+    lidar_only = model.kind == ModelKind.LIDAR_ONLY
     # The wrapper in eval mode too: torch.onnx.export restores the wrapper's mode afterwards, and a wrapper
     # left in training mode would switch the caller's network (shared submodules) to training.
     graph = (_LidarOnlyExportGraph if lidar_only else _ExportGraph)(InferenceNet(model).eval()).eval()
@@ -193,7 +193,7 @@ def verify(model: TwoStreamNet | LidarOnlyNet, path: Path, size: tuple[int, int]
     pixel = random_pixels(*size, seed=seed)
     with torch.no_grad():
         label, confidence = InferenceNet(model).eval()(lidar, rgb, pixel[None])
-    ort_label, ort_confidence = engine.run(lidar.numpy(), None if model.kind == "lidar_only" else rgb.numpy(),
+    ort_label, ort_confidence = engine.run(lidar.numpy(), None if model.kind == ModelKind.LIDAR_ONLY else rgb.numpy(),
                                            pixel.numpy())
     return {
         "max_abs_diff": float(np.abs(ort_confidence - confidence[0].numpy()).max()),

@@ -14,12 +14,16 @@ full-resolution plain contextual blocks and fuses after each down block. Without
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import torch
 from torch import nn
 
+from epmf_ros.geometry import flat_pixel, unflat_pixel
+from epmf_ros.model_info import ModelKind
 from epmf_ros.nn.blocks import ASPP, SparseInvariantConv, conv_act_bn, validity_mask
 from epmf_ros.nn.fusion_block import ResidualFusionBlock
+from epmf_ros.nn.presets import LidarStem
 
 
 class SparseContextBlock(nn.Module):
@@ -79,12 +83,14 @@ class ContextBlock(nn.Module):
         return shortcut + res
 
 
+class DownOutput(NamedTuple):
+    down: torch.Tensor  # the next block's input: after dropout and, when pooling, pooled by 2
+    skip: torch.Tensor  # the block's output before dropout and pooling, the up block's skip
+
+
 class ResBlock(nn.Module):
     """SalsaNext's residual down block: three stacked convs of growing receptive field, concatenated and
-    fused by a 1x1, plus a 1x1 shortcut; optionally dropout and 3x3 average pooling by 2.
-
-    Returns (pooled, before pooling) when pooling, the latter being the skip for the up block.
-    """
+    fused by a 1x1, plus a 1x1 shortcut; optionally dropout and 3x3 average pooling by 2."""
 
     def __init__(self, in_channels: int, out_channels: int, dropout: float, pooling: bool = True,
                  drop_out: bool = True) -> None:
@@ -107,17 +113,14 @@ class ResBlock(nn.Module):
         self.dropout = nn.Dropout2d(dropout) if drop_out else nn.Identity()
         self.pool = nn.AvgPool2d(3, stride=2, padding=1) if pooling else nn.Identity()
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | torch.Tensor:
+    def forward(self, x: torch.Tensor) -> DownOutput:
         shortcut = self.act1(self.conv1(x))
         res1 = self.bn1(self.act2(self.conv2(x)))
         res2 = self.bn2(self.act3(self.conv3(res1)))
         res3 = self.bn3(self.act4(self.conv4(res2)))
         res = self.bn4(self.act5(self.conv5(torch.cat((res1, res2, res3), dim=1))))
         res = shortcut + res
-        down = self.dropout(res)
-        if self.pooling:
-            return self.pool(down), res
-        return down
+        return DownOutput(self.pool(self.dropout(res)), res)
 
 
 class UpBlock(nn.Module):
@@ -155,30 +158,61 @@ class UpBlock(nn.Module):
         return self.dropout3(out)
 
 
+class LidarOutput(NamedTuple):
+    logits: torch.Tensor  # (B, S, H, W) at the input resolution
+    bottleneck: torch.Tensor  # (B, 8 width, H / (32 input_stride), W / (32 input_stride)), after ASPP
+
+
+def _no_fusion(x: torch.Tensor, camera: torch.Tensor | None) -> torch.Tensor:
+    return x
+
+
 class LidarStream(nn.Module):
-    """Returns (logits at input resolution, bottleneck feature at 1/(32 input_stride) after ASPP)."""
+    """The LiDAR stream; `forward` returns a LidarOutput.
+
+    The camelCase module names (`downCntx`, `resBlock1`, `upBlock1`, `extraUpSample`) and `fusionblock_1`
+    are SalsaNext's and the authors' checkpoint keys: keep them, so their released weights load by name
+    (test_nn_models checks the 689 names of theirs).
+    """
 
     def __init__(self, in_channels: int = 5, classes: int = 20, width: int = 32,
-                 camera_channels: Sequence[int] | None = None, variant: str = "epmf",
-                 dropout: float = 0.2, input_stride: int = 1, stem: str = "context") -> None:
+                 camera_channels: Sequence[int] | None = None, variant: str = ModelKind.EPMF,
+                 dropout: float = 0.2, input_stride: int = 1, stem: str = LidarStem.CONTEXT) -> None:
         super().__init__()
-        if variant not in ("epmf", "pmf"):
+        if variant not in (ModelKind.EPMF, ModelKind.PMF):
             raise ValueError(f"unknown LiDAR stream variant {variant!r}")
-        if variant == "pmf" and input_stride != 1:
+        epmf = variant == ModelKind.EPMF
+        if not epmf and input_stride != 1:
             raise ValueError("PMF's LiDAR stream has no down-sampling to move: input_stride must be 1")
-        if stem == "conv" and (variant != "epmf" or input_stride != 2):
+        if stem == LidarStem.CONV and (not epmf or input_stride != 2):
             raise ValueError("the one-conv LiDAR stem replaces EPMF's half-resolution block: input_stride 2 only")
-        self.variant = variant
+        self.variant = ModelKind(variant).value
         self.width = width
         self.input_stride = input_stride
-        w = width
-        if variant == "epmf":
+        self.fused = camera_channels is not None
+        self._encoder(in_channels, width, dropout, epmf, stem)
+        self._decoder(classes, width, dropout)
+        if camera_channels is not None:
+            # EPMF fuses the inputs of the down blocks, PMF their outputs: different LiDAR widths.
+            w = width
+            lidar_channels = (w, 2 * w, 4 * w, 8 * w) if epmf else (2 * w, 4 * w, 8 * w, 8 * w)
+            self.fusionblock_1, self.fusionblock_2, self.fusionblock_3, self.fusionblock_4 = (
+                ResidualFusionBlock(lc, cc) for lc, cc in zip(lidar_channels, camera_channels, strict=True)
+            )
+        self.aspp = ASPP(8 * width, 8 * width)
+        if epmf:
+            # Up by 2 (to the input resolution at input_stride 1): 4x channels, then PixelShuffle by 2.
+            self.extraUpSample = nn.Sequential(*conv_act_bn(width, 4 * width), nn.PixelShuffle(2))
+        self._settle_order(epmf)
+
+    def _encoder(self, in_channels: int, w: int, dropout: float, epmf: bool, stem: str) -> None:
+        if epmf:
             # EPMF's extra down-sampling is the third block's; at input_stride 2 the second block takes it,
             # so that only the first one works at half resolution.
-            first = SparseStem if stem == "conv" else SparseContextBlock
-            self.downCntx = first(in_channels, w, stride=input_stride)
-            self.downCntx2 = SparseContextBlock(w, w, stride=input_stride)
-            self.downCntx3 = SparseContextBlock(w, w, stride=2 // input_stride)
+            first = SparseStem if stem == LidarStem.CONV else SparseContextBlock
+            self.downCntx = first(in_channels, w, stride=self.input_stride)
+            self.downCntx2 = SparseContextBlock(w, w, stride=self.input_stride)
+            self.downCntx3 = SparseContextBlock(w, w, stride=2 // self.input_stride)
         else:
             self.downCntx = ContextBlock(in_channels, w)
             self.downCntx2 = ContextBlock(w, w)
@@ -188,47 +222,56 @@ class LidarStream(nn.Module):
         self.resBlock3 = ResBlock(4 * w, 8 * w, dropout)
         self.resBlock4 = ResBlock(8 * w, 8 * w, dropout)
         self.resBlock5 = ResBlock(8 * w, 8 * w, dropout, pooling=False)
+
+    def _decoder(self, classes: int, w: int, dropout: float) -> None:
         self.upBlock1 = UpBlock(8 * w, 4 * w, dropout)
         self.upBlock2 = UpBlock(4 * w, 4 * w, dropout)
         self.upBlock3 = UpBlock(4 * w, 2 * w, dropout)
         self.upBlock4 = UpBlock(2 * w, w, dropout, drop_out=False)
         self.logits = nn.Conv2d(w, classes, 1)
 
-        self.fused = camera_channels is not None
-        if camera_channels is not None:
-            # EPMF fuses the inputs of the down blocks, PMF their outputs: different LiDAR widths.
-            lidar_channels = (w, 2 * w, 4 * w, 8 * w) if variant == "epmf" else (2 * w, 4 * w, 8 * w, 8 * w)
-            self.fusionblock_1, self.fusionblock_2, self.fusionblock_3, self.fusionblock_4 = (
-                ResidualFusionBlock(lc, cc) for lc, cc in zip(lidar_channels, camera_channels, strict=True)
-            )
-        self.aspp = ASPP(8 * w, 8 * w)
-        if variant == "epmf":
-            # Up by 2 (to the input resolution at input_stride 1): 4x channels, then PixelShuffle by 2.
-            self.extraUpSample = nn.Sequential(*conv_act_bn(w, 4 * w), nn.PixelShuffle(2))
+    def _settle_order(self, epmf: bool) -> None:
+        """The variant's order of work, decided once: EPMF fuses a down block's input and ends on the
+        PixelShuffle of `extraUpSample`, PMF fuses a down block's output and has neither. Plain tuples and
+        functions, not registered modules: the checkpoint keys above stay the only names."""
+        fuse = ((self.fusionblock_1, self.fusionblock_2, self.fusionblock_3, self.fusionblock_4) if self.fused
+                else (_no_fusion,) * 4)
+        before, after = (fuse, (_no_fusion,) * 4) if epmf else ((_no_fusion,) * 4, fuse)
+        blocks = (self.resBlock1, self.resBlock2, self.resBlock3, self.resBlock4)
+        self._down_stages = tuple(zip(before, blocks, after, strict=True))
+        identity = nn.Identity()
+        self._head = (self.extraUpSample[:-1], self.extraUpSample[-1]) if epmf else (identity, identity)
+        self._shuffle = 2 if epmf else 1  # the sub-pixels of one cell of the decoder's last feature
 
-    def forward(self, x: torch.Tensor, camera: Sequence[torch.Tensor] | None = None
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, x: torch.Tensor, camera: Sequence[torch.Tensor] | None = None) -> LidarOutput:
         feature, bottleneck = self.features(x, camera)
-        if self.variant == "epmf":
-            feature = self.extraUpSample[-1](feature)
+        feature = self._head[1](feature)
         # Nearest up-sampling commutes with the 1x1 classifier: classifying at 1/stride and repeating the
         # logits is the same function as classifying the repeated features, at a quarter of the cost.
-        return upsample_nearest(self.logits(feature), self.input_stride), bottleneck
+        return LidarOutput(upsample_nearest(self.logits(feature), self.input_stride), bottleneck)
 
     def point_features(self, x: torch.Tensor, pixel: torch.Tensor,
                        camera: Sequence[torch.Tensor] | None = None) -> torch.Tensor:
-        """The classifier's input feature (B, N, width) at the flat input pixels `pixel` (B, N) (row * W
-        + col): `forward`'s logits at those pixels are `logits` of it. It is read from before EPMF's last
-        PixelShuffle and without the 2 x 2 repeat, both mere re-indexing: nothing is computed for the
-        pixels no point falls on, and no full-resolution map is written."""
+        """The classifier's input feature at the points' pixels.
+
+        Args:
+            x: the LiDAR image, (B, 5, H, W).
+            pixel: (B, N) flat input pixels, row * W + col.
+            camera: the camera stream's four features, for a fusing stream.
+
+        Returns:
+            (B, N, width): `forward`'s logits at those pixels are `logits` of it. It is read from before
+            EPMF's last PixelShuffle and without the 2 x 2 repeat, both mere re-indexing: nothing is
+            computed for the pixels no point falls on, and no full-resolution map is written.
+        """
         feature, _ = self.features(x, camera)
         batch, channels, height, width = feature.shape
-        shuffle = 2 if self.variant == "epmf" else 1
-        row = torch.div(pixel, x.shape[3], rounding_mode="floor") // self.input_stride
-        col = pixel % x.shape[3] // self.input_stride
+        shuffle = self._shuffle
+        row, col = unflat_pixel(pixel, x.shape[3])
+        row, col = row // self.input_stride, col // self.input_stride
         # PixelShuffle puts channel c * r^2 + i * r + j of cell (row // r, col // r) at sub-pixel (i, j).
         sub_pixel = (row % shuffle) * shuffle + col % shuffle
-        cell = (row // shuffle) * width + col // shuffle
+        cell = flat_pixel(row // shuffle, col // shuffle, width)
         planes = feature.reshape(batch, channels // shuffle**2, shuffle**2 * height * width)
         index = (sub_pixel * (height * width) + cell)[:, None, :].expand(-1, planes.shape[1], -1)
         return planes.gather(2, index).transpose(1, 2)
@@ -240,28 +283,21 @@ class LidarStream(nn.Module):
         feature)."""
         if self.fused and camera is None:
             raise ValueError("this LiDAR stream fuses camera features; pass them")
-        epmf = self.variant == "epmf"
-        fuse = (self.fusionblock_1, self.fusionblock_2, self.fusionblock_3, self.fusionblock_4) if self.fused \
-            else None
+        camera = camera if camera is not None else (None,) * 4
 
         x = self.downCntx3(self.downCntx2(self.downCntx(x)))
         skips = []
-        for i, block in enumerate((self.resBlock1, self.resBlock2, self.resBlock3, self.resBlock4)):
-            if fuse is not None and epmf:
-                x = fuse[i](x, camera[i])
-            x, skip = block(x)
-            if fuse is not None and not epmf:
-                x = fuse[i](x, camera[i])
+        for (fuse_before, block, fuse_after), camera_feature in zip(self._down_stages, camera, strict=True):
+            x, skip = block(fuse_before(x, camera_feature))
+            x = fuse_after(x, camera_feature)
             skips.append(skip)
-        bottleneck = self.aspp(self.resBlock5(x))
+        bottleneck = self.aspp(self.resBlock5(x).down)
 
         x = self.upBlock1(bottleneck, skips[3])
         x = self.upBlock2(x, skips[2])
         x = self.upBlock3(x, skips[1])
         x = self.upBlock4(x, skips[0])
-        if epmf:
-            x = self.extraUpSample[:-1](x)
-        return x, bottleneck
+        return self._head[0](x), bottleneck
 
 
 def upsample_nearest(x: torch.Tensor, r: int) -> torch.Tensor:

@@ -12,10 +12,11 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
+from epmf_ros.model_info import MODEL_KINDS, ModelKind
 from epmf_ros.nn.camera_decoder import CameraDecoder
 from epmf_ros.nn.camera_stream import ResNetEncoder
 from epmf_ros.nn.lidar_stream import LidarStream
-from epmf_ros.nn.presets import MODEL_KINDS, NetConfig
+from epmf_ros.nn.presets import LidarStem, NetConfig
 
 STRIDE = 32  # H and W must be multiples of this
 
@@ -28,21 +29,22 @@ class TwoStreamOutput(NamedTuple):
 class TwoStreamNet(nn.Module):
     """TSNet (Sec. 3.2): camera stream M, LiDAR stream M~ with fusion blocks, camera decoder."""
 
-    def __init__(self, config: NetConfig, variant: str = "epmf") -> None:
+    def __init__(self, config: NetConfig, variant: str = ModelKind.EPMF) -> None:
         super().__init__()
         self.config = config
-        self.kind = variant
+        self.kind = ModelKind(variant).value  # a plain string: checkpoints and metadata carry it
+        epmf = variant == ModelKind.EPMF
         # PMF's LiDAR stream has no down-sampling before its fusion blocks to move, nor sparse blocks: it
         # keeps stride 1 and its plain contextual blocks.
-        input_stride = config.input_stride if variant == "epmf" else 1
-        lidar_stem = config.lidar_stem if variant == "epmf" else "context"
+        input_stride = config.input_stride if epmf else 1
+        lidar_stem = config.lidar_stem if epmf else LidarStem.CONTEXT
         self.camera_stream_encoder = ResNetEncoder(config.camera_depth, config.camera_width,
                                                    dropout=config.dropout, stem_stride=input_stride,
                                                    stem_kernel=config.camera_stem_kernel)
         channels = self.camera_stream_encoder.feature_channels
         self.camera_stream_decoder = CameraDecoder(
             channels, config.classes, config.decoder_width,
-            lidar_channels=8 * config.lidar_width if variant == "epmf" else None, input_stride=input_stride)
+            lidar_channels=8 * config.lidar_width if epmf else None, input_stride=input_stride)
         self.lidar_stream = LidarStream(config.lidar_channels, config.classes, config.lidar_width,
                                         camera_channels=channels, variant=variant, dropout=config.dropout,
                                         input_stride=input_stride, stem=lidar_stem)
@@ -61,19 +63,19 @@ class LidarOnlyNet(nn.Module):
     def __init__(self, config: NetConfig) -> None:
         super().__init__()
         self.config = config
-        self.kind = "lidar_only"
+        self.kind = ModelKind.LIDAR_ONLY.value
         self.lidar_stream = LidarStream(config.lidar_channels, config.classes, config.lidar_width,
-                                        camera_channels=None, variant="epmf", dropout=config.dropout,
+                                        camera_channels=None, variant=ModelKind.EPMF, dropout=config.dropout,
                                         input_stride=config.input_stride, stem=config.lidar_stem)
 
     def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None) -> TwoStreamOutput:
-        return TwoStreamOutput(self.lidar_stream(lidar)[0], None)
+        return TwoStreamOutput(self.lidar_stream(lidar).logits, None)
 
 
 def build_model(kind: str, config: NetConfig) -> TwoStreamNet | LidarOnlyNet:
     if kind not in MODEL_KINDS:
         raise ValueError(f"unknown model kind {kind!r} (choose from {', '.join(MODEL_KINDS)})")
-    if kind == "lidar_only":
+    if kind == ModelKind.LIDAR_ONLY:
         return LidarOnlyNet(config)
     return TwoStreamNet(config, variant=kind)
 

@@ -9,10 +9,22 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from enum import Enum
 
 from epmf_ros.errors import InputError
 
-MODEL_KINDS = ("epmf", "pmf", "lidar_only")
+
+class LidarStem(str, Enum):
+    """The LiDAR stream's first layer (NetConfig.lidar_stem)."""
+
+    CONTEXT = "context"  # EPMF's first sparse-invariant contextual block
+    CONV = "conv"  # one sparse-invariant conv and its activation (EPMF at input_stride 2)
+
+    def __str__(self) -> str:
+        return self.value
+
+
+LIDAR_STEMS = tuple(stem.value for stem in LidarStem)
 
 
 @dataclass(frozen=True)
@@ -35,7 +47,7 @@ class NetConfig:
     # "context": EPMF's first sparse-invariant contextual block. "conv" (EPMF at input_stride 2): one
     # sparse-invariant conv and its activation in its place, the only layer left at half resolution; the
     # other two contextual blocks stay.
-    lidar_stem: str = "context"
+    lidar_stem: str = LidarStem.CONTEXT.value  # a plain string in to_dict(): checkpoints and metadata
 
     @property
     def decoder_width(self) -> int:
@@ -49,7 +61,7 @@ class NetConfig:
             raise InputError(f"input_stride must be 1 or 2, got {self.input_stride}")
         if self.camera_stem_kernel not in (3, 5, 7):
             raise InputError(f"camera_stem_kernel must be 3, 5 or 7, got {self.camera_stem_kernel}")
-        if self.lidar_stem not in ("context", "conv"):
+        if self.lidar_stem not in LIDAR_STEMS:
             raise InputError(f"lidar_stem must be 'context' or 'conv', got {self.lidar_stem!r}")
 
     def to_dict(self) -> dict:
@@ -75,7 +87,7 @@ PRESETS: dict[str, NetConfig] = {
     # synthetic rig). A 2 x 2 output block rarely holds two returns of a 64-beam LiDAR at this rig's
     # focal length.
     "small": NetConfig(camera_depth=18, camera_width=8, lidar_width=8, input_stride=2, camera_stem_kernel=3,
-                       lidar_stem="conv"),
+                       lidar_stem=LidarStem.CONV.value),
 }
 
 

@@ -61,7 +61,7 @@ from torch.utils.data import DataLoader, Subset
 
 from epmf_ros.errors import InputError
 from epmf_ros.metrics import confusion_matrix, iou_per_class, mean_iou
-from epmf_ros.model_info import ModelInfo
+from epmf_ros.model_info import ModelInfo, ModelKind
 from epmf_ros.nn.checkpoints import Progress, checkpoint_entries, checkpoint_state, restore, save_checkpoint
 from epmf_ros.nn.curves import plot_curves, read_history, write_history
 from epmf_ros.nn.dataset import FolderDataset, collate, model_info_for
@@ -169,7 +169,8 @@ def prepare_run(config: TrainConfig) -> Run:
     if authors:
         use_channel_dropout(model)
     alpha = class_weights(train_set.class_counts(), **({"eps": AUTHORS_CLASS_EPS} if authors else {}))
-    criterion = EPMFLoss(config.loss, alpha, camera=config.model != "lidar_only", recipe=config.recipe).to(device)
+    camera = config.model != ModelKind.LIDAR_ONLY
+    criterion = EPMFLoss(config.loss, alpha, camera=camera, recipe=config.recipe).to(device)
     return Run(config, processes, device, rig, info, net_config, train_set, val_set, model, criterion,
                optimizers(model, criterion, config))
 
@@ -253,7 +254,7 @@ def train_step(run: Run, batch: dict, epoch: int) -> tuple[torch.Tensor, dict[st
     lidar = batch["lidar"].to(run.device, non_blocking=True)
     rgb = batch["rgb"].to(run.device, non_blocking=True)
     target = batch["label"].to(run.device, non_blocking=True)
-    output = run.trained(lidar, rgb) if run.config.model != "lidar_only" else run.trained(lidar)
+    output = run.trained(lidar, rgb) if run.config.model != ModelKind.LIDAR_ONLY else run.trained(lidar)
     total, terms = run.criterion(output.lidar, output.camera, target)
     if not torch.isfinite(total):
         raise RuntimeError(f"loss is {float(total)} at step {run.progress.step} (epoch {epoch + 1}): "

@@ -11,9 +11,10 @@ from typing import Any
 import yaml
 
 from epmf_ros.errors import InputError
+from epmf_ros.model_info import MODEL_KINDS, ModelKind
 from epmf_ros.nn.dataset import Augment
 from epmf_ros.nn.losses import RECIPES, LossSettings
-from epmf_ros.nn.presets import MODEL_KINDS, NetConfig, with_settings
+from epmf_ros.nn.presets import NetConfig, with_settings
 from epmf_ros.nn.sampling import Sampling
 from epmf_ros.nn.schedule import Schedule
 
@@ -35,7 +36,7 @@ class TrainConfig:
     train: DataSplit
     out: str
     val: DataSplit | None = None
-    model: str = "epmf"
+    model: str = ModelKind.EPMF.value  # ModelKind
     preset: str = "small"
     dropout: float | None = None  # the network's dropout during training; None: the preset's
     net: dict = field(default_factory=dict)  # NetConfig fields over the preset's, e.g. {lidar_width: 16}
