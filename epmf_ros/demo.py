@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from epmf_ros.rig import load_rig
+from epmf_ros.rig import Rig, load_rig
 
 REPO = Path(__file__).resolve().parents[1]
 RIG = REPO / "config" / "synthetic.yaml"
@@ -79,34 +79,58 @@ def main(argv: list[str] | None = None) -> int:
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
+    env = demo_environment()
+    started = time.monotonic()
+    model = demo_model(rig, out, env)
+    if not BAG.exists():
+        run([tool("epmf"), "sim", "bag", "--rig", str(RIG), "--frames", str(args.frames), "--seed", str(DEMO_SEED),
+             "--storage", "mcap", "--out", str(BAG)], env)
+    labels_topic = "/segmenter/labels" if rig.output_topic == "~/labels" else rig.output_topic
+    recording = out / "recorded"
+    segment_and_record(rig, model, labels_topic, recording, out, env)
+
+    report = out / "report"
+    run([tool("epmf"), "eval", "--bag", str(recording), "--rig", str(RIG), "--predictions-topic", labels_topic,
+         "--report", str(report), "--no-progress"], env)
+    print(f"[demo] done in {time.monotonic() - started:.0f} s: {report}/report.md, {report}/per_distance.png; "
+          f"node log {out}/segmenter.log", flush=True)
+    return 0
+
+
+def demo_environment() -> dict[str, str]:
+    """This process's environment, on a DDS bus of its own unless the caller chose one."""
     env = dict(os.environ)
     env.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))  # not the car's bus, unless asked
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     # Clouds of 2 MB at 10 Hz need Fast DDS's large shared-memory segment in every process.
     env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(REPO / "config" / "fastdds_large_messages.xml"))
     env["PYTHONUNBUFFERED"] = "1"
+    return env
 
-    started = time.monotonic()
+
+def demo_model(rig: Rig, out: Path, env: dict[str, str]) -> Path:
+    """The rig's model, or an untrained small EPMF exported into `out` when the rig names none that exists."""
     model = rig.model_path
-    if model is None or not model.is_file():
-        # Until a trained model ships, run the whole chain with an untrained network: the plumbing is real,
-        # the labels are noise.
-        model = out / "untrained_small.onnx"
-        print(f"[demo] no trained model at {rig.model_path}: using an UNTRAINED small EPMF, labels are noise",
-              flush=True)
-        run([tool("epmf"), "export", "--init", "random", "--preset", "small", "--out", str(model)], env)
-    if not BAG.exists():
-        run([tool("epmf"), "sim", "bag", "--rig", str(RIG), "--frames", str(args.frames), "--seed", str(DEMO_SEED),
-             "--storage", "mcap", "--out", str(BAG)], env)
+    if model is not None and model.is_file():
+        return model
+    # Until a trained model ships, run the whole chain with an untrained network: the plumbing is real,
+    # the labels are noise.
+    model = out / "untrained_small.onnx"
+    print(f"[demo] no trained model at {rig.model_path}: using an UNTRAINED small EPMF, labels are noise",
+          flush=True)
+    run([tool("epmf"), "export", "--init", "random", "--preset", "small", "--out", str(model)], env)
+    return model
 
-    labels_topic = "/segmenter/labels" if rig.output_topic == "~/labels" else rig.output_topic
+
+def segment_and_record(rig: Rig, model: Path, labels_topic: str, recording: Path, out: Path,
+                       env: dict[str, str]) -> None:
+    """Start the node and the recorder, play the demo bag in real time, and stop both (logs in `out`)."""
     cloud = "sensor_msgs/msg/PointCloud2"
     record_topics = [f"{rig.lidar_topic}={cloud}", f"{labels_topic}={cloud}",
                      f"{rig.lidar_topic}{GROUND_TRUTH_SUFFIX}={cloud}"]
     for camera in rig.cameras:
         record_topics += [f"{camera.image_topic}=sensor_msgs/msg/Image",
                           f"{camera.info_topic}=sensor_msgs/msg/CameraInfo"]
-    recording = out / "recorded"
     processes = Processes(env)
     try:
         node = processes.start("node", [tool("segmenter"), "--ros-args", "--params-file", str(RIG), "-p",
@@ -124,13 +148,6 @@ def main(argv: list[str] | None = None) -> int:
         processes.stop(recorder)
     finally:
         processes.close()
-
-    report = out / "report"
-    run([tool("epmf"), "eval", "--bag", str(recording), "--rig", str(RIG), "--predictions-topic", labels_topic,
-         "--report", str(report), "--no-progress"], env)
-    print(f"[demo] done in {time.monotonic() - started:.0f} s: {report}/report.md, {report}/per_distance.png; "
-          f"node log {out}/segmenter.log", flush=True)
-    return 0
 
 
 def wait_for_log(log: Path, child: subprocess.Popen, marker: str, timeout: float = 90.0) -> None:

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from epmf_ros.errors import InputError
-from epmf_ros.geometry import lidar_to_pixel_matrix
+from epmf_ros.geometry import flat_pixel, lidar_to_pixel_matrix, unflat_pixel
 from epmf_ros.rig import Camera
 from epmf_ros.sim.materials import albedo
 from epmf_ros.sim.raycast import Caster, rotate
@@ -129,8 +129,8 @@ def _in_shadow(caster: Caster, points: np.ndarray, n: np.ndarray, sun: np.ndarra
     """Which hits facing the sun are shadowed. Shadow rays are cast from one pixel of each 2 x 2 block; the
     other pixels of the block take its answer where they show the same face, else cast their own."""
     w, h = model.width, model.height
-    rows, cols = np.divmod(hit, w)
-    anchor = (rows - rows % 2) * w + (cols - cols % 2)
+    rows, cols = unflat_pixel(hit, w)
+    anchor = flat_pixel(rows - rows % 2, cols - cols % 2, w)
     position = np.full(w * h, -1, dtype=np.int64)
     position[hit] = np.arange(len(hit))
     anchor_pos = position[anchor]  # -1: the anchor pixel shows sky

@@ -9,6 +9,7 @@ told apart mainly by appearance, while their LiDAR reflectivities overlap on pur
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -114,11 +115,40 @@ def _road_marks(x: np.ndarray, y: np.ndarray, marks: np.ndarray) -> np.ndarray:
     return (np.abs(y - yc) < hw) & (_frac(x / period) < duty)
 
 
+class _Hits(NamedTuple):
+    """The hit points of one material kind, with their materials' colours, parameters and noise."""
+
+    x: np.ndarray  # n, world frame, metres
+    y: np.ndarray
+    z: np.ndarray
+    normals: np.ndarray  # n x 3
+    a: np.ndarray  # n x 3: the material's first colour
+    b: np.ndarray  # n x 3: its second colour
+    p: np.ndarray  # n x k: its parameters (per kind: MaterialTable.add's callers)
+    amp: np.ndarray  # n x 1: its noise amplitude
+    grain: np.ndarray  # n x 1: fine noise in [-0.5, 0.5)
+    marks: np.ndarray  # the road's painted lines (y, half width, dash period, duty)
+
+
+class _Texture(NamedTuple):
+    color: np.ndarray  # n x 3
+    paint: np.ndarray | bool | None = None  # retro-reflective paint (None: none)
+    glow: np.ndarray | None = None  # emitted light (None: none)
+
+
 def albedo(points: np.ndarray, normals: np.ndarray, material: np.ndarray, mats: Materials,
            marks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Colour (n x 3, float32 in [0, 1]), retro-reflective paint mask (lane and bay lines, sign faces) and
-    emitted light (lit windows, in [0, 1]) at world-frame hit points. `marks` holds the road's painted lines
-    as rows (y, half width, dash period, duty)."""
+    """The surface seen at world-frame hit points, each material kind by its own texture.
+
+    Args:
+        points, normals: n x 3, world frame.
+        material: n material indices into `mats`.
+        marks: the road's painted lines as rows (y, half width, dash period, duty).
+
+    Returns:
+        Colour (n x 3, float32 in [0, 1]), the retro-reflective paint mask (lane and bay lines, sign faces)
+        and emitted light (lit windows, in [0, 1]).
+    """
     n = len(points)
     out = np.empty((n, 3), dtype=np.float32)
     paint = np.zeros(n, dtype=bool)
@@ -126,77 +156,121 @@ def albedo(points: np.ndarray, normals: np.ndarray, material: np.ndarray, mats: 
     kinds = mats.kind[material]
     for kind in np.flatnonzero(np.bincount(kinds, minlength=1)):
         sel = np.flatnonzero(kinds == kind)
-        m = material[sel]
-        x, y, z = points[sel, 0], points[sel, 1], points[sel, 2]
-        a, b = np.take(mats.color_a, m, axis=0), np.take(mats.color_b, m, axis=0)
-        p, amp = np.take(mats.params, m, axis=0), np.take(mats.noise, m)[:, None]
-        grain = (cell_hash(x * 23, y * 23 + z * 17, 3) - 0.5)[:, None]
-        if kind == ASPHALT:
-            shade = (value_noise(x * 0.7, y * 0.7, 1) - 0.5)[:, None] * 0.5 + grain * 0.8
-            col = a * (1 + amp * shade * 2)
-            mark = _road_marks(x, y, marks)
-            col[mark] = b[mark]
-            paint[sel] = mark
-        elif kind == PARKING:
-            size = p[:, 0]
-            u, v = x / size, y / size + 0.5 * (np.floor(x / size) % 2)
-            stone = cell_hash(u, v, 5)[:, None]
-            joint = ((_frac(u) < 0.12) | (_frac(v) < 0.12))[:, None]
-            col = a * (0.85 + 0.3 * stone) * np.where(joint, 0.7, 1.0)
-            line = (_frac((x - p[:, 2]) / p[:, 1]) * p[:, 1] < 2 * p[:, 4]) | (np.abs(y - p[:, 3]) < p[:, 4])
-            col[line] = b[line]
-            paint[sel] = line
-        elif kind == PAVERS:
-            size = p[:, 0]
-            u, v = x / size, (y + z) / size
-            tile = cell_hash(u, v, 7)[:, None]
-            joint = ((_frac(u) < p[:, 1]) | (_frac(v) < p[:, 1]))[:, None]
-            col = np.where(joint, b, a * (0.92 + 0.16 * tile)) * (1 + grain * amp)
-        elif kind == TERRAIN:
-            mix = np.clip(value_noise(x * 0.35, y * 0.35, 11) * 1.6 - 0.3, 0, 1)[:, None]
-            mid = (value_noise(x * 3, y * 3, 12) - 0.5)[:, None]
-            col = (a * (1 - mix) + b * mix) * (1 + 0.5 * mid + amp * grain * 3)
-        elif kind == FOLIAGE:
-            leaf = value_noise(x * 9 + z * 5, y * 9 - z * 7, 13)[:, None]
-            blot = value_noise(x * 1.5 + z, y * 1.5 - z, 14)[:, None]
-            col = (a * (1 - leaf * 0.6) + b * leaf * 0.6) * (0.7 + 0.6 * blot) * (1 + amp * grain * 4)
-        elif kind == FACADE:
-            along = np.where(np.abs(normals[sel, 1]) > np.abs(normals[sel, 0]), x, y)
-            fu = _frac(along / p[:, 2])
-            fz = _frac((z - p[:, 4]) / p[:, 3])
-            window = ((fu < p[:, 0] / p[:, 2]) & (fz > 0.3) & (fz < 0.3 + p[:, 1] / p[:, 3]) & (z > p[:, 4])
-                      & (np.abs(normals[sel, 2]) < 0.5))
-            pane = cell_hash(along / p[:, 2], (z - p[:, 4]) / p[:, 3], 17)[:, None]
-            col = a * (1 + amp * grain * 2 + 0.04 * (value_noise(along * 0.5, z * 0.5, 18) - 0.5)[:, None])
-            col = np.where(window[:, None], b * (0.7 + 0.6 * pane), col)
-            glow[sel[window]] = np.clip(pane[window, 0] - 0.55, 0, None) * 2.2  # lit rooms, after dark
-            roof = np.abs(normals[sel, 2]) > 0.5
-            col[roof] = a[roof] * 0.55
-        elif kind == BARK:
-            streak = value_noise((x + y) * 12, z * 1.2, 19)[:, None]
-            col = a * (0.7 + 0.5 * streak)
-        elif kind == SIGN:
-            centre = p[:, :3]
-            nx_, ny_ = normals[sel, 0], normals[sel, 1]
-            lateral = (x - centre[:, 0]) * -ny_ + (y - centre[:, 1]) * nx_
-            dz = z - centre[:, 2]
-            radius = p[:, 3]
-            r = np.where(p[:, 4] < 0.5, np.hypot(lateral, dz), np.maximum(np.abs(lateral), np.abs(dz)))
-            border = (r > 0.75 * radius) | ((np.abs(dz) < 0.12 * radius) & (np.abs(lateral) < 0.55 * radius))
-            col = np.where(border[:, None], b, a)
-            paint[sel] = True
-        elif kind == GLASS:
-            col = a * (0.6 + 0.8 * np.clip(normals[sel, 2:3], 0, 1)) + grain * 0.05
-        elif kind == HATCH:
-            stripe = _frac((x + y) / p[:, 0]) < p[:, 1]
-            col = np.where(stripe[:, None], b, a * (1 + grain * amp * 3))
-            paint[sel] = stripe
-        elif kind == SLATS:
-            along = np.where(np.abs(normals[sel, 1]) > np.abs(normals[sel, 0]), x, y)
-            slat = (_frac(along / p[:, 0]) < p[:, 1]) | (_frac(z / p[:, 2]) < 0.08)
-            col = np.where(slat[:, None], a, b) * (1 + grain * amp * 2)
-        else:  # FLAT, METAL
-            col = a * (1 + grain * amp * 2)
-        out[sel] = col
+        texture = _TEXTURES.get(kind, _plain)(_hits(points[sel], normals[sel], material[sel], mats, marks))
+        out[sel] = texture.color
+        if texture.paint is not None:
+            paint[sel] = texture.paint
+        if texture.glow is not None:
+            glow[sel] = texture.glow
     np.clip(out, 0, 1, out=out)
     return out, paint, glow
+
+
+def _hits(points: np.ndarray, normals: np.ndarray, m: np.ndarray, mats: Materials, marks: np.ndarray) -> _Hits:
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    a, b = np.take(mats.color_a, m, axis=0), np.take(mats.color_b, m, axis=0)
+    p, amp = np.take(mats.params, m, axis=0), np.take(mats.noise, m)[:, None]
+    grain = (cell_hash(x * 23, y * 23 + z * 17, 3) - 0.5)[:, None]
+    return _Hits(x, y, z, normals, a, b, p, amp, grain, marks)
+
+
+def _asphalt(h: _Hits) -> _Texture:
+    shade = (value_noise(h.x * 0.7, h.y * 0.7, 1) - 0.5)[:, None] * 0.5 + h.grain * 0.8
+    col = h.a * (1 + h.amp * shade * 2)
+    mark = _road_marks(h.x, h.y, h.marks)
+    col[mark] = h.b[mark]
+    return _Texture(col, paint=mark)
+
+
+def _parking(h: _Hits) -> _Texture:
+    """Cobbles with white bay lines (p: stone size, bay length, bay offset, line y, line half width)."""
+    x, y, p = h.x, h.y, h.p
+    size = p[:, 0]
+    u, v = x / size, y / size + 0.5 * (np.floor(x / size) % 2)
+    stone = cell_hash(u, v, 5)[:, None]
+    joint = ((_frac(u) < 0.12) | (_frac(v) < 0.12))[:, None]
+    col = h.a * (0.85 + 0.3 * stone) * np.where(joint, 0.7, 1.0)
+    line = (_frac((x - p[:, 2]) / p[:, 1]) * p[:, 1] < 2 * p[:, 4]) | (np.abs(y - p[:, 3]) < p[:, 4])
+    col[line] = h.b[line]
+    return _Texture(col, paint=line)
+
+
+def _pavers(h: _Hits) -> _Texture:
+    size = h.p[:, 0]
+    u, v = h.x / size, (h.y + h.z) / size
+    tile = cell_hash(u, v, 7)[:, None]
+    joint = ((_frac(u) < h.p[:, 1]) | (_frac(v) < h.p[:, 1]))[:, None]
+    return _Texture(np.where(joint, h.b, h.a * (0.92 + 0.16 * tile)) * (1 + h.grain * h.amp))
+
+
+def _terrain(h: _Hits) -> _Texture:
+    mix = np.clip(value_noise(h.x * 0.35, h.y * 0.35, 11) * 1.6 - 0.3, 0, 1)[:, None]
+    mid = (value_noise(h.x * 3, h.y * 3, 12) - 0.5)[:, None]
+    return _Texture((h.a * (1 - mix) + h.b * mix) * (1 + 0.5 * mid + h.amp * h.grain * 3))
+
+
+def _foliage(h: _Hits) -> _Texture:
+    x, y, z = h.x, h.y, h.z
+    leaf = value_noise(x * 9 + z * 5, y * 9 - z * 7, 13)[:, None]
+    blot = value_noise(x * 1.5 + z, y * 1.5 - z, 14)[:, None]
+    return _Texture((h.a * (1 - leaf * 0.6) + h.b * leaf * 0.6) * (0.7 + 0.6 * blot) * (1 + h.amp * h.grain * 4))
+
+
+def _facade(h: _Hits) -> _Texture:
+    """Walls with windows, some lit after dark, and dark roofs (p: window width, window height, bay width,
+    storey height, z where the storeys start)."""
+    z, p, normals = h.z, h.p, h.normals
+    along = np.where(np.abs(normals[:, 1]) > np.abs(normals[:, 0]), h.x, h.y)
+    fu = _frac(along / p[:, 2])
+    fz = _frac((z - p[:, 4]) / p[:, 3])
+    window = ((fu < p[:, 0] / p[:, 2]) & (fz > 0.3) & (fz < 0.3 + p[:, 1] / p[:, 3]) & (z > p[:, 4])
+              & (np.abs(normals[:, 2]) < 0.5))
+    pane = cell_hash(along / p[:, 2], (z - p[:, 4]) / p[:, 3], 17)[:, None]
+    col = h.a * (1 + h.amp * h.grain * 2 + 0.04 * (value_noise(along * 0.5, z * 0.5, 18) - 0.5)[:, None])
+    col = np.where(window[:, None], h.b * (0.7 + 0.6 * pane), col)
+    glow = np.zeros(len(z), dtype=np.float32)
+    glow[window] = np.clip(pane[window, 0] - 0.55, 0, None) * 2.2  # lit rooms, after dark
+    roof = np.abs(normals[:, 2]) > 0.5
+    col[roof] = h.a[roof] * 0.55
+    return _Texture(col, glow=glow)
+
+
+def _bark(h: _Hits) -> _Texture:
+    streak = value_noise((h.x + h.y) * 12, h.z * 1.2, 19)[:, None]
+    return _Texture(h.a * (0.7 + 0.5 * streak))
+
+
+def _sign(h: _Hits) -> _Texture:
+    """A round (p[4] < 0.5) or square plate with a border and a bar (p: centre x, y, z, radius, shape)."""
+    p = h.p
+    centre = p[:, :3]
+    nx_, ny_ = h.normals[:, 0], h.normals[:, 1]
+    lateral = (h.x - centre[:, 0]) * -ny_ + (h.y - centre[:, 1]) * nx_
+    dz = h.z - centre[:, 2]
+    radius = p[:, 3]
+    r = np.where(p[:, 4] < 0.5, np.hypot(lateral, dz), np.maximum(np.abs(lateral), np.abs(dz)))
+    border = (r > 0.75 * radius) | ((np.abs(dz) < 0.12 * radius) & (np.abs(lateral) < 0.55 * radius))
+    return _Texture(np.where(border[:, None], h.b, h.a), paint=True)
+
+
+def _glass(h: _Hits) -> _Texture:
+    return _Texture(h.a * (0.6 + 0.8 * np.clip(h.normals[:, 2:3], 0, 1)) + h.grain * 0.05)
+
+
+def _hatch(h: _Hits) -> _Texture:
+    stripe = _frac((h.x + h.y) / h.p[:, 0]) < h.p[:, 1]
+    return _Texture(np.where(stripe[:, None], h.b, h.a * (1 + h.grain * h.amp * 3)), paint=stripe)
+
+
+def _slats(h: _Hits) -> _Texture:
+    along = np.where(np.abs(h.normals[:, 1]) > np.abs(h.normals[:, 0]), h.x, h.y)
+    slat = (_frac(along / h.p[:, 0]) < h.p[:, 1]) | (_frac(h.z / h.p[:, 2]) < 0.08)
+    return _Texture(np.where(slat[:, None], h.a, h.b) * (1 + h.grain * h.amp * 2))
+
+
+def _plain(h: _Hits) -> _Texture:  # FLAT, METAL
+    return _Texture(h.a * (1 + h.grain * h.amp * 2))
+
+
+_TEXTURES = {ASPHALT: _asphalt, PARKING: _parking, PAVERS: _pavers, TERRAIN: _terrain, FOLIAGE: _foliage,
+             FACADE: _facade, BARK: _bark, SIGN: _sign, GLASS: _glass, HATCH: _hatch, SLATS: _slats}

@@ -12,7 +12,7 @@ import numpy as np
 
 from epmf_ros.geometry import fov_mask, project_points
 from epmf_ros.labels import CLASS_NAMES, to_training_ids
-from epmf_ros.sim.scene import LIGHTINGS
+from epmf_ros.sim.lighting import LIGHTINGS
 from epmf_ros.sim.simulate import Simulator
 
 DISTANCE_EDGES = (20.0, 40.0)  # metres: the bins 0-20, 20-40 and 40+ m of the per-distance shares
