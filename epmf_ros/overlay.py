@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -13,6 +14,9 @@ from epmf_ros.drawing import draw_points
 from epmf_ros.errors import InputError
 from epmf_ros.frame import CameraView
 from epmf_ros.geometry import CropPolicy, CropWindow, ViewGeometry, cac, project_points
+
+if TYPE_CHECKING:
+    from epmf_ros.rig import Camera, Rig
 
 
 def depth_colors(depth: np.ndarray, max_depth: float = 60.0) -> np.ndarray:
@@ -94,50 +98,16 @@ def run(args: argparse.Namespace) -> int:
 
     rig = load_rig(args.rig)
     points = read_points(Path(args.points), args.point_columns)
-    images: dict[str, np.ndarray] = {}
-    for item in args.image:
-        name, sep, file = item.partition("=")
-        if not sep:
-            raise InputError(f"--image {item!r}: expected CAMERA=FILE")
-        rig.camera(name)
-        images[name] = read_image(Path(file))
+    images = read_images(rig, args.image)
     out = Path(args.out)
-    policy = CropPolicy(stride=rig.crop.stride, size=rig.crop.size, extend_above=rig.crop.extend_above)
-    rules = None
     report: dict = {"points": int(len(points)), "cameras": {}}
+    rules = None
     if args.model:
-        from epmf_ros.engine import Engine
-        from epmf_ros.fusion import view_rules
-
-        info = Engine(args.model, warmup=False).info
-        rules = view_rules(rig, info)  # raises when the rig's cameras do not fit the model
-        report["model"] = {"path": str(args.model), "classes": len(info.classes), "keep": info.contract.keep,
-                           "canvas": info.contract.canvas, "pad_multiple": rules[rig.camera_names[0]].policy.stride}
+        rules, report["model"] = model_rules(rig, args.model)
     out.mkdir(parents=True, exist_ok=True)
     seen = np.zeros(len(points), dtype=np.int32)
     for camera in rig.cameras:
-        image = images.get(camera.name)
-        if camera.intrinsics is None:
-            raise InputError(f"{rig.source}: camera {camera.name} has no intrinsics for offline use")
-        if image is not None and image.shape[:2] != (camera.intrinsics.height, camera.intrinsics.width):
-            raise InputError(
-                f"camera {camera.name}: image is {image.shape[1]} x {image.shape[0]}, the rig says "
-                f"{camera.intrinsics.width} x {camera.intrinsics.height}"
-            )
-        view = camera.view(image)
-        if rules is None:
-            projection = project_points(points[:, :3], view.T_cam_lidar, view.intrinsics, view.rectified,
-                                        rig.min_depth)
-            geometry = cac(projection, view.intrinsics.width, view.intrinsics.height, policy)
-            picture = view_overlay(points, view, geometry, depth_colors(projection.depth[geometry.index]))
-        else:
-            # What the model will look at: its resize, keep rule and canvas (the pipeline's own functions).
-            from epmf_ros.fusion import resize_view, view_geometry
-
-            view = resize_view(view, rules[camera.name].resize)
-            _, geometry = view_geometry(points, view, rules[camera.name].policy, rig.min_depth)
-            depth = points[geometry.index, :3] @ view.T_cam_lidar[2, :3] + view.T_cam_lidar[2, 3]
-            picture = canvas_overlay(points, view, geometry, depth_colors(depth))
+        view, geometry, picture = camera_overlay(rig, camera, images.get(camera.name), points, rules)
         seen[geometry.index] += 1
         cv2.imwrite(str(out / f"{camera.name}.png"), picture[:, :, ::-1])
         report["cameras"][camera.name] = {"in_view": int(len(geometry.index)), "crop": geometry.window.as_dict()}
@@ -150,18 +120,72 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report))
     else:
-        if "model" in report:
-            model = report["model"]
-            print(f"{model['path']}: keeps points by rule '{model['keep']}', canvas '{model['canvas']}' "
-                  f"(multiples of {model['pad_multiple']})")
-        print(f"{report['points']} points, {report['in_any_view']} in a camera view, "
-              f"{report['in_two_or_more']} in two or more; overlays in {out}/")
-        for name, cam in report["cameras"].items():
-            crop = cam["crop"]
-            seen_as = f" of the {cam['image']['height']} x {cam['image']['width']} image" if "image" in cam else ""
-            print(f"  {name}: {cam['in_view']} in view, {'canvas' if seen_as else 'crop'} {crop['height']} x "
-                  f"{crop['width']} at row {crop['row']}, col {crop['col']}{seen_as}")
+        print_report(report, out)
     return 0
+
+
+def read_images(rig: Rig, items: list[str]) -> dict[str, np.ndarray]:
+    """--image CAMERA=FILE arguments, each camera a camera of the rig, as RGB images by camera name."""
+    images: dict[str, np.ndarray] = {}
+    for item in items:
+        name, sep, file = item.partition("=")
+        if not sep:
+            raise InputError(f"--image {item!r}: expected CAMERA=FILE")
+        rig.camera(name)
+        images[name] = read_image(Path(file))
+    return images
+
+
+def model_rules(rig: Rig, model: str) -> tuple[dict, dict]:
+    """The model's rules per camera (fusion.view_rules: raises when the rig's cameras do not fit it) and
+    what the report says of the model."""
+    from epmf_ros.engine import Engine
+    from epmf_ros.fusion import view_rules
+
+    info = Engine(model, warmup=False).info
+    rules = view_rules(rig, info)
+    return rules, {"path": str(model), "classes": len(info.classes), "keep": info.contract.keep,
+                   "canvas": info.contract.canvas, "pad_multiple": rules[rig.camera_names[0]].policy.stride}
+
+
+def camera_overlay(rig: Rig, camera: Camera, image: np.ndarray | None, points: np.ndarray, rules: dict | None
+                   ) -> tuple[CameraView, ViewGeometry, np.ndarray]:
+    """One camera's (view, geometry, picture): the rig's CAC window, or with `rules` what the model will
+    look at (its resize, keep rule and canvas, by the pipeline's own functions)."""
+    if camera.intrinsics is None:
+        raise InputError(f"{rig.source}: camera {camera.name} has no intrinsics for offline use")
+    if image is not None and image.shape[:2] != (camera.intrinsics.height, camera.intrinsics.width):
+        raise InputError(
+            f"camera {camera.name}: image is {image.shape[1]} x {image.shape[0]}, the rig says "
+            f"{camera.intrinsics.width} x {camera.intrinsics.height}"
+        )
+    view = camera.view(image)
+    if rules is None:
+        policy = CropPolicy(stride=rig.crop.stride, size=rig.crop.size, extend_above=rig.crop.extend_above)
+        projection = project_points(points[:, :3], view.T_cam_lidar, view.intrinsics, view.rectified,
+                                    rig.min_depth)
+        geometry = cac(projection, view.intrinsics.width, view.intrinsics.height, policy)
+        return view, geometry, view_overlay(points, view, geometry, depth_colors(projection.depth[geometry.index]))
+    from epmf_ros.fusion import resize_view, view_geometry
+
+    view = resize_view(view, rules[camera.name].resize)
+    _, geometry = view_geometry(points, view, rules[camera.name].policy, rig.min_depth)
+    depth = points[geometry.index, :3] @ view.T_cam_lidar[2, :3] + view.T_cam_lidar[2, 3]
+    return view, geometry, canvas_overlay(points, view, geometry, depth_colors(depth))
+
+
+def print_report(report: dict, out: Path) -> None:
+    if "model" in report:
+        model = report["model"]
+        print(f"{model['path']}: keeps points by rule '{model['keep']}', canvas '{model['canvas']}' "
+              f"(multiples of {model['pad_multiple']})")
+    print(f"{report['points']} points, {report['in_any_view']} in a camera view, "
+          f"{report['in_two_or_more']} in two or more; overlays in {out}/")
+    for name, cam in report["cameras"].items():
+        crop = cam["crop"]
+        seen_as = f" of the {cam['image']['height']} x {cam['image']['width']} image" if "image" in cam else ""
+        print(f"  {name}: {cam['in_view']} in view, {'canvas' if seen_as else 'crop'} {crop['height']} x "
+              f"{crop['width']} at row {crop['row']}, col {crop['col']}{seen_as}")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
