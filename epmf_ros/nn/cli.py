@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from epmf_ros.model_info import MODEL_KINDS, ModelKind
-from epmf_ros.nn.presets import PRESETS
+from epmf_ros.nn.presets import MODEL_KINDS, PRESETS
 from epmf_ros.profiles import PROFILES
 
 
@@ -46,7 +45,7 @@ def register(subparsers) -> None:
     export.add_argument("--out", required=True, metavar="MODEL.onnx")
     export.add_argument("--preset", default="small", choices=sorted(PRESETS),
                         help="network size for --init random (default: small)")
-    export.add_argument("--model", default=ModelKind.EPMF.value, choices=MODEL_KINDS, help="network for --init random")
+    export.add_argument("--model", default="epmf", choices=MODEL_KINDS, help="network for --init random")
     export.add_argument("--classes", type=int, default=None, help="class count for --init random (default 20)")
     export.add_argument("--seed", type=int, default=0, help="seed of --init random")
     export.add_argument("--set", action="append", default=[], metavar="NAME=INT",

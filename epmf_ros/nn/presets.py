@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 from epmf_ros.errors import InputError
+from epmf_ros.model_info import MODEL_KINDS  # noqa: F401 (nn/cli.py reads it here)
 
 
 class LidarStem(str, Enum):
