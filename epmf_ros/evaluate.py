@@ -1,70 +1,37 @@
 """Replay recorded drives through the node's own sync and FusionPipeline and score them per distance
 (paper Sec. 4.4).
 
-A source is a rosbag2 file (read by epmf_ros.ros.bags, imported only when a bag is opened, so this module
-imports no ROS), a SemanticKITTI-layout dataset folder or a nuScenes dataroot (epmf_ros.datasets). Each
-yields Samples: a Frame, its ground truth as training ids and, for `--predictions-topic`, the labels a live
-node recorded. Every predictor (an ONNX model run through FusionPipeline, or the recorded labels) is scored
-on every Sample into its own MetricsAccumulator. Work splits into Tasks (one per bag, or a slice of a
-dataset) that run in worker processes and merge by addition.
+A source is a rosbag2 file, a SemanticKITTI-layout dataset folder or a nuScenes dataroot
+(epmf_ros.eval_sources). Each yields Samples: a Frame, its ground truth as training ids and, for
+`--predictions-topic`, the labels a live node recorded. Every predictor (an ONNX model run through
+FusionPipeline, or the recorded labels) is scored on every Sample into its own MetricsAccumulator. Work
+splits into Tasks (one per bag, or a slice of a dataset) that run in worker processes (epmf_ros.workers)
+and merge by addition.
 """
 
 from __future__ import annotations
 
-import multiprocessing
-import queue
-import sys
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from epmf_ros.datasets import nuscenes
-from epmf_ros.datasets.semantickitti import (
-    frame_stamp_ns,
-    load_frame,
-    load_labels,
-    open_sequence,
-    read_times,
-    sequence_dirs,
-)
 from epmf_ros.engine import Engine
 from epmf_ros.errors import InputError
-from epmf_ros.frame import Frame
+from epmf_ros.eval_sources import Sample, Task, open_samples
 from epmf_ros.fusion import FusionPipeline, camera_coverage
 from epmf_ros.labels import LEARNING_MAPS, learning_lut
 from epmf_ros.metrics import DEFAULT_EDGES, MetricsAccumulator, confusion_matrix, mean_iou
 from epmf_ros.rig import Rig, load_rig
 from epmf_ros.system import available_cores
-from epmf_ros.topics import ground_truth_topic
+from epmf_ros.workers import run_in_processes
 
 STAGES = ("read", "preprocess", "inference", "metrics", "save")
 PROTOCOLS = ("all-cameras", "front-view")  # fuse and score every rig camera, or only its first (front) one
-
-
-@dataclass(frozen=True)
-class Sample:
-    """One synchronised frame with its ground truth (training ids, index-aligned with the points)."""
-
-    frame: Frame
-    gt: np.ndarray
-    recorded: np.ndarray | None = None  # training ids a live node published for this cloud
-    source: str = ""  # the bag, or the dataset's sequence or scene, the frame came from
-
-
-@dataclass(frozen=True)
-class Task:
-    """One worker's share of the run: a whole bag, or frames [start, stop) of a dataset folder."""
-
-    kind: str  # "bag" | "dataset"
-    path: str
-    start: int = 0
-    stop: int | None = None
 
 
 @dataclass(frozen=True)
@@ -165,11 +132,6 @@ def label_lut(spec: str | None) -> np.ndarray:
     return learning_lut(mapping)
 
 
-def to_training(raw: np.ndarray, lut: np.ndarray) -> np.ndarray:
-    """Raw ids (SemanticKITTI packs the instance id in the upper 16 bits) through the lookup table."""
-    return lut[np.asarray(raw).astype(np.uint32) & 0xFFFF]
-
-
 def model_names(models: Iterable[str], predictions_topic: str | None) -> list[str]:
     """Report names: each model file's stem (numbered where two collide), then the recorded topic."""
     names: list[str] = []
@@ -261,118 +223,6 @@ def point_range(points: np.ndarray) -> np.ndarray:
     """Distance of each point from the LiDAR origin (m), the quantity the paper bins."""
     xyz = np.asarray(points, dtype=np.float64)[:, :3]
     return np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
-
-
-def open_samples(task: Task, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
-    """The Samples of one task, in stamp (or file) order; frames that cannot be scored are counted in
-    `skipped` by reason."""
-    if task.kind == "bag":
-        return bag_samples(task.path, settings, rig, lut, skipped)
-    return dataset_samples(task, rig, lut, skipped, settings)
-
-
-def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
-    """A bag through the node's sync and frame assembly (epmf_ros.ros.bags); ground truth and recorded
-    labels are joined to clouds by stamp. Frames without either are skipped, so that every predictor is
-    scored on the same frames; a bag where no ground truth meets a cloud is an error."""
-    from epmf_ros.ros.bags import ReadStats, read_frames  # rosbags: only when a bag is read
-
-    gt_topic = settings.gt_topic or ground_truth_topic(rig.lidar_topic)
-    stats = ReadStats()
-    scored = 0
-    for item in read_frames([path], rig, gt_topic, settings.predictions_topic, stats, _warn):
-        if item.labels is None:
-            skipped["without ground truth"] += 1
-            continue
-        if settings.predictions_topic and item.predictions is None:
-            skipped["without recorded prediction"] += 1
-            continue
-        scored += 1
-        yield Sample(item.frame, to_training(item.labels, lut), item.predictions, Path(path).name)
-    if stats.skipped:
-        skipped["undecodable"] += len(stats.skipped)
-    if scored == 0 and stats.without_gt:
-        raise InputError(f"{path}: ground truth on {gt_topic} matches no cloud on {rig.lidar_topic} "
-                         f"({stats.without_gt} clouds, none with a ground-truth cloud of the same stamp)")
-    if scored == 0 and settings.predictions_topic and stats.frames:
-        raise InputError(f"{path}: predictions on {settings.predictions_topic} match no cloud with ground truth")
-
-
-def _warn(line: str) -> None:
-    print(line, file=sys.stderr)
-
-
-def dataset_frames(root: str, settings: Settings | None = None) -> list:
-    """Every frame of a dataset: (sequence, position) of a SemanticKITTI-layout folder, sequences in name
-    order; or the keyframes of a nuScenes dataroot, scenes in the order given (or by name)."""
-    if nuscenes.is_dataroot(root):
-        version = settings.version if settings and settings.version else nuscenes.find_version(root)
-        dataset = nuscenes.NuScenes(root, version)
-        scenes = list(settings.scenes) if settings and settings.scenes else sorted(dataset.scenes)
-        return [key for scene in scenes for key in dataset.keyframes(scene)]
-    if settings is not None and settings.scenes:
-        raise InputError(f"{root}: --scene is for nuScenes; this is a SemanticKITTI-layout folder")
-    return [(sequence, i) for path in sequence_dirs(root)
-            for sequence in [open_sequence(path)] for i in range(len(sequence.frame_ids))]
-
-
-def dataset_length(root: str, settings: Settings | None = None) -> int:
-    return len(dataset_frames(root, settings))
-
-
-def dataset_samples(task: Task, rig: Rig, lut: np.ndarray, skipped: Counter,
-                    settings: Settings | None = None) -> Iterator[Sample]:
-    """Frames [start, stop) of a dataset; frames without ground truth (labels/, lidarseg) are skipped."""
-    times: dict[Path, np.ndarray | None] = {}
-    for item in dataset_frames(task.path, settings)[task.start:task.stop]:
-        if isinstance(item, nuscenes.Keyframe):
-            if item.labels is None:
-                skipped["without ground truth"] += 1
-                continue
-            frame = nuscenes.load_frame(item, rig.camera_names)
-            raw = nuscenes.read_labels(item.labels, len(frame.points))
-            yield Sample(frame, to_training(raw, lut), source=item.scene)
-            continue
-        sequence, position = item
-        frame_id = sequence.frame_ids[position]
-        frame = load_frame(sequence, frame_id, rig)
-        raw = load_labels(sequence, frame_id, len(frame.points))
-        if raw is None:
-            skipped["without ground truth"] += 1
-            continue
-        if sequence.path not in times:
-            times[sequence.path] = read_times(sequence)
-        frame = replace(frame, stamp_ns=frame_stamp_ns(times[sequence.path], position))
-        yield Sample(frame, to_training(raw, lut), source=sequence.name)
-
-
-def bag_clouds(path: str, lidar_topic: str) -> int:
-    """Clouds recorded on the LiDAR topic (from the bag's index; 0 when the topic is absent)."""
-    from epmf_ros.ros.bags import open_bag
-
-    reader = open_bag(Path(path))
-    try:
-        topic = reader.topics.get(lidar_topic)
-        return int(topic.msgcount) if topic is not None else 0
-    finally:
-        reader.close()
-
-
-def make_tasks(
-    bags: list[str] | None, dataset: str | None, workers: int, max_frames: int | None, lidar_topic: str = "",
-    settings: Settings | None = None,
-) -> tuple[list[Task], int]:
-    """One task per bag, or the dataset's first `max_frames` frames cut into one slice per worker; and the
-    number of frames to expect (for the progress bar)."""
-    limit = max_frames if max_frames is not None else float("inf")
-    if bags:
-        total = sum(min(bag_clouds(bag, lidar_topic), limit) for bag in bags)
-        return [Task("bag", str(bag)) for bag in bags], int(total)
-    n = dataset_length(dataset, settings)
-    if max_frames is not None:
-        n = min(n, max_frames)
-    bounds = np.linspace(0, n, max(1, min(workers, n)) + 1).round().astype(int)
-    return [Task("dataset", str(dataset), int(a), int(b)) for a, b in zip(bounds, bounds[1:], strict=False)], n
 
 
 def in_camera_view(samples: Iterable[Sample], rig: Rig, info: object | None = None) -> Iterator[Sample]:
@@ -488,18 +338,6 @@ def number_saved(partial: Partial) -> None:
             path.rename(path.with_name(f"{i:06d}_{tag}.npz" if tag else f"{i:06d}.npz"))
 
 
-_progress_queue = None
-
-
-def _init_worker(progress_queue) -> None:
-    global _progress_queue
-    _progress_queue = progress_queue
-
-
-def _worker(task: Task, task_index: int, settings: Settings) -> Partial:
-    return run_task(task, task_index, settings, _progress_queue.put)
-
-
 def evaluate(
     tasks: list[Task], settings: Settings, workers: int = 1, progress: Callable[[int], None] | None = None
 ) -> Partial:
@@ -512,41 +350,11 @@ def evaluate(
     else:
         if settings.threads is None:
             # The workers share the cores: one ONNX Runtime thread pool per process, not N full ones.
-            settings = Settings(**{**settings.__dict__, "threads": max(1, available_cores() // workers)})
-        partials = _run_pool(tasks, settings, workers, progress)
+            settings = replace(settings, threads=max(1, available_cores() // workers))
+        partials = run_in_processes(run_task, [(task, i, settings) for i, task in enumerate(tasks)], workers,
+                                    progress)
     result = partials[0]
     for partial in partials[1:]:
         result = result.merge(partial)
     number_saved(result)
     return result
-
-
-def _run_pool(tasks: list[Task], settings: Settings, workers: int, progress) -> list[Partial]:
-    # spawn: a fresh interpreter per worker, no inherited ONNX Runtime or tqdm threads
-    context = multiprocessing.get_context("spawn")
-    ticks = context.Queue()
-    with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker, initargs=(ticks,)) as pool:
-        futures = [pool.submit(_worker, task, i, settings) for i, task in enumerate(tasks)]
-        pending = set(futures)
-        try:
-            while pending:
-                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                _drain(ticks, progress)
-                for future in done:
-                    future.result()  # a worker's InputError surfaces here
-        except BaseException:
-            for future in pending:
-                future.cancel()
-            raise
-        _drain(ticks, progress)
-        return [future.result() for future in futures]
-
-
-def _drain(ticks, progress) -> None:
-    while True:
-        try:
-            n = ticks.get_nowait()
-        except queue.Empty:
-            return
-        if progress is not None:
-            progress(n)

@@ -95,7 +95,8 @@ def _check(args) -> None:
 def run(args) -> int:
     from tqdm import tqdm
 
-    from epmf_ros.evaluate import Settings, evaluate, label_lut, make_tasks, run_classes
+    from epmf_ros.eval_sources import make_tasks
+    from epmf_ros.evaluate import Settings, evaluate, label_lut, run_classes
     from epmf_ros.report import distance_table, write_per_frame, write_report
     from epmf_ros.rig import load_rig
 

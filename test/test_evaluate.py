@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from epmf_ros.errors import InputError
+from epmf_ros.eval_sources import to_training
 from epmf_ros.evaluate import (
     Sample,
     StageTimes,
@@ -21,7 +22,6 @@ from epmf_ros.evaluate import (
     recorded_predictor,
     safe_name,
     score_samples,
-    to_training,
 )
 from epmf_ros.frame import Frame
 from epmf_ros.fusion import FusionPipeline

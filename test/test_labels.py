@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import yaml
 
-from epmf_ros.evaluate import label_lut, to_training
+from epmf_ros.eval_sources import to_training
+from epmf_ros.evaluate import label_lut
 from epmf_ros.labels import (
     CLASS_NAMES,
     LEARNING_MAP,

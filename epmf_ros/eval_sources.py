@@ -1,0 +1,181 @@
+"""Where `epmf eval` reads its frames: rosbag2 files (through epmf_ros.ros.bags, imported only when a bag
+is opened, so this module imports no ROS), SemanticKITTI-layout dataset folders and nuScenes dataroots
+(epmf_ros.datasets). Each yields Samples, and `make_tasks` cuts the run into Tasks for the workers.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+from enum import Enum
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from epmf_ros.datasets import nuscenes
+from epmf_ros.datasets.semantickitti import (
+    frame_stamp_ns,
+    load_frame,
+    load_labels,
+    open_sequence,
+    read_times,
+    sequence_dirs,
+)
+from epmf_ros.errors import InputError
+from epmf_ros.frame import Frame
+from epmf_ros.rig import Rig
+from epmf_ros.topics import ground_truth_topic
+
+if TYPE_CHECKING:
+    from epmf_ros.evaluate import Settings
+
+
+class Source(str, Enum):
+    """What a Task reads. str-valued: a Task pickles to the workers and compares as the plain string."""
+
+    BAG = "bag"
+    DATASET = "dataset"  # a SemanticKITTI-layout folder or a nuScenes dataroot
+
+    def __str__(self) -> str:
+        return self.value
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One synchronised frame with its ground truth (training ids, index-aligned with the points)."""
+
+    frame: Frame
+    gt: np.ndarray
+    recorded: np.ndarray | None = None  # training ids a live node published for this cloud
+    source: str = ""  # the bag, or the dataset's sequence or scene, the frame came from
+
+
+@dataclass(frozen=True)
+class Task:
+    """One worker's share of the run: a whole bag, or frames [start, stop) of a dataset folder."""
+
+    kind: Source
+    path: str
+    start: int = 0
+    stop: int | None = None
+
+
+def to_training(raw: np.ndarray, lut: np.ndarray) -> np.ndarray:
+    """Raw ids (SemanticKITTI packs the instance id in the upper 16 bits) through the lookup table."""
+    return lut[np.asarray(raw).astype(np.uint32) & 0xFFFF]
+
+
+def open_samples(task: Task, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
+    """The Samples of one task, in stamp (or file) order; frames that cannot be scored are counted in
+    `skipped` by reason."""
+    if task.kind == Source.BAG:
+        return bag_samples(task.path, settings, rig, lut, skipped)
+    return dataset_samples(task, rig, lut, skipped, settings)
+
+
+def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
+    """A bag through the node's sync and frame assembly (epmf_ros.ros.bags); ground truth and recorded
+    labels are joined to clouds by stamp. Frames without either are skipped, so that every predictor is
+    scored on the same frames; a bag where no ground truth meets a cloud is an error."""
+    from epmf_ros.ros.bags import ReadStats, read_frames  # rosbags: only when a bag is read
+
+    gt_topic = settings.gt_topic or ground_truth_topic(rig.lidar_topic)
+    stats = ReadStats()
+    scored = 0
+    for item in read_frames([path], rig, gt_topic, settings.predictions_topic, stats, warn):
+        if item.labels is None:
+            skipped["without ground truth"] += 1
+            continue
+        if settings.predictions_topic and item.predictions is None:
+            skipped["without recorded prediction"] += 1
+            continue
+        scored += 1
+        yield Sample(item.frame, to_training(item.labels, lut), item.predictions, Path(path).name)
+    if stats.skipped:
+        skipped["undecodable"] += len(stats.skipped)
+    if scored == 0 and stats.without_gt:
+        raise InputError(f"{path}: ground truth on {gt_topic} matches no cloud on {rig.lidar_topic} "
+                         f"({stats.without_gt} clouds, none with a ground-truth cloud of the same stamp)")
+    if scored == 0 and settings.predictions_topic and stats.frames:
+        raise InputError(f"{path}: predictions on {settings.predictions_topic} match no cloud with ground truth")
+
+
+def warn(line: str) -> None:
+    """A warning of the evaluator: one line on stderr, beside the progress bar."""
+    print(line, file=sys.stderr)
+
+
+def dataset_frames(root: str, settings: Settings | None = None) -> list:
+    """Every frame of a dataset: (sequence, position) of a SemanticKITTI-layout folder, sequences in name
+    order; or the keyframes of a nuScenes dataroot, scenes in the order given (or by name)."""
+    if nuscenes.is_dataroot(root):
+        version = settings.version if settings and settings.version else nuscenes.find_version(root)
+        dataset = nuscenes.NuScenes(root, version)
+        scenes = list(settings.scenes) if settings and settings.scenes else sorted(dataset.scenes)
+        return [key for scene in scenes for key in dataset.keyframes(scene)]
+    if settings is not None and settings.scenes:
+        raise InputError(f"{root}: --scene is for nuScenes; this is a SemanticKITTI-layout folder")
+    return [(sequence, i) for path in sequence_dirs(root)
+            for sequence in [open_sequence(path)] for i in range(len(sequence.frame_ids))]
+
+
+def dataset_length(root: str, settings: Settings | None = None) -> int:
+    return len(dataset_frames(root, settings))
+
+
+def dataset_samples(task: Task, rig: Rig, lut: np.ndarray, skipped: Counter,
+                    settings: Settings | None = None) -> Iterator[Sample]:
+    """Frames [start, stop) of a dataset; frames without ground truth (labels/, lidarseg) are skipped."""
+    times: dict[Path, np.ndarray | None] = {}
+    for item in dataset_frames(task.path, settings)[task.start:task.stop]:
+        if isinstance(item, nuscenes.Keyframe):
+            if item.labels is None:
+                skipped["without ground truth"] += 1
+                continue
+            frame = nuscenes.load_frame(item, rig.camera_names)
+            raw = nuscenes.read_labels(item.labels, len(frame.points))
+            yield Sample(frame, to_training(raw, lut), source=item.scene)
+            continue
+        sequence, position = item
+        frame_id = sequence.frame_ids[position]
+        frame = load_frame(sequence, frame_id, rig)
+        raw = load_labels(sequence, frame_id, len(frame.points))
+        if raw is None:
+            skipped["without ground truth"] += 1
+            continue
+        if sequence.path not in times:
+            times[sequence.path] = read_times(sequence)
+        frame = replace(frame, stamp_ns=frame_stamp_ns(times[sequence.path], position))
+        yield Sample(frame, to_training(raw, lut), source=sequence.name)
+
+
+def bag_clouds(path: str, lidar_topic: str) -> int:
+    """Clouds recorded on the LiDAR topic (from the bag's index; 0 when the topic is absent)."""
+    from epmf_ros.ros.bags import open_bag
+
+    reader = open_bag(Path(path))
+    try:
+        topic = reader.topics.get(lidar_topic)
+        return int(topic.msgcount) if topic is not None else 0
+    finally:
+        reader.close()
+
+
+def make_tasks(
+    bags: list[str] | None, dataset: str | None, workers: int, max_frames: int | None, lidar_topic: str = "",
+    settings: Settings | None = None,
+) -> tuple[list[Task], int]:
+    """One task per bag, or the dataset's first `max_frames` frames cut into one slice per worker; and the
+    number of frames to expect (for the progress bar)."""
+    limit = max_frames if max_frames is not None else float("inf")
+    if bags:
+        total = sum(min(bag_clouds(bag, lidar_topic), limit) for bag in bags)
+        return [Task(Source.BAG, str(bag)) for bag in bags], int(total)
+    n = dataset_length(dataset, settings)
+    if max_frames is not None:
+        n = min(n, max_frames)
+    bounds = np.linspace(0, n, max(1, min(workers, n)) + 1).round().astype(int)
+    return [Task(Source.DATASET, str(dataset), int(a), int(b)) for a, b in zip(bounds, bounds[1:], strict=False)], n
