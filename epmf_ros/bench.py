@@ -55,6 +55,7 @@ def _node(args: argparse.Namespace) -> int:
 
 
 def register(subparsers) -> None:
+    """The `epmf bench` subcommands (flops, engine, preprocess, node)."""
     bench = subparsers.add_parser("bench", help="benchmarks", description=__doc__,
                                   formatter_class=argparse.RawDescriptionHelpFormatter)
     kinds = bench.add_subparsers(dest="bench", metavar="BENCH", required=True)

@@ -69,6 +69,7 @@ def run(command: list[str], env: dict[str, str]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """`make demo`: the node on the demo bag, recorded and scored, as a user would run them."""
     parser = argparse.ArgumentParser(prog="make demo", description=__doc__)
     parser.add_argument("--out", default=str(REPO / "out" / "demo"), help="folder for logs, recording and report")
     parser.add_argument("--frames", type=int, default=DEMO_FRAMES, help="frames of a newly generated demo bag")

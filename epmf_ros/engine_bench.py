@@ -47,6 +47,16 @@ def _percentiles(seconds: list[float]) -> dict:
 
 
 def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager: bool) -> dict:
+    """Time the node's three stages on `frames` synthetic scans through the rig's pipeline.
+
+    Args:
+        model: the ONNX model; rig_path: the rig YAML.
+        threads: ONNX Runtime intra-op threads; None: the rig's.
+        eager: also time the PyTorch network eagerly, when torch is installed.
+
+    Returns:
+        The figures `epmf bench engine` prints (milliseconds per stage, threads, crops).
+    """
     if frames < 1:
         raise InputError(f"--frames must be at least 1, got {frames}")
     rig = load_rig(rig_path)
@@ -101,6 +111,7 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
 
 
 def main(args: argparse.Namespace) -> int:
+    """`epmf bench engine`: measure and print the table (or JSON)."""
     result = measure(Path(args.model), Path(args.rig), args.frames, args.threads, not args.no_eager)
     if args.json:
         print(json.dumps(result))

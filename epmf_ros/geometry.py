@@ -36,6 +36,7 @@ class Intrinsics:
         return cls(width=width, height=height, K=K, P=np.hstack([K, np.zeros((3, 1))]))
 
     def validate(self, where: str) -> None:
+        """Raise InputError, naming `where`, unless the image size is positive and K, R, P have their shapes."""
         if self.width <= 0 or self.height <= 0:
             raise InputError(f"{where}: image size {self.width} x {self.height} is not positive")
         if self.P.shape != (3, 4) or self.K.shape != (3, 3) or self.R.shape != (3, 3):

@@ -92,6 +92,7 @@ def read_image(path: Path) -> np.ndarray:
 
 
 def run(args: argparse.Namespace) -> int:
+    """`epmf overlay`: one PNG per camera in --out, and the counts of points in view."""
     import cv2
 
     from epmf_ros.rig import load_rig
@@ -175,6 +176,7 @@ def camera_overlay(rig: Rig, camera: Camera, image: np.ndarray | None, points: n
 
 
 def print_report(report: dict, out: Path) -> None:
+    """The counts of `run` as lines, one per camera."""
     if "model" in report:
         model = report["model"]
         print(f"{model['path']}: keeps points by rule '{model['keep']}', canvas '{model['canvas']}' "
@@ -189,6 +191,7 @@ def print_report(report: dict, out: Path) -> None:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """The `epmf overlay` subcommand."""
     parser = subparsers.add_parser(
         "overlay", help="draw a scan on the camera images to check a rig's calibration",
         description="Writes one PNG per camera: the points coloured by depth on the image, the CAC window outlined.",

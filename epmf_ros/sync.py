@@ -140,6 +140,7 @@ class ApproximateSync:
         return self._release()
 
     def add_image(self, camera: str, stamp_ns: int, image: Any) -> list[MatchedSet]:
+        """Queue one camera's image by its shifted stamp; returns the sets this completes."""
         state = self._camera(camera)
         shifted = stamp_ns + state.offset_ns
         self.stats.images_in += 1
@@ -157,6 +158,7 @@ class ApproximateSync:
         return self._release()
 
     def add_cloud(self, stamp_ns: int, cloud: Any) -> list[MatchedSet]:
+        """Queue a cloud (a late or repeated stamp is dropped); returns the sets this completes."""
         self.stats.clouds_in += 1
         stamps = [stamp for stamp, _ in self._clouds]
         if (self._last_emitted is not None and stamp_ns <= self._last_emitted) or stamp_ns in stamps:

@@ -98,6 +98,7 @@ class InferenceNet(nn.Module):
 
     def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None, pixel: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Labels and confidences (B, N) of the flat pixels `pixel` (B, N) of the LiDAR image."""
         camera = None if self.camera_stream_encoder is None else self.camera_stream_encoder(rgb)
         feature = self.lidar_stream.point_features(lidar, pixel, camera)
         # Only the points' pixels are classified: a full map would be mostly empty pixels, and its

@@ -41,6 +41,7 @@ class CameraRender:
 
 
 def camera_model(camera: Camera) -> CameraModel:
+    """The rig camera as the renderer needs it: a rectified pinhole and its rays; InputError otherwise."""
     if camera.intrinsics is None:
         raise InputError(f"camera {camera.name}: the simulator needs intrinsics in the rig")
     if camera.intrinsics.distortion_model not in ("", "none") and np.any(camera.intrinsics.D) \

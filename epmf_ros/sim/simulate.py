@@ -110,6 +110,7 @@ class Simulator:
         return scan(self.caster(index), scene, normals, self.pose(index), self.lidar, rng, self._beams), rng
 
     def frame(self, index: int) -> SimFrame:
+        """Frame `index`: the scan, every camera's render and the poses, all a function of (seed, index) only."""
         began, began_cpu = time.perf_counter(), time.process_time()
         scene, _, normals, _ = self.scene(index // self.frames_per_scene)
         pose = self.pose(index)

@@ -19,6 +19,7 @@ DISTANCE_EDGES = (20.0, 40.0)  # metres: the bins 0-20, 20-40 and 40+ m of the p
 
 
 def set_statistics(sim: Simulator, frames: Iterable[int], progress: bool = True) -> dict:
+    """Per-class point counts of the frames, in all and in view, per distance bin and per lighting."""
     from tqdm import tqdm
 
     classes = len(CLASS_NAMES)
@@ -62,6 +63,7 @@ def set_statistics(sim: Simulator, frames: Iterable[int], progress: bool = True)
 
 
 def format_statistics(stats: dict) -> str:
+    """`set_statistics`' counts as the table `epmf sim stats` prints."""
     all_, view = stats["counts_all"], stats["counts_view"]
     mix = ", ".join(f"{k} {v}" for k, v in sorted(stats["lighting"].items()))
     bins = stats["counts_bins"]

@@ -115,6 +115,7 @@ class Street:
         self.lamps.append((x, y - side * reach, z + h - 0.2))
 
     def sign(self, x: float, y: float, z: float) -> None:
+        """A pole with a sign plate (one of SIGNS) at (x, y), standing on height z."""
         rng = self.rng
         field, border, shape = SIGNS[rng.integers(len(SIGNS))]
         h = rng.uniform(2.0, 2.8)
@@ -132,6 +133,7 @@ class Street:
             self.mesh.box([centre[0], centre[1], centre[2] - radius], [0.03, 2 * radius, 2 * radius], plate, label)
 
     def building(self, x0: float, x1: float, y: float, side: int, z: float) -> None:
+        """A building along [x0, x1) whose facade is at y, reaching away from the street on `side`."""
         rng = self.rng
         wall = jitter(rng, WALLS[rng.integers(len(WALLS))])
         floor = rng.uniform(2.8, 3.5)
@@ -145,6 +147,7 @@ class Street:
         self.mesh.box([(x0 + x1) / 2, y + side * depth / 2, z], [x1 - x0, depth, height], mat, self.label("building"))
 
     def fence(self, x0: float, x1: float, y: float, z: float) -> None:
+        """A fence of posts and slats along [x0, x1) at y."""
         rng = self.rng
         if rng.random() < 0.5:
             a, b = (0.36, 0.40, 0.38), (0.14, 0.17, 0.15)
@@ -157,6 +160,7 @@ class Street:
                       self.label("fence"))
 
     def car(self, x: float, y: float, yaw: float, z: float = 0.0) -> None:
+        """A car centred at (x, y), heading `yaw` (radians), one instance label."""
         rng = self.rng
         label = self.label("car", thing=True)
         length, width = rng.uniform(3.8, 4.9), rng.uniform(1.68, 1.95)
@@ -178,6 +182,7 @@ class Street:
                                 sides=8, axis="y", yaw=yaw)
 
     def big_vehicle(self, x: float, y: float, yaw: float, kind: str) -> None:
+        """A truck or other-vehicle (`kind`, the label) centred at (x, y), heading `yaw`."""
         rng = self.rng
         label = self.label(kind, thing=True)
         c, s = np.cos(yaw), np.sin(yaw)
@@ -214,6 +219,9 @@ class Street:
                                 axis="y", yaw=yaw)
 
     def two_wheeler(self, x: float, y: float, yaw: float, motor: bool, rider: bool) -> None:
+        """A motorcycle or bicycle at (x, y) heading `yaw`; with `rider`, a seated person labelled
+        motorcyclist or bicyclist.
+        """
         kind = "motorcycle" if motor else "bicycle"
         label = self.label(kind, thing=True)
         c, s = np.cos(yaw), np.sin(yaw)
@@ -236,6 +244,7 @@ class Street:
 
     def person(self, x: float, y: float, yaw: float, kind: str = "person", z: float = 0.0,
                seated: bool = False) -> None:
+        """A person (or `kind`: a rider's label) standing at (x, y, z), facing `yaw`, or seated."""
         rng = self.rng
         label = self.label(kind, thing=True)
         height = rng.uniform(1.5, 1.95)
