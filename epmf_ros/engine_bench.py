@@ -18,12 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.engine import Engine, available_cores
+from epmf_ros.engine import Engine
 from epmf_ros.errors import InputError
 from epmf_ros.frame import Frame
 from epmf_ros.fusion import FusionPipeline, merge_views
 from epmf_ros.preprocess_bench import hdl64_like_scan
 from epmf_ros.rig import Rig, load_rig
+from epmf_ros.system import available_cores
 
 STAGES = ("preprocess", "inference", "postprocess", "total")
 WARMUP_FRAMES = 1  # beyond the engine's own warm-up: first-frame allocations at the real crop size
@@ -46,6 +47,16 @@ def _percentiles(seconds: list[float]) -> dict:
 
 
 def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager: bool) -> dict:
+    """Time the node's three stages on `frames` synthetic scans through the rig's pipeline.
+
+    Args:
+        model: the ONNX model; rig_path: the rig YAML.
+        threads: ONNX Runtime intra-op threads; None: the rig's.
+        eager: also time the PyTorch network eagerly, when torch is installed.
+
+    Returns:
+        The figures `epmf bench engine` prints (milliseconds per stage, threads, crops).
+    """
     if frames < 1:
         raise InputError(f"--frames must be at least 1, got {frames}")
     rig = load_rig(rig_path)
@@ -100,6 +111,7 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
 
 
 def main(args: argparse.Namespace) -> int:
+    """`epmf bench engine`: measure and print the table (or JSON)."""
     result = measure(Path(args.model), Path(args.rig), args.frames, args.threads, not args.no_eager)
     if args.json:
         print(json.dumps(result))

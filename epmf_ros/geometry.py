@@ -36,6 +36,7 @@ class Intrinsics:
         return cls(width=width, height=height, K=K, P=np.hstack([K, np.zeros((3, 1))]))
 
     def validate(self, where: str) -> None:
+        """Raise InputError, naming `where`, unless the image size is positive and K, R, P have their shapes."""
         if self.width <= 0 or self.height <= 0:
             raise InputError(f"{where}: image size {self.width} x {self.height} is not positive")
         if self.P.shape != (3, 4) or self.K.shape != (3, 3) or self.R.shape != (3, 3):
@@ -69,6 +70,18 @@ class CropWindow:
 
     def as_dict(self) -> dict[str, int]:
         return {"row": self.row, "col": self.col, "height": self.height, "width": self.width}
+
+
+# Every H x W image here (the LiDAR image, the network's maps, ModelInputs.pixel) is indexed row-major: the
+# flat pixel of (row, col) is row * width + col. Both directions work on numpy arrays and torch tensors.
+def flat_pixel(rows, cols, width: int):
+    """(row, col) -> flat pixel, row * width + col."""
+    return rows * width + cols
+
+
+def unflat_pixel(flat, width: int):
+    """Flat pixel -> (row, col), for pixels >= 0."""
+    return flat // width, flat % width
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
-from epmf_ros.sync import NS
+from epmf_ros.system import NS_PER_S
 
 
 class Action(str, Enum):
@@ -39,7 +39,7 @@ ACCEPT = Verdict(Action.ACCEPT)
 class StampGuard:
     def __init__(self, lidar_topic: str, tolerance: float = 1.0, confirm: int = 3):
         self.lidar_topic = lidar_topic
-        self.tolerance_ns = round(tolerance * NS)
+        self.tolerance_ns = round(tolerance * NS_PER_S)
         self.confirm = confirm
         self._last: tuple[int, int] | None = None  # (accepted cloud stamp, monotonic ns it came at)
         self._ahead: list[tuple[int, int]] = []  # clouds dropped for running ahead, in a row
@@ -58,7 +58,7 @@ class StampGuard:
         last = self._last[0]
         if stamp_ns < last - self.tolerance_ns:
             return self._accept(stamp_ns, monotonic_ns, Verdict(Action.RESYNC, (
-                f"{self.lidar_topic}: stamps jumped back {(last - stamp_ns) / NS:.1f} s (bag loop or restart?): "
+                f"{self.lidar_topic}: stamps jumped back {(last - stamp_ns) / NS_PER_S:.1f} s (bag loop or restart?): "
                 "resynchronising")))
         ahead = stamp_ns - reference
         if ahead <= self.tolerance_ns:
@@ -68,8 +68,8 @@ class StampGuard:
         self._ahead.append((stamp_ns, monotonic_ns))
         if len(self._ahead) >= self.confirm:
             return self._accept(stamp_ns, monotonic_ns, Verdict(Action.RESYNC, (
-                f"{self.lidar_topic}: stamps jumped ahead {ahead / NS:.1f} s and stayed there: resynchronising")))
-        return Verdict(Action.DROP, f"{self.lidar_topic}: cloud stamped {ahead / NS:.1f} s ahead of the LiDAR's "
+                f"{self.lidar_topic}: stamps jumped ahead {ahead / NS_PER_S:.1f} s and stayed there: resynchronising")))
+        return Verdict(Action.DROP, f"{self.lidar_topic}: cloud stamped {ahead / NS_PER_S:.1f} s ahead of the LiDAR's "
                                     f"clock (its previous clouds): dropped")
 
     def image(self, topic: str, shifted_stamp_ns: int, monotonic_ns: int) -> Verdict:
@@ -82,7 +82,7 @@ class StampGuard:
         behind = self._last[0] - shifted_stamp_ns
         if ahead <= self.tolerance_ns and behind <= self.tolerance_ns:
             return ACCEPT
-        off = f"{ahead / NS:.1f} s ahead of" if ahead > 0 else f"{behind / NS:.1f} s behind"
+        off = f"{ahead / NS_PER_S:.1f} s ahead of" if ahead > 0 else f"{behind / NS_PER_S:.1f} s behind"
         return Verdict(Action.DROP, f"{topic}: stamps {off} the LiDAR's clock ({self.lidar_topic}): image dropped "
                                     "(camera clock not synchronised? set the camera's time_offset)")
 

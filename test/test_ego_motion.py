@@ -4,7 +4,8 @@ synchroniser carrying poses at each sensor's stamp."""
 import numpy as np
 
 from epmf_ros.ego_motion import PoseBuffer, compensated, interpolate, matrix_quaternion, pose_matrix
-from epmf_ros.sync import NS, ApproximateSync
+from epmf_ros.sync import ApproximateSync
+from epmf_ros.system import NS_PER_S
 
 
 def yaw_pose(x: float, yaw_deg: float) -> np.ndarray:
@@ -52,11 +53,11 @@ def test_compensation_is_the_chain_through_the_world_frame():
 
 def test_sync_waits_for_poses_and_gives_them_at_each_stamp():
     sync = ApproximateSync(["cam"], slop=0.05, camera_timeout=0.5, ego_motion=True)
-    t = 10 * NS
-    sync.add_pose(t - NS // 10, yaw_pose(0, 0))
+    t = 10 * NS_PER_S
+    sync.add_pose(t - NS_PER_S // 10, yaw_pose(0, 0))
     assert sync.add_cloud(t, "cloud") == []
     assert sync.add_image("cam", t + 30_000_000, "image") == []  # no pose at or after t + slop yet
-    out = sync.add_pose(t + NS // 10, yaw_pose(2, 0))
+    out = sync.add_pose(t + NS_PER_S // 10, yaw_pose(2, 0))
     assert len(out) == 1
     matched = out[0]
     assert np.allclose(matched.lidar_pose, yaw_pose(1, 0), atol=1e-9)
@@ -65,24 +66,24 @@ def test_sync_waits_for_poses_and_gives_them_at_each_stamp():
 
 def test_sync_without_poses_times_out_and_gives_none():
     sync = ApproximateSync(["cam"], slop=0.05, camera_timeout=0.5, ego_motion=True)
-    sync.add_cloud(NS, "cloud")
-    sync.add_image("cam", NS, "image")
-    out = sync.add_image("cam", 2 * NS, "later")
+    sync.add_cloud(NS_PER_S, "cloud")
+    sync.add_image("cam", NS_PER_S, "image")
+    out = sync.add_image("cam", 2 * NS_PER_S, "later")
     assert len(out) == 1 and out[0].lidar_pose is None and out[0].camera_poses == {"cam": None}
 
 
 def test_sync_without_ego_motion_ignores_poses():
     sync = ApproximateSync(["cam"])
-    assert sync.add_pose(NS, yaw_pose(0, 0)) == []
-    sync.add_cloud(NS, "cloud")
-    out = sync.add_image("cam", NS, "image")
+    assert sync.add_pose(NS_PER_S, yaw_pose(0, 0)) == []
+    sync.add_cloud(NS_PER_S, "cloud")
+    out = sync.add_image("cam", NS_PER_S, "image")
     assert len(out) == 1 and out[0].lidar_pose is None
 
 
 def test_poses_running_ahead_do_not_time_out_a_camera():
     sync = ApproximateSync(["cam"], slop=0.03, camera_timeout=0.4, ego_motion=True)
     sync.add_image("cam", 0, "old")
-    sync.add_pose(NS + NS // 10, yaw_pose(1, 0))  # localisation 100 ms ahead of the sweep to come
-    assert sync.add_cloud(NS, "cloud") == []  # the camera was silent, but the sensors' time has not passed
-    (matched,) = sync.add_image("cam", NS + 5_000_000, "image")
+    sync.add_pose(NS_PER_S + NS_PER_S // 10, yaw_pose(1, 0))  # localisation 100 ms ahead of the sweep to come
+    assert sync.add_cloud(NS_PER_S, "cloud") == []  # the camera was silent, but the sensors' time has not passed
+    (matched,) = sync.add_image("cam", NS_PER_S + 5_000_000, "image")
     assert matched.matches["cam"].image == "image"

@@ -4,7 +4,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from epmf_ros.sync import NS, ApproximateSync
+from epmf_ros.sync import ApproximateSync
+from epmf_ros.system import NS_PER_S
 
 MS = 1_000_000
 
@@ -103,7 +104,7 @@ def test_unknown_camera_and_offset_rejected():
         ApproximateSync(["a"]).add_image("b", 0, None)
 
 
-stamps = st.integers(min_value=0, max_value=2 * NS)
+stamps = st.integers(min_value=0, max_value=2 * NS_PER_S)
 events = st.lists(
     st.tuples(st.sampled_from(["cloud", "image"]), st.sampled_from(["a", "b"]), stamps), max_size=80
 )
@@ -126,7 +127,7 @@ def test_properties_any_interleaving(evs, queue, slop, timeout):
     assert len(emitted) + sync.stats.clouds_dropped_late == len(clouds)
     for m in out:
         for match in m.matches.values():
-            assert match is None or abs(match.stamp_ns - m.stamp_ns) <= round(slop * NS)
+            assert match is None or abs(match.stamp_ns - m.stamp_ns) <= round(slop * NS_PER_S)
     # Determinism: the same input gives the same output.
     again = ApproximateSync(["a", "b"], queue_size=queue, slop=slop, camera_timeout=timeout)
     assert [(m.stamp_ns, m.matches) for m in run(again, evs)] == [(m.stamp_ns, m.matches) for m in out]
@@ -140,15 +141,15 @@ def test_images_first_matches_brute_force_nearest(image_stamps, cloud_stamps, sl
     assert [m.stamp_ns for m in out] == sorted(cloud_stamps)
     for m in out:
         near = sorted(image_stamps, key=lambda s: (abs(s - m.stamp_ns), s))
-        expected = near[0] if near and abs(near[0] - m.stamp_ns) <= round(slop * NS) else None
+        expected = near[0] if near and abs(near[0] - m.stamp_ns) <= round(slop * NS_PER_S) else None
         assert (m.matches["a"].stamp_ns if m.matches["a"] else None) == expected
 
 
 def test_reset_after_time_jumps_back_keeps_stats_and_info():
     sync = ApproximateSync(["a"], camera_timeout=0.1)
     sync.add_info("a", "info")
-    sync.add_image("a", 10 * NS, "late")
-    assert len(sync.add_cloud(10 * NS, "c")) == 1
+    sync.add_image("a", 10 * NS_PER_S, "late")
+    assert len(sync.add_cloud(10 * NS_PER_S, "c")) == 1
     sync.reset()
     (out,) = sync.add_image("a", 0, "img") + sync.add_cloud(0, "again")
     assert out.matches["a"].image == "img" and out.infos == {"a": "info"} and sync.stats.emitted == 2

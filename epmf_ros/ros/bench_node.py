@@ -26,7 +26,7 @@ import numpy as np
 import yaml
 
 from epmf_ros.errors import InputError
-from epmf_ros.sync import NS
+from epmf_ros.system import NS_PER_S
 
 # Fast DDS profile with a shared-memory segment that holds a whole sweep (see the file).
 LARGE_MESSAGES = Path(__file__).resolve().parents[2] / "config" / "fastdds_large_messages.xml"
@@ -66,7 +66,7 @@ class _Messages:
     infos: dict[str, Any]
 
     def stamp(self, stamp: int) -> None:
-        sec, nanosec = divmod(stamp, NS)
+        sec, nanosec = divmod(stamp, NS_PER_S)
         for msg in (self.cloud, *self.images.values(), *self.infos.values()):
             msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
 
@@ -192,7 +192,7 @@ def _flood(probe: _Probe, messages: _Messages, rate: float, count: int) -> list[
 def _report(rig_path: Path, rig: Any, messages: _Messages, rate: float, count: int,
             answered: list[tuple[float, float]], diagnostics: dict[str, str], large_messages: bool) -> dict:
     """The figures: end-to-end latency and sustained rate measured here, the node's own from /diagnostics."""
-    from epmf_ros.engine import available_cores
+    from epmf_ros.system import available_cores
 
     latencies = np.array([latency for latency, _ in answered]) * 1000
     arrivals = sorted(at for _, at in answered)

@@ -28,6 +28,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 
 from epmf_ros.errors import InputError
 from epmf_ros.fusion import FusionPipeline, ModelInputs, Segmentation, usable_points
+from epmf_ros.geometry import unflat_pixel
 from epmf_ros.plausibility import intensity_warning
 from epmf_ros.rig import NODE_NAME, Rig, parameter_specs, rig_from_parameters
 from epmf_ros.ros.diagnostics import NodeCounts, diagnostic_values
@@ -37,7 +38,8 @@ from epmf_ros.ros.msgs.pointcloud import build_cloud, make_pointcloud2, pack_rgb
 from epmf_ros.ros.parameters import declare, given_parameters
 from epmf_ros.ros.startup import FirstInterruptOnly, check_params_files, init_quietly, params_file
 from epmf_ros.stamp_guard import Action, StampGuard
-from epmf_ros.sync import NS, MatchedSet
+from epmf_ros.sync import MatchedSet
+from epmf_ros.system import NS_PER_S
 
 POLL_PERIOD = 0.05  # s between checks for timed-out clouds and a silent LiDAR
 WARN_PERIOD = 5.0  # s between two warnings about the same problem
@@ -152,22 +154,22 @@ class Segmenter(Node):
         if verdict.action is Action.RESYNC:
             self.throttle.warn(verdict.reason)
             self.sync.reset()
-        elif self.sync.now_ns is not None and self.sync.now_ns - stamp > STAMP_TOLERANCE * NS:
+        elif self.sync.now_ns is not None and self.sync.now_ns - stamp > STAMP_TOLERANCE * NS_PER_S:
             # Images taken before the LiDAR's clock was known, stamped far ahead of it: forget them.
-            self.throttle.warn(f"images stamped {(self.sync.now_ns - stamp) / NS:.1f} s ahead of the first cloud "
+            self.throttle.warn(f"images stamped {(self.sync.now_ns - stamp) / NS_PER_S:.1f} s ahead of the first cloud "
                                f"on {self.rig.lidar_topic}: resynchronising")
             self.sync.reset()
         late = self.sync.stats.clouds_dropped_late
         self._queue(self.sync.add_cloud(stamp, (msg, time.perf_counter())))
         if self.sync.stats.clouds_dropped_late > late:
-            self.throttle.warn(f"{self.rig.lidar_topic}: cloud dropped, its stamp {stamp / NS:.3f} s is not newer "
-                               "than the last cloud's (stamps must increase)")
+            self.throttle.warn(f"{self.rig.lidar_topic}: cloud dropped, its stamp {stamp / NS_PER_S:.3f} s is not "
+                               "newer than the last cloud's (stamps must increase)")
 
     def _on_image(self, camera: str, msg: Any) -> None:
         settings = self.rig.camera(camera)
         self._count(settings.image_topic)
         stamp = stamp_ns(msg.header)
-        verdict = self.guard.image(settings.image_topic, stamp + round(settings.time_offset * NS),
+        verdict = self.guard.image(settings.image_topic, stamp + round(settings.time_offset * NS_PER_S),
                                    time.monotonic_ns())
         if verdict.action is Action.DROP:
             self.counts.off_clock_images += 1
@@ -230,12 +232,12 @@ class Segmenter(Node):
                 self._process(matched)
             except InputError as error:
                 self.counts.dropped_bad += 1
-                self.throttle.warn(f"frame at {matched.stamp_ns / NS:.3f} s dropped: {error}")
+                self.throttle.warn(f"frame at {matched.stamp_ns / NS_PER_S:.3f} s dropped: {error}")
             except Exception as error:  # never let one frame take the node down
                 if not self.context.ok():
                     return  # shutting down: the publishers are gone
                 self.counts.dropped_bad += 1
-                self.throttle.warn(f"frame at {matched.stamp_ns / NS:.3f} s dropped: "
+                self.throttle.warn(f"frame at {matched.stamp_ns / NS_PER_S:.3f} s dropped: "
                                    f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}")
 
     def _process(self, matched: MatchedSet) -> None:
@@ -298,8 +300,8 @@ class Segmenter(Node):
         canvas = camera_view.image
         if canvas is None:
             canvas = np.zeros((intrinsics.height, intrinsics.width, 3), np.uint8)
-        rows = view.pixel // view.window.width + view.window.row  # flat pixel, decoded
-        cols = view.pixel % view.window.width + view.window.col
+        rows, cols = unflat_pixel(view.pixel, view.window.width)
+        rows, cols = rows + view.window.row, cols + view.window.col
         colors = self.palette[np.minimum(seg.labels[view.index], len(self.palette) - 1)]
         image = make_image(draw_points(canvas, rows, cols, colors), msg.header)
         self.overlay_pubs[view.camera].publish(image)

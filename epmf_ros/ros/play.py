@@ -12,7 +12,7 @@ from typing import Any
 
 from epmf_ros.errors import InputError
 from epmf_ros.ros.interrupt import StopRequest, init_rclpy
-from epmf_ros.sync import NS
+from epmf_ros.system import NS_PER_S
 
 
 def register(subparsers: Any) -> None:
@@ -91,7 +91,7 @@ def _play_once(reader: Any, connections: list, publishers: dict, rate: float, st
     count = 0
     for connection, timestamp, raw in reader.messages(connections=connections):
         first = timestamp if first is None else first
-        if stop.sleep(start + (timestamp - first) / NS / rate - time.monotonic()):
+        if stop.sleep(start + (timestamp - first) / NS_PER_S / rate - time.monotonic()):
             break
         publishers[connection.topic].publish(bytes(raw))
         count += 1
