@@ -1,4 +1,4 @@
-"""Output paths, checked before the work starts, and writers that check they wrote.
+"""Output paths, checked before the work starts (image_files.write_image checks that it wrote).
 
 A command that cannot put its result where it was told must say so at once, in one line, and leave nothing
 half-written: not after an hour of evaluation, and not with "wrote" printed over a file that never came.
@@ -9,8 +9,6 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
-
-import numpy as np
 
 from epmf_ros.errors import InputError
 
@@ -50,17 +48,3 @@ def _check_writable(folder: Path, option: str, shown: Path | None = None) -> Non
         raise InputError(f"{option} {shown}: cannot write in {existing} ({error.strerror})") from None
     os.close(handle)
     os.unlink(probe)
-
-
-def write_image(path: str | Path, rgb: np.ndarray, params: list[int] | None = None) -> Path:
-    """Write H x W x 3 uint8 RGB as PNG or JPEG (by suffix); an InputError when nothing was written."""
-    import cv2
-
-    path = Path(path)
-    try:
-        ok = cv2.imwrite(str(path), np.ascontiguousarray(rgb[:, :, ::-1]), params or [])
-    except cv2.error as error:
-        raise InputError(f"{path}: could not be written ({str(error).strip().splitlines()[-1]})") from None
-    if not ok or not path.is_file():
-        raise InputError(f"{path}: could not be written (an unwritable place, or not a .png or .jpg name?)")
-    return path

@@ -15,7 +15,8 @@ from epmf_ros.drawing import draw_points
 from epmf_ros.errors import InputError
 from epmf_ros.frame import CameraView
 from epmf_ros.geometry import CropPolicy, CropWindow, ViewGeometry, cac, project_points
-from epmf_ros.outputs import output_folder, write_image
+from epmf_ros.image_files import read_image, write_image
+from epmf_ros.outputs import output_folder
 from epmf_ros.plausibility import check_point_file, extrinsic_warning
 
 if TYPE_CHECKING:
@@ -81,15 +82,6 @@ def read_points(path: Path, columns: int) -> np.ndarray:
     return check_point_file(path, raw, columns)[:, :4]
 
 
-def read_image(path: Path) -> np.ndarray:
-    import cv2
-
-    if not path.is_file():
-        raise InputError(f"{path}: image file not found")
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise InputError(f"{path}: not an image OpenCV can read")
-    return bgr[:, :, ::-1].copy()
 
 
 def run(args: argparse.Namespace) -> int:

@@ -31,6 +31,7 @@ from epmf_ros.ego_motion import compensated, pose_matrix
 from epmf_ros.errors import InputError
 from epmf_ros.frame import CameraView, Frame
 from epmf_ros.geometry import Intrinsics
+from epmf_ros.image_files import read_image
 
 VERSIONS = ("v1.0-mini", "v1.0-trainval", "v1.0-test")
 TABLES = ("scene", "sample", "sample_data", "sensor", "calibrated_sensor", "ego_pose")
@@ -225,15 +226,6 @@ def camera_extrinsic(lidar: SensorData, camera: SensorData) -> np.ndarray:
     return compensated(static_extrinsic(lidar, camera), lidar.T_ego_sensor, lidar.pose, camera.pose)
 
 
-def read_image(path: Path) -> np.ndarray:
-    import cv2
-
-    if not path.is_file():
-        raise InputError(f"{path}: image file missing")
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise InputError(f"{path}: not a readable image")
-    return np.ascontiguousarray(image[:, :, ::-1])
 
 
 def load_frame(keyframe: Keyframe, cameras: tuple[str, ...]) -> Frame:

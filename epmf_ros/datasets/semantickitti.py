@@ -25,6 +25,7 @@ import numpy as np
 from epmf_ros.errors import InputError
 from epmf_ros.frame import CameraView, Frame
 from epmf_ros.geometry import Intrinsics, homogeneous
+from epmf_ros.image_files import read_image
 from epmf_ros.plausibility import check_point_file
 from epmf_ros.rig import Rig
 from epmf_ros.system import NS_PER_S
@@ -112,13 +113,6 @@ def read_points(path: Path) -> np.ndarray:
     return check_point_file(path, np.fromfile(path, dtype=np.float32), 4)  # x, y, z, intensity
 
 
-def read_image(path: Path) -> np.ndarray:
-    import cv2
-
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise InputError(f"{path}: not a readable image")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
 def image_path(sequence: Sequence, camera: str, frame_id: str) -> Path | None:

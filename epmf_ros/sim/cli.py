@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
     sim, rig_path = make_simulator(args)
     began = time.perf_counter()
     if args.sim_command == "preview":
-        from epmf_ros.outputs import write_image
+        from epmf_ros.image_files import write_image
         from epmf_ros.sim.preview import preview_image
 
         args.out.parent.mkdir(parents=True, exist_ok=True)

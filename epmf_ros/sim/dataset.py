@@ -21,7 +21,7 @@ import yaml
 
 from epmf_ros.errors import InputError
 from epmf_ros.geometry import Intrinsics
-from epmf_ros.outputs import write_image
+from epmf_ros.image_files import write_image
 from epmf_ros.rig import Rig
 from epmf_ros.sim.scene import Placement
 from epmf_ros.sim.simulate import SimFrame, Simulator
