@@ -14,6 +14,7 @@ import importlib.util
 import json
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,7 @@ import numpy as np
 from epmf_ros.engine import Engine
 from epmf_ros.errors import InputError
 from epmf_ros.frame import Frame
-from epmf_ros.fusion import FusionPipeline, merge_views
+from epmf_ros.fusion import FusionPipeline, ViewLabels, merge_views
 from epmf_ros.preprocess_bench import hdl64_like_scan
 from epmf_ros.rig import Rig, load_rig
 from epmf_ros.system import available_cores
@@ -44,6 +45,39 @@ def random_frame(rig: Rig, seed: int) -> Frame:
 def _percentiles(seconds: list[float]) -> dict:
     ms = np.asarray(seconds) * 1000
     return {"p50_ms": round(float(np.median(ms)), 2), "p99_ms": round(float(np.percentile(ms, 99)), 2)}
+
+
+def time_frames(rig: Rig, pipeline: FusionPipeline, engine: Engine, frames: int,
+                eager_run: Callable | None) -> tuple[dict[str, list[float]], set[tuple[int, int]]]:
+    """Seconds per stage (and eager inference) of each of `frames` synthetic scans after the warm-up ones,
+    and the crop sizes the scans gave."""
+    times: dict[str, list[float]] = {stage: [] for stage in (*STAGES, "eager")}
+    crops = set()
+    for i in range(frames + WARMUP_FRAMES):
+        frame = random_frame(rig, seed=i)
+        start = time.perf_counter()
+        views = pipeline.prepare(frame)
+        prepared = time.perf_counter()
+        labelled = [engine.run(v.lidar, v.rgb, v.pixel) for v in views]
+        inferred = time.perf_counter()
+        per_view = [ViewLabels(v.index, *out) for v, out in zip(views, labelled, strict=True)]
+        merge_views(len(frame.points), per_view)
+        done = time.perf_counter()
+        if eager_run is not None:
+            eager_start = time.perf_counter()
+            for v in views:
+                eager_run(v.lidar, v.rgb if engine.needs_rgb else None, v.pixel)
+            eager_time = time.perf_counter() - eager_start
+        if i < WARMUP_FRAMES:
+            continue
+        crops.update((v.window.height, v.window.width) for v in views)
+        for stage, seconds in zip(STAGES, (prepared - start, inferred - prepared, done - inferred, done - start),
+                                  strict=True):
+            times[stage].append(seconds)
+        if eager_run is not None:
+            times["eager"].append(eager_time)
+
+    return times, crops
 
 
 def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager: bool) -> dict:
@@ -70,32 +104,7 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
 
         eager_run = eager_runner(engine.info, threads or available_cores())
 
-    times: dict[str, list[float]] = {stage: [] for stage in (*STAGES, "eager")}
-    crops = set()
-    for i in range(frames + WARMUP_FRAMES):
-        frame = random_frame(rig, seed=i)
-        start = time.perf_counter()
-        views = pipeline.prepare(frame)
-        prepared = time.perf_counter()
-        labelled = [engine.run(v.lidar, v.rgb, v.pixel) for v in views]
-        inferred = time.perf_counter()
-        per_view = [(v.index, *out) for v, out in zip(views, labelled, strict=True)]
-        merge_views(len(frame.points), per_view)
-        done = time.perf_counter()
-        if eager_run is not None:
-            eager_start = time.perf_counter()
-            for v in views:
-                eager_run(v.lidar, v.rgb if engine.needs_rgb else None, v.pixel)
-            eager_time = time.perf_counter() - eager_start
-        if i < WARMUP_FRAMES:
-            continue
-        crops.update((v.window.height, v.window.width) for v in views)
-        for stage, seconds in zip(STAGES, (prepared - start, inferred - prepared, done - inferred, done - start),
-                                  strict=True):
-            times[stage].append(seconds)
-        if eager_run is not None:
-            times["eager"].append(eager_time)
-
+    times, crops = time_frames(rig, pipeline, engine, frames, eager_run)
     result = {
         "model": str(model), "kind": engine.info.kind, "preset": engine.info.preset, "rig": str(rig_path),
         "frames": frames, "crops": sorted(crops), "threads": threads or available_cores(),

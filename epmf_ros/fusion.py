@@ -3,8 +3,9 @@ from sensor data to labels, shared by the node, the evaluator, training and expo
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -234,11 +235,17 @@ def prepare_view(
     )
 
 
-def merge_views(
-    n_points: int, views: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per-view (index, labels, confidence) to one label per point: where views overlap, the most
-    confident wins (Sec. 3.5); points outside every view keep label 0 and confidence 0."""
+class ViewLabels(NamedTuple):
+    """What one camera's pass labels."""
+
+    index: np.ndarray  # the points of the cloud this view labels
+    labels: np.ndarray  # one training id per index
+    confidence: np.ndarray  # float32, the LiDAR stream's maximum softmax probability per index
+
+
+def merge_views(n_points: int, views: Sequence[ViewLabels]) -> tuple[np.ndarray, np.ndarray]:
+    """Each view's labels to one label per point: where views overlap, the most confident wins (Sec. 3.5);
+    points outside every view keep label 0 and confidence 0."""
     labels = np.zeros(n_points, dtype=np.uint16)
     confidence = np.zeros(n_points, dtype=np.float32)
     for index, view_labels, view_confidence in views:
@@ -293,6 +300,6 @@ class FusionPipeline:
 
     def __call__(self, frame: Frame) -> Segmentation:
         views = self.prepare(frame)
-        per_view = [(v.index, *self.infer(v)) for v in views]
+        per_view = [ViewLabels(v.index, *self.infer(v)) for v in views]
         labels, confidence = merge_views(len(frame.points), per_view)
         return Segmentation(labels=labels, confidence=confidence, views=tuple(views))

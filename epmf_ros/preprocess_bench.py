@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.fusion import Normalization, merge_views, prepare_view
+from epmf_ros.fusion import Normalization, ViewLabels, merge_views, prepare_view
 from epmf_ros.rig import load_rig
 
 KITTI_RIG = Path(__file__).resolve().parents[1] / "config" / "kitti.yaml"
@@ -47,7 +47,7 @@ def measure(runs: int, rig_path: Path = KITTI_RIG) -> dict:
         h, w = inputs.window.height, inputs.window.width
         labels = np.zeros(len(inputs.pixel), dtype=np.uint16)  # stands for the network's output
         confidence = np.ones(len(inputs.pixel), dtype=np.float32)
-        merge_views(len(points), [(inputs.index, labels, confidence)])
+        merge_views(len(points), [ViewLabels(inputs.index, labels, confidence)])
         times.append(time.perf_counter() - start)
     ms = np.array(times[3:]) * 1000
     return {

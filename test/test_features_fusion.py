@@ -4,7 +4,7 @@ from hypothesis import strategies as st
 
 from epmf_ros.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, crop_image, lidar_image, normalize_lidar
 from epmf_ros.frame import CameraView
-from epmf_ros.fusion import Normalization, merge_views, prepare_view
+from epmf_ros.fusion import Normalization, ViewLabels, merge_views, prepare_view
 from epmf_ros.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, project_points
 
 from .test_geometry import CAMERA, T_AXES
@@ -68,8 +68,8 @@ def test_each_point_maps_to_the_pixel_it_shows_in(n, seed):
 
 def test_merge_most_confident_view_wins_and_unseen_points_stay_zero():
     views = [
-        (np.array([0, 1, 2]), np.array([5, 6, 7]), np.array([0.9, 0.4, 0.5], dtype=np.float32)),
-        (np.array([2, 3, 1]), np.array([8, 9, 3]), np.array([0.6, 0.7, 0.3], dtype=np.float32)),
+        ViewLabels(np.array([0, 1, 2]), np.array([5, 6, 7]), np.array([0.9, 0.4, 0.5], dtype=np.float32)),
+        ViewLabels(np.array([2, 3, 1]), np.array([8, 9, 3]), np.array([0.6, 0.7, 0.3], dtype=np.float32)),
     ]
     labels, confidence = merge_views(5, views)
     assert labels.tolist() == [5, 6, 8, 9, 0]
