@@ -13,7 +13,7 @@ from epmf_ros.errors import InputError
 from epmf_ros.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, lidar_image, normalize_lidar
 from epmf_ros.frame import CameraView, Frame
 from epmf_ros.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, keep_mask, project_points
-from epmf_ros.model_info import DepthOrigin, InputContract, PixelWinner
+from epmf_ros.model_info import DepthOrigin, FeatureFrame, InputContract, PixelWinner
 from epmf_ros.rig import Rig
 
 
@@ -158,7 +158,7 @@ def view_rules(rig: Rig, info: object) -> dict[str, ViewRules]:
         rounding=contract.pixel_rounding,
         min_lidar_x=contract.min_lidar_x,
     )
-    camera_frame = getattr(info, "feature_frame", "lidar") == "camera"
+    camera_frame = getattr(info, "feature_frame", FeatureFrame.LIDAR) == FeatureFrame.CAMERA
     rules = {}
     for name in rig.camera_names:
         camera = contract.camera(name)

@@ -32,6 +32,17 @@ class ModelKind(str, Enum):
 MODEL_KINDS = tuple(kind.value for kind in ModelKind)
 
 
+class FeatureFrame(str, Enum):
+    """The frame of the LiDAR image's x, y, z channels: the LiDAR's (SemanticKITTI models) or each camera's
+    (x right, y down, z forward; the authors' nuScenes model, so that six views look alike to one net)."""
+
+    LIDAR = "lidar"
+    CAMERA = "camera"
+
+    def __str__(self) -> str:
+        return self.value
+
+
 def input_names(kind: str) -> tuple[str, ...]:
     """The LiDAR-only baseline has no camera input; `pixel` lists the flat pixels to label."""
     return ("lidar", "pixel") if kind == ModelKind.LIDAR_ONLY else ("lidar", "rgb", "pixel")
@@ -145,7 +156,7 @@ class ModelInfo:
     fixed_size: tuple[int, int] | None  # (height, width) the graph was exported for; None if dynamic
     stride: int = 32  # height and width must be multiples of this
     preset: str = "custom"
-    feature_frame: str = "lidar"  # frame of the x, y, z channels: lidar or camera
+    feature_frame: FeatureFrame = FeatureFrame.LIDAR
     trained_on: str = ""
     lidar_channels: tuple[str, ...] = ("d", "x", "y", "z", "r")
     image_channels: str = "RGB"
@@ -173,6 +184,7 @@ class ModelInfo:
                              f"{', '.join(map(str, READABLE_FORMATS))}: re-export the model with this version's "
                              "`epmf export`")
         values["contract"] = InputContract.from_dict(values.get("contract") or {})
+        values["feature_frame"] = FeatureFrame(values.get("feature_frame", FeatureFrame.LIDAR))
         tuples = ("classes", "lidar_mean", "lidar_std", "image_mean", "image_std", "lidar_channels",
                   "input_names", "output_names")
         for key in tuples:
@@ -187,6 +199,6 @@ class ModelInfo:
             raise ValueError("LiDAR normalisation does not have one mean and std per channel")
         if info.contract.image_scaling == "unit" and (any(info.image_mean) or any(v != 1 for v in info.image_std)):
             raise ValueError("contract image_scaling 'unit' but image_mean/std are not 0 and 1")
-        if info.contract.depth_origin == "camera" and info.feature_frame != "camera":
+        if info.contract.depth_origin == "camera" and info.feature_frame != FeatureFrame.CAMERA:
             raise ValueError("contract depth_origin 'camera' needs camera-frame features (feature_frame camera)")
         return info

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 from epmf_ros.errors import InputError
 from epmf_ros.labels import CLASS_COLORS, CLASS_NAMES, NUSCENES_CLASS_COLORS, NUSCENES_CLASS_NAMES
-from epmf_ros.model_info import CameraContract, InputContract, ModelInfo, input_names
+from epmf_ros.model_info import CameraContract, FeatureFrame, InputContract, ModelInfo, input_names
 from epmf_ros.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
 
 # nuScenes cameras the authors resize to 0.5 rows x 0.6 columns (900 x 1600 -> 450 x 960); CAM_BACK stays.
@@ -29,7 +29,7 @@ class Profile:
     palette: tuple[tuple[int, int, int], ...]
     lidar_mean: tuple[float, ...]
     lidar_std: tuple[float, ...]
-    feature_frame: str
+    feature_frame: FeatureFrame
     stride: int  # the network's: PMF's ResNet needs multiples of 16, EPMF's extra context block 32
     contract: InputContract
     trained_on: str
@@ -38,7 +38,7 @@ class Profile:
 PROFILES: dict[str, Profile] = {
     "semantickitti-pmf": Profile(
         name="semantickitti-pmf", kind="pmf", classes=CLASS_NAMES, palette=CLASS_COLORS,
-        lidar_mean=KITTI_LIDAR_MEAN, lidar_std=KITTI_LIDAR_STD, feature_frame="lidar", stride=16,
+        lidar_mean=KITTI_LIDAR_MEAN, lidar_std=KITTI_LIDAR_STD, feature_frame=FeatureFrame.LIDAR, stride=16,
         # The whole image padded centred to the smallest multiple of 16 covering it: the authors' fixed
         # 7-row, 3-column pad for sequence 08's 370 x 1226 images (-> 384 x 1232), and any other size.
         contract=InputContract(image_scaling="unit", depth_origin="lidar", keep="kitti", canvas="image",
@@ -48,7 +48,7 @@ PROFILES: dict[str, Profile] = {
     "nuscenes-epmf": Profile(
         name="nuscenes-epmf", kind="epmf", classes=NUSCENES_CLASS_NAMES, palette=NUSCENES_CLASS_COLORS,
         lidar_mean=(12.87, 0.01, 0.44, 11.97, 19.07), lidar_std=(13.21, 6.05, 1.96, 12.50, 21.23),
-        feature_frame="camera", stride=32,
+        feature_frame=FeatureFrame.CAMERA, stride=32,
         contract=InputContract(
             image_scaling="unit", depth_origin="camera", keep="sector", canvas="points", pad_multiple=64,
             pixel_winner="last", pixel_rounding="trunc",

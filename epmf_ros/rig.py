@@ -20,6 +20,7 @@ from epmf_ros.ego_motion import pose_matrix
 from epmf_ros.errors import InputError
 from epmf_ros.frame import CameraView
 from epmf_ros.geometry import CropPolicy, Intrinsics
+from epmf_ros.model_info import FeatureFrame
 from epmf_ros.rig_params import (
     CAMERA_PARAMETERS,
     KITTI_LIDAR_MEAN,
@@ -80,7 +81,7 @@ class Rig:
     lidar_frame: str = default_of("lidar.frame_id")
     lidar_mean: np.ndarray = field(default_factory=lambda: np.array(default_of("lidar.normalization.mean")))
     lidar_std: np.ndarray = field(default_factory=lambda: np.array(default_of("lidar.normalization.std")))
-    feature_frame: str = default_of("lidar.feature_frame")
+    feature_frame: FeatureFrame = FeatureFrame(default_of("lidar.feature_frame"))
     min_depth: float = default_of("projection.min_depth")
     crop: CropPolicy = field(default_factory=_default_crop)
     model_path: Path | None = None
@@ -227,11 +228,13 @@ def _model_path(get: ParamValues, base_dir: Path | None, require_model: bool) ->
     return path
 
 
-def _feature_frame(get: ParamValues) -> str:
+def _feature_frame(get: ParamValues) -> FeatureFrame:
     feature_frame = get.value("lidar.feature_frame")
-    if feature_frame not in ("lidar", "camera"):
-        raise InputError(f"{get.source}: lidar.feature_frame: expected lidar or camera, got {feature_frame!r}")
-    return feature_frame
+    try:
+        return FeatureFrame(feature_frame)
+    except ValueError:
+        raise InputError(f"{get.source}: lidar.feature_frame: expected lidar or camera, "
+                         f"got {feature_frame!r}") from None
 
 
 def _classes(get: ParamValues) -> tuple[str, ...]:
@@ -364,7 +367,8 @@ def rig_document(rig: Rig, note: str = "") -> str:
                                    "distortion_model": i.distortion_model, "R": flat(i.R), "P": flat(i.P)}
         cameras[camera.name] = entry
     params: dict[str, Any] = {
-        "lidar": {"topic": rig.lidar_topic, "frame_id": rig.lidar_frame, "feature_frame": rig.feature_frame,
+        "lidar": {"topic": rig.lidar_topic, "frame_id": rig.lidar_frame,
+                  "feature_frame": FeatureFrame(rig.feature_frame).value,
                   "normalization": {"mean": flat(rig.lidar_mean), "std": flat(rig.lidar_std)}},
         "projection": {"min_depth": rig.min_depth},
         "cameras": list(rig.camera_names),

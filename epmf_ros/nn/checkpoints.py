@@ -34,7 +34,7 @@ def checkpoint_entries(model: nn.Module, config: TrainConfig, rig, info) -> dict
         "classes": list(info.classes), "palette": [list(c) for c in info.palette],
         "lidar_mean": list(info.lidar_mean), "lidar_std": list(info.lidar_std),
         "image_mean": list(info.image_mean), "image_std": list(info.image_std),
-        "feature_frame": info.feature_frame,
+        "feature_frame": str(info.feature_frame),
         "trained_on": config.trained_on or f"{config.train.root} {list(config.train.sequences or [])}",
     }
 

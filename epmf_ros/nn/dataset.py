@@ -24,7 +24,7 @@ from epmf_ros.errors import InputError
 from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
 from epmf_ros.fusion import FusionPipeline, ModelInputs, validate_points
 from epmf_ros.labels import CLASS_COLORS, learning_lut
-from epmf_ros.model_info import ModelInfo
+from epmf_ros.model_info import FeatureFrame, ModelInfo
 from epmf_ros.rig import Rig
 
 
@@ -48,7 +48,7 @@ def model_info_for(rig: Rig, kind: str, preset: str = "custom", net_config: dict
         kind=kind, classes=tuple(rig.classes), palette=tuple(CLASS_COLORS[: len(rig.classes)]),
         lidar_mean=tuple(float(v) for v in rig.lidar_mean), lidar_std=tuple(float(v) for v in rig.lidar_std),
         image_mean=IMAGE_MEAN, image_std=IMAGE_STD, fixed_size=None, stride=32, preset=preset,
-        feature_frame=rig.feature_frame, net_config=net_config or {},
+        feature_frame=FeatureFrame(rig.feature_frame), net_config=net_config or {},
     )
 
 

@@ -26,7 +26,15 @@ import epmf_ros
 from epmf_ros.errors import InputError
 from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
 from epmf_ros.labels import CLASS_COLORS, CLASS_NAMES
-from epmf_ros.model_info import METADATA_KEY, OUTPUT_NAMES, InputContract, ModelInfo, ModelKind, input_names
+from epmf_ros.model_info import (
+    METADATA_KEY,
+    OUTPUT_NAMES,
+    FeatureFrame,
+    InputContract,
+    ModelInfo,
+    ModelKind,
+    input_names,
+)
 from epmf_ros.nn.models import STRIDE, InferenceNet, LidarOnlyNet, TwoStreamNet, build_model
 from epmf_ros.nn.presets import NetConfig, parse_settings, preset, with_settings
 from epmf_ros.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
@@ -115,7 +123,7 @@ def model_info(model: TwoStreamNet | LidarOnlyNet, fixed_size: tuple[int, int] |
         fixed_size=fixed_size,
         stride=int(extra.get("stride", STRIDE)),
         preset=extra.get("preset", preset_name),
-        feature_frame=extra.get("feature_frame", "lidar"),
+        feature_frame=FeatureFrame(extra.get("feature_frame", FeatureFrame.LIDAR)),
         trained_on=extra.get("trained_on", "untrained (random initialisation)"),
         input_names=input_names(model.kind),
         net_config=model.config.to_dict(),

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from epmf_ros.errors import InputError
+from epmf_ros.model_info import FeatureFrame
 from epmf_ros.outputs import output_folder
 from epmf_ros.topics import EGO_POSE_TOPIC, ground_truth_topic
 
@@ -225,7 +226,7 @@ def nuscenes_rig(ds: Any, scenes: list[str], slop: float) -> Any:
             for a, b in zip(cameras, other, strict=True))
         if not same:
             raise InputError(f"scene {scene} has another calibration than {scenes[0]}: convert it to its own bag")
-    return Rig(cameras=cameras, lidar_topic=f"/{nus.LIDAR}", lidar_frame=nus.LIDAR, feature_frame="camera",
+    return Rig(cameras=cameras, lidar_topic=f"/{nus.LIDAR}", lidar_frame=nus.LIDAR, feature_frame=FeatureFrame.CAMERA,
                lidar_mean=np.array([12.87, 0.01, 0.44, 11.97, 19.07]),
                lidar_std=np.array([13.21, 6.05, 1.96, 12.50, 21.23]), classes=NUSCENES_CLASS_NAMES,
                sync=SyncSettings(queue_size=12, slop=slop, camera_timeout=0.5),
