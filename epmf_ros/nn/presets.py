@@ -11,6 +11,7 @@ import dataclasses
 from dataclasses import dataclass
 from enum import Enum
 
+from epmf_ros.assignments import field_types, parse_assignments
 from epmf_ros.errors import InputError
 from epmf_ros.model_info import MODEL_KINDS  # noqa: F401 (nn/cli.py reads it here)
 
@@ -102,18 +103,8 @@ def with_settings(config: NetConfig, values: dict) -> NetConfig:
 
 
 def parse_settings(items: list[str]) -> dict:
-    """NAME=VALUE strings to NetConfig values of their fields' types (int, float or str)."""
-    kinds = {f.name: type(f.default) for f in dataclasses.fields(NetConfig)}
-    values = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        if not sep or name not in kinds:
-            raise InputError(f"--set {item}: expected NAME=VALUE with NAME one of {', '.join(kinds)}")
-        try:
-            values[name] = kinds[name](text)
-        except ValueError:
-            raise InputError(f"--set {item}: {text!r} is not a {kinds[name].__name__}") from None
-    return values
+    """`--set` NAME=VALUE strings to NetConfig values of their fields' types (int, float or str)."""
+    return parse_assignments(items, "--set", field_types(NetConfig))
 
 
 def preset(name: str, classes: int | None = None) -> NetConfig:

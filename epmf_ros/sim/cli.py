@@ -82,17 +82,10 @@ def placement_from_args(rare: float, place: list[str]):
     """The scene generator's rare-class settings from --rare and --place NAME=VALUE."""
     import dataclasses
 
+    from epmf_ros.assignments import field_types, parse_assignments
     from epmf_ros.sim.scene import Placement
 
-    values = {}
-    for item in place:
-        name, sep, value = item.partition("=")
-        if not sep or name not in PLACEMENT_NAMES:
-            raise InputError(f"--place {item}: expected NAME=VALUE with NAME one of {', '.join(PLACEMENT_NAMES)}")
-        try:
-            values[name] = int(value) if name == "group_size_max" else float(value)
-        except ValueError:
-            raise InputError(f"--place {item}: {value!r} is not a number") from None
+    values = parse_assignments(place, "--place", field_types(Placement))
     try:
         return dataclasses.replace(Placement.rare(rare), **values)
     except ValueError as error:
