@@ -262,8 +262,8 @@ class Segmenter(Node):
                 self._publish_overlay(msg, assembled, view, segmentation)
 
     def _check_points(self, points: np.ndarray) -> None:
-        """Count the points that are no measurement (they stay in place, label 0, confidence 0), and look once
-        whether the rig's intensities are on the model's scale."""
+        """Count the points that are no measurement (they stay in place, label 0, confidence 0), and check a
+        1/64 sample of each cloud's intensities against the model's scale until that has warned once."""
         usable = usable_points(points)
         if usable is not None:
             unusable = int(len(points) - usable.sum())
