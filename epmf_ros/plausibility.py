@@ -23,23 +23,33 @@ ALMOST_NONE = 0.005  # share of a cloud in a camera's view below which the extri
 INTENSITY_SIGMAS = 20.0
 
 
-def check_point_file(path: Path, raw: np.ndarray, columns: int) -> np.ndarray:
+def check_point_file(path: Path, raw: np.ndarray, columns: int, layout: str | None = None) -> np.ndarray:
     """A flat float32 cloud file as N x `columns`, or an InputError when that reading cannot be right: a size
-    that is not whole rows, a nuScenes-like ring column read as coordinates, or points kilometres away."""
+    that is not whole rows, a nuScenes-like ring column read as coordinates, or points kilometres away.
+
+    The error's remedy is `--point-columns` where the caller lets the user set the column count (`layout`
+    None), else it names the fixed `layout` the file fails to match (a dataset reader's)."""
     if raw.size == 0 or raw.size % columns:
-        hint = f" (it divides into rows of {other}: pass --point-columns {other})" \
+        hint = f" (it divides into rows of {other}: {_remedy(other, columns, layout)})" \
             if (other := _other_columns(raw.size, columns)) else ""
         raise InputError(f"{path}: {raw.size * 4} bytes are not rows of {columns} float32 columns{hint}")
     points = raw.reshape(-1, columns)
     if columns == 4 and raw.size % 5 == 0 and looks_like_ring(raw.reshape(-1, 5)[:, 4]):
         raise InputError(f"{path}: read as 4 float32 columns, but every 5th value is a small whole number "
-                         "(a ring index, as nuScenes stores x, y, z, intensity, ring): pass --point-columns 5")
+                         f"(a ring index, as nuScenes stores x, y, z, intensity, ring): {_remedy(5, 4, layout)}")
     with np.errstate(invalid="ignore"):  # NaN rows (an organised cloud's lost returns) are not "far"
         far = (np.abs(points[:, :3]) > PLAUSIBLE_RANGE_M).any(axis=1)
     if far.mean() > 0.1:
+        fix = "not this layout (--point-columns)?" if layout is None else f"not a {layout} scan?"
         raise InputError(f"{path}: {far.mean():.0%} of the points read as {columns} float32 columns lie beyond "
-                         f"{PLAUSIBLE_RANGE_M:.0f} m: not this layout (--point-columns)?")
+                         f"{PLAUSIBLE_RANGE_M:.0f} m: {fix}")
     return points
+
+
+def _remedy(other: int, columns: int, layout: str | None) -> str:
+    if layout is None:
+        return f"pass --point-columns {other}"
+    return f"a {layout} scan has {columns} columns, so this file of {other} is from another layout"
 
 
 def looks_like_ring(column: np.ndarray) -> bool:

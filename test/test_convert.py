@@ -277,3 +277,15 @@ def test_semantickitti_bad_input_stops_with_one_line_and_no_bag(tmp_path, capsys
     assert "labels for a cloud of" in _fails_cleanly(capsys, tmp_path, "semantickitti", str(seq))
     assert "no P5" in _fails_cleanly(capsys, tmp_path, "semantickitti", str(seq), "--images", "image_5")
     assert "--frames" in _fails_cleanly(capsys, tmp_path, "semantickitti", str(seq), "--frames", "2:9")
+
+
+def test_a_five_column_scan_in_a_semantickitti_sequence_names_the_layout_not_an_option_convert_lacks(
+        tmp_path, capsys):
+    seq = write_kitti_sequence(tmp_path / "08", frames=2)
+    scan = seq / "velodyne" / "000001.bin"
+    xyzi = np.fromfile(scan, dtype=np.float32).reshape(-1, 4)[:4000]
+    ring = np.arange(len(xyzi), dtype=np.float32) % 32
+    scan.write_bytes(np.column_stack([xyzi, ring]).astype(np.float32).tobytes())
+    line = _fails_cleanly(capsys, tmp_path, "semantickitti", str(seq))
+    assert "--point-columns" not in line
+    assert "000001.bin" in line and "SemanticKITTI" in line and "5" in line

@@ -110,7 +110,7 @@ def calib_camera(calib: dict[str, np.ndarray], camera: str) -> tuple[np.ndarray,
 
 
 def read_points(path: Path) -> np.ndarray:
-    return check_point_file(path, np.fromfile(path, dtype=np.float32), 4)  # x, y, z, intensity
+    return check_point_file(path, np.fromfile(path, dtype=np.float32), 4, "SemanticKITTI")  # x, y, z, intensity
 
 
 
