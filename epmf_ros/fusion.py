@@ -13,7 +13,7 @@ from epmf_ros.errors import InputError
 from epmf_ros.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, lidar_image, normalize_lidar
 from epmf_ros.frame import CameraView, Frame
 from epmf_ros.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, keep_mask, project_points
-from epmf_ros.model_info import DepthOrigin, FeatureFrame, InputContract, PixelWinner
+from epmf_ros.model_info import DepthOrigin, FeatureFrame, InputContract, ModelInfo, PixelWinner
 from epmf_ros.rig import Rig
 
 
@@ -68,7 +68,7 @@ class ViewRules:
 class Engine(Protocol):
     """What the pipeline needs of an inference engine (epmf_ros.engine.Engine is the real one)."""
 
-    info: object  # an epmf_ros.model_info.ModelInfo (or an object with its fields; contract optional)
+    info: ModelInfo  # normalisation, stride and input contract, from the model file's metadata
 
     def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray]: ...
@@ -139,26 +139,24 @@ def resize_view(view: CameraView, scale: tuple[float, float]) -> CameraView:
     return replace(view, image=image, intrinsics=resized)
 
 
-def view_rules(rig: Rig, info: object) -> dict[str, ViewRules]:
+def view_rules(rig: Rig, info: ModelInfo) -> dict[str, ViewRules]:
     """The model's input contract applied to each camera of the rig; InputError when a rig camera is not
     one the contract names."""
-    contract: InputContract = getattr(info, "contract", None) or InputContract()
+    contract = info.contract
     unfit = contract.unfit_camera(rig.camera_names)
     if unfit is not None:
         raise InputError(f"{rig.source}: camera {unfit} is not one the model was made for "
                          f"({', '.join(c.name for c in contract.cameras)})")
-    stride = int(getattr(info, "stride", 32))
-    fixed = getattr(info, "fixed_size", None)
     base = CropPolicy(
-        stride=contract.pad_multiple or max(rig.crop.stride, stride),
-        size=tuple(fixed) if fixed else (rig.crop.size if contract.canvas == "cac" else None),
+        stride=contract.pad_multiple or max(rig.crop.stride, info.stride),
+        size=tuple(info.fixed_size) if info.fixed_size else (rig.crop.size if contract.canvas == "cac" else None),
         extend_above=rig.crop.extend_above if contract.keep == "image" else 0,
         keep=contract.keep,
         canvas=contract.canvas,
         rounding=contract.pixel_rounding,
         min_lidar_x=contract.min_lidar_x,
     )
-    camera_frame = getattr(info, "feature_frame", FeatureFrame.LIDAR) == FeatureFrame.CAMERA
+    camera_frame = info.feature_frame == FeatureFrame.CAMERA
     rules = {}
     for name in rig.camera_names:
         camera = contract.camera(name)
@@ -172,14 +170,13 @@ def view_rules(rig: Rig, info: object) -> dict[str, ViewRules]:
     return rules
 
 
-def camera_coverage(frame: Frame, rig: Rig, info: object | None = None) -> np.ndarray:
+def camera_coverage(frame: Frame, rig: Rig, info: ModelInfo | None = None) -> np.ndarray:
     """The points inside at least one camera's view (CAC's, or the one `info`'s contract keeps): those the
     fusion network labels, and the points a front-view evaluation scores (the paper's SemanticKITTI-FV
     protocol)."""
     points = validate_points(frame.points)
     # Models with the default contract are scored where they always were: the rig's CAC views.
-    contract = getattr(info, "contract", None)
-    rules = view_rules(rig, info) if contract is not None and contract != InputContract() else None
+    rules = view_rules(rig, info) if info is not None and info.contract != InputContract() else None
     covered = np.zeros(len(points), dtype=bool)
     for name in rig.camera_names:
         view = frame.views.get(name)
@@ -263,7 +260,7 @@ class FusionPipeline:
         self.rig = rig
         self.engine = engine
         info = engine.info
-        unit = getattr(getattr(info, "contract", None), "image_scaling", "imagenet") == "unit"
+        unit = info.contract.image_scaling == "unit"
         self.normalization = Normalization(
             lidar_mean=np.asarray(info.lidar_mean), lidar_std=np.asarray(info.lidar_std),
             image_mean=(0.0, 0.0, 0.0) if unit else tuple(info.image_mean),

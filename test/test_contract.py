@@ -176,8 +176,8 @@ def test_a_rig_camera_the_model_does_not_know_is_one_line_at_construction():
 
 def test_default_contract_policy_is_the_rigs_crop_as_before():
     rig = load_rig(CONFIG / "kitti.yaml")
-    info = SimpleNamespace(lidar_mean=(0,) * 5, lidar_std=(1,) * 5, image_mean=(0, 0, 0), image_std=(1, 1, 1),
-                           stride=32, fixed_size=None)  # an engine's info without a contract
+    info = ModelInfo(kind="epmf", classes=("a", "b"), palette=((0, 0, 0), (1, 1, 1)), lidar_mean=(0,) * 5,
+                     lidar_std=(1,) * 5, image_mean=(0, 0, 0), image_std=(1, 1, 1), fixed_size=None)
     pipeline = FusionPipeline(rig, SimpleNamespace(info=info))
     assert pipeline.policy == CropPolicy(stride=32, size=rig.crop.size, extend_above=rig.crop.extend_above)
 

@@ -3,8 +3,6 @@ and (once bags exist) `epmf eval` end to end on simulator bags."""
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 
@@ -25,8 +23,9 @@ from epmf_ros.evaluate import (
 )
 from epmf_ros.frame import Frame
 from epmf_ros.fusion import FusionPipeline
-from epmf_ros.labels import CLASS_NAMES
+from epmf_ros.labels import CLASS_COLORS, CLASS_NAMES
 from epmf_ros.metrics import iou_per_class, mean_iou
+from epmf_ros.model_info import ModelInfo
 from epmf_ros.rig import load_rig
 
 from .conftest import CONFIG
@@ -39,8 +38,8 @@ class ConstantEngine:
 
     def __init__(self, label: int):
         self.label = label
-        self.info = SimpleNamespace(lidar_mean=[0.0] * 5, lidar_std=[1.0] * 5, image_mean=(0.5,) * 3,
-                                    image_std=(0.25,) * 3, fixed_size=None, stride=32, feature_frame="lidar")
+        self.info = ModelInfo(kind="epmf", classes=CLASS_NAMES, palette=CLASS_COLORS, lidar_mean=(0.0,) * 5,
+                              lidar_std=(1.0,) * 5, image_mean=(0.5,) * 3, image_std=(0.25,) * 3, fixed_size=None)
 
     def run(self, lidar, rgb, pixel):
         return np.full(len(pixel), self.label, np.uint16), np.ones(len(pixel), np.float32)
@@ -466,8 +465,7 @@ def tiny_model(path):
     from onnx import TensorProto, helper
 
     from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
-    from epmf_ros.labels import CLASS_COLORS
-    from epmf_ros.model_info import METADATA_KEY, ModelInfo
+    from epmf_ros.model_info import METADATA_KEY
 
     lidar = helper.make_tensor_value_info("lidar", TensorProto.FLOAT, [1, 5, "h", "w"])
     rgb = helper.make_tensor_value_info("rgb", TensorProto.FLOAT, [1, 3, "h", "w"])
