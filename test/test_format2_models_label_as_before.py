@@ -1,7 +1,8 @@
-"""The input contract's defaults are the behaviour before it existed: the shipped models (metadata format 2,
-no contract) label a simulator frame exactly as the code before the contract did.
+"""The input contract's defaults are the behaviour before it existed: models exported before it (metadata
+format 2, no contract) label a simulator frame exactly as the code before the contract did.
 
-test/data/shipped_labels_before_contract.npz was computed with that code (commit a135180, before issue 13)
+The two models in test/data are the synthetic models shipped until issue 16's retraining (format 2);
+test/data/format2_labels_before_contract.npz was computed with the code of commit a135180 (before issue 13)
 on the frame made here: config/synthetic.yaml, simulator seed 11, frame 0, HDL-64E with 1024 azimuth steps.
 """
 
@@ -22,7 +23,8 @@ from epmf_ros.sim.simulate import Simulator
 from .conftest import REPO
 from .sim_helpers import write_scaled_rig
 
-BEFORE = np.load(REPO / "test" / "data" / "shipped_labels_before_contract.npz")
+DATA = REPO / "test" / "data"
+BEFORE = np.load(DATA / "format2_labels_before_contract.npz")
 
 
 @pytest.fixture(scope="module")
@@ -35,9 +37,9 @@ def sim_frame(tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", ["epmf_synthetic", "lidar_only_synthetic"])
-def test_shipped_model_labels_are_bit_identical_to_before_the_contract(sim_frame, name):
+def test_format2_model_labels_are_bit_identical_to_before_the_contract(sim_frame, name):
     rig, frame = sim_frame
-    engine = Engine(REPO / "models" / f"{name}.onnx", threads=1)
+    engine = Engine(DATA / f"format2_{name}.onnx", threads=1)
     assert engine.info.format == 2  # exported before the contract: every contract field takes its default
     seg = FusionPipeline(rig, engine)(frame)
     assert (seg.labels > 0).sum() > 5000
