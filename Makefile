@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: demo test lint models clean-venv
+.PHONY: demo test lint models held-out clean-venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -27,16 +27,21 @@ lint: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/python -m epmf_ros.demo
 
-# `make models`: the shipped models from nothing, about 75 minutes here (models/README.md): simulator data
-# (training seed 0, validation seed 1), EPMF `small` and the LiDAR-only baseline trained side by side (one
-# core each), both exported and scored per distance on the validation sequence.
-DATA := data/synthetic/sequences
+# `make models`: the shipped models from nothing, about 2.5 hours here (models/README.md): simulator data with
+# the rare classes placed three times as often (training seed 0, validation seed 1), EPMF `small` and the
+# LiDAR-only baseline trained side by side (one core each), both exported, scored per distance on the
+# validation sequence and on held-out bags of the default simulator (seeds the training never saw).
+DATA := data/synthetic_rare/sequences
+HELD_OUT := 3001 3002 3003 3004
 
 $(DATA)/00/sim.json: | $(STAMP)
-	$(BIN)/epmf sim dataset --rig config/synthetic.yaml --seed 0 --frames 600 --sequence 00 --out data/synthetic
+	$(BIN)/epmf sim dataset --rig config/synthetic.yaml --seed 0 --frames 600 --sequence 00 --rare 3 --out data/synthetic_rare
 
 $(DATA)/01/sim.json: | $(STAMP)
-	$(BIN)/epmf sim dataset --rig config/synthetic.yaml --seed 1 --frames 100 --sequence 01 --out data/synthetic
+	$(BIN)/epmf sim dataset --rig config/synthetic.yaml --seed 1 --frames 100 --sequence 01 --rare 3 --out data/synthetic_rare
+
+data/held_out/%/metadata.yaml: | $(STAMP)
+	$(BIN)/epmf sim bag --rig config/synthetic.yaml --seed $* --frames 50 --out data/held_out/$* --no-progress
 
 models: $(STAMP) $(DATA)/00/sim.json $(DATA)/01/sim.json
 	$(BIN)/epmf train --config config/train_synthetic.yaml & fusion=$$!; \
@@ -44,8 +49,15 @@ models: $(STAMP) $(DATA)/00/sim.json $(DATA)/01/sim.json
 	wait $$fusion && wait $$lidar
 	$(BIN)/epmf export --checkpoint runs/synthetic_epmf_small/best.pt --out models/epmf_synthetic.onnx --verify
 	$(BIN)/epmf export --checkpoint runs/synthetic_lidar_only_small/best.pt --out models/lidar_only_synthetic.onnx --verify
+	$(MAKE) held-out
+
+# The model card's tables: both shipped models on the validation sequence and on the held-out bags.
+held-out: $(STAMP) $(DATA)/01/sim.json $(foreach seed,$(HELD_OUT),data/held_out/$(seed)/metadata.yaml)
 	$(BIN)/epmf eval --dataset $(DATA)/01 --rig config/synthetic.yaml --model models/epmf_synthetic.onnx \
 		--model models/lidar_only_synthetic.onnx --report runs/validation --no-progress
+	$(BIN)/epmf eval $(foreach seed,$(HELD_OUT),--bag data/held_out/$(seed)) --rig config/synthetic.yaml \
+		--model models/epmf_synthetic.onnx --model models/lidar_only_synthetic.onnx --report runs/held_out \
+		--workers 2 --no-progress
 
 clean-venv:
 	rm -rf $(VENV)
