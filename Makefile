@@ -27,7 +27,7 @@ lint: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/python -m epmf_ros.demo
 
-# `make models`: the shipped models from nothing, about 2.5 hours here (models/README.md): simulator data with
+# `make models`: the shipped models from nothing, about 2 h 10 min here (models/README.md): simulator data with
 # the rare classes placed three times as often (training seed 0, validation seed 1), EPMF `small` and the
 # LiDAR-only baseline trained side by side (one core each), both exported, scored per distance on the
 # validation sequence and on held-out bags of the default simulator (seeds the training never saw).
