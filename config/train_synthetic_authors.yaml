@@ -6,7 +6,7 @@
 # class-aware frame sampling. Paths are relative to this file. Rare-class data first (from the repository
 # root; models/README.md, "Levers"):
 #   epmf sim dataset --out data/synthetic_rare --sequence 00 --frames 600 --seed 0 --rare 3
-#   epmf sim dataset --out data/synthetic_rare --sequence 01 --frames 100 --seed 1
+#   epmf sim dataset --out data/synthetic_rare --sequence 01 --frames 100 --seed 1 --rare 3
 rig: synthetic.yaml
 model: epmf
 preset: small
