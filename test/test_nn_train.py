@@ -286,13 +286,17 @@ def test_shipped_configs_parse(name):
     assert config.loss.tau == 0.7 and config.loss.perception == 0.5 and config.loss.lovasz == 1.0
 
 
-def test_shipped_configs_keep_todays_recipe_and_the_candidate_takes_the_authors():
+def test_shipped_configs_train_alike_within_the_budget_and_the_candidate_takes_the_authors():
     from .conftest import CONFIG
 
-    for name in ("train_synthetic.yaml", "train_synthetic_lidar_only.yaml"):
-        config = load_config(CONFIG / name)
-        assert config.recipe == "epmf_ros" and config.schedule.kind == "cosine"
-        assert config.sampling.kind == "uniform" and config.net == {}
+    shipped = [load_config(CONFIG / name) for name in ("train_synthetic.yaml", "train_synthetic_lidar_only.yaml")]
+    for config in shipped:  # issue 16's model: rare-class data, class-aware sampling, one cosine, same network
+        assert config.recipe == "epmf_ros" and config.schedule.kind == "cosine" and config.net == {}
+        assert config.sampling.kind == "class_aware" and config.epochs == 28
+        assert config.time_limit_minutes <= 150 and "synthetic_rare" in str(config.train.root)
+    fusion, lidar = shipped  # the baseline sees the same data and schedule as the fusion model
+    assert (fusion.train, fusion.val, fusion.sampling, fusion.epochs) == (lidar.train, lidar.val, lidar.sampling,
+                                                                          lidar.epochs)
     candidate = load_config(CONFIG / "train_synthetic_authors.yaml")
     assert candidate.recipe == "authors" and candidate.dropout is None  # the preset's 0.2
     assert candidate.schedule.kind == "restarts" and candidate.epochs == 5 + 10 + 20
