@@ -30,7 +30,8 @@ demo: $(STAMP)
 # `make models`: the shipped models from nothing, about 2 h 10 min here (models/README.md): simulator data with
 # the rare classes placed three times as often (training seed 0, validation seed 1), EPMF `small` and the
 # LiDAR-only baseline trained side by side (one core each), both exported, scored per distance on the
-# validation sequence and on held-out bags of the default simulator (seeds the training never saw).
+# validation sequence and on held-out bags (seeds the training never saw) of the default simulator and of the
+# rare-class one the training data came from.
 DATA := data/synthetic_rare/sequences
 HELD_OUT := 3001 3002 3003 3004
 
@@ -43,6 +44,10 @@ $(DATA)/01/sim.json: | $(STAMP)
 data/held_out/%/metadata.yaml: | $(STAMP)
 	$(BIN)/epmf sim bag --rig config/synthetic.yaml --seed $* --frames 50 --out data/held_out/$* --no-progress
 
+data/held_out_rare/%/metadata.yaml: | $(STAMP)
+	$(BIN)/epmf sim bag --rig config/synthetic.yaml --seed $* --frames 50 --rare 3 --out data/held_out_rare/$* \
+		--no-progress
+
 models: $(STAMP) $(DATA)/00/sim.json $(DATA)/01/sim.json
 	$(BIN)/epmf train --config config/train_synthetic.yaml & fusion=$$!; \
 	$(BIN)/epmf train --config config/train_synthetic_lidar_only.yaml & lidar=$$!; \
@@ -52,11 +57,15 @@ models: $(STAMP) $(DATA)/00/sim.json $(DATA)/01/sim.json
 	$(MAKE) held-out
 
 # The model card's tables: both shipped models on the validation sequence and on the held-out bags.
-held-out: $(STAMP) $(DATA)/01/sim.json $(foreach seed,$(HELD_OUT),data/held_out/$(seed)/metadata.yaml)
+held-out: $(STAMP) $(DATA)/01/sim.json $(foreach seed,$(HELD_OUT),data/held_out/$(seed)/metadata.yaml) \
+		$(foreach seed,$(HELD_OUT),data/held_out_rare/$(seed)/metadata.yaml)
 	$(BIN)/epmf eval --dataset $(DATA)/01 --rig config/synthetic.yaml --model models/epmf_synthetic.onnx \
 		--model models/lidar_only_synthetic.onnx --report runs/validation --no-progress
 	$(BIN)/epmf eval $(foreach seed,$(HELD_OUT),--bag data/held_out/$(seed)) --rig config/synthetic.yaml \
 		--model models/epmf_synthetic.onnx --model models/lidar_only_synthetic.onnx --report runs/held_out \
+		--workers 2 --no-progress
+	$(BIN)/epmf eval $(foreach seed,$(HELD_OUT),--bag data/held_out_rare/$(seed)) --rig config/synthetic.yaml \
+		--model models/epmf_synthetic.onnx --model models/lidar_only_synthetic.onnx --report runs/held_out_rare \
 		--workers 2 --no-progress
 
 clean-venv:
