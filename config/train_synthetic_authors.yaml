@@ -1,10 +1,11 @@
 # `epmf train --config config/train_synthetic_authors.yaml`: a candidate for the next default model (issue 16),
-# not a shipped one. EPMF `small` on the same simulator data as config/train_synthetic.yaml with the
-# authors' training recipe (nn/train.py, nn/losses.py: their perception-aware loss over every pixel, nothing
-# detached, uncertainty weights L / (2 s^2) + log(1 + s^2) from s = 1/6, focal p clamped at 1e-6, class
-# weights eps 1e-8, AdamW, Dropout2d in the camera stream at the preset's 0.2), warm restarts and
-# class-aware frame sampling. Paths are relative to this file. Rare-class data first (from the repository
-# root; models/README.md, "Levers"):
+# not a shipped one: side by side with another training it reached 52.7 % validation mIoU in 15 epochs (99 min)
+# against the shipped recipe's 60.3 % in 122 min (models/README.md, "What each lever was worth").
+# EPMF `small` on the same simulator data as config/train_synthetic.yaml with the authors' training recipe
+# (nn/train.py, nn/losses.py: their perception-aware loss over every pixel, nothing detached, uncertainty
+# weights L / (2 s^2) + log(1 + s^2) from s = 1/6, focal p clamped at 1e-6, class weights eps 1e-8, AdamW,
+# Dropout2d in the camera stream at the preset's 0.2), warm restarts and class-aware frame sampling. Paths
+# are relative to this file. Rare-class data first (from the repository root; models/README.md, "Levers"):
 #   epmf sim dataset --out data/synthetic_rare --sequence 00 --frames 600 --seed 0 --rare 3
 #   epmf sim dataset --out data/synthetic_rare --sequence 01 --frames 100 --seed 1 --rare 3
 rig: synthetic.yaml
