@@ -276,7 +276,7 @@ def test_bad_configs_are_one_line_errors(data, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("name", ["train_synthetic.yaml", "train_synthetic_lidar_only.yaml",
-                                  "train_synthetic_authors.yaml"])
+                                  "train_synthetic_authors.yaml", "train_synthetic_camera16.yaml"])
 def test_shipped_configs_parse(name):
     from .conftest import CONFIG
 
@@ -286,7 +286,7 @@ def test_shipped_configs_parse(name):
     assert config.loss.tau == 0.7 and config.loss.perception == 0.5 and config.loss.lovasz == 1.0
 
 
-def test_shipped_configs_train_alike_within_the_budget_and_the_candidate_takes_the_authors():
+def test_shipped_configs_train_alike_within_the_budget_and_the_candidates_change_one_lever():
     from .conftest import CONFIG
 
     shipped = [load_config(CONFIG / name) for name in ("train_synthetic.yaml", "train_synthetic_lidar_only.yaml")]
@@ -301,3 +301,8 @@ def test_shipped_configs_train_alike_within_the_budget_and_the_candidate_takes_t
     assert candidate.recipe == "authors" and candidate.dropout is None  # the preset's 0.2
     assert candidate.schedule.kind == "restarts" and candidate.epochs == 5 + 10 + 20
     assert candidate.sampling.kind == "class_aware"
+    wider = load_config(CONFIG / "train_synthetic_camera16.yaml")  # the shipped recipe, a wider camera stream
+    assert wider.net == {"camera_width": 16} and wider.recipe == "epmf_ros" and wider.epochs == 26
+    assert (wider.train, wider.val, wider.sampling, wider.schedule) == (fusion.train, fusion.val, fusion.sampling,
+                                                                        fusion.schedule)
+    assert wider.out != fusion.out
