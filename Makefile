@@ -34,6 +34,7 @@ demo: $(STAMP)
 # rare-class one the training data came from.
 DATA := data/synthetic_rare/sequences
 HELD_OUT := 3001 3002 3003 3004
+SHIPPED := --rig config/synthetic.yaml --model models/epmf_synthetic.onnx --model models/lidar_only_synthetic.onnx
 
 $(DATA)/00/sim.json: | $(STAMP)
 	$(BIN)/epmf sim dataset --rig config/synthetic.yaml --seed 0 --frames 600 --sequence 00 --rare 3 --out data/synthetic_rare
@@ -57,16 +58,12 @@ models: $(STAMP) $(DATA)/00/sim.json $(DATA)/01/sim.json
 	$(MAKE) held-out
 
 # The model card's tables: both shipped models on the validation sequence and on the held-out bags.
-held-out: $(STAMP) $(DATA)/01/sim.json $(foreach seed,$(HELD_OUT),data/held_out/$(seed)/metadata.yaml) \
-		$(foreach seed,$(HELD_OUT),data/held_out_rare/$(seed)/metadata.yaml)
-	$(BIN)/epmf eval --dataset $(DATA)/01 --rig config/synthetic.yaml --model models/epmf_synthetic.onnx \
-		--model models/lidar_only_synthetic.onnx --report runs/validation --no-progress
-	$(BIN)/epmf eval $(foreach seed,$(HELD_OUT),--bag data/held_out/$(seed)) --rig config/synthetic.yaml \
-		--model models/epmf_synthetic.onnx --model models/lidar_only_synthetic.onnx --report runs/held_out \
-		--workers 2 --no-progress
-	$(BIN)/epmf eval $(foreach seed,$(HELD_OUT),--bag data/held_out_rare/$(seed)) --rig config/synthetic.yaml \
-		--model models/epmf_synthetic.onnx --model models/lidar_only_synthetic.onnx --report runs/held_out_rare \
-		--workers 2 --no-progress
+held-out: $(STAMP) $(DATA)/01/sim.json $(HELD_OUT:%=data/held_out/%/metadata.yaml) \
+		$(HELD_OUT:%=data/held_out_rare/%/metadata.yaml)
+	$(BIN)/epmf eval --dataset $(DATA)/01 $(SHIPPED) --report runs/validation --no-progress
+	$(BIN)/epmf eval $(HELD_OUT:%=--bag data/held_out/%) $(SHIPPED) --report runs/held_out --workers 2 --no-progress
+	$(BIN)/epmf eval $(HELD_OUT:%=--bag data/held_out_rare/%) $(SHIPPED) --report runs/held_out_rare --workers 2 \
+		--no-progress
 
 clean-venv:
 	rm -rf $(VENV)
