@@ -25,7 +25,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 
 demo: $(STAMP)
-	$(BIN)/python -m epmf_ros.demo
+	$(BIN)/python -m epmf_ros.tools.demo
 
 # `make models`: the shipped models from nothing, about 2 h 10 min here (models/README.md): simulator data with
 # the rare classes placed three times as often (training seed 0, validation seed 1), EPMF `small` and the

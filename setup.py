@@ -25,7 +25,7 @@ setup(
     entry_points={
         "console_scripts": [
             "segmenter = epmf_ros.ros.node:main",
-            "epmf = epmf_ros.cli:main",
+            "epmf = epmf_ros.tools.cli:main",
         ],
     },
 )

@@ -20,7 +20,7 @@ def generate_launch_description():
 
         from ament_index_python.packages import get_package_share_directory
 
-        from epmf_ros.rig import load_rig
+        from epmf_ros.core.rig import load_rig
 
         rig = LaunchConfiguration("rig").perform(context)
         if not rig.endswith((".yaml", ".yml")):

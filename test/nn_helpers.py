@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import yaml
 
-from epmf_ros.labels import CLASS_COLORS, LEARNING_MAP, RAW_ID
-from epmf_ros.rig import load_rig
+from epmf_ros.core.labels import CLASS_COLORS, LEARNING_MAP, RAW_ID
+from epmf_ros.core.rig import load_rig
 
 WIDTH, HEIGHT = 320, 96
 K = np.array([[160.0, 0.0, 160.0], [0.0, 160.0, 48.0], [0.0, 0.0, 1.0]])

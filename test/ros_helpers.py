@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from epmf_ros.geometry import Intrinsics
-from epmf_ros.rig import load_rig
+from epmf_ros.core.geometry import Intrinsics
+from epmf_ros.core.rig import load_rig
 
 WIDTH, HEIGHT = 320, 96
 K = [[160.0, 0.0, 160.0], [0.0, 160.0, 48.0], [0.0, 0.0, 1.0]]

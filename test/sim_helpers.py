@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from epmf_ros.rig import load_rig
+from epmf_ros.core.rig import load_rig
 from epmf_ros.sim.dataset import write_dataset
 from epmf_ros.sim.lidar import HDL64E
 from epmf_ros.sim.simulate import Simulator

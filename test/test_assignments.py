@@ -2,8 +2,8 @@
 
 import pytest
 
-from epmf_ros.assignments import field_types, parse_assignments
-from epmf_ros.errors import InputError
+from epmf_ros.base.assignments import field_types, parse_assignments
+from epmf_ros.base.errors import InputError
 from epmf_ros.sim.cli import PLACEMENT_NAMES
 from epmf_ros.sim.scene import Placement
 

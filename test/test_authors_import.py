@@ -17,10 +17,10 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("onnx")
 
-from epmf_ros.cli import main  # noqa: E402
-from epmf_ros.engine import Engine  # noqa: E402
-from epmf_ros.labels import CLASS_NAMES, NUSCENES_CLASS_COLORS, NUSCENES_CLASS_NAMES  # noqa: E402
+from epmf_ros.core.engine import Engine  # noqa: E402
+from epmf_ros.core.labels import CLASS_NAMES, NUSCENES_CLASS_COLORS, NUSCENES_CLASS_NAMES  # noqa: E402
 from epmf_ros.nn.authors import PROFILES, build_network, verify_size  # noqa: E402
+from epmf_ros.tools.cli import main  # noqa: E402
 
 from .conftest import REPO  # noqa: E402
 
@@ -138,7 +138,7 @@ def test_each_wrong_file_exits_2_with_one_line_naming_the_problem(files, tmp_pat
 def test_the_command_line_exits_2_on_a_wrong_file(tmp_path):
     bad = tmp_path / "bad.pth"
     bad.write_bytes(b"\x00" * 16)
-    result = subprocess.run([sys.executable, "-m", "epmf_ros.cli", "import", "--authors-checkpoint", str(bad),
+    result = subprocess.run([sys.executable, "-m", "epmf_ros.tools.cli", "import", "--authors-checkpoint", str(bad),
                              "--profile", "nuscenes-epmf", "--out", str(tmp_path / "m.onnx")],
                             cwd=REPO, capture_output=True, text=True, timeout=120)
     assert result.returncode == 2

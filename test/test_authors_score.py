@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from epmf_ros.metrics import MetricsAccumulator, authors_iou, confusion_matrix, scored_iou
-from epmf_ros.report import write_report
+from epmf_ros.core.metrics import MetricsAccumulator, authors_iou, confusion_matrix, scored_iou
+from epmf_ros.evaluation.report import write_report
 
 # Classes 0 (ignore) .. 3. Points: (gt, pred) = (1, 1), (1, 0), (2, 2), (2, 1), (0, 3).
 GT = np.array([1, 1, 2, 2, 0])
@@ -44,10 +44,10 @@ def test_report_says_which_score_it_used(tmp_path):
 def test_eval_scores_in_the_models_class_set_and_refuses_models_that_disagree():
     from types import SimpleNamespace
 
-    from epmf_ros.errors import InputError
-    from epmf_ros.evaluate import common_classes
-    from epmf_ros.labels import CLASS_NAMES, NUSCENES_CLASS_NAMES
-    from epmf_ros.rig import load_rig
+    from epmf_ros.base.errors import InputError
+    from epmf_ros.core.labels import CLASS_NAMES, NUSCENES_CLASS_NAMES
+    from epmf_ros.core.rig import load_rig
+    from epmf_ros.evaluation.evaluate import common_classes
 
     from .conftest import CONFIG
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
 from epmf_ros.ros.bags import BagWriter, ReadStats, read_frames
 from epmf_ros.ros.msgs.camera_info import make_camera_info
 from epmf_ros.ros.msgs.image import make_image

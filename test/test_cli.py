@@ -14,7 +14,7 @@ SUBCOMMANDS = [
 
 
 def epmf(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "epmf_ros.cli", *args], cwd=REPO, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "epmf_ros.tools.cli", *args], cwd=REPO, capture_output=True, text=True,
                           timeout=120)
 
 
@@ -26,7 +26,7 @@ def test_every_subcommand_has_help(command):
 
 
 def test_help_imports_neither_torch_nor_rclpy_nor_onnxruntime():
-    code = ("import sys; from epmf_ros.cli import build_parser; build_parser(); "
+    code = ("import sys; from epmf_ros.tools.cli import build_parser; build_parser(); "
             "print(sorted(m for m in ('torch', 'rclpy', 'onnxruntime', 'rosbags', 'trimesh') if m in sys.modules))")
     result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert result.stdout.strip() == "[]", result.stderr

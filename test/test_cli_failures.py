@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import yaml
 
-from epmf_ros.cli import build_parser, has_default
-from epmf_ros.cli import main as epmf
+from epmf_ros.tools.cli import build_parser, has_default
+from epmf_ros.tools.cli import main as epmf
 
 from .conftest import REPO
 
@@ -193,7 +193,7 @@ def interrupted(command: list[str], env: dict, ready: str, stream: str, signals:
     stdout, stderr."""
     import threading
 
-    process = subprocess.Popen([sys.executable, "-m", "epmf_ros.cli", *command], cwd=REPO, env=env, text=True,
+    process = subprocess.Popen([sys.executable, "-m", "epmf_ros.tools.cli", *command], cwd=REPO, env=env, text=True,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     seen = {"stdout": [], "stderr": []}
     threads = [threading.Thread(target=lambda name=name: seen[name].extend(getattr(process, name)), daemon=True)

@@ -1,4 +1,4 @@
-"""The input contract a model file declares (epmf_ros.model_info.InputContract), field by field, through the
+"""The input contract a model file declares (epmf_ros.core.model_info.InputContract), field by field, through the
 one pipeline: each rule against a hand-computed expectation, and the metadata's own round trip."""
 
 from __future__ import annotations
@@ -13,14 +13,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from epmf_ros.errors import InputError
-from epmf_ros.features import lidar_image
-from epmf_ros.frame import CameraView, Frame
-from epmf_ros.fusion import FusionPipeline, Normalization, prepare_view, resize_view
-from epmf_ros.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, crop_window, project_points
-from epmf_ros.model_info import CameraContract, InputContract, ModelInfo
-from epmf_ros.profiles import PROFILES, profile_info
-from epmf_ros.rig import load_rig
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.features import lidar_image
+from epmf_ros.core.frame import CameraView, Frame
+from epmf_ros.core.fusion import FusionPipeline, Normalization, prepare_view, resize_view
+from epmf_ros.core.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, crop_window, project_points
+from epmf_ros.core.model_info import CameraContract, InputContract, ModelInfo
+from epmf_ros.core.profiles import PROFILES, profile_info
+from epmf_ros.core.rig import load_rig
 
 from .conftest import CONFIG
 from .test_geometry import T_AXES

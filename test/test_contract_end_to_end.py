@@ -17,11 +17,11 @@ import pytest
 
 pytest.importorskip("torch")
 
-from epmf_ros.engine import Engine  # noqa: E402
-from epmf_ros.frame import Frame  # noqa: E402
-from epmf_ros.fusion import FusionPipeline  # noqa: E402
-from epmf_ros.profiles import PROFILES  # noqa: E402
-from epmf_ros.rig import load_rig  # noqa: E402
+from epmf_ros.core.engine import Engine  # noqa: E402
+from epmf_ros.core.frame import Frame  # noqa: E402
+from epmf_ros.core.fusion import FusionPipeline  # noqa: E402
+from epmf_ros.core.profiles import PROFILES  # noqa: E402
+from epmf_ros.core.rig import load_rig  # noqa: E402
 
 from .conftest import CONFIG, REPO  # noqa: E402
 
@@ -70,7 +70,7 @@ def test_overlay_shows_what_the_model_keeps_and_its_canvas(realdata, contract_mo
     folder = realdata / NUSCENES
     images = [f"--image={name}={folder / (name + '.jpg')}" for name in CAMERAS]
     result = subprocess.run(
-        [sys.executable, "-m", "epmf_ros.cli", "overlay", "--rig", str(CONFIG / "nuscenes.yaml"), "--points",
+        [sys.executable, "-m", "epmf_ros.tools.cli", "overlay", "--rig", str(CONFIG / "nuscenes.yaml"), "--points",
          str(folder / "LIDAR_TOP.bin"), "--point-columns", "5", *images, "--model", str(contract_model),
          "--out", str(tmp_path), "--json"], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
@@ -89,7 +89,7 @@ def test_overlay_shows_what_the_model_keeps_and_its_canvas(realdata, contract_mo
 def test_overlay_refuses_a_rig_whose_cameras_the_model_does_not_know(realdata, contract_model, tmp_path):
     frame = realdata / "kitti_000008"
     result = subprocess.run(
-        [sys.executable, "-m", "epmf_ros.cli", "overlay", "--rig", str(CONFIG / "kitti.yaml"), "--points",
+        [sys.executable, "-m", "epmf_ros.tools.cli", "overlay", "--rig", str(CONFIG / "kitti.yaml"), "--points",
          str(frame / "velodyne.bin"), "--model", str(contract_model), "--out", str(tmp_path)],
         cwd=REPO, capture_output=True, text=True, timeout=120)
     assert result.returncode == 2

@@ -9,10 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
-from epmf_ros.frame import Frame
-from epmf_ros.fusion import FusionPipeline
-from epmf_ros.profiles import PROFILES, profile_info
-from epmf_ros.rig import load_rig
+from epmf_ros.core.frame import Frame
+from epmf_ros.core.fusion import FusionPipeline
+from epmf_ros.core.profiles import PROFILES, profile_info
+from epmf_ros.core.rig import load_rig
 
 from .conftest import CONFIG
 

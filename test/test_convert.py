@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from epmf_ros.cli import main
+from epmf_ros.core.geometry import project_points
+from epmf_ros.core.rig import load_rig
+from epmf_ros.core.topics import EGO_POSE_TOPIC, ground_truth_topic
 from epmf_ros.datasets import nuscenes as nus
-from epmf_ros.geometry import project_points
-from epmf_ros.rig import load_rig
-from epmf_ros.topics import EGO_POSE_TOPIC, ground_truth_topic
+from epmf_ros.tools.cli import main
 
 from .conftest import REPO
 from .dataset_fixtures import (

@@ -3,9 +3,9 @@ synchroniser carrying poses at each sensor's stamp."""
 
 import numpy as np
 
-from epmf_ros.ego_motion import PoseBuffer, compensated, interpolate, matrix_quaternion, pose_matrix
-from epmf_ros.sync import ApproximateSync
-from epmf_ros.system import NS_PER_S
+from epmf_ros.base.system import NS_PER_S
+from epmf_ros.core.ego_motion import PoseBuffer, compensated, interpolate, matrix_quaternion, pose_matrix
+from epmf_ros.core.sync import ApproximateSync
 
 
 def yaw_pose(x: float, yaw_deg: float) -> np.ndarray:

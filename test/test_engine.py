@@ -14,9 +14,9 @@ import pytest
 onnx = pytest.importorskip("onnx")
 from onnx import TensorProto, helper  # noqa: E402
 
-from epmf_ros.engine import Engine, choose_providers  # noqa: E402
-from epmf_ros.errors import InputError  # noqa: E402
-from epmf_ros.model_info import METADATA_KEY  # noqa: E402
+from epmf_ros.base.errors import InputError  # noqa: E402
+from epmf_ros.core.engine import Engine, choose_providers  # noqa: E402
+from epmf_ros.core.model_info import METADATA_KEY  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 def model(tmp_path_factory) -> Path:
     """A small exported EPMF (exported once for the module; torch is needed only here)."""
     pytest.importorskip("torch")
-    from epmf_ros.cli import main
+    from epmf_ros.tools.cli import main
 
     out = tmp_path_factory.mktemp("engine") / "small.onnx"
     assert main(["export", "--init", "random", "--preset", "small", "--out", str(out)]) == 0
@@ -92,8 +92,8 @@ def test_engine_runs_with_torch_absent(model):
     script = (
         "import sys; sys.modules['torch'] = None\n"
         "import numpy as np\n"
-        "from epmf_ros.engine import Engine\n"
-        "import epmf_ros.fusion\n"
+        "from epmf_ros.core.engine import Engine\n"
+        "import epmf_ros.core.fusion\n"
         f"engine = Engine({str(model)!r}, expected_classes=20)\n"
         "labels, confidence = engine.run(np.zeros((1, 5, 64, 96), np.float32), np.zeros((1, 3, 64, 96), np.float32),\n"
         "                                np.arange(64 * 96))\n"

@@ -7,7 +7,7 @@ import pytest
 
 pytest.importorskip("torch")
 
-from epmf_ros.cli import main  # noqa: E402
+from epmf_ros.tools.cli import main  # noqa: E402
 
 SYNTHETIC_RIG = Path(__file__).resolve().parents[1] / "config" / "synthetic.yaml"
 
@@ -36,7 +36,7 @@ def test_the_eager_benchmark_leaves_subnormal_floats_to_the_caller():
     a later float computation in the same process (hypothesis' float strategies refuse to run) keeps them."""
     import numpy as np
 
-    from epmf_ros.engine import Engine
+    from epmf_ros.core.engine import Engine
     from epmf_ros.nn.eager import eager_runner
 
     info = Engine(str(Path(__file__).resolve().parents[1] / "models" / "epmf_synthetic.onnx"), warmup=False).info

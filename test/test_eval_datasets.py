@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from epmf_ros.cli import main
+from epmf_ros.core.fusion import camera_coverage
 from epmf_ros.datasets import nuscenes as nus
-from epmf_ros.evaluate import label_lut
-from epmf_ros.fusion import camera_coverage
+from epmf_ros.evaluation.evaluate import label_lut
+from epmf_ros.tools.cli import main
 
 from .dataset_fixtures import write_kitti_sequence, write_nuscenes
 from .test_evaluate import tiny_model
@@ -59,7 +59,7 @@ def test_nuscenes_dataroot_and_its_bag_give_the_same_report(tmp_path, capsys):
     assert folder["frames"] == 3
 
     # the points scored are the labelled ones (lidarseg through the nuScenes map) some camera sees
-    from epmf_ros.rig import load_rig
+    from epmf_ros.core.rig import load_rig
 
     loaded = load_rig(rig)
     lut = label_lut("nuscenes")

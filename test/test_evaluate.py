@@ -6,9 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from epmf_ros.errors import InputError
-from epmf_ros.eval_sources import to_training
-from epmf_ros.evaluate import (
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.frame import Frame
+from epmf_ros.core.fusion import FusionPipeline
+from epmf_ros.core.labels import CLASS_COLORS, CLASS_NAMES
+from epmf_ros.core.metrics import iou_per_class, mean_iou
+from epmf_ros.core.model_info import ModelInfo
+from epmf_ros.core.rig import load_rig
+from epmf_ros.evaluation.evaluate import (
     Sample,
     StageTimes,
     TimedEngine,
@@ -21,12 +26,7 @@ from epmf_ros.evaluate import (
     safe_name,
     score_samples,
 )
-from epmf_ros.frame import Frame
-from epmf_ros.fusion import FusionPipeline
-from epmf_ros.labels import CLASS_COLORS, CLASS_NAMES
-from epmf_ros.metrics import iou_per_class, mean_iou
-from epmf_ros.model_info import ModelInfo
-from epmf_ros.rig import load_rig
+from epmf_ros.evaluation.sources import to_training
 
 from .conftest import CONFIG
 
@@ -100,7 +100,7 @@ def test_constant_model_through_the_pipeline_scores_what_we_count_by_hand():
 
 
 def test_saved_predictions_are_index_aligned_and_numbered_in_order(tmp_path):
-    from epmf_ros.evaluate import _saver
+    from epmf_ros.evaluation.evaluate import _saver
 
     rng = np.random.default_rng(2)
     frames = [kitti_frame(rng, 50)[0] for _ in range(4)]
@@ -166,7 +166,7 @@ MS = 1_000_000
 
 def covered(points, rig_path, intrinsics=None) -> np.ndarray:
     """The points some camera of the rig sees: the only ones `epmf eval` scores (front-view protocol)."""
-    from epmf_ros.fusion import camera_coverage
+    from epmf_ros.core.fusion import camera_coverage
 
     rig = load_rig(rig_path)
     views = {camera.name: camera.view(None, intrinsics) for camera in rig.cameras}
@@ -178,7 +178,7 @@ def write_eval_bag(path, seed=0, frames=5, n=400, predict=None, gt=True, gt_shif
     """Clouds at 10 Hz with two cameras, a ground-truth cloud (raw ids) and, where `predict(gt_train, range)`
     is given, a recorded prediction cloud (training ids) per frame. Returns [(range_m, gt_train, scored)] per
     frame, `scored` marking the points in a camera's view of `rig` (all of them without a rig)."""
-    from epmf_ros.labels import to_training_ids
+    from epmf_ros.core.labels import to_training_ids
     from epmf_ros.ros.bags import BagWriter
     from epmf_ros.ros.msgs.camera_info import make_camera_info
     from epmf_ros.ros.msgs.image import make_image
@@ -218,7 +218,7 @@ def write_eval_bag(path, seed=0, frames=5, n=400, predict=None, gt=True, gt_shif
 
 
 def eval_cli(capsys, bags, rig, report, *extra):
-    from epmf_ros.cli import main
+    from epmf_ros.tools.cli import main
 
     args = ["eval", "--rig", str(rig), "--report", str(report), "--gt-topic", GT_TOPIC, "--no-progress"]
     for bag in bags:
@@ -360,7 +360,7 @@ SIM_PRED = "/segmenter/labels"
 
 @pytest.fixture(scope="module")
 def sim_bag(tmp_path_factory):
-    from epmf_ros.cli import main
+    from epmf_ros.tools.cli import main
 
     path = tmp_path_factory.mktemp("sim") / "bag"
     assert main(["sim", "bag", "--rig", str(SIM_RIG), "--frames", "3", "--seed", "5", "--out", str(path),
@@ -371,10 +371,10 @@ def sim_bag(tmp_path_factory):
 def with_predictions(source, target, predict):
     """A copy of `source` plus, per ground-truth cloud, a labelled cloud like the node's output on SIM_PRED
     carrying `predict(training ids, range_m)`; returns [(range_m, training ids, scored)] per frame."""
-    from epmf_ros.labels import to_training_ids
+    from epmf_ros.core.labels import to_training_ids
+    from epmf_ros.core.topics import ground_truth_topic
     from epmf_ros.ros.bags import BagWriter, open_bag
     from epmf_ros.ros.msgs.pointcloud import build_cloud, from_pointcloud2, make_pointcloud2
-    from epmf_ros.topics import ground_truth_topic
 
     gt_topic = ground_truth_topic(load_rig(SIM_RIG).lidar_topic)
     reader = open_bag(source)
@@ -404,7 +404,7 @@ def with_predictions(source, target, predict):
 def test_sim_bag_perfect_predictor_gives_100_in_every_bin(tmp_path, capsys, sim_bag):
     import json
 
-    from epmf_ros.cli import main
+    from epmf_ros.tools.cli import main
 
     with_predictions(sim_bag, tmp_path / "bag", lambda gt, r: gt)
     rc = main(["eval", "--bag", str(tmp_path / "bag"), "--rig", str(SIM_RIG), "--predictions-topic", SIM_PRED,
@@ -422,7 +422,7 @@ def test_sim_bag_perfect_predictor_gives_100_in_every_bin(tmp_path, capsys, sim_
 def test_sim_bag_wrong_predictor_scores_what_we_count_by_hand(tmp_path, capsys, sim_bag):
     import json
 
-    from epmf_ros.cli import main
+    from epmf_ros.tools.cli import main
 
     def wrong(gt, range_m):  # vegetation called terrain; everything beyond 30 m called road
         pred = np.where(gt == 15, 17, gt)
@@ -464,8 +464,8 @@ def tiny_model(path):
     onnx = pytest.importorskip("onnx")
     from onnx import TensorProto, helper
 
-    from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
-    from epmf_ros.model_info import METADATA_KEY
+    from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD
+    from epmf_ros.core.model_info import METADATA_KEY
 
     lidar = helper.make_tensor_value_info("lidar", TensorProto.FLOAT, [1, 5, "h", "w"])
     rgb = helper.make_tensor_value_info("rgb", TensorProto.FLOAT, [1, 3, "h", "w"])
@@ -501,9 +501,9 @@ def tiny_model(path):
 def test_dataset_folder_through_the_engine_matches_the_pipeline(tmp_path, capsys):
     import json
 
-    from epmf_ros.cli import main
+    from epmf_ros.core.engine import Engine
     from epmf_ros.datasets.semantickitti import load_frame, open_sequence
-    from epmf_ros.engine import Engine
+    from epmf_ros.tools.cli import main
 
     from . import nn_helpers
 
@@ -551,7 +551,7 @@ def test_a_model_beside_recorded_labels_on_a_two_camera_bag(tmp_path, capsys, ba
 def test_only_points_a_camera_sees_are_scored():
     """The front-view protocol: a fusion network leaves points outside every camera unlabelled by design, so
     they are left out of the metrics rather than counted as misses."""
-    from epmf_ros.evaluate import in_camera_view
+    from epmf_ros.evaluation.evaluate import in_camera_view
 
     rng = np.random.default_rng(4)
     frame, ahead = kitti_frame(rng)
@@ -566,7 +566,7 @@ def test_only_points_a_camera_sees_are_scored():
 
 
 def test_a_rig_whose_cameras_fit_no_dataset_folder_stops_with_one_line(tmp_path, capsys):
-    from epmf_ros.cli import main
+    from epmf_ros.tools.cli import main
 
     from . import ros_helpers as rh
 

@@ -8,10 +8,10 @@ pytest.importorskip("torch")
 onnx = pytest.importorskip("onnx")
 
 import epmf_ros  # noqa: E402
-from epmf_ros.cli import main  # noqa: E402
-from epmf_ros.engine import Engine  # noqa: E402
-from epmf_ros.labels import CLASS_COLORS, CLASS_NAMES  # noqa: E402
-from epmf_ros.model_info import METADATA_KEY  # noqa: E402
+from epmf_ros.core.engine import Engine  # noqa: E402
+from epmf_ros.core.labels import CLASS_COLORS, CLASS_NAMES  # noqa: E402
+from epmf_ros.core.model_info import METADATA_KEY  # noqa: E402
+from epmf_ros.tools.cli import main  # noqa: E402
 
 
 def _export(capsys, out, *extra):

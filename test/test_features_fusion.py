@@ -2,10 +2,10 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from epmf_ros.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, crop_image, lidar_image, normalize_lidar
-from epmf_ros.frame import CameraView
-from epmf_ros.fusion import Normalization, ViewLabels, merge_views, prepare_view
-from epmf_ros.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, project_points
+from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, crop_image, lidar_image, normalize_lidar
+from epmf_ros.core.frame import CameraView
+from epmf_ros.core.fusion import Normalization, ViewLabels, merge_views, prepare_view
+from epmf_ros.core.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, project_points
 
 from .test_geometry import CAMERA, T_AXES
 
@@ -104,7 +104,7 @@ def test_window_geometry_follows_the_projection():
 def test_image_size_must_match_camera_info():
     import pytest
 
-    from epmf_ros.errors import InputError
+    from epmf_ros.base.errors import InputError
 
     view = CameraView("cam", np.zeros((100, 100, 3), np.uint8), Intrinsics.from_k(np.eye(3), 640, 480), T_AXES)
     with pytest.raises(InputError, match="image is 100 x 100 but CameraInfo says 640 x 480"):

@@ -14,9 +14,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from epmf_ros.engine import Engine
-from epmf_ros.fusion import FusionPipeline
-from epmf_ros.rig import load_rig
+from epmf_ros.core.engine import Engine
+from epmf_ros.core.fusion import FusionPipeline
+from epmf_ros.core.rig import load_rig
 from epmf_ros.sim.lidar import HDL64E
 from epmf_ros.sim.simulate import Simulator
 

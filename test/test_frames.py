@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from epmf_ros.errors import InputError
-from epmf_ros.geometry import Intrinsics
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.geometry import Intrinsics
 from epmf_ros.ros.frames import camera_intrinsics
 from epmf_ros.ros.msgs.camera_info import make_camera_info
 from epmf_ros.ros.msgs.pointcloud import make_header

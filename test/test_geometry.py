@@ -2,8 +2,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from epmf_ros.ego_motion import quaternion_to_matrix
-from epmf_ros.geometry import CropPolicy, CropWindow, Intrinsics, cac, crop_window, project_points
+from epmf_ros.core.ego_motion import quaternion_to_matrix
+from epmf_ros.core.geometry import CropPolicy, CropWindow, Intrinsics, cac, crop_window, project_points
 
 # LiDAR x forward, y left, z up -> camera x right, y down, z forward
 T_AXES = np.eye(4)

@@ -4,9 +4,7 @@ import numpy as np
 import pytest
 import yaml
 
-from epmf_ros.eval_sources import to_training
-from epmf_ros.evaluate import label_lut
-from epmf_ros.labels import (
+from epmf_ros.core.labels import (
     CLASS_NAMES,
     LEARNING_MAP,
     NUSCENES_CLASS_COLORS,
@@ -14,6 +12,8 @@ from epmf_ros.labels import (
     NUSCENES_LEARNING_MAP,
     NUSCENES_RAW_LABELS,
 )
+from epmf_ros.evaluation.evaluate import label_lut
+from epmf_ros.evaluation.sources import to_training
 
 from .conftest import REPO
 

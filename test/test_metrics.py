@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from epmf_ros.errors import InputError
-from epmf_ros.metrics import (
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.metrics import (
     DEFAULT_EDGES,
     MetricsAccumulator,
     bin_bounds,

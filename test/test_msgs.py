@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from epmf_ros.errors import InputError
-from epmf_ros.geometry import Intrinsics
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.geometry import Intrinsics
 from epmf_ros.ros.msgs.camera_info import from_camera_info, make_camera_info
 from epmf_ros.ros.msgs.image import from_compressed_image, from_image, make_compressed_image, make_image
 from epmf_ros.ros.msgs.pointcloud import (

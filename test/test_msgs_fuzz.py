@@ -11,7 +11,7 @@ import numpy as np
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
 from epmf_ros.ros.msgs.camera_info import from_camera_info
 from epmf_ros.ros.msgs.image import ENCODINGS, from_compressed_image, from_image
 from epmf_ros.ros.msgs.pointcloud import from_pointcloud2

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 import torch
 
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.fusion import FusionPipeline
+from epmf_ros.core.geometry import project_points
+from epmf_ros.core.labels import to_training_ids
+from epmf_ros.core.rig import load_rig
 from epmf_ros.datasets.semantickitti import calib_camera, load_frame, open_sequence, read_calib, sequence_dirs
-from epmf_ros.errors import InputError
-from epmf_ros.fusion import FusionPipeline
-from epmf_ros.geometry import project_points
-from epmf_ros.labels import to_training_ids
 from epmf_ros.nn.dataset import Augment, FolderDataset, model_info_for, random_transform, sampling_grid
-from epmf_ros.rig import load_rig
 
 from . import nn_helpers as nh
 from .conftest import CONFIG

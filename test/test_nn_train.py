@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 import torch
 
-from epmf_ros.cli import main as cli_main
+from epmf_ros.core.rig import load_rig
 from epmf_ros.nn.dataset import FolderDataset, model_info_for
 from epmf_ros.nn.export import load_checkpoint
 from epmf_ros.nn.models import LidarOnlyNet
 from epmf_ros.nn.optim import optimizers, schedule
 from epmf_ros.nn.train import train
 from epmf_ros.nn.train_config import config_from_dict, load_config
-from epmf_ros.rig import load_rig
+from epmf_ros.tools.cli import main as cli_main
 
 from . import nn_helpers as nh
 from . import sim_helpers as sh

@@ -10,12 +10,12 @@ onnx = pytest.importorskip("onnx")
 
 import torch  # noqa: E402
 
-from epmf_ros.cli import main  # noqa: E402
-from epmf_ros.errors import InputError  # noqa: E402
-from epmf_ros.model_info import METADATA_KEY  # noqa: E402
+from epmf_ros.base.errors import InputError  # noqa: E402
+from epmf_ros.core.model_info import METADATA_KEY  # noqa: E402
 from epmf_ros.nn.presets import parse_settings, preset, with_settings  # noqa: E402
 from epmf_ros.nn.train import train  # noqa: E402
 from epmf_ros.nn.train_config import config_from_dict  # noqa: E402
+from epmf_ros.tools.cli import main  # noqa: E402
 
 from . import nn_helpers as nh  # noqa: E402
 

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from epmf_ros.frame import Frame
-from epmf_ros.geometry import Intrinsics
+from epmf_ros.core.frame import Frame
+from epmf_ros.core.geometry import Intrinsics
 from epmf_ros.ros.msgs.camera_info import make_camera_info
 from epmf_ros.ros.msgs.image import from_image, make_image
 from epmf_ros.ros.msgs.pointcloud import (
@@ -40,7 +40,7 @@ MS = 1_000_000
 def export_small_model(out: Path) -> Path:
     """`epmf export --init random --preset small`, in-process (the CLI entry point is the same function)."""
     pytest.importorskip("torch")
-    from epmf_ros.cli import main as epmf
+    from epmf_ros.tools.cli import main as epmf
 
     if epmf(["export", "--init", "random", "--preset", "small", "--out", str(out)]) != 0:
         pytest.fail("epmf export failed")
@@ -130,9 +130,9 @@ def live(tmp_path_factory):
     """(tester, node process, in-test pipeline, log path) sharing one random ROS domain."""
     if not SEGMENTER.exists():
         pytest.skip(f"{SEGMENTER} not installed: run `.venv/bin/pip install --no-deps --no-build-isolation -e .`")
-    from epmf_ros.engine import Engine
-    from epmf_ros.fusion import FusionPipeline
-    from epmf_ros.rig import load_rig
+    from epmf_ros.core.engine import Engine
+    from epmf_ros.core.fusion import FusionPipeline
+    from epmf_ros.core.rig import load_rig
 
     folder = tmp_path_factory.mktemp("node")
     model = export_small_model(folder / "small.onnx")
@@ -277,7 +277,7 @@ def test_ros2_param_describe_shows_each_parameters_type_and_range_from_the_table
     from rcl_interfaces.srv import DescribeParameters, SetParameters
     from rclpy.parameter import Parameter
 
-    from epmf_ros.rig_params import parameter_specs
+    from epmf_ros.core.rig_params import parameter_specs
 
     tester, _, _, _ = live
     client = tester.node.create_client(DescribeParameters, "/segmenter/describe_parameters")
@@ -396,8 +396,8 @@ def test_non_finite_points_are_served_in_place_and_a_silent_lidar_is_warned(live
 def test_diagnostic_keys_are_namespaced_and_the_readme_lists_each():
     from collections import deque
 
+    from epmf_ros.core.sync import SyncStats
     from epmf_ros.ros.diagnostics import NodeCounts, diagnostic_values
-    from epmf_ros.sync import SyncStats
 
     values = diagnostic_values(NodeCounts(published=3), SyncStats(missing={"front": 2}), {"/points": 10.0},
                                deque([0.01]), deque([0.005]))

@@ -12,10 +12,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from epmf_ros.ego_motion import compensated, pose_matrix
-from epmf_ros.frame import Frame
+from epmf_ros.core.ego_motion import compensated, pose_matrix
+from epmf_ros.core.frame import Frame
+from epmf_ros.core.topics import EGO_POSE_TOPIC
 from epmf_ros.ros.msgs.pointcloud import from_pointcloud2, make_header
-from epmf_ros.topics import EGO_POSE_TOPIC
 
 from . import ros_helpers as rh
 from .conftest import REPO
@@ -35,9 +35,9 @@ def test_node_compensates_ego_motion_from_odometry(tmp_path):
         pytest.skip(f"{SEGMENTER} not installed")
     from nav_msgs.msg import Odometry
 
-    from epmf_ros.engine import Engine
-    from epmf_ros.fusion import FusionPipeline
-    from epmf_ros.rig import load_rig
+    from epmf_ros.core.engine import Engine
+    from epmf_ros.core.fusion import FusionPipeline
+    from epmf_ros.core.rig import load_rig
     from epmf_ros.ros.msgs.odometry import make_odometry
 
     model = export_small_model(tmp_path / "small.onnx")

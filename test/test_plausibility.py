@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from epmf_ros.cli import main as epmf
-from epmf_ros.errors import InputError
-from epmf_ros.plausibility import check_point_file, intensity_warning
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.plausibility import check_point_file, intensity_warning
+from epmf_ros.tools.cli import main as epmf
 
 from . import ros_helpers as rh
 from .conftest import REPO

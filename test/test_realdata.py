@@ -6,10 +6,10 @@ import sys
 
 import numpy as np
 
-from epmf_ros.frame import CameraView
-from epmf_ros.fusion import Normalization, prepare_view
-from epmf_ros.geometry import cac, project_points
-from epmf_ros.rig import load_rig
+from epmf_ros.core.frame import CameraView
+from epmf_ros.core.fusion import Normalization, prepare_view
+from epmf_ros.core.geometry import cac, project_points
+from epmf_ros.core.rig import load_rig
 
 from .conftest import CONFIG, REPO
 
@@ -69,7 +69,7 @@ def test_nuscenes_inputs_build_for_every_view(realdata):
 
 
 def run_overlay(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "epmf_ros.cli", "overlay", *args], cwd=REPO,
+    return subprocess.run([sys.executable, "-m", "epmf_ros.tools.cli", "overlay", *args], cwd=REPO,
                           capture_output=True, text=True, timeout=120)
 
 
@@ -115,7 +115,7 @@ def test_overlay_bad_input_exits_2_with_one_line(tmp_path):
 def test_camera_view_rejects_wrong_image_size(realdata):
     import pytest
 
-    from epmf_ros.errors import InputError
+    from epmf_ros.base.errors import InputError
 
     rig = load_rig(CONFIG / "kitti.yaml")
     view = CameraView("image_2", np.zeros((10, 10, 3), np.uint8), rig.cameras[0].intrinsics, rig.cameras[0].T_cam_lidar)

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from epmf_ros.metrics import MetricsAccumulator
-from epmf_ros.report import build_report, distance_table, write_report
+from epmf_ros.core.metrics import MetricsAccumulator
+from epmf_ros.evaluation.report import build_report, distance_table, write_report
 
 NAMES = ("unlabeled", "car", "road", "building")
 

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import yaml
 
-from epmf_ros import rig_params
-from epmf_ros.ego_motion import quaternion_to_matrix
-from epmf_ros.errors import InputError
-from epmf_ros.rig import Camera, Rig, SyncSettings, flatten, load_rig, parameter_specs, rig_from_parameters
-from epmf_ros.rig_params import Kind, default_of
+from epmf_ros.base.errors import InputError
+from epmf_ros.core import rig_params
+from epmf_ros.core.ego_motion import quaternion_to_matrix
+from epmf_ros.core.rig import Camera, Rig, SyncSettings, flatten, load_rig, parameter_specs, rig_from_parameters
+from epmf_ros.core.rig_params import Kind, default_of
 
 from .conftest import CONFIG
 
@@ -122,7 +122,7 @@ def test_not_a_params_file(tmp_path):
 
 
 def test_parameter_specs_cover_every_key_of_the_shipped_rigs():
-    from epmf_ros.rig import flatten
+    from epmf_ros.core.rig import flatten
 
     for name in ("kitti.yaml", "nuscenes.yaml"):
         params = yaml.safe_load((CONFIG / name).read_text())["segmenter"]["ros__parameters"]

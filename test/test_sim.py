@@ -7,10 +7,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from epmf_ros.errors import InputError
-from epmf_ros.geometry import Intrinsics, project_points
-from epmf_ros.labels import RAW_ID, to_training_ids
-from epmf_ros.rig import Rig, load_rig
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.geometry import Intrinsics, project_points
+from epmf_ros.core.labels import RAW_ID, to_training_ids
+from epmf_ros.core.rig import Rig, load_rig
 from epmf_ros.sim.lidar import HDL32E, HDL64E, beam_model
 from epmf_ros.sim.scene import generate_scene
 from epmf_ros.sim.simulate import Simulator

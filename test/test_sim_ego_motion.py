@@ -8,10 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from epmf_ros.ego_motion import compensated
-from epmf_ros.geometry import project_points
+from epmf_ros.core.ego_motion import compensated
+from epmf_ros.core.geometry import project_points
+from epmf_ros.core.topics import EGO_POSE_TOPIC
 from epmf_ros.sim.simulate import Simulator
-from epmf_ros.topics import EGO_POSE_TOPIC
 
 from .test_sim import SMALL_LIDAR, small_rig
 

@@ -6,9 +6,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from epmf_ros.errors import InputError
-from epmf_ros.labels import CLASS_NAMES, RAW_ID
-from epmf_ros.rig import load_rig
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.labels import CLASS_NAMES, RAW_ID
+from epmf_ros.core.rig import load_rig
 from epmf_ros.sim.cli import placement_from_args
 from epmf_ros.sim.lidar import HDL64E
 from epmf_ros.sim.scene import Placement, generate_scene

@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from epmf_ros.cli import main
+from epmf_ros.core.geometry import project_points
+from epmf_ros.core.rig import load_rig
+from epmf_ros.core.topics import ground_truth_topic
 from epmf_ros.datasets import semantickitti as dsf
-from epmf_ros.geometry import project_points
-from epmf_ros.rig import load_rig
 from epmf_ros.sim.dataset import write_dataset
 from epmf_ros.sim.simulate import FRAME_PERIOD_NS, Simulator
-from epmf_ros.topics import ground_truth_topic
+from epmf_ros.tools.cli import main
 
 from .conftest import CONFIG, REPO
 from .test_sim import SMALL_LIDAR, small_rig
@@ -141,7 +141,7 @@ def test_image_loss_is_occasional_and_seeded(tmp_path):
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "epmf_ros.cli", "sim", *args], cwd=REPO, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "epmf_ros.tools.cli", "sim", *args], cwd=REPO, capture_output=True,
                           text=True, timeout=120)
 
 
@@ -214,7 +214,7 @@ def test_shipped_synthetic_rigs(name, model):
 def _keys(path):
     import yaml
 
-    from epmf_ros.rig import flatten
+    from epmf_ros.core.rig import flatten
 
     (section,) = yaml.safe_load(path.read_text()).values()
     return flatten(section["ros__parameters"])

@@ -1,6 +1,6 @@
 """StampGuard: stamps from clocks that are off are named and kept away from the synchroniser."""
 
-from epmf_ros.stamp_guard import Action, StampGuard
+from epmf_ros.core.stamp_guard import Action, StampGuard
 
 S = 1_000_000_000
 MS = 1_000_000

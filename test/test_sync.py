@@ -4,8 +4,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from epmf_ros.sync import ApproximateSync
-from epmf_ros.system import NS_PER_S
+from epmf_ros.base.system import NS_PER_S
+from epmf_ros.core.sync import ApproximateSync
 
 MS = 1_000_000
 

@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.ego_motion import compensated, pose_matrix
-from epmf_ros.errors import InputError
-from epmf_ros.frame import CameraView, Frame
-from epmf_ros.geometry import Intrinsics
-from epmf_ros.image_files import read_image
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.image_files import read_image
+from epmf_ros.core.ego_motion import compensated, pose_matrix
+from epmf_ros.core.frame import CameraView, Frame
+from epmf_ros.core.geometry import Intrinsics
 
 VERSIONS = ("v1.0-mini", "v1.0-trainval", "v1.0-test")
 TABLES = ("scene", "sample", "sample_data", "sensor", "calibrated_sensor", "ego_pose")

@@ -22,13 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.errors import InputError
-from epmf_ros.frame import CameraView, Frame
-from epmf_ros.geometry import Intrinsics, homogeneous
-from epmf_ros.image_files import read_image
-from epmf_ros.plausibility import check_point_file
-from epmf_ros.rig import Rig
-from epmf_ros.system import NS_PER_S
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.image_files import read_image
+from epmf_ros.base.system import NS_PER_S
+from epmf_ros.core.frame import CameraView, Frame
+from epmf_ros.core.geometry import Intrinsics, homogeneous
+from epmf_ros.core.plausibility import check_point_file
+from epmf_ros.core.rig import Rig
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 

@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.profiles import PROFILES, Profile, profile
 from epmf_ros.nn.export import export, model_info, random_inputs, random_pixels
 from epmf_ros.nn.models import TwoStreamNet, build_model
 from epmf_ros.nn.presets import preset
-from epmf_ros.profiles import PROFILES, Profile, profile
 
 
 def build_network(p: Profile) -> TwoStreamNet:
@@ -91,7 +91,7 @@ def verify_size(p: Profile) -> tuple[int, int]:
 def compare_with_eager(model: TwoStreamNet, path: Path, size: tuple[int, int], seed: int = 1) -> dict:
     """ONNX Runtime's per-point labels and confidence against the eager network's softmax (what the
     authors' forward returns): argmax agreement and the largest probability difference."""
-    from epmf_ros.engine import Engine
+    from epmf_ros.core.engine import Engine
 
     engine = Engine(path, warmup=False)
     lidar, rgb = random_inputs(model.config, *size, seed=seed)
@@ -128,7 +128,7 @@ MAX_PROBABILITY_DIFF = 1e-5
 
 def run(args) -> int:
     """`epmf import`."""
-    from epmf_ros.outputs import output_file
+    from epmf_ros.base.outputs import output_file
 
     out = output_file(args.out, "--out")  # before the checkpoint is read and the graph traced
     model, p = import_checkpoint(Path(args.authors_checkpoint), args.profile, out)

@@ -15,7 +15,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
 from epmf_ros.nn.presets import NetConfig
 from epmf_ros.nn.train_config import TrainConfig
 

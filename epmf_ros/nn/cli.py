@@ -6,14 +6,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.profiles import PROFILES
 from epmf_ros.nn.presets import MODEL_KINDS, PRESETS
-from epmf_ros.profiles import PROFILES
 
 
 def _train(args: argparse.Namespace) -> int:
+    from epmf_ros.base.outputs import output_folder
     from epmf_ros.nn import train
-    from epmf_ros.outputs import output_folder
 
     output_folder(train.load_config(args.config).out, f"{args.config}: out")  # before the data is read
 
@@ -21,7 +21,7 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from epmf_ros.outputs import output_file
+    from epmf_ros.base.outputs import output_file
 
     output_file(args.out, "--out")  # before torch loads and the graph is traced
     if args.checkpoint and not Path(args.checkpoint).is_file():

@@ -1,6 +1,6 @@
 """Training and validation samples from SemanticKITTI-layout folders, built by the node's own code.
 
-Every sample is one camera view of one frame. Its inputs come from epmf_ros.fusion.prepare_view with the
+Every sample is one camera view of one frame. Its inputs come from epmf_ros.core.fusion.prepare_view with the
 policy, normalisation and feature frame a FusionPipeline derives for the model (one implementation: what
 the network learns on is what the node feeds it). The label image holds, per pixel, the training id of the
 point the LiDAR image shows there (the nearest, Eq. 18's Y). The augmentations of Sec. 4.2 then act on the
@@ -19,13 +19,13 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD
+from epmf_ros.core.fusion import FusionPipeline, ModelInputs, validate_points
+from epmf_ros.core.labels import CLASS_COLORS, learning_lut
+from epmf_ros.core.model_info import FeatureFrame, ModelInfo
+from epmf_ros.core.rig import Rig
 from epmf_ros.datasets.semantickitti import Sequence, image_path, load_frame, load_labels, open_sequence, sequence_dirs
-from epmf_ros.errors import InputError
-from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
-from epmf_ros.fusion import FusionPipeline, ModelInputs, validate_points
-from epmf_ros.labels import CLASS_COLORS, learning_lut
-from epmf_ros.model_info import FeatureFrame, ModelInfo
-from epmf_ros.rig import Rig
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from epmf_ros.errors import InputError
-from epmf_ros.system import available_cores
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.system import available_cores
 
 
 @dataclass

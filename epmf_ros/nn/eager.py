@@ -11,7 +11,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from epmf_ros.model_info import ModelInfo
+from epmf_ros.core.model_info import ModelInfo
 from epmf_ros.nn.models import InferenceNet, build_model
 from epmf_ros.nn.presets import NetConfig
 

@@ -4,7 +4,7 @@ one self-describing file, and its verification against PyTorch.
 The graph takes `lidar` (1, 5, h, w), except for the LiDAR-only baseline `rgb` (1, 3, h, w), both
 normalised, and `pixel` (N int64: the flat pixels row * w + col to label, one per point), and returns
 `label` (N int32: argmax of the LiDAR stream) and `confidence` (N float32: the LiDAR stream's maximum
-softmax probability). Its metadata (epmf_ros.model_info.ModelInfo, JSON under
+softmax probability). Its metadata (epmf_ros.core.model_info.ModelInfo, JSON under
 metadata_props["epmf_ros"]) carries everything the node needs besides the rig YAML.
 
 Checkpoints are dicts saved by torch.save with "model" (state_dict), "kind" and "net_config" (NetConfig
@@ -23,10 +23,10 @@ import torch
 from torch import nn
 
 import epmf_ros
-from epmf_ros.errors import InputError
-from epmf_ros.features import IMAGE_MEAN, IMAGE_STD
-from epmf_ros.labels import CLASS_COLORS, CLASS_NAMES
-from epmf_ros.model_info import (
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD
+from epmf_ros.core.labels import CLASS_COLORS, CLASS_NAMES
+from epmf_ros.core.model_info import (
     METADATA_KEY,
     OUTPUT_NAMES,
     FeatureFrame,
@@ -35,9 +35,9 @@ from epmf_ros.model_info import (
     ModelKind,
     input_names,
 )
+from epmf_ros.core.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
 from epmf_ros.nn.models import STRIDE, InferenceNet, LidarOnlyNet, TwoStreamNet, build_model
 from epmf_ros.nn.presets import NetConfig, parse_settings, preset, with_settings
-from epmf_ros.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
 
 DEFAULT_OPSET = 17
 # Fraction of pixels holding a point in the random inputs of --verify: as sparse as a real projection, so
@@ -194,7 +194,7 @@ def export(model: TwoStreamNet | LidarOnlyNet, out: Path, info: ModelInfo,
 
 def verify(model: TwoStreamNet | LidarOnlyNet, path: Path, size: tuple[int, int], seed: int = 1) -> dict:
     """ONNX Runtime against PyTorch eval mode on fresh random inputs of `size`."""
-    from epmf_ros.engine import Engine
+    from epmf_ros.core.engine import Engine
 
     engine = Engine(path, expected_classes=model.config.classes)
     lidar, rgb = random_inputs(model.config, *size, seed=seed)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
 from epmf_ros.nn.models import STRIDE, InferenceNet, build_model, parameter_count
 from epmf_ros.nn.presets import NetConfig
 

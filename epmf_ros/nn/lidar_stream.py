@@ -19,8 +19,8 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from epmf_ros.geometry import flat_pixel, unflat_pixel
-from epmf_ros.model_info import ModelKind
+from epmf_ros.core.geometry import flat_pixel, unflat_pixel
+from epmf_ros.core.model_info import ModelKind
 from epmf_ros.nn.blocks import ASPP, SparseInvariantConv, conv_act_bn, validity_mask
 from epmf_ros.nn.fusion_block import ResidualFusionBlock
 from epmf_ros.nn.presets import LidarStem

@@ -12,7 +12,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from epmf_ros.model_info import MODEL_KINDS, ModelKind
+from epmf_ros.core.model_info import MODEL_KINDS, ModelKind
 from epmf_ros.nn.camera_decoder import CameraDecoder
 from epmf_ros.nn.camera_stream import ResNetEncoder
 from epmf_ros.nn.lidar_stream import LidarStream

@@ -11,9 +11,9 @@ import dataclasses
 from dataclasses import dataclass
 from enum import Enum
 
-from epmf_ros.assignments import field_types, parse_assignments
-from epmf_ros.errors import InputError
-from epmf_ros.model_info import MODEL_KINDS  # noqa: F401 (nn/cli.py reads it here)
+from epmf_ros.base.assignments import field_types, parse_assignments
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.model_info import MODEL_KINDS  # noqa: F401 (nn/cli.py reads it here)
 
 
 class LidarStem(str, Enum):

@@ -59,9 +59,10 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader, Subset
 
-from epmf_ros.errors import InputError
-from epmf_ros.metrics import confusion_matrix, iou_per_class, mean_iou
-from epmf_ros.model_info import ModelInfo, ModelKind
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.metrics import confusion_matrix, iou_per_class, mean_iou
+from epmf_ros.core.model_info import ModelInfo, ModelKind
+from epmf_ros.core.rig import Rig, load_rig
 from epmf_ros.nn.checkpoints import Progress, checkpoint_entries, checkpoint_state, restore, save_checkpoint
 from epmf_ros.nn.curves import plot_curves, read_history, write_history
 from epmf_ros.nn.dataset import FolderDataset, collate, model_info_for
@@ -81,7 +82,6 @@ from epmf_ros.nn.optim import optimizers, schedule, set_lr
 from epmf_ros.nn.presets import NetConfig, preset, with_settings
 from epmf_ros.nn.sampling import repeat_factors, weighted_epoch
 from epmf_ros.nn.train_config import TrainConfig, load_config
-from epmf_ros.rig import Rig, load_rig
 
 
 @dataclass

@@ -10,8 +10,8 @@ from typing import Any
 
 import yaml
 
-from epmf_ros.errors import InputError
-from epmf_ros.model_info import MODEL_KINDS, ModelKind
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.model_info import MODEL_KINDS, ModelKind
 from epmf_ros.nn.dataset import Augment
 from epmf_ros.nn.losses import RECIPES, LossSettings
 from epmf_ros.nn.presets import NetConfig, with_settings

@@ -1,7 +1,7 @@
 """rosbag2 (sqlite3 and mcap) reading and writing with rosbags, as Frames and label arrays.
 
 Reading replays a bag's messages in recorded order through the node's own synchroniser and frame assembly
-(epmf_ros.sync, epmf_ros.ros.frames), so the evaluator sees exactly the frames the node would have fused:
+(epmf_ros.core.sync, epmf_ros.ros.frames), so the evaluator sees exactly the frames the node would have fused:
 
     for item in read_frames(["run1/"], rig, gt_topic="/points_gt"):
         seg = pipeline(item.frame)          # item.labels: ground truth, index-aligned with item.frame.points
@@ -23,14 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from epmf_ros.errors import InputError
-from epmf_ros.frame import Frame
-from epmf_ros.rig import Rig
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.system import NS_PER_S
+from epmf_ros.core.frame import Frame
+from epmf_ros.core.rig import Rig
+from epmf_ros.core.sync import MatchedSet
 from epmf_ros.ros.frames import assemble, make_sync
 from epmf_ros.ros.msgs.odometry import ODOMETRY, from_odometry
 from epmf_ros.ros.msgs.pointcloud import from_pointcloud2, stamp_ns
-from epmf_ros.sync import MatchedSet
-from epmf_ros.system import NS_PER_S
 
 log = logging.getLogger(__name__)
 
@@ -97,7 +97,7 @@ def read_frames(
     when the rig gives intrinsics. gt_topic (a PointCloud2 with a `label` field, may be the LiDAR topic
     itself) and predictions_topic (`label` and `confidence` fields) are matched to clouds by header stamp.
     When the rig names an ego_motion.topic and the bag has it, its nav_msgs/Odometry poses go to the
-    synchroniser, and each camera's T_cam_lidar is formed at the camera's stamp (epmf_ros.ego_motion).
+    synchroniser, and each camera's T_cam_lidar is formed at the camera's stamp (epmf_ros.core.ego_motion).
     A frame that cannot be decoded is skipped with one line to `on_skip` (default: a logged warning) and
     in `stats.skipped`. A missing, unreadable or truncated bag, or one without the topics, is an InputError.
     """

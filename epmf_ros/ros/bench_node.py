@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from epmf_ros.errors import InputError
-from epmf_ros.system import NS_PER_S
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.system import NS_PER_S
 
 # Fast DDS profile with a shared-memory segment that holds a whole sweep (see the file).
 LARGE_MESSAGES = Path(__file__).resolve().parents[2] / "config" / "fastdds_large_messages.xml"
@@ -41,7 +41,7 @@ class _NoAliases(yaml.SafeDumper):
 
 def _rig_copy(rig: Path, model: Path | None, threads: int | None, folder: Path) -> Path:
     """The rig YAML with the model path made absolute (and the threads overridden), in `folder`."""
-    from epmf_ros.rig import flatten
+    from epmf_ros.core.rig import flatten
 
     document = yaml.safe_load(rig.read_text())
     (node,) = document
@@ -72,8 +72,8 @@ class _Messages:
 
 
 def _messages(rig: Any) -> _Messages:
-    """A random frame at the rig's camera sizes (engine_bench.random_frame) as messages."""
-    from epmf_ros.engine_bench import random_frame
+    """A random frame at the rig's camera sizes (core.bench_frames.random_frame) as messages."""
+    from epmf_ros.core.bench_frames import random_frame
     from epmf_ros.ros.msgs.camera_info import make_camera_info
     from epmf_ros.ros.msgs.image import make_image
     from epmf_ros.ros.msgs.pointcloud import build_cloud, make_header, make_pointcloud2
@@ -192,7 +192,7 @@ def _flood(probe: _Probe, messages: _Messages, rate: float, count: int) -> list[
 def _report(rig_path: Path, rig: Any, messages: _Messages, rate: float, count: int,
             answered: list[tuple[float, float]], diagnostics: dict[str, str], large_messages: bool) -> dict:
     """The figures: end-to-end latency and sustained rate measured here, the node's own from /diagnostics."""
-    from epmf_ros.system import available_cores
+    from epmf_ros.base.system import available_cores
 
     latencies = np.array([latency for latency, _ in answered]) * 1000
     arrivals = sorted(at for _, at in answered)
@@ -219,7 +219,7 @@ def run(rig_path: Path, model: Path | None, rate: float, seconds: float, threads
         large_messages: bool = True) -> dict:
     """Start the node, flood it with `rate` Hz of frames for `seconds`, and return the figures (module
     docstring). Raises InputError when the node is not installed or does not start."""
-    from epmf_ros.rig import load_rig
+    from epmf_ros.core.rig import load_rig
 
     folder = Path(tempfile.mkdtemp(prefix="bench_node_"))
     rig_file = _rig_copy(rig_path, model, threads, folder)

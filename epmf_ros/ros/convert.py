@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from epmf_ros.errors import InputError
-from epmf_ros.model_info import FeatureFrame
-from epmf_ros.outputs import output_folder
-from epmf_ros.topics import EGO_POSE_TOPIC, ground_truth_topic
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.outputs import output_folder
+from epmf_ros.core.model_info import FeatureFrame
+from epmf_ros.core.topics import EGO_POSE_TOPIC, ground_truth_topic
 
 KITTI_LIDAR_TOPIC = "/kitti/velo/pointcloud"
 KITTI_LIDAR_FRAME = "velo_link"
@@ -107,9 +107,9 @@ def kitti_rig(sequence: Any, cameras: list[str], compressed: bool) -> Any:
     calib.txt), T_cam_lidar = Tr, as the authors project (P2 . Tr); the image size from the first image."""
     import cv2
 
+    from epmf_ros.core.geometry import Intrinsics
+    from epmf_ros.core.rig import Camera, Rig
     from epmf_ros.datasets.semantickitti import calib_camera, image_path
-    from epmf_ros.geometry import Intrinsics
-    from epmf_ros.rig import Camera, Rig
 
     rig_cameras = []
     for name in cameras:
@@ -165,8 +165,8 @@ def kitti_messages(sequence: Any, frame_id: str, stamp: int, rig: Any, typestore
 
 
 def convert_semantickitti(args: argparse.Namespace) -> int:
+    from epmf_ros.core.rig import rig_document
     from epmf_ros.datasets.semantickitti import frame_stamp_ns, open_sequence, read_times
-    from epmf_ros.rig import rig_document
 
     out = output_folder(args.out, "--out", new=True)  # before any frame is read
     folder = Path(args.sequence)
@@ -204,9 +204,9 @@ def nuscenes_rig(ds: Any, scenes: list[str], slop: float) -> Any:
     """The rig of the scenes' sensors (their first keyframe's calibration; nuScenes calibrates per log, so
     scenes of one bag must share it): static T_cam_lidar through the ego frame, the LiDAR's mounting as
     T_ego_lidar for the ego poses on EGO_POSE_TOPIC, compressed JPEG cameras, nuScenes' 17 classes."""
+    from epmf_ros.core.labels import NUSCENES_CLASS_NAMES
+    from epmf_ros.core.rig import Camera, Rig, SyncSettings
     from epmf_ros.datasets import nuscenes as nus
-    from epmf_ros.labels import NUSCENES_CLASS_NAMES
-    from epmf_ros.rig import Camera, Rig, SyncSettings
 
     rigs = []
     for scene in scenes:
@@ -288,8 +288,8 @@ def nuscenes_messages(ds: Any, channel: str, token: str, rig: Any, typestore: An
 
 
 def convert_nuscenes(args: argparse.Namespace) -> int:
+    from epmf_ros.core.rig import rig_document
     from epmf_ros.datasets.nuscenes import NuScenes
-    from epmf_ros.rig import rig_document
 
     out = output_folder(args.out, "--out", new=True)  # before the tables are read
     ds = NuScenes(args.dataroot, args.version)

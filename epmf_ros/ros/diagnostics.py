@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from epmf_ros.sync import SyncStats
+from epmf_ros.core.sync import SyncStats
 
 
 @dataclass

@@ -6,15 +6,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-from epmf_ros.ego_motion import compensated
-from epmf_ros.errors import InputError
-from epmf_ros.frame import Frame
-from epmf_ros.geometry import Intrinsics
-from epmf_ros.rig import Camera, Rig
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.ego_motion import compensated
+from epmf_ros.core.frame import Frame
+from epmf_ros.core.geometry import Intrinsics
+from epmf_ros.core.rig import Camera, Rig
+from epmf_ros.core.sync import ApproximateSync, MatchedSet
 from epmf_ros.ros.msgs.camera_info import from_camera_info
 from epmf_ros.ros.msgs.image import from_compressed_image, from_image
 from epmf_ros.ros.msgs.pointcloud import Cloud, from_pointcloud2
-from epmf_ros.sync import ApproximateSync, MatchedSet
 
 
 def make_sync(rig: Rig, ego_motion: bool | None = None) -> ApproximateSync:

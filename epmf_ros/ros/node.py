@@ -26,20 +26,20 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 
-from epmf_ros.errors import InputError
-from epmf_ros.fusion import FusionPipeline, ModelInputs, Segmentation, usable_points
-from epmf_ros.geometry import unflat_pixel
-from epmf_ros.plausibility import intensity_warning
-from epmf_ros.rig import NODE_NAME, Rig, parameter_specs, rig_from_parameters
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.system import NS_PER_S
+from epmf_ros.core.fusion import FusionPipeline, ModelInputs, Segmentation, usable_points
+from epmf_ros.core.geometry import unflat_pixel
+from epmf_ros.core.plausibility import intensity_warning
+from epmf_ros.core.rig import NODE_NAME, Rig, parameter_specs, rig_from_parameters
+from epmf_ros.core.stamp_guard import Action, StampGuard
+from epmf_ros.core.sync import MatchedSet
 from epmf_ros.ros.diagnostics import NodeCounts, diagnostic_values
 from epmf_ros.ros.frames import AssembledFrame, assemble, camera_intrinsics, make_sync
 from epmf_ros.ros.msgs.image import make_image
 from epmf_ros.ros.msgs.pointcloud import build_cloud, make_pointcloud2, pack_rgb, stamp_ns
 from epmf_ros.ros.parameters import declare, given_parameters
 from epmf_ros.ros.startup import FirstInterruptOnly, check_params_files, init_quietly, params_file
-from epmf_ros.stamp_guard import Action, StampGuard
-from epmf_ros.sync import MatchedSet
-from epmf_ros.system import NS_PER_S
 
 POLL_PERIOD = 0.05  # s between checks for timed-out clouds and a silent LiDAR
 WARN_PERIOD = 5.0  # s between two warnings about the same problem
@@ -71,7 +71,7 @@ class Segmenter(Node):
         # rclpy declares each value the node is started with as given (its public way to show them); _rig
         # validates them and declares the rig's parameters again, typed and ranged by the table.
         super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True)
-        from epmf_ros.engine import Engine
+        from epmf_ros.core.engine import Engine
 
         self.rig = rig = self._rig(params_file)  # require_model: model.path names a file
         # The model's class set (ids, names, palette) is the node's; a rig that names classes must agree.
@@ -293,7 +293,7 @@ class Segmenter(Node):
 
     def _publish_overlay(self, msg: PointCloud2, assembled: AssembledFrame, view: ModelInputs,
                          seg: Segmentation) -> None:
-        from epmf_ros.drawing import draw_points
+        from epmf_ros.core.drawing import draw_points
 
         camera_view = assembled.frame.views[view.camera]
         intrinsics = camera_view.intrinsics

@@ -1,4 +1,4 @@
-"""The rig's parameter table (epmf_ros.rig_params) as ROS 2 parameters: descriptors and declaration.
+"""The rig's parameter table (epmf_ros.core.rig_params) as ROS 2 parameters: descriptors and declaration.
 
 Each descriptor takes its type, range and description from the table entry, so `ros2 param describe
 /segmenter sync.slop` shows what the parser checks. Every parameter is read-only: the node reads the rig
@@ -14,7 +14,7 @@ from typing import Any
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.parameter import Parameter
 
-from epmf_ros.rig_params import Kind, ParamSpec
+from epmf_ros.core.rig_params import Kind, ParamSpec
 
 PARAMETER_TYPES = {
     Kind.STRING: ParameterType.PARAMETER_STRING,

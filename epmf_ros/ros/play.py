@@ -10,9 +10,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.system import NS_PER_S
 from epmf_ros.ros.interrupt import StopRequest, init_rclpy
-from epmf_ros.system import NS_PER_S
 
 
 def register(subparsers: Any) -> None:

@@ -11,8 +11,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from epmf_ros.errors import InputError
-from epmf_ros.outputs import output_folder
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.outputs import output_folder
 from epmf_ros.ros.interrupt import StopRequest, init_rclpy
 from epmf_ros.ros.play import message_class
 

@@ -3,10 +3,10 @@
 Per frame: the LiDAR PointCloud2 (x, y, z, intensity float32, ring uint16) stamped at 10 Hz; per camera an
 Image (rgb8) and its CameraInfo, triggered a fixed 12 ms after the sweep starts plus a few ms of jitter, and
 about one image in fifty lost; and the ground truth, a PointCloud2 with x, y, z and `label` (uint32 raw
-SemanticKITTI ids, instance in the upper 16 bits) on `epmf_ros.topics.ground_truth_topic(lidar topic)`,
+SemanticKITTI ids, instance in the upper 16 bits) on `epmf_ros.core.topics.ground_truth_topic(lidar topic)`,
 index-aligned with the LiDAR cloud and carrying its stamp. Record (bag) times add transport latency.
 With a simulator camera delay (`epmf sim bag --camera-delay-ms`), the images carry their exposure stamp
-(sweep + delay, no jitter) and the LiDAR's pose in the world at both stamps goes on epmf_ros.topics.EGO_POSE_TOPIC
+(sweep + delay, no jitter) and the LiDAR's pose in the world at both stamps goes on epmf_ros.core.topics.EGO_POSE_TOPIC
 (nav_msgs/Odometry, child frame the LiDAR's: a rig with `ego_motion.topic` and T_ego_lidar = I compensates).
 """
 
@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
+from epmf_ros.core.topics import EGO_POSE_TOPIC, ground_truth_topic
 from epmf_ros.ros.bags import BagWriter
 from epmf_ros.ros.msgs.camera_info import make_camera_info
 from epmf_ros.ros.msgs.image import make_image
 from epmf_ros.ros.msgs.odometry import make_odometry
 from epmf_ros.ros.msgs.pointcloud import build_cloud, make_header, make_pointcloud2
 from epmf_ros.sim.simulate import SimFrame, Simulator
-from epmf_ros.topics import EGO_POSE_TOPIC, ground_truth_topic
 
 CAMERA_DELAY_NS = 12_000_000  # cameras fire when the spinning LiDAR sweeps past the front
 CAMERA_JITTER_NS = 3_000_000

@@ -11,7 +11,7 @@ from typing import Any
 
 import rclpy
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
 
 
 def params_file(argv: list[str]) -> Path | None:

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from epmf_ros.errors import InputError
-from epmf_ros.geometry import flat_pixel, lidar_to_pixel_matrix, unflat_pixel
-from epmf_ros.rig import Camera
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.geometry import flat_pixel, lidar_to_pixel_matrix, unflat_pixel
+from epmf_ros.core.rig import Camera
 from epmf_ros.sim.materials import albedo
 from epmf_ros.sim.raycast import Caster, rotate
 from epmf_ros.sim.scene import Scene

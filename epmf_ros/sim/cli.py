@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
 
 
 def default_rig() -> Path:
@@ -82,7 +82,7 @@ def placement_from_args(rare: float, place: list[str]):
     """The scene generator's rare-class settings from --rare and --place NAME=VALUE."""
     import dataclasses
 
-    from epmf_ros.assignments import field_types, parse_assignments
+    from epmf_ros.base.assignments import field_types, parse_assignments
     from epmf_ros.sim.scene import Placement
 
     values = parse_assignments(place, "--place", field_types(Placement))
@@ -93,7 +93,7 @@ def placement_from_args(rare: float, place: list[str]):
 
 
 def make_simulator(args: argparse.Namespace):
-    from epmf_ros.rig import load_rig
+    from epmf_ros.core.rig import load_rig
     from epmf_ros.sim.lidar import beam_model
     from epmf_ros.sim.simulate import Simulator
 
@@ -113,7 +113,7 @@ def make_simulator(args: argparse.Namespace):
 
 def check_output(args: argparse.Namespace) -> None:
     """Where the result goes is checked before anything is simulated."""
-    from epmf_ros.outputs import output_file, output_folder
+    from epmf_ros.base.outputs import output_file, output_folder
 
     if args.sim_command == "preview":
         if args.out.suffix.lower() != ".png":
@@ -135,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
     sim, rig_path = make_simulator(args)
     began = time.perf_counter()
     if args.sim_command == "preview":
-        from epmf_ros.image_files import write_image
+        from epmf_ros.base.image_files import write_image
         from epmf_ros.sim.preview import preview_image
 
         args.out.parent.mkdir(parents=True, exist_ok=True)

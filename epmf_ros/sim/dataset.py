@@ -19,13 +19,13 @@ import cv2
 import numpy as np
 import yaml
 
-from epmf_ros.errors import InputError
-from epmf_ros.geometry import Intrinsics
-from epmf_ros.image_files import write_image
-from epmf_ros.rig import Rig
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.image_files import write_image
+from epmf_ros.base.system import NS_PER_S
+from epmf_ros.core.geometry import Intrinsics
+from epmf_ros.core.rig import Rig
 from epmf_ros.sim.scene import Placement
 from epmf_ros.sim.simulate import SimFrame, Simulator
-from epmf_ros.system import NS_PER_S
 
 
 def calib_lines(rig: Rig) -> list[str]:

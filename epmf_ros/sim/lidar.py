@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
 from epmf_ros.sim.materials import ASPHALT, HATCH, PARKING, albedo
 from epmf_ros.sim.raycast import Caster, rotate
 from epmf_ros.sim.scene import Scene

@@ -6,9 +6,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from epmf_ros.geometry import fov_mask, project_points
-from epmf_ros.labels import CLASS_COLORS, CLASS_NAMES, to_training_ids
-from epmf_ros.rig import Rig
+from epmf_ros.core.geometry import fov_mask, project_points
+from epmf_ros.core.labels import CLASS_COLORS, CLASS_NAMES, to_training_ids
+from epmf_ros.core.rig import Rig
 from epmf_ros.sim.simulate import SimFrame
 
 

@@ -15,13 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from epmf_ros.frame import Frame
-from epmf_ros.rig import Rig
+from epmf_ros.base.system import NS_PER_S
+from epmf_ros.core.frame import Frame
+from epmf_ros.core.rig import Rig
 from epmf_ros.sim.camera import CameraRender, camera_model, render
 from epmf_ros.sim.lidar import HDL64E, BeamModel, LidarScan, beam_directions, scan
 from epmf_ros.sim.raycast import Caster, face_normals, rotate
 from epmf_ros.sim.scene import Placement, Scene, generate_scene
-from epmf_ros.system import NS_PER_S
 
 LIDAR_HEIGHT = 1.73  # metres above the road, as on KITTI's car
 FRAME_PERIOD_NS = 100_000_000  # 10 Hz

@@ -10,8 +10,8 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from epmf_ros.geometry import fov_mask, project_points
-from epmf_ros.labels import CLASS_NAMES, to_training_ids
+from epmf_ros.core.geometry import fov_mask, project_points
+from epmf_ros.core.labels import CLASS_NAMES, to_training_ids
 from epmf_ros.sim.lighting import LIGHTINGS
 from epmf_ros.sim.simulate import Simulator
 

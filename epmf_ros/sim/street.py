@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from epmf_ros.labels import RAW_ID
+from epmf_ros.core.labels import RAW_ID
 from epmf_ros.sim import materials as M
 from epmf_ros.sim.mesh import MeshBuilder
 

@@ -1,4 +1,4 @@
-"""sensor_msgs/CameraInfo <-> epmf_ros.geometry.Intrinsics, duck-typed like pointcloud.py."""
+"""sensor_msgs/CameraInfo <-> epmf_ros.core.geometry.Intrinsics, duck-typed like pointcloud.py."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ from typing import Any
 
 import numpy as np
 
-from epmf_ros.errors import InputError
-from epmf_ros.geometry import Intrinsics
-from epmf_ros.rig import MAX_IMAGE_PIXELS
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.geometry import Intrinsics
+from epmf_ros.core.rig import MAX_IMAGE_PIXELS
 
 
 def from_camera_info(msg: Any, where: str = "CameraInfo", max_pixels: int = MAX_IMAGE_PIXELS) -> Intrinsics:

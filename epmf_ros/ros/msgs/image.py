@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
 
 # encoding -> (channels, dtype, the R, G, B channels as a slice of the pixel's channels)
 ENCODINGS: dict[str, tuple[int, np.dtype, slice]] = {

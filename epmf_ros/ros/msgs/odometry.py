@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from epmf_ros.ego_motion import matrix_quaternion, pose_matrix
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.ego_motion import matrix_quaternion, pose_matrix
 
 ODOMETRY = "nav_msgs/msg/Odometry"
 TYPES = ("Point", "Pose", "PoseWithCovariance", "Quaternion", "Twist", "TwistWithCovariance", "Vector3")

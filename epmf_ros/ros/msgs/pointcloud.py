@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from epmf_ros.errors import InputError
-from epmf_ros.system import NS_PER_S
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.system import NS_PER_S
 
 # sensor_msgs/PointField datatypes.
 INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
 
 
 def read_image(path: str | Path) -> np.ndarray:

@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
-from epmf_ros.system import NS_PER_S
+from epmf_ros.base.system import NS_PER_S
 
 
 class Action(str, Enum):

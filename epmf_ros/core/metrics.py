@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
 
 # Lower edges of the paper's distance bins (m): 0-10, 10-20, ..., 50-60 and the open bin 60+.
 DEFAULT_EDGES: tuple[float, ...] = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0)

@@ -8,8 +8,8 @@ import sys
 from collections.abc import Iterable
 from pathlib import Path
 
-from epmf_ros.errors import InputError
-from epmf_ros.rig import Rig
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.rig import Rig
 
 
 def check_sources(bags: Iterable[str] | None, dataset: str | None, rig: Rig) -> None:

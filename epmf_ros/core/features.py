@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from epmf_ros.geometry import CropWindow, ViewGeometry, flat_pixel
-from epmf_ros.model_info import PixelWinner
+from epmf_ros.core.geometry import CropWindow, ViewGeometry, flat_pixel
+from epmf_ros.core.model_info import PixelWinner
 
 # ImageNet statistics: the camera stream's input convention (RGB in [0, 1], then standardised).
 IMAGE_MEAN = (0.485, 0.456, 0.406)

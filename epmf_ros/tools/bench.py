@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import argparse
 
-from epmf_ros.model_info import MODEL_KINDS, ModelKind
+from epmf_ros.core.model_info import MODEL_KINDS, ModelKind
 
 
 def _flops(args: argparse.Namespace) -> int:
@@ -30,13 +30,13 @@ def _flops(args: argparse.Namespace) -> int:
 
 
 def _engine(args: argparse.Namespace) -> int:
-    from epmf_ros import engine_bench
+    from epmf_ros.tools import engine_bench
 
     return engine_bench.main(args)
 
 
 def _preprocess(args: argparse.Namespace) -> int:
-    from epmf_ros import preprocess_bench
+    from epmf_ros.tools import preprocess_bench
 
     return int(preprocess_bench.main(args) or 0)
 

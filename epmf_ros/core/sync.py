@@ -16,7 +16,7 @@ CameraInfo is latched per camera (vehicles publish it beside every image): the l
 
 Ego motion (`ego_motion=True`): vehicle poses (4 x 4, vehicle to world) fed by `add_pose` are looked up at
 the cloud's stamp and at each matched image's (shifted) stamp, interpolated between the poses around it
-(epmf_ros.ego_motion.PoseBuffer), and come out in the MatchedSet. A cloud also waits until a pose stamped at
+(epmf_ros.core.ego_motion.PoseBuffer), and come out in the MatchedSet. A cloud also waits until a pose stamped at
 or after t + slop + the largest camera offset is in (every matched image is then covered), or time has
 reached t + camera_timeout; a stamp the poses do not cover gets None (no compensation for that camera).
 """
@@ -29,9 +29,9 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from epmf_ros.ego_motion import PoseBuffer
-from epmf_ros.rig_params import default_of
-from epmf_ros.system import NS_PER_S
+from epmf_ros.base.system import NS_PER_S
+from epmf_ros.core.ego_motion import PoseBuffer
+from epmf_ros.core.rig_params import default_of
 
 
 @dataclass(frozen=True)

@@ -11,16 +11,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from epmf_ros.drawing import draw_points
-from epmf_ros.errors import InputError
-from epmf_ros.frame import CameraView
-from epmf_ros.geometry import CropPolicy, CropWindow, ViewGeometry, cac, project_points
-from epmf_ros.image_files import read_image, write_image
-from epmf_ros.outputs import output_folder
-from epmf_ros.plausibility import check_point_file, extrinsic_warning
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.image_files import read_image, write_image
+from epmf_ros.base.outputs import output_folder
+from epmf_ros.core.drawing import draw_points
+from epmf_ros.core.frame import CameraView
+from epmf_ros.core.geometry import CropPolicy, CropWindow, ViewGeometry, cac, project_points
+from epmf_ros.core.plausibility import check_point_file, extrinsic_warning
 
 if TYPE_CHECKING:
-    from epmf_ros.rig import Camera, Rig
+    from epmf_ros.core.rig import Camera, Rig
 
 
 def depth_colors(depth: np.ndarray, max_depth: float = 60.0) -> np.ndarray:
@@ -86,7 +86,7 @@ def read_points(path: Path, columns: int) -> np.ndarray:
 
 def run(args: argparse.Namespace) -> int:
     """`epmf overlay`: one PNG per camera in --out, and the counts of points in view."""
-    from epmf_ros.rig import load_rig
+    from epmf_ros.core.rig import load_rig
 
     out = output_folder(args.out, "--out")
     rig = load_rig(args.rig)
@@ -134,8 +134,8 @@ def read_images(rig: Rig, items: list[str]) -> dict[str, np.ndarray]:
 def model_rules(rig: Rig, model: str) -> tuple[dict, dict]:
     """The model's rules per camera (fusion.view_rules: raises when the rig's cameras do not fit it) and
     what the report says of the model."""
-    from epmf_ros.engine import Engine
-    from epmf_ros.fusion import view_rules
+    from epmf_ros.core.engine import Engine
+    from epmf_ros.core.fusion import view_rules
 
     info = Engine(model, warmup=False).info
     rules = view_rules(rig, info)
@@ -161,7 +161,7 @@ def camera_overlay(rig: Rig, camera: Camera, image: np.ndarray | None, points: n
                                     rig.min_depth)
         geometry = cac(projection, view.intrinsics.width, view.intrinsics.height, policy)
         return view, geometry, view_overlay(points, view, geometry, depth_colors(projection.depth[geometry.index]))
-    from epmf_ros.fusion import resize_view, view_geometry
+    from epmf_ros.core.fusion import resize_view, view_geometry
 
     view = resize_view(view, rules[camera.name].resize)
     _, geometry = view_geometry(points, view, rules[camera.name].policy, rig.min_depth)

@@ -18,9 +18,9 @@ import sys
 import time
 from pathlib import Path
 
-from epmf_ros.rig import Rig, load_rig
+from epmf_ros.core.rig import Rig, load_rig
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 RIG = REPO / "config" / "synthetic.yaml"
 BAG = REPO / "bags" / "demo"
 DEMO_SEED = 2026

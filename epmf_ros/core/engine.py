@@ -1,7 +1,7 @@
 """The inference engine: an ONNX Runtime session over a model file written by `epmf export`, and the
 metadata that file carries (classes, palette, normalisation, input contract). No torch: the node runs this.
 
-Confidence is the LiDAR stream's maximum softmax probability at each pixel (epmf_ros.model_info).
+Confidence is the LiDAR stream's maximum softmax probability at each pixel (epmf_ros.core.model_info).
 """
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.errors import InputError
-from epmf_ros.model_info import METADATA_KEY, OUTPUT_NAMES, ModelInfo, input_names
-from epmf_ros.rig_params import CPU_PROVIDER, default_of
-from epmf_ros.system import available_cores
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.system import available_cores
+from epmf_ros.core.model_info import METADATA_KEY, OUTPUT_NAMES, ModelInfo, input_names
+from epmf_ros.core.rig_params import CPU_PROVIDER, default_of
 
 DEFAULT_PROVIDERS = tuple(default_of("model.providers"))
 

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.errors import InputError
-from epmf_ros.frame import CameraView
-from epmf_ros.geometry import fov_mask, project_points
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.frame import CameraView
+from epmf_ros.core.geometry import fov_mask, project_points
 
 # A LiDAR return further than this is no measurement (and its square overflows nothing in float32).
 PLAUSIBLE_RANGE_M = 1000.0

@@ -7,9 +7,9 @@ import sys
 import time
 from pathlib import Path
 
-from epmf_ros.errors import InputError
-from epmf_ros.metrics import DEFAULT_EDGES, SCORES, validate_edges
-from epmf_ros.outputs import output_folder
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.outputs import output_folder
+from epmf_ros.core.metrics import DEFAULT_EDGES, SCORES, validate_edges
 
 DESCRIPTION = """\
 Replay rosbag2 files (sqlite3 or mcap), a SemanticKITTI-layout dataset folder or a nuScenes dataroot
@@ -99,11 +99,12 @@ def _check(args) -> None:
 def run(args) -> int:
     from tqdm import tqdm
 
-    from epmf_ros.eval_sources import make_tasks
-    from epmf_ros.evaluate import Settings, evaluate, label_lut, run_classes
-    from epmf_ros.report import distance_table, write_per_frame, write_report
-    from epmf_ros.rig import load_rig
-    from epmf_ros.rig_fit import check_sources
+    from epmf_ros.core.rig import load_rig
+    from epmf_ros.evaluation.evaluate import evaluate, label_lut, run_classes
+    from epmf_ros.evaluation.report import distance_table, write_per_frame, write_report
+    from epmf_ros.evaluation.rig_fit import check_sources
+    from epmf_ros.evaluation.settings import Settings
+    from epmf_ros.evaluation.sources import make_tasks
 
     _check(args)
     rig = load_rig(args.rig)

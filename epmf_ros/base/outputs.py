@@ -10,7 +10,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
 
 
 def output_folder(path: str | Path, option: str, new: bool = False) -> Path:

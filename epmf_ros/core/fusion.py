@@ -9,12 +9,12 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from epmf_ros.errors import InputError
-from epmf_ros.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, lidar_image, normalize_lidar
-from epmf_ros.frame import CameraView, Frame
-from epmf_ros.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, keep_mask, project_points
-from epmf_ros.model_info import DepthOrigin, FeatureFrame, InputContract, ModelInfo, PixelWinner
-from epmf_ros.rig import Rig
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, lidar_image, normalize_lidar
+from epmf_ros.core.frame import CameraView, Frame
+from epmf_ros.core.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, keep_mask, project_points
+from epmf_ros.core.model_info import DepthOrigin, FeatureFrame, InputContract, ModelInfo, PixelWinner
+from epmf_ros.core.rig import Rig
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ class Segmentation:
 
 @dataclass(frozen=True)
 class ViewRules:
-    """How one camera's inputs are built: the model's input contract (epmf_ros.model_info.InputContract)
+    """How one camera's inputs are built: the model's input contract (epmf_ros.core.model_info.InputContract)
     applied to that camera of the rig."""
 
     policy: CropPolicy
@@ -66,7 +66,7 @@ class ViewRules:
 
 
 class Engine(Protocol):
-    """What the pipeline needs of an inference engine (epmf_ros.engine.Engine is the real one)."""
+    """What the pipeline needs of an inference engine (epmf_ros.core.engine.Engine is the real one)."""
 
     info: ModelInfo  # normalisation, stride and input contract, from the model file's metadata
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from epmf_ros.geometry import Intrinsics
+from epmf_ros.core.geometry import Intrinsics
 
 
 @dataclass(frozen=True)

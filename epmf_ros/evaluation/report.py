@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.metrics import SCORE_DEFINITIONS, MetricsAccumulator, bin_bounds, scored_iou
+from epmf_ros.core.metrics import SCORE_DEFINITIONS, MetricsAccumulator, bin_bounds, scored_iou
 
 
 def _percent(value: float) -> float | None:
@@ -196,7 +196,7 @@ def write_report(
 
 def write_per_frame(directory: Path, rows: list, worst: int = 5) -> None:
     """`--per-frame`: per_frame.csv, and report.md gains the per-frame table and the `worst` frames by
-    mIoU of each predictor. Rows are epmf_ros.evaluate.FrameRow (name, stamp_ns, source, points, miou)."""
+    mIoU of each predictor. Rows are epmf_ros.evaluation.evaluate.FrameRow (name, stamp_ns, source, points, miou)."""
     directory = Path(directory)
     lines = ["model,stamp_ns,source,points,miou_percent"]
     lines += [f"{r.name},{r.stamp_ns},{r.source},{r.points},{_percent(r.miou)}" for r in rows]

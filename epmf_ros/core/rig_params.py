@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from epmf_ros.errors import InputError
-from epmf_ros.labels import CLASS_NAMES
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.labels import CLASS_NAMES
 
 NODE_NAME = "segmenter"
 # The largest image a CameraInfo may declare (`input.max_image_pixels`): the CAC window and the feature images

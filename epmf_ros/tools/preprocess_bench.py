@@ -13,23 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.fusion import Normalization, ViewLabels, merge_views, prepare_view
-from epmf_ros.rig import load_rig
+from epmf_ros.core.bench_frames import hdl64_like_scan
+from epmf_ros.core.fusion import Normalization, ViewLabels, merge_views, prepare_view
+from epmf_ros.core.rig import load_rig
 
-KITTI_RIG = Path(__file__).resolve().parents[1] / "config" / "kitti.yaml"
-
-
-def hdl64_like_scan(n_points: int = 120_000, seed: int = 0) -> np.ndarray:
-    """A 64-beam sweep's geometry: beams from +2 to -24.9 degrees, ground returns where beams hit z = -1.73."""
-    rng = np.random.default_rng(seed)
-    elevation = np.deg2rad(rng.choice(np.linspace(2.0, -24.9, 64), n_points))
-    azimuth = rng.uniform(-np.pi, np.pi, n_points)
-    ground = np.where(elevation < -0.02, 1.73 / np.maximum(np.tan(-elevation), 1e-3), np.inf)
-    rng_m = np.minimum(ground, rng.uniform(3.0, 80.0, n_points))
-    xyz = np.stack(
-        [rng_m * np.cos(elevation) * np.cos(azimuth), rng_m * np.cos(elevation) * np.sin(azimuth),
-         rng_m * np.sin(elevation)], axis=1)
-    return np.c_[xyz, rng.uniform(0, 1, n_points)].astype(np.float32)
+KITTI_RIG = Path(__file__).resolve().parents[2] / "config" / "kitti.yaml"
 
 
 def measure(runs: int, rig_path: Path = KITTI_RIG) -> dict:

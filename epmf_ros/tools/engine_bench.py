@@ -19,27 +19,15 @@ from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.engine import Engine
-from epmf_ros.errors import InputError
-from epmf_ros.frame import Frame
-from epmf_ros.fusion import FusionPipeline, ViewLabels, merge_views
-from epmf_ros.preprocess_bench import hdl64_like_scan
-from epmf_ros.rig import Rig, load_rig
-from epmf_ros.system import available_cores
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.system import available_cores
+from epmf_ros.core.bench_frames import random_frame
+from epmf_ros.core.engine import Engine
+from epmf_ros.core.fusion import FusionPipeline, ViewLabels, merge_views
+from epmf_ros.core.rig import Rig, load_rig
 
 STAGES = ("preprocess", "inference", "postprocess", "total")
 WARMUP_FRAMES = 1  # beyond the engine's own warm-up: first-frame allocations at the real crop size
-
-
-def random_frame(rig: Rig, seed: int) -> Frame:
-    rng = np.random.default_rng(seed)
-    views = {}
-    for camera in rig.cameras:
-        if camera.intrinsics is None:
-            raise InputError(f"{rig.source}: camera {camera.name} has no intrinsics to make frames with")
-        shape = (camera.intrinsics.height, camera.intrinsics.width, 3)
-        views[camera.name] = camera.view(rng.integers(0, 256, shape, dtype=np.uint8))
-    return Frame(points=hdl64_like_scan(seed=seed), views=views)
 
 
 def _percentiles(seconds: list[float]) -> dict:

@@ -7,10 +7,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from epmf_ros.errors import InputError
-from epmf_ros.labels import CLASS_COLORS, CLASS_NAMES, NUSCENES_CLASS_COLORS, NUSCENES_CLASS_NAMES
-from epmf_ros.model_info import CameraContract, FeatureFrame, InputContract, ModelInfo, input_names
-from epmf_ros.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.labels import CLASS_COLORS, CLASS_NAMES, NUSCENES_CLASS_COLORS, NUSCENES_CLASS_NAMES
+from epmf_ros.core.model_info import CameraContract, FeatureFrame, InputContract, ModelInfo, input_names
+from epmf_ros.core.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
 
 # nuScenes cameras the authors resize to 0.5 rows x 0.6 columns (900 x 1600 -> 450 x 960); CAM_BACK stays.
 NUSCENES_RESIZED = (0.5, 0.6)

@@ -11,10 +11,13 @@ from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from enum import Enum
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.frame import Frame
+from epmf_ros.core.rig import Rig
+from epmf_ros.core.topics import ground_truth_topic
 from epmf_ros.datasets import nuscenes
 from epmf_ros.datasets.semantickitti import (
     frame_stamp_ns,
@@ -24,13 +27,7 @@ from epmf_ros.datasets.semantickitti import (
     read_times,
     sequence_dirs,
 )
-from epmf_ros.errors import InputError
-from epmf_ros.frame import Frame
-from epmf_ros.rig import Rig
-from epmf_ros.topics import ground_truth_topic
-
-if TYPE_CHECKING:
-    from epmf_ros.evaluate import Settings
+from epmf_ros.evaluation.settings import Settings
 
 
 class Source(str, Enum):

@@ -7,15 +7,15 @@ import argparse
 import importlib
 import sys
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
 
 # Each module has `register(subparsers)`, which adds its parsers and sets `run(args) -> exit code`.
 SUBCOMMAND_MODULES = (
     "epmf_ros.sim.cli",  # sim dataset | bag | preview
     "epmf_ros.nn.cli",  # train, export, import
-    "epmf_ros.evaluate_cli",  # eval
-    "epmf_ros.overlay",  # overlay
-    "epmf_ros.bench",  # bench preprocess | engine | flops
+    "epmf_ros.evaluation.cli",  # eval
+    "epmf_ros.tools.overlay",  # overlay
+    "epmf_ros.tools.bench",  # bench preprocess | engine | flops
     "epmf_ros.ros.play",  # play
     "epmf_ros.ros.record",  # record
     "epmf_ros.ros.convert",  # convert semantickitti | nuscenes

@@ -16,12 +16,12 @@ from typing import Any
 import numpy as np
 import yaml
 
-from epmf_ros.ego_motion import pose_matrix
-from epmf_ros.errors import InputError
-from epmf_ros.frame import CameraView
-from epmf_ros.geometry import CropPolicy, Intrinsics
-from epmf_ros.model_info import FeatureFrame
-from epmf_ros.rig_params import (
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.ego_motion import pose_matrix
+from epmf_ros.core.frame import CameraView
+from epmf_ros.core.geometry import CropPolicy, Intrinsics
+from epmf_ros.core.model_info import FeatureFrame
+from epmf_ros.core.rig_params import (
     CAMERA_PARAMETERS,
     KITTI_LIDAR_MEAN,
     KITTI_LIDAR_STD,

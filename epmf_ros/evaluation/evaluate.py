@@ -2,10 +2,10 @@
 (paper Sec. 4.4).
 
 A source is a rosbag2 file, a SemanticKITTI-layout dataset folder or a nuScenes dataroot
-(epmf_ros.eval_sources). Each yields Samples: a Frame, its ground truth as training ids and, for
+(epmf_ros.evaluation.sources). Each yields Samples: a Frame, its ground truth as training ids and, for
 `--predictions-topic`, the labels a live node recorded. Every predictor (an ONNX model run through
 FusionPipeline, or the recorded labels) is scored on every Sample into its own MetricsAccumulator. Work
-splits into Tasks (one per bag, or a slice of a dataset) that run in worker processes (epmf_ros.workers)
+splits into Tasks (one per bag, or a slice of a dataset) that run in worker processes (epmf_ros.base.workers)
 and merge by addition.
 """
 
@@ -20,40 +20,19 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from epmf_ros.engine import Engine
-from epmf_ros.errors import InputError
-from epmf_ros.eval_sources import Sample, Task, open_samples, warn
-from epmf_ros.fusion import FusionPipeline, camera_coverage
-from epmf_ros.labels import LEARNING_MAPS, learning_lut
-from epmf_ros.metrics import DEFAULT_EDGES, MetricsAccumulator, confusion_matrix, mean_iou
-from epmf_ros.plausibility import extrinsic_warning
-from epmf_ros.rig import Rig, load_rig
-from epmf_ros.system import available_cores
-from epmf_ros.workers import run_in_processes
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.system import available_cores
+from epmf_ros.base.workers import run_in_processes
+from epmf_ros.core.engine import Engine
+from epmf_ros.core.fusion import FusionPipeline, camera_coverage
+from epmf_ros.core.labels import LEARNING_MAPS, learning_lut
+from epmf_ros.core.metrics import DEFAULT_EDGES, MetricsAccumulator, confusion_matrix, mean_iou
+from epmf_ros.core.plausibility import extrinsic_warning
+from epmf_ros.core.rig import Rig, load_rig
+from epmf_ros.evaluation.settings import PROTOCOLS, Settings
+from epmf_ros.evaluation.sources import Sample, Task, open_samples, warn
 
 STAGES = ("read", "preprocess", "inference", "metrics", "save")
-PROTOCOLS = ("all-cameras", "front-view")  # fuse and score every rig camera, or only its first (front) one
-
-
-@dataclass(frozen=True)
-class Settings:
-    """Everything a worker needs to rebuild the run on its side (engines are not picklable)."""
-
-    rig: str
-    models: tuple[str, ...] = ()
-    predictions_topic: str | None = None
-    gt_topic: str | None = None  # None: the simulator's, <LiDAR topic>/ground_truth
-    label_map: str | None = None  # None: SemanticKITTI's learning map; "identity": already training ids
-    edges: tuple[float, ...] = DEFAULT_EDGES
-    max_frames: int | None = None  # per bag (or per dataset folder)
-    save_dir: str | None = None
-    threads: int | None = None  # ONNX Runtime intra-op threads; None: the rig's
-    protocol: str = "all-cameras"  # see PROTOCOLS
-    per_frame: bool = False  # keep one FrameRow per frame and predictor
-    version: str | None = None  # nuScenes table version; None: the only one under the dataroot
-    scenes: tuple[str, ...] = ()  # nuScenes scenes to evaluate; empty: all
-
-
 @dataclass
 class StageTimes:
     """Seconds spent per stage, summed over frames (and workers)."""

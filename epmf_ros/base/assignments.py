@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 
-from epmf_ros.errors import InputError
+from epmf_ros.base.errors import InputError
 
 
 def field_types(cls: type) -> dict[str, type]:

@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from epmf_ros.errors import InputError
-from epmf_ros.model_info import Canvas, KeepRule, PixelRounding
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.model_info import Canvas, KeepRule, PixelRounding
 
 DISTORTION_MODELS = ("plumb_bob", "rational_polynomial", "equidistant", "none", "")
 
@@ -87,7 +87,7 @@ def unflat_pixel(flat, width: int):
 @dataclass(frozen=True)
 class CropPolicy:
     """Which points a view keeps and the window (canvas) it shows them in, as a model's input contract says
-    (epmf_ros.model_info.InputContract: the meaning of keep, canvas and rounding). The `cac` canvas is a
+    (epmf_ros.core.model_info.InputContract: the meaning of keep, canvas and rounding). The `cac` canvas is a
     multiple of `stride`, or exactly `size` (a fixed-size model), and may reach `extend_above` rows above
     the image when the LiDAR sees higher than the camera; the other canvases are multiples of `stride`."""
 

@@ -1,0 +1,5 @@
+"""core: what a frame flows through, from sensor arrays to per-point labels (numpy, OpenCV, ONNX Runtime),
+and the facts it needs (the rig, the model's input contract, label sets, time).
+
+Imports base only. Never rclpy, rosbags or torch: the node, the evaluator and training all call into it.
+"""
