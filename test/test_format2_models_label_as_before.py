@@ -1,47 +1,86 @@
 """The input contract's defaults are the behaviour before it existed: models exported before it (metadata
-format 2, no contract) label a simulator frame exactly as the code before the contract did.
+format 2, no contract) label a frame as the code before the contract (commit a135180) did.
 
-The two models in test/data are the synthetic models shipped until issue 16's retraining (format 2);
-test/data/format2_labels_before_contract.npz was computed with the code of commit a135180 (before issue 13)
-on the frame made here: config/synthetic.yaml, simulator seed 11, frame 0, HDL-64E with 1024 azimuth steps.
+The two models in test/data are the synthetic models shipped until issue 16's retraining (format 2).
+test/data/format2_reference_frame.npz holds one frame's inputs (points, the camera image, the rig YAML) and
+the labels and confidence a135180's FusionPipeline and Engine gave them; test/data/make_format2_reference.py
+is the recipe. The frame is stored, not regenerated: the simulator is deterministic on one machine but not
+bit for bit across processors.
+
+On the machine that made the file (2-core x86-64, AVX2, no AVX-512) today's code gives labels and
+confidence bit identical to the stored ones (checked when the file was made). On another processor ONNX
+Runtime's kernels (AVX2 vs AVX-512 blocking, FMA) round differently, so the test allows, and only allows:
+- the set of labelled points: identical. It is geometry of the stored inputs (float64 projection and keep
+  rules), not the network; a 1-ulp change moves a point across a pixel edge about once in 1e12 points.
+- labels: a point's label may differ only where the top two classes nearly tie, which the stored
+  confidence shows (a tie caps the top probability at 0.5), and on at most 0.1 % of the labelled points.
+- confidence: within 1e-4 absolute where the label agrees. Measured: the other machine's frame and ORT
+  against this one's moved confidences by at most 2.2e-6 and flipped no label; other ORT optimisation
+  levels (other kernels) here by at most 1.3e-6.
+  A changed contract default (normalisation, crop, channel order) moves them by 1e-2 or more.
 """
 
 from __future__ import annotations
 
-import hashlib
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
+from epmf_ros import engine as engine_module
 from epmf_ros.engine import Engine
 from epmf_ros.fusion import FusionPipeline
-from epmf_ros.rig import load_rig
-from epmf_ros.sim.lidar import HDL64E
-from epmf_ros.sim.simulate import Simulator
 
 from .conftest import REPO
-from .sim_helpers import write_scaled_rig
+from .data.make_format2_reference import MODELS, reference_frame
 
 DATA = REPO / "test" / "data"
-BEFORE = np.load(DATA / "format2_labels_before_contract.npz")
+REFERENCE = dict(np.load(DATA / "format2_reference_frame.npz"))
+
+CONFIDENCE_ATOL = 1e-4  # ORT rounding across processors is ~1e-6; a behaviour change is >= 1e-2
+TIE_CONFIDENCE = 0.5 + CONFIDENCE_ATOL  # a label can flip only where two classes tie: top <= 0.5
+MAX_FLIPPED_FRACTION = 1e-3  # of the labelled points; 0 seen across the two machines measured
 
 
-@pytest.fixture(scope="module")
-def sim_frame(tmp_path_factory):
-    rig = load_rig(write_scaled_rig(tmp_path_factory.mktemp("rig") / "rig.yaml", 1.0))
-    frame = Simulator(rig, seed=11, lidar=replace(HDL64E, azimuth_steps=1024)).frame(0).to_frame(rig)
-    digest = np.frombuffer(hashlib.sha256(frame.points.tobytes()).digest(), np.uint8)
-    assert np.array_equal(digest, BEFORE["points_sha"]), "the simulator no longer makes the reference frame"
-    return rig, frame
-
-
-@pytest.mark.parametrize("name", ["epmf_synthetic", "lidar_only_synthetic"])
-def test_format2_model_labels_are_bit_identical_to_before_the_contract(sim_frame, name):
-    rig, frame = sim_frame
+def label_frame(name: str) -> tuple[np.ndarray, np.ndarray]:
+    rig, frame = reference_frame(REFERENCE)
     engine = Engine(DATA / f"format2_{name}.onnx", threads=1)
     assert engine.info.format == 2  # exported before the contract: every contract field takes its default
     seg = FusionPipeline(rig, engine)(frame)
-    assert (seg.labels > 0).sum() > 5000
-    assert np.array_equal(seg.labels, BEFORE[f"{name}_labels"])
-    assert np.array_equal(seg.confidence, BEFORE[f"{name}_confidence"])
+    return seg.labels, seg.confidence
+
+
+def assert_labels_as_before(name: str, labels: np.ndarray, confidence: np.ndarray) -> None:
+    """The cross-processor comparison the module docstring states, one assertion per allowance."""
+    ref_labels, ref_confidence = REFERENCE[f"{name}_labels"], REFERENCE[f"{name}_confidence"]
+    labelled = ref_labels > 0
+    assert labelled.sum() > 5000
+    assert np.array_equal(labels > 0, labelled), "the labelled points changed: geometry, not rounding"
+    flipped = labels != ref_labels
+    assert flipped.sum() <= MAX_FLIPPED_FRACTION * labelled.sum(), f"{flipped.sum()} labels changed"
+    assert np.all(ref_confidence[flipped] <= TIE_CONFIDENCE), "a label changed where no two classes tied"
+    same = ~flipped
+    np.testing.assert_allclose(confidence[same], ref_confidence[same], rtol=0, atol=CONFIDENCE_ATOL)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_format2_model_labels_the_stored_frame_as_before_the_contract(name):
+    labels, confidence = label_frame(name)
+    assert_labels_as_before(name, labels, confidence)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_the_tolerance_covers_other_kernels(monkeypatch, name):
+    """Graph optimisation off runs other kernels (no conv + BN fusion, no NCHWc blocking): the rounding
+    change a different processor brings, made on this one. The comparison must still hold."""
+    import onnxruntime as ort
+
+    plain_options = engine_module.session_options
+
+    def unoptimised(threads: int = 0):
+        options = plain_options(threads)
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+        return options
+
+    monkeypatch.setattr(engine_module, "session_options", unoptimised)
+    labels, confidence = label_frame(name)
+    assert_labels_as_before(name, labels, confidence)
+
