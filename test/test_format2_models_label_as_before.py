@@ -17,7 +17,8 @@ Runtime's kernels (AVX2 vs AVX-512 blocking, FMA) round differently, so the test
 - confidence: within 1e-4 absolute where the label agrees. Measured: the other machine's frame and ORT
   against this one's moved confidences by at most 2.2e-6 and flipped no label; other ORT optimisation
   levels (other kernels) here by at most 1.3e-6.
-  A changed contract default (normalisation, crop, channel order) moves them by 1e-2 or more.
+  A real change fails it: intensities 1 % larger, or every image value + 1, moved confidences by 7e-2 to
+  1e-1 and flipped 35 to 123 labels.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from .data.make_format2_reference import MODELS, reference_frame
 DATA = REPO / "test" / "data"
 REFERENCE = dict(np.load(DATA / "format2_reference_frame.npz"))
 
-CONFIDENCE_ATOL = 1e-4  # ORT rounding across processors is ~1e-6; a behaviour change is >= 1e-2
+CONFIDENCE_ATOL = 1e-4  # ORT rounding across processors is ~1e-6; a 1 % input change is ~1e-1
 TIE_CONFIDENCE = 0.5 + CONFIDENCE_ATOL  # a label can flip only where two classes tie: top <= 0.5
 MAX_FLIPPED_FRACTION = 1e-3  # of the labelled points; 0 seen across the two machines measured
 
