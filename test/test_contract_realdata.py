@@ -1,5 +1,6 @@
 """The authors' two input contracts on real frames (../shared/realdata), against figures measured
-independently with the authors' rules re-implemented (shared/reference/AUTHORS-CHECKPOINTS.md, sections 4-5)."""
+independently with the authors' rules re-implemented (shared/reference/AUTHORS-CHECKPOINTS.md, sections 4-5).
+The counts and windows are exact: geometry of stored inputs, the same on every processor (test_realdata.py)."""
 
 from __future__ import annotations
 

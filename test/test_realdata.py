@@ -1,4 +1,8 @@
-"""Geometry on data nobody here made: the KITTI and nuScenes frames in ../shared/realdata."""
+"""Geometry on data nobody here made: the KITTI and nuScenes frames in ../shared/realdata.
+
+Point counts are exact on purpose: they are geometry of stored inputs (float64 projection, no network), and
+the pixel coordinates came out bit identical under OpenBLAS's Haswell, Sandybridge and Prescott kernels and
+with numpy's AVX2/FMA3/AVX-512 paths disabled; a point would need to lie within an ulp of a pixel edge."""
 
 import json
 import subprocess
