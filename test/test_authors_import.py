@@ -67,6 +67,8 @@ def test_imported_graph_labels_equal_the_eager_argmax(files, name):
     *_, rc, result = files[name]
     assert rc == 0
     assert result["points"] == verify_size(PROFILES[name])[0] * verify_size(PROFILES[name])[1] // 4
+    # Exact on any processor: these seeded inputs' top-two margins are >= 3.9e-3, far above the <= 1e-5
+    # that ORT and eager torch differ by (checked below), so rounding cannot flip an argmax.
     assert result["argmax_agreement"] == 1.0
     assert result["max_abs_diff"] <= 1e-5
     low, high = result["confidence_range"]
