@@ -43,7 +43,10 @@ def test_compensation_puts_points_back_on_their_objects(speed):
     fixed_up = on_their_objects(frame, compensated(static, np.eye(4), frame.pose, frame.camera_pose), rig)
     still = on_their_objects(Simulator(rig, seed=5, lidar=SMALL_LIDAR, frames_per_scene=4, speed=speed).frame(2),
                              static, rig)
-    assert fixed_up > fixed + 0.04  # 0.4 or 0.8 m of travel puts several % of the near points on other objects
+    # 0.4 or 0.8 m of travel puts several % of the near points on other objects, about 0.4 % per m/s (measured
+    # gains 4.15 % at 10 m/s, 8.98 % at 20 m/s, of 8318 near points). The bound, 0.3 % per m/s, keeps ~100
+    # points of margin: the old fixed 0.04 left 12 at 10 m/s, which another processor's frame could eat.
+    assert fixed_up > fixed + 0.003 * speed
     # back to what a standing car sees, less the little parallax of the moved viewpoint (occlusions)
     assert fixed_up == pytest.approx(still, abs=0.02)
 
