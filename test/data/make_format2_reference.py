@@ -5,9 +5,10 @@ and crop rules) and the labels and confidence that the code before the input con
 before issue 13) gave the two format-2 models in test/data on exactly those inputs. The test then needs no
 simulator: the simulator is deterministic on one machine but not bit for bit across processors.
 
-Made in two steps, on a 2-core x86-64 with AVX2 and no AVX-512 (onnxruntime 1.x CPU, numpy with OpenBLAS):
+Made in two steps, on a 2-core x86-64 with AVX2 and no AVX-512 (onnxruntime 1.32.0 CPU, numpy 2.4.6 with
+OpenBLAS 0.3.31):
 
-1. The inputs, with the code of this branch (config/synthetic.yaml at scale 1.0 without its model path,
+1. The inputs, with the code of branch issue22 at a41edea (config/synthetic.yaml at scale 1.0 without its model path,
    simulator seed 11, frame 0, HDL-64E with 1024 azimuth steps)::
 
        cd REPO && PYTHONPATH=REPO python test/data/make_format2_reference.py inputs /tmp/inputs.npz
