@@ -16,6 +16,7 @@ def check_sources(bags: Iterable[str] | None, dataset: str | None, rig: Rig) -> 
     """Raise InputError when the rig cannot fit a source; a line on stderr when only some cameras miss."""
     for bag in bags or ():
         check_topics(bag, rig, bag_topics(bag))
+        check_image_sizes(bag, rig, bag_image_sizes(bag, rig))
     if dataset:
         for sequence in sequence_folders(Path(dataset)):
             check_folders(sequence, rig)
@@ -40,6 +41,53 @@ def check_topics(source: str, rig: Rig, topics: set[str]) -> None:
         expected = "; ".join(f"{c.name}: {c.image_topic}" for c in rig.cameras)
         raise InputError(f"{source}: the bag has no image topic for camera {', '.join(c.name for c in missing)} "
                          f"(the rig's cameras: {expected}); its topics: {', '.join(sorted(topics))}")
+
+
+def bag_image_sizes(bag: str, rig: Rig) -> dict[str, tuple[int, int]]:
+    """camera -> (width, height) of its first CameraInfo in the bag, else of its first raw Image; cameras
+    with neither (compressed images only) are absent. Reads until each camera has answered, not the bag."""
+    from epmf_ros.ros.bags import CAMERA_INFO, open_bag
+
+    reader = open_bag(Path(bag))
+    by_topic = {}
+    for camera in rig.cameras:
+        if not camera.compressed:
+            by_topic[camera.image_topic] = camera.name
+        by_topic[camera.info_topic] = camera.name
+    sizes: dict[str, tuple[int, int]] = {}
+    from_info: set[str] = set()
+    try:
+        connections = [c for c in reader.connections if c.topic in by_topic]
+        for connection, _, raw in reader.messages(connections=connections):
+            name = by_topic[connection.topic]
+            is_info = connection.msgtype == CAMERA_INFO
+            if name in from_info or (name in sizes and not is_info):
+                continue
+            msg = reader.deserialize(raw, connection.msgtype)
+            sizes[name] = (int(msg.width), int(msg.height))
+            if is_info:
+                from_info.add(name)
+            if len(from_info) == len(rig.cameras):
+                break
+    except Exception:  # noqa: BLE001 - truncated storage: the bag reader names it, with the frame, later
+        pass
+    finally:
+        reader.close()
+    return sizes
+
+
+def check_image_sizes(source: str, rig: Rig, sizes: dict[str, tuple[int, int]]) -> None:
+    """The rig's intrinsics must be those of the bag's camera: otherwise every image fails as too large or too
+    small, and the cause is the rig, not the bag."""
+    for camera in rig.cameras:
+        expected, found = camera.intrinsics, sizes.get(camera.name)
+        if expected is None or found is None or found == (expected.width, expected.height):
+            continue
+        hint = f"; the rig it was converted with is {Path(source) / 'rig.yaml'}" \
+            if (Path(source) / "rig.yaml").is_file() else ""
+        raise InputError(f"{source}: camera {camera.name}'s images are {found[0]} x {found[1]}, but the rig "
+                         f"{rig.source} gives intrinsics for {expected.width} x {expected.height} "
+                         f"(camera.{camera.name}.intrinsics): the rig does not fit this bag{hint}")
 
 
 def sequence_folders(root: Path) -> list[Path]:

@@ -44,8 +44,8 @@ def camera_intrinsics(info: object, camera: Camera, rig: Rig) -> Intrinsics:
     intrinsics = from_camera_info(info, where, rig.max_image_pixels)
     expected = camera.intrinsics
     if expected is not None and (intrinsics.width, intrinsics.height) != (expected.width, expected.height):
-        raise InputError(f"{where} says {intrinsics.width} x {intrinsics.height}, the rig's intrinsics "
-                         f"{expected.width} x {expected.height}")
+        raise InputError(f"{where} says {intrinsics.width} x {intrinsics.height}, the rig {rig.source} gives "
+                         f"intrinsics for {expected.width} x {expected.height} (camera.{camera.name}.intrinsics)")
     return intrinsics
 
 
@@ -71,6 +71,11 @@ def assemble(matched: MatchedSet, rig: Rig, extras: Sequence[str] = ()) -> Assem
                 image = decode(match.image)
             except InputError as error:
                 raise InputError(f"camera {camera.name}: {error}") from None
+        if image is not None and intrinsics is None and image.shape[:2] != (camera.intrinsics.height,
+                                                                           camera.intrinsics.width):
+            raise InputError(f"camera {camera.name}: image is {image.shape[1]} x {image.shape[0]}, but no CameraInfo "
+                             f"came with it and the rig {rig.source} gives intrinsics for {camera.intrinsics.width} "
+                             f"x {camera.intrinsics.height} (camera.{camera.name}.intrinsics)")
         view = camera.view(image, intrinsics, match.stamp_ns if match else 0)
         pose = matched.camera_poses.get(camera.name)
         if pose is not None and matched.lidar_pose is not None:
