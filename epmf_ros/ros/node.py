@@ -39,7 +39,7 @@ from epmf_ros.ros.frames import AssembledFrame, assemble, camera_intrinsics, mak
 from epmf_ros.ros.msgs.image import make_image
 from epmf_ros.ros.msgs.pointcloud import build_cloud, make_pointcloud2, pack_rgb, stamp_ns
 from epmf_ros.ros.parameters import declare, given_parameters
-from epmf_ros.ros.startup import FirstInterruptOnly, check_params_files, init_quietly, params_file
+from epmf_ros.ros.startup import FirstInterruptOnly, check_params_files, init_quietly, params_file, usage_exit
 
 POLL_PERIOD = 0.05  # s between checks for timed-out clouds and a silent LiDAR
 WARN_PERIOD = 5.0  # s between two warnings about the same problem
@@ -352,6 +352,8 @@ def main(argv: list[str] | None = None) -> int:
     """Exit 0 after Ctrl-C, 2 with one line for bad input (parameters, params files, the model), 1 with one
     line for any other start-up failure."""
     argv = sys.argv if argv is None else argv
+    if (code := usage_exit(argv)) is not None:
+        return code
     interrupts = FirstInterruptOnly()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, interrupts)

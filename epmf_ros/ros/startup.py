@@ -1,5 +1,6 @@
-"""How the `segmenter` process starts: params files checked before rcl sees them, rclpy.init without its
-log line on failure, and a signal handler that lets the first Ctrl-C stop the node and ignores the rest."""
+"""How the `segmenter` process starts: a usage line for --help or no arguments, params files checked before rcl
+sees them, rclpy.init without its log line on failure, and a signal handler that lets the first Ctrl-C stop the
+node and ignores the rest."""
 
 from __future__ import annotations
 
@@ -12,6 +13,31 @@ from typing import Any
 import rclpy
 
 from epmf_ros.base.errors import InputError
+
+USAGE = "usage: segmenter --ros-args --params-file RIG.yaml [-p KEY:=VALUE ...]"
+HELP = f"""{USAGE}
+
+Camera-LiDAR fusion semantic segmentation (EPMF) as a ROS 2 node: subscribes to the rig's PointCloud2 and
+camera topics, publishes per-point labels and confidence on /segmenter/labels.
+
+  --params-file RIG.yaml   the rig (topics, cameras, calibration, model): config/*.yaml
+  -p KEY:=VALUE            override one rig parameter (README, "Rig parameters")
+
+Example: ros2 run epmf_ros segmenter --ros-args --params-file config/synthetic.yaml"""
+
+
+def usage_exit(argv: list[str]) -> int | None:
+    """The exit code when `argv` asks for help (0) or gives the node nothing to run on (2), with the usage
+    printed; None when the node should start. Arguments after --ros-args are rcl's and left to it."""
+    ours = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    if "-h" in ours or "--help" in ours:
+        print(HELP)
+        return 0
+    if "--ros-args" not in argv:
+        print(USAGE, file=sys.stderr)
+        print("segmenter: error: no rig given: pass --ros-args --params-file RIG.yaml", file=sys.stderr)
+        return 2
+    return None
 
 
 def params_file(argv: list[str]) -> Path | None:
@@ -33,9 +59,36 @@ def check_params_files(argv: list[str]) -> None:
         if not path.is_file():
             raise InputError(f"{path}: params file not found")
         try:
-            yaml.safe_load(path.read_text())
+            document = yaml.safe_load(path.read_text())
         except (yaml.YAMLError, UnicodeDecodeError) as error:
             raise InputError(f"{path}: not valid YAML ({str(error).splitlines()[0]})") from None
+        check_empty_lists(path, document)
+
+
+def check_empty_lists(path: Path, document: Any) -> None:
+    """An empty list in a params file has no type for ROS 2 (rclpy then fails with PARAMETER_NOT_SET, naming
+    neither key nor file): name the key here, as the rig reader names any other bad value."""
+    if not isinstance(document, dict):
+        return
+    for section in document.values():
+        if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
+            key = _first_empty_list(section["ros__parameters"])
+            if key == "cameras":
+                raise InputError(f"{path}: cameras: at least one camera is needed")
+            if key is not None:
+                raise InputError(f"{path}: {key}: an empty list has no type for ROS 2; give at least one value, "
+                                 "or leave the key out for its default")
+
+
+def _first_empty_list(tree: dict, prefix: str = "") -> str | None:
+    for name, value in tree.items():
+        if isinstance(value, dict):
+            found = _first_empty_list(value, f"{prefix}{name}.")
+            if found is not None:
+                return found
+        elif isinstance(value, list) and not value:
+            return f"{prefix}{name}"
+    return None
 
 
 class FirstInterruptOnly:

@@ -1,0 +1,59 @@
+"""How the `segmenter` process starts, before any DDS traffic: a usage line for --help or no arguments, and a
+params file whose values ROS 2 cannot type stopped with the one line (exit 2) any other bad rig gets."""
+
+from __future__ import annotations
+
+import os
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from .conftest import CONFIG, REPO
+
+SEGMENTER = Path(sys.executable).parent / "segmenter"
+
+
+def segmenter(*argv: str) -> subprocess.CompletedProcess:
+    if not SEGMENTER.exists():
+        pytest.skip(f"{SEGMENTER} not installed")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    return subprocess.run([str(SEGMENTER), *argv], capture_output=True, text=True, env=env, timeout=60, cwd=REPO)
+
+
+def test_help_prints_the_usage_and_exits_0():
+    result = segmenter("--help")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("usage: segmenter --ros-args --params-file ")
+    assert "cameras: missing" not in result.stdout + result.stderr
+
+
+def test_no_arguments_prints_the_usage_line_and_exits_2():
+    result = segmenter()
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert lines[0].startswith("usage: segmenter --ros-args --params-file ")
+    assert lines[-1].startswith("segmenter: error: ") and "--params-file" in lines[-1]
+    assert "cameras: missing" not in result.stderr
+
+
+@pytest.mark.parametrize("key, value, words", [
+    ("cameras", [], "cameras: at least one camera is needed"),
+    ("model.providers", [], "model.providers: an empty list"),
+])
+def test_an_empty_list_in_a_params_file_names_the_key_and_the_file(tmp_path, key, value, words):
+    document = yaml.safe_load((CONFIG / "synthetic.yaml").read_text())
+    section = document["segmenter"]["ros__parameters"]
+    *parents, leaf = key.split(".")
+    for name in parents:
+        section = section[name]
+    section[leaf] = value
+    rig = tmp_path / "rig.yaml"
+    rig.write_text(yaml.safe_dump(document))
+    result = segmenter("--ros-args", "--params-file", str(rig))
+    assert result.returncode == 2, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(f"segmenter: error: {rig}: ") and words in line
