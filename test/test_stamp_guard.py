@@ -38,9 +38,23 @@ def test_a_clock_that_jumps_ahead_and_stays_becomes_the_new_time_base():
     assert guard.image("/front/image", 200 * S + 205 * MS, 300 * MS).action is Action.ACCEPT
 
 
-def test_time_going_back_is_a_restart():
+def test_time_going_back_and_running_on_from_there_is_a_restart():
+    """A bag loop: the first cloud back in time is dropped, the next that keeps time with it confirms it."""
     guard = StampGuard("/points")
     guard.cloud(100 * S, 0)
-    verdict = guard.cloud(10 * S, 100 * MS)
-    assert verdict.action is Action.RESYNC and "jumped back 90.0 s" in verdict.reason
-    assert guard.image("/front/image", 10 * S + 5 * MS, 100 * MS).action is Action.ACCEPT
+    assert guard.cloud(10 * S, 100 * MS).action is Action.DROP
+    verdict = guard.cloud(10 * S + 100 * MS, 200 * MS)
+    assert verdict.action is Action.RESYNC and "jumped back 89.9 s" in verdict.reason
+    assert guard.image("/front/image", 10 * S + 105 * MS, 200 * MS).action is Action.ACCEPT
+
+
+def test_one_cloud_stamped_zero_costs_that_cloud_alone():
+    """A driver's one unset stamp must not become the LiDAR's time base (the next clouds would all look
+    100 s ahead and be dropped until three confirmed the 'jump')."""
+    guard = StampGuard("/points")
+    guard.cloud(100 * S, 0)
+    verdict = guard.cloud(0, 100 * MS)
+    assert verdict.action is Action.DROP and "100.0 s behind" in verdict.reason
+    actions = [guard.cloud(100 * S + k * 100 * MS, k * 100 * MS).action for k in range(2, 6)]
+    assert actions == [Action.ACCEPT] * 4
+    assert guard.image("/front/image", 100 * S + 505 * MS, 500 * MS).action is Action.ACCEPT

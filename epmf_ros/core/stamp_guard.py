@@ -9,7 +9,9 @@ LiDAR's clock: the last accepted cloud's stamp, extrapolated by the wall time si
   the last cloud, is dropped, and the warning names its topic and how far off it is;
 - a cloud more than `tolerance` ahead of the reference is dropped, unless `confirm` such clouds in a row keep
   time with each other: then the LiDAR's clock did jump forward, and that is the new time base;
-- a cloud more than `tolerance` behind the last one means time restarted (a bag loop): the new time base.
+- a cloud more than `tolerance` behind the last one is dropped too, unless the previous cloud was dropped for
+  the same and this one keeps time with it: then time restarted (a bag loop), and that is the new time base.
+  One bad stamp (a driver's unset 0) costs that cloud alone, never the clouds after it.
 Pure Python and the monotonic clock the caller passes in, so it is tested without ROS.
 """
 
@@ -43,6 +45,7 @@ class StampGuard:
         self.confirm = confirm
         self._last: tuple[int, int] | None = None  # (accepted cloud stamp, monotonic ns it came at)
         self._ahead: list[tuple[int, int]] = []  # clouds dropped for running ahead, in a row
+        self._behind: tuple[int, int] | None = None  # the last cloud, when it was dropped for lying far behind
 
     def reference(self, monotonic_ns: int) -> int | None:
         """The LiDAR's clock now: None before the first cloud."""
@@ -57,9 +60,8 @@ class StampGuard:
             return self._accept(stamp_ns, monotonic_ns, ACCEPT)
         last = self._last[0]
         if stamp_ns < last - self.tolerance_ns:
-            return self._accept(stamp_ns, monotonic_ns, Verdict(Action.RESYNC, (
-                f"{self.lidar_topic}: stamps jumped back {(last - stamp_ns) / NS_PER_S:.1f} s (bag loop or restart?): "
-                "resynchronising")))
+            return self._behind_cloud(stamp_ns, monotonic_ns, last)
+        self._behind = None
         ahead = stamp_ns - reference
         if ahead <= self.tolerance_ns:
             return self._accept(stamp_ns, monotonic_ns, ACCEPT)
@@ -71,6 +73,17 @@ class StampGuard:
                 f"{self.lidar_topic}: stamps jumped ahead {ahead / NS_PER_S:.1f} s and stayed there: resynchronising")))
         return Verdict(Action.DROP, f"{self.lidar_topic}: cloud stamped {ahead / NS_PER_S:.1f} s ahead of the LiDAR's "
                                     f"clock (its previous clouds): dropped")
+
+    def _behind_cloud(self, stamp_ns: int, monotonic_ns: int, last: int) -> Verdict:
+        """Far behind the last accepted cloud: a restart when the previous cloud was too and this one follows
+        on from it (two clouds agree on the new clock), else one bad stamp, dropped alone."""
+        previous, self._behind = self._behind, (stamp_ns, monotonic_ns)
+        if previous is not None and abs((stamp_ns - previous[0]) - (monotonic_ns - previous[1])) <= self.tolerance_ns:
+            return self._accept(stamp_ns, monotonic_ns, Verdict(Action.RESYNC, (
+                f"{self.lidar_topic}: stamps jumped back {(last - stamp_ns) / NS_PER_S:.1f} s (bag loop or restart?): "
+                "resynchronising")))
+        return Verdict(Action.DROP, f"{self.lidar_topic}: cloud stamped {(last - stamp_ns) / NS_PER_S:.1f} s behind "
+                                    "the LiDAR's clock (its previous clouds): dropped")
 
     def image(self, topic: str, shifted_stamp_ns: int, monotonic_ns: int) -> Verdict:
         """`shifted_stamp_ns`: the image's stamp with its camera's time offset added, as the sync sees it.
@@ -93,4 +106,5 @@ class StampGuard:
     def _accept(self, stamp_ns: int, monotonic_ns: int, verdict: Verdict) -> Verdict:
         self._last = (stamp_ns, monotonic_ns)
         self._ahead.clear()
+        self._behind = None
         return verdict
