@@ -102,6 +102,9 @@ def test_organised_cloud_with_row_padding_and_nans():
     (lambda m: setattr(m, "fields", m.fields[:1] + [Field("y", 14, FLOAT32)] + m.fields[2:]), "overruns"),
     (lambda m: setattr(m, "fields", m.fields[:3] + [Field("intensity", 12, 42)]), "unknown datatype"),
     (lambda m: setattr(m, "point_step", 0), "point_step"),
+    (lambda m: setattr(m, "fields", m.fields[:1] + [Field("y", 2, FLOAT32)] + m.fields[2:]),
+     "field 'y' .*bytes 2-5.* overlaps field 'x' .*bytes 0-3"),
+    (lambda m: setattr(m, "fields", m.fields[:3] + [Field("", 12, FLOAT32)]), "field at offset 12 has an empty name"),
 ])
 def test_bad_clouds_raise_one_line(mutate, message):
     points = random_points(5)
@@ -217,6 +220,22 @@ def test_compressed_and_built_images(typestore):
     for ts in (None, typestore):
         msg = make_image(rgb, make_header(5, "cam", ts), "bgr8", typestore=ts)
         np.testing.assert_array_equal(from_image(msg), rgb)
+
+
+@pytest.mark.parametrize("d, model, message", [
+    ([0.1, 0.01, 0.0], "plumb_bob", "D has 3 values; plumb_bob takes 4, 5, 8, 12 or 14"),
+    ([0.0] * 100, "rational_polynomial", "D has 100 values; rational_polynomial takes 4, 5, 8, 12 or 14"),
+    ([0.1, float("nan"), 0.0, 0.0, 0.0], "plumb_bob", "D holds NaN or inf"),
+    ([0.1, 0.0, 0.0, 0.0, 0.0], "equidistant", "D has 5 values; equidistant takes 4"),
+])
+def test_a_camera_info_with_a_d_opencv_cannot_use_is_refused(d, model, message):
+    intrinsics = Intrinsics.from_k(np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]), 640, 480)
+    msg = make_camera_info(intrinsics, make_header(0, "cam"))
+    msg.d, msg.distortion_model = d, model
+    with pytest.raises(InputError, match=message):
+        from_camera_info(msg, "camera front: CameraInfo")
+    msg.d = []  # no distortion given: fine with any model
+    assert from_camera_info(msg).D.size == 0
 
 
 def test_camera_info(typestore):

@@ -15,6 +15,10 @@ from epmf_ros.base.errors import InputError
 from epmf_ros.core.model_info import Canvas, KeepRule, PixelRounding
 
 DISTORTION_MODELS = ("plumb_bob", "rational_polynomial", "equidistant", "none", "")
+# The D lengths OpenCV's projectPoints takes (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4 [tx ty]]]]); the fisheye
+# model takes k1-k4. An empty D means no distortion, for any model.
+D_LENGTHS = {"equidistant": (4,)}
+OPENCV_D_LENGTHS = (4, 5, 8, 12, 14)
 
 
 @dataclass(frozen=True)
@@ -47,6 +51,18 @@ class Intrinsics:
             raise InputError(f"{where}: projection matrix P has a zero focal length (all-zero CameraInfo?)")
         if self.distortion_model not in DISTORTION_MODELS:
             raise InputError(f"{where}: unknown distortion model {self.distortion_model!r}")
+        self._validate_distortion(where)
+
+    def _validate_distortion(self, where: str) -> None:
+        """D must be what OpenCV can use for the model: a wrong length would fail (or be misread) at the
+        first projection, and a NaN would put every point nowhere."""
+        if not np.all(np.isfinite(self.D)):
+            raise InputError(f"{where}: D holds NaN or inf")
+        lengths = D_LENGTHS.get(self.distortion_model, OPENCV_D_LENGTHS)
+        if self.D.size and self.D.size not in lengths:
+            model = self.distortion_model or "an empty distortion model"
+            allowed = " or ".join(", ".join(map(str, lengths)).rsplit(", ", 1))
+            raise InputError(f"{where}: D has {self.D.size} values; {model} takes {allowed}")
 
 
 @dataclass(frozen=True)

@@ -77,6 +77,8 @@ def point_dtype(fields: Sequence[Any], point_step: int, big_endian: bool) -> np.
     order = ">" if big_endian else "<"
     names, formats, offsets = [], [], []
     for f in fields:
+        if not f.name:
+            raise InputError(f"PointCloud2 field at offset {f.offset} has an empty name")
         if f.datatype not in DATATYPES:
             raise InputError(f"PointCloud2 field {f.name!r}: unknown datatype {f.datatype}")
         base = DATATYPES[f.datatype].newbyteorder(order)
@@ -92,10 +94,22 @@ def point_dtype(fields: Sequence[Any], point_step: int, big_endian: bool) -> np.
         names.append(f.name)
         formats.append(dtype)
         offsets.append(int(f.offset))
+    _check_overlaps(names, formats, offsets)
     try:
         return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": point_step})
     except (ValueError, TypeError) as error:
         raise InputError(f"PointCloud2 fields do not make a valid layout: {error}") from None
+
+
+def _check_overlaps(names: list[str], formats: list[np.dtype], offsets: list[int]) -> None:
+    """Two fields sharing bytes would both decode, each from the other's bytes: a broken layout, not data."""
+    ends = [offset + dtype.itemsize for offset, dtype in zip(offsets, formats, strict=True)]
+    spans = sorted(zip(offsets, ends, names, strict=True))
+    # sorted by start, any overlap shows between neighbours
+    for (start, end, name), (next_start, next_end, next_name) in zip(spans, spans[1:], strict=False):
+        if next_start < end:
+            raise InputError(f"PointCloud2 field {next_name!r} (bytes {next_start}-{next_end - 1}) overlaps field "
+                             f"{name!r} (bytes {start}-{end - 1})")
 
 
 def structured(msg: Any) -> np.ndarray:
