@@ -289,3 +289,17 @@ def test_a_five_column_scan_in_a_semantickitti_sequence_names_the_layout_not_an_
     line = _fails_cleanly(capsys, tmp_path, "semantickitti", str(seq))
     assert "--point-columns" not in line
     assert "000001.bin" in line and "SemanticKITTI" in line and "5" in line
+
+
+def test_a_truncated_scan_that_happens_to_divide_into_5_columns_is_called_truncated(tmp_path, capsys):
+    """Cut mid-row, a 4-column scan may divide into rows of 5 by chance: that is no other layout and no option
+    to pass, the file is short."""
+    seq = write_kitti_sequence(tmp_path / "08", frames=2)
+    scan = seq / "velodyne" / "000001.bin"
+    values = np.fromfile(scan, dtype=np.float32)
+    keep = next(n for n in range(len(values) - 1, 0, -1) if n % 5 == 0 and n % 4)
+    scan.write_bytes(values[:keep].tobytes())
+    line = _fails_cleanly(capsys, tmp_path, "semantickitti", str(seq))
+    assert "000001.bin" in line
+    why = line.split("000001.bin", 1)[1]  # the test's own folder name says "truncated" too
+    assert "truncated" in why and "--point-columns" not in why

@@ -30,9 +30,8 @@ def check_point_file(path: Path, raw: np.ndarray, columns: int, layout: str | No
     The error's remedy is `--point-columns` where the caller lets the user set the column count (`layout`
     None), else it names the fixed `layout` the file fails to match (a dataset reader's)."""
     if raw.size == 0 or raw.size % columns:
-        hint = f" (it divides into rows of {other}: {_remedy(other, columns, layout)})" \
-            if (other := _other_columns(raw.size, columns)) else ""
-        raise InputError(f"{path}: {raw.size * 4} bytes are not rows of {columns} float32 columns{hint}")
+        raise InputError(f"{path}: {raw.size * 4} bytes are not rows of {columns} float32 columns"
+                         f"{_size_hint(raw.size, columns, layout)}")
     points = raw.reshape(-1, columns)
     if columns == 4 and raw.size % 5 == 0 and looks_like_ring(raw.reshape(-1, 5)[:, 4]):
         raise InputError(f"{path}: read as 4 float32 columns, but every 5th value is a small whole number "
@@ -44,6 +43,19 @@ def check_point_file(path: Path, raw: np.ndarray, columns: int, layout: str | No
         raise InputError(f"{path}: {far.mean():.0%} of the points read as {columns} float32 columns lie beyond "
                          f"{PLAUSIBLE_RANGE_M:.0f} m: {fix}")
     return points
+
+
+def _size_hint(size: int, columns: int, layout: str | None) -> str:
+    """Why a file is not whole rows: cut short first (a copy that broke off), then another column count, which a
+    size that divides into other rows may be by chance alone."""
+    if size == 0:
+        return ""
+    other = _other_columns(size, columns)
+    if other is None:
+        return " (truncated?)"
+    if layout is None:
+        return f" (truncated, or {other} values per point: then pass --point-columns {other})"
+    return f" (truncated, or a scan of another layout: it divides into rows of {other}, a {layout} scan has {columns})"
 
 
 def _remedy(other: int, columns: int, layout: str | None) -> str:
