@@ -13,6 +13,7 @@ Writing (`BagWriter`) takes message objects built with a rosbags typestore (see 
 from __future__ import annotations
 
 import logging
+import shutil
 import sqlite3
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -323,4 +324,7 @@ class BagWriter:
         if kind is None:
             self.close()
         else:
-            self._writer.abort()  # leave no half-written bag that looks complete
+            # leave no half-written bag: rosbags' abort keeps the storage file without metadata.yaml, a folder
+            # that neither opens nor lets a re-run write there
+            self._writer.abort()
+            shutil.rmtree(self.path, ignore_errors=True)

@@ -12,7 +12,7 @@ With a simulator camera delay (`epmf sim bag --camera-delay-ms`), the images car
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -65,13 +65,23 @@ def frame_messages(frame: SimFrame, sim: Simulator, typestore, seed: int) -> lis
 
 
 def write_sim_bag(path: str | Path, sim: Simulator, frames: Iterable[int], storage: str = "sqlite3",
-                  progress: bool = True, workers: int = 1) -> Path:
-    """Simulate `frames` (with `workers` processes) into a new bag folder at `path`."""
+                  progress: bool = True, workers: int = 1, stop: Callable[[], bool] | None = None,
+                  on_written: Callable[[int], None] | None = None) -> Path:
+    """Simulate `frames` (with `workers` processes) into a new bag folder at `path`.
+
+    `stop()` is asked between frames (a Ctrl-C flag): when it says so, the bag is closed with the frames written
+    so far, a whole bag with its metadata. `on_written(n)` hears each frame written."""
     from tqdm import tqdm
 
     frames = list(frames)
     with BagWriter(path, storage) as bag:
         made = sim.frames(frames, workers)
-        for frame in tqdm(made, total=len(frames), desc="epmf sim bag", unit="frame", disable=not progress):
+        for n, frame in enumerate(tqdm(made, total=len(frames), desc="epmf sim bag", unit="frame",
+                                       disable=not progress), start=1):
+            if stop is not None and stop():
+                break
             bag.write_all(frame_messages(frame, sim, bag.typestore, sim.seed))
+            if on_written is not None:
+                on_written(n)
+        made.close()  # stops a worker pool at once when the loop ended early
     return Path(path)

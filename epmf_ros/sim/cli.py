@@ -150,15 +150,32 @@ def run(args: argparse.Namespace) -> int:
 
         print(format_statistics(set_statistics(sim, frames, progress=not args.no_progress)))
         return 0
-    if args.sim_command == "dataset":
-        from epmf_ros.sim.dataset import write_dataset
+    from epmf_ros.ros.interrupt import StopRequest  # Ctrl-C as a flag, asked between frames
 
-        where = write_dataset(args.out, sim, frames, rig_path, args.sequence, progress=not args.no_progress,
-                              workers=args.workers)
-    else:
-        from epmf_ros.ros.sim_bag import write_sim_bag
+    written = [0]
+    with StopRequest() as stop:
+        kwargs = dict(progress=not args.no_progress, workers=args.workers, stop=lambda: stop.requested,
+                      on_written=lambda n: written.__setitem__(0, n))
+        if args.sim_command == "dataset":
+            from epmf_ros.sim.dataset import write_dataset
 
-        where = write_sim_bag(args.out, sim, frames, args.storage, progress=not args.no_progress,
-                              workers=args.workers)
+            where = write_dataset(args.out, sim, frames, rig_path, args.sequence, **kwargs)
+        else:
+            from epmf_ros.ros.sim_bag import write_sim_bag
+
+            where = write_sim_bag(args.out, sim, frames, args.storage, **kwargs)
+    if stop.requested:
+        print(f"epmf sim {args.sim_command}: " + interrupted_line(args.sim_command, where, written[0], args.frames),
+              file=sys.stderr)
+        return 130
     print(f"wrote {where}: {args.frames} frames in {time.perf_counter() - began:.1f} s; {sim.timing_line()}")
     return 0
+
+
+def interrupted_line(command: str, where: Path, kept: int, asked: int) -> str:
+    """What a Ctrl-C left: whole frames only, and how to go on."""
+    if command == "bag":
+        return (f"interrupted: {where} holds the first {kept} of {asked} frames, a whole bag with metadata.yaml "
+                f"(delete it to simulate all {asked} again)")
+    return (f"interrupted: kept {kept} of {asked} frames in {where}, a whole sequence (times.txt, poses.txt and "
+            f"sim.json cover them; simulate into a new --out for all {asked})")

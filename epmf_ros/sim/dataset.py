@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import cv2
@@ -60,8 +60,12 @@ def write_frame(sequence: Path, frame: SimFrame) -> None:
 
 
 def write_dataset(out: str | Path, sim: Simulator, frames: Iterable[int], rig_path: str | Path | None = None,
-                  sequence: str = "00", progress: bool = True, workers: int = 1) -> Path:
-    """Simulate `frames` into a new sequence folder under `out`; returns the sequence folder."""
+                  sequence: str = "00", progress: bool = True, workers: int = 1,
+                  stop: Callable[[], bool] | None = None, on_written: Callable[[int], None] | None = None) -> Path:
+    """Simulate `frames` into a new sequence folder under `out`; returns the sequence folder.
+
+    `stop()` is asked between frames (a Ctrl-C flag): when it says so, the frames written so far are kept and
+    times.txt, poses.txt and sim.json describe exactly those. `on_written(n)` hears each frame written."""
     from tqdm import tqdm
 
     frames = list(frames)
@@ -77,11 +81,17 @@ def write_dataset(out: str | Path, sim: Simulator, frames: Iterable[int], rig_pa
     T = sim.rig.cameras[0].T_cam_lidar
     made = sim.frames(frames, workers)
     for frame in tqdm(made, total=len(frames), desc="epmf sim dataset", unit="frame", disable=not progress):
+        if stop is not None and stop():
+            break
         write_frame(seq, frame)
         times.append(f"{(frame.stamp_ns - sim.start_ns) / NS_PER_S:.6e}")
         # KITTI poses: the first camera's pose in the world, as a 3x4 row-major matrix.
         poses.append(" ".join(f"{v:.9e}" for v in (frame.pose @ np.linalg.inv(T))[:3].ravel()))
         lighting.append(frame.lighting)
+        if on_written is not None:
+            on_written(len(times))
+    made.close()  # stops a worker pool at once when the loop ended early
+    frames = frames[:len(times)]
     (seq / "times.txt").write_text("\n".join(times) + "\n")
     (seq / "poses.txt").write_text("\n".join(poses) + "\n")
     meta = {"seed": sim.seed, "lidar": sim.lidar.name, "beams": sim.lidar.beams,

@@ -9,6 +9,7 @@ frame can be made on its own and the same seed and rig give byte-identical outpu
 
 from __future__ import annotations
 
+import signal
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -165,6 +166,8 @@ _WORKER: Simulator | None = None
 def _start_worker(rig: Rig, seed: int, lidar: BeamModel, frames_per_scene: int, speed: float, start_ns: int,
                   camera_delay_ns: int, placement: Placement) -> None:
     global _WORKER
+    # Ctrl-C reaches the whole process group: the parent decides when to stop, a worker must not die mid-frame
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER = Simulator(rig, seed, lidar, frames_per_scene, speed, start_ns, camera_delay_ns, placement)
 
 

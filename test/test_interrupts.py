@@ -1,0 +1,71 @@
+"""Ctrl-C on the commands that write for a while: the real process gets SIGINT mid-run and leaves something
+whole (a bag with its metadata.yaml, a dataset whose index files cover the frames kept), says what it left,
+and a re-run is possible."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import yaml
+
+from .sim_helpers import write_scaled_rig
+from .test_cli_failures import interrupted
+
+
+def small_sim(tmp_path: Path) -> list[str]:
+    rig = write_scaled_rig(tmp_path / "rig.yaml", 0.25)
+    return ["--rig", str(rig), "--azimuth-steps", "256", "--frames", "400"]
+
+
+def test_ctrl_c_during_sim_bag_leaves_a_whole_bag_that_says_how_many_frames_it_holds(tmp_path):
+    from epmf_ros.ros.bags import open_bag
+
+    out = tmp_path / "bag"
+    code, stdout, err = interrupted(["sim", "bag", *small_sim(tmp_path), "--out", str(out)], dict(os.environ),
+                                    "3/400", "stderr")
+    assert code == 130 and "Traceback" not in err, err
+    assert (out / "metadata.yaml").is_file()
+    info = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    reader = open_bag(out)
+    clouds = sum(c.msgcount for c in reader.connections if c.topic == "/sim/lidar/points")
+    reader.close()
+    assert info["message_count"] > 0 and 3 <= clouds < 400
+    assert f"interrupted: {out} holds the first {clouds} of 400 frames" in err
+
+
+def test_ctrl_c_during_sim_dataset_keeps_whole_frames_and_says_how_many(tmp_path):
+    out = tmp_path / "set"
+    code, stdout, err = interrupted(["sim", "dataset", *small_sim(tmp_path), "--out", str(out)], dict(os.environ),
+                                    "3/400", "stderr")
+    assert code == 130 and "Traceback" not in err, err
+    seq = out / "sequences" / "00"
+    scans = sorted(p.stem for p in (seq / "velodyne").glob("*.bin"))
+    assert 3 <= len(scans) < 400
+    for sub in ("labels", "image_2"):
+        assert sorted(p.stem for p in (seq / sub).iterdir()) == scans  # no half-written frame
+    assert len((seq / "times.txt").read_text().split()) == len(scans)
+    assert len((seq / "poses.txt").read_text().strip().splitlines()) == len(scans)
+    assert f"interrupted: kept {len(scans)} of 400 frames in {seq}" in err
+
+
+def test_a_bag_whose_writing_fails_is_removed_so_a_re_run_can_write_there(tmp_path):
+    """An exception (a KeyboardInterrupt outside the frame loop included) mid-bag: rosbags' abort alone leaves
+    the storage file without metadata.yaml, which neither opens nor lets the same command run again."""
+    import numpy as np
+    import pytest
+
+    from epmf_ros.ros.bags import BagWriter
+    from epmf_ros.ros.msgs.pointcloud import build_cloud, make_header, make_pointcloud2
+
+    out = tmp_path / "bag"
+    with pytest.raises(KeyboardInterrupt), BagWriter(out) as bag:
+        cloud = build_cloud({"x": np.zeros(3, np.float32), "y": np.zeros(3, np.float32),
+                             "z": np.zeros(3, np.float32)})
+        header = make_header(1, "lidar", bag.typestore)
+        bag.write("/points", make_pointcloud2(cloud, header, typestore=bag.typestore), 1)
+        raise KeyboardInterrupt
+    assert not out.exists()
+    with BagWriter(out):
+        pass
+    assert (out / "metadata.yaml").is_file()
