@@ -188,9 +188,10 @@ def test_record_with_an_unknown_type_is_one_line(tmp_path, capsys, ros_env, msgt
     assert not (tmp_path / "bag").exists()
 
 
-def interrupted(command: list[str], env: dict, ready: str, stream: str, signals: int = 1) -> tuple[int, str, str]:
-    """Run `epmf command`, send SIGINT(s) once `ready` shows on its `stream` (stdout or stderr): exit code,
-    stdout, stderr."""
+def interrupted(command: list[str], env: dict, ready: str, stream: str, signals: int = 1,
+                wait: float = 20) -> tuple[int, str, str]:
+    """Run `epmf command`, send SIGINT(s) once `ready` shows on its `stream` (stdout or stderr), or after `wait`
+    seconds: exit code, stdout, stderr."""
     import threading
 
     process = subprocess.Popen([sys.executable, "-m", "epmf_ros.tools.cli", *command], cwd=REPO, env=env, text=True,
@@ -200,7 +201,7 @@ def interrupted(command: list[str], env: dict, ready: str, stream: str, signals:
                for name in seen]
     for thread in threads:
         thread.start()
-    end = time.monotonic() + 20
+    end = time.monotonic() + wait
     while not any(ready in line for line in list(seen[stream])) and process.poll() is None and time.monotonic() < end:
         time.sleep(0.05)
     for _ in range(signals):

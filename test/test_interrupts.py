@@ -69,3 +69,28 @@ def test_a_bag_whose_writing_fails_is_removed_so_a_re_run_can_write_there(tmp_pa
     with BagWriter(out):
         pass
     assert (out / "metadata.yaml").is_file()
+
+
+def test_ctrl_c_during_train_says_that_resume_continues_it(tmp_path):
+    from . import nn_helpers as nh
+
+    nh.write_folder(tmp_path, frames=4, sequences=("00",))
+    nh.write_rig(tmp_path / "rig.yaml")
+    config = tmp_path / "train.yaml"
+    config.write_text(
+        f"rig: {tmp_path / 'rig.yaml'}\nout: {tmp_path / 'run'}\nmodel: lidar_only\npreset: small\n"
+        f"data:\n  train: {{root: {tmp_path}, sequences: ['00'], max_frames: 2}}\n"
+        "epochs: 500\nbatch_size: 2\ncrop: [32, 128]\nworkers: 0\nthreads: 1\n")
+    env = dict(os.environ, PYTHONUNBUFFERED="1")  # the epoch line must reach the pipe when printed
+    code, stdout, err = interrupted(["train", "--config", str(config)], env, "epoch 1/500:", "stdout", wait=120)
+    assert code == 130 and "Traceback" not in err, err
+    assert (tmp_path / "run" / "last.pt").is_file(), (stdout, err)
+    line = err.strip().splitlines()[-1]
+    assert line.startswith(f"epmf train: interrupted: {tmp_path / 'run' / 'last.pt'} holds epoch ")
+    assert f"epmf train --config {config} --resume" in line
+
+
+def test_any_other_command_interrupted_says_so_and_exits_130(tmp_path):
+    code, _, err = interrupted(["sim", "stats", *small_sim(tmp_path)], dict(os.environ), "3/400", "stderr")
+    assert code == 130 and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1] == "epmf sim stats: interrupted"

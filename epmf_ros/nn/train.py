@@ -49,6 +49,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -116,7 +117,22 @@ def main(args) -> int:
     resume = getattr(args, "resume", None)
     if resume is True:
         resume = Path(config.out) / "last.pt"
-    return train(config, Path(resume) if resume else None)
+    try:
+        return train(config, Path(resume) if resume else None)
+    except KeyboardInterrupt:
+        print(f"epmf train: {interrupted_line(config, args.config)}", file=sys.stderr)
+        return 130
+
+
+def interrupted_line(config: TrainConfig, config_path: str) -> str:
+    """What an interrupted run left and how to go on: every finished epoch is in last.pt."""
+    last = Path(config.out) / "last.pt"
+    if not last.is_file():
+        return f"interrupted before the first epoch ended; nothing saved in {config.out}"
+    history = Path(config.out) / "metrics.jsonl"
+    done = len(history.read_text().splitlines()) if history.is_file() else "the last finished"
+    return (f"interrupted: {last} holds epoch {done} of {config.epochs}; "
+            f"`epmf train --config {config_path} --resume` continues from there")
 
 
 def train(config: TrainConfig, resume: Path | None = None, stop_after: int | None = None) -> int:

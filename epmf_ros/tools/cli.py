@@ -92,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
         where = f": {error.filename}" if error.filename else ""
         print(f"{prog}: error: {error.strerror or error}{where}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # the commands that keep partial output say what they kept themselves
+        print(f"\n{prog}: interrupted", file=sys.stderr)  # on its own line, after any progress bar
         return 130
 
 
