@@ -9,6 +9,7 @@ it starts is stopped on exit and on Ctrl-C.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import random
 import shutil
@@ -18,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+from epmf_ros.base.system import NS_PER_S
 from epmf_ros.core.rig import Rig, load_rig
 
 REPO = Path(__file__).resolve().parents[2]
@@ -42,7 +44,7 @@ class Processes:
         self.children: list[tuple[str, subprocess.Popen]] = []
 
     def start(self, label: str, command: list[str], log: Path) -> subprocess.Popen:
-        print(f"[demo] {label}: {' '.join(command)}", flush=True)
+        print(f"[demo] {label}: {shown(command)}", flush=True)
         handle = log.open("w")
         child = subprocess.Popen(command, env=self.env, stdout=handle, stderr=subprocess.STDOUT,
                                  start_new_session=True, cwd=REPO)
@@ -63,8 +65,20 @@ class Processes:
             self.stop(child)
 
 
+def shown(command: list[str] | str | Path) -> str:
+    """A command (or path) as the user would type it in the repository: paths inside it relative to it, so
+    what the demo prints is the same on every machine. The children run there (cwd=REPO) alike."""
+    words = [command] if isinstance(command, (str, Path)) else command
+    return " ".join(str(relative(word)) for word in words)
+
+
+def relative(word: str | Path) -> str | Path:
+    path = Path(word)
+    return path.relative_to(REPO) if path.is_absolute() and path.is_relative_to(REPO) else word
+
+
 def run(command: list[str], env: dict[str, str]) -> None:
-    print(f"[demo] {' '.join(command)}", flush=True)
+    print(f"[demo] {shown(command)}", flush=True)
     subprocess.run(command, env=env, check=True, cwd=REPO)
 
 
@@ -88,10 +102,12 @@ def main(argv: list[str] | None = None) -> int:
     run_live(env, model, out, record_topics(rig), recording)
 
     report = out / "report"
-    run([tool("epmf"), "eval", "--bag", str(recording), "--rig", str(RIG), "--predictions-topic", rig.labels_topic,
-         "--report", str(report), "--no-progress"], env)
-    print(f"[demo] done in {time.monotonic() - started:.0f} s: {report}/report.md, {report}/per_distance.png; "
-          f"node log {out}/segmenter.log", flush=True)
+    run([tool("epmf"), "eval", "--bag", shown(recording), "--rig", shown(RIG), "--predictions-topic",
+         rig.labels_topic, "--report", shown(report), "--no-progress"], env)
+    scored = json.loads((report / "report.json").read_text())["frames"]
+    print(f"[demo] {frames_summary(BAG, recording, rig.lidar_topic, scored)}", flush=True)
+    print(f"[demo] done in {time.monotonic() - started:.0f} s: {shown(report / 'report.md')}, "
+          f"{shown(report / 'per_distance.png')}; node log {shown(out / 'segmenter.log')}", flush=True)
     return 0
 
 
@@ -146,11 +162,38 @@ def run_live(env: dict[str, str], model: Path, out: Path, topics: list[str], rec
         )
         wait_for_log(out / "record.log", recorder, "recording")
         wait_for_log(out / "segmenter.log", node, "segmenting")
-        run([tool("epmf"), "play", str(BAG), "--rate", "1.0", "--delay", "2.0"], env)
+        run([tool("epmf"), "play", shown(BAG), "--rate", "1.0", "--delay", "2.0"], env)
         time.sleep(2.0)  # the last frames' labels are still on their way
         processes.stop(recorder)
     finally:
         processes.close()
+
+
+def cloud_stamps(bag: Path, topic: str) -> list[int]:
+    """Header stamps (ns) of the clouds on `topic`, in bag order."""
+    from epmf_ros.ros.bags import open_bag
+    from epmf_ros.ros.msgs.pointcloud import stamp_ns
+
+    reader = open_bag(bag)
+    try:
+        connections = [c for c in reader.connections if c.topic == topic]
+        return [stamp_ns(reader.deserialize(raw, c.msgtype).header)
+                for c, _, raw in reader.messages(connections=connections)]
+    finally:
+        reader.close()
+
+
+def frames_summary(played: Path, recorded: Path, topic: str, scored: int) -> str:
+    """Where every played frame went: eval scores some and lists why it skipped the others it saw, but a
+    cloud DDS never delivered to the recorder is not in the recording at all, so only the two bags name it."""
+    sent, received = cloud_stamps(played, topic), set(cloud_stamps(recorded, topic))
+    lost = [stamp for stamp in sent if stamp not in received]
+    seen = len(sent) - len(lost)
+    line = (f"{len(sent)} frames played: {scored} scored, {seen - scored} not scored (listed by eval above), "
+            f"{len(lost)} never received by the recorder")
+    if lost:
+        line += " (stamps " + ", ".join(f"{stamp / NS_PER_S:.6f} s" for stamp in lost) + ")"
+    return line
 
 
 def wait_for_log(log: Path, child: subprocess.Popen, marker: str, timeout: float = 90.0) -> None:
