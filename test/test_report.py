@@ -56,6 +56,7 @@ def test_distance_table_lists_every_bin_and_the_shares():
     report = build_report({"lidar_only": acc}, NAMES)
     table = distance_table(report)
     lines = table.splitlines()
-    assert lines[0].split()[-4:] == ["0-10", "10-20", "20+", "all"]
-    assert lines[1].split() == ["lidar_only", "100.0", "-", "100.0", "100.0"]
-    assert lines[2].split()[-4:] == ["50.0", "0.0", "50.0", "100.0"]
+    assert lines[0].startswith("score: ours (")  # which score, since ours and the authors' differ
+    assert lines[1].split()[-4:] == ["0-10", "10-20", "20+", "all"]
+    assert lines[2].split() == ["lidar_only", "100.0", "-", "100.0", "100.0"]
+    assert lines[3].split()[-4:] == ["50.0", "0.0", "50.0", "100.0"]

@@ -90,6 +90,8 @@ class NuScenes:
         self.version = version
         if version not in VERSIONS:
             raise InputError(f"--version must be one of {', '.join(VERSIONS)}, got {version!r}")
+        if not self.root.is_dir():
+            raise InputError(f"{self.root}: nuScenes dataroot not found")
         folder = self.root / version
         if not folder.is_dir():
             raise InputError(f"{self.root}: no {version}/ folder of tables (is this a nuScenes dataroot?)")

@@ -135,5 +135,10 @@ def run(args) -> int:
         workers = min(args.workers, len(tasks))
         print(f"\n{result.frames} frames in {wall:.2f} s wall, {workers} worker(s); stage times summed over workers:")
         print(result.times.table(result.frames))
-    print(f"report: {args.report}/report.md")
+    print(f"report: {report_path(args.report)}")
     return 0
+
+
+def report_path(folder: str) -> str:
+    """REPORT/report.md as the user would type it: no double slash after a folder given with a trailing one."""
+    return str(Path(folder) / "report.md")

@@ -66,13 +66,15 @@ def _cell(value: float | None) -> str:
 
 
 def distance_table(report: dict) -> str:
-    """mIoU (%) per distance bin, one row per model, and each bin's share of the points (plain text)."""
+    """mIoU (%) per distance bin, one row per model, and each bin's share of the points (plain text), under
+    a line naming the score (ours or the authors'), since the two differ by several points."""
     models = report["models"]
     first = next(iter(models.values()))
     labels = [bin_label(b["range_m"]) for b in first["bins"]]
     name_width = max(12, *(len(name) for name in models))
     header = f"{'mIoU (%)':<{name_width}} " + " ".join(f"{label:>7}" for label in labels) + f" {'all':>7}"
-    lines = [header]
+    score = report.get("score", "ours")
+    lines = [f"score: {score} ({SCORE_DEFINITIONS[score]})", header]
     for name, summary in models.items():
         cells = " ".join(f"{_cell(b['miou']):>7}" for b in summary["bins"])
         lines.append(f"{name:<{name_width}} {cells} {_cell(summary['overall']['miou']):>7}")

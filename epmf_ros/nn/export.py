@@ -90,6 +90,12 @@ def load_checkpoint(path: Path) -> tuple[TwoStreamNet | LidarOnlyNet, dict]:
         checkpoint = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as error:  # torch raises many types for a corrupt file
         raise InputError(f"{path}: not a readable checkpoint ({type(error).__name__})") from None
+    if isinstance(checkpoint, dict) and checkpoint and all(torch.is_tensor(v) for v in checkpoint.values()):
+        from epmf_ros.core.profiles import PROFILES
+
+        raise InputError(f"{path}: a bare state_dict, as the EPMF authors release theirs, not an epmf_ros training "
+                         f"checkpoint: import it with `epmf import --authors-checkpoint {path} --profile "
+                         f"{'|'.join(PROFILES)} --out MODEL.onnx`")
     if not isinstance(checkpoint, dict) or "model" not in checkpoint:
         raise InputError(f"{path}: not an epmf_ros checkpoint (no 'model' entry)")
     kind = checkpoint.get("kind", ModelKind.EPMF.value)
@@ -242,14 +248,17 @@ def run(args) -> int:
     out = Path(args.out)
     # Trace at the fixed size, else at a small size that is not the verify size (dynamic shapes really work).
     export(model, out, info, fixed_size or (2 * STRIDE, 4 * STRIDE))
+    wrote = (f"wrote {out} ({info.kind}, preset {info.preset}, "
+             f"{'dynamic size' if fixed_size is None else f'{fixed_size[0]} x {fixed_size[1]}'})")
     if not args.verify:
         if not args.json:
-            print(f"wrote {out} ({info.kind}, preset {info.preset}, "
-                  f"{'dynamic size' if fixed_size is None else f'{fixed_size[0]} x {fixed_size[1]}'})")
+            print(wrote)
         return 0
     result = verify(model, out, fixed_size or (3 * STRIDE, 10 * STRIDE))
     passed = result["max_abs_diff"] <= MAX_ABS_DIFF and result["argmax_agreement"] >= MIN_ARGMAX_AGREEMENT
     print(json.dumps(result) if args.json else
           f"max_abs_diff {result['max_abs_diff']:.3g} (limit {MAX_ABS_DIFF}), argmax_agreement "
           f"{result['argmax_agreement']:.5f} (limit {MIN_ARGMAX_AGREEMENT}): {'ok' if passed else 'FAILED'}")
+    if passed and not args.json:
+        print(wrote)  # after the check: a file that failed it is no result
     return 0 if passed else 1

@@ -2,7 +2,8 @@
 
     python -m epmf_ros.ros.bench_node --rig config/kitti.yaml --model small.onnx --rate 10 --seconds 20
 
-Starts the installed `segmenter` in its own process on a random ROS domain (localhost only), publishes
+Starts the installed `segmenter` in its own process on the caller's ROS_DOMAIN_ID, else a random one within
+1-101 (localhost only), publishes
 frames of an HDL-64E-like sweep and noise images at the rig's camera sizes at `--rate`, and reports the
 end-to-end latency (publish here -> labelled cloud received here, through DDS both ways), the node's own
 receive -> publish latency from /diagnostics, the sustained output rate and the drops.
@@ -88,6 +89,23 @@ def _messages(rig: Any) -> _Messages:
         images={name: make_image(view.image, make_header(0, name)) for name, view in frame.views.items()},
         infos={name: make_camera_info(view.intrinsics, make_header(0, name)) for name, view in frame.views.items()},
     )
+
+
+# ROS 2 maps a domain to UDP ports; on Linux, ids above 101 collide with the ephemeral port range (and 233 and
+# beyond have no ports at all), so a random pick stays within 1-101.
+MAX_SAFE_DOMAIN = 101
+MAX_DOMAIN = 232
+
+
+def pick_domain() -> int:
+    """The caller's ROS_DOMAIN_ID (a bench beside other ROS work on purpose), else a random safe one."""
+    given = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if not given:
+        return random.randint(1, MAX_SAFE_DOMAIN)
+    if not given.isdigit() or int(given) > MAX_DOMAIN:
+        raise InputError(f"ROS_DOMAIN_ID={given!r}: expected a whole number 0-{MAX_DOMAIN} "
+                         f"(0-{MAX_SAFE_DOMAIN} on Linux)")
+    return int(given)
 
 
 def _start_segmenter(rig_file: Path, domain: int, large_messages: bool) -> tuple[subprocess.Popen, Any]:
@@ -225,7 +243,7 @@ def run(rig_path: Path, model: Path | None, rate: float, seconds: float, threads
     rig_file = _rig_copy(rig_path, model, threads, folder)
     rig = load_rig(rig_file, require_model=True)
     messages = _messages(rig)
-    domain = random.randint(101, 200)
+    domain = pick_domain()
     process, log = _start_segmenter(rig_file, domain, large_messages)
     probe = _Probe(rig, domain)
     try:

@@ -42,8 +42,7 @@ def new_bag(out: Path, storage: str) -> Iterator[Any]:
 
     if out.exists():
         raise InputError(f"{out}: exists already; a bag is written to a new folder")
-    if not out.parent.is_dir():
-        raise InputError(f"{out.parent}: no such folder")
+    out.parent.mkdir(parents=True, exist_ok=True)  # as sim bag and eval do; output_folder checked it is writable
     staging = out.parent / f".{out.name}.converting"
     shutil.rmtree(staging, ignore_errors=True)  # a previous run's leftovers
     staging.mkdir()

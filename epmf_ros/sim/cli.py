@@ -38,10 +38,15 @@ def register(subparsers) -> None:
         parser.add_argument("--rig", type=Path, default=None, help="rig YAML (default: config/synthetic.yaml)")
         parser.add_argument("--seed", type=int, default=0, help="same seed and rig give byte-identical output")
         parser.add_argument("--lidar", default="hdl64e", help="beam model: hdl64e (64 beams) or hdl32e (32)")
-        parser.add_argument("--azimuth-steps", type=int, default=None, help="returns per beam and turn")
-        parser.add_argument("--max-range", type=float, default=None, help="LiDAR range limit (m)")
-        parser.add_argument("--range-noise", type=float, default=None, help="range noise, 1 sigma (m)")
-        parser.add_argument("--dropout", type=float, default=None, help="base probability a return is lost")
+        # None: the beam model's own value; the help shows each model's, which differ (hdl32e: 1084 steps, 70 m)
+        parser.add_argument("--azimuth-steps", type=int, default=None,
+                            help=f"returns per beam and turn (default: {beam_defaults('azimuth_steps')})")
+        parser.add_argument("--max-range", type=float, default=None,
+                            help=f"LiDAR range limit, m (default: {beam_defaults('max_range')})")
+        parser.add_argument("--range-noise", type=float, default=None,
+                            help=f"range noise, 1 sigma, m (default: {beam_defaults('range_noise')})")
+        parser.add_argument("--dropout", type=float, default=None,
+                            help=f"base probability a return is lost (default: {beam_defaults('dropout')})")
         parser.add_argument("--frames-per-scene", type=int, default=1 if name != "bag" else 50,
                             help="frames driven through each street before a new one (default 1; bag 50)")
         parser.add_argument("--rare", type=float, default=1.0, metavar="FACTOR",
@@ -72,6 +77,13 @@ def register(subparsers) -> None:
                                 help="cameras expose this long after the sweep's stamp, from the moved ego; the bag "
                                      "then carries ego poses on /ego_pose (default 0: the classic bag)")
         parser.set_defaults(run=run)
+
+
+def beam_defaults(field: str) -> str:
+    """A beam-model field's default per --lidar model, for the help: `2048 for hdl64e, 1084 for hdl32e`."""
+    from epmf_ros.sim.lidar import BEAM_MODELS
+
+    return ", ".join(f"{getattr(model, field):g} for {name}" for name, model in BEAM_MODELS.items())
 
 
 PLACEMENT_NAMES = ("riders", "motor_share", "kerb_motor_share", "two_wheelers", "pedestrians", "group_chance",

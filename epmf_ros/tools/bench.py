@@ -60,7 +60,10 @@ def register(subparsers) -> None:
                                   formatter_class=argparse.RawDescriptionHelpFormatter)
     kinds = bench.add_subparsers(dest="bench", metavar="BENCH", required=True)
 
-    flops = kinds.add_parser("flops", help="parameters and FLOPs of a network")
+    flops = kinds.add_parser("flops", help="parameters and FLOPs of a network",
+                             description="Counts a network's parameters (inference and training) and the GFLOPs of "
+                                         "one inference at --height x --width, on torch's meta device (no "
+                                         "weights, nothing run).")
     flops.add_argument("--preset", default="paper", help="network preset (paper, small)")
     flops.add_argument("--model", default=ModelKind.EPMF.value, choices=MODEL_KINDS)
     flops.add_argument("--height", type=int, default=320, help="input height (multiple of 32)")
@@ -68,7 +71,11 @@ def register(subparsers) -> None:
     flops.add_argument("--json", action="store_true", help="print one JSON object")
     flops.set_defaults(run=_flops)
 
-    engine = kinds.add_parser("engine", help="per-stage latency of the ONNX Runtime engine")
+    engine = kinds.add_parser("engine", help="per-stage latency of the ONNX Runtime engine",
+                              description="Per-stage latency of the deployed path on this machine (preprocess: "
+                                          "projection, CAC, features; inference; the multi-camera merge) on random "
+                                          "frames at the rig's camera sizes, and PyTorch eager against ONNX "
+                                          "Runtime on the same inputs when torch is installed.")
     engine.add_argument("--model", required=True, metavar="MODEL.onnx")
     engine.add_argument("--rig", required=True, metavar="RIG.yaml")
     engine.add_argument("--frames", type=int, default=50, help="frames to time (default 50)")
@@ -77,13 +84,18 @@ def register(subparsers) -> None:
     engine.add_argument("--json", action="store_true", help="print one JSON object")
     engine.set_defaults(run=_engine)
 
-    preprocess = kinds.add_parser("preprocess", help="latency of projection, CAC and features")
+    preprocess = kinds.add_parser("preprocess", help="latency of projection, CAC and features",
+                                  description="The time of everything around the network for one camera: "
+                                              "projection (Eq. 1), CAC, LiDAR features, camera tensor and the "
+                                              "merge, for a 120,000-point HDL-64E-like sweep and a 1242 x 375 "
+                                              "image with the KITTI calibration.")
     preprocess.add_argument("--runs", type=int, default=50, help="runs to time (default 50)")
     preprocess.add_argument("--json", action="store_true", help="print one JSON object")
     preprocess.set_defaults(run=_preprocess)
 
     node = kinds.add_parser("node", help="end-to-end latency of the running segmenter node over DDS",
-                            description="Starts the installed `segmenter` on a random local ROS domain, "
+                            description="Starts the installed `segmenter` on $ROS_DOMAIN_ID (else a random "
+                                        "local domain within 1-101), "
                                         "publishes random frames at --rate and reports end-to-end latency "
                                         "p50/p99, the node's own latency, the sustained rate and the drops.")
     node.add_argument("--rig", required=True, metavar="RIG.yaml", help="rig YAML (its cameras need intrinsics)")
