@@ -99,7 +99,8 @@ def test_overlay_cli_on_kitti(realdata, artifacts_dir):
     assert report["cameras"]["image_2"]["crop"] == {"row": 119, "col": 0, "height": 256, "width": 1248}
     picture = cv2.imread(str(out / "image_2.png"))
     original = cv2.imread(str(frame / "image_2.png"))
-    assert picture.shape == original.shape and np.any(picture != original)
+    image, scale = picture[:original.shape[0]], picture[original.shape[0]:]  # the depth scale below the image
+    assert image.shape == original.shape and np.any(image != original) and 0 < len(scale) < 60
 
 
 def test_overlay_bad_input_exits_2_with_one_line(tmp_path):

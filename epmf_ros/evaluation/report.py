@@ -159,21 +159,35 @@ def plot_per_distance(report: dict, path: Path) -> None:
     fig.savefig(path, dpi=120)
 
 
+def confusion_panel(confusion: np.ndarray, class_names: tuple[str, ...]) -> tuple[np.ma.MaskedArray, list[str]]:
+    """The rows of one panel: each ground-truth class (unlabelled left out) as fractions of its points, and
+    its tick label. A class absent from the ground truth has no fractions at all: its row is masked and its
+    label says so, where a zero row would look like a class that is there and never predicted right."""
+    counts = confusion[1:].astype(np.float64)
+    totals = counts.sum(axis=1, keepdims=True)
+    fractions = np.divide(counts, totals, out=np.zeros_like(counts), where=totals > 0)
+    absent = np.broadcast_to(totals == 0, fractions.shape)
+    labels = [name if total else f"{name} (absent)" for name, total in zip(class_names[1:], totals[:, 0],
+                                                                            strict=True)]
+    return np.ma.masked_array(fractions, mask=absent), labels
+
+
 def plot_confusion(accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...], path: Path) -> None:
-    """Row-normalised overall confusion (recall per ground-truth class), one panel per model."""
+    """Row-normalised overall confusion (recall per ground-truth class), one panel per model; the rows of
+    classes absent from the ground truth in light grey."""
+    import matplotlib
     from matplotlib.figure import Figure
 
     n = len(accumulators)
     fig = Figure(figsize=(7 * n, 6.5))
     axes = fig.subplots(1, n, squeeze=False)
+    colours = matplotlib.colormaps["viridis"].with_extremes(bad="lightgrey")
     for ax, (name, acc) in zip(axes[0], accumulators.items(), strict=True):
-        confusion = acc.overall[1:].astype(np.float64)
-        rows = confusion.sum(axis=1, keepdims=True)
-        normalised = np.divide(confusion, rows, out=np.zeros_like(confusion), where=rows > 0)
-        image = ax.imshow(normalised, vmin=0, vmax=1, cmap="viridis")
-        ax.set_title(f"{name}: fraction of each ground-truth class")
+        values, rows = confusion_panel(acc.overall, class_names)
+        image = ax.imshow(values, vmin=0, vmax=1, cmap=colours)
+        ax.set_title(f"{name}: fraction of each ground-truth class (grey: absent)")
         ax.set_xticks(range(len(class_names)), class_names, rotation=90, fontsize=7)
-        ax.set_yticks(range(len(class_names) - 1), class_names[1:], fontsize=7)
+        ax.set_yticks(range(len(rows)), rows, fontsize=7)
         ax.set_xlabel("predicted")
         ax.set_ylabel("ground truth")
         fig.colorbar(image, ax=ax, fraction=0.046)

@@ -32,15 +32,22 @@ def preview_image(frame: SimFrame, rig: Rig) -> np.ndarray:
                 r, c = np.clip(rows + dr, 0, h - 1), np.clip(cols + dc, 0, w - 1)
                 canvas[r, c] = colors
         title = f"{camera.name}  frame {frame.index}  {frame.lighting}  {len(frame.scan.points)} returns"
-        panels += [_caption(image, title), _caption(canvas, f"LiDAR ground truth, {len(idx)} returns in view")]
+        panels += [caption(image, title), caption(canvas, f"LiDAR ground truth, {len(idx)} returns in view")]
     width = max(p.shape[1] for p in panels)
     panels.append(_legend(np.unique(train), width))
     return np.vstack([np.pad(p, ((0, 0), (0, width - p.shape[1]), (0, 0))) for p in panels])
 
 
-def _caption(image: np.ndarray, text: str) -> np.ndarray:
+# The dark outline is the thin text shifted by a pixel each way: OpenCV advances thicker text further per
+# letter, so a thick outline runs ahead of the white letters and, on a bright sky, reads twice ("returnss").
+OUTLINE_SHIFTS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
+
+
+def caption(image: np.ndarray, text: str) -> np.ndarray:
+    """A copy of the image with `text` in white, outlined in black, at its top left."""
     out = image.copy()
-    cv2.putText(out, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
+    for dx, dy in OUTLINE_SHIFTS:
+        cv2.putText(out, text, (8 + dx, 22 + dy), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(out, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
     return out
 

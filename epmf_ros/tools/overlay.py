@@ -23,13 +23,40 @@ if TYPE_CHECKING:
     from epmf_ros.core.rig import Camera, Rig
 
 
-def depth_colors(depth: np.ndarray, max_depth: float = 60.0) -> np.ndarray:
+DEPTH_SCALE_M = 60.0  # depth_colors' far end: everything beyond is drawn as far
+SCALE_TICKS_M = (0, 10, 20, 30, 40, 50, 60)
+
+
+def depth_colors(depth: np.ndarray, max_depth: float = DEPTH_SCALE_M) -> np.ndarray:
     """Near red through yellow and green to far blue, as RGB uint8 (N x 3)."""
     import cv2
 
     scaled = np.clip(depth / max_depth * 255, 0, 255).astype(np.uint8)
     bgr = cv2.applyColorMap(255 - scaled, cv2.COLORMAP_JET).reshape(-1, 3)
     return bgr[:, ::-1].copy()
+
+
+def depth_scale(width: int, max_depth: float = DEPTH_SCALE_M, height: int = 34) -> np.ndarray:
+    """A strip to put under an overlay: the depth colours from 0 to `max_depth` left to right, with metre
+    ticks, so the colours read as distances (RGB uint8, height x width x 3)."""
+    import cv2
+
+    strip = np.full((height, width, 3), 30, np.uint8)
+    band = depth_colors(np.linspace(0.0, max_depth, width), max_depth)
+    strip[2:14] = band[None]
+    for metres in SCALE_TICKS_M:
+        x = min(round(metres / max_depth * (width - 1)), width - 1)
+        label = f"{metres} m" + ("+" if metres == max_depth else "")
+        (text_w, _), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.4, 1)
+        left = int(np.clip(x - text_w // 2, 2, width - text_w - 2))
+        strip[14:18, x] = 230
+        cv2.putText(strip, label, (left, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (230, 230, 230), 1, cv2.LINE_AA)
+    return strip
+
+
+def with_depth_scale(picture: np.ndarray) -> np.ndarray:
+    """The overlay with its depth colour scale below it."""
+    return np.vstack([picture, depth_scale(picture.shape[1])])
 
 
 def draw_window(image: np.ndarray, window: CropWindow, color: tuple[int, int, int] = (255, 255, 255)) -> np.ndarray:
@@ -101,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     for camera in rig.cameras:
         view, geometry, picture = camera_overlay(rig, camera, images.get(camera.name), points, rules)
         seen[geometry.index] += 1
-        write_image(out / f"{camera.name}.png", picture)
+        write_image(out / f"{camera.name}.png", with_depth_scale(picture))
         report["cameras"][camera.name] = {"in_view": int(len(geometry.index)), "crop": geometry.window.as_dict()}
         if rules is not None:
             report["cameras"][camera.name]["image"] = {"height": view.intrinsics.height,
@@ -188,7 +215,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """The `epmf overlay` subcommand."""
     parser = subparsers.add_parser(
         "overlay", help="draw a scan on the camera images to check a rig's calibration",
-        description="Writes one PNG per camera: the points coloured by depth on the image, the CAC window outlined.",
+        description="Writes one PNG per camera: the points coloured by depth on the image (near red to far blue, "
+                    "the scale below it), the CAC window outlined.",
     )
     parser.add_argument("--rig", required=True, help="rig YAML")
     parser.add_argument("--points", required=True, help="float32 point file (x, y, z, intensity, ...)")
