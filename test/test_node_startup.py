@@ -57,3 +57,10 @@ def test_an_empty_list_in_a_params_file_names_the_key_and_the_file(tmp_path, key
     assert result.returncode == 2, result.stderr
     (line,) = result.stderr.strip().splitlines()
     assert line.startswith(f"segmenter: error: {rig}: ") and words in line
+
+
+def test_an_empty_list_given_with_minus_p_names_the_key():
+    result = segmenter("--ros-args", "--params-file", str(CONFIG / "synthetic.yaml"), "-p", "cameras:=[]")
+    assert result.returncode == 2, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert line == "segmenter: error: -p cameras:=[]: at least one camera is needed"

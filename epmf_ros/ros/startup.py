@@ -47,9 +47,11 @@ def params_file(argv: list[str]) -> Path | None:
 
 
 def check_params_files(argv: list[str]) -> None:
-    """Every --params-file exists and is YAML, checked here so that rcl's 13-line error never shows."""
+    """Every --params-file exists and is YAML, checked here so that rcl's 13-line error never shows; no value
+    (in a file or a `-p KEY:=VALUE`) is an empty list."""
     import yaml
 
+    check_empty_overrides(argv)
     for i, arg in enumerate(argv):
         if arg != "--params-file":
             continue
@@ -65,6 +67,14 @@ def check_params_files(argv: list[str]) -> None:
         check_empty_lists(path, document)
 
 
+def check_empty_overrides(argv: list[str]) -> None:
+    """`-p KEY:=[]` fails in rclpy as an empty list in a file does (PARAMETER_NOT_SET): name it here."""
+    for flag, value in zip(argv, argv[1:], strict=False):
+        key, sep, given = value.partition(":=")
+        if flag in ("-p", "--param") and sep and given.strip() == "[]":
+            raise InputError(f"{flag} {value}: {_empty_list_problem(key)}")
+
+
 def check_empty_lists(path: Path, document: Any) -> None:
     """An empty list in a params file has no type for ROS 2 (rclpy then fails with PARAMETER_NOT_SET, naming
     neither key nor file): name the key here, as the rig reader names any other bad value."""
@@ -73,11 +83,14 @@ def check_empty_lists(path: Path, document: Any) -> None:
     for section in document.values():
         if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
             key = _first_empty_list(section["ros__parameters"])
-            if key == "cameras":
-                raise InputError(f"{path}: cameras: at least one camera is needed")
             if key is not None:
-                raise InputError(f"{path}: {key}: an empty list has no type for ROS 2; give at least one value, "
-                                 "or leave the key out for its default")
+                raise InputError(f"{path}: {key}: {_empty_list_problem(key)}")
+
+
+def _empty_list_problem(key: str) -> str:
+    if key == "cameras":  # the rig reader's words for the same mistake
+        return "at least one camera is needed"
+    return "an empty list has no type for ROS 2; give at least one value, or leave the key out for its default"
 
 
 def _first_empty_list(tree: dict, prefix: str = "") -> str | None:
