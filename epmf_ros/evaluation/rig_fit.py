@@ -45,29 +45,26 @@ def check_topics(source: str, rig: Rig, topics: set[str]) -> None:
 
 def bag_image_sizes(bag: str, rig: Rig) -> dict[str, tuple[int, int]]:
     """camera -> (width, height) of its first CameraInfo in the bag, else of its first raw Image; cameras
-    with neither (compressed images only) are absent. Reads until each camera has answered, not the bag."""
-    from epmf_ros.ros.bags import CAMERA_INFO, open_bag
+    with neither (compressed images only) are absent. Reads one message per camera, not the bag."""
+    from epmf_ros.ros.bags import open_bag
 
     reader = open_bag(Path(bag))
-    by_topic = {}
+    topics = {c.topic for c in reader.connections}
+    source = {}  # topic -> camera: the one message that tells each camera's size
     for camera in rig.cameras:
-        if not camera.compressed:
-            by_topic[camera.image_topic] = camera.name
-        by_topic[camera.info_topic] = camera.name
+        if camera.info_topic in topics:
+            source[camera.info_topic] = camera.name
+        elif not camera.compressed and camera.image_topic in topics:
+            source[camera.image_topic] = camera.name
     sizes: dict[str, tuple[int, int]] = {}
-    from_info: set[str] = set()
     try:
-        connections = [c for c in reader.connections if c.topic in by_topic]
+        connections = [c for c in reader.connections if c.topic in source]
         for connection, _, raw in reader.messages(connections=connections):
-            name = by_topic[connection.topic]
-            is_info = connection.msgtype == CAMERA_INFO
-            if name in from_info or (name in sizes and not is_info):
-                continue
-            msg = reader.deserialize(raw, connection.msgtype)
-            sizes[name] = (int(msg.width), int(msg.height))
-            if is_info:
-                from_info.add(name)
-            if len(from_info) == len(rig.cameras):
+            name = source[connection.topic]
+            if name not in sizes:
+                msg = reader.deserialize(raw, connection.msgtype)
+                sizes[name] = (int(msg.width), int(msg.height))
+            if len(sizes) == len(set(source.values())):
                 break
     except Exception:  # noqa: BLE001 - truncated storage: the bag reader names it, with the frame, later
         pass
