@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -188,10 +189,10 @@ def test_record_with_an_unknown_type_is_one_line(tmp_path, capsys, ros_env, msgt
     assert not (tmp_path / "bag").exists()
 
 
-def interrupted(command: list[str], env: dict, ready: str, stream: str, signals: int = 1,
+def interrupted(command: list[str], env: dict, ready: str | Callable[[str], bool], stream: str, signals: int = 1,
                 wait: float = 20) -> tuple[int, str, str]:
-    """Run `epmf command`, send SIGINT(s) once `ready` shows on its `stream` (stdout or stderr), or after `wait`
-    seconds: exit code, stdout, stderr."""
+    """Run `epmf command`, send SIGINT(s) once `ready` shows on its `stream` (stdout or stderr; a callable is
+    asked with the stream's text so far), or after `wait` seconds: exit code, stdout, stderr."""
     import threading
 
     process = subprocess.Popen([sys.executable, "-m", "epmf_ros.tools.cli", *command], cwd=REPO, env=env, text=True,
@@ -202,7 +203,11 @@ def interrupted(command: list[str], env: dict, ready: str, stream: str, signals:
     for thread in threads:
         thread.start()
     end = time.monotonic() + wait
-    while not any(ready in line for line in list(seen[stream])) and process.poll() is None and time.monotonic() < end:
+    def is_ready() -> bool:
+        lines = list(seen[stream])
+        return ready("".join(lines)) if callable(ready) else any(ready in line for line in lines)
+
+    while not is_ready() and process.poll() is None and time.monotonic() < end:
         time.sleep(0.05)
     for _ in range(signals):
         process.send_signal(signal.SIGINT)

@@ -5,6 +5,7 @@ and a re-run is possible."""
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import yaml
@@ -12,10 +13,18 @@ import yaml
 from .sim_helpers import write_scaled_rig
 from .test_cli_failures import interrupted
 
+FRAMES = 2000  # far more than a run gets through before the test interrupts it, on any machine
+
 
 def small_sim(tmp_path: Path) -> list[str]:
     rig = write_scaled_rig(tmp_path / "rig.yaml", 0.25)
-    return ["--rig", str(rig), "--azimuth-steps", "256", "--frames", "400"]
+    return ["--rig", str(rig), "--azimuth-steps", "256", "--frames", str(FRAMES)]
+
+
+def progressed(frames: int):
+    """Ready once the progress bar has counted `frames` (it redraws at most every 0.1 s, so not every count
+    shows: read the largest)."""
+    return lambda text: max(map(int, re.findall(rf"(\d+)/{FRAMES}", text)), default=0) >= frames
 
 
 def test_ctrl_c_during_sim_bag_leaves_a_whole_bag_that_says_how_many_frames_it_holds(tmp_path):
@@ -23,30 +32,30 @@ def test_ctrl_c_during_sim_bag_leaves_a_whole_bag_that_says_how_many_frames_it_h
 
     out = tmp_path / "bag"
     code, stdout, err = interrupted(["sim", "bag", *small_sim(tmp_path), "--out", str(out)], dict(os.environ),
-                                    "3/400", "stderr")
+                                    progressed(3), "stderr")
     assert code == 130 and "Traceback" not in err, err
     assert (out / "metadata.yaml").is_file()
     info = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     reader = open_bag(out)
     clouds = sum(c.msgcount for c in reader.connections if c.topic == "/sim/lidar/points")
     reader.close()
-    assert info["message_count"] > 0 and 3 <= clouds < 400
-    assert f"interrupted: {out} holds the first {clouds} of 400 frames" in err
+    assert info["message_count"] > 0 and 3 <= clouds < FRAMES
+    assert f"interrupted: {out} holds the first {clouds} of {FRAMES} frames" in err
 
 
 def test_ctrl_c_during_sim_dataset_keeps_whole_frames_and_says_how_many(tmp_path):
     out = tmp_path / "set"
     code, stdout, err = interrupted(["sim", "dataset", *small_sim(tmp_path), "--out", str(out)], dict(os.environ),
-                                    "3/400", "stderr")
+                                    progressed(3), "stderr")
     assert code == 130 and "Traceback" not in err, err
     seq = out / "sequences" / "00"
     scans = sorted(p.stem for p in (seq / "velodyne").glob("*.bin"))
-    assert 3 <= len(scans) < 400
+    assert 3 <= len(scans) < FRAMES
     for sub in ("labels", "image_2"):
         assert sorted(p.stem for p in (seq / sub).iterdir()) == scans  # no half-written frame
     assert len((seq / "times.txt").read_text().split()) == len(scans)
     assert len((seq / "poses.txt").read_text().strip().splitlines()) == len(scans)
-    assert f"interrupted: kept {len(scans)} of 400 frames in {seq}" in err
+    assert f"interrupted: kept {len(scans)} of {FRAMES} frames in {seq}" in err
 
 
 def test_a_bag_whose_writing_fails_is_removed_so_a_re_run_can_write_there(tmp_path):
@@ -91,6 +100,6 @@ def test_ctrl_c_during_train_says_that_resume_continues_it(tmp_path):
 
 
 def test_any_other_command_interrupted_says_so_and_exits_130(tmp_path):
-    code, _, err = interrupted(["sim", "stats", *small_sim(tmp_path)], dict(os.environ), "3/400", "stderr")
+    code, _, err = interrupted(["sim", "stats", *small_sim(tmp_path)], dict(os.environ), progressed(3), "stderr")
     assert code == 130 and "Traceback" not in err, err
     assert err.strip().splitlines()[-1] == "epmf sim stats: interrupted"
