@@ -164,10 +164,10 @@ def run(args: argparse.Namespace) -> int:
         return 0
     from epmf_ros.ros.interrupt import StopRequest  # Ctrl-C as a flag, asked between frames
 
-    written = [0]
+    written: list[int] = []  # one entry per frame written
     with StopRequest() as stop:
         kwargs = dict(progress=not args.no_progress, workers=args.workers, stop=lambda: stop.requested,
-                      on_written=lambda n: written.__setitem__(0, n))
+                      on_written=written.append)
         if args.sim_command == "dataset":
             from epmf_ros.sim.dataset import write_dataset
 
@@ -176,8 +176,8 @@ def run(args: argparse.Namespace) -> int:
             from epmf_ros.ros.sim_bag import write_sim_bag
 
             where = write_sim_bag(args.out, sim, frames, args.storage, **kwargs)
-    if stop.requested:
-        print(f"epmf sim {args.sim_command}: " + interrupted_line(args.sim_command, where, written[0], args.frames),
+    if stop.requested and len(written) < args.frames:  # a Ctrl-C after the last frame changed nothing
+        print(f"epmf sim {args.sim_command}: " + interrupted_line(args.sim_command, where, len(written), args.frames),
               file=sys.stderr)
         return 130
     print(f"wrote {where}: {args.frames} frames in {time.perf_counter() - began:.1f} s; {sim.timing_line()}")
