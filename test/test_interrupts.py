@@ -103,3 +103,17 @@ def test_any_other_command_interrupted_says_so_and_exits_130(tmp_path):
     code, _, err = interrupted(["sim", "stats", *small_sim(tmp_path)], dict(os.environ), progressed(3), "stderr")
     assert code == 130 and "Traceback" not in err, err
     assert err.strip().splitlines()[-1] == "epmf sim stats: interrupted"
+
+
+def test_a_bag_folder_without_metadata_is_named_as_such_with_the_way_to_rebuild_it(tmp_path):
+    """What an interrupted writer of another tool leaves (rosbags' abort, a killed ros2 bag record)."""
+    import pytest
+
+    from epmf_ros.base.errors import InputError
+    from epmf_ros.ros.bags import open_bag
+
+    (tmp_path / "bag").mkdir()
+    (tmp_path / "bag" / "bag_0.db3").write_bytes(b"\0" * 28_000)
+    with pytest.raises(InputError, match=r"bag: no metadata.yaml beside bag_0.db3 \(an interrupted recording\?\); "
+                                         r"`ros2 bag reindex .*bag` rebuilds it"):
+        open_bag(tmp_path / "bag")

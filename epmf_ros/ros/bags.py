@@ -116,6 +116,10 @@ def open_bag(path: Path) -> Any:
 
     if not path.exists():
         raise InputError(f"{path}: bag not found")
+    storage = sorted(p.name for p in path.glob("*") if p.suffix in (".db3", ".mcap")) if path.is_dir() else []
+    if storage and not (path / "metadata.yaml").is_file():
+        raise InputError(f"{path}: no metadata.yaml beside {', '.join(storage)} (an interrupted recording?); "
+                         f"`ros2 bag reindex {path}` rebuilds it")
     try:
         reader = AnyReader([path], default_typestore=jazzy_typestore())
         reader.open()
