@@ -133,8 +133,8 @@ def model_and_bag(rig: Rig, out: Path, frames: int, env: dict[str, str]) -> Path
               flush=True)
         run([tool("epmf"), "export", "--init", "random", "--preset", "small", "--out", str(model)], env)
     if not BAG.exists():
-        run([tool("epmf"), "sim", "bag", "--rig", str(RIG), "--frames", str(frames), "--seed", str(DEMO_SEED),
-             "--storage", "mcap", "--out", str(BAG)], env)
+        run([tool("epmf"), "sim", "bag", "--rig", shown(RIG), "--frames", str(frames), "--seed", str(DEMO_SEED),
+             "--storage", "mcap", "--out", shown(BAG)], env)
     return model
 
 
