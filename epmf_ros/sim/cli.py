@@ -80,10 +80,14 @@ def register(subparsers) -> None:
 
 
 def beam_defaults(field: str) -> str:
-    """A beam-model field's default per --lidar model, for the help: `2048 for hdl64e, 1084 for hdl32e`."""
+    """A beam-model field's default per --lidar model, for the help: `2048 for hdl64e, 1084 for hdl32e`, or
+    one value when the models agree."""
     from epmf_ros.sim.lidar import BEAM_MODELS
 
-    return ", ".join(f"{getattr(model, field):g} for {name}" for name, model in BEAM_MODELS.items())
+    values = {name: f"{getattr(model, field):g}" for name, model in BEAM_MODELS.items()}
+    if len(set(values.values())) == 1:  # the same for every model: say it once
+        return next(iter(values.values()))
+    return ", ".join(f"{value} for {name}" for name, value in values.items())
 
 
 PLACEMENT_NAMES = ("riders", "motor_share", "kerb_motor_share", "two_wheelers", "pedestrians", "group_chance",
