@@ -82,7 +82,10 @@ def test_overlay_shows_what_the_model_keeps_and_its_canvas(realdata, contract_mo
     assert front["image"] == {"height": 450, "width": 960} and front["resize"] == [0.5, 0.6]
     assert report["cameras"]["CAM_BACK"]["image"] == {"height": 900, "width": 1600}
     picture = cv2.imread(str(tmp_path / "CAM_FRONT.png"))
-    assert picture.shape[:2] == (95 + 512, 1088)  # the image and the canvas beyond it, black there
+    from epmf_ros.tools.overlay import depth_scale
+
+    scale = len(depth_scale(1088))  # the depth colour scale under the picture
+    assert picture.shape[:2] == (95 + 512 + scale, 1088)  # the image and the canvas beyond it, black there
     assert not picture[:92, :50].any()  # left of the image, above the canvas (and its outline): black
 
 
