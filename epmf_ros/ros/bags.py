@@ -13,6 +13,7 @@ Writing (`BagWriter`) takes message objects built with a rosbags typestore (see 
 from __future__ import annotations
 
 import logging
+import shutil
 import sqlite3
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -115,6 +116,10 @@ def open_bag(path: Path) -> Any:
 
     if not path.exists():
         raise InputError(f"{path}: bag not found")
+    storage = sorted(p.name for p in path.glob("*") if p.suffix in (".db3", ".mcap")) if path.is_dir() else []
+    if storage and not (path / "metadata.yaml").is_file():
+        raise InputError(f"{path}: no metadata.yaml beside {', '.join(storage)} (an interrupted recording?); "
+                         f"`ros2 bag reindex {path}` rebuilds it")
     try:
         reader = AnyReader([path], default_typestore=jazzy_typestore())
         reader.open()
@@ -323,4 +328,7 @@ class BagWriter:
         if kind is None:
             self.close()
         else:
-            self._writer.abort()  # leave no half-written bag that looks complete
+            # leave no half-written bag: rosbags' abort keeps the storage file without metadata.yaml, a folder
+            # that neither opens nor lets a re-run write there
+            self._writer.abort()
+            shutil.rmtree(self.path, ignore_errors=True)

@@ -38,10 +38,15 @@ def register(subparsers) -> None:
         parser.add_argument("--rig", type=Path, default=None, help="rig YAML (default: config/synthetic.yaml)")
         parser.add_argument("--seed", type=int, default=0, help="same seed and rig give byte-identical output")
         parser.add_argument("--lidar", default="hdl64e", help="beam model: hdl64e (64 beams) or hdl32e (32)")
-        parser.add_argument("--azimuth-steps", type=int, default=None, help="returns per beam and turn")
-        parser.add_argument("--max-range", type=float, default=None, help="LiDAR range limit (m)")
-        parser.add_argument("--range-noise", type=float, default=None, help="range noise, 1 sigma (m)")
-        parser.add_argument("--dropout", type=float, default=None, help="base probability a return is lost")
+        # None: the beam model's own value; the help shows each model's, which differ (hdl32e: 1084 steps, 70 m)
+        parser.add_argument("--azimuth-steps", type=int, default=None,
+                            help=f"returns per beam and turn (default: {beam_defaults('azimuth_steps')})")
+        parser.add_argument("--max-range", type=float, default=None,
+                            help=f"LiDAR range limit, m (default: {beam_defaults('max_range')})")
+        parser.add_argument("--range-noise", type=float, default=None,
+                            help=f"range noise, 1 sigma, m (default: {beam_defaults('range_noise')})")
+        parser.add_argument("--dropout", type=float, default=None,
+                            help=f"base probability a return is lost (default: {beam_defaults('dropout')})")
         parser.add_argument("--frames-per-scene", type=int, default=1 if name != "bag" else 50,
                             help="frames driven through each street before a new one (default 1; bag 50)")
         parser.add_argument("--rare", type=float, default=1.0, metavar="FACTOR",
@@ -72,6 +77,17 @@ def register(subparsers) -> None:
                                 help="cameras expose this long after the sweep's stamp, from the moved ego; the bag "
                                      "then carries ego poses on /ego_pose (default 0: the classic bag)")
         parser.set_defaults(run=run)
+
+
+def beam_defaults(field: str) -> str:
+    """A beam-model field's default per --lidar model, for the help: `2048 for hdl64e, 1084 for hdl32e`, or
+    one value when the models agree."""
+    from epmf_ros.sim.lidar import BEAM_MODELS
+
+    values = {name: f"{getattr(model, field):g}" for name, model in BEAM_MODELS.items()}
+    if len(set(values.values())) == 1:  # the same for every model: say it once
+        return next(iter(values.values()))
+    return ", ".join(f"{value} for {name}" for name, value in values.items())
 
 
 PLACEMENT_NAMES = ("riders", "motor_share", "kerb_motor_share", "two_wheelers", "pedestrians", "group_chance",
@@ -150,15 +166,32 @@ def run(args: argparse.Namespace) -> int:
 
         print(format_statistics(set_statistics(sim, frames, progress=not args.no_progress)))
         return 0
-    if args.sim_command == "dataset":
-        from epmf_ros.sim.dataset import write_dataset
+    from epmf_ros.ros.interrupt import StopRequest  # Ctrl-C as a flag, asked between frames
 
-        where = write_dataset(args.out, sim, frames, rig_path, args.sequence, progress=not args.no_progress,
-                              workers=args.workers)
-    else:
-        from epmf_ros.ros.sim_bag import write_sim_bag
+    written: list[int] = []  # one entry per frame written
+    with StopRequest() as stop:
+        kwargs = dict(progress=not args.no_progress, workers=args.workers, stop=lambda: stop.requested,
+                      on_written=written.append)
+        if args.sim_command == "dataset":
+            from epmf_ros.sim.dataset import write_dataset
 
-        where = write_sim_bag(args.out, sim, frames, args.storage, progress=not args.no_progress,
-                              workers=args.workers)
+            where = write_dataset(args.out, sim, frames, rig_path, args.sequence, **kwargs)
+        else:
+            from epmf_ros.ros.sim_bag import write_sim_bag
+
+            where = write_sim_bag(args.out, sim, frames, args.storage, **kwargs)
+    if stop.requested and len(written) < args.frames:  # a Ctrl-C after the last frame changed nothing
+        print(f"epmf sim {args.sim_command}: " + interrupted_line(args.sim_command, where, len(written), args.frames),
+              file=sys.stderr)
+        return 130
     print(f"wrote {where}: {args.frames} frames in {time.perf_counter() - began:.1f} s; {sim.timing_line()}")
     return 0
+
+
+def interrupted_line(command: str, where: Path, kept: int, asked: int) -> str:
+    """What a Ctrl-C left: whole frames only, and how to go on."""
+    if command == "bag":
+        return (f"interrupted: {where} holds the first {kept} of {asked} frames, a whole bag with metadata.yaml "
+                f"(delete it to simulate all {asked} again)")
+    return (f"interrupted: kept {kept} of {asked} frames in {where}, a whole sequence (times.txt, poses.txt and "
+            f"sim.json cover them; simulate into a new --out for all {asked})")
