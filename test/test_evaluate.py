@@ -113,7 +113,7 @@ def test_saved_predictions_are_index_aligned_and_numbered_in_order(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"{i:06d}_frame_0.npz" for i in range(4)]
     for i, sample in enumerate(samples):
         data = np.load(tmp_path / f"{i:06d}_frame_0.npz")
-        np.testing.assert_array_equal(data["pred"], sample.recorded)
+        np.testing.assert_array_equal(data["label"], sample.recorded)
         np.testing.assert_array_equal(data["gt"], sample.gt)
         np.testing.assert_allclose(data["range_m"], np.linalg.norm(sample.frame.points[:, :3], axis=1), rtol=1e-6)
     assert merged.accumulators["t"].frames == 4
@@ -308,7 +308,7 @@ def test_workers_and_saved_predictions_match_a_single_process(tmp_path, capsys, 
     for i, (range_m, gt, scored) in enumerate(truths[0] + truths[1]):  # bags in command-line order
         saved = np.load(tmp_path / "saved" / files[i])
         np.testing.assert_array_equal(saved["gt"], np.where(scored, gt, 0))
-        np.testing.assert_array_equal(saved["pred"], gt[::-1])
+        np.testing.assert_array_equal(saved["label"], gt[::-1])
         np.testing.assert_allclose(saved["range_m"], range_m, rtol=1e-6)
 
 
@@ -452,7 +452,7 @@ def test_sim_bag_wrong_predictor_scores_what_we_count_by_hand(tmp_path, capsys, 
         (path,) = (tmp_path / "npz").glob(f"{i:06d}_bag_*.npz")
         saved = np.load(path)
         np.testing.assert_array_equal(saved["gt"], np.where(scored, g, 0))
-        np.testing.assert_array_equal(saved["pred"], wrong(g, r))
+        np.testing.assert_array_equal(saved["label"], wrong(g, r))
 
 
 # --- a dataset folder through a real (tiny, hand-built) ONNX model and the Engine ----------------------
@@ -526,9 +526,10 @@ def test_dataset_folder_through_the_engine_matches_the_pipeline(tmp_path, capsys
     for i, frame_id in enumerate(sequence.frame_ids):
         (path,) = (tmp_path / "npz").glob(f"{i:06d}_00_*.npz")  # run order, sequence, stamp from times.txt
         saved = np.load(path)
-        expected = pipeline(load_frame(sequence, frame_id, rig)).labels
-        np.testing.assert_array_equal(saved["pred"], expected)
-        assert (saved["pred"] != 0).sum() > 100
+        segmentation = pipeline(load_frame(sequence, frame_id, rig))
+        expected = np.where(segmentation.seen, segmentation.labels.astype(np.int32), -1)
+        np.testing.assert_array_equal(saved["label"], expected)
+        assert (saved["label"] > 0).sum() > 100
 
 
 def test_a_model_beside_recorded_labels_on_a_two_camera_bag(tmp_path, capsys, bag_rig):
@@ -609,3 +610,39 @@ def test_an_inverted_extrinsic_is_named_at_the_first_frame(tmp_path, capsys):
     rc, _, err = eval_cli(capsys, [tmp_path / "bag"], rig, tmp_path / "r", "--predictions-topic", PRED_TOPIC)
     assert rc == 0 and err.count("epmf eval: warning: camera front: only") == 1, err
     assert "the inverse of its T_cam_lidar puts" in err and "camera left" not in err
+
+
+def test_saved_predictions_tell_unseen_points_from_class_0_and_keep_confidence_and_pixel(tmp_path):
+    """Issue 26, defect 1: `--save-predictions` wrote uint16 `pred` with 0 where no camera saw the point (the
+    value of class 0) and no confidence. Now: label int32 -1 there, confidence, camera, row, col, and gt."""
+    from epmf_ros.core.engine import Engine
+    from epmf_ros.datasets.semantickitti import load_frame, open_sequence
+    from epmf_ros.tools.cli import main
+
+    from . import nn_helpers
+
+    root = nn_helpers.write_folder(tmp_path / "data", frames=2)
+    rig_path = nn_helpers.write_rig(tmp_path / "rig.yaml")
+    model = tiny_model(tmp_path / "tiny.onnx")
+    assert main(["eval", "--dataset", str(root), "--rig", str(rig_path), "--model", str(model), "--no-progress",
+                 "--report", str(tmp_path / "report"), "--save-predictions", str(tmp_path / "npz")]) == 0
+    rig = load_rig(rig_path)
+    pipeline = FusionPipeline(rig, Engine(model, threads=1))
+    sequence = open_sequence(root / "sequences" / "00")
+    for i, frame_id in enumerate(sequence.frame_ids):
+        (path,) = (tmp_path / "npz").glob(f"{i:06d}_00_*.npz")
+        saved = np.load(path)
+        assert {"label", "confidence", "camera", "row", "col", "gt", "range_m"} <= set(saved.files)
+        assert saved["label"].dtype == np.int32 and saved["confidence"].dtype == np.float32
+        assert saved["camera"].dtype == np.int16 and saved["row"].dtype == saved["col"].dtype == np.int32
+        segmentation = pipeline(load_frame(sequence, frame_id, rig))
+        seen = np.zeros(len(segmentation.labels), dtype=bool)
+        for view in segmentation.views:
+            seen[view.index] = True
+        assert 0 < seen.sum() < len(seen)  # some points lie outside the camera
+        np.testing.assert_array_equal(saved["label"], np.where(seen, segmentation.labels.astype(np.int32), -1))
+        np.testing.assert_array_equal(saved["camera"], np.where(seen, 0, -1))
+        assert (saved["confidence"][~seen] == 0).all() and (saved["confidence"][seen] > 0).all()
+        assert ((saved["row"] >= 0) == seen).all() and ((saved["col"] >= 0) == seen).all()
+        assert len(saved["gt"]) == len(seen)
+

@@ -12,7 +12,16 @@ import numpy as np
 from epmf_ros.base.errors import InputError
 from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, lidar_image, normalize_lidar
 from epmf_ros.core.frame import CameraView, Frame
-from epmf_ros.core.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, keep_mask, project_points
+from epmf_ros.core.geometry import (
+    CropPolicy,
+    CropWindow,
+    Intrinsics,
+    ViewGeometry,
+    cac,
+    keep_mask,
+    project_points,
+    unflat_pixel,
+)
 from epmf_ros.core.model_info import DepthOrigin, FeatureFrame, InputContract, ModelInfo, PixelWinner
 from epmf_ros.core.rig import Rig
 
@@ -47,6 +56,15 @@ class Segmentation:
     labels: np.ndarray  # N, uint16
     confidence: np.ndarray  # N, float32
     views: tuple[ModelInputs, ...]
+    # Which view labelled each point, as the merge decided it (None from callers that build one by hand):
+    camera: np.ndarray | None = None  # N, int16 index into the rig's cameras; -1 where no view labels the point
+    row: np.ndarray | None = None  # N, int32 pixel of the point in that camera's image; -1 where none or outside
+    col: np.ndarray | None = None  # it (a model's canvas may reach beyond the image)
+
+    @property
+    def seen(self) -> np.ndarray:
+        """The points some camera labelled (label 0 alone cannot say: 0 is also a class id)."""
+        return self.camera >= 0
 
     @property
     def degraded(self) -> bool:
@@ -243,14 +261,41 @@ class ViewLabels(NamedTuple):
 def merge_views(n_points: int, views: Sequence[ViewLabels]) -> tuple[np.ndarray, np.ndarray]:
     """Each view's labels to one label per point: where views overlap, the most confident wins (Sec. 3.5);
     points outside every view keep label 0 and confidence 0."""
+    labels, confidence, _ = merge_views_with_source(n_points, views)
+    return labels, confidence
+
+
+def merge_views_with_source(n_points: int, views: Sequence[ViewLabels]
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """merge_views, and per point the position in `views` of the view that won it (int16, -1: none)."""
     labels = np.zeros(n_points, dtype=np.uint16)
     confidence = np.zeros(n_points, dtype=np.float32)
-    for index, view_labels, view_confidence in views:
+    source = np.full(n_points, -1, dtype=np.int16)
+    for k, (index, view_labels, view_confidence) in enumerate(views):
         better = view_confidence > confidence[index]
         chosen = index[better]
         labels[chosen] = view_labels[better]
         confidence[chosen] = view_confidence[better]
-    return labels, confidence
+        source[chosen] = k
+    return labels, confidence, source
+
+
+def image_pixels(inputs: ModelInputs, resize: tuple[float, float], width: int, height: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column (int32) of each of the view's points in the camera's own image (width x height), from
+    its pixel in the model's window; -1 where that pixel lies outside the image. For a model that resizes
+    the image, the resized pixel's centre scaled back (exact to one resized pixel)."""
+    rows, cols = unflat_pixel(inputs.pixel, inputs.window.width)
+    rows = rows + inputs.window.row
+    cols = cols + inputs.window.col
+    if resize != (1.0, 1.0):
+        rows = np.floor((rows + 0.5) / resize[0])
+        cols = np.floor((cols + 0.5) / resize[1])
+    rows, cols = rows.astype(np.int32), cols.astype(np.int32)
+    outside = (rows < 0) | (rows >= height) | (cols < 0) | (cols >= width)
+    rows[outside] = -1
+    cols[outside] = -1
+    return rows, cols
 
 
 class FusionPipeline:
@@ -298,5 +343,22 @@ class FusionPipeline:
     def __call__(self, frame: Frame) -> Segmentation:
         views = self.prepare(frame)
         per_view = [ViewLabels(v.index, *self.infer(v)) for v in views]
-        labels, confidence = merge_views(len(frame.points), per_view)
-        return Segmentation(labels=labels, confidence=confidence, views=tuple(views))
+        labels, confidence, source = merge_views_with_source(len(frame.points), per_view)
+        camera, row, col = self.winning_pixels(frame, views, source)
+        return Segmentation(labels=labels, confidence=confidence, views=tuple(views), camera=camera, row=row,
+                            col=col)
+
+    def winning_pixels(self, frame: Frame, views: Sequence[ModelInputs], source: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per point, the rig camera whose view won the merge and the point's pixel in that camera's image."""
+        camera = np.full(len(source), -1, dtype=np.int16)
+        row = np.full(len(source), -1, dtype=np.int32)
+        col = np.full(len(source), -1, dtype=np.int32)
+        for k, inputs in enumerate(views):
+            won = source[inputs.index] == k
+            points = inputs.index[won]
+            intrinsics = frame.views[inputs.camera].intrinsics
+            rows, cols = image_pixels(inputs, self.rules[inputs.camera].resize, intrinsics.width, intrinsics.height)
+            camera[points] = self.rig.camera_names.index(inputs.camera)
+            row[points], col[points] = rows[won], cols[won]
+        return camera, row, col

@@ -42,6 +42,22 @@ CLASS_COLORS: tuple[tuple[int, int, int], ...] = (
 
 RAW_ID = {name: raw for raw, name in RAW_LABELS.items()}
 
+# semantic-kitti.yaml's learning_map_inv: the raw id a training id is written back as (`epmf segment
+# --format label`), so the SemanticKITTI API and its tools read predictions as they read ground truth.
+LEARNING_MAP_INV: dict[int, int] = {
+    0: 0, 1: 10, 2: 11, 3: 15, 4: 18, 5: 20, 6: 30, 7: 31, 8: 32, 9: 40, 10: 44, 11: 48, 12: 49, 13: 50,
+    14: 51, 15: 70, 16: 71, 17: 72, 18: 80, 19: 81,
+}
+
+
+def inverse_learning_lut(classes: tuple[str, ...]) -> np.ndarray | None:
+    """Training id of a model with these class names -> SemanticKITTI raw id (uint32), matched by name
+    through LEARNING_MAP_INV; None when a class is not one of SemanticKITTI's 20."""
+    by_name = {name: LEARNING_MAP_INV[train] for train, name in enumerate(CLASS_NAMES)}
+    if not all(name in by_name for name in classes):
+        return None
+    return np.array([by_name[name] for name in classes], dtype=np.uint32)
+
 
 def learning_lut(mapping: dict[int, int] | None = None) -> np.ndarray:
     """A lookup table from raw label id (lower 16 bits) to training id; unknown ids map to 0."""

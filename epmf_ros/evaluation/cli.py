@@ -51,8 +51,9 @@ def register(subparsers) -> None:
                              "truth; authors: the EPMF authors' metric, predictions of 0 dropped too, mIoU over "
                              "every class 1..C-1 (absent ones count 0); the report says which")
     parser.add_argument("--save-predictions", metavar="DIR",
-                        help="write NNNNNN_<bag or sequence>_<stamp ns>.npz per frame (pred, gt training ids, "
-                             "range_m; index-aligned); "
+                        help="write NNNNNN_<bag or sequence>_<stamp ns>.npz per frame, index-aligned: the fields of "
+                             "`epmf segment --format npz` (label int32, -1 where no camera sees the point; "
+                             "confidence; camera, row, col) and beside them gt (training ids) and range_m; "
                              "with several models, one subfolder per model")
     parser.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
     parser.add_argument("--scene", action="append", default=[], metavar="NAME",

@@ -29,6 +29,7 @@ from epmf_ros.core.labels import LEARNING_MAPS, learning_lut
 from epmf_ros.core.metrics import DEFAULT_EDGES, MetricsAccumulator, confusion_matrix, mean_iou
 from epmf_ros.core.plausibility import extrinsic_warning
 from epmf_ros.core.rig import Rig, load_rig
+from epmf_ros.evaluation.prediction_files import PointPredictions, from_recorded, from_segmentation, write_npz
 from epmf_ros.evaluation.settings import PROTOCOLS, Settings
 from epmf_ros.evaluation.sources import Sample, Task, open_samples, warn
 
@@ -142,27 +143,27 @@ class TimedEngine:
             self._times.add("inference", time.perf_counter() - start)
 
 
-Predictor = Callable[[Sample], np.ndarray]
+Predictor = Callable[[Sample], PointPredictions]
 
 
 def model_predictor(pipeline: FusionPipeline, times: StageTimes) -> Predictor:
-    """The node's path, FusionPipeline(frame).labels; its time less the engine's is preprocessing."""
+    """The node's path, FusionPipeline(frame); its time less the engine's is preprocessing."""
 
-    def predict(sample: Sample) -> np.ndarray:
+    def predict(sample: Sample) -> PointPredictions:
         inference_before = times.seconds["inference"]
         start = time.perf_counter()
-        labels = pipeline(sample.frame).labels
+        predictions = from_segmentation(pipeline(sample.frame))
         elapsed = time.perf_counter() - start
         times.add("preprocess", elapsed - (times.seconds["inference"] - inference_before))
-        return labels
+        return predictions
 
     return predict
 
 
-def recorded_predictor(sample: Sample) -> np.ndarray:
+def recorded_predictor(sample: Sample) -> PointPredictions:
     if sample.recorded is None:
         raise InputError("no recorded prediction for a frame (the predictions topic has no cloud at its stamp)")
-    return sample.recorded
+    return from_recorded(sample.recorded)
 
 
 def load_engine(path: str, rig: Rig, threads: int | None, warmup: bool = True) -> Engine:
@@ -229,7 +230,7 @@ def score_samples(
     progress: Callable[[int], None] | None = None,
     per_frame: bool = False,
 ) -> Partial:
-    """Score every predictor on every sample; `save(frame_index, name, pred, gt, range_m, tag)` keeps them
+    """Score every predictor on every sample; `save(frame_index, name, predictions, gt, range_m, tag)` keeps them
     (tag: the frame's source and stamp); `per_frame` keeps a FrameRow per frame and predictor."""
     times = times or StageTimes()
     partial = Partial({name: MetricsAccumulator(n_classes, edges) for name in predictors}, times,
@@ -248,7 +249,8 @@ def score_samples(
         range_m = point_range(sample.frame.points)
         times.add("metrics", time.perf_counter() - start)
         for name, predict in predictors.items():
-            pred = predict(sample)
+            predictions = predict(sample)
+            pred = predictions.scored
             if len(pred) != n_points:
                 raise InputError(f"{name}: {len(pred)} predicted labels for a cloud of {n_points} points")
             start = time.perf_counter()
@@ -262,7 +264,7 @@ def score_samples(
             if save is not None:
                 start = time.perf_counter()
                 tag = f"{safe_name(sample.source) if sample.source else 'frame'}_{sample.frame.stamp_ns}"
-                partial.saved[name].append(save(partial.frames, name, pred, sample.gt, range_m, tag))
+                partial.saved[name].append(save(partial.frames, name, predictions, sample.gt, range_m, tag))
                 times.add("save", time.perf_counter() - start)
         partial.frames += 1
         if progress is not None:
@@ -271,12 +273,13 @@ def score_samples(
 
 
 def _saver(directory: Path, task_index: int, several: bool):
-    def save(frame: int, name: str, pred: np.ndarray, gt: np.ndarray, range_m: np.ndarray, tag: str = "") -> Path:
+    def save(frame: int, name: str, predictions: PointPredictions, gt: np.ndarray, range_m: np.ndarray,
+             tag: str = "") -> Path:
         folder = directory / safe_name(name) if several else directory
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / f".part-{task_index:04d}-{frame:06d}_{tag}.npz"
-        np.savez(path, pred=pred.astype(np.uint16), gt=gt.astype(np.uint16), range_m=range_m.astype(np.float32))
-        return path
+        # `epmf segment`'s npz fields, with the ground truth (training ids) and the range beside them
+        return write_npz(path, predictions, gt=gt.astype(np.uint16), range_m=range_m.astype(np.float32))
 
     return save
 
