@@ -646,3 +646,30 @@ def test_saved_predictions_tell_unseen_points_from_class_0_and_keep_confidence_a
         assert ((saved["row"] >= 0) == seen).all() and ((saved["col"] >= 0) == seen).all()
         assert len(saved["gt"]) == len(seen)
 
+
+def test_an_eval_that_scores_nothing_exits_1_naming_why(tmp_path, capsys):
+    """Issue 26, defect 2: ground truth all 0, or no labelled point in any camera's view, wrote an empty
+    report and exited 0."""
+    from epmf_ros.tools.cli import main
+
+    from . import nn_helpers
+
+    root = nn_helpers.write_folder(tmp_path / "data", frames=2)
+    rig_path = nn_helpers.write_rig(tmp_path / "rig.yaml")
+    model = tiny_model(tmp_path / "tiny.onnx")
+    labels = sorted((root / "sequences" / "00" / "labels").glob("*.label"))
+    for path in labels:
+        np.zeros(len(np.fromfile(path, dtype=np.uint32)), dtype=np.uint32).tofile(path)
+    common = ["eval", "--dataset", str(root), "--rig", str(rig_path), "--model", str(model), "--no-progress"]
+    assert main([*common, "--report", str(tmp_path / "zero")]) == 1
+    err = capsys.readouterr().err
+    assert "no point scored" in err and "ground truth of the 2 frames is 0 (unlabelled) everywhere" in err
+    assert not (tmp_path / "zero" / "report.json").exists()
+    for path in sorted((root / "sequences" / "00" / "velodyne").glob("*.bin")):  # every point behind the camera
+        points = np.fromfile(path, dtype=np.float32).reshape(-1, 4)
+        points[:, 0] = -np.abs(points[:, 0]) - 1
+        points.tofile(path)
+        np.full(len(points), 40, dtype=np.uint32).tofile(root / "sequences" / "00" / "labels" / f"{path.stem}.label")
+    assert main([*common, "--report", str(tmp_path / "behind")]) == 1
+    err = capsys.readouterr().err
+    assert "no point scored" in err and "none of the 2 frames' labelled points lies in a camera's view" in err

@@ -101,7 +101,7 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from epmf_ros.core.rig import load_rig
-    from epmf_ros.evaluation.evaluate import evaluate, label_lut, run_classes
+    from epmf_ros.evaluation.evaluate import evaluate, label_lut, nothing_scored, run_classes
     from epmf_ros.evaluation.report import distance_table, write_per_frame, write_report
     from epmf_ros.evaluation.rig_fit import check_sources
     from epmf_ros.evaluation.settings import Settings
@@ -125,6 +125,9 @@ def run(args) -> int:
     wall = time.perf_counter() - start
     if result.frames == 0:
         raise InputError("no frame to evaluate: no cloud with ground truth in " + ", ".join(t.path for t in tasks))
+    if why := nothing_scored(result):
+        print(f"{args.prog}: error: no point scored, so no report: {why}", file=sys.stderr)
+        return 1
     sources = [task.path for task in tasks if task.start == 0]
     report = write_report(Path(args.report), result.accumulators, classes, sources, args.score)
     if args.per_frame:

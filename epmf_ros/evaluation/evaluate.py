@@ -77,6 +77,7 @@ class Partial:
     saved: dict[str, list[Path]] = field(default_factory=dict)  # model name -> npz files, in frame order
     skipped: Counter = field(default_factory=Counter)  # frames not scored, by reason
     rows: list[FrameRow] = field(default_factory=list)  # per frame, with Settings.per_frame
+    labelled: int = 0  # ground-truth points not 0 before the camera-view mask (why nothing was scored)
 
     def merge(self, other: Partial) -> Partial:
         return Partial(
@@ -86,6 +87,7 @@ class Partial:
             {name: files + other.saved.get(name, []) for name, files in self.saved.items()},
             self.skipped + other.skipped,
             self.rows + other.rows,
+            self.labelled + other.labelled,
         )
 
 
@@ -206,11 +208,15 @@ def point_range(points: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
 
 
-def in_camera_view(samples: Iterable[Sample], rig: Rig, info: object | None = None) -> Iterator[Sample]:
+def in_camera_view(samples: Iterable[Sample], rig: Rig, info: object | None = None,
+                   counts: Counter | None = None) -> Iterator[Sample]:
     """Score only the points some camera sees (as the model's input contract keeps them, given its
     `info`), as the paper's front-view protocol (SemanticKITTI-FV): a fusion network leaves the rest
-    unlabelled by design, so their ground truth becomes 0 (ignored)."""
+    unlabelled by design, so their ground truth becomes 0 (ignored). `counts["labelled"]` receives the
+    labelled points before that mask."""
     for k, sample in enumerate(samples):
+        if counts is not None:
+            counts["labelled"] += int(np.count_nonzero(sample.gt))
         if k == 0:  # a wrong extrinsic scores (almost) nothing: say so at the first frame, not in the table
             for view in sample.frame.views.values():
                 if warning := extrinsic_warning(sample.frame.points, view, rig.min_depth):
@@ -302,11 +308,24 @@ def run_task(task: Task, task_index: int, settings: Settings, progress: Callable
     if settings.save_dir:
         save = _saver(Path(settings.save_dir), task_index, several=len(predictors) > 1)
     skipped: Counter = Counter()
-    samples = in_camera_view(open_samples(task, settings, rig, lut, skipped), rig, info)
+    counts: Counter = Counter()
+    samples = in_camera_view(open_samples(task, settings, rig, lut, skipped), rig, info, counts)
     partial = score_samples(samples, predictors, len(classes),
                             settings.edges, times, save, settings.max_frames, progress, settings.per_frame)
     partial.skipped = skipped
+    partial.labelled = counts["labelled"]
     return partial
+
+
+def nothing_scored(result: Partial) -> str | None:
+    """Why no predictor scored a single point (a report of empty tables would say nothing); None if some did."""
+    if any(acc.overall.sum() for acc in result.accumulators.values()):
+        return None
+    if result.labelled == 0:
+        return (f"the ground truth of the {result.frames} frames is 0 (unlabelled) everywhere "
+                "(check --label-map, or --gt-topic for a bag)")
+    return (f"none of the {result.frames} frames' labelled points lies in a camera's view ({result.labelled} "
+            "labelled points: check the rig's T_cam_lidar and intrinsics, e.g. with `epmf overlay`)")
 
 
 def protocol_rig(rig: Rig, protocol: str) -> Rig:
