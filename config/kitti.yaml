@@ -1,6 +1,10 @@
 # KITTI (odometry / SemanticKITTI) rig: Velodyne HDL-64E and the left colour camera (image_2), rectified.
 # Calibration of KITTI object frame 000008: T_cam_lidar is Tr_velo_to_cam (to the reference camera 0),
 # R is R0_rect and P is P2, so that pixel ~ P2 . R0_rect . Tr_velo_to_cam . [x y z 1]^T (paper Eq. 1).
+# The model is the authors' SemanticKITTI PMF-ResNet34 (the HDL-64E statistics below are its normalisation),
+# imported (not shipped; see README, "The authors' released models"); the shipped synthetic model is for
+# config/synthetic.yaml's simulated sensor and warns here:
+#   epmf import --authors-checkpoint best_IOU_model.pth --profile semantickitti-pmf --out models/pmf_semantickitti.onnx
 segmenter:
   ros__parameters:
     lidar:
@@ -32,7 +36,7 @@ segmenter:
       size: [0, 0]
       extend_above: 0
     model:
-      path: ../models/epmf_synthetic.onnx
+      path: ../models/pmf_semantickitti.onnx
       providers: [CPUExecutionProvider]
       threads: 0
     sync:

@@ -82,3 +82,29 @@ def test_an_identity_extrinsic_is_named(tmp_path, capsys):
     assert epmf(["overlay", "--rig", str(rig), "--points", str(tmp_path / "points.bin"), "--out",
                  str(tmp_path / "o")]) == 0
     assert "camera front: only 0.0% of the points fall in its view: check its T_cam_lidar" in capsys.readouterr().err
+
+
+# --- issue 26, defect 12: a model made for another rig says so (node start-up, overlay --model, segment) ---
+
+def test_a_model_of_another_class_set_than_the_rig_names_is_refused():
+    from dataclasses import replace
+
+    from epmf_ros.core.plausibility import model_rig_warnings
+    from epmf_ros.core.profiles import PROFILES, profile_info
+    from epmf_ros.core.rig import load_rig
+
+    from .conftest import CONFIG
+
+    rig = replace(load_rig(CONFIG / "kitti.yaml"), classes_given=True)
+    info = profile_info(PROFILES["nuscenes-epmf"])
+    with pytest.raises(InputError, match="the rig names 20 classes, the model has 17"):
+        model_rig_warnings(rig, info)
+    assert model_rig_warnings(rig, profile_info(PROFILES["semantickitti-pmf"])) == []
+
+
+def test_config_kitti_names_the_kitti_model_not_the_synthetic_one():
+    from epmf_ros.core.rig import load_rig
+
+    from .conftest import CONFIG
+
+    assert load_rig(CONFIG / "kitti.yaml").model_path.name == "pmf_semantickitti.onnx"

@@ -14,6 +14,8 @@ import numpy as np
 from epmf_ros.base.errors import InputError
 from epmf_ros.core.frame import CameraView
 from epmf_ros.core.geometry import fov_mask, project_points
+from epmf_ros.core.model_info import ModelInfo
+from epmf_ros.core.rig import Rig
 
 # A LiDAR return further than this is no measurement (and its square overflows nothing in float32).
 PLAUSIBLE_RANGE_M = 1000.0
@@ -97,3 +99,52 @@ def intensity_warning(intensity: np.ndarray, mean: float, std: float, source: st
         return None
     return (f"{source}: intensities reach {typical:.3g} (95th percentile) but the model normalises intensity with "
             f"mean {mean:.3g}, std {std:.3g}: scale the driver's intensity to the model's range (see README)")
+
+
+# The rig's stated LiDAR statistics are another sensor's than the model's when a channel's mean lies this
+# many of the model's standard deviations away, or a standard deviation differs by this factor (KITTI's
+# HDL-64 against the synthetic rig's: 0.4 sigma in depth and x).
+NORMALIZATION_SIGMAS = 0.25
+NORMALIZATION_STD_RATIO = 1.5
+PIPELINE_LIDAR_CHANNELS = ("d", "x", "y", "z", "r")  # what epmf_ros.core.features builds
+
+
+def model_rig_warnings(rig: Rig, info: ModelInfo) -> list[str]:
+    """Lines saying that a model was probably made for another rig: the rig's stated LiDAR statistics or
+    feature frame are not the model's (the pipeline follows the model, so it runs, but on inputs it never
+    saw). An InputError where it cannot work: another class set than the rig names, or input channels the
+    pipeline does not build. The node, `epmf overlay --model` and `epmf segment` call it at start-up."""
+    if rig.classes_given and tuple(rig.classes) != tuple(info.classes):
+        raise InputError(f"{rig.source}: classes: the rig names {len(rig.classes)} classes, the model has "
+                         f"{len(info.classes)} ({', '.join(info.classes[:4])}, ...): a model for another label set")
+    if tuple(info.lidar_channels) != PIPELINE_LIDAR_CHANNELS or info.image_channels != "RGB":
+        raise InputError(f"the model expects LiDAR channels {','.join(info.lidar_channels)} and image "
+                         f"{info.image_channels}; the pipeline builds {','.join(PIPELINE_LIDAR_CHANNELS)} and RGB")
+    lines = []
+    if rig.feature_frame_given and str(rig.feature_frame) != str(info.feature_frame):
+        lines.append(f"{rig.source}: lidar.feature_frame is {rig.feature_frame}, the model was trained on "
+                     f"{info.feature_frame}-frame features: a model for another rig? (the model's frame is used)")
+    if rig.normalization_given:
+        mean, std = np.asarray(info.lidar_mean, float), np.asarray(info.lidar_std, float)
+        shift = np.abs(np.asarray(rig.lidar_mean, float) - mean) / std
+        ratio = np.asarray(rig.lidar_std, float) / std
+        odd = (shift > NORMALIZATION_SIGMAS) | (ratio > NORMALIZATION_STD_RATIO) | (ratio < 1 / NORMALIZATION_STD_RATIO)
+        if odd.any():
+            k = int(np.argmax(shift + np.abs(np.log(ratio))))
+            name = PIPELINE_LIDAR_CHANNELS[k]
+            lines.append(f"{rig.source}: lidar.normalization (this LiDAR's statistics) is not the model's "
+                         f"({name}: mean {rig.lidar_mean[k]:.3g}, std {rig.lidar_std[k]:.3g} against the model's "
+                         f"{mean[k]:.3g}, {std[k]:.3g}): a model trained on another sensor? "
+                         f"(trained on: {info.trained_on or 'not stated'})")
+    return lines
+
+
+def empty_views_warning(in_view: dict[str, int], n_points: int) -> str | None:
+    """A line naming the cameras of which the model's input contract keeps no point of a frame (in_view:
+    points kept per camera that had a view), as a model made for another rig's cameras does; None if all
+    keep some."""
+    empty = [name for name, count in in_view.items() if count == 0]
+    if not empty or n_points == 0:
+        return None
+    return (f"camera{'s' if len(empty) > 1 else ''} {', '.join(empty)}: the model's input contract keeps no point "
+            f"of the frame in view ({n_points} points): a model made for another rig's cameras?")

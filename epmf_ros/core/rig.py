@@ -89,6 +89,9 @@ class Rig:
     threads: int = default_of("model.threads")
     classes: tuple[str, ...] = tuple(default_of("classes"))
     classes_given: bool = False  # the file names its classes; else the model's class set is used
+    # The file states its LiDAR's statistics / feature frame (a model for another sensor is then noticed).
+    normalization_given: bool = False
+    feature_frame_given: bool = False
     sync: SyncSettings = SyncSettings()
     output_topic: str = default_of("output.topic")
     overlay: bool = default_of("output.overlay")
@@ -179,6 +182,8 @@ def rig_from_parameters(
         threads=get.value("model.threads"),
         classes=_classes(get),
         classes_given=values.get("classes") is not None,
+        normalization_given=values.get("lidar.normalization.mean") is not None,
+        feature_frame_given=values.get("lidar.feature_frame") is not None,
         sync=SyncSettings(
             queue_size=get.value("sync.queue_size"),
             slop=get.value("sync.slop"),

@@ -30,7 +30,7 @@ from epmf_ros.base.errors import InputError
 from epmf_ros.base.system import NS_PER_S
 from epmf_ros.core.fusion import FusionPipeline, ModelInputs, Segmentation, usable_points
 from epmf_ros.core.geometry import unflat_pixel
-from epmf_ros.core.plausibility import intensity_warning
+from epmf_ros.core.plausibility import intensity_warning, model_rig_warnings
 from epmf_ros.core.rig import NODE_NAME, Rig, parameter_specs, rig_from_parameters
 from epmf_ros.core.stamp_guard import Action, StampGuard
 from epmf_ros.core.sync import MatchedSet
@@ -78,6 +78,8 @@ class Segmenter(Node):
         self.engine = Engine(rig.model_path, rig.providers, rig.threads,
                              expected_classes=len(rig.classes) if rig.classes_given else None)
         self.pipeline = FusionPipeline(rig, self.engine)
+        for line in model_rig_warnings(rig, self.engine.info):  # a model made for another rig: say so at start
+            self.get_logger().warning(line)
         self.palette = np.array(self.engine.info.palette, dtype=np.uint8)
         self.packed_palette = pack_rgb(self.palette)  # one lookup per point instead of packing each
         self.throttle = Throttle(self.get_logger())
