@@ -11,9 +11,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from epmf_ros.ego_motion import matrix_quaternion, pose_matrix
-from epmf_ros.labels import LEARNING_MAP, NUSCENES_RAW_LABELS
 
+from epmf_ros.core.ego_motion import matrix_quaternion, pose_matrix
+from epmf_ros.core.labels import LEARNING_MAP, NUSCENES_RAW_LABELS
 from epmf_ros.datasets.nuscenes import CAMERAS
 
 # camera frame (x right, y down, z forward) from LiDAR / ego frame (x forward, y left, z up)

@@ -458,9 +458,10 @@ def test_sim_bag_wrong_predictor_scores_what_we_count_by_hand(tmp_path, capsys, 
 # --- a dataset folder through a real (tiny, hand-built) ONNX model and the Engine ----------------------
 
 
-def tiny_model(path):
+def tiny_model(path, info=None):
     """An ONNX graph with the exported models' contract: label = argmax over the five LiDAR channels,
-    confidence = its softmax probability (the rgb input is read, times zero)."""
+    confidence = its softmax probability (the rgb input is read, times zero); `info`: other metadata (a
+    profile's input contract)."""
     onnx = pytest.importorskip("onnx")
     from onnx import TensorProto, helper
 
@@ -490,9 +491,9 @@ def tiny_model(path):
                      helper.make_tensor("flat", TensorProto.INT64, [1], [-1])],
     )
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    info = ModelInfo(kind="epmf", classes=CLASS_NAMES, palette=CLASS_COLORS, lidar_mean=(10.0, 9.0, 0.0, -1.2, 0.4),
-                     lidar_std=(5.0, 5.0, 4.0, 0.5, 0.2), image_mean=IMAGE_MEAN, image_std=IMAGE_STD,
-                     fixed_size=None)
+    info = info or ModelInfo(kind="epmf", classes=CLASS_NAMES, palette=CLASS_COLORS,
+                             lidar_mean=(10.0, 9.0, 0.0, -1.2, 0.4), lidar_std=(5.0, 5.0, 4.0, 0.5, 0.2),
+                             image_mean=IMAGE_MEAN, image_std=IMAGE_STD, fixed_size=None)
     helper.set_model_props(model, {METADATA_KEY: info.to_json()})
     onnx.save(model, path)
     return path

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -85,6 +88,43 @@ def test_an_identity_extrinsic_is_named(tmp_path, capsys):
 
 
 # --- issue 26, defect 12: a model made for another rig says so (node start-up, overlay --model, segment) ---
+
+def test_the_synthetic_model_on_the_six_camera_nuscenes_rig_is_named_by_overlay(realdata, tmp_path):
+    from .conftest import CONFIG, REPO
+    from .test_realdata import NUSCENES
+
+    frame = realdata / NUSCENES
+    points = np.fromfile(frame / "LIDAR_TOP.bin", dtype=np.float32)
+    result = subprocess.run(
+        [sys.executable, "-m", "epmf_ros.tools.cli", "overlay", "--rig", str(CONFIG / "nuscenes.yaml"),
+         "--points", str(frame / "LIDAR_TOP.bin"), "--point-columns", "5", "--out", str(tmp_path / "o"),
+         "--model", str(REPO / "models" / "epmf_synthetic.onnx")],
+        capture_output=True, text=True, timeout=300)
+    assert len(points) and result.returncode == 0, result.stderr
+    assert "lidar.feature_frame is camera, the model was trained on lidar-frame features" in result.stderr
+    assert "lidar.normalization (this LiDAR's statistics) is not the model's" in result.stderr
+
+
+def test_the_kitti_pmf_contract_on_the_nuscenes_rig_names_the_cameras_it_keeps_no_point_of(realdata, tmp_path,
+                                                                                             capsys):
+    from epmf_ros.core.profiles import PROFILES, profile_info
+    from epmf_ros.tools.cli import main
+
+    from .conftest import CONFIG
+    from .test_evaluate import tiny_model
+    from .test_realdata import NUSCENES
+
+    frame = realdata / NUSCENES
+    model = tiny_model(tmp_path / "pmf.onnx", profile_info(PROFILES["semantickitti-pmf"]))
+    images = [f"--image={c}={frame / f'{c}.jpg'}" for c in ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT",
+                                                              "CAM_BACK", "CAM_BACK_LEFT", "CAM_FRONT_LEFT")]
+    rc = main(["segment", "--rig", str(CONFIG / "nuscenes.yaml"), "--model", str(model), "--points",
+               str(frame / "LIDAR_TOP.bin"), "--point-columns", "5", *images, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "cameras CAM_BACK_LEFT, CAM_FRONT_LEFT: the model's input contract keeps no point" in err
+    assert "lidar.feature_frame is camera" in err
+
 
 def test_a_model_of_another_class_set_than_the_rig_names_is_refused():
     from dataclasses import replace

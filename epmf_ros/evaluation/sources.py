@@ -11,11 +11,14 @@ from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from enum import Enum
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.base.image_files import read_image
 from epmf_ros.core.frame import Frame
+from epmf_ros.core.plausibility import check_point_file
 from epmf_ros.core.rig import Rig
 from epmf_ros.core.topics import ground_truth_topic
 from epmf_ros.datasets import nuscenes
@@ -63,6 +66,27 @@ class Task:
 def to_training(raw: np.ndarray, lut: np.ndarray) -> np.ndarray:
     """Raw ids (SemanticKITTI packs the instance id in the upper 16 bits) through the lookup table."""
     return lut[np.asarray(raw).astype(np.uint32) & 0xFFFF]
+
+
+def read_point_file(path: Path, columns: int) -> np.ndarray:
+    """A flat float32 point file (x, y, z, intensity, ... per point) as N x 4, checked as plausible."""
+    if columns < 4:
+        raise InputError(f"--point-columns must be at least 4 (x, y, z, intensity), got {columns}")
+    if not path.is_file():
+        raise InputError(f"{path}: points file not found")
+    return check_point_file(path, np.fromfile(path, dtype=np.float32), columns)[:, :4]
+
+
+def read_camera_images(rig: Rig, items: list[str]) -> dict[str, np.ndarray]:
+    """--image CAMERA=FILE arguments, each camera a camera of the rig, as RGB images by camera name."""
+    images: dict[str, np.ndarray] = {}
+    for item in items:
+        name, sep, file = item.partition("=")
+        if not sep:
+            raise InputError(f"--image {item!r}: expected CAMERA=FILE")
+        rig.camera(name)
+        images[name] = read_image(Path(file))
+    return images
 
 
 def open_samples(task: Task, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
@@ -123,30 +147,42 @@ def dataset_length(root: str, settings: Settings | None = None) -> int:
     return len(dataset_frames(root, settings))
 
 
-def dataset_samples(task: Task, rig: Rig, lut: np.ndarray, skipped: Counter,
-                    settings: Settings | None = None) -> Iterator[Sample]:
-    """Frames [start, stop) of a dataset; frames without ground truth (labels/, lidarseg) are skipped."""
+class DatasetFrame(NamedTuple):
+    """One frame of a dataset as read, ground truth or not (`epmf segment` labels frames without any)."""
+
+    frame: Frame
+    raw: np.ndarray | None  # raw label ids, index-aligned with the points; None: the frame has none
+    source: str  # the sequence or scene
+    name: str  # the frame's file stem (SemanticKITTI) or LiDAR sample_data token (nuScenes)
+
+
+def dataset_items(task: Task, rig: Rig, settings: Settings | None = None) -> Iterator[DatasetFrame]:
+    """Frames [start, stop) of a dataset, in order, with their raw labels where the dataset has them."""
     times: dict[Path, np.ndarray | None] = {}
     for item in dataset_frames(task.path, settings)[task.start:task.stop]:
         if isinstance(item, nuscenes.Keyframe):
-            if item.labels is None:
-                skipped["without ground truth"] += 1
-                continue
             frame = nuscenes.load_frame(item, rig.camera_names)
-            raw = nuscenes.read_labels(item.labels, len(frame.points))
-            yield Sample(frame, to_training(raw, lut), source=item.scene)
+            raw = None if item.labels is None else nuscenes.read_labels(item.labels, len(frame.points))
+            yield DatasetFrame(frame, raw, item.scene, item.lidar.token)
             continue
         sequence, position = item
         frame_id = sequence.frame_ids[position]
         frame = load_frame(sequence, frame_id, rig)
         raw = load_labels(sequence, frame_id, len(frame.points))
-        if raw is None:
-            skipped["without ground truth"] += 1
-            continue
         if sequence.path not in times:
             times[sequence.path] = read_times(sequence)
         frame = replace(frame, stamp_ns=frame_stamp_ns(times[sequence.path], position))
-        yield Sample(frame, to_training(raw, lut), source=sequence.name)
+        yield DatasetFrame(frame, raw, sequence.name, frame_id)
+
+
+def dataset_samples(task: Task, rig: Rig, lut: np.ndarray, skipped: Counter,
+                    settings: Settings | None = None) -> Iterator[Sample]:
+    """Frames [start, stop) of a dataset; frames without ground truth (labels/, lidarseg) are skipped."""
+    for item in dataset_items(task, rig, settings):
+        if item.raw is None:
+            skipped["without ground truth"] += 1
+            continue
+        yield Sample(item.frame, to_training(item.raw, lut), source=item.source)
 
 
 def bag_clouds(path: str, lidar_topic: str) -> int:

@@ -14,6 +14,7 @@ SUBCOMMAND_MODULES = (
     "epmf_ros.sim.cli",  # sim dataset | bag | preview
     "epmf_ros.nn.cli",  # train, export, import
     "epmf_ros.evaluation.cli",  # eval
+    "epmf_ros.evaluation.segment",  # segment
     "epmf_ros.tools.overlay",  # overlay
     "epmf_ros.tools.bench",  # bench preprocess | engine | flops
     "epmf_ros.ros.play",  # play

@@ -12,12 +12,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from epmf_ros.base.errors import InputError
-from epmf_ros.base.image_files import read_image, write_image
+from epmf_ros.base.image_files import write_image
 from epmf_ros.base.outputs import output_folder
 from epmf_ros.core.drawing import draw_points
 from epmf_ros.core.frame import CameraView
 from epmf_ros.core.geometry import CropPolicy, CropWindow, ViewGeometry, cac, project_points
-from epmf_ros.core.plausibility import check_point_file, extrinsic_warning
+from epmf_ros.core.plausibility import empty_views_warning, extrinsic_warning, model_rig_warnings
+from epmf_ros.evaluation.sources import read_camera_images, read_point_file
 
 if TYPE_CHECKING:
     from epmf_ros.core.rig import Camera, Rig
@@ -73,25 +74,14 @@ def canvas_overlay(points: np.ndarray, view: CameraView, geometry: ViewGeometry,
     return draw_window(out, shifted)
 
 
-def read_points(path: Path, columns: int) -> np.ndarray:
-    if not path.is_file():
-        raise InputError(f"{path}: points file not found")
-    raw = np.fromfile(path, dtype=np.float32)
-    if columns < 4:
-        raise InputError(f"--point-columns must be at least 4 (x, y, z, intensity), got {columns}")
-    return check_point_file(path, raw, columns)[:, :4]
-
-
-
-
 def run(args: argparse.Namespace) -> int:
     """`epmf overlay`: one PNG per camera in --out, and the counts of points in view."""
     from epmf_ros.core.rig import load_rig
 
     out = output_folder(args.out, "--out")
     rig = load_rig(args.rig)
-    points = read_points(Path(args.points), args.point_columns)
-    images = read_images(rig, args.image)
+    points = read_point_file(Path(args.points), args.point_columns)
+    images = read_camera_images(rig, args.image)
     report: dict = {"points": int(len(points)), "cameras": {}}
     rules = None
     if args.model:
@@ -110,6 +100,9 @@ def run(args: argparse.Namespace) -> int:
         warning = extrinsic_warning(points, view, rig.min_depth)
         if warning:
             print(f"epmf overlay: warning: {warning}", file=sys.stderr)
+    if rules is not None and (warning := empty_views_warning(
+            {name: cam["in_view"] for name, cam in report["cameras"].items()}, len(points))):
+        print(f"epmf overlay: warning: {warning}", file=sys.stderr)
     report["in_any_view"] = int((seen >= 1).sum())
     report["in_two_or_more"] = int((seen >= 2).sum())
     if args.json:
@@ -117,18 +110,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         print_report(report, out)
     return 0
-
-
-def read_images(rig: Rig, items: list[str]) -> dict[str, np.ndarray]:
-    """--image CAMERA=FILE arguments, each camera a camera of the rig, as RGB images by camera name."""
-    images: dict[str, np.ndarray] = {}
-    for item in items:
-        name, sep, file = item.partition("=")
-        if not sep:
-            raise InputError(f"--image {item!r}: expected CAMERA=FILE")
-        rig.camera(name)
-        images[name] = read_image(Path(file))
-    return images
 
 
 def model_rules(rig: Rig, model: str) -> tuple[dict, dict]:
@@ -139,6 +120,8 @@ def model_rules(rig: Rig, model: str) -> tuple[dict, dict]:
 
     info = Engine(model, warmup=False).info
     rules = view_rules(rig, info)
+    for line in model_rig_warnings(rig, info):
+        print(f"epmf overlay: warning: {line}", file=sys.stderr)
     return rules, {"path": str(model), "classes": len(info.classes), "keep": info.contract.keep,
                    "canvas": info.contract.canvas, "pad_multiple": rules[rig.camera_names[0]].policy.stride}
 

@@ -1,0 +1,277 @@
+"""`epmf segment`: label scans without ground truth and write the labels to disk, per frame and index-aligned
+with the input cloud, through the node's FusionPipeline. The inputs are `epmf eval`'s readers
+(epmf_ros.evaluation.sources: a point file and images, a SemanticKITTI-layout folder or nuScenes dataroot, a
+bag through epmf_ros.ros.bags); the files are epmf_ros.evaluation.prediction_files'."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.outputs import output_folder
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from epmf_ros.core.frame import Frame
+    from epmf_ros.core.model_info import ModelInfo
+    from epmf_ros.core.rig import Rig
+
+FORMAT_CHOICES = ("npz", "label", "pcd", "ply")  # epmf_ros.evaluation.prediction_files.FORMATS, unimported
+
+DESCRIPTION = """\
+Label LiDAR scans with a model through the node's FusionPipeline and write, per frame and index-aligned with
+the input cloud (same points, same order):
+  --format npz (default)  label (int32 training id, -1 where no camera sees the point), confidence (float32,
+                          0 there), camera (int16 index into the rig's cameras of the view that gave the label,
+                          -1), row and col (int32 pixel of the point in that camera's image, -1)
+  --format label          SemanticKITTI .label files: uint32 raw ids through the inverse learning map, 0 where
+                          unpredicted (SemanticKITTI-class models only), read by the SemanticKITTI tools
+  --format pcd | ply      x, y, z, intensity, label, confidence and colour, for CloudCompare, Open3D, Foxglove
+  --overlay               also, per camera, a PNG of the labels on the image with a class legend
+Inputs: one scan (--points FILE and --image CAMERA=FILE per camera), a dataset (--dataset DIR: a
+SemanticKITTI-layout folder, or a nuScenes dataroot with --scene), or a rosbag2 (--bag BAG).
+Files: OUT/<points file stem>.<ext>; OUT/sequences/<seq>/predictions/<frame id>.<ext> (the layout the
+SemanticKITTI API evaluates); OUT/<scene>/<LiDAR sample_data token>.<ext>; OUT/<bag>/<NNNNNN>_<stamp ns>.<ext>.
+Overlays sit beside each frame's file as <name>_<camera>.png."""
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "segment", help="label scans (a point file and images, a dataset folder or a bag) into files",
+        description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--points", metavar="FILE", help="a flat float32 point file (x, y, z, intensity, ...)")
+    source.add_argument("--dataset", metavar="DIR",
+                        help="a SemanticKITTI-layout folder (sequences/NN/ or one sequence) or a nuScenes dataroot")
+    source.add_argument("--bag", metavar="BAG", help="a rosbag2 (folder or file) with the rig's topics")
+    parser.add_argument("--rig", required=True, metavar="RIG", help="the rig YAML (topics, cameras, calibration)")
+    parser.add_argument("--model", metavar="MODEL",
+                        help="an ONNX model from `epmf export` or `epmf import` (default: the rig's model.path)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="a new (or empty) folder for the files")
+    parser.add_argument("--format", choices=FORMAT_CHOICES, default="npz", help="what to write per frame")
+    parser.add_argument("--overlay", action="store_true", help="also write a PNG per frame and camera")
+    parser.add_argument("--point-columns", type=int, default=4, metavar="K",
+                        help="float32 values per point of --points")
+    parser.add_argument("--image", action="append", default=[], metavar="CAMERA=FILE",
+                        help="with --points: the image of one rig camera (repeatable); cameras without one label "
+                             "nothing")
+    parser.add_argument("--frames", metavar="A:B", help="with --dataset: frames A to B-1 in dataset order "
+                        "(sequences or scenes in name order; either end may be left out)")
+    parser.add_argument("--scene", action="append", default=[], metavar="NAME",
+                        help="with a nuScenes dataroot: a scene to label; repeatable (default: every scene)")
+    parser.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(run=run)
+
+
+@dataclass(frozen=True)
+class NamedFrame:
+    """A frame and where its files go: OUT/<name>.<ext>."""
+
+    frame: Frame
+    name: str
+
+
+def parse_frames(text: str | None) -> tuple[int, int | None]:
+    """--frames A:B as (start, stop); None: all."""
+    if text is None:
+        return 0, None
+    start, sep, stop = text.partition(":")
+    try:
+        a = int(start) if start.strip() else 0
+        b = int(stop) if stop.strip() else None
+    except ValueError:
+        raise InputError(f"--frames {text!r}: expected A:B, whole numbers (e.g. 0:100, 50:)") from None
+    if not sep or a < 0 or (b is not None and b <= a):
+        raise InputError(f"--frames {text!r}: expected A:B with 0 <= A < B (e.g. 0:100, 50:)")
+    return a, b
+
+
+def check_arguments(args) -> Path:
+    """Everything that can be refused before a model is loaded; the output folder, checked."""
+    if args.image and not args.points:
+        raise InputError("--image goes with --points (datasets and bags carry their images)")
+    if args.points and not args.image:
+        raise InputError("--points needs at least one --image CAMERA=FILE (a fusion model labels what cameras see)")
+    if args.frames and not args.dataset:
+        raise InputError("--frames goes with --dataset")
+    if (args.scene or args.version) and not args.dataset:
+        raise InputError("--scene and --version go with a nuScenes --dataset")
+    for path in [args.rig, args.points or args.dataset or args.bag, *([args.model] if args.model else [])]:
+        if not Path(path).exists():
+            raise InputError(f"{path}: no such file or folder")
+    for item in args.image:
+        file = item.partition("=")[2]
+        if file and not Path(file).is_file():
+            raise InputError(f"--image {item}: {file}: no such file")
+    parse_frames(args.frames)
+    out = output_folder(args.out, "--out")
+    if out.is_dir() and any(out.iterdir()):
+        raise InputError(f"--out {out}: holds files already; choose a new or empty folder")
+    return out
+
+
+def model_path(args, rig: Rig) -> str:
+    if args.model:
+        return args.model
+    if rig.model_path is None:
+        raise InputError(f"give --model (the rig {rig.source} names no model.path)")
+    if not rig.model_path.is_file():
+        raise InputError(f"{rig.source}: model.path {rig.model_path}: no such file (give --model)")
+    return str(rig.model_path)
+
+
+def scan_frame(args, rig: Rig) -> NamedFrame:
+    """--points and --image: one frame; rig cameras without an image are left out (they label nothing)."""
+    from epmf_ros.core.frame import Frame
+    from epmf_ros.evaluation.sources import read_camera_images, read_point_file, warn
+
+    points = read_point_file(Path(args.points), args.point_columns)
+    images = read_camera_images(rig, args.image)
+    views = {}
+    for camera in rig.cameras:
+        if camera.name not in images:
+            continue
+        if camera.intrinsics is None:
+            raise InputError(f"{rig.source}: camera {camera.name} has no intrinsics for offline use")
+        image = images[camera.name]
+        if image.shape[:2] != (camera.intrinsics.height, camera.intrinsics.width):
+            raise InputError(f"--image {camera.name}: the image is {image.shape[1]} x {image.shape[0]}, the rig "
+                             f"{rig.source} says {camera.intrinsics.width} x {camera.intrinsics.height}")
+        views[camera.name] = camera.view(image)
+    if missing := [name for name in rig.camera_names if name not in views]:
+        warn(f"epmf segment: warning: no --image for {', '.join(missing)}: their points stay unlabelled")
+    return NamedFrame(Frame(points, views), Path(args.points).stem)
+
+
+def dataset_frames(args, rig: Rig) -> tuple[Iterator[NamedFrame], int]:
+    """The dataset's frames through epmf eval's reader (evaluation.sources), ground truth or not."""
+    from epmf_ros.datasets import nuscenes
+    from epmf_ros.evaluation.rig_fit import check_sources
+    from epmf_ros.evaluation.settings import Settings
+    from epmf_ros.evaluation.sources import Source, Task, dataset_items, dataset_length
+
+    check_sources(None, args.dataset, rig)  # a rig that fits no camera of the folders would label nothing
+    settings = Settings(rig=args.rig, version=args.version, scenes=tuple(args.scene))
+    start, stop = parse_frames(args.frames)
+    n = dataset_length(args.dataset, settings)
+    stop = n if stop is None else min(stop, n)
+    if start >= n:
+        raise InputError(f"--frames {args.frames}: the dataset has {n} frames")
+    kitti = not nuscenes.is_dataroot(args.dataset)
+
+    def frames() -> Iterator[NamedFrame]:
+        for item in dataset_items(Task(Source.DATASET, args.dataset, start, stop), rig, settings):
+            name = f"sequences/{item.source}/predictions/{item.name}" if kitti else f"{item.source}/{item.name}"
+            yield NamedFrame(item.frame, name)
+
+    return frames(), stop - start
+
+
+def bag_frames(args, rig: Rig) -> tuple[Iterator[NamedFrame], int]:
+    """The bag's frames through the node's sync and frame assembly (epmf_ros.ros.bags)."""
+    from epmf_ros.evaluation.rig_fit import check_sources
+    from epmf_ros.evaluation.sources import bag_clouds, warn
+    from epmf_ros.ros.bags import read_frames
+
+    check_sources([args.bag], None, rig)
+    total = bag_clouds(args.bag, rig.lidar_topic)
+    stem = Path(args.bag).name
+
+    def frames() -> Iterator[NamedFrame]:
+        for k, item in enumerate(read_frames([args.bag], rig, on_skip=warn)):
+            yield NamedFrame(item.frame, f"{stem}/{k:06d}_{item.frame.stamp_ns}")
+
+    return frames(), total
+
+
+def run(args) -> int:
+    from tqdm import tqdm
+
+    from epmf_ros.core.fusion import FusionPipeline
+    from epmf_ros.core.plausibility import model_rig_warnings
+    from epmf_ros.core.rig import load_rig
+    from epmf_ros.evaluation.evaluate import load_engine
+    from epmf_ros.evaluation.prediction_files import label_lut
+    from epmf_ros.evaluation.sources import warn
+
+    out = check_arguments(args)
+    rig = load_rig(args.rig)
+    scan = scan_frame(args, rig) if args.points else None  # a bad file or image is refused before the model
+    engine = load_engine(model_path(args, rig), rig, None)
+    pipeline = FusionPipeline(rig, engine)  # refuses a rig whose cameras the model's contract does not name
+    for line in model_rig_warnings(rig, engine.info):
+        warn(f"epmf segment: warning: {line}")
+    lut = label_lut(engine.info.classes) if args.format == "label" else None
+    if scan is not None:
+        frames, total = iter([scan]), 1
+    elif args.dataset:
+        frames, total = dataset_frames(args, rig)
+    else:
+        frames, total = bag_frames(args, rig)
+    writer = FrameWriter(out, args.format, args.overlay, rig, engine.info, lut)
+    with tqdm(total=total, unit="frame", desc="segment", file=sys.stderr,
+              disable=args.no_progress or args.points is not None) as bar:
+        for named in frames:
+            writer.write(named, pipeline(named.frame))
+            bar.update(1)
+    if writer.frames == 0:
+        raise InputError(f"no frame to label in {args.points or args.dataset or args.bag}")
+    print(f"wrote {writer.frames} frame(s) as {args.format}{' with overlays' if args.overlay else ''} to {out}: "
+          f"{writer.labelled} of {writer.points} points labelled")
+    return 0
+
+
+class FrameWriter:
+    """Writes each frame's files (whole or not at all: a Ctrl-C leaves no half-written file) and warns, at the
+    first frame, of cameras the model keeps no point of."""
+
+    def __init__(self, out: Path, fmt: str, overlay: bool, rig: Rig, info: ModelInfo, lut: np.ndarray | None):
+        self.out, self.format, self.overlay, self.rig, self.info, self.lut = out, fmt, overlay, rig, info, lut
+        self.frames = self.points = self.labelled = 0
+
+    def write(self, named: NamedFrame, segmentation) -> None:
+        from epmf_ros.base.image_files import write_image
+        from epmf_ros.core.plausibility import empty_views_warning, extrinsic_warning
+        from epmf_ros.evaluation import prediction_files as files
+        from epmf_ros.evaluation.label_overlay import label_overlay
+        from epmf_ros.evaluation.sources import warn
+
+        frame = named.frame
+        if self.frames == 0:
+            for view in frame.views.values():
+                if warning := extrinsic_warning(frame.points, view, self.rig.min_depth):
+                    warn(f"epmf segment: warning: {warning}")
+            in_view = {view.camera: len(view.index) for view in segmentation.views}
+            if warning := empty_views_warning(in_view, len(frame.points)):
+                warn(f"epmf segment: warning: {warning}")
+        predictions = files.from_segmentation(segmentation)
+        path = self.out / f"{named.name}.{self.format}"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial = path.with_name(f".partial-{path.name}")  # same suffix: np.savez adds .npz to any other
+        if self.format == "npz":
+            files.write_npz(partial, predictions)
+        elif self.format == "label":
+            files.write_label(partial, predictions, self.lut)
+        elif self.format == "pcd":
+            files.write_pcd(partial, frame.points, predictions, self.info.palette)
+        else:
+            files.write_ply(partial, frame.points, predictions, self.info.palette)
+        os.replace(partial, path)
+        if self.overlay:
+            for k, name in enumerate(self.rig.camera_names):
+                if name in frame.views:
+                    picture = label_overlay(frame.points, frame.views[name], k, predictions, self.info.classes,
+                                            self.info.palette)
+                    write_image(path.with_name(f"{path.name.rsplit('.', 1)[0]}_{name}.png"), picture)
+        self.frames += 1
+        self.points += len(predictions.label)
+        self.labelled += int((predictions.label >= 0).sum())
