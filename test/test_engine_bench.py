@@ -46,3 +46,12 @@ def test_the_eager_benchmark_leaves_subnormal_floats_to_the_caller():
     run(lidar, rgb, np.arange(10))
     tiny = np.array([np.finfo(np.float32).smallest_subnormal], np.float32)
     assert tiny[0] > 0 and (tiny * np.float32(1.0))[0] > 0
+
+
+def test_no_eager_says_so_instead_of_claiming_torch_is_missing(capsys):
+    """Issue 26, defect 4: `--no-eager` printed "(torch not installed: no eager comparison)" with torch there."""
+    model = Path(__file__).resolve().parents[1] / "models" / "epmf_synthetic.onnx"
+    assert main(["bench", "engine", "--model", str(model), "--rig", str(SYNTHETIC_RIG), "--frames", "1",
+                 "--no-eager"]) == 0
+    out = capsys.readouterr().out
+    assert "torch not installed" not in out and "--no-eager" in out

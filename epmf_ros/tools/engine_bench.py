@@ -123,6 +123,8 @@ def main(args: argparse.Namespace) -> int:
         eager = result["eager_inference"]
         print(f"  {'eager torch':>12}: p50 {eager['p50_ms']:8.2f} ms   p99 {eager['p99_ms']:8.2f} ms   "
               f"(eager / ONNX Runtime = {result['eager_over_ort']:.2f}x)")
+    elif args.no_eager:
+        print("  (--no-eager: PyTorch eager not timed)")
     else:
         print("  (torch not installed: no eager comparison)")
     return 0
