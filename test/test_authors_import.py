@@ -143,3 +143,35 @@ def test_the_command_line_exits_2_on_a_wrong_file(tmp_path):
                             cwd=REPO, capture_output=True, text=True, timeout=120)
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1 and "not a PyTorch checkpoint" in result.stderr
+
+
+# --- issue 26, defect 3: the verify tolerance of paper-size nets, and no file left by a failed verify -------
+
+@pytest.mark.parametrize("agreement, diff, passed", [
+    (1.0, 6.4e-4, True),  # the authors' KITTI file, measured: refused against the old 1e-5 limit
+    (1.0, 7.0e-4, True),  # the authors' nuScenes file
+    (0.9995, 1e-4, True),
+    (0.998, 1e-4, False),  # labels differ on more than one point in a thousand
+    (1.0, 2e-3, False),
+])
+def test_verify_accepts_the_float32_differences_of_a_faithful_paper_size_export(agreement, diff, passed):
+    from epmf_ros.nn.authors import verify_passed
+
+    assert verify_passed({"argmax_agreement": agreement, "max_abs_diff": diff}) is passed
+
+
+def test_a_failed_verify_leaves_no_onnx_file(files, tmp_path, monkeypatch, capsys):
+    from epmf_ros.nn import authors
+
+    pth = files["semantickitti-pmf"][0]
+    real = authors.compare_with_eager
+
+    def disagreeing(*args, **kwargs):  # the real comparison, then its figures as a wrong graph would give them
+        return {**real(*args, **kwargs), "argmax_agreement": 0.5}
+
+    monkeypatch.setattr(authors, "compare_with_eager", disagreeing)
+    out = tmp_path / "pmf.onnx"
+    assert main(["import", "--authors-checkpoint", str(pth), "--profile", "semantickitti-pmf", "--out", str(out),
+                 "--verify"]) == 1
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+    assert "FAILED" in capsys.readouterr().out

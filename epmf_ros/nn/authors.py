@@ -123,11 +123,23 @@ def import_checkpoint(path: Path, profile_name: str, out: Path) -> tuple[TwoStre
     return model.eval(), p
 
 
-MAX_PROBABILITY_DIFF = 1e-5
+# A faithful export of a paper-size net (ResNet-34 streams, ~70 convolutions) does not reproduce torch's
+# float32 probabilities bit for bit: ONNX Runtime's kernels sum in another order, and with trained-looking
+# weights the difference reaches 6.4e-4 and 7.0e-4 on the authors' two files (every argmax equal). 1e-3 is a
+# tenth of a percentage point of confidence; 99.9 % argmax agreement lets the rare sampled point whose two
+# best classes lie within that difference flip, while a wrong graph (a layer missing, a wrong input
+# order) disagrees on most points.
+MIN_ARGMAX_AGREEMENT = 0.999
+MAX_PROBABILITY_DIFF = 1e-3
+
+
+def verify_passed(result: dict) -> bool:
+    """Whether compare_with_eager's figures show a faithful export (the limits above)."""
+    return result["argmax_agreement"] >= MIN_ARGMAX_AGREEMENT and result["max_abs_diff"] <= MAX_PROBABILITY_DIFF
 
 
 def run(args) -> int:
-    """`epmf import`."""
+    """`epmf import`; with --verify, a file that fails verification is removed (never left to be used)."""
     from epmf_ros.base.outputs import output_file
 
     out = output_file(args.out, "--out")  # before the checkpoint is read and the graph traced
@@ -135,10 +147,17 @@ def run(args) -> int:
     if not args.verify:
         print(f"wrote {out} ({p.name}: {p.kind}, {len(p.classes)} classes)")
         return 0
-    result = compare_with_eager(model, out, verify_size(p))
-    passed = result["argmax_agreement"] == 1.0 and result["max_abs_diff"] <= MAX_PROBABILITY_DIFF
-    print(json.dumps(result) if args.json else
-          f"wrote {out} ({p.name}); ONNX Runtime vs eager softmax on {result['points']} points: argmax agreement "
-          f"{result['argmax_agreement']:.5f}, max probability diff {result['max_abs_diff']:.3g} "
-          f"(limit {MAX_PROBABILITY_DIFF}): {'ok' if passed else 'FAILED'}")
+    try:
+        result = compare_with_eager(model, out, verify_size(p))
+    except BaseException:  # an error or Ctrl-C before the verdict: an unverified file is not left behind
+        out.unlink(missing_ok=True)
+        raise
+    passed = verify_passed(result)
+    if not passed:
+        out.unlink(missing_ok=True)
+    print(json.dumps({**result, "passed": passed}) if args.json else
+          f"{'wrote' if passed else 'removed'} {out} ({p.name}); ONNX Runtime vs eager softmax on {result['points']} "
+          f"points: argmax agreement {result['argmax_agreement']:.5f} (limit {MIN_ARGMAX_AGREEMENT}), max "
+          f"probability diff {result['max_abs_diff']:.3g} (limit {MAX_PROBABILITY_DIFF}): "
+          f"{'ok' if passed else 'FAILED'}")
     return 0 if passed else 1

@@ -247,9 +247,16 @@ def run(args) -> int:
             print(f"wrote {out} ({info.kind}, preset {info.preset}, "
                   f"{'dynamic size' if fixed_size is None else f'{fixed_size[0]} x {fixed_size[1]}'})")
         return 0
-    result = verify(model, out, fixed_size or (3 * STRIDE, 10 * STRIDE))
+    try:
+        result = verify(model, out, fixed_size or (3 * STRIDE, 10 * STRIDE))
+    except BaseException:  # an error or Ctrl-C before the verdict: an unverified file is not left behind
+        out.unlink(missing_ok=True)
+        raise
     passed = result["max_abs_diff"] <= MAX_ABS_DIFF and result["argmax_agreement"] >= MIN_ARGMAX_AGREEMENT
+    if not passed:  # as `epmf import --verify`: a file that failed is not left to be deployed
+        out.unlink(missing_ok=True)
     print(json.dumps(result) if args.json else
           f"max_abs_diff {result['max_abs_diff']:.3g} (limit {MAX_ABS_DIFF}), argmax_agreement "
-          f"{result['argmax_agreement']:.5f} (limit {MIN_ARGMAX_AGREEMENT}): {'ok' if passed else 'FAILED'}")
+          f"{result['argmax_agreement']:.5f} (limit {MIN_ARGMAX_AGREEMENT}): "
+          f"{'ok' if passed else f'FAILED; {out} removed'}")
     return 0 if passed else 1
