@@ -77,6 +77,34 @@ def test_merge_most_confident_view_wins_and_unseen_points_stay_zero():
     assert labels.dtype == np.uint16 and confidence.dtype == np.float32
 
 
+def test_merge_names_the_winning_view_and_its_pixel_in_the_camera_image():
+    from types import SimpleNamespace
+
+    from epmf_ros.core.fusion import merge_views_with_source, winning_pixels
+    from epmf_ros.core.geometry import CropWindow
+
+    views = [
+        ViewLabels(np.array([0, 1, 2]), np.array([5, 6, 7]), np.array([0.9, 0.4, 0.5], dtype=np.float32)),
+        ViewLabels(np.array([2, 3, 1]), np.array([8, 9, 3]), np.array([0.6, 0.7, 0.3], dtype=np.float32)),
+    ]
+    labels, confidence, source = merge_views_with_source(5, views)
+    assert source.tolist() == [0, 0, 1, 1, -1] and source.dtype == np.int16
+    # View "b": a window at row 10, col -4 (4 columns left of the image) of an image resized by half.
+    width = 8
+    inputs = [
+        SimpleNamespace(camera="a", index=views[0].index, window=CropWindow(0, 0, 4, width),
+                        pixel=np.array([0, 9, 31]), image_size=(4, 8), resize=(1.0, 1.0)),
+        SimpleNamespace(camera="b", index=views[1].index, window=CropWindow(10, -4, 4, width),
+                        pixel=np.array([5, 1 * width + 0, 2 * width + 7]), image_size=(40, 20), resize=(0.5, 0.5)),
+    ]
+    camera, row, col = winning_pixels(inputs, source, ("b", "a"))
+    assert camera.tolist() == [1, 1, 0, 0, -1] and camera.dtype == np.int16
+    # point 2 (won by b): window pixel (0, 5) -> resized (10, 1) -> image (floor(10.5 / .5), floor(1.5 / .5))
+    # point 3 (won by b): window pixel (1, 0) -> resized (11, -4): left of the image, -1
+    assert row.tolist() == [0, 1, 21, -1, -1] and col.tolist() == [0, 1, 3, -1, -1]
+    assert row.dtype == col.dtype == np.int32
+
+
 def test_non_finite_points_stay_index_aligned_and_unseen():
     points = np.array([[10, 0, 0, 1], [np.nan, 0, 0, 1], [10, np.inf, 0, 1], [12, 1, 0, 1]], dtype=np.float32)
     view = CameraView("cam", np.zeros((480, 640, 3), np.uint8), CAMERA, T_AXES)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -39,6 +40,8 @@ class ModelInputs:
     lidar: np.ndarray  # 1 x 5 x h x w, normalised
     rgb: np.ndarray  # 1 x 3 x h x w, normalised
     blank: bool  # the camera was silent: a blank image stands in
+    image_size: tuple[int, int] = (0, 0)  # (height, width) of the camera's own image, before any resize
+    resize: tuple[float, float] = (1.0, 1.0)  # (rows, cols) scale from that image to the one the window is in
 
 
 @dataclass(frozen=True)
@@ -56,15 +59,36 @@ class Segmentation:
     labels: np.ndarray  # N, uint16
     confidence: np.ndarray  # N, float32
     views: tuple[ModelInputs, ...]
-    # Which view labelled each point, as the merge decided it (None from callers that build one by hand):
-    camera: np.ndarray | None = None  # N, int16 index into the rig's cameras; -1 where no view labels the point
-    row: np.ndarray | None = None  # N, int32 pixel of the point in that camera's image; -1 where none or outside
-    col: np.ndarray | None = None  # it (a model's canvas may reach beyond the image)
+    # Which view labelled each point, as the merge decided it: N int16 positions in `views`, -1 where no view
+    # labels the point; and the rig's camera names, which `camera` indexes.
+    source: np.ndarray | None = None
+    rig_cameras: tuple[str, ...] = ()
 
     @property
     def seen(self) -> np.ndarray:
         """The points some camera labelled (label 0 alone cannot say: 0 is also a class id)."""
-        return self.camera >= 0
+        return self.source >= 0
+
+    @cached_property
+    def camera(self) -> np.ndarray:
+        """N int16: index into the rig's cameras of the view that labelled the point; -1 where none did."""
+        return self._pixels[0]
+
+    @cached_property
+    def row(self) -> np.ndarray:
+        """N int32: the point's row in that camera's own image (not the model's canvas); -1 where none
+        labelled it or the pixel lies outside the image (a canvas may reach beyond it)."""
+        return self._pixels[1]
+
+    @cached_property
+    def col(self) -> np.ndarray:
+        """N int32: the column, as `row`."""
+        return self._pixels[2]
+
+    @cached_property
+    def _pixels(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        # Computed on first use: the node publishes labels only and does not pay for this.
+        return winning_pixels(self.views, self.source, self.rig_cameras)
 
     @property
     def degraded(self) -> bool:
@@ -247,6 +271,8 @@ def prepare_view(
         lidar=lidar,
         rgb=rgb,
         blank=view.image is None,
+        image_size=(intrinsics.height, intrinsics.width),
+        resize=tuple(resize),
     )
 
 
@@ -280,14 +306,30 @@ def merge_views_with_source(n_points: int, views: Sequence[ViewLabels]
     return labels, confidence, source
 
 
-def image_pixels(inputs: ModelInputs, resize: tuple[float, float], width: int, height: int
+def winning_pixels(views: Sequence[ModelInputs], source: np.ndarray, rig_cameras: Sequence[str]
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per point, the rig camera whose view won the merge (`source`: position in `views`) and the point's
+    row and column in that camera's image; -1 for each where there is none."""
+    camera = np.full(len(source), -1, dtype=np.int16)
+    row = np.full(len(source), -1, dtype=np.int32)
+    col = np.full(len(source), -1, dtype=np.int32)
+    for k, inputs in enumerate(views):
+        won = source[inputs.index] == k
+        points = inputs.index[won]
+        height, width = inputs.image_size
+        row[points], col[points] = image_pixels(inputs.window, inputs.pixel[won], inputs.resize, width, height)
+        camera[points] = list(rig_cameras).index(inputs.camera)
+    return camera, row, col
+
+
+def image_pixels(window: CropWindow, pixel: np.ndarray, resize: tuple[float, float], width: int, height: int
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Row and column (int32) of each of the view's points in the camera's own image (width x height), from
-    its pixel in the model's window; -1 where that pixel lies outside the image. For a model that resizes
-    the image, the resized pixel's centre scaled back (exact to one resized pixel)."""
-    rows, cols = unflat_pixel(inputs.pixel, inputs.window.width)
-    rows = rows + inputs.window.row
-    cols = cols + inputs.window.col
+    """Row and column (int32) in the camera's own image (width x height) of flat pixels of the model's
+    window; -1 where a pixel lies outside the image. For a model that resizes the image, the resized
+    pixel's centre scaled back (exact to one resized pixel)."""
+    rows, cols = unflat_pixel(pixel, window.width)
+    rows = rows + window.row
+    cols = cols + window.col
     if resize != (1.0, 1.0):
         rows = np.floor((rows + 0.5) / resize[0])
         cols = np.floor((cols + 0.5) / resize[1])
@@ -344,21 +386,5 @@ class FusionPipeline:
         views = self.prepare(frame)
         per_view = [ViewLabels(v.index, *self.infer(v)) for v in views]
         labels, confidence, source = merge_views_with_source(len(frame.points), per_view)
-        camera, row, col = self.winning_pixels(frame, views, source)
-        return Segmentation(labels=labels, confidence=confidence, views=tuple(views), camera=camera, row=row,
-                            col=col)
-
-    def winning_pixels(self, frame: Frame, views: Sequence[ModelInputs], source: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per point, the rig camera whose view won the merge and the point's pixel in that camera's image."""
-        camera = np.full(len(source), -1, dtype=np.int16)
-        row = np.full(len(source), -1, dtype=np.int32)
-        col = np.full(len(source), -1, dtype=np.int32)
-        for k, inputs in enumerate(views):
-            won = source[inputs.index] == k
-            points = inputs.index[won]
-            intrinsics = frame.views[inputs.camera].intrinsics
-            rows, cols = image_pixels(inputs, self.rules[inputs.camera].resize, intrinsics.width, intrinsics.height)
-            camera[points] = self.rig.camera_names.index(inputs.camera)
-            row[points], col[points] = rows[won], cols[won]
-        return camera, row, col
+        return Segmentation(labels=labels, confidence=confidence, views=tuple(views), source=source,
+                            rig_cameras=tuple(self.rig.camera_names))
