@@ -232,3 +232,49 @@ def test_segment_frame_from_points_uses_the_node_pipeline(realdata):
     segmentation = FusionPipeline(rig, Engine(SHIPPED, threads=1))(frame)
     assert segmentation.camera.dtype == np.int16 and segmentation.row.dtype == np.int32
     assert (segmentation.seen == (segmentation.confidence > 0)).all()
+
+
+def test_segment_a_nuscenes_dataroot_labels_what_its_point_file_and_six_images_give(realdata, tmp_path, capsys):
+    """The nuScenes frame as a dataroot (--dataset --scene) and as --points with six --image: the same
+    labels, and as many points labelled as lie in some image (20,206, measured independently: README of
+    the real frames), each camera index one of the six."""
+    from .dataset_fixtures import nuscenes_from_realdata
+
+    frame = realdata / "nuscenes_n015_1532402927"
+    root = nuscenes_from_realdata(frame, tmp_path / "root")
+    model = tiny_model(tmp_path / "tiny.onnx")
+    common = ("--rig", CONFIG / "nuscenes.yaml", "--model", model)
+    rc, _, err = segment(capsys, *common, "--dataset", root, "--scene", "scene-real", "--out", tmp_path / "a")
+    assert rc == 0, err
+    cameras = load_rig(CONFIG / "nuscenes.yaml").camera_names
+    images = [f"--image={name}={frame / f'{name}.jpg'}" for name in cameras]
+    rc, _, err = segment(capsys, *common, "--points", frame / "LIDAR_TOP.bin", "--point-columns", 5, *images,
+                         "--out", tmp_path / "b")
+    assert rc == 0, err
+    (from_dataset,) = (tmp_path / "a" / "scene-real").glob("*.npz")
+    a, b = np.load(from_dataset), np.load(tmp_path / "b" / "LIDAR_TOP.npz")
+    assert len(a["label"]) == 34_688
+    assert abs(int((a["label"] >= 0).sum()) - 20_206) <= 2
+    assert set(np.unique(a["camera"])) == set(range(-1, 6))
+    for field in ("label", "camera", "row", "col"):
+        assert (a[field] == b[field]).mean() > 0.999, field
+
+
+def test_ctrl_c_stops_with_the_frames_written_whole_and_exit_130(small_dataset, tmp_path, capsys, monkeypatch):
+    from epmf_ros.core import fusion
+
+    root, rig_path, model = small_dataset
+    label = fusion.FusionPipeline.__call__
+    calls = []
+
+    def interrupted_at_the_second_frame(self, frame):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # what Ctrl-C raises in the main thread
+        return label(self, frame)
+
+    monkeypatch.setattr(fusion.FusionPipeline, "__call__", interrupted_at_the_second_frame)
+    rc, _, err = segment(capsys, "--dataset", root, "--rig", rig_path, "--model", model, "--out", tmp_path / "o")
+    assert rc == 130 and "interrupted: 1 of 3 frame(s) written" in err
+    written = sorted(p.name for p in (tmp_path / "o").rglob("*") if p.is_file())
+    assert written == ["000000.npz"]  # nothing half-written beside it

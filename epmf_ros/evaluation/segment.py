@@ -20,8 +20,10 @@ if TYPE_CHECKING:
     import numpy as np
 
     from epmf_ros.core.frame import Frame
+    from epmf_ros.core.fusion import Segmentation
     from epmf_ros.core.model_info import ModelInfo
     from epmf_ros.core.rig import Rig
+    from epmf_ros.evaluation.prediction_files import PointPredictions
 
 FORMAT_CHOICES = ("npz", "label", "pcd", "ply")  # epmf_ros.evaluation.prediction_files.FORMATS, unimported
 
@@ -218,11 +220,16 @@ def run(args) -> int:
     else:
         frames, total = bag_frames(args, rig)
     writer = FrameWriter(out, args.format, args.overlay, rig, engine.info, lut)
-    with tqdm(total=total, unit="frame", desc="segment", file=sys.stderr,
-              disable=args.no_progress or args.points is not None) as bar:
-        for named in frames:
-            writer.write(named, pipeline(named.frame))
-            bar.update(1)
+    try:
+        with tqdm(total=total, unit="frame", desc="segment", file=sys.stderr,
+                  disable=args.no_progress or args.points is not None) as bar:
+            for named in frames:
+                writer.write(named, pipeline(named.frame))
+                bar.update(1)
+    except KeyboardInterrupt:  # as play and record: say what is there, and exit 130
+        print(f"epmf segment: interrupted: {writer.frames} of {total} frame(s) written to {out} (each file whole)",
+              file=sys.stderr)
+        return 130
     if writer.frames == 0:
         raise InputError(f"no frame to label in {args.points or args.dataset or args.bag}")
     print(f"wrote {writer.frames} frame(s) as {args.format}{' with overlays' if args.overlay else ''} to {out}: "
@@ -238,7 +245,7 @@ class FrameWriter:
         self.out, self.format, self.overlay, self.rig, self.info, self.lut = out, fmt, overlay, rig, info, lut
         self.frames = self.points = self.labelled = 0
 
-    def write(self, named: NamedFrame, segmentation) -> None:
+    def write(self, named: NamedFrame, segmentation: Segmentation) -> None:
         from epmf_ros.base.image_files import write_image
         from epmf_ros.core.plausibility import empty_views_warning, extrinsic_warning
         from epmf_ros.evaluation import prediction_files as files
@@ -257,15 +264,12 @@ class FrameWriter:
         path = self.out / f"{named.name}.{self.format}"
         path.parent.mkdir(parents=True, exist_ok=True)
         partial = path.with_name(f".partial-{path.name}")  # same suffix: np.savez adds .npz to any other
-        if self.format == "npz":
-            files.write_npz(partial, predictions)
-        elif self.format == "label":
-            files.write_label(partial, predictions, self.lut)
-        elif self.format == "pcd":
-            files.write_pcd(partial, frame.points, predictions, self.info.palette)
-        else:
-            files.write_ply(partial, frame.points, predictions, self.info.palette)
-        os.replace(partial, path)
+        try:
+            self._write(partial, frame, predictions)
+            os.replace(partial, path)
+        except BaseException:  # a full disk or a Ctrl-C mid-file: no half-written file left behind
+            partial.unlink(missing_ok=True)
+            raise
         if self.overlay:
             for k, name in enumerate(self.rig.camera_names):
                 if name in frame.views:
@@ -275,3 +279,15 @@ class FrameWriter:
         self.frames += 1
         self.points += len(predictions.label)
         self.labelled += int((predictions.label >= 0).sum())
+
+    def _write(self, path: Path, frame: Frame, predictions: PointPredictions) -> None:
+        from epmf_ros.evaluation import prediction_files as files
+
+        if self.format == "npz":
+            files.write_npz(path, predictions)
+        elif self.format == "label":
+            files.write_label(path, predictions, self.lut)
+        elif self.format == "pcd":
+            files.write_pcd(path, frame.points, predictions, self.info.palette)
+        else:
+            files.write_ply(path, frame.points, predictions, self.info.palette)
