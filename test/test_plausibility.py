@@ -148,3 +148,34 @@ def test_config_kitti_names_the_kitti_model_not_the_synthetic_one():
     from .conftest import CONFIG
 
     assert load_rig(CONFIG / "kitti.yaml").model_path.name == "pmf_semantickitti.onnx"
+
+
+def test_the_node_names_the_synthetic_model_on_the_nuscenes_rig_at_start_up(tmp_path):
+    import os
+    import random
+    import signal
+    import time
+    from pathlib import Path
+
+    pytest.importorskip("rclpy")
+    from .conftest import CONFIG
+
+    segmenter = Path(sys.executable).parent / "segmenter"
+    if not segmenter.exists():
+        pytest.skip(f"{segmenter} not installed")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    log = tmp_path / "stderr.txt"
+    with open(log, "w") as handle:
+        process = subprocess.Popen([str(segmenter), "--ros-args", "--params-file", str(CONFIG / "nuscenes.yaml"),
+                                    "-p", f"model.path:={REPO / 'models' / 'epmf_synthetic.onnx'}"],
+                                   stdout=handle, stderr=subprocess.STDOUT, env=env)
+        try:
+            deadline = time.monotonic() + 90
+            while time.monotonic() < deadline and process.poll() is None and "segmenting" not in log.read_text():
+                time.sleep(0.2)
+        finally:
+            process.send_signal(signal.SIGINT)
+            process.wait(timeout=30)
+    text = log.read_text()
+    assert "lidar.feature_frame is camera, the model was trained on lidar-frame features" in text, text
+    assert "lidar.normalization (this LiDAR's statistics) is not the model's" in text
