@@ -113,7 +113,7 @@ def test_saved_predictions_are_index_aligned_and_numbered_in_order(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"{i:06d}_frame_0.npz" for i in range(4)]
     for i, sample in enumerate(samples):
         data = np.load(tmp_path / f"{i:06d}_frame_0.npz")
-        np.testing.assert_array_equal(data["pred"], sample.recorded)
+        np.testing.assert_array_equal(data["label"], sample.recorded)
         np.testing.assert_array_equal(data["gt"], sample.gt)
         np.testing.assert_allclose(data["range_m"], np.linalg.norm(sample.frame.points[:, :3], axis=1), rtol=1e-6)
     assert merged.accumulators["t"].frames == 4
@@ -308,7 +308,7 @@ def test_workers_and_saved_predictions_match_a_single_process(tmp_path, capsys, 
     for i, (range_m, gt, scored) in enumerate(truths[0] + truths[1]):  # bags in command-line order
         saved = np.load(tmp_path / "saved" / files[i])
         np.testing.assert_array_equal(saved["gt"], np.where(scored, gt, 0))
-        np.testing.assert_array_equal(saved["pred"], gt[::-1])
+        np.testing.assert_array_equal(saved["label"], gt[::-1])
         np.testing.assert_allclose(saved["range_m"], range_m, rtol=1e-6)
 
 
@@ -452,15 +452,16 @@ def test_sim_bag_wrong_predictor_scores_what_we_count_by_hand(tmp_path, capsys, 
         (path,) = (tmp_path / "npz").glob(f"{i:06d}_bag_*.npz")
         saved = np.load(path)
         np.testing.assert_array_equal(saved["gt"], np.where(scored, g, 0))
-        np.testing.assert_array_equal(saved["pred"], wrong(g, r))
+        np.testing.assert_array_equal(saved["label"], wrong(g, r))
 
 
 # --- a dataset folder through a real (tiny, hand-built) ONNX model and the Engine ----------------------
 
 
-def tiny_model(path):
+def tiny_model(path, info=None):
     """An ONNX graph with the exported models' contract: label = argmax over the five LiDAR channels,
-    confidence = its softmax probability (the rgb input is read, times zero)."""
+    confidence = its softmax probability (the rgb input is read, times zero); `info`: other metadata (a
+    profile's input contract)."""
     onnx = pytest.importorskip("onnx")
     from onnx import TensorProto, helper
 
@@ -490,9 +491,9 @@ def tiny_model(path):
                      helper.make_tensor("flat", TensorProto.INT64, [1], [-1])],
     )
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    info = ModelInfo(kind="epmf", classes=CLASS_NAMES, palette=CLASS_COLORS, lidar_mean=(10.0, 9.0, 0.0, -1.2, 0.4),
-                     lidar_std=(5.0, 5.0, 4.0, 0.5, 0.2), image_mean=IMAGE_MEAN, image_std=IMAGE_STD,
-                     fixed_size=None)
+    info = info or ModelInfo(kind="epmf", classes=CLASS_NAMES, palette=CLASS_COLORS,
+                             lidar_mean=(10.0, 9.0, 0.0, -1.2, 0.4), lidar_std=(5.0, 5.0, 4.0, 0.5, 0.2),
+                             image_mean=IMAGE_MEAN, image_std=IMAGE_STD, fixed_size=None)
     helper.set_model_props(model, {METADATA_KEY: info.to_json()})
     onnx.save(model, path)
     return path
@@ -526,9 +527,10 @@ def test_dataset_folder_through_the_engine_matches_the_pipeline(tmp_path, capsys
     for i, frame_id in enumerate(sequence.frame_ids):
         (path,) = (tmp_path / "npz").glob(f"{i:06d}_00_*.npz")  # run order, sequence, stamp from times.txt
         saved = np.load(path)
-        expected = pipeline(load_frame(sequence, frame_id, rig)).labels
-        np.testing.assert_array_equal(saved["pred"], expected)
-        assert (saved["pred"] != 0).sum() > 100
+        segmentation = pipeline(load_frame(sequence, frame_id, rig))
+        expected = np.where(segmentation.seen, segmentation.labels.astype(np.int32), -1)
+        np.testing.assert_array_equal(saved["label"], expected)
+        assert (saved["label"] > 0).sum() > 100
 
 
 def test_a_model_beside_recorded_labels_on_a_two_camera_bag(tmp_path, capsys, bag_rig):
@@ -609,3 +611,66 @@ def test_an_inverted_extrinsic_is_named_at_the_first_frame(tmp_path, capsys):
     rc, _, err = eval_cli(capsys, [tmp_path / "bag"], rig, tmp_path / "r", "--predictions-topic", PRED_TOPIC)
     assert rc == 0 and err.count("epmf eval: warning: camera front: only") == 1, err
     assert "the inverse of its T_cam_lidar puts" in err and "camera left" not in err
+
+
+def test_saved_predictions_tell_unseen_points_from_class_0_and_keep_confidence_and_pixel(tmp_path):
+    """Issue 26, defect 1: `--save-predictions` wrote uint16 `pred` with 0 where no camera saw the point (the
+    value of class 0) and no confidence. Now: label int32 -1 there, confidence, camera, row, col, and gt."""
+    from epmf_ros.core.engine import Engine
+    from epmf_ros.datasets.semantickitti import load_frame, open_sequence
+    from epmf_ros.tools.cli import main
+
+    from . import nn_helpers
+
+    root = nn_helpers.write_folder(tmp_path / "data", frames=2)
+    rig_path = nn_helpers.write_rig(tmp_path / "rig.yaml")
+    model = tiny_model(tmp_path / "tiny.onnx")
+    assert main(["eval", "--dataset", str(root), "--rig", str(rig_path), "--model", str(model), "--no-progress",
+                 "--report", str(tmp_path / "report"), "--save-predictions", str(tmp_path / "npz")]) == 0
+    rig = load_rig(rig_path)
+    pipeline = FusionPipeline(rig, Engine(model, threads=1))
+    sequence = open_sequence(root / "sequences" / "00")
+    for i, frame_id in enumerate(sequence.frame_ids):
+        (path,) = (tmp_path / "npz").glob(f"{i:06d}_00_*.npz")
+        saved = np.load(path)
+        assert {"label", "confidence", "camera", "row", "col", "gt", "range_m"} <= set(saved.files)
+        assert saved["label"].dtype == np.int32 and saved["confidence"].dtype == np.float32
+        assert saved["camera"].dtype == np.int16 and saved["row"].dtype == saved["col"].dtype == np.int32
+        segmentation = pipeline(load_frame(sequence, frame_id, rig))
+        seen = np.zeros(len(segmentation.labels), dtype=bool)
+        for view in segmentation.views:
+            seen[view.index] = True
+        assert 0 < seen.sum() < len(seen)  # some points lie outside the camera
+        np.testing.assert_array_equal(saved["label"], np.where(seen, segmentation.labels.astype(np.int32), -1))
+        np.testing.assert_array_equal(saved["camera"], np.where(seen, 0, -1))
+        assert (saved["confidence"][~seen] == 0).all() and (saved["confidence"][seen] > 0).all()
+        assert ((saved["row"] >= 0) == seen).all() and ((saved["col"] >= 0) == seen).all()
+        assert len(saved["gt"]) == len(seen)
+
+
+def test_an_eval_that_scores_nothing_exits_1_naming_why(tmp_path, capsys):
+    """Issue 26, defect 2: ground truth all 0, or no labelled point in any camera's view, wrote an empty
+    report and exited 0."""
+    from epmf_ros.tools.cli import main
+
+    from . import nn_helpers
+
+    root = nn_helpers.write_folder(tmp_path / "data", frames=2)
+    rig_path = nn_helpers.write_rig(tmp_path / "rig.yaml")
+    model = tiny_model(tmp_path / "tiny.onnx")
+    labels = sorted((root / "sequences" / "00" / "labels").glob("*.label"))
+    for path in labels:
+        np.zeros(len(np.fromfile(path, dtype=np.uint32)), dtype=np.uint32).tofile(path)
+    common = ["eval", "--dataset", str(root), "--rig", str(rig_path), "--model", str(model), "--no-progress"]
+    assert main([*common, "--report", str(tmp_path / "zero")]) == 1
+    err = capsys.readouterr().err
+    assert "no point scored" in err and "ground truth of the 2 frames is 0 (unlabelled) everywhere" in err
+    assert not (tmp_path / "zero" / "report.json").exists()
+    for path in sorted((root / "sequences" / "00" / "velodyne").glob("*.bin")):  # every point behind the camera
+        points = np.fromfile(path, dtype=np.float32).reshape(-1, 4)
+        points[:, 0] = -np.abs(points[:, 0]) - 1
+        points.tofile(path)
+        np.full(len(points), 40, dtype=np.uint32).tofile(root / "sequences" / "00" / "labels" / f"{path.stem}.label")
+    assert main([*common, "--report", str(tmp_path / "behind")]) == 1
+    err = capsys.readouterr().err
+    assert "no point scored" in err and "none of the 2 frames' labelled points lies in a camera's view" in err

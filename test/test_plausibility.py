@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -82,3 +85,97 @@ def test_an_identity_extrinsic_is_named(tmp_path, capsys):
     assert epmf(["overlay", "--rig", str(rig), "--points", str(tmp_path / "points.bin"), "--out",
                  str(tmp_path / "o")]) == 0
     assert "camera front: only 0.0% of the points fall in its view: check its T_cam_lidar" in capsys.readouterr().err
+
+
+# --- issue 26, defect 12: a model made for another rig says so (node start-up, overlay --model, segment) ---
+
+def test_the_synthetic_model_on_the_six_camera_nuscenes_rig_is_named_by_overlay(realdata, tmp_path):
+    from .conftest import CONFIG, REPO
+    from .test_realdata import NUSCENES
+
+    frame = realdata / NUSCENES
+    points = np.fromfile(frame / "LIDAR_TOP.bin", dtype=np.float32)
+    result = subprocess.run(
+        [sys.executable, "-m", "epmf_ros.tools.cli", "overlay", "--rig", str(CONFIG / "nuscenes.yaml"),
+         "--points", str(frame / "LIDAR_TOP.bin"), "--point-columns", "5", "--out", str(tmp_path / "o"),
+         "--model", str(REPO / "models" / "epmf_synthetic.onnx")],
+        capture_output=True, text=True, timeout=300)
+    assert len(points) and result.returncode == 0, result.stderr
+    assert "lidar.feature_frame is camera, the model was trained on lidar-frame features" in result.stderr
+    assert "lidar.normalization (this LiDAR's statistics) is not the model's" in result.stderr
+
+
+def test_the_kitti_pmf_contract_on_the_nuscenes_rig_names_the_cameras_it_keeps_no_point_of(realdata, tmp_path,
+                                                                                             capsys):
+    from epmf_ros.core.profiles import PROFILES, profile_info
+    from epmf_ros.tools.cli import main
+
+    from .conftest import CONFIG
+    from .test_evaluate import tiny_model
+    from .test_realdata import NUSCENES
+
+    frame = realdata / NUSCENES
+    model = tiny_model(tmp_path / "pmf.onnx", profile_info(PROFILES["semantickitti-pmf"]))
+    images = [f"--image={c}={frame / f'{c}.jpg'}" for c in ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT",
+                                                              "CAM_BACK", "CAM_BACK_LEFT", "CAM_FRONT_LEFT")]
+    rc = main(["segment", "--rig", str(CONFIG / "nuscenes.yaml"), "--model", str(model), "--points",
+               str(frame / "LIDAR_TOP.bin"), "--point-columns", "5", *images, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "cameras CAM_BACK_LEFT, CAM_FRONT_LEFT: the model's input contract keeps no point" in err
+    assert "lidar.feature_frame is camera" in err
+
+
+def test_a_model_of_another_class_set_than_the_rig_names_is_refused():
+    from dataclasses import replace
+
+    from epmf_ros.core.plausibility import model_rig_warnings
+    from epmf_ros.core.profiles import PROFILES, profile_info
+    from epmf_ros.core.rig import load_rig
+
+    from .conftest import CONFIG
+
+    rig = replace(load_rig(CONFIG / "kitti.yaml"), classes_given=True)
+    info = profile_info(PROFILES["nuscenes-epmf"])
+    with pytest.raises(InputError, match="the rig names 20 classes, the model has 17"):
+        model_rig_warnings(rig, info)
+    assert model_rig_warnings(rig, profile_info(PROFILES["semantickitti-pmf"])) == []
+
+
+def test_config_kitti_names_the_kitti_model_not_the_synthetic_one():
+    from epmf_ros.core.rig import load_rig
+
+    from .conftest import CONFIG
+
+    assert load_rig(CONFIG / "kitti.yaml").model_path.name == "pmf_semantickitti.onnx"
+
+
+def test_the_node_names_the_synthetic_model_on_the_nuscenes_rig_at_start_up(tmp_path):
+    import os
+    import random
+    import signal
+    import time
+    from pathlib import Path
+
+    pytest.importorskip("rclpy")
+    from .conftest import CONFIG
+
+    segmenter = Path(sys.executable).parent / "segmenter"
+    if not segmenter.exists():
+        pytest.skip(f"{segmenter} not installed")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    log = tmp_path / "stderr.txt"
+    with open(log, "w") as handle:
+        process = subprocess.Popen([str(segmenter), "--ros-args", "--params-file", str(CONFIG / "nuscenes.yaml"),
+                                    "-p", f"model.path:={REPO / 'models' / 'epmf_synthetic.onnx'}"],
+                                   stdout=handle, stderr=subprocess.STDOUT, env=env)
+        try:
+            deadline = time.monotonic() + 90
+            while time.monotonic() < deadline and process.poll() is None and "segmenting" not in log.read_text():
+                time.sleep(0.2)
+        finally:
+            process.send_signal(signal.SIGINT)
+            process.wait(timeout=30)
+    text = log.read_text()
+    assert "lidar.feature_frame is camera, the model was trained on lidar-frame features" in text, text
+    assert "lidar.normalization (this LiDAR's statistics) is not the model's" in text

@@ -29,6 +29,7 @@ from epmf_ros.core.labels import LEARNING_MAPS, learning_lut
 from epmf_ros.core.metrics import DEFAULT_EDGES, MetricsAccumulator, confusion_matrix, mean_iou
 from epmf_ros.core.plausibility import extrinsic_warning
 from epmf_ros.core.rig import Rig, load_rig
+from epmf_ros.evaluation.prediction_files import PointPredictions, from_recorded, from_segmentation, write_npz
 from epmf_ros.evaluation.settings import PROTOCOLS, Settings
 from epmf_ros.evaluation.sources import Sample, Task, open_samples, warn
 
@@ -76,6 +77,7 @@ class Partial:
     saved: dict[str, list[Path]] = field(default_factory=dict)  # model name -> npz files, in frame order
     skipped: Counter = field(default_factory=Counter)  # frames not scored, by reason
     rows: list[FrameRow] = field(default_factory=list)  # per frame, with Settings.per_frame
+    labelled: int = 0  # ground-truth points not 0 before the camera-view mask (why nothing was scored)
 
     def merge(self, other: Partial) -> Partial:
         return Partial(
@@ -85,6 +87,7 @@ class Partial:
             {name: files + other.saved.get(name, []) for name, files in self.saved.items()},
             self.skipped + other.skipped,
             self.rows + other.rows,
+            self.labelled + other.labelled,
         )
 
 
@@ -142,27 +145,27 @@ class TimedEngine:
             self._times.add("inference", time.perf_counter() - start)
 
 
-Predictor = Callable[[Sample], np.ndarray]
+Predictor = Callable[[Sample], PointPredictions]
 
 
 def model_predictor(pipeline: FusionPipeline, times: StageTimes) -> Predictor:
-    """The node's path, FusionPipeline(frame).labels; its time less the engine's is preprocessing."""
+    """The node's path, FusionPipeline(frame); its time less the engine's is preprocessing."""
 
-    def predict(sample: Sample) -> np.ndarray:
+    def predict(sample: Sample) -> PointPredictions:
         inference_before = times.seconds["inference"]
         start = time.perf_counter()
-        labels = pipeline(sample.frame).labels
+        predictions = from_segmentation(pipeline(sample.frame))
         elapsed = time.perf_counter() - start
         times.add("preprocess", elapsed - (times.seconds["inference"] - inference_before))
-        return labels
+        return predictions
 
     return predict
 
 
-def recorded_predictor(sample: Sample) -> np.ndarray:
+def recorded_predictor(sample: Sample) -> PointPredictions:
     if sample.recorded is None:
         raise InputError("no recorded prediction for a frame (the predictions topic has no cloud at its stamp)")
-    return sample.recorded
+    return from_recorded(sample.recorded)
 
 
 def load_engine(path: str, rig: Rig, threads: int | None, warmup: bool = True) -> Engine:
@@ -205,11 +208,15 @@ def point_range(points: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
 
 
-def in_camera_view(samples: Iterable[Sample], rig: Rig, info: object | None = None) -> Iterator[Sample]:
+def in_camera_view(samples: Iterable[Sample], rig: Rig, info: object | None = None,
+                   counts: Counter | None = None) -> Iterator[Sample]:
     """Score only the points some camera sees (as the model's input contract keeps them, given its
     `info`), as the paper's front-view protocol (SemanticKITTI-FV): a fusion network leaves the rest
-    unlabelled by design, so their ground truth becomes 0 (ignored)."""
+    unlabelled by design, so their ground truth becomes 0 (ignored). `counts["labelled"]` receives the
+    labelled points before that mask."""
     for k, sample in enumerate(samples):
+        if counts is not None:
+            counts["labelled"] += int(np.count_nonzero(sample.gt))
         if k == 0:  # a wrong extrinsic scores (almost) nothing: say so at the first frame, not in the table
             for view in sample.frame.views.values():
                 if warning := extrinsic_warning(sample.frame.points, view, rig.min_depth):
@@ -229,7 +236,7 @@ def score_samples(
     progress: Callable[[int], None] | None = None,
     per_frame: bool = False,
 ) -> Partial:
-    """Score every predictor on every sample; `save(frame_index, name, pred, gt, range_m, tag)` keeps them
+    """Score every predictor on every sample; `save(frame_index, name, predictions, gt, range_m, tag)` keeps them
     (tag: the frame's source and stamp); `per_frame` keeps a FrameRow per frame and predictor."""
     times = times or StageTimes()
     partial = Partial({name: MetricsAccumulator(n_classes, edges) for name in predictors}, times,
@@ -248,7 +255,8 @@ def score_samples(
         range_m = point_range(sample.frame.points)
         times.add("metrics", time.perf_counter() - start)
         for name, predict in predictors.items():
-            pred = predict(sample)
+            predictions = predict(sample)
+            pred = predictions.scored
             if len(pred) != n_points:
                 raise InputError(f"{name}: {len(pred)} predicted labels for a cloud of {n_points} points")
             start = time.perf_counter()
@@ -262,7 +270,7 @@ def score_samples(
             if save is not None:
                 start = time.perf_counter()
                 tag = f"{safe_name(sample.source) if sample.source else 'frame'}_{sample.frame.stamp_ns}"
-                partial.saved[name].append(save(partial.frames, name, pred, sample.gt, range_m, tag))
+                partial.saved[name].append(save(partial.frames, name, predictions, sample.gt, range_m, tag))
                 times.add("save", time.perf_counter() - start)
         partial.frames += 1
         if progress is not None:
@@ -271,12 +279,13 @@ def score_samples(
 
 
 def _saver(directory: Path, task_index: int, several: bool):
-    def save(frame: int, name: str, pred: np.ndarray, gt: np.ndarray, range_m: np.ndarray, tag: str = "") -> Path:
+    def save(frame: int, name: str, predictions: PointPredictions, gt: np.ndarray, range_m: np.ndarray,
+             tag: str = "") -> Path:
         folder = directory / safe_name(name) if several else directory
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / f".part-{task_index:04d}-{frame:06d}_{tag}.npz"
-        np.savez(path, pred=pred.astype(np.uint16), gt=gt.astype(np.uint16), range_m=range_m.astype(np.float32))
-        return path
+        # `epmf segment`'s npz fields, with the ground truth (training ids) and the range beside them
+        return write_npz(path, predictions, gt=gt.astype(np.uint16), range_m=range_m.astype(np.float32))
 
     return save
 
@@ -299,11 +308,24 @@ def run_task(task: Task, task_index: int, settings: Settings, progress: Callable
     if settings.save_dir:
         save = _saver(Path(settings.save_dir), task_index, several=len(predictors) > 1)
     skipped: Counter = Counter()
-    samples = in_camera_view(open_samples(task, settings, rig, lut, skipped), rig, info)
+    counts: Counter = Counter()
+    samples = in_camera_view(open_samples(task, settings, rig, lut, skipped), rig, info, counts)
     partial = score_samples(samples, predictors, len(classes),
                             settings.edges, times, save, settings.max_frames, progress, settings.per_frame)
     partial.skipped = skipped
+    partial.labelled = counts["labelled"]
     return partial
+
+
+def nothing_scored(result: Partial) -> str | None:
+    """Why no predictor scored a single point (a report of empty tables would say nothing); None if some did."""
+    if any(acc.overall.sum() for acc in result.accumulators.values()):
+        return None
+    if result.labelled == 0:
+        return (f"the ground truth of the {result.frames} frames is 0 (unlabelled) everywhere "
+                "(check --label-map, or --gt-topic for a bag)")
+    return (f"none of the {result.frames} frames' labelled points lies in a camera's view ({result.labelled} "
+            "labelled points: check the rig's T_cam_lidar and intrinsics, e.g. with `epmf overlay`)")
 
 
 def protocol_rig(rig: Rig, protocol: str) -> Rig:

@@ -254,11 +254,18 @@ def run(args) -> int:
         if not args.json:
             print(wrote)
         return 0
-    result = verify(model, out, fixed_size or (3 * STRIDE, 10 * STRIDE))
+    try:
+        result = verify(model, out, fixed_size or (3 * STRIDE, 10 * STRIDE))
+    except BaseException:  # an error or Ctrl-C before the verdict: an unverified file is not left behind
+        out.unlink(missing_ok=True)
+        raise
     passed = result["max_abs_diff"] <= MAX_ABS_DIFF and result["argmax_agreement"] >= MIN_ARGMAX_AGREEMENT
+    if not passed:  # as `epmf import --verify`: a file that failed is not left to be deployed
+        out.unlink(missing_ok=True)
     print(json.dumps(result) if args.json else
           f"max_abs_diff {result['max_abs_diff']:.3g} (limit {MAX_ABS_DIFF}), argmax_agreement "
-          f"{result['argmax_agreement']:.5f} (limit {MIN_ARGMAX_AGREEMENT}): {'ok' if passed else 'FAILED'}")
+          f"{result['argmax_agreement']:.5f} (limit {MIN_ARGMAX_AGREEMENT}): "
+          f"{'ok' if passed else f'FAILED; {out} removed'}")
     if passed and not args.json:
         print(wrote)  # after the check: a file that failed it is no result
     return 0 if passed else 1
