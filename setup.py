@@ -25,6 +25,7 @@ setup(
     entry_points={
         "console_scripts": [
             "segmenter = epmf_ros.ros.node:main",
+            "segmenter_managed = epmf_ros.ros.managed:main_managed",
             "epmf = epmf_ros.tools.cli:main",
         ],
     },

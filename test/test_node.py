@@ -233,7 +233,7 @@ def assert_matches(cloud, points, seg):
 
 
 @pytest.mark.parametrize("override, words", [
-    ({"sync.slop": -1.0}, "sync.slop: expected a number >= 0.0, got -1.0"),
+    ({"sync.slop": -1.0}, "sync.slop: -1.0 is below the minimum 0.0"),
     ({"sync.slpo": 0.1}, "sync.slpo: unknown key"),
     ({"model.path": "missing.onnx"}, "model.path: file not found"),
     ({"camera.front.T_cam_lidar": [1.0] * 15}, "expected 16 values"),
@@ -287,18 +287,22 @@ def test_ros2_param_describe_shows_each_parameters_type_and_range_from_the_table
     assert tester.spin_until(future.done, 10)
     slop, stride, extrinsic = future.result().descriptors
     specs = {spec.name: spec for spec in parameter_specs(list(rh.CAMERAS))}
-    assert slop.type == ParameterType.PARAMETER_DOUBLE and slop.read_only
-    assert slop.floating_point_range[0].from_value == specs["sync.slop"].minimum
+    assert slop.type == ParameterType.PARAMETER_DOUBLE and not slop.read_only
+    low, high = specs["sync.slop"].minimum, specs["sync.slop"].maximum
+    assert slop.additional_constraints.startswith(f"{low} <= value <= {high}; live")
     assert slop.description == specs["sync.slop"].description
     assert stride.type == ParameterType.PARAMETER_INTEGER
-    assert stride.integer_range[0].from_value == specs["crop.stride"].minimum
+    assert stride.additional_constraints.startswith(f"{specs['crop.stride'].minimum} <= value; read-only")
     assert extrinsic.type == ParameterType.PARAMETER_DOUBLE_ARRAY
-    # Read once at start: a set is refused rather than silently ignored.
+    # Read once at start: a set is refused, saying why, rather than silently ignored.
     setter = tester.node.create_client(SetParameters, "/segmenter/set_parameters")
     assert setter.wait_for_service(timeout_sec=10)
-    future = setter.call_async(SetParameters.Request(parameters=[Parameter("sync.slop", value=0.2).to_parameter_msg()]))
+    stride_16 = Parameter("crop.stride", value=16).to_parameter_msg()
+    future = setter.call_async(SetParameters.Request(parameters=[stride_16]))
     assert tester.spin_until(future.done, 10)
-    assert not future.result().results[0].successful
+    (result,) = future.result().results
+    assert not result.successful and result.reason == \
+        "crop.stride is read-only on a running node: restart it with the new rig file"
 
 
 def test_silent_camera_gives_a_blank_view(live):

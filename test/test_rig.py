@@ -167,9 +167,14 @@ def test_the_parser_takes_each_parameters_type_and_bounds_from_the_table(spec):
         rig_from_parameters({**minimal_values(), spec.name: WRONG_TYPE[spec.kind]})
     if spec.minimum is not None:
         below = spec.minimum - 1
-        with pytest.raises(InputError, match=re.escape(f"{spec.name}: expected ") + f".* >= {spec.minimum}, got"):
+        with pytest.raises(InputError, match=re.escape(f"{spec.name}: {below!r} is below the minimum {spec.minimum}")):
             rig_from_parameters({**minimal_values(), spec.name: below})
         rig_from_parameters({**minimal_values(), spec.name: spec.minimum})  # the bound itself is in range
+    if spec.maximum is not None:
+        above = spec.maximum + 1
+        with pytest.raises(InputError, match=re.escape(f"{spec.name}: {above!r} is above the maximum {spec.maximum}")):
+            rig_from_parameters({**minimal_values(), spec.name: above})
+        rig_from_parameters({**minimal_values(), spec.name: spec.maximum})
 
 
 def same_fields(a, b) -> list[str]:
@@ -195,9 +200,9 @@ def test_a_changed_table_entry_changes_the_parser_and_the_ros_descriptor(monkeyp
     monkeypatch.setattr(rig_params, "RIG_PARAMETERS", changed)
     rig = rig_from_parameters(minimal_values())
     assert rig.sync.slop == 0.07 and rig.lidar_topic == 7  # defaults
-    with pytest.raises(InputError, match=r"sync.slop: expected a number >= 0.02, got 0.01"):
+    with pytest.raises(InputError, match=r"sync.slop: 0.01 is below the minimum 0.02"):
         rig_from_parameters({**minimal_values(), "sync.slop": 0.01})
-    with pytest.raises(InputError, match=r"sync.slop: expected a number <= 0.5, got 0.6"):
+    with pytest.raises(InputError, match=r"sync.slop: 0.6 is above the maximum 0.5"):
         rig_from_parameters({**minimal_values(), "sync.slop": 0.6})
     with pytest.raises(InputError, match=r"lidar.topic: expected an integer, got '/points'"):  # type
         rig_from_parameters({**minimal_values(), "lidar.topic": "/points"})
@@ -209,15 +214,39 @@ def test_a_changed_table_entry_changes_the_parser_and_the_ros_descriptor(monkeyp
 
     specs = {spec.name: spec for spec in rig_params.parameter_specs(["front"])}
     slop = descriptor(specs["sync.slop"])
-    assert slop.type == ParameterType.PARAMETER_DOUBLE and slop.read_only
-    assert (slop.floating_point_range[0].from_value, slop.floating_point_range[0].to_value) == (0.02, 0.5)
+    assert slop.type == ParameterType.PARAMETER_DOUBLE
+    assert slop.additional_constraints.startswith("0.02 <= value <= 0.5; ")
     assert slop.description == specs["sync.slop"].description
     assert descriptor(specs["lidar.topic"]).type == ParameterType.PARAMETER_INTEGER
     stride = descriptor(specs["crop.stride"])
-    assert stride.type == ParameterType.PARAMETER_INTEGER and stride.integer_range[0].from_value == 1
+    assert stride.type == ParameterType.PARAMETER_INTEGER and stride.additional_constraints.startswith("1 <= value; ")
     assert descriptor(specs["camera.front.T_cam_lidar"]).type == ParameterType.PARAMETER_DOUBLE_ARRAY
 
 
 def test_the_labels_topic_is_the_nodes_private_topic_resolved():
     assert rig_from_parameters(flatten(MINIMAL)).labels_topic == "/segmenter/labels"
     assert rig_from_parameters({**flatten(MINIMAL), "output.topic": "/out"}).labels_topic == "/out"
+
+
+def test_live_values_change_only_the_live_fields_and_refusals_name_the_reason():
+    from epmf_ros.core.rig import with_live_values
+
+    rig = rig_from_parameters(minimal_values())
+    live = with_live_values(rig, {"sync.slop": 0.1, "camera.front.time_offset": -0.02, "output.overlay": True,
+                                  "output.max_pending": 3, "diagnostics.period": 0.25, "sync.lidar_timeout": 2.0})
+    assert (live.sync.slop, live.sync.lidar_timeout, live.camera("front").time_offset) == (0.1, 2.0, -0.02)
+    assert (live.overlay, live.max_pending, live.diagnostics_period) == (True, 3, 0.25)
+    assert same_fields(rig, live) == ["cameras", "sync", "overlay", "max_pending", "diagnostics_period"]
+    with pytest.raises(KeyError):
+        with_live_values(rig, {"crop.stride": 16})
+
+    pytest.importorskip("rcl_interfaces")
+    from epmf_ros.ros.parameters import refusal
+
+    specs = {spec.name: spec for spec in parameter_specs(["front"])}
+    assert refusal(specs, "sync.slop", 2.0) == "sync.slop: 2.0 is above the maximum 1.0"
+    assert refusal(specs, "sync.slop", 0.2) is None
+    assert refusal(specs, "camera.front.time_offset", float("nan")).startswith("camera.front.time_offset: expected")
+    assert refusal(specs, "crop.stride", 16) == \
+        "crop.stride is read-only on a running node: restart it with the new rig file"
+    assert refusal(specs, "use_sim_time", True) is None  # rclpy's own

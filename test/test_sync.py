@@ -153,3 +153,18 @@ def test_reset_after_time_jumps_back_keeps_stats_and_info():
     sync.reset()
     (out,) = sync.add_image("a", 0, "img") + sync.add_cloud(0, "again")
     assert out.matches["a"].image == "img" and out.infos == {"a": "info"} and sync.stats.emitted == 2
+
+
+def test_retune_moves_queued_images_with_a_new_offset_and_widens_the_slop():
+    """A live `ros2 param set` of a camera's time_offset or the slop: the next cloud matches by the new values,
+    the images already queued included."""
+    sync = ApproximateSync(["a"], slop=0.01, camera_timeout=0.5)
+    sync.add_image("a", 60 * MS, "late camera")  # stamped 60 ms after the sweep it belongs to
+    sync.retune(slop=0.01, camera_timeout=0.5, time_offsets={"a": -0.06})
+    (out,) = sync.add_cloud(0, "c") + sync.add_image("a", 160 * MS, "next")
+    assert out.matches["a"].image == "late camera"
+    sync.retune(slop=0.2, camera_timeout=0.5, time_offsets={"a": 0.0})
+    (out,) = sync.add_cloud(300 * MS, "c2") + sync.add_image("a", 600 * MS, "far")
+    assert out.matches["a"].image == "next"  # 140 ms off: outside the old slop, inside the new one
+    with pytest.raises(ValueError, match="unknown cameras: b"):
+        sync.retune(slop=0.01, camera_timeout=0.5, time_offsets={"b": 0.0})

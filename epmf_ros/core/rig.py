@@ -9,7 +9,7 @@ the dotted parameter names ROS 2 uses (`camera.front.image_topic`).
 from __future__ import annotations
 
 import difflib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +37,7 @@ from epmf_ros.core.rig_params import (
 __all__ = [  # the table's names too, for the modules that import them from here
     "CAMERA_PARAMETERS", "KITTI_LIDAR_MEAN", "KITTI_LIDAR_STD", "MAX_IMAGE_PIXELS", "NODE_NAME",
     "RIG_PARAMETERS", "Camera", "ParamSpec", "Rig", "SyncSettings", "flatten", "load_rig", "parameter_specs",
-    "rig_document", "rig_from_parameters",
+    "rig_document", "rig_from_parameters", "with_live_values",
 ]
 
 
@@ -194,6 +194,26 @@ def rig_from_parameters(
         max_image_pixels=get.value("input.max_image_pixels"),
         source=source,
     )
+
+
+def with_live_values(rig: Rig, values: dict[str, Any]) -> Rig:
+    """The rig with new values of its live parameters (rig_params `live`), already checked by the table;
+    a key that is not live raises KeyError (the caller refused it before)."""
+    sync = rig.sync
+    top = {"output.overlay": "overlay", "output.max_pending": "max_pending", "diagnostics.period": "diagnostics_period"}
+    changes: dict[str, Any] = {}
+    offsets = {camera.name: camera.time_offset for camera in rig.cameras}
+    for key, value in values.items():
+        if key in top:
+            changes[top[key]] = value
+        elif key in ("sync.slop", "sync.camera_timeout", "sync.lidar_timeout"):
+            sync = replace(sync, **{key.removeprefix("sync."): float(value)})
+        elif key.startswith("camera.") and key.endswith(".time_offset") and key[7:-12] in offsets:
+            offsets[key[7:-12]] = float(value)
+        else:
+            raise KeyError(key)
+    cameras = tuple(replace(camera, time_offset=offsets[camera.name]) for camera in rig.cameras)
+    return replace(rig, sync=sync, cameras=cameras, **changes)
 
 
 def _normalization(get: ParamValues) -> tuple[np.ndarray, np.ndarray]:

@@ -49,6 +49,9 @@ class ParamSpec:
     minimum: float | None = None  # inclusive bounds, numbers only
     maximum: float | None = None
     required: bool = False
+    # Settable on a running node (`ros2 param set`), applied from the next frame; every other parameter is
+    # read once, at start (or at configure), and a set is refused with the reason.
+    live: bool = False
 
 
 RIG_PARAMETERS: tuple[ParamSpec, ...] = (
@@ -77,17 +80,21 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
               minimum=0),
     ParamSpec("classes", Kind.STRING_ARRAY, list(CLASS_NAMES), "training class names; index 0 is unlabelled"),
     ParamSpec("sync.queue_size", Kind.INTEGER, 10, "messages kept per topic while waiting for a match", minimum=1),
-    ParamSpec("sync.slop", Kind.DOUBLE, 0.05, "largest stamp difference (s) between a cloud and an image", minimum=0.0),
+    ParamSpec("sync.slop", Kind.DOUBLE, 0.05, "largest stamp difference (s) between a cloud and an image",
+              minimum=0.0, maximum=1.0, live=True),
     ParamSpec("sync.camera_timeout", Kind.DOUBLE, 0.5,
               "a camera silent this long (s) is fused with a blank image and the frame flagged degraded",
-              minimum=0.0),
-    ParamSpec("sync.lidar_timeout", Kind.DOUBLE, 1.0, "warn when no cloud arrived for this long (s)", minimum=0.0),
+              minimum=0.0, live=True),
+    ParamSpec("sync.lidar_timeout", Kind.DOUBLE, 1.0, "warn when no cloud arrived for this long (s)", minimum=0.0,
+              live=True),
     ParamSpec("output.topic", Kind.STRING, "~/labels", "labelled PointCloud2 topic"),
-    ParamSpec("output.overlay", Kind.BOOL, False, "also publish one overlay Image per camera (~/overlay/<name>)"),
+    ParamSpec("output.overlay", Kind.BOOL, False, "also publish one overlay Image per camera (~/overlay/<name>)",
+              live=True),
     ParamSpec("output.max_pending", Kind.INTEGER, 1,
               "frames waiting for inference; older ones are dropped (1: always the newest, the least latency)",
-              minimum=1),
-    ParamSpec("diagnostics.period", Kind.DOUBLE, 1.0, "seconds between /diagnostics messages", minimum=0.01),
+              minimum=1, live=True),
+    ParamSpec("diagnostics.period", Kind.DOUBLE, 1.0, "seconds between /diagnostics messages", minimum=0.01,
+              live=True),
     ParamSpec("ego_motion.topic", Kind.STRING, "",
               "nav_msgs/Odometry of the vehicle pose in a fixed frame; when set, each camera's T_cam_lidar is "
               "formed at the camera's stamp (ego-motion compensation); empty: the static extrinsics"),
@@ -108,7 +115,8 @@ CAMERA_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("translation", Kind.DOUBLE_ARRAY, None, "LiDAR-to-camera translation [x, y, z] (m), with rotation"),
     ParamSpec("rotation", Kind.DOUBLE_ARRAY, None, "LiDAR-to-camera rotation quaternion [x, y, z, w]"),
     ParamSpec("rectified", Kind.BOOL, True, "the image is rectified (use P . R); else K and D are applied"),
-    ParamSpec("time_offset", Kind.DOUBLE, 0.0, "added to the image stamp before matching it with a cloud (s)"),
+    ParamSpec("time_offset", Kind.DOUBLE, 0.0, "added to the image stamp before matching it with a cloud (s)",
+              live=True),
     ParamSpec("intrinsics.width", Kind.INTEGER, None, "image width, for offline use (CameraInfo wins live)"),
     ParamSpec("intrinsics.height", Kind.INTEGER, None, "image height, for offline use"),
     ParamSpec("intrinsics.K", Kind.DOUBLE_ARRAY, None, "3x3 camera matrix, row-major"),
@@ -148,8 +156,11 @@ class ParamValues:
 
     def value(self, key: str) -> Any:
         """The value of `key` checked against its spec's type and bounds; its default when unset."""
-        spec = self.specs[key]
-        value = self.values.get(key)
+        return self.checked(self.specs[key], self.values.get(key))
+
+    def checked(self, spec: ParamSpec, value: Any) -> Any:
+        """`value` checked against `spec` (the node checks a live set with it); the default when None."""
+        key = spec.name
         if value is None:
             if spec.required:
                 raise InputError(f"{self.source}: {key}: missing")
@@ -159,9 +170,9 @@ class ParamValues:
         if spec.kind is Kind.BOOL:
             return self._boolean(key, value)
         if spec.kind is Kind.INTEGER:
-            return self._bounded(spec, self._integer(key, value), "an integer")
+            return self._bounded(spec, self._integer(key, value))
         if spec.kind is Kind.DOUBLE:
-            return self._bounded(spec, self._number(key, value), "a number")
+            return self._bounded(spec, self._number(key, value))
         return self._list(key, value, _ELEMENT[spec.kind])
 
     def value_or_default(self, key: str) -> Any:
@@ -209,11 +220,12 @@ class ParamValues:
             self.fail(key, "a number", value)
         return value
 
-    def _bounded(self, spec: ParamSpec, value: int | float, what: str) -> int | float:
+    def _bounded(self, spec: ParamSpec, value: int | float) -> int | float:
+        # Says the bound the value misses, as `ros2 param set` answers: "sync.slop: 2.0 is above the maximum 1.0".
         if spec.minimum is not None and value < spec.minimum:
-            self.fail(spec.name, f"{what} >= {spec.minimum}", value)
+            raise InputError(f"{self.source}: {spec.name}: {value!r} is below the minimum {spec.minimum}")
         if spec.maximum is not None and value > spec.maximum:
-            self.fail(spec.name, f"{what} <= {spec.maximum}", value)
+            raise InputError(f"{self.source}: {spec.name}: {value!r} is above the maximum {spec.maximum}")
         return float(value) if spec.kind is Kind.DOUBLE else value
 
     def _list(self, key: str, value: Any, element: type) -> list:

@@ -187,6 +187,24 @@ class ApproximateSync:
             out.append(self._emit())
         return out
 
+    def retune(self, slop: float, camera_timeout: float, time_offsets: Mapping[str, float]) -> None:
+        """New slop, camera timeout and per-camera offsets (s) for the next match (a live parameter set).
+
+        The queued images move with their camera's offset, so the next cloud is matched as if the new
+        offset had always been in force; what was already emitted stays as it was."""
+        unknown = set(time_offsets) - set(self._cameras)
+        if unknown:
+            raise ValueError(f"time offsets for unknown cameras: {', '.join(sorted(unknown))}")
+        self.slop_ns = round(slop * NS_PER_S)
+        self.timeout_ns = round(camera_timeout * NS_PER_S)
+        for name, offset in time_offsets.items():
+            state = self._cameras[name]
+            shift = round(offset * NS_PER_S) - state.offset_ns
+            state.offset_ns += shift
+            state.stamps = [stamp + shift for stamp in state.stamps]  # one shift keeps them sorted
+            state.newest_ns = None if state.newest_ns is None else state.newest_ns + shift
+        self._pose_lead_ns = self.slop_ns + max((abs(c.offset_ns) for c in self._cameras.values()), default=0)
+
     def reset(self) -> None:
         """Forget every waiting message and the clock, keeping the stats and the latched CameraInfo: for
         when sensor time jumps back (a bag played in a loop, a simulator restarted)."""

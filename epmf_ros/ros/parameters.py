@@ -1,20 +1,23 @@
 """The rig's parameter table (epmf_ros.core.rig_params) as ROS 2 parameters: descriptors and declaration.
 
 Each descriptor takes its type, range and description from the table entry, so `ros2 param describe
-/segmenter sync.slop` shows what the parser checks. Every parameter is read-only: the node reads the rig
-once, at start, and a later `ros2 param set` would change nothing it does.
+/segmenter sync.slop` shows what the parser checks. The entries marked `live` may be set on a running node;
+`refusal` checks a set against the table (the node's one on-set callback), so a refused value or a
+read-only parameter comes back with the reason rather than rclpy's generic words. Unset optional entries
+(`rotation` when `T_cam_lidar` is given) are not declared: a declared, unset parameter makes rclpy answer
+`get_parameters` with no values at all, and `ros2 param dump` would print an empty rig.
 """
 
 from __future__ import annotations
 
 import array
-import math
 from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.parameter import Parameter
 
-from epmf_ros.core.rig_params import Kind, ParamSpec
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.rig_params import Kind, ParamSpec, ParamValues
 
 PARAMETER_TYPES = {
     Kind.STRING: ParameterType.PARAMETER_STRING,
@@ -25,30 +28,32 @@ PARAMETER_TYPES = {
     Kind.INTEGER_ARRAY: ParameterType.PARAMETER_INTEGER_ARRAY,
     Kind.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
 }
-INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 # rclpy's own parameters, declared by every node: not the rig's.
 ROS_OWN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+LIVE = "live: may be set on the running node, applied from the next frame"
+READ_ONLY = "read-only: read at start (managed: at configure); restart with the new rig file to change it"
 
 
 def descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """The ROS descriptor of one table entry: type, description, range (numbers with a bound), read-only."""
-    described = ParameterDescriptor(
+    """The ROS descriptor of one table entry: type, description, and as constraints its range and whether it
+    may be set live (`ros2 param describe` shows both).
+
+    Neither is given to rclpy to enforce (`read_only`, `floating_point_range`): rclpy checks those before
+    the on-set callback, with words that do not say what to do; `refusal` checks the same table entry and
+    says it ("sync.slop: 2.0 is above the maximum 1.0", "... restart it with the new rig file")."""
+    return ParameterDescriptor(
         name=spec.name,
         type=PARAMETER_TYPES[spec.kind],
         description=spec.description,
-        read_only=True,
+        additional_constraints="; ".join(filter(None, [value_range(spec), LIVE if spec.live else READ_ONLY])),
     )
-    if spec.minimum is None and spec.maximum is None:
-        return described
-    if spec.kind is Kind.DOUBLE:
-        described.floating_point_range = [FloatingPointRange(
-            from_value=-math.inf if spec.minimum is None else float(spec.minimum),
-            to_value=math.inf if spec.maximum is None else float(spec.maximum), step=0.0)]
-    elif spec.kind is Kind.INTEGER:
-        described.integer_range = [IntegerRange(
-            from_value=INT64_MIN if spec.minimum is None else int(spec.minimum),
-            to_value=INT64_MAX if spec.maximum is None else int(spec.maximum), step=0)]
-    return described
+
+
+def value_range(spec: ParamSpec) -> str:
+    """A number's bounds as words: `0.0 <= value <= 1.0`, `value >= 1`; empty without bounds."""
+    low = "" if spec.minimum is None else f"{spec.minimum} <= "
+    high = "" if spec.maximum is None else f" <= {spec.maximum}"
+    return f"{low}value{high}" if low or high else ""
 
 
 def plain(value: Any) -> Any:
@@ -76,10 +81,28 @@ def given_parameters(node: Any) -> dict[str, Any]:
 
 
 def declare(node: Any, specs: list[ParamSpec], given: dict[str, Any]) -> None:
-    """Declare every table entry with its descriptor, valued as given (already validated) or by default.
-    A given value was declared as it came (untyped by the table): that declaration is replaced."""
+    """Declare every table entry that has a value, with its descriptor, valued as given (already validated)
+    or by default. A given value was declared as it came (untyped by the table): that declaration is
+    replaced. An optional entry with neither stays undeclared (see the module's docstring)."""
     for spec in specs:
         if node.has_parameter(spec.name):
             node.undeclare_parameter(spec.name)
         value = given.get(spec.name, spec.default)
-        node.declare_parameter(spec.name, typed(spec, value), descriptor(spec), ignore_override=True)
+        if value is not None:
+            node.declare_parameter(spec.name, typed(spec, value), descriptor(spec), ignore_override=True)
+
+
+def refusal(specs: dict[str, ParamSpec], name: str, value: Any) -> str | None:
+    """Why `name` may not be set to `value` on the running node (one line), or None when it may: the table's
+    type and range for a live entry; a read-only one says to restart."""
+    spec = specs.get(name)
+    if spec is None:
+        return None  # rclpy's own (use_sim_time): rclpy checks those
+    if not spec.live:
+        return f"{name} is read-only on a running node: restart it with the new rig file"
+    source = "set"
+    try:
+        ParamValues({}, source).checked(spec, plain(value))
+    except InputError as error:
+        return str(error).removeprefix(f"{source}: ")
+    return None
