@@ -96,7 +96,7 @@ def dump_parameters(tester: Any, node: str = "/segmenter") -> dict:
     names = call(tester, ListParameters, f"{node}/list_parameters", ListParameters.Request()).result.names
     values = call(tester, GetParameters, f"{node}/get_parameters", GetParameters.Request(names=names)).values
     params: dict = {}
-    for name, value in zip(names, values):
+    for name, value in zip(names, values, strict=True):  # rclpy answers no values if one is unset
         python = parameter_value_to_python(value)
         python = python if isinstance(python, (str, bool, int, float)) or python is None else list(python)
         branch = params

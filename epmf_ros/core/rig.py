@@ -28,6 +28,7 @@ from epmf_ros.core.rig_params import (
     MAX_IMAGE_PIXELS,
     NODE_NAME,
     RIG_PARAMETERS,
+    ROS_OWN_PARAMETERS,
     ParamSpec,
     ParamValues,
     default_of,
@@ -155,6 +156,7 @@ def rig_from_parameters(
     Unset values take the table's defaults (rig_params.py). Raises InputError naming `source` and the key
     for a missing, mistyped, out-of-range or unknown key.
     """
+    values = {key: value for key, value in values.items() if key not in ROS_OWN_PARAMETERS}
     names = ParamValues(values, source).value("cameras")
     if not names:
         raise InputError(f"{source}: cameras: at least one camera is needed")

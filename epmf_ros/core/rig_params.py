@@ -18,6 +18,9 @@ from epmf_ros.base.errors import InputError
 from epmf_ros.core.labels import CLASS_NAMES
 
 NODE_NAME = "segmenter"
+# rclpy's own parameters, declared by every node: not the rig's, and skipped where a rig file holds them
+# (a `ros2 param dump` of the node does).
+ROS_OWN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
 # The largest image a CameraInfo may declare (`input.max_image_pixels`): the CAC window and the feature images
 # are sized from it, so a message claiming 40000 x 40000 must not get that far.
 MAX_IMAGE_PIXELS = 4096 * 4096

@@ -17,7 +17,7 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.parameter import Parameter
 
 from epmf_ros.base.errors import InputError
-from epmf_ros.core.rig_params import Kind, ParamSpec, ParamValues
+from epmf_ros.core.rig_params import ROS_OWN_PARAMETERS, Kind, ParamSpec, ParamValues
 
 PARAMETER_TYPES = {
     Kind.STRING: ParameterType.PARAMETER_STRING,
@@ -28,8 +28,6 @@ PARAMETER_TYPES = {
     Kind.INTEGER_ARRAY: ParameterType.PARAMETER_INTEGER_ARRAY,
     Kind.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
 }
-# rclpy's own parameters, declared by every node: not the rig's.
-ROS_OWN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
 LIVE = "live: may be set on the running node, applied from the next frame"
 READ_ONLY = "read-only: read at start (managed: at configure); restart with the new rig file to change it"
 
