@@ -23,10 +23,14 @@ def cloud_msg(points, stamp, ts, labels=None):
     return make_pointcloud2(build_cloud(columns), make_header(stamp, "lidar", ts), typestore=ts)
 
 
-def write_demo_bag(path, storage, frames=6, silent_left_after=None, gt=True):
-    """10 Hz clouds; cameras 8 ms after each cloud; GT recorded after the cloud; `left` may fall silent."""
+def write_demo_bag(path, storage, frames=6, silent_left_after=None, gt=True, info_tail=0.0):
+    """10 Hz clouds; cameras 8 ms after each cloud; GT recorded after the cloud; `left` may fall silent;
+    front's CameraInfo goes on at 10 Hz for `info_tail` s after the last frame (the bag's time runs on)."""
     with BagWriter(path, storage) as bag:
         ts = bag.typestore
+        for k in range(round(info_tail * 10)):
+            t = 1_000_000_000 + (frames + k) * 100 * MS
+            bag.write("/front/camera_info", make_camera_info(rh.intrinsics(), make_header(t, "front", ts), ts), t)
         for k in range(frames):
             t = 1_000_000_000 + k * 100 * MS
             pts = rh.points(k, 500)

@@ -228,7 +228,7 @@ def test_ctrl_c_on_a_looping_play_ends_quietly(tmp_path, ros_env):
     from .test_bags import write_demo_bag
 
     write_demo_bag(tmp_path / "bag", "mcap", frames=3, gt=False)
-    code, out, err = interrupted(["play", str(tmp_path / "bag"), "--loop", "--delay", "0"], ros_env, "played", "stdout",
-                                 signals=2)
+    play = ["play", str(tmp_path / "bag"), "--loop", "--delay", "0", "--wait-for-subscribers", "0"]
+    code, out, err = interrupted(play, ros_env, "played", "stdout", signals=2)
     assert code == 0 and not err.strip(), err  # no traceback, no RCLError
     assert out.strip().splitlines()[-1].endswith("(interrupted)")

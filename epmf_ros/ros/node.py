@@ -23,7 +23,8 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock, ClockChange, ClockType, JumpThreshold, TimeJump
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -51,6 +52,7 @@ WARN_PERIOD = 5.0  # s between two warnings about the same problem
 LATENCY_WINDOW = 500  # frames the latency percentiles are taken over
 STAMP_TOLERANCE = 1.0  # s a stamp may be off the LiDAR's clock (a cloud this much older: time restarted)
 CLOCK_SILENCE = 2.0  # s of steady time with sim time standing still before the node says so
+TIME_JUMP = 0.1  # s: ROS time going back by more is a new time line (a bag played again under sim time)
 # s of arrivals an input rate is averaged over (at least one diagnostics period): a late diagnostics tick or
 # a burst DDS delivers at once must not read as a rate spike.
 RATE_WINDOW = 2.0
@@ -104,6 +106,11 @@ class Segmenter(Node):
         self.diagnostics_timer = self.create_timer(default_of("diagnostics.period"), self._publish_diagnostics,
                                                    clock=self.steady)
         self.create_timer(POLL_PERIOD, self._on_poll, clock=self.steady)
+        # ROS time going back (a bag replayed under sim time) or switching source (use_sim_time set): every
+        # time the node holds is from the old time line, so it starts again from the next message.
+        self.jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(seconds=-TIME_JUMP), on_clock_change=True),
+            post_callback=self._on_time_jump)
         self.add_on_set_parameters_callback(self._check_set)
         self.add_post_set_parameters_callback(self._apply_set)
         if not managed:
@@ -201,6 +208,21 @@ class Segmenter(Node):
     def _set_diagnostics_period(self, period: float) -> None:
         self.destroy_timer(self.diagnostics_timer)
         self.diagnostics_timer = self.create_timer(period, self._publish_diagnostics, clock=self.steady)
+
+    def _on_time_jump(self, jump: TimeJump) -> None:
+        self.clock_seen = (self._now_ns(), time.monotonic())
+        if self.rig is None:
+            return
+        changed = jump.clock_change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED)
+        self.throttle.warn("ROS time source changed (use_sim_time): resynchronising" if changed else
+                           f"ROS time jumped back {-jump.delta.nanoseconds / NS_PER_S:.1f} s (a bag played again?): "
+                           "resynchronising")
+        self.sync.reset()
+        self.guard = StampGuard(self.rig.lidar_topic, STAMP_TOLERANCE)
+        self._sensor_clock = (0, 0)
+        self.last_cloud = self._now_ns()
+        self.degraded_at.clear()
+        self.arrivals.clear()
 
     def _now_ns(self) -> int:
         """The node's clock: ROS time, sim time under use_sim_time."""

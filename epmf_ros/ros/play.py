@@ -1,6 +1,11 @@
 """`epmf play BAG`: publish a bag's topics on their recorded schedule with rclpy, for machines without
 `ros2 bag`. Messages go out as the bag stores them (serialized CDR), so any message type the ROS
-installation knows plays, and nothing is decoded on the way."""
+installation knows plays, and nothing is decoded on the way.
+
+Before the first message it waits (bounded, `--wait-for-subscribers`, 5 s by default) until every topic has a
+matched subscriber, or discovery has settled with some topics unsubscribed: a message published before
+discovery matched a subscriber is lost to it. With `--clock [HZ]` it publishes /clock from the bag's time, as
+`ros2 bag play --clock` does, so that nodes under use_sim_time run on the bag's clock."""
 
 from __future__ import annotations
 
@@ -27,10 +32,19 @@ def register(subparsers: Any) -> None:
     play.add_argument("--loop", action="store_true", help="start again at the end, until interrupted")
     play.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
     play.add_argument("--delay", type=float, default=0.5,
-                      help="seconds to wait after creating the publishers, for discovery")
-    play.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SECONDS",
-                      help="first wait up to this long until every topic has a subscriber (default: don't)")
+                      help="seconds to wait after the wait for subscribers, before the first message")
+    play.add_argument("--wait-for-subscribers", type=float, default=WAIT_FOR_SUBSCRIBERS, metavar="SECONDS",
+                      help="wait up to this long until every topic has a subscriber, or discovery has settled "
+                           f"(default {WAIT_FOR_SUBSCRIBERS:g}; 0: don't)")
+    play.add_argument("--clock", type=float, nargs="?", const=CLOCK_HZ, default=None, metavar="HZ",
+                      help=f"publish /clock from the bag's time at HZ (default {CLOCK_HZ:g}) of wall time, "
+                           "for nodes under use_sim_time")
     play.set_defaults(run=run)
+
+
+WAIT_FOR_SUBSCRIBERS = 5.0  # s; the issue measured 22 of 40 clouds lost without a wait
+SETTLE = 1.0  # s without a new match, once some topic matched: discovery has settled
+CLOCK_HZ = 40.0  # as `ros2 bag play --clock`
 
 
 def message_class(msgtype: str) -> type:
@@ -47,6 +61,10 @@ def run(args: argparse.Namespace) -> int:
     nothing was played."""
     if not args.rate > 0:
         raise InputError(f"--rate must be positive, got {args.rate}")
+    if args.clock is not None and not args.clock > 0:
+        raise InputError(f"--clock must be a positive rate in Hz, got {args.clock:g}")
+    if args.wait_for_subscribers < 0 or args.delay < 0:
+        raise InputError("--wait-for-subscribers and --delay must not be negative")
     import rclpy
     from rclpy.qos import QoSProfile
 
@@ -66,14 +84,13 @@ def run(args: argparse.Namespace) -> int:
             # Reliable, as `ros2 bag play` offers: it matches reliable and best-effort subscribers alike.
             publishers = {c.topic: node.create_publisher(message_class(c.msgtype), c.topic, QoSProfile(depth=10))
                           for c in connections}
-            deadline = time.monotonic() + args.wait_for_subscribers
-            while time.monotonic() < deadline and not stop.requested and not all(
-                    p.get_subscription_count() for p in publishers.values()):
-                time.sleep(0.05)
+            clock = SimClock(node, args.clock, args.rate) if args.clock else None
+            waited = {**publishers, "/clock": clock.publisher} if clock else publishers  # sim-time nodes want it
+            wait_for_subscribers(waited, args.wait_for_subscribers, stop)
             stop.sleep(args.delay)  # the subscribers' side of discovery completes a little after ours
             total = 0
             while not stop.requested:
-                count, seconds = _play_once(reader, connections, publishers, args.rate, stop)
+                count, seconds = _play_once(reader, connections, publishers, args.rate, stop, clock)
                 total += count
                 ended = " (interrupted)" if stop.requested else ""
                 print(f"played {count} messages in {seconds:.1f} s from {args.bag}{ended}", flush=True)
@@ -85,13 +102,74 @@ def run(args: argparse.Namespace) -> int:
             rclpy.try_shutdown()
 
 
-def _play_once(reader: Any, connections: list, publishers: dict, rate: float, stop: StopRequest) -> tuple[int, float]:
+def wait_for_subscribers(publishers: dict[str, Any], timeout: float, stop: StopRequest) -> None:
+    """Wait until every publisher has a matched subscriber, or the matches have not changed for SETTLE s
+    after the first, or `timeout` s have passed; say which and how long it took."""
+    if timeout <= 0:
+        return
+    print(f"waiting up to {timeout:g} s for subscribers of {len(publishers)} topics", flush=True)
+    start = time.monotonic()
+    matched: set[str] = set()
+    changed = start
+    while not stop.requested and (now := time.monotonic()) - start < timeout:
+        now_matched = {topic for topic, p in publishers.items() if p.get_subscription_count()}
+        if now_matched != matched:
+            matched, changed = now_matched, now
+        if len(matched) == len(publishers) or (matched and now - changed >= SETTLE):
+            break
+        time.sleep(0.05)
+    waited = time.monotonic() - start
+    unmatched = sorted(set(publishers) - matched)
+    if not unmatched:
+        print(f"every topic has a subscriber after {waited:.1f} s", flush=True)
+    else:
+        why = "discovery settled" if matched and waited < timeout else "no more waiting"
+        print(f"{why} after {waited:.1f} s; no subscriber on {', '.join(unmatched)}", flush=True)
+
+
+class SimClock:
+    """/clock from the bag's time: sim time = the first message's timestamp + wall time since the start x rate,
+    published every 1 / hz s of wall time and just before each message (so no message is ahead of it)."""
+
+    def __init__(self, node: Any, hz: float, rate: float):
+        from rclpy.qos import QoSProfile
+        from rosgraph_msgs.msg import Clock
+
+        self.message = Clock
+        self.publisher = node.create_publisher(Clock, "/clock", QoSProfile(depth=1))
+        self.period = 1.0 / hz
+        self.rate = rate
+        self.next_tick = 0.0
+
+    def publish(self, sim_ns: int) -> None:
+        msg = self.message()
+        msg.clock.sec, msg.clock.nanosec = divmod(int(sim_ns), NS_PER_S)
+        self.publisher.publish(msg)
+
+    def run_until(self, wall: float, start: float, first_ns: int, stop: StopRequest) -> bool:
+        """Tick until wall time `wall`; True when stopped."""
+        while (left := wall - time.monotonic()) > 0:
+            if self.next_tick <= time.monotonic():
+                self.publish(first_ns + (time.monotonic() - start) * self.rate * NS_PER_S)
+                self.next_tick = time.monotonic() + self.period
+            if stop.sleep(min(left, self.next_tick - time.monotonic())):
+                return True
+        return stop.requested
+
+
+def _play_once(reader: Any, connections: list, publishers: dict, rate: float, stop: StopRequest,
+               clock: SimClock | None = None) -> tuple[int, float]:
     start = time.monotonic()
     first = None
     count = 0
     for connection, timestamp, raw in reader.messages(connections=connections):
         first = timestamp if first is None else first
-        if stop.sleep(start + (timestamp - first) / NS_PER_S / rate - time.monotonic()):
+        due = start + (timestamp - first) / NS_PER_S / rate
+        if clock is not None:
+            if clock.run_until(due, start, first, stop):
+                break
+            clock.publish(timestamp)
+        elif stop.sleep(due - time.monotonic()):
             break
         publishers[connection.topic].publish(bytes(raw))
         count += 1
