@@ -17,8 +17,8 @@ def test_package_xml_declares_the_runtime_dependencies():
     assert root.get("format") == "3"
     assert root.findtext("name") == "epmf_ros"
     depends = {e.text for e in root.findall("exec_depend")}
-    assert {"rclpy", "sensor_msgs", "std_msgs", "builtin_interfaces", "diagnostic_msgs", "python3-numpy",
-            "python3-opencv", "python3-yaml"} <= depends
+    assert {"rclpy", "sensor_msgs", "std_msgs", "builtin_interfaces", "diagnostic_msgs", "lifecycle_msgs",
+            "rcl_interfaces", "rosgraph_msgs", "python3-numpy", "python3-opencv", "python3-yaml"} <= depends
     assert root.find("export/build_type").text == "ament_python"
 
 
@@ -47,6 +47,10 @@ def test_colcon_build_installs_the_node_configs_and_the_cli(tmp_path):
     install = tmp_path / "ws" / "install" / "epmf_ros"
     assert (install / "lib" / "epmf_ros" / "segmenter").is_file()
     assert (install / "lib" / "epmf_ros" / "epmf").is_file()
+    assert (install / "lib" / "epmf_ros" / "segmenter_managed").is_file()
+    assert (install / "share" / "epmf_ros" / "rviz" / "segmenter.rviz").is_file()
+    assert (install / "share" / "epmf_ros" / "foxglove" / "segmenter.json").is_file()
+    assert (install / "share" / "epmf_ros" / "launch" / "segmenter.launch.py").is_file()
     configs = sorted(p.name for p in (install / "share" / "epmf_ros" / "config").glob("*.yaml"))
     assert {"kitti.yaml", "nuscenes.yaml"} <= set(configs)
     assert (install / "share" / "epmf_ros" / "package.xml").is_file()
@@ -61,3 +65,22 @@ def test_colcon_build_installs_the_node_configs_and_the_cli(tmp_path):
     where = subprocess.run([sys.executable, "-c", "import epmf_ros; print(epmf_ros.__file__)"],
                            capture_output=True, text=True, env=run_env, cwd=tmp_path, timeout=60)
     assert str(site) in where.stdout
+
+
+def test_the_launch_file_declares_its_arguments_and_starts_installed_executables():
+    """No launch or launch_ros in this environment: the file is compiled and read, not run. Its arguments and
+    the executables it starts must exist (setup.py's console scripts, rviz2)."""
+    import ast
+
+    source = (REPO / "launch" / "segmenter.launch.py").read_text()
+    tree = ast.parse(source)
+    compile(tree, "segmenter.launch.py", "exec")
+    calls = [node for node in ast.walk(tree) if isinstance(node, ast.Call)]
+    declared = {call.args[0].value for call in calls
+                if getattr(call.func, "id", "") == "DeclareLaunchArgument" and isinstance(call.args[0], ast.Constant)}
+    assert declared == {"rig", "points", "managed", "autostart", "rviz"}
+    executables = {kw.value.value for call in calls for kw in call.keywords
+                   if kw.arg == "executable" and isinstance(kw.value, ast.Constant)}
+    setup = (REPO / "setup.py").read_text()
+    assert executables == {"segmenter", "segmenter_managed", "rviz2"}
+    assert all(f'"{name} = ' in setup for name in executables - {"rviz2"})
