@@ -30,7 +30,10 @@ def sim_node(tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("simtime")
     model = export_small_model(folder / "small.onnx")
-    rig_file = rh.write_rig(folder, model.name, **{"sync.camera_timeout": CAMERA_TIMEOUT})
+    # Every frame waits its turn (at double speed on a loaded machine inference may fall behind the bag):
+    # what is tested is the clock, not dropping for real time.
+    rig_file = rh.write_rig(folder, model.name, **{"sync.camera_timeout": CAMERA_TIMEOUT,
+                                                   "output.max_pending": FRAMES})
     rig = load_rig(rig_file)
     pipeline = FusionPipeline(rig, Engine(rig.model_path, rig.providers, rig.threads, len(rig.classes)))
     domain = nc.random_domain()

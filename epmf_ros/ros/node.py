@@ -33,22 +33,21 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.base.system import NS_PER_S
-from epmf_ros.core.fusion import FusionPipeline, ModelInputs, Segmentation, usable_points
-from epmf_ros.core.geometry import unflat_pixel
+from epmf_ros.core.fusion import FusionPipeline, usable_points
 from epmf_ros.core.plausibility import intensity_warning
 from epmf_ros.core.rig import NODE_NAME, Rig, parameter_specs, rig_from_parameters, with_live_values
 from epmf_ros.core.rig_params import default_of
 from epmf_ros.core.stamp_guard import Action, StampGuard
 from epmf_ros.core.sync import MatchedSet
 from epmf_ros.ros.diagnostics import NodeCounts, diagnostic_values
-from epmf_ros.ros.frames import AssembledFrame, assemble, camera_intrinsics, make_sync
-from epmf_ros.ros.msgs.image import make_image
-from epmf_ros.ros.msgs.pointcloud import build_cloud, make_pointcloud2, pack_rgb, stamp_ns
+from epmf_ros.ros.frames import assemble, camera_intrinsics, make_sync
+from epmf_ros.ros.msgs.pointcloud import stamp_ns
+from epmf_ros.ros.outputs import Palette, labelled_cloud, overlay_image
 from epmf_ros.ros.parameters import ROS_OWN_PARAMETERS, declare, given_parameters, refusal
 from epmf_ros.ros.startup import FirstInterruptOnly, check_params_files, init_quietly, params_file
+from epmf_ros.ros.throttle import Throttle
 
 POLL_PERIOD = 0.05  # s between checks for timed-out clouds and a silent LiDAR
-WARN_PERIOD = 5.0  # s between two warnings about the same problem
 LATENCY_WINDOW = 500  # frames the latency percentiles are taken over
 STAMP_TOLERANCE = 1.0  # s a stamp may be off the LiDAR's clock (a cloud this much older: time restarted)
 CLOCK_SILENCE = 2.0  # s of steady time with sim time standing still before the node says so
@@ -56,20 +55,6 @@ TIME_JUMP = 0.1  # s: ROS time going back by more is a new time line (a bag play
 # s of arrivals an input rate is averaged over (at least one diagnostics period): a late diagnostics tick or
 # a burst DDS delivers at once must not read as a rate spike.
 RATE_WINDOW = 2.0
-
-
-class Throttle:
-    """At most one log line per problem per period; the problem is the message without its numbers."""
-
-    def __init__(self, log: Any, period: float = WARN_PERIOD):
-        self.log, self.period, self.last = log, period, {}
-
-    def warn(self, message: str) -> None:
-        key = "".join(c for c in message if not c.isdigit())
-        now = time.monotonic()
-        if now - self.last.get(key, -self.period) >= self.period:
-            self.last[key] = now
-            self.log.warning(message)
 
 
 class Segmenter(Node):
@@ -129,8 +114,7 @@ class Segmenter(Node):
                         expected_classes=len(rig.classes) if rig.classes_given else None)
         self.rig, self.engine = rig, engine
         self.pipeline = FusionPipeline(rig, engine)
-        self.palette = np.array(engine.info.palette, dtype=np.uint8)
-        self.packed_palette = pack_rgb(self.palette)  # one lookup per point instead of packing each
+        self.palette = Palette(engine.info.palette)
         self.intensity_checked = False  # warn once when the rig's intensities are not the model's scale
         self.sync = make_sync(rig)
         self.guard = StampGuard(rig.lidar_topic, STAMP_TOLERANCE)
@@ -398,7 +382,7 @@ class Segmenter(Node):
         self.pipeline_times.append(time.perf_counter() - started)
         if self.state != "active":
             return  # deactivated while this frame ran: nothing goes out after the transition
-        self.labels_pub.publish(self._labelled_cloud(msg, assembled, segmentation))
+        self.labels_pub.publish(labelled_cloud(msg, assembled, segmentation, self.palette))
         now = self._now_ns()
         self.latencies.append((now - received) / NS_PER_S)
         self.counts.published += 1
@@ -408,7 +392,7 @@ class Segmenter(Node):
             self.throttle.warn(f"degraded frame: no image from {', '.join(assembled.missing)}")
         for view in segmentation.views:
             if self.rig.overlay and view.camera in self.overlay_pubs:
-                self._publish_overlay(msg, assembled, view, segmentation)
+                self.overlay_pubs[view.camera].publish(overlay_image(msg, assembled, view, segmentation, self.palette))
 
     def _check_points(self, points: np.ndarray) -> None:
         """Count the points that are no measurement (they stay in place, label 0, confidence 0), and check a
@@ -429,31 +413,6 @@ class Segmenter(Node):
             if warning:
                 self.intensity_checked = True
                 self.get_logger().warning(warning)
-
-    def _labelled_cloud(self, msg: PointCloud2, assembled: AssembledFrame, seg: Segmentation) -> PointCloud2:
-        points = assembled.frame.points
-        rgb = self.packed_palette[np.minimum(seg.labels, len(self.palette) - 1)]
-        buffer = build_cloud(
-            {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], "intensity": points[:, 3],
-             "label": seg.labels, "confidence": seg.confidence, "rgb": rgb},
-            width=assembled.cloud.width, height=assembled.cloud.height,
-        )
-        return make_pointcloud2(buffer, msg.header, is_dense=assembled.cloud.is_dense)
-
-    def _publish_overlay(self, msg: PointCloud2, assembled: AssembledFrame, view: ModelInputs,
-                         seg: Segmentation) -> None:
-        from epmf_ros.core.drawing import draw_points
-
-        camera_view = assembled.frame.views[view.camera]
-        intrinsics = camera_view.intrinsics
-        canvas = camera_view.image
-        if canvas is None:
-            canvas = np.zeros((intrinsics.height, intrinsics.width, 3), np.uint8)
-        rows, cols = unflat_pixel(view.pixel, view.window.width)
-        rows, cols = rows + view.window.row, cols + view.window.col
-        colors = self.palette[np.minimum(seg.labels[view.index], len(self.palette) - 1)]
-        image = make_image(draw_points(canvas, rows, cols, colors), msg.header)
-        self.overlay_pubs[view.camera].publish(image)
 
     # -- diagnostics ----------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
