@@ -84,7 +84,12 @@ def test_transitions_publish_labels_only_while_active_and_keep_the_model_over_a_
     assert nc.change_state(tester, "deactivate") and nc.change_state(tester, "cleanup")
     assert nc.lifecycle_state(tester) == "unconfigured"
     assert tester.spin_until(lambda: tester.diagnostics.get("lifecycle/state") == "unconfigured", 5)
+    # Configured again from scratch (the model loaded anew), then shut down while active.
+    assert nc.change_state(tester, "configure") and nc.change_state(tester, "activate")
+    assert warm_up(tester, pipeline), log.read_text()
+    assert log.read_text().count("segmenting /points") == 2
     assert nc.change_state(tester, "shutdown") and nc.lifecycle_state(tester) == "finalized"
+    assert answered(tester, 3) == 0
     assert process.poll() is None  # a managed node ends when its process is told to, not at shutdown
     process.terminate()
     assert process.wait(20) == 0
