@@ -140,10 +140,13 @@ class SimClock:
         self.period = 1.0 / hz
         self.rate = rate
         self.next_tick = 0.0
+        self.last = 0  # ns of the last /clock published
 
     def publish(self, sim_ns: int) -> None:
+        # Never back: a tick that woke late may already be past the next message's timestamp.
+        self.last = max(int(sim_ns), self.last)
         msg = self.message()
-        msg.clock.sec, msg.clock.nanosec = divmod(int(sim_ns), NS_PER_S)
+        msg.clock.sec, msg.clock.nanosec = divmod(self.last, NS_PER_S)
         self.publisher.publish(msg)
 
     def run_until(self, wall: float, start: float, first_ns: int, stop: StopRequest) -> bool:
@@ -162,6 +165,8 @@ def _play_once(reader: Any, connections: list, publishers: dict, rate: float, st
     start = time.monotonic()
     first = None
     count = 0
+    if clock is not None:
+        clock.last = 0  # each pass (--loop) starts the bag's time again: the one jump back
     for connection, timestamp, raw in reader.messages(connections=connections):
         first = timestamp if first is None else first
         due = start + (timestamp - first) / NS_PER_S / rate
