@@ -1,5 +1,6 @@
 """Launch the segmenter with a rig's parameter file, on a full ROS 2 install:
 
+    ros2 launch epmf_ros segmenter.launch.py              # rig:=synthetic, the shipped model
     ros2 launch epmf_ros segmenter.launch.py rig:=kitti
     ros2 launch epmf_ros segmenter.launch.py rig:=/path/to/my_rig.yaml points:=/velodyne_points
     ros2 launch epmf_ros segmenter.launch.py rig:=nuscenes managed:=true autostart:=true rviz:=true
@@ -56,7 +57,8 @@ def generate_launch_description():
         return actions
 
     return LaunchDescription([
-        DeclareLaunchArgument("rig", default_value="kitti", description="rig YAML: a name in config/ or a path"),
+        DeclareLaunchArgument("rig", default_value="synthetic",
+                              description="rig YAML: a name in config/ or a path (synthetic: the shipped model)"),
         DeclareLaunchArgument("points", default_value="", description="remap the rig's LiDAR topic to this"),
         DeclareLaunchArgument("managed", default_value="false",
                               description="start segmenter_managed, a lifecycle node (unconfigured)"),

@@ -15,7 +15,7 @@ from epmf_ros.ros.layouts import DIAGNOSTICS, foxglove_layout, named_topics, rvi
 from .conftest import CONFIG, REPO
 
 RIGS = sorted(path for path in CONFIG.glob("*.yaml") if not path.name.startswith("train"))
-DEFAULT_RIG = CONFIG / "kitti.yaml"  # launch/segmenter.launch.py's default
+DEFAULT_RIG = CONFIG / "synthetic.yaml"  # launch/segmenter.launch.py's default: the rig of the shipped model
 
 
 def published(rig) -> set[str]:
