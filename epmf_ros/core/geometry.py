@@ -129,12 +129,13 @@ def project_points(
     xyz = np.asarray(xyz)
     if rectified or not np.any(intrinsics.D):
         M = lidar_to_pixel_matrix(T_cam_lidar, intrinsics) if rectified else intrinsics.K @ T_cam_lidar[:3]
-        # One fused affine transform per point (OpenCV), columns past x, y, z weighted zero: no copy of an
-        # N x 4 cloud and no BLAS threads. float32 clouds stay float32 (relative error ~1e-7: 1e-4 px).
+        # One fused affine transform per point (OpenCV), columns past x, y, z weighted zero: no BLAS threads.
+        # In float64, as the authors compute it: float32's relative error (~1e-7, 1e-4 px) moves a point that
+        # lies a hair left of a pixel boundary into the next pixel (three points of the shared nuScenes frame).
         transform = np.zeros((3, xyz.shape[1] + 1))
         transform[:, :3] = M[:, :3]
         transform[:, -1] = M[:, 3]
-        source = np.ascontiguousarray(xyz if xyz.dtype in (np.float32, np.float64) else xyz.astype(np.float64))
+        source = np.ascontiguousarray(xyz, dtype=np.float64)
         p = cv2.transform(source.reshape(-1, 1, xyz.shape[1]), transform).reshape(-1, 3)  # Eq. (1)
         depth = p[:, 2]
         in_front = depth > min_depth
