@@ -40,8 +40,21 @@ def test_unknown_arguments_exit_2():
 def test_bench_preprocess_prints_json():
     import json
 
-    result = epmf("bench", "preprocess", "--json", "--runs", "5")
+    result = epmf("bench", "preprocess", "--rig", str(REPO / "config" / "kitti.yaml"), "--profile",
+                  "semantickitti-pmf", "--json", "--frames", "3")
     assert result.returncode == 0, result.stderr
     figures = json.loads(result.stdout)
-    assert figures["points"] == 120_000 and figures["runs"] == 5
-    assert figures["median_ms"] > 0 and figures["p99_ms"] >= figures["median_ms"]
+    assert figures["points"] == 120_000 and figures["frames"] == 3 and figures["cameras"] == 1
+    assert figures["p50_ms"] > 0 and figures["p99_ms"] >= figures["p50_ms"]
+    assert figures["shapes"] == {"image_2": {"384 x 1248": 3}}  # the PMF contract's padded whole image
+    assert len(figures["load_average_1min"]) == 2
+
+
+def test_bench_preprocess_on_a_six_camera_rig_uses_a_nuscenes_like_sweep():
+    import json
+
+    result = epmf("bench", "preprocess", "--rig", str(REPO / "config" / "nuscenes.yaml"), "--profile",
+                  "nuscenes-epmf", "--json", "--frames", "1")
+    assert result.returncode == 0, result.stderr
+    figures = json.loads(result.stdout)
+    assert figures["points"] == 34_688 and len(figures["shapes"]) == 6

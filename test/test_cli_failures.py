@@ -52,6 +52,7 @@ WALK: list[tuple[str, list[str]]] = [
     ("overlay", ["overlay", "--rig", RIG, "--points", "{points}", "--out", f"{UNWRITABLE}/overlay"]),
     ("bench engine", ["bench", "engine", "--model", "{missing}", "--rig", RIG]),
     ("bench node", ["bench", "node", "--rig", "{missing}"]),
+    ("bench preprocess", ["bench", "preprocess", "--rig", "{missing}"]),
     ("play", ["play", "{missing}"]),
     ("import", ["import", "--authors-checkpoint", "{missing}", "--profile", "semantickitti-pmf",
                 "--out", "{tmp}/m.onnx"]),
@@ -111,7 +112,7 @@ def test_the_walk_covers_every_subcommand():
                 walk(child)
 
     walk(build_parser())
-    without_files = {"bench flops", "bench preprocess"}  # they read and write no file
+    without_files = {"bench flops"}  # it reads and writes no file
     assert leaves - without_files == {command for command, _ in WALK}
 
 

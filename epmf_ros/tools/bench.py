@@ -2,7 +2,7 @@
 
   flops       parameters and FLOPs of a network (torch)
   engine      per-stage latency of the ONNX Runtime engine, and PyTorch eager against it
-  preprocess  the projection and feature pipeline
+  preprocess  a frame's preparation under a model's contract, without inference
   node        end-to-end latency and sustained rate of the running `segmenter` node over DDS
 """
 
@@ -77,8 +77,17 @@ def register(subparsers) -> None:
     engine.add_argument("--json", action="store_true", help="print one JSON object")
     engine.set_defaults(run=_engine)
 
-    preprocess = kinds.add_parser("preprocess", help="latency of projection, CAC and features")
-    preprocess.add_argument("--runs", type=int, default=50, help="runs to time (default 50)")
+    preprocess = kinds.add_parser("preprocess", help="latency of a frame's preparation under a model's contract",
+                                  description="Times FusionPipeline.prepare (projection, keep rule, canvases, "
+                                              "resize, features, tensors; every camera), without inference, "
+                                              "on random frames at the rig's camera sizes.")
+    preprocess.add_argument("--rig", required=True, metavar="RIG.yaml")
+    contract = preprocess.add_mutually_exclusive_group()
+    contract.add_argument("--model", default=None, metavar="MODEL.onnx",
+                          help="the model whose contract applies (default: the rig's model.path)")
+    contract.add_argument("--profile", default=None, help="an authors' profile's contract, no model file needed "
+                                                          "(semantickitti-pmf, nuscenes-epmf)")
+    preprocess.add_argument("--frames", type=int, default=50, help="frames to time (default 50)")
     preprocess.add_argument("--json", action="store_true", help="print one JSON object")
     preprocess.set_defaults(run=_preprocess)
 

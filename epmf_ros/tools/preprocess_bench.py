@@ -1,57 +1,98 @@
-"""`epmf bench preprocess`: the time of everything around the network for one camera, on this CPU.
+"""`epmf bench preprocess`: the contract-driven preparation of a frame, without inference, on this CPU.
 
-Projection (Eq. 1) + CAC + LiDAR features + camera tensor + the multi-camera merge, for a 120,000-point
-360-degree scan (an HDL-64E sweep) and a 1242 x 375 image with the KITTI calibration.
+Everything FusionPipeline.prepare does for every camera of the rig (projection (Eq. 1), the contract's keep
+rule, canvases, resize, LiDAR features, tensors) on random frames at the rig's camera sizes: a 34,688-point
+nuScenes-like sweep for a six-camera rig, a 120,000-point HDL-64E-like one otherwise (core.bench_frames).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
+from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from epmf_ros.core.bench_frames import hdl64_like_scan
-from epmf_ros.core.fusion import Normalization, ViewLabels, merge_views, prepare_view
-from epmf_ros.core.rig import load_rig
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.bench_frames import random_frame
+from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD
+from epmf_ros.core.fusion import FusionPipeline
+from epmf_ros.core.model_info import InputContract, ModelInfo
+from epmf_ros.core.profiles import profile, profile_info
+from epmf_ros.core.rig import Rig, load_rig
 
-KITTI_RIG = Path(__file__).resolve().parents[2] / "config" / "kitti.yaml"
+WARMUP_FRAMES = 2  # first-use allocations and imports (PIL) stay out of the figures
 
 
-def measure(runs: int, rig_path: Path = KITTI_RIG) -> dict:
+@dataclass(frozen=True)
+class ContractOnly:
+    """An engine that is only its model's metadata: the pipeline reads the contract, nothing runs."""
+
+    info: ModelInfo
+
+
+def contract_info(rig: Rig, model: Path | None, profile_name: str | None) -> tuple[ModelInfo, str]:
+    """The metadata whose contract the frames are prepared under, and where it came from: the authors'
+    profile, the model file (--model, else the rig's model.path), or with neither the default contract."""
+    if profile_name is not None:
+        return profile_info(profile(profile_name)), f"profile {profile_name}"
+    path = model if model is not None else rig.model_path
+    if path is not None:
+        from epmf_ros.core.engine import Engine
+
+        return Engine(path, providers=rig.providers, threads=1, warmup=False).info, str(path)
+    palette = tuple((0, 0, 0) for _ in rig.classes)  # preparation never draws
+    return ModelInfo(kind="epmf", classes=rig.classes, palette=palette, lidar_mean=tuple(rig.lidar_mean),
+                     lidar_std=tuple(rig.lidar_std), image_mean=IMAGE_MEAN, image_std=IMAGE_STD, fixed_size=None,
+                     contract=InputContract()), "default contract"
+
+
+def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name: str | None = None) -> dict:
+    """Seconds of FusionPipeline.prepare per frame over `frames` random frames after WARMUP_FRAMES.
+
+    Returns the figures `epmf bench preprocess` prints: p50/p99 in ms, the input shapes seen per camera
+    ("h x w": frames), the sweep size and the 1-minute load average before and after.
+    """
+    if frames < 1:
+        raise InputError(f"--frames must be at least 1, got {frames}")
     rig = load_rig(rig_path)
-    camera = rig.cameras[0]
-    points = hdl64_like_scan()
-    image = np.random.default_rng(1).integers(0, 255, (camera.intrinsics.height, camera.intrinsics.width, 3),
-                                              dtype=np.uint8)
-    view = camera.view(image)
-    normalization = Normalization(rig.lidar_mean, rig.lidar_std)
-    times = []
-    for _ in range(runs + 3):
+    info, source = contract_info(rig, model, profile_name)
+    pipeline = FusionPipeline(rig, ContractOnly(info))
+    load_before = os.getloadavg()[0]
+    seconds, shapes, points = [], {name: Counter() for name in rig.camera_names}, 0
+    for i in range(frames + WARMUP_FRAMES):
+        frame = random_frame(rig, seed=i)
         start = time.perf_counter()
-        inputs = prepare_view(points, view, rig.crop, normalization, rig.min_depth)
-        h, w = inputs.window.height, inputs.window.width
-        labels = np.zeros(len(inputs.pixel), dtype=np.uint16)  # stands for the network's output
-        confidence = np.ones(len(inputs.pixel), dtype=np.float32)
-        merge_views(len(points), [ViewLabels(inputs.index, labels, confidence)])
-        times.append(time.perf_counter() - start)
-    ms = np.array(times[3:]) * 1000
+        views = pipeline.prepare(frame)
+        elapsed = time.perf_counter() - start
+        if i < WARMUP_FRAMES:
+            continue
+        seconds.append(elapsed)
+        points = len(frame.points)
+        for view in views:
+            shapes[view.camera][f"{view.window.height} x {view.window.width}"] += 1
+    ms = np.asarray(seconds) * 1000
     return {
-        "points": len(points), "in_view": int(len(inputs.index)), "image": [camera.intrinsics.width,
-                                                                             camera.intrinsics.height],
-        "crop": [h, w], "runs": runs, "median_ms": round(float(np.median(ms)), 2),
+        "rig": str(rig_path), "contract": source, "frames": frames, "points": points,
+        "cameras": len(rig.camera_names), "p50_ms": round(float(np.median(ms)), 2),
         "p99_ms": round(float(np.percentile(ms, 99)), 2),
+        "shapes": {name: dict(counts) for name, counts in shapes.items()},
+        "load_average_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
     }
 
 
 def main(args: argparse.Namespace) -> int:
-    result = measure(args.runs)
+    result = measure(Path(args.rig), args.frames, None if args.model is None else Path(args.model), args.profile)
     if args.json:
         print(json.dumps(result))
-    else:
-        print(f"preprocess + merge, {result['points']} points ({result['in_view']} in view), "
-              f"{result['image'][0]} x {result['image'][1]} image, crop {result['crop'][0]} x {result['crop'][1]}: "
-              f"median {result['median_ms']} ms, p99 {result['p99_ms']} ms over {result['runs']} runs")
+        return 0
+    print(f"preprocess, {result['cameras']} cameras, {result['points']} points, {result['contract']}: "
+          f"p50 {result['p50_ms']} ms, p99 {result['p99_ms']} ms over {result['frames']} frames "
+          f"(load average {result['load_average_1min'][0]} -> {result['load_average_1min'][1]})")
+    for name, counts in result["shapes"].items():
+        print(f"  {name}: " + ", ".join(f"{shape} ({n})" for shape, n in counts.items()))
     return 0
