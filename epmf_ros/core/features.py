@@ -78,13 +78,15 @@ def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None =
     return LidarImage(view.window.height, view.window.width, pixel[won], values, pixel, winner)
 
 
-def normalize_lidar(image: LidarImage, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
-    """The standardised 5 x h x w tensor; empty pixels stay exactly 0 (Sec. 3.1 zero-initialises them)."""
+def normalize_lidar(image: LidarImage, mean: np.ndarray, std: np.ndarray, out: np.ndarray | None = None
+                    ) -> np.ndarray:
+    """The standardised 5 x h x w tensor; empty pixels stay exactly 0 (Sec. 3.1 zero-initialises them).
+    `out`: a zeroed 5 x h x w float32 canvas to write into (epmf_ros.core.canvases), else a fresh one."""
     mean = np.asarray(mean, dtype=np.float32)
     std = np.asarray(std, dtype=np.float32)
-    dense = np.zeros((5, image.height * image.width), dtype=np.float32)
-    dense[:, image.target] = ((image.values - mean) / std).T
-    return dense.reshape(5, image.height, image.width)
+    dense = np.zeros((5, image.height, image.width), dtype=np.float32) if out is None else out
+    dense.reshape(5, -1)[:, image.target] = ((image.values - mean) / std).T
+    return dense
 
 
 def image_region(shape: tuple[int, ...], window: CropWindow, content: CropWindow | None = None
@@ -122,17 +124,35 @@ def camera_tensor(
     mean: tuple[float, ...] = IMAGE_MEAN,
     std: tuple[float, ...] = IMAGE_STD,
     content: CropWindow | None = None,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """The 3 x h x w standardised RGB tensor of the window; outside the image (and outside `content`,
     the part of the window that shows it, when given), and for a silent camera (`image` None), 0: the
-    dataset mean colour, i.e. a blank image (black under unit scaling, mean 0 and std 1)."""
-    out = np.zeros((3, window.height, window.width), dtype=np.float32)
+    dataset mean colour, i.e. a blank image (black under unit scaling, mean 0 and std 1). `out`: a
+    3 x h x w float32 array of any content to write every pixel of (epmf_ros.core.canvases)."""
     region = None if image is None else image_region(image.shape, window, content)
+    reused = out is not None
+    if not reused:
+        out = np.zeros((3, window.height, window.width), dtype=np.float32)
+    elif region is None:
+        out.fill(0.0)
     if region is not None:
         src, dst = region
+        if reused:
+            _zero_outside(out, dst)
         pixels = image[src]
         for c in range(3):
             channel = out[c][dst]
             np.multiply(pixels[:, :, c], np.float32(1.0 / (255.0 * std[c])), out=channel, casting="unsafe")
-            channel -= np.float32(mean[c] / std[c])
+            if mean[c]:  # unit scaling (the authors' models) has mean 0: no second pass over the canvas
+                channel -= np.float32(mean[c] / std[c])
     return out
+
+
+def _zero_outside(out: np.ndarray, inside: tuple[slice, slice]) -> None:
+    """Zero the rows above and below and the columns beside the `inside` block of a C x h x w array."""
+    rows, cols = inside
+    out[:, : rows.start] = 0.0
+    out[:, rows.stop:] = 0.0
+    out[:, rows, : cols.start] = 0.0
+    out[:, rows, cols.stop:] = 0.0

@@ -10,6 +10,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.core.canvases import CameraCanvases
 from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, lidar_image, normalize_lidar
 from epmf_ros.core.frame import CameraView, Frame
 from epmf_ros.core.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, keep_mask, project_points
@@ -98,16 +99,20 @@ def usable_points(points: np.ndarray) -> np.ndarray | None:
 
 
 def view_geometry(
-    points: np.ndarray, view: CameraView, policy: CropPolicy, min_depth: float = 0.1
+    points: np.ndarray, view: CameraView, policy: CropPolicy, min_depth: float = 0.1,
+    xyz64: np.ndarray | None = None,
 ) -> tuple[np.ndarray, ViewGeometry]:
     """Project (Eq. 1), keep (the policy's rule) and crop (CAC, or the policy's canvas) one camera's view;
     unusable points (non-finite or absurdly far, zeroed in the returned copy) stay index-aligned and out of
-    every view."""
+    every view. `xyz64`: the points' x, y, z as float64 (N x 3), when every point is usable: converted once
+    per frame for all cameras instead of once per camera."""
     finite = usable_points(points)
     if finite is not None:
         points = np.where(finite[:, None], points, np.float32(0.0))
+        xyz64 = None
     intrinsics = view.intrinsics
-    projection = project_points(points, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
+    source = points[:, :3] if xyz64 is None else xyz64
+    projection = project_points(source, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
     if finite is not None:
         projection.in_front[~finite] = False
     keep = None
@@ -198,9 +203,12 @@ def prepare_view(
     resize: tuple[float, float] = (1.0, 1.0),
     depth_origin: DepthOrigin = "lidar",
     winner: PixelWinner = "nearest",
+    canvases: CameraCanvases | None = None,
+    xyz64: np.ndarray | None = None,
 ) -> ModelInputs:
     """Project (Eq. 1), crop (CAC) and build the two input tensors for one camera; `resize`, `depth_origin`
-    and `winner` as ViewRules (a model's input contract) say."""
+    and `winner` as ViewRules (a model's input contract) say. `canvases`: this camera's tensors of the last
+    frame, reused where nobody holds them any more (epmf_ros.core.canvases); `xyz64` as view_geometry's."""
     intrinsics = view.intrinsics
     if view.image is not None:
         if view.image.ndim != 3 or view.image.shape[2] != 3:
@@ -211,15 +219,18 @@ def prepare_view(
                 f"says {intrinsics.width} x {intrinsics.height}"
             )
     view = resize_view(view, resize)
-    points, geometry = view_geometry(points, view, policy, min_depth)
+    points, geometry = view_geometry(points, view, policy, min_depth, xyz64)
     coords = None
     if camera_frame_features:
         coords = (points[:, :3] @ view.T_cam_lidar[:3, :3].T + view.T_cam_lidar[:3, 3]).astype(np.float32)
     scan = lidar_image(points, geometry, coords, depth_from_xyz=coords is not None and depth_origin == "camera",
                        winner=winner)
-    lidar = normalize_lidar(scan, normalization.lidar_mean, normalization.lidar_std)[None]
+    h, w = geometry.window.height, geometry.window.width
+    lidar_out = None if canvases is None else canvases.lidar(5, h, w, scan.target)
+    rgb_out = None if canvases is None else canvases.rgb(h, w)
+    lidar = normalize_lidar(scan, normalization.lidar_mean, normalization.lidar_std, lidar_out)[None]
     rgb = camera_tensor(view.image, geometry.window, normalization.image_mean, normalization.image_std,
-                        geometry.content)[None]
+                        geometry.content, rgb_out)[None]
     return ModelInputs(
         camera=view.name,
         window=geometry.window,
@@ -271,19 +282,25 @@ class FusionPipeline:
         # The first camera's policy and feature frame, for callers that build one view by hand.
         self.policy = first.policy
         self.camera_frame_features = first.camera_frame_features
+        self.canvases = {name: CameraCanvases() for name in rig.camera_names}
 
-    def prepare_view(self, points: np.ndarray, view: CameraView) -> ModelInputs:
-        """One camera's inputs under the model's contract (`points` already validated)."""
+    def prepare_view(self, points: np.ndarray, view: CameraView, xyz64: np.ndarray | None = None) -> ModelInputs:
+        """One camera's inputs under the model's contract (`points` already validated; `xyz64` as
+        view_geometry's)."""
         rules = self.rules.get(view.name)
         if rules is None:
             raise InputError(f"camera {view.name} is not a camera of the rig {self.rig.source}")
         return prepare_view(points, view, rules.policy, self.normalization, self.rig.min_depth,
-                            rules.camera_frame_features, rules.resize, rules.depth_origin, rules.winner)
+                            rules.camera_frame_features, rules.resize, rules.depth_origin, rules.winner,
+                            self.canvases[view.name], xyz64)
 
     def prepare(self, frame: Frame) -> list[ModelInputs]:
+        """Every present camera's inputs, in the rig's camera order. One thread: on the shared 2-core machine
+        (load 7) preparing the cameras side by side in threads was slower, not faster."""
         points = validate_points(frame.points)
+        xyz64 = np.ascontiguousarray(points[:, :3], dtype=np.float64) if usable_points(points) is None else None
         return [
-            self.prepare_view(points, view)
+            self.prepare_view(points, view, xyz64)
             for name in self.rig.camera_names
             if (view := frame.views.get(name)) is not None
         ]

@@ -139,12 +139,13 @@ def project_points(
         p = cv2.transform(source.reshape(-1, 1, xyz.shape[1]), transform).reshape(-1, 3)  # Eq. (1)
         depth = p[:, 2]
         in_front = depth > min_depth
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inverse = 1.0 / depth
-            u, v = p[:, 0] * inverse, p[:, 1] * inverse
-        behind = ~in_front
-        u[behind] = np.nan
-        v[behind] = np.nan
+        # Divide only where the point is in front: most of a 360-degree sweep is behind any one camera.
+        front = np.flatnonzero(in_front)
+        u = np.full(len(depth), np.nan)
+        v = np.full(len(depth), np.nan)
+        inverse = 1.0 / depth[front]
+        u[front] = p[front, 0] * inverse
+        v[front] = p[front, 1] * inverse
         return Projection(u=u, v=v, depth=depth, in_front=in_front)
     return _project_distorted(xyz, T_cam_lidar, intrinsics, min_depth)
 

@@ -54,7 +54,8 @@ def contract_info(rig: Rig, model: Path | None, profile_name: str | None) -> tup
 def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name: str | None = None) -> dict:
     """Seconds of FusionPipeline.prepare per frame over `frames` random frames after WARMUP_FRAMES.
 
-    Returns the figures `epmf bench preprocess` prints: p50/p99 in ms, the input shapes seen per camera
+    Returns the figures `epmf bench preprocess` prints: p50/p99 wall and p50 CPU time in ms, the input shapes
+    seen per camera
     ("h x w": frames), the sweep size and the 1-minute load average before and after.
     """
     if frames < 1:
@@ -63,15 +64,16 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
     info, source = contract_info(rig, model, profile_name)
     pipeline = FusionPipeline(rig, ContractOnly(info))
     load_before = os.getloadavg()[0]
-    seconds, shapes, points = [], {name: Counter() for name in rig.camera_names}, 0
+    seconds, cpu_seconds, shapes, points = [], [], {name: Counter() for name in rig.camera_names}, 0
     for i in range(frames + WARMUP_FRAMES):
         frame = random_frame(rig, seed=i)
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         views = pipeline.prepare(frame)
-        elapsed = time.perf_counter() - start
+        elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu_start
         if i < WARMUP_FRAMES:
             continue
         seconds.append(elapsed)
+        cpu_seconds.append(cpu)
         points = len(frame.points)
         for view in views:
             shapes[view.camera][f"{view.window.height} x {view.window.width}"] += 1
@@ -80,6 +82,8 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
         "rig": str(rig_path), "contract": source, "frames": frames, "points": points,
         "cameras": len(rig.camera_names), "p50_ms": round(float(np.median(ms)), 2),
         "p99_ms": round(float(np.percentile(ms, 99)), 2),
+        # CPU time of this process: on a shared machine less disturbed by the others' load than wall time.
+        "cpu_p50_ms": round(float(np.median(cpu_seconds)) * 1000, 2),
         "shapes": {name: dict(counts) for name, counts in shapes.items()},
         "load_average_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
     }
@@ -91,7 +95,8 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(result))
         return 0
     print(f"preprocess, {result['cameras']} cameras, {result['points']} points, {result['contract']}: "
-          f"p50 {result['p50_ms']} ms, p99 {result['p99_ms']} ms over {result['frames']} frames "
+          f"p50 {result['p50_ms']} ms, p99 {result['p99_ms']} ms (CPU time p50 {result['cpu_p50_ms']} ms) "
+          f"over {result['frames']} frames "
           f"(load average {result['load_average_1min'][0]} -> {result['load_average_1min'][1]})")
     for name, counts in result["shapes"].items():
         print(f"  {name}: " + ", ".join(f"{shape} ({n})" for shape, n in counts.items()))
