@@ -6,7 +6,9 @@ Confidence is the LiDAR stream's maximum softmax probability at each pixel (epmf
 
 from __future__ import annotations
 
+import logging
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +72,10 @@ class Engine:
             reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
             raise InputError(f"{path}: not a loadable ONNX model ({reason[:160]})") from None
         self.info = self._read_info(path, expected_classes)
+        self.batched = self._has_batch_dimension()
+        if not self.batched:
+            logging.getLogger(__name__).info("%s: no batch dimension (model format %s): cameras run one by one; "
+                                             "export or import it again to batch them", path, self.info.format)
         if warmup:
             self.warm_up()
 
@@ -93,6 +99,36 @@ class Engine:
             raise InputError(f"{path}: outputs {list(graph_outputs)}, expected {list(OUTPUT_NAMES)}")
         return info
 
+    def _has_batch_dimension(self) -> bool:
+        """Whether the graph takes a batch of views: pixel (B, N) (format 4) rather than one view's (N,)."""
+        pixel = next(i for i in self.session.get_inputs() if i.name == "pixel")
+        return len(pixel.shape) == 2
+
+    def run_batch(self, lidar: np.ndarray, rgb: np.ndarray | None, pixels: Sequence[np.ndarray]
+                  ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Views of one shape in one call: lidar (B, 5, h, w), rgb (B, 3, h, w) or None, and each view's flat
+        pixels -> per view (labels, confidence). A file without a batch dimension runs them one by one."""
+        if not self.batched or len(pixels) == 1:
+            return [self.run(lidar[i:i + 1], None if rgb is None else rgb[i:i + 1], pixel)
+                    for i, pixel in enumerate(pixels)]
+        lidar = np.ascontiguousarray(lidar, dtype=np.float32)
+        batch, _, h, w = lidar.shape
+        if len(pixels) != batch:
+            raise InputError(f"{batch} views but {len(pixels)} pixel arrays")
+        for i in range(batch):  # every view's checks, as one view's run makes them
+            self._check_inputs(lidar[i:i + 1], None if rgb is None else rgb[i:i + 1], pixels[i])
+        # Views label different numbers of points: pad with pixel 0 and cut the answers back.
+        counts = [len(pixel) for pixel in pixels]
+        padded = np.zeros((batch, max(counts)), dtype=np.int64)
+        for i, pixel in enumerate(pixels):
+            padded[i, :counts[i]] = pixel
+        feeds = {"lidar": lidar, "pixel": padded}
+        if self.needs_rgb:
+            feeds["rgb"] = (np.zeros((batch, 3, h, w), dtype=np.float32) if rgb is None
+                            else np.ascontiguousarray(rgb, dtype=np.float32))
+        labels, confidence = self.session.run(OUTPUT_NAMES, feeds)
+        return [(labels[i, :n].astype(np.uint16), confidence[i, :n]) for i, n in enumerate(counts)]
+
     @property
     def needs_rgb(self) -> bool:
         return "rgb" in self.info.input_names
@@ -108,6 +144,16 @@ class Engine:
         """lidar (1, 5, h, w) and rgb (1, 3, h, w) float32, normalised, and pixel (N,): the flat pixels
         (row * w + col) to label -> labels (N,) uint16 and confidence (N,) float32. Without rgb a fusion
         model sees a blank (mean-colour) image; LiDAR-only models ignore it."""
+        feeds = self._check_inputs(lidar, rgb, pixel)
+        if self.batched:
+            feeds["pixel"] = feeds["pixel"][None]
+        labels, confidence = self.session.run(OUTPUT_NAMES, feeds)
+        if self.batched:
+            labels, confidence = labels[0], confidence[0]
+        return labels.astype(np.uint16), confidence
+
+    def _check_inputs(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray) -> dict[str, np.ndarray]:
+        """One view's feeds, as `run` takes them; InputError on a shape, size or pixel the model cannot take."""
         lidar = np.ascontiguousarray(lidar, dtype=np.float32)
         channels = len(self.info.lidar_channels)
         if lidar.ndim != 4 or lidar.shape[:2] != (1, channels):
@@ -132,5 +178,4 @@ class Engine:
             if rgb.shape != (1, 3, h, w):
                 raise InputError(f"RGB tensor must be 1 x 3 x {h} x {w}, got {rgb.shape}")
             feeds["rgb"] = rgb
-        labels, confidence = self.session.run(OUTPUT_NAMES, feeds)
-        return labels.astype(np.uint16), confidence
+        return feeds

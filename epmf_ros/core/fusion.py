@@ -312,8 +312,26 @@ class FusionPipeline:
     def infer(self, inputs: ModelInputs) -> tuple[np.ndarray, np.ndarray]:
         return self.engine.run(inputs.lidar, inputs.rgb, inputs.pixel)
 
+    def infer_views(self, views: Sequence[ModelInputs]) -> list[ViewLabels]:
+        """Each view's labels, in the views' order. Views of one shape run as one batch in one engine call
+        when the model file has a batch dimension (format 4); otherwise, and for engines without
+        `run_batch` (test fakes), one call per view."""
+        if not getattr(self.engine, "batched", False):
+            return [ViewLabels(v.index, *self.infer(v)) for v in views]
+        groups: dict[tuple[int, int], list[int]] = {}
+        for i, view in enumerate(views):
+            groups.setdefault(view.lidar.shape[2:], []).append(i)
+        out: list[ViewLabels | None] = [None] * len(views)
+        for members in groups.values():
+            lidar = np.concatenate([views[i].lidar for i in members])
+            rgb = np.concatenate([views[i].rgb for i in members])
+            answers = self.engine.run_batch(lidar, rgb, [views[i].pixel for i in members])
+            for i, (labels, confidence) in zip(members, answers, strict=True):
+                out[i] = ViewLabels(views[i].index, labels, confidence)
+        return out
+
     def __call__(self, frame: Frame) -> Segmentation:
         views = self.prepare(frame)
-        per_view = [ViewLabels(v.index, *self.infer(v)) for v in views]
+        per_view = self.infer_views(views)
         labels, confidence = merge_views(len(frame.points), per_view)
         return Segmentation(labels=labels, confidence=confidence, views=tuple(views))

@@ -11,8 +11,10 @@ from typing import Literal, get_args
 METADATA_KEY = "epmf_ros"  # metadata_props key holding the JSON below
 # 2: the graph labels the pixels it is given (input `pixel`) instead of returning full label maps.
 # 3: the input contract (`contract`); a format-2 file reads as the default contract, its behaviour then.
-FORMAT_VERSION = 3
-READABLE_FORMATS = (2, 3)
+# 4: a batch dimension: lidar (B, 5, h, w), rgb (B, 3, h, w), pixel (B, N) -> label, confidence (B, N); the
+#    engine runs views of equal shape in one call. Files of format 2 and 3 take one view, pixel (N,).
+FORMAT_VERSION = 4
+READABLE_FORMATS = (2, 3, 4)
 OUTPUT_NAMES = ("label", "confidence")
 CONFIDENCE_DEFINITION = "maximum softmax probability of the LiDAR stream's prediction, in (1/classes, 1]"
 

@@ -134,7 +134,8 @@ def model_info(model: TwoStreamNet | LidarOnlyNet, fixed_size: tuple[int, int] |
 
 
 class _ExportGraph(nn.Module):
-    """InferenceNet without the batch dimension (the engine runs one view at a time)."""
+    """InferenceNet as the engine runs it: a batch of views of one shape, lidar (B, 5, h, w), rgb (B, 3, h, w)
+    and pixel (B, N), so that equal-shaped cameras share one engine call (format 4)."""
 
     def __init__(self, net: InferenceNet) -> None:
         super().__init__()
@@ -142,8 +143,7 @@ class _ExportGraph(nn.Module):
 
     def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None, pixel: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor]:
-        label, confidence = self.net(lidar, rgb, pixel[None])
-        return label[0], confidence[0]
+        return self.net(lidar, rgb, pixel)
 
 
 class _LidarOnlyExportGraph(_ExportGraph):
@@ -166,12 +166,15 @@ def export(model: TwoStreamNet | LidarOnlyNet, out: Path, info: ModelInfo,
     # The wrapper in eval mode too: torch.onnx.export restores the wrapper's mode afterwards, and a wrapper
     # left in training mode would switch the caller's network (shared submodules) to training.
     graph = (_LidarOnlyExportGraph if lidar_only else _ExportGraph)(InferenceNet(model).eval()).eval()
-    lidar, rgb = random_inputs(model.config, *trace_size, seed=0)
-    pixel = random_pixels(*trace_size, seed=0)
+    # Traced with two views, so that nothing specialises the graph to one.
+    lidar, rgb = random_inputs(model.config, *trace_size, batch=2, seed=0)
+    pixel = torch.stack([random_pixels(*trace_size, seed=0), random_pixels(*trace_size, seed=1)])
     args = (lidar, pixel) if lidar_only else (lidar, rgb, pixel)
-    dynamic_axes = {name: {0: "points"} for name in (*OUTPUT_NAMES, "pixel")}
+    dynamic_axes = {name: {0: "batch", 1: "points"} for name in (*OUTPUT_NAMES, "pixel")}
+    dynamic_axes.update({name: {0: "batch"} for name in info.input_names if name != "pixel"})
     if info.fixed_size is None:
-        dynamic_axes.update({name: {2: "height", 3: "width"} for name in info.input_names if name != "pixel"})
+        dynamic_axes.update({name: {0: "batch", 2: "height", 3: "width"} for name in info.input_names
+                             if name != "pixel"})
     out.parent.mkdir(parents=True, exist_ok=True)
     with warnings.catch_warnings():
         # The TorchScript exporter is deprecated in favour of dynamo, which needs onnxscript (not installed).
