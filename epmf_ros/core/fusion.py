@@ -3,6 +3,7 @@ from sensor data to labels, shared by the node, the evaluator, training and expo
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import NamedTuple, Protocol
@@ -13,7 +14,16 @@ from epmf_ros.base.errors import InputError
 from epmf_ros.core.canvases import CameraCanvases
 from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, lidar_image, normalize_lidar
 from epmf_ros.core.frame import CameraView, Frame
-from epmf_ros.core.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, keep_mask, project_points
+from epmf_ros.core.geometry import (
+    CropPolicy,
+    CropWindow,
+    Intrinsics,
+    ViewGeometry,
+    cac,
+    keep_mask,
+    largest_canvas,
+    project_points,
+)
 from epmf_ros.core.model_info import DepthOrigin, FeatureFrame, InputContract, ModelInfo, PixelWinner
 from epmf_ros.core.rig import Rig
 
@@ -31,6 +41,7 @@ class ModelInputs:
     lidar: np.ndarray  # 1 x 5 x h x w, normalised
     rgb: np.ndarray  # 1 x 3 x h x w, normalised
     blank: bool  # the camera was silent: a blank image stands in
+    outside: int = 0  # kept points beyond a fixed canvas, left unlabelled (InputContract.fixed_canvas)
 
 
 @dataclass(frozen=True)
@@ -125,23 +136,42 @@ def resize_view(view: CameraView, scale: tuple[float, float]) -> CameraView:
     """The view as a model that resizes this camera sees it: the image resized to (int(rows * H),
     int(cols * W)) with antialiased bilinear filtering (PIL's, as torchvision's Resize on the authors'
     PIL images), and K and P scaled by the same factors, so points project into the resized image."""
-    rows, cols = scale
-    if (rows, cols) == (1.0, 1.0):
+    if tuple(scale) == (1.0, 1.0):
         return view
-    intrinsics = view.intrinsics
-    height, width = int(rows * intrinsics.height), int(cols * intrinsics.width)
-    if height < 1 or width < 1:
-        raise InputError(f"camera {view.name}: resizing {intrinsics.width} x {intrinsics.height} by {scale} "
-                         "leaves no pixel")
-    to_resized = np.diag([cols, rows, 1.0])
-    resized = Intrinsics(width=width, height=height, K=to_resized @ intrinsics.K, P=to_resized @ intrinsics.P,
-                         R=intrinsics.R, D=intrinsics.D, distortion_model=intrinsics.distortion_model)
+    resized = resized_intrinsics(view.intrinsics, scale, view.name)
+    width, height = resized.width, resized.height
     image = None
     if view.image is not None:
         from PIL import Image
 
         image = np.asarray(Image.fromarray(view.image).resize((width, height), Image.Resampling.BILINEAR))
     return replace(view, image=image, intrinsics=resized)
+
+
+def resized_intrinsics(intrinsics: Intrinsics, scale: tuple[float, float], camera: str) -> Intrinsics:
+    """The camera as resize_view's image shows it: (int(rows * H), int(cols * W)), K and P scaled alike."""
+    rows, cols = scale
+    height, width = int(rows * intrinsics.height), int(cols * intrinsics.width)
+    if height < 1 or width < 1:
+        raise InputError(f"camera {camera}: resizing {intrinsics.width} x {intrinsics.height} by {scale} "
+                         "leaves no pixel")
+    to_resized = np.diag([cols, rows, 1.0])
+    return Intrinsics(width=width, height=height, K=to_resized @ intrinsics.K, P=to_resized @ intrinsics.P,
+                      R=intrinsics.R, D=intrinsics.D, distortion_model=intrinsics.distortion_model)
+
+
+def fixed_canvas(rig: Rig, name: str, policy: CropPolicy, resize: tuple[float, float]) -> tuple[int, int]:
+    """The one canvas size of a camera under a fixed-canvas contract (geometry.largest_canvas), from the rig's
+    intrinsics; InputError when the camera has none or the canvas exceeds input.max_image_pixels."""
+    intrinsics = rig.camera(name).intrinsics
+    if intrinsics is None:
+        raise InputError(f"{rig.source}: camera {name}: a fixed canvas is computed from the rig's intrinsics, "
+                         "and this camera has none")
+    height, width = largest_canvas(resized_intrinsics(intrinsics, resize, name), policy)
+    if height * width > rig.max_image_pixels:
+        raise InputError(f"{rig.source}: camera {name}: fixed canvas {width} x {height} ({height * width} pixels) "
+                         f"exceeds input.max_image_pixels {rig.max_image_pixels}")
+    return height, width
 
 
 def view_rules(rig: Rig, info: ModelInfo) -> dict[str, ViewRules]:
@@ -165,8 +195,11 @@ def view_rules(rig: Rig, info: ModelInfo) -> dict[str, ViewRules]:
     rules = {}
     for name in rig.camera_names:
         camera = contract.camera(name)
+        policy = replace(base, half_angle=camera.half_angle)
+        if contract.fixed_canvas:
+            policy = replace(policy, fixed_canvas=fixed_canvas(rig, name, policy, tuple(camera.resize)))
         rules[name] = ViewRules(
-            policy=replace(base, half_angle=camera.half_angle),
+            policy=policy,
             resize=tuple(camera.resize),
             camera_frame_features=camera_frame,
             depth_origin=contract.depth_origin,
@@ -240,6 +273,7 @@ def prepare_view(
         lidar=lidar,
         rgb=rgb,
         blank=view.image is None,
+        outside=geometry.outside,
     )
 
 
@@ -283,6 +317,7 @@ class FusionPipeline:
         self.policy = first.policy
         self.camera_frame_features = first.camera_frame_features
         self.canvases = {name: CameraCanvases() for name in rig.camera_names}
+        self.reported_outside: set[str] = set()  # cameras whose points fell outside their fixed canvas
 
     def prepare_view(self, points: np.ndarray, view: CameraView, xyz64: np.ndarray | None = None) -> ModelInputs:
         """One camera's inputs under the model's contract (`points` already validated; `xyz64` as
@@ -290,9 +325,15 @@ class FusionPipeline:
         rules = self.rules.get(view.name)
         if rules is None:
             raise InputError(f"camera {view.name} is not a camera of the rig {self.rig.source}")
-        return prepare_view(points, view, rules.policy, self.normalization, self.rig.min_depth,
-                            rules.camera_frame_features, rules.resize, rules.depth_origin, rules.winner,
-                            self.canvases[view.name], xyz64)
+        inputs = prepare_view(points, view, rules.policy, self.normalization, self.rig.min_depth,
+                              rules.camera_frame_features, rules.resize, rules.depth_origin, rules.winner,
+                              self.canvases[view.name], xyz64)
+        if inputs.outside and view.name not in self.reported_outside:
+            self.reported_outside.add(view.name)  # once per camera: a changed calibration repeats every frame
+            logging.getLogger(__name__).warning(
+                "camera %s: %d kept points fall outside its fixed canvas %d x %d (has the calibration changed?); "
+                "they stay unlabelled", view.name, inputs.outside, inputs.window.width, inputs.window.height)
+        return inputs
 
     def prepare(self, frame: Frame) -> list[ModelInputs]:
         """Every present camera's inputs, in the rig's camera order. One thread: on the shared 2-core machine

@@ -6,7 +6,7 @@ pixel at (0.5, 0.5) being inside pixel (row 0, col 0).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -99,6 +99,7 @@ class CropPolicy:
     rounding: PixelRounding = "floor"
     half_angle: float | None = None  # degrees, for keep "sector"
     min_lidar_x: float = 0.5  # metres, for keep "kitti"
+    fixed_canvas: tuple[int, int] | None = None  # (height, width) every window is placed into (largest_canvas)
 
 
 def homogeneous(matrix: np.ndarray) -> np.ndarray:
@@ -262,6 +263,42 @@ def _place(lo: int, hi: int, size: int, limit_lo: int, limit_hi: int) -> int:
     return max(start, limit_lo)
 
 
+def largest_canvas(intrinsics: Intrinsics, policy: CropPolicy) -> tuple[int, int]:
+    """The largest window the policy's canvas and keep rules can give in this camera, padded to the stride:
+    (height, width). For the `points` canvas under the `sector` rule, the sector's columns (|x / z| <= tan of
+    the half-angle through P) and as many rows, the same angle vertically: points beyond that (closer than a
+    metre or so, steeply above or below the camera) fall outside it."""
+    s = policy.stride
+    if policy.size is not None:
+        return policy.size
+    if policy.canvas == "image":
+        return _ceil_to(intrinsics.height, s), _ceil_to(intrinsics.width, s)
+    if policy.canvas == "points" and policy.keep == "sector":
+        reach = np.tan(np.radians(policy.half_angle))
+        P = intrinsics.P
+        # +2: truncation can put the edge pixels of [c - f t, c + f t] one further out on either side.
+        return _ceil_to(int(np.ceil(2 * P[1, 1] * reach)) + 2, s), _ceil_to(int(np.ceil(2 * P[0, 0] * reach)) + 2, s)
+    return _ceil_to(intrinsics.height + policy.extend_above, s), _ceil_to(intrinsics.width, s)
+
+
+def place_in_canvas(geometry: ViewGeometry, size: tuple[int, int]) -> tuple[ViewGeometry, int]:
+    """The view's window grown (or cut) to `size` at its origin, image content only where the window was;
+    the points beyond `size` dropped. Returns the placed view and how many points were dropped."""
+    window = geometry.window
+    placed = CropWindow(row=window.row, col=window.col, height=size[0], width=size[1])
+    shown = geometry.content or window
+    r0, c0 = max(shown.row, placed.row), max(shown.col, placed.col)
+    r1 = min(shown.row + shown.height, placed.row + placed.height)
+    c1 = min(shown.col + shown.width, placed.col + placed.width)
+    content = CropWindow(row=r0, col=c0, height=max(r1 - r0, 0), width=max(c1 - c0, 0))
+    inside = (geometry.rows < size[0]) & (geometry.cols < size[1])
+    dropped = int(len(inside) - inside.sum())
+    index, rows, cols = geometry.index, geometry.rows, geometry.cols
+    if dropped:
+        index, rows, cols = index[inside], rows[inside], cols[inside]
+    return ViewGeometry(index=index, rows=rows, cols=cols, window=placed, content=content), dropped
+
+
 @dataclass(frozen=True)
 class ViewGeometry:
     """The points one camera keeps after CAC, their pixels in window coordinates, and the window."""
@@ -271,6 +308,7 @@ class ViewGeometry:
     cols: np.ndarray
     window: CropWindow
     content: CropWindow | None = None  # the part of the window showing the image; None: all of it
+    outside: int = 0  # kept points beyond the policy's fixed canvas (dropped: a calibration that changed?)
 
 
 def cac(projection: Projection, width: int, height: int, policy: CropPolicy, keep: np.ndarray | None = None
@@ -291,4 +329,8 @@ def cac(projection: Projection, width: int, height: int, policy: CropPolicy, kee
     inside = (rows >= 0) & (rows < window.height) & (cols >= 0) & (cols < window.width)
     if not inside.all():
         index, rows, cols = index[inside], rows[inside], cols[inside]
-    return ViewGeometry(index=index, rows=rows, cols=cols, window=window, content=content)
+    geometry = ViewGeometry(index=index, rows=rows, cols=cols, window=window, content=content)
+    if policy.fixed_canvas is None:
+        return geometry
+    placed, dropped = place_in_canvas(geometry, policy.fixed_canvas)
+    return replace(placed, outside=dropped)

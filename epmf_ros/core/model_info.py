@@ -93,6 +93,9 @@ class InputContract:
     - pixel_winner: `nearest` shows the nearest point of a pixel, `last` the last in cloud order.
     - pixel_rounding: how a projected (u, v) becomes a pixel: floor, or truncation toward zero.
     - cameras: per-camera entries; when given, every rig camera must be one of them.
+    - fixed_canvas: place each camera's canvas, at its origin, into one size computed once from the rig (the
+      largest canvas that camera's intrinsics and keep rule can give, padded to pad_multiple), zero (masked)
+      beyond it: one input shape per camera, for engines that build per shape (TensorRT, CUDA graphs).
     """
 
     image_scaling: ImageScaling = "imagenet"
@@ -104,6 +107,7 @@ class InputContract:
     pixel_rounding: PixelRounding = "floor"
     min_lidar_x: float = 0.5
     cameras: tuple[CameraContract, ...] = ()
+    fixed_canvas: bool = False
 
     def __post_init__(self) -> None:
         for name, closed_set in CLOSED_SETS.items():

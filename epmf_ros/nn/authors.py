@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -108,9 +109,13 @@ def compare_with_eager(model: TwoStreamNet, path: Path, size: tuple[int, int], s
     }
 
 
-def import_checkpoint(path: Path, profile_name: str, out: Path) -> tuple[TwoStreamNet, Profile]:
-    """Read, load strictly, export with the profile's metadata; the loaded network for verification."""
+def import_checkpoint(path: Path, profile_name: str, out: Path, fixed_canvas: bool = False
+                      ) -> tuple[TwoStreamNet, Profile]:
+    """Read, load strictly, export with the profile's metadata; the loaded network for verification.
+    `fixed_canvas`: one input shape per camera (InputContract.fixed_canvas) instead of the authors' canvases."""
     p = profile(profile_name)
+    if fixed_canvas:
+        p = replace(p, contract=replace(p.contract, fixed_canvas=True))
     model = load_authors_checkpoint(path, p)
     extra = {
         "classes": p.classes, "palette": p.palette, "lidar_mean": p.lidar_mean, "lidar_std": p.lidar_std,
@@ -131,7 +136,7 @@ def run(args) -> int:
     from epmf_ros.base.outputs import output_file
 
     out = output_file(args.out, "--out")  # before the checkpoint is read and the graph traced
-    model, p = import_checkpoint(Path(args.authors_checkpoint), args.profile, out)
+    model, p = import_checkpoint(Path(args.authors_checkpoint), args.profile, out, args.fixed_canvas)
     if not args.verify:
         print(f"wrote {out} ({p.name}: {p.kind}, {len(p.classes)} classes)")
         return 0

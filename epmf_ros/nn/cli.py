@@ -81,6 +81,10 @@ def register(subparsers) -> None:
                           help="which released model the file is: SemanticKITTI PMF-ResNet34 or nuScenes "
                                "EPMF-ResNet34")
     importer.add_argument("--out", required=True, metavar="MODEL.onnx")
+    importer.add_argument("--fixed-canvas", action="store_true",
+                          help="one input shape per camera: each canvas placed into the largest one the camera's "
+                               "intrinsics and keep rule can give, computed at start (default: the authors' "
+                               "variable canvases)")
     importer.add_argument("--verify", action="store_true",
                           help="compare ONNX Runtime with the eager network on random inputs; exit 1 if they "
                                "disagree")
