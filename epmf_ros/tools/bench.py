@@ -87,6 +87,8 @@ def register(subparsers) -> None:
                           help="the model whose contract applies (default: the rig's model.path)")
     contract.add_argument("--profile", default=None, help="an authors' profile's contract, no model file needed "
                                                           "(semantickitti-pmf, nuscenes-epmf)")
+    preprocess.add_argument("--fixed-canvas", action="store_true",
+                            help="the contract with one input shape per camera (InputContract.fixed_canvas)")
     preprocess.add_argument("--frames", type=int, default=50, help="frames to time (default 50)")
     preprocess.add_argument("--json", action="store_true", help="print one JSON object")
     preprocess.set_defaults(run=_preprocess)

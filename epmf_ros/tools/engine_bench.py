@@ -23,7 +23,7 @@ from epmf_ros.base.errors import InputError
 from epmf_ros.base.system import available_cores
 from epmf_ros.core.bench_frames import random_frame
 from epmf_ros.core.engine import Engine
-from epmf_ros.core.fusion import FusionPipeline, ViewLabels, merge_views
+from epmf_ros.core.fusion import FusionPipeline, merge_views
 from epmf_ros.core.rig import Rig, load_rig
 
 STAGES = ("preprocess", "inference", "postprocess", "total")
@@ -46,9 +46,8 @@ def time_frames(rig: Rig, pipeline: FusionPipeline, engine: Engine, frames: int,
         start = time.perf_counter()
         views = pipeline.prepare(frame)
         prepared = time.perf_counter()
-        labelled = [engine.run(v.lidar, v.rgb, v.pixel) for v in views]
+        per_view = pipeline.infer_views(views)  # equal shapes batched where the model file allows
         inferred = time.perf_counter()
-        per_view = [ViewLabels(v.index, *out) for v, out in zip(views, labelled, strict=True)]
         merge_views(len(frame.points), per_view)
         done = time.perf_counter()
         if eager_run is not None:

@@ -12,7 +12,7 @@ import json
 import os
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +51,8 @@ def contract_info(rig: Rig, model: Path | None, profile_name: str | None) -> tup
                      contract=InputContract()), "default contract"
 
 
-def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name: str | None = None) -> dict:
+def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name: str | None = None,
+            fixed_canvas: bool = False) -> dict:
     """Seconds of FusionPipeline.prepare per frame over `frames` random frames after WARMUP_FRAMES.
 
     Returns the figures `epmf bench preprocess` prints: p50/p99 wall and p50 CPU time in ms, the input shapes
@@ -62,6 +63,8 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
         raise InputError(f"--frames must be at least 1, got {frames}")
     rig = load_rig(rig_path)
     info, source = contract_info(rig, model, profile_name)
+    if fixed_canvas:
+        info, source = replace(info, contract=replace(info.contract, fixed_canvas=True)), f"{source}, fixed canvas"
     pipeline = FusionPipeline(rig, ContractOnly(info))
     load_before = os.getloadavg()[0]
     seconds, cpu_seconds, shapes, points = [], [], {name: Counter() for name in rig.camera_names}, 0
@@ -90,7 +93,8 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
 
 
 def main(args: argparse.Namespace) -> int:
-    result = measure(Path(args.rig), args.frames, None if args.model is None else Path(args.model), args.profile)
+    result = measure(Path(args.rig), args.frames, None if args.model is None else Path(args.model), args.profile,
+                     args.fixed_canvas)
     if args.json:
         print(json.dumps(result))
         return 0
