@@ -101,12 +101,16 @@ MAX_COORDINATE_M = 1e5
 def usable_points(points: np.ndarray) -> np.ndarray | None:
     """Per point, whether it is a measurement: finite, coordinates within MAX_COORDINATE_M. None when every
     point is (the usual case, decided in one pass). Other points stay index-aligned, labelled 0."""
-    xyz = points[:, :3]
-    with np.errstate(invalid="ignore"):  # NaN fails every comparison: the slow path then finds it
-        if len(points) == 0 or (xyz.min() >= -MAX_COORDINATE_M and xyz.max() <= MAX_COORDINATE_M
-                                and np.isfinite(points[:, 3]).all()):
+    if len(points) == 0:
+        return None
+    # Per-column minimum and maximum over the contiguous rows (two passes): NaN propagates into both and
+    # fails every comparison, infinities exceed the limits; the slow path then finds the rows.
+    low, high = points.min(axis=0), points.max(axis=0)
+    with np.errstate(invalid="ignore"):
+        if (low[:3] >= -MAX_COORDINATE_M).all() and (high[:3] <= MAX_COORDINATE_M).all() and np.isfinite(
+                low[3:]).all() and np.isfinite(high[3:]).all():
             return None
-        return np.isfinite(points).all(axis=1) & (np.abs(xyz) <= MAX_COORDINATE_M).all(axis=1)
+        return np.isfinite(points).all(axis=1) & (np.abs(points[:, :3]) <= MAX_COORDINATE_M).all(axis=1)
 
 
 def view_geometry(
@@ -115,12 +119,11 @@ def view_geometry(
 ) -> tuple[np.ndarray, ViewGeometry]:
     """Project (Eq. 1), keep (the policy's rule) and crop (CAC, or the policy's canvas) one camera's view;
     unusable points (non-finite or absurdly far, zeroed in the returned copy) stay index-aligned and out of
-    every view. `xyz64`: the points' x, y, z as float64 (N x 3), when every point is usable: converted once
-    per frame for all cameras instead of once per camera."""
-    finite = usable_points(points)
+    every view. `xyz64`: the points' x, y, z as float64 (N x 3), given only when every point is usable
+    (usable_points None): converted and checked once per frame for all cameras instead of once per camera."""
+    finite = None if xyz64 is not None else usable_points(points)  # xyz64: the caller found all usable
     if finite is not None:
         points = np.where(finite[:, None], points, np.float32(0.0))
-        xyz64 = None
     intrinsics = view.intrinsics
     source = points[:, :3] if xyz64 is None else xyz64
     projection = project_points(source, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
