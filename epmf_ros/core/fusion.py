@@ -101,14 +101,12 @@ MAX_COORDINATE_M = 1e5
 def usable_points(points: np.ndarray) -> np.ndarray | None:
     """Per point, whether it is a measurement: finite, coordinates within MAX_COORDINATE_M. None when every
     point is (the usual case, decided in one pass). Other points stay index-aligned, labelled 0."""
-    if len(points) == 0:
-        return None
-    # Per-column minimum and maximum over the contiguous rows (two passes): NaN propagates into both and
-    # fails every comparison, infinities exceed the limits; the slow path then finds the rows.
-    low, high = points.min(axis=0), points.max(axis=0)
+    xyz = points[:, :3]
+    # A whole-array minimum and maximum (a per-column reduction over axis 0 was 4x slower): NaN fails every
+    # comparison and infinities exceed the limits, so the slow path then finds the rows.
     with np.errstate(invalid="ignore"):
-        if (low[:3] >= -MAX_COORDINATE_M).all() and (high[:3] <= MAX_COORDINATE_M).all() and np.isfinite(
-                low[3:]).all() and np.isfinite(high[3:]).all():
+        if len(points) == 0 or (xyz.min() >= -MAX_COORDINATE_M and xyz.max() <= MAX_COORDINATE_M
+                                and np.isfinite(points[:, 3]).all()):
             return None
         return np.isfinite(points).all(axis=1) & (np.abs(points[:, :3]) <= MAX_COORDINATE_M).all(axis=1)
 

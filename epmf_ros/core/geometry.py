@@ -130,14 +130,12 @@ def project_points(
     xyz = np.asarray(xyz)
     if rectified or not np.any(intrinsics.D):
         M = lidar_to_pixel_matrix(T_cam_lidar, intrinsics) if rectified else intrinsics.K @ T_cam_lidar[:3]
-        # One fused affine transform per point (OpenCV), columns past x, y, z weighted zero: no BLAS threads.
+        # One fused affine transform per point (OpenCV): no copy beyond x, y, z and no BLAS threads.
         # In float64, as the authors compute it: float32's relative error (~1e-7, 1e-4 px) moves a point that
         # lies a hair left of a pixel boundary into the next pixel (three points of the shared nuScenes frame).
-        transform = np.zeros((3, xyz.shape[1] + 1))
-        transform[:, :3] = M[:, :3]
-        transform[:, -1] = M[:, 3]
-        source = np.ascontiguousarray(xyz, dtype=np.float64)
-        p = cv2.transform(source.reshape(-1, 1, xyz.shape[1]), transform).reshape(-1, 3)  # Eq. (1)
+        # Only x, y, z are converted: OpenCV's transform of 4-channel float64 was 4x slower than of 3.
+        source = np.ascontiguousarray(xyz[:, :3], dtype=np.float64)
+        p = cv2.transform(source.reshape(-1, 1, 3), M).reshape(-1, 3)  # Eq. (1)
         depth = p[:, 2]
         in_front = depth > min_depth
         # Divide only where the point is in front: most of a 360-degree sweep is behind any one camera.
