@@ -67,3 +67,17 @@ def test_a_file_without_a_batch_dimension_runs_view_by_view_with_one_info_line(c
     zeros = np.zeros((2, 5, 64, 128), dtype=np.float32)
     answers = engine.run_batch(zeros, np.zeros((2, 3, 64, 128), dtype=np.float32), [np.arange(5), np.arange(7)])
     assert [len(labels) for labels, _ in answers] == [5, 7]
+
+
+def test_epmf_eval_runs_the_cameras_as_the_node_does_batched(small_model, monkeypatch):
+    from epmf_ros.evaluation.evaluate import StageTimes, TimedEngine
+
+    times = StageTimes()
+    engine = TimedEngine(Engine(small_model, threads=1), times)
+    pipeline = FusionPipeline(load_rig(CONFIG / "nuscenes.yaml"), engine)
+    calls = []
+    run_batch = engine.run_batch
+    monkeypatch.setattr(engine, "run_batch", lambda lidar, *rest: calls.append(len(lidar)) or run_batch(lidar, *rest))
+    segmentation = pipeline(random_frame(pipeline.rig, seed=1))
+    assert sum(calls) == len(segmentation.views) == 6 and len(calls) < 6  # some views shared a call
+    assert times.seconds["inference"] > 0

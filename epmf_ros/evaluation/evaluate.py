@@ -131,8 +131,16 @@ class TimedEngine:
 
     def __init__(self, engine: Engine, times: StageTimes):
         self.info = engine.info
+        self.batched = getattr(engine, "batched", False)  # equal-shaped views batched as in the node (fakes: no)
         self._engine = engine
         self._times = times
+
+    def run_batch(self, lidar: np.ndarray, rgb: np.ndarray | None, pixels) -> list[tuple[np.ndarray, np.ndarray]]:
+        start = time.perf_counter()
+        try:
+            return self._engine.run_batch(lidar, rgb, pixels)
+        finally:
+            self._times.add("inference", time.perf_counter() - start)
 
     def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         start = time.perf_counter()
