@@ -3,6 +3,7 @@ from sensor data to labels, shared by the node, the evaluator, training and expo
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
@@ -11,6 +12,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.core.canvases import CameraCanvases
 from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, lidar_image, normalize_lidar
 from epmf_ros.core.frame import CameraView, Frame
 from epmf_ros.core.geometry import (
@@ -20,6 +22,7 @@ from epmf_ros.core.geometry import (
     ViewGeometry,
     cac,
     keep_mask,
+    largest_canvas,
     project_points,
     unflat_pixel,
 )
@@ -42,6 +45,7 @@ class ModelInputs:
     blank: bool  # the camera was silent: a blank image stands in
     image_size: tuple[int, int] = (0, 0)  # (height, width) of the camera's own image, before any resize
     resize: tuple[float, float] = (1.0, 1.0)  # (rows, cols) scale from that image to the one the window is in
+    outside: int = 0  # kept points beyond a fixed canvas, left unlabelled (InputContract.fixed_canvas)
 
 
 @dataclass(frozen=True)
@@ -132,24 +136,29 @@ def usable_points(points: np.ndarray) -> np.ndarray | None:
     """Per point, whether it is a measurement: finite, coordinates within MAX_COORDINATE_M. None when every
     point is (the usual case, decided in one pass). Other points stay index-aligned, labelled 0."""
     xyz = points[:, :3]
-    with np.errstate(invalid="ignore"):  # NaN fails every comparison: the slow path then finds it
+    # A whole-array minimum and maximum (a per-column reduction over axis 0 was 4x slower): NaN fails every
+    # comparison and infinities exceed the limits, so the slow path then finds the rows.
+    with np.errstate(invalid="ignore"):
         if len(points) == 0 or (xyz.min() >= -MAX_COORDINATE_M and xyz.max() <= MAX_COORDINATE_M
                                 and np.isfinite(points[:, 3]).all()):
             return None
-        return np.isfinite(points).all(axis=1) & (np.abs(xyz) <= MAX_COORDINATE_M).all(axis=1)
+        return np.isfinite(points).all(axis=1) & (np.abs(points[:, :3]) <= MAX_COORDINATE_M).all(axis=1)
 
 
 def view_geometry(
-    points: np.ndarray, view: CameraView, policy: CropPolicy, min_depth: float = 0.1
+    points: np.ndarray, view: CameraView, policy: CropPolicy, min_depth: float = 0.1,
+    xyz64: np.ndarray | None = None,
 ) -> tuple[np.ndarray, ViewGeometry]:
     """Project (Eq. 1), keep (the policy's rule) and crop (CAC, or the policy's canvas) one camera's view;
     unusable points (non-finite or absurdly far, zeroed in the returned copy) stay index-aligned and out of
-    every view."""
-    finite = usable_points(points)
+    every view. `xyz64`: the points' x, y, z as float64 (N x 3), given only when every point is usable
+    (usable_points None): converted and checked once per frame for all cameras instead of once per camera."""
+    finite = None if xyz64 is not None else usable_points(points)  # xyz64: the caller found all usable
     if finite is not None:
         points = np.where(finite[:, None], points, np.float32(0.0))
     intrinsics = view.intrinsics
-    projection = project_points(points, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
+    source = points[:, :3] if xyz64 is None else xyz64
+    projection = project_points(source, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
     if finite is not None:
         projection.in_front[~finite] = False
     keep = None
@@ -162,23 +171,42 @@ def resize_view(view: CameraView, scale: tuple[float, float]) -> CameraView:
     """The view as a model that resizes this camera sees it: the image resized to (int(rows * H),
     int(cols * W)) with antialiased bilinear filtering (PIL's, as torchvision's Resize on the authors'
     PIL images), and K and P scaled by the same factors, so points project into the resized image."""
-    rows, cols = scale
-    if (rows, cols) == (1.0, 1.0):
+    if tuple(scale) == (1.0, 1.0):
         return view
-    intrinsics = view.intrinsics
-    height, width = int(rows * intrinsics.height), int(cols * intrinsics.width)
-    if height < 1 or width < 1:
-        raise InputError(f"camera {view.name}: resizing {intrinsics.width} x {intrinsics.height} by {scale} "
-                         "leaves no pixel")
-    to_resized = np.diag([cols, rows, 1.0])
-    resized = Intrinsics(width=width, height=height, K=to_resized @ intrinsics.K, P=to_resized @ intrinsics.P,
-                         R=intrinsics.R, D=intrinsics.D, distortion_model=intrinsics.distortion_model)
+    resized = resized_intrinsics(view.intrinsics, scale, view.name)
+    width, height = resized.width, resized.height
     image = None
     if view.image is not None:
         from PIL import Image
 
         image = np.asarray(Image.fromarray(view.image).resize((width, height), Image.Resampling.BILINEAR))
     return replace(view, image=image, intrinsics=resized)
+
+
+def resized_intrinsics(intrinsics: Intrinsics, scale: tuple[float, float], camera: str) -> Intrinsics:
+    """The camera as resize_view's image shows it: (int(rows * H), int(cols * W)), K and P scaled alike."""
+    rows, cols = scale
+    height, width = int(rows * intrinsics.height), int(cols * intrinsics.width)
+    if height < 1 or width < 1:
+        raise InputError(f"camera {camera}: resizing {intrinsics.width} x {intrinsics.height} by {scale} "
+                         "leaves no pixel")
+    to_resized = np.diag([cols, rows, 1.0])
+    return Intrinsics(width=width, height=height, K=to_resized @ intrinsics.K, P=to_resized @ intrinsics.P,
+                      R=intrinsics.R, D=intrinsics.D, distortion_model=intrinsics.distortion_model)
+
+
+def fixed_canvas(rig: Rig, name: str, policy: CropPolicy, resize: tuple[float, float]) -> tuple[int, int]:
+    """The one canvas size of a camera under a fixed-canvas contract (geometry.largest_canvas), from the rig's
+    intrinsics; InputError when the camera has none or the canvas exceeds input.max_image_pixels."""
+    intrinsics = rig.camera(name).intrinsics
+    if intrinsics is None:
+        raise InputError(f"{rig.source}: camera {name}: a fixed canvas is computed from the rig's intrinsics, "
+                         "and this camera has none")
+    height, width = largest_canvas(resized_intrinsics(intrinsics, resize, name), policy)
+    if height * width > rig.max_image_pixels:
+        raise InputError(f"{rig.source}: camera {name}: fixed canvas {width} x {height} ({height * width} pixels) "
+                         f"exceeds input.max_image_pixels {rig.max_image_pixels}")
+    return height, width
 
 
 def view_rules(rig: Rig, info: ModelInfo) -> dict[str, ViewRules]:
@@ -202,8 +230,11 @@ def view_rules(rig: Rig, info: ModelInfo) -> dict[str, ViewRules]:
     rules = {}
     for name in rig.camera_names:
         camera = contract.camera(name)
+        policy = replace(base, half_angle=camera.half_angle)
+        if contract.fixed_canvas:
+            policy = replace(policy, fixed_canvas=fixed_canvas(rig, name, policy, tuple(camera.resize)))
         rules[name] = ViewRules(
-            policy=replace(base, half_angle=camera.half_angle),
+            policy=policy,
             resize=tuple(camera.resize),
             camera_frame_features=camera_frame,
             depth_origin=contract.depth_origin,
@@ -240,9 +271,12 @@ def prepare_view(
     resize: tuple[float, float] = (1.0, 1.0),
     depth_origin: DepthOrigin = "lidar",
     winner: PixelWinner = "nearest",
+    canvases: CameraCanvases | None = None,
+    xyz64: np.ndarray | None = None,
 ) -> ModelInputs:
     """Project (Eq. 1), crop (CAC) and build the two input tensors for one camera; `resize`, `depth_origin`
-    and `winner` as ViewRules (a model's input contract) say."""
+    and `winner` as ViewRules (a model's input contract) say. `canvases`: this camera's tensors of the last
+    frame, reused where nobody holds them any more (epmf_ros.core.canvases); `xyz64` as view_geometry's."""
     intrinsics = view.intrinsics
     if view.image is not None:
         if view.image.ndim != 3 or view.image.shape[2] != 3:
@@ -253,15 +287,18 @@ def prepare_view(
                 f"says {intrinsics.width} x {intrinsics.height}"
             )
     view = resize_view(view, resize)
-    points, geometry = view_geometry(points, view, policy, min_depth)
+    points, geometry = view_geometry(points, view, policy, min_depth, xyz64)
     coords = None
     if camera_frame_features:
         coords = (points[:, :3] @ view.T_cam_lidar[:3, :3].T + view.T_cam_lidar[:3, 3]).astype(np.float32)
     scan = lidar_image(points, geometry, coords, depth_from_xyz=coords is not None and depth_origin == "camera",
                        winner=winner)
-    lidar = normalize_lidar(scan, normalization.lidar_mean, normalization.lidar_std)[None]
+    h, w = geometry.window.height, geometry.window.width
+    lidar_out = None if canvases is None else canvases.lidar(5, h, w, scan.target)
+    rgb_out = None if canvases is None else canvases.rgb(h, w)
+    lidar = normalize_lidar(scan, normalization.lidar_mean, normalization.lidar_std, lidar_out)[None]
     rgb = camera_tensor(view.image, geometry.window, normalization.image_mean, normalization.image_std,
-                        geometry.content)[None]
+                        geometry.content, rgb_out)[None]
     return ModelInputs(
         camera=view.name,
         window=geometry.window,
@@ -273,6 +310,7 @@ def prepare_view(
         blank=view.image is None,
         image_size=(intrinsics.height, intrinsics.width),
         resize=tuple(resize),
+        outside=geometry.outside,
     )
 
 
@@ -358,19 +396,32 @@ class FusionPipeline:
         # The first camera's policy and feature frame, for callers that build one view by hand.
         self.policy = first.policy
         self.camera_frame_features = first.camera_frame_features
+        self.canvases = {name: CameraCanvases() for name in rig.camera_names}
+        self.reported_outside: set[str] = set()  # cameras whose points fell outside their fixed canvas
 
-    def prepare_view(self, points: np.ndarray, view: CameraView) -> ModelInputs:
-        """One camera's inputs under the model's contract (`points` already validated)."""
+    def prepare_view(self, points: np.ndarray, view: CameraView, xyz64: np.ndarray | None = None) -> ModelInputs:
+        """One camera's inputs under the model's contract (`points` already validated; `xyz64` as
+        view_geometry's)."""
         rules = self.rules.get(view.name)
         if rules is None:
             raise InputError(f"camera {view.name} is not a camera of the rig {self.rig.source}")
-        return prepare_view(points, view, rules.policy, self.normalization, self.rig.min_depth,
-                            rules.camera_frame_features, rules.resize, rules.depth_origin, rules.winner)
+        inputs = prepare_view(points, view, rules.policy, self.normalization, self.rig.min_depth,
+                              rules.camera_frame_features, rules.resize, rules.depth_origin, rules.winner,
+                              self.canvases[view.name], xyz64)
+        if inputs.outside and view.name not in self.reported_outside:
+            self.reported_outside.add(view.name)  # once per camera: a changed calibration repeats every frame
+            logging.getLogger(__name__).warning(
+                "camera %s: %d kept points fall outside its fixed canvas %d x %d (has the calibration changed?); "
+                "they stay unlabelled", view.name, inputs.outside, inputs.window.width, inputs.window.height)
+        return inputs
 
     def prepare(self, frame: Frame) -> list[ModelInputs]:
+        """Every present camera's inputs, in the rig's camera order. One thread: on the shared 2-core machine
+        (load 7) preparing the cameras side by side in threads was slower, not faster."""
         points = validate_points(frame.points)
+        xyz64 = np.ascontiguousarray(points[:, :3], dtype=np.float64) if usable_points(points) is None else None
         return [
-            self.prepare_view(points, view)
+            self.prepare_view(points, view, xyz64)
             for name in self.rig.camera_names
             if (view := frame.views.get(name)) is not None
         ]
@@ -382,9 +433,27 @@ class FusionPipeline:
     def infer(self, inputs: ModelInputs) -> tuple[np.ndarray, np.ndarray]:
         return self.engine.run(inputs.lidar, inputs.rgb, inputs.pixel)
 
+    def infer_views(self, views: Sequence[ModelInputs]) -> list[ViewLabels]:
+        """Each view's labels, in the views' order. Views of one shape run as one batch in one engine call
+        when the model file has a batch dimension (format 4); otherwise, and for engines without
+        `run_batch` (test fakes), one call per view."""
+        if not getattr(self.engine, "batched", False):
+            return [ViewLabels(v.index, *self.infer(v)) for v in views]
+        groups: dict[tuple[int, int], list[int]] = {}
+        for i, view in enumerate(views):
+            groups.setdefault(view.lidar.shape[2:], []).append(i)
+        out: list[ViewLabels | None] = [None] * len(views)
+        for members in groups.values():
+            lidar = np.concatenate([views[i].lidar for i in members])
+            rgb = np.concatenate([views[i].rgb for i in members])
+            answers = self.engine.run_batch(lidar, rgb, [views[i].pixel for i in members])
+            for i, (labels, confidence) in zip(members, answers, strict=True):
+                out[i] = ViewLabels(views[i].index, labels, confidence)
+        return out
+
     def __call__(self, frame: Frame) -> Segmentation:
         views = self.prepare(frame)
-        per_view = [ViewLabels(v.index, *self.infer(v)) for v in views]
+        per_view = self.infer_views(views)
         labels, confidence, source = merge_views_with_source(len(frame.points), per_view)
         return Segmentation(labels=labels, confidence=confidence, views=tuple(views), source=source,
                             rig_cameras=tuple(self.rig.camera_names))

@@ -11,8 +11,10 @@ from typing import Literal, get_args
 METADATA_KEY = "epmf_ros"  # metadata_props key holding the JSON below
 # 2: the graph labels the pixels it is given (input `pixel`) instead of returning full label maps.
 # 3: the input contract (`contract`); a format-2 file reads as the default contract, its behaviour then.
-FORMAT_VERSION = 3
-READABLE_FORMATS = (2, 3)
+# 4: a batch dimension: lidar (B, 5, h, w), rgb (B, 3, h, w), pixel (B, N) -> label, confidence (B, N); the
+#    engine runs views of equal shape in one call. Files of format 2 and 3 take one view, pixel (N,).
+FORMAT_VERSION = 4
+READABLE_FORMATS = (2, 3, 4)
 OUTPUT_NAMES = ("label", "confidence")
 CONFIDENCE_DEFINITION = "maximum softmax probability of the LiDAR stream's prediction, in (1/classes, 1]"
 
@@ -91,6 +93,9 @@ class InputContract:
     - pixel_winner: `nearest` shows the nearest point of a pixel, `last` the last in cloud order.
     - pixel_rounding: how a projected (u, v) becomes a pixel: floor, or truncation toward zero.
     - cameras: per-camera entries; when given, every rig camera must be one of them.
+    - fixed_canvas: place each camera's canvas, at its origin, into one size computed once from the rig (the
+      largest canvas that camera's intrinsics and keep rule can give, padded to pad_multiple), zero (masked)
+      beyond it: one input shape per camera, for engines that build per shape (TensorRT, CUDA graphs).
     """
 
     image_scaling: ImageScaling = "imagenet"
@@ -102,6 +107,7 @@ class InputContract:
     pixel_rounding: PixelRounding = "floor"
     min_lidar_x: float = 0.5
     cameras: tuple[CameraContract, ...] = ()
+    fixed_canvas: bool = False
 
     def __post_init__(self) -> None:
         for name, closed_set in CLOSED_SETS.items():
