@@ -53,9 +53,12 @@ def sim_node(tmp_path_factory):
 def test_without_clock_the_node_says_so_and_diagnostics_go_on(sim_node):
     tester, process, _, log, _ = sim_node
     assert nc.wait_for_log(log, "use_sim_time is true and /clock has not moved", 10, process), log.read_text()
+    # The tester did not spin while it read the log: the first statuses it takes now were queued before the
+    # warning. Not silent: statuses keep coming, and the newest one says WARN, no /clock.
     mark = len(tester.levels)
-    assert tester.spin_until(lambda: len(tester.levels) >= mark + 2, 5)  # not silent
-    assert tester.levels[-1][0] == 1 and "no /clock" in tester.levels[-1][1]
+    assert tester.spin_until(lambda: len(tester.levels) >= mark + 2 and tester.levels[-1][0] == 1, 5), \
+        tester.levels[mark:]
+    assert "no /clock" in tester.levels[-1][1]
     assert log.read_text().count("/clock has not moved") <= 3  # throttled: one line per 5 s at most
 
 

@@ -133,6 +133,9 @@ class Segmenter(Node):
         self.worker = threading.Thread(target=self._work, name="segmenter-inference", daemon=True)
         self.worker.start()
         self.failure, self.state = "", "inactive"
+        # Loading the model is no time sim time stood still: the clock is watched from here on (otherwise the
+        # first poll warns at once, and the time source's activation jump clears it again a moment later).
+        self.clock_seen = (self._now_ns(), time.monotonic())
         self.get_logger().info(
             f"segmenting {rig.lidar_topic} with cameras {', '.join(rig.camera_names)} using {rig.model_path.name} "
             f"({engine.info.kind}, {', '.join(engine.providers)}); output {self.labels_pub.topic_name}"
