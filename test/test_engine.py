@@ -15,8 +15,9 @@ onnx = pytest.importorskip("onnx")
 from onnx import TensorProto, helper  # noqa: E402
 
 from epmf_ros.base.errors import InputError  # noqa: E402
-from epmf_ros.core.engine import Engine, choose_providers  # noqa: E402
+from epmf_ros.core.engine import Engine  # noqa: E402
 from epmf_ros.core.model_info import METADATA_KEY  # noqa: E402
+from epmf_ros.core.providers import choose_providers  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -76,16 +77,20 @@ def test_bad_input_shapes_raise_input_error(model):
 
 
 def test_missing_providers_fall_back_with_one_warning(model):
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        engine = Engine(model, providers=["TensorrtExecutionProvider", "CUDAExecutionProvider",
-                                          "CPUExecutionProvider"], threads=1)
-    assert engine.providers == ["CPUExecutionProvider"]
-    messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
-    assert len(messages) == 1 and "TensorrtExecutionProvider" in messages[0]
+    """Through the logger the engine is given (the node's ROS logger), not a raw Python warning."""
+    class Log:
+        infos, warnings = [], []
+        info, warning = infos.append, warnings.append
+
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # nothing to warn about when everything asked for is there
-        assert choose_providers(["CPUExecutionProvider"], ["CPUExecutionProvider"]) == ["CPUExecutionProvider"]
+        warnings.simplefilter("error")  # a Python warning would fail here
+        engine = Engine(model, providers=["TensorrtExecutionProvider", "CUDAExecutionProvider",
+                                          "CPUExecutionProvider"], threads=1, logger=Log)
+    assert engine.providers == ["CPUExecutionProvider"]
+    assert len(Log.warnings) == 1 and "TensorrtExecutionProvider" in Log.warnings[0]
+    assert choose_providers(["CPUExecutionProvider"], ["CPUExecutionProvider"], log=Log).providers == (
+        "CPUExecutionProvider",)
+    assert len(Log.warnings) == 1  # nothing to warn about when everything asked for is there
 
 
 def test_engine_runs_with_torch_absent(model):

@@ -6,20 +6,31 @@ Confidence is the LiDAR stream's maximum softmax probability at each pixel (epmf
 
 from __future__ import annotations
 
-import warnings
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.base.system import available_cores
+from epmf_ros.core.io_binding import BoundRunner
 from epmf_ros.core.model_info import METADATA_KEY, OUTPUT_NAMES, ModelInfo, input_names
-from epmf_ros.core.rig_params import CPU_PROVIDER, default_of
+from epmf_ros.core.providers import (
+    Logger,
+    check_session_providers,
+    choose_providers,
+    default_logger,
+    model_digest,
+    preload_gpu_libraries,
+    with_engine_cache,
+)
+from epmf_ros.core.rig_params import CPU_PROVIDER, TENSORRT_PROVIDER, default_of
 
 DEFAULT_PROVIDERS = tuple(default_of("model.providers"))
 
 
-def session_options(threads: int = 0):
+def session_options(threads: int = 0, optimize: bool = True):
     """Options measured on the 2-core development CPU: every graph optimisation (conv + BN + activation
     fusion and the blocked NCHWc layout; the extended level without the layout was slower), one intra-op
     thread per core, sequential execution (the graph is a chain: nothing to run in parallel), and no
@@ -28,7 +39,9 @@ def session_options(threads: int = 0):
     import onnxruntime as ort
 
     options = ort.SessionOptions()
-    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    # optimize=False: a session made only to read the metadata, so nothing is spent optimising it.
+    options.graph_optimization_level = (ort.GraphOptimizationLevel.ORT_ENABLE_ALL if optimize
+                                        else ort.GraphOptimizationLevel.ORT_DISABLE_ALL)
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.intra_op_num_threads = threads if threads > 0 else available_cores()
     options.inter_op_num_threads = 1
@@ -37,16 +50,20 @@ def session_options(threads: int = 0):
     return options
 
 
-def choose_providers(requested: tuple[str, ...] | list[str], available: list[str]) -> list[str]:
-    """The requested providers that are installed, in order; CPU when none is. One warning if any is not."""
-    chosen = [p for p in requested if p in available]
-    missing = [p for p in requested if p not in available]
-    if not chosen:
-        chosen = [CPU_PROVIDER]
-    if missing:
-        warnings.warn(f"ONNX Runtime providers not installed: {', '.join(missing)}; using {', '.join(chosen)}",
-                      RuntimeWarning, stacklevel=3)
-    return chosen
+def load_session(path: Path, options, providers: list):
+    """An InferenceSession; an unreadable graph is InputError naming the file."""
+    import onnxruntime as ort
+
+    try:
+        return ort.InferenceSession(str(path), options, providers=providers)
+    except Exception as error:  # ORT raises its own exception types for unreadable graphs
+        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise InputError(f"{path}: not a loadable ONNX model ({reason[:160]})") from None
+
+
+def default_input_shapes(info: ModelInfo) -> list[tuple[int, int]]:
+    """Without a rig: the model's size, or a small one if dynamic."""
+    return [tuple(info.fixed_size) if info.fixed_size else (2 * info.stride, 8 * info.stride)]
 
 
 class Engine:
@@ -56,25 +73,48 @@ class Engine:
     """
 
     def __init__(self, path: str | Path, providers: tuple[str, ...] | list[str] | None = None,
-                 threads: int = 0, expected_classes: int | None = None, warmup: bool = True) -> None:
+                 threads: int = 0, expected_classes: int | None = None, warmup: bool = True, *,
+                 provider_options: dict[str, dict] | None = None, require_providers: bool = False,
+                 logger: Logger | None = None,
+                 input_shapes: Callable[[ModelInfo], list[tuple[int, int]]] | None = None) -> None:
+        """`providers` in order of preference with their `provider_options` (epmf_ros.core.providers);
+        `input_shapes(info)`: every (height, width) the rig's cameras will feed, run once by `warm_up`.
+        Warnings and the start-up line go to `logger` (the node's ROS logger; Python logging without)."""
         import onnxruntime as ort
 
+        started = time.perf_counter()
         path = Path(path)
         self.path = path
         if not path.is_file():
             raise InputError(f"{path}: model file not found")
-        self.providers = choose_providers(tuple(providers or DEFAULT_PROVIDERS), ort.get_available_providers())
-        try:
-            self.session = ort.InferenceSession(str(path), session_options(threads), providers=self.providers)
-        except Exception as error:  # ORT raises its own exception types for unreadable graphs
-            reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-            raise InputError(f"{path}: not a loadable ONNX model ({reason[:160]})") from None
-        self.info = self._read_info(path, expected_classes)
+        self.log = logger or default_logger()
+        shapes_of = input_shapes or default_input_shapes
+        choice = choose_providers(tuple(providers or DEFAULT_PROVIDERS), ort.get_available_providers(),
+                                  provider_options, require_providers, self.log)
+        if TENSORRT_PROVIDER in choice.providers:
+            # TensorRT's profile and engine cache depend on the cameras' shapes, which depend on the model's
+            # metadata: read it first from a session that only parses the graph.
+            light = load_session(path, session_options(threads, optimize=False), [CPU_PROVIDER])
+            info = self._read_info(light, expected_classes)
+            choice = with_engine_cache(choice, model_digest(path), shapes_of(info), input_names(info.kind))
+        preload_gpu_libraries(choice)
+        self.session = load_session(path, session_options(threads), choice.session_providers())
+        self.providers = list(self.session.get_providers())
+        check_session_providers(self.providers, choice, require_providers, self.log)
+        self.choice = choice.running(self.providers)
+        self.info = self._read_info(self.session, expected_classes)
+        self.shapes = shapes_of(self.info)
+        self.bound = None
+        if self.choice.on_device:
+            self.bound = BoundRunner(self.session, "cuda", int(self.choice.options[0].get("device_id", 0)))
+        self.log.info(f"{path.name}: {self.info.kind} on {self.choice.describe()}")
         if warmup:
             self.warm_up()
+        self.start_seconds = time.perf_counter() - started  # load, engine builds (or cache loads), warm-up
 
-    def _read_info(self, path: Path, expected_classes: int | None) -> ModelInfo:
-        metadata = self.session.get_modelmeta().custom_metadata_map
+    def _read_info(self, session, expected_classes: int | None) -> ModelInfo:
+        path = self.path
+        metadata = session.get_modelmeta().custom_metadata_map
         if METADATA_KEY not in metadata:
             raise InputError(f"{path}: no '{METADATA_KEY}' metadata (export the model with `epmf export`)")
         try:
@@ -83,12 +123,12 @@ class Engine:
             raise InputError(f"{path}: unreadable '{METADATA_KEY}' metadata ({error})") from None
         if expected_classes is not None and len(info.classes) != expected_classes:
             raise InputError(f"{path}: model has {len(info.classes)} classes but the rig expects {expected_classes}")
-        graph_inputs = tuple(i.name for i in self.session.get_inputs())
+        graph_inputs = tuple(i.name for i in session.get_inputs())
         expected_inputs = input_names(info.kind)
         if graph_inputs != expected_inputs or info.input_names != expected_inputs:
             raise InputError(f"{path}: inputs {list(graph_inputs)}, expected {list(expected_inputs)} "
                              f"for a {info.kind} model")
-        graph_outputs = tuple(o.name for o in self.session.get_outputs())
+        graph_outputs = tuple(o.name for o in session.get_outputs())
         if graph_outputs != OUTPUT_NAMES:
             raise InputError(f"{path}: outputs {list(graph_outputs)}, expected {list(OUTPUT_NAMES)}")
         return info
@@ -98,11 +138,12 @@ class Engine:
         return "rgb" in self.info.input_names
 
     def warm_up(self) -> None:
-        """One run at the model's size (or a small one if dynamic): ORT allocates and plans on first use."""
-        h, w = self.info.fixed_size or (2 * self.info.stride, 8 * self.info.stride)
-        lidar = np.zeros((1, len(self.info.lidar_channels), h, w), dtype=np.float32)
-        rgb = np.zeros((1, 3, h, w), dtype=np.float32) if self.needs_rgb else None
-        self.run(lidar, rgb, np.arange(h * w, dtype=np.int64))
+        """One run at each camera's input shape: ONNX Runtime allocates and plans on first use, cuDNN
+        measures its algorithms and TensorRT builds (or loads) its engines, before the first frame."""
+        for h, w in dict.fromkeys(self.shapes):
+            lidar = np.zeros((1, len(self.info.lidar_channels), h, w), dtype=np.float32)
+            rgb = np.zeros((1, 3, h, w), dtype=np.float32) if self.needs_rgb else None
+            self.run(lidar, rgb, np.arange(h * w, dtype=np.int64))
 
     def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """lidar (1, 5, h, w) and rgb (1, 3, h, w) float32, normalised, and pixel (N,): the flat pixels
@@ -132,5 +173,8 @@ class Engine:
             if rgb.shape != (1, 3, h, w):
                 raise InputError(f"RGB tensor must be 1 x 3 x {h} x {w}, got {rgb.shape}")
             feeds["rgb"] = rgb
-        labels, confidence = self.session.run(OUTPUT_NAMES, feeds)
+        if self.bound is not None:
+            labels, confidence = self.bound.run(feeds)
+        else:
+            labels, confidence = self.session.run(OUTPUT_NAMES, feeds)
         return labels.astype(np.uint16), confidence

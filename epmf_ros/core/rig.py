@@ -27,6 +27,7 @@ from epmf_ros.core.rig_params import (
     KITTI_LIDAR_STD,
     MAX_IMAGE_PIXELS,
     NODE_NAME,
+    PROVIDER_OPTIONS,
     RIG_PARAMETERS,
     ParamSpec,
     ParamValues,
@@ -87,6 +88,9 @@ class Rig:
     model_path: Path | None = None
     providers: tuple[str, ...] = tuple(default_of("model.providers"))
     threads: int = default_of("model.threads")
+    require_providers: bool = default_of("model.require_providers")
+    # provider -> ONNX Runtime option -> value, every provider's table entries (engine cache path resolved)
+    provider_options: dict[str, dict[str, Any]] = field(default_factory=lambda: provider_options_of(None))
     classes: tuple[str, ...] = tuple(default_of("classes"))
     classes_given: bool = False  # the file names its classes; else the model's class set is used
     sync: SyncSettings = SyncSettings()
@@ -177,6 +181,8 @@ def rig_from_parameters(
         model_path=_model_path(get, base_dir, require_model),
         providers=tuple(get.value_or_default("model.providers")),
         threads=get.value("model.threads"),
+        require_providers=get.value("model.require_providers"),
+        provider_options=provider_options_of(get, base_dir),
         classes=_classes(get),
         classes_given=values.get("classes") is not None,
         sync=SyncSettings(
@@ -194,6 +200,20 @@ def rig_from_parameters(
         max_image_pixels=get.value("input.max_image_pixels"),
         source=source,
     )
+
+
+def provider_options_of(get: ParamValues | None, base_dir: Path | None = None) -> dict[str, dict[str, Any]]:
+    """model.provider_options.<provider>.<option> as provider -> option -> value (the table's defaults
+    without `get`); a relative engine cache folder is taken from the rig file's folder, as model.path is."""
+    options: dict[str, dict[str, Any]] = {}
+    for spec in RIG_PARAMETERS:
+        if spec.name.startswith(PROVIDER_OPTIONS):
+            provider, option = spec.name[len(PROVIDER_OPTIONS):].split(".", 1)
+            value = spec.default if get is None else get.value(spec.name)
+            if option == "trt_engine_cache_path" and value and base_dir is not None and not Path(value).is_absolute():
+                value = str((base_dir / value).resolve())
+            options.setdefault(provider, {})[option] = value
+    return options
 
 
 def _normalization(get: ParamValues) -> tuple[np.ndarray, np.ndarray]:

@@ -22,6 +22,10 @@ NODE_NAME = "segmenter"
 # are sized from it, so a message claiming 40000 x 40000 must not get that far.
 MAX_IMAGE_PIXELS = 4096 * 4096
 CPU_PROVIDER = "CPUExecutionProvider"  # every ONNX Runtime build has it
+CUDA_PROVIDER = "CUDAExecutionProvider"  # onnxruntime-gpu (requirements/gpu.txt)
+TENSORRT_PROVIDER = "TensorrtExecutionProvider"  # onnxruntime-gpu with the TensorRT wheels
+# model.provider_options.<provider>.<option>: ONNX Runtime's own option names, so its documentation applies.
+PROVIDER_OPTIONS = "model.provider_options."
 
 # SemanticKITTI's LiDAR feature statistics (d, x, y, z, r), as the EPMF authors computed them.
 KITTI_LIDAR_MEAN = (12.12, 10.88, 0.23, -1.04, 0.21)
@@ -49,6 +53,7 @@ class ParamSpec:
     minimum: float | None = None  # inclusive bounds, numbers only
     maximum: float | None = None
     required: bool = False
+    choices: tuple[str, ...] = ()  # the closed set a string must be one of; empty: any string
 
 
 RIG_PARAMETERS: tuple[ParamSpec, ...] = (
@@ -75,6 +80,30 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
               "ONNX Runtime execution providers, in order of preference"),
     ParamSpec("model.threads", Kind.INTEGER, 0, "intra-op threads of the ONNX Runtime session; 0 = all cores",
               minimum=0),
+    ParamSpec("model.require_providers", Kind.BOOL, False,
+              "refuse to start when the first of model.providers cannot be had; false: warn and take the next"),
+    ParamSpec(f"{PROVIDER_OPTIONS}{CUDA_PROVIDER}.device_id", Kind.INTEGER, 0, "GPU the CUDA provider runs on",
+              minimum=0),
+    ParamSpec(f"{PROVIDER_OPTIONS}{CUDA_PROVIDER}.cudnn_conv_algo_search", Kind.STRING, "EXHAUSTIVE",
+              "how cuDNN picks convolution algorithms: EXHAUSTIVE (measured once per shape, at warm-up), "
+              "HEURISTIC or DEFAULT", choices=("EXHAUSTIVE", "HEURISTIC", "DEFAULT")),
+    ParamSpec(f"{PROVIDER_OPTIONS}{CUDA_PROVIDER}.arena_extend_strategy", Kind.STRING, "kNextPowerOfTwo",
+              "how the CUDA memory arena grows: kNextPowerOfTwo or kSameAsRequested (tighter, for shared GPUs)",
+              choices=("kNextPowerOfTwo", "kSameAsRequested")),
+    ParamSpec(f"{PROVIDER_OPTIONS}{TENSORRT_PROVIDER}.device_id", Kind.INTEGER, 0,
+              "GPU the TensorRT provider runs on", minimum=0),
+    ParamSpec(f"{PROVIDER_OPTIONS}{TENSORRT_PROVIDER}.trt_fp16_enable", Kind.BOOL, False,
+              "let TensorRT run layers in fp16 (check label agreement with `make bench-gpu` first)"),
+    ParamSpec(f"{PROVIDER_OPTIONS}{TENSORRT_PROVIDER}.trt_engine_cache_enable", Kind.BOOL, True,
+              "keep built TensorRT engines on disk, so a restart loads them instead of building them again"),
+    ParamSpec(f"{PROVIDER_OPTIONS}{TENSORRT_PROVIDER}.trt_engine_cache_path", Kind.STRING, "",
+              "folder of the engine cache, relative to this file's folder; empty: ~/.cache/epmf_ros/tensorrt "
+              "($XDG_CACHE_HOME); each model, shape set, option set and TensorRT version gets its own subfolder"),
+    ParamSpec(f"{PROVIDER_OPTIONS}{TENSORRT_PROVIDER}.trt_max_workspace_size", Kind.INTEGER, 4 * 2**30,
+              "bytes of GPU memory TensorRT may use for building and running a layer", minimum=2**20),
+    ParamSpec(f"{PROVIDER_OPTIONS}{TENSORRT_PROVIDER}.trt_builder_optimization_level", Kind.INTEGER, 3,
+              "TensorRT builder effort: 0-5, higher builds longer for possibly faster engines", minimum=0,
+              maximum=5),
     ParamSpec("classes", Kind.STRING_ARRAY, list(CLASS_NAMES), "training class names; index 0 is unlabelled"),
     ParamSpec("sync.queue_size", Kind.INTEGER, 10, "messages kept per topic while waiting for a match", minimum=1),
     ParamSpec("sync.slop", Kind.DOUBLE, 0.05, "largest stamp difference (s) between a cloud and an image", minimum=0.0),
@@ -192,6 +221,9 @@ class ParamValues:
     def _string(self, key: str, value: Any) -> str:
         if not isinstance(value, str):
             self.fail(key, "a string", value)
+        choices = self.specs[key].choices
+        if choices and value not in choices:
+            self.fail(key, f"one of {', '.join(choices)}", value)
         return value
 
     def _boolean(self, key: str, value: Any) -> bool:

@@ -29,6 +29,7 @@ from epmf_ros.core.labels import LEARNING_MAPS, learning_lut
 from epmf_ros.core.metrics import DEFAULT_EDGES, MetricsAccumulator, confusion_matrix, mean_iou
 from epmf_ros.core.plausibility import extrinsic_warning
 from epmf_ros.core.rig import Rig, load_rig
+from epmf_ros.core.warmup import rig_input_shapes
 from epmf_ros.evaluation.settings import PROTOCOLS, Settings
 from epmf_ros.evaluation.sources import Sample, Task, open_samples, warn
 
@@ -167,7 +168,9 @@ def recorded_predictor(sample: Sample) -> np.ndarray:
 
 def load_engine(path: str, rig: Rig, threads: int | None, warmup: bool = True) -> Engine:
     return Engine(path, providers=rig.providers, threads=rig.threads if threads is None else threads,
-                  expected_classes=len(rig.classes) if rig.classes_given else None, warmup=warmup)
+                  expected_classes=len(rig.classes) if rig.classes_given else None, warmup=warmup,
+                  provider_options=rig.provider_options, require_providers=rig.require_providers,
+                  input_shapes=rig_input_shapes(rig))
 
 
 def common_classes(infos: dict[str, object], rig: Rig) -> tuple[str, ...]:

@@ -72,11 +72,15 @@ class Segmenter(Node):
         # validates them and declares the rig's parameters again, typed and ranged by the table.
         super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True)
         from epmf_ros.core.engine import Engine
+        from epmf_ros.core.warmup import rig_input_shapes
 
         self.rig = rig = self._rig(params_file)  # require_model: model.path names a file
         # The model's class set (ids, names, palette) is the node's; a rig that names classes must agree.
+        # The provider choice, a fallback's warning and the variable-canvas note go through the ROS log.
         self.engine = Engine(rig.model_path, rig.providers, rig.threads,
-                             expected_classes=len(rig.classes) if rig.classes_given else None)
+                             expected_classes=len(rig.classes) if rig.classes_given else None,
+                             provider_options=rig.provider_options, require_providers=rig.require_providers,
+                             logger=self.get_logger(), input_shapes=rig_input_shapes(rig, self.get_logger()))
         self.pipeline = FusionPipeline(rig, self.engine)
         self.palette = np.array(self.engine.info.palette, dtype=np.uint8)
         self.packed_palette = pack_rgb(self.palette)  # one lookup per point instead of packing each

@@ -25,6 +25,7 @@ from epmf_ros.core.bench_frames import random_frame
 from epmf_ros.core.engine import Engine
 from epmf_ros.core.fusion import FusionPipeline, ViewLabels, merge_views
 from epmf_ros.core.rig import Rig, load_rig
+from epmf_ros.core.warmup import rig_input_shapes
 
 STAGES = ("preprocess", "inference", "postprocess", "total")
 WARMUP_FRAMES = 1  # beyond the engine's own warm-up: first-frame allocations at the real crop size
@@ -84,7 +85,9 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
     rig = load_rig(rig_path)
     threads = rig.threads if threads is None else threads
     engine = Engine(model, providers=rig.providers, threads=threads,
-                    expected_classes=len(rig.classes) if rig.classes_given else None)
+                    expected_classes=len(rig.classes) if rig.classes_given else None,
+                    provider_options=rig.provider_options, require_providers=rig.require_providers,
+                    input_shapes=rig_input_shapes(rig))
     pipeline = FusionPipeline(rig, engine)
     eager_run = None
     if eager and importlib.util.find_spec("torch") is not None:
@@ -96,7 +99,10 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
     result = {
         "model": str(model), "kind": engine.info.kind, "preset": engine.info.preset, "rig": str(rig_path),
         "frames": frames, "crops": sorted(crops), "threads": threads or available_cores(),
-        "providers": engine.providers, **{stage: _percentiles(times[stage]) for stage in STAGES},
+        "providers": engine.providers, "provider_options": engine.choice.describe(),
+        # Session made, engines built or loaded from the cache, every fixed camera shape run once.
+        "engine_start_s": round(engine.start_seconds, 3), "warmup_shapes": engine.shapes,
+        **{stage: _percentiles(times[stage]) for stage in STAGES},
         "eager_inference": None, "eager_over_ort": None,
         # Timings on a shared machine mean little without it.
         "load_average_1min": round(os.getloadavg()[0], 2),
@@ -117,6 +123,8 @@ def main(args: argparse.Namespace) -> int:
     print(f"{result['model']} ({result['kind']}, preset {result['preset']}), {result['frames']} frames, "
           f"crop {crops}, {result['threads']} threads, {', '.join(result['providers'])}, "
           f"load average {result['load_average_1min']}")
+    print(f"  engine ready in {result['engine_start_s']:.2f} s (warm-up shapes "
+          f"{', '.join(f'{h} x {w}' for h, w in result['warmup_shapes'])}) on {result['provider_options']}")
     for stage in STAGES:
         print(f"  {stage:>12}: p50 {result[stage]['p50_ms']:8.2f} ms   p99 {result[stage]['p99_ms']:8.2f} ms")
     if result["eager_inference"] is not None:
