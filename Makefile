@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: demo test lint models held-out clean-venv
+.PHONY: demo test lint models held-out clean-venv gpu bench-gpu
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,27 @@ lint: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/python -m epmf_ros.tools.demo
+
+# `make gpu`: onnxruntime-gpu with the CUDA 12, cuDNN and TensorRT wheels (requirements/gpu.txt) in place of the
+# CPU onnxruntime (both install the `onnxruntime` module, so the CPU one goes first). `make test` and CI never
+# do this; after requirements change, `make test` puts the CPU onnxruntime back: run `make gpu` again.
+GPU_STAMP := $(VENV)/.installed-gpu
+
+$(GPU_STAMP): $(STAMP) requirements/gpu.txt
+	$(BIN)/pip uninstall --quiet --yes onnxruntime
+	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements/gpu.txt
+	touch $@
+
+gpu: $(GPU_STAMP)
+
+# `make bench-gpu`: on a machine with an NVIDIA GPU, the table of README's "GPU" section (about 8 minutes).
+# Where onnxruntime-gpu cannot be installed, run the torch rows from the checkout instead:
+#   PYTHONPATH=. python3 -m epmf_ros.tools.bench_gpu --backend torch
+# The GPU check runs first, with the bare python and no venv: without a GPU nothing is installed (exit 2).
+bench-gpu:
+	@PYTHONPATH=. $(PYTHON) -m epmf_ros.tools.bench_gpu --check-gpu
+	$(MAKE) --no-print-directory gpu
+	$(BIN)/python -m epmf_ros.tools.bench_gpu $(BENCH_GPU_ARGS)
 
 # `make models`: the shipped models from nothing, about 2 h 10 min here (models/README.md): simulator data with
 # the rare classes placed three times as often (training seed 0, validation seed 1), EPMF `small` and the

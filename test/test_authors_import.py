@@ -19,27 +19,10 @@ pytest.importorskip("onnx")
 
 from epmf_ros.core.engine import Engine  # noqa: E402
 from epmf_ros.core.labels import CLASS_NAMES, NUSCENES_CLASS_COLORS, NUSCENES_CLASS_NAMES  # noqa: E402
-from epmf_ros.nn.authors import PROFILES, build_network, verify_size  # noqa: E402
+from epmf_ros.nn.authors import PROFILES, random_authors_state_dict, verify_size  # noqa: E402
 from epmf_ros.tools.cli import main  # noqa: E402
 
 from .conftest import REPO  # noqa: E402
-
-
-def authors_like_state_dict(profile: str, seed: int) -> dict:
-    """Random weights of the profile's network under the authors' names, with BatchNorm statistics and a
-    classifier scale that make the probabilities spread (untrained defaults give nearly uniform ones)."""
-    torch.manual_seed(seed)
-    model = build_network(PROFILES[profile])
-    with torch.no_grad():
-        for module in model.modules():
-            if isinstance(module, torch.nn.BatchNorm2d):
-                module.weight.uniform_(0.5, 1.5)
-                module.bias.normal_(0.0, 0.1)
-                module.running_mean.normal_(0.0, 0.1)
-                module.running_var.uniform_(0.5, 2.0)
-        model.lidar_stream.logits.weight.mul_(20.0)
-        model.lidar_stream.logits.bias.normal_(0.0, 1.0)
-    return model.state_dict()
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +33,7 @@ def files(tmp_path_factory):
     root = tmp_path_factory.mktemp("authors")
     made = {}
     for i, (name, prefix) in enumerate((("semantickitti-pmf", ""), ("nuscenes-epmf", "module."))):
-        state = authors_like_state_dict(name, seed=i)
+        state = random_authors_state_dict(name, seed=i)
         pth = root / f"{name}.pth"
         torch.save({prefix + k: v for k, v in state.items()}, pth)
         onnx_path = root / f"{name}.onnx"

@@ -89,6 +89,7 @@ class Engine:
             raise InputError(f"{path}: model file not found")
         self.log = logger or default_logger()
         shapes_of = input_shapes or default_input_shapes
+        shapes = None
         choice = choose_providers(tuple(providers or DEFAULT_PROVIDERS), ort.get_available_providers(),
                                   provider_options, require_providers, self.log)
         if TENSORRT_PROVIDER in choice.providers:
@@ -96,14 +97,15 @@ class Engine:
             # metadata: read it first from a session that only parses the graph.
             light = load_session(path, session_options(threads, optimize=False), [CPU_PROVIDER])
             info = self._read_info(light, expected_classes)
-            choice = with_engine_cache(choice, model_digest(path), shapes_of(info), input_names(info.kind))
+            shapes = shapes_of(info)
+            choice = with_engine_cache(choice, model_digest(path), shapes, input_names(info.kind))
         preload_gpu_libraries(choice)
         self.session = load_session(path, session_options(threads), choice.session_providers())
         self.providers = list(self.session.get_providers())
         check_session_providers(self.providers, choice, require_providers, self.log)
         self.choice = choice.running(self.providers)
         self.info = self._read_info(self.session, expected_classes)
-        self.shapes = shapes_of(self.info)
+        self.shapes = shapes if shapes is not None else shapes_of(self.info)
         self.bound = None
         if self.choice.on_device:
             self.bound = BoundRunner(self.session, "cuda", int(self.choice.options[0].get("device_id", 0)))

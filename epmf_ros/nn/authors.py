@@ -29,6 +29,31 @@ def build_network(p: Profile) -> TwoStreamNet:
     return build_model(p.kind, preset("paper", len(p.classes)))
 
 
+def random_authors_state_dict(profile_name: str, seed: int) -> dict[str, torch.Tensor]:
+    """Seeded random weights of the profile's network under the authors' names (what `make bench-gpu` and
+    the tests import), with BatchNorm statistics and a classifier scale that spread the probabilities
+    (untrained defaults give nearly uniform ones, where label agreement would measure ties)."""
+    torch.manual_seed(seed)
+    model = build_network(PROFILES[profile_name])
+    with torch.no_grad():
+        for module in model.modules():
+            if isinstance(module, torch.nn.BatchNorm2d):
+                module.weight.uniform_(0.5, 1.5)
+                module.bias.normal_(0.0, 0.1)
+                module.running_mean.normal_(0.0, 0.1)
+                module.running_var.uniform_(0.5, 2.0)
+        model.lidar_stream.logits.weight.mul_(20.0)
+        model.lidar_stream.logits.bias.normal_(0.0, 1.0)
+    return model.state_dict()
+
+
+def write_random_authors_checkpoint(profile_name: str, path: Path, seed: int = 0, prefix: str = "") -> Path:
+    """random_authors_state_dict saved as the authors' bare .pth (`prefix` "module." as DataParallel's)."""
+    state = random_authors_state_dict(profile_name, seed)
+    torch.save({prefix + k: v for k, v in state.items()}, path)
+    return path
+
+
 def read_state_dict(path: Path) -> dict[str, torch.Tensor]:
     """A bare state_dict from a .pth file, without a `module.` prefix (DataParallel's)."""
     if not path.is_file():

@@ -1,0 +1,197 @@
+"""The rows of `bench-gpu` (epmf_ros.tools.bench_gpu): models, frames, and the per-provider timings."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from epmf_ros.base.errors import InputError
+from epmf_ros.core.bench_frames import random_frame
+from epmf_ros.core.engine import Engine
+from epmf_ros.core.frame import Frame
+from epmf_ros.core.fusion import FusionPipeline, ViewLabels, merge_views
+from epmf_ros.core.rig import Rig, load_rig
+from epmf_ros.tools.bench_gpu_setup import (
+    CPU,
+    CUDA,
+    FP16_AGREEMENT,
+    FP32_AGREEMENT,
+    REPO,
+    RIGS,
+    TRT,
+    progress,
+)
+from epmf_ros.tools.real_frames import REALDATA, kitti_rig_and_frame, nuscenes_frame
+
+ORT_PROVIDERS = {"cpu": [CPU], "cuda": [CUDA, CPU], "trt32": [TRT, CUDA, CPU], "trt16": [TRT, CUDA, CPU]}
+
+
+def _ms(seconds: list[float]) -> dict:
+    ms = np.asarray(seconds) * 1000
+    return {"p50_ms": round(float(np.median(ms)), 2), "p99_ms": round(float(np.percentile(ms, 99)), 2)}
+
+
+def authors_checkpoint(profile_name: str, work: Path) -> Path:
+    """A seeded random-weight checkpoint in the authors' format (nuScenes' with DataParallel's prefix)."""
+    from epmf_ros.nn.authors import write_random_authors_checkpoint
+
+    path = work / f"{profile_name}.pth"
+    if not path.is_file():
+        write_random_authors_checkpoint(profile_name, path, seed=0,
+                                        prefix="module." if profile_name.startswith("nuscenes") else "")
+    return path
+
+
+def onnx_model(rig_name: str, work: Path) -> Path:
+    """The rig's model: the shipped `small` one, or the authors' profile imported as `epmf import` does."""
+    source = RIGS[rig_name][1]
+    if source.endswith(".onnx"):
+        return REPO / source
+    out = work / f"{source}.onnx"
+    if not out.is_file():
+        from epmf_ros.nn.authors import import_checkpoint
+
+        progress(f"{rig_name}: importing the {source} checkpoint")
+        import_checkpoint(authors_checkpoint(source, work), source, out)
+    return out
+
+
+def rig_and_frame(rig_name: str, realdata: Path) -> tuple[Rig, Frame, bool]:
+    """The rig, the frame it is timed on, and whether that frame is real."""
+    rig = load_rig(REPO / RIGS[rig_name][0])
+    if rig_name == "kitti":
+        return (*kitti_rig_and_frame(rig, realdata), True)
+    if rig_name == "nuscenes":
+        return rig, nuscenes_frame(rig, realdata), True
+    return rig, random_frame(rig, seed=0), False
+
+
+def time_frames(pipeline: FusionPipeline, engine: Engine, frame: Frame, frames: int) -> dict:
+    """Inference (every view) and total (prepare, infer, merge) seconds per frame, after one untimed frame,
+    and the last frame's labels."""
+    inference, total = [], []
+    for _ in range(frames + 1):
+        start = time.perf_counter()
+        views = pipeline.prepare(frame)
+        prepared = time.perf_counter()
+        outputs = [engine.run(v.lidar, v.rgb, v.pixel) for v in views]
+        inferred = time.perf_counter()
+        labels, _ = merge_views(len(frame.points), [ViewLabels(v.index, *o) for v, o in zip(views, outputs,
+                                                                                           strict=True)])
+        inference.append(inferred - prepared)
+        total.append(time.perf_counter() - start)
+    return {"inference": _ms(inference[1:]), "total": _ms(total[1:]), "labels": labels}
+
+
+def provider_options(rig: Rig, provider: str, work: Path) -> dict:
+    options = {name: dict(values) for name, values in rig.provider_options.items()}
+    options[TRT].update(trt_fp16_enable=provider == "trt16", trt_engine_cache_enable=True,
+                        trt_engine_cache_path=str(work / "engines"))
+    return options
+
+
+def ort_row(rig_name: str, rig: Rig, model: Path, provider: str, frame: Frame, frames: int, work: Path,
+            reference: tuple[np.ndarray, np.ndarray], shapes: list[tuple[int, int]]) -> dict:
+    """One provider on one rig; a provider that cannot be had is a row with its reason, not a CPU timing."""
+    row = {"rig": rig_name, "model": model.name, "provider": provider}
+
+    def engine() -> Engine:
+        # The frame's own canvases are the warm-up shapes: a variable canvas then gets one TensorRT profile
+        # over the shapes timed here, instead of an engine build per new shape during the timing.
+        return Engine(model, ORT_PROVIDERS[provider], provider_options=provider_options(rig, provider, work),
+                      require_providers=True, input_shapes=lambda info: shapes)
+
+    try:
+        first = engine()
+    except InputError as error:
+        return {**row, "error": str(error)}
+    row["engine_start_s"] = round(first.start_seconds, 2)
+    if provider.startswith("trt"):
+        row["restart_s"] = round(engine().start_seconds, 2)  # engines now come from the disk cache
+    timed = time_frames(FusionPipeline(rig, first), first, frame, 1 if provider == "cpu" else frames)
+    labels, labelled = reference
+    agreement = float((timed.pop("labels")[labelled] == labels[labelled]).mean()) if labelled.any() else 1.0
+    bar = FP16_AGREEMENT if provider == "trt16" else FP32_AGREEMENT
+    return {**row, **timed, "frames": 1 if provider == "cpu" else frames, "agreement": round(agreement, 5),
+            "agreement_ok": agreement >= bar}
+
+
+def ort_rows(args: argparse.Namespace, work: Path) -> list[dict]:
+    rows = []
+    realdata = Path(args.realdata) if args.realdata else REALDATA
+    for rig_name in args.rigs:
+        rig, frame, real = rig_and_frame(rig_name, realdata)
+        model = onnx_model(rig_name, work)
+        progress(f"{rig_name}: CPU reference frame ({model.name})")
+        cpu = Engine(model, [CPU])
+        pipeline = FusionPipeline(rig, cpu)
+        segmentation = pipeline(frame)
+        shapes = list(dict.fromkeys((v.window.height, v.window.width) for v in segmentation.views))
+        reference = (segmentation.labels, segmentation.confidence > 0)
+        for provider in args.providers:
+            progress(f"{rig_name}: {provider}")
+            row = ort_row(rig_name, rig, model, provider, frame, args.frames, work, reference, shapes)
+            rows.append({**row, "real_frame": real, "views": len(segmentation.views)})
+    return rows
+
+
+def run_table(args: argparse.Namespace, device: str) -> dict:
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    rows = torch_rows(args, work) if args.backend == "torch" else ort_rows(args, work)
+    return {"device": device, "backend": args.backend, "date": time.strftime("%Y-%m-%d"),
+            "load_average_1min": round(os.getloadavg()[0], 2), "rows": rows}
+
+
+def format_table(table: dict) -> str:
+    lines = [f"{table['device']}, {table['backend']}, {table['date']}, load average {table['load_average_1min']}",
+             f"{'rig':<10} {'provider':<20} {'start s':>8} {'restart s':>9} {'infer p50':>10} {'p99':>8} "
+             f"{'total p50':>10} {'p99':>8} {'agree %':>8}"]
+    for row in table["rows"]:
+        if "error" in row:
+            lines.append(f"{row['rig']:<10} {row['provider']:<20} {row['error']}")
+            continue
+        restart = f"{row['restart_s']:.2f}" if "restart_s" in row else "-"
+        total = row.get("total", {"p50_ms": float("nan"), "p99_ms": float("nan")})  # torch rows: inference only
+        start = row.get("engine_start_s", row.get("setup_s", 0.0))
+        lines.append(f"{row['rig']:<10} {row['provider']:<20} {start:>8.2f} {restart:>9} "
+                     f"{row['inference']['p50_ms']:>10.2f} {row['inference']['p99_ms']:>8.2f} "
+                     f"{total['p50_ms']:>10.2f} {total['p99_ms']:>8.2f} "
+                     f"{100 * row['agreement']:>7.2f}{'' if row['agreement_ok'] else '!'}")
+    return "\n".join(lines)
+
+
+def torch_rows(args: argparse.Namespace, work: Path) -> list[dict]:
+    """Our paper nets with the authors'-format weights (the synthetic rig: `small`, seeded random weights),
+    on the views the pipeline builds from each rig's frame (the contract's input shapes)."""
+    from epmf_ros.core.profiles import profile
+    from epmf_ros.nn.authors import load_authors_checkpoint
+    from epmf_ros.nn.export import calibrated_random_model
+    from epmf_ros.nn.gpu_bench import cuda_device, time_modes
+    from epmf_ros.nn.presets import NetConfig
+
+    cuda_device()  # before minutes of CPU work: refuse a torch without CUDA now
+    rows = []
+    realdata = Path(args.realdata) if args.realdata else REALDATA
+    for rig_name in args.rigs:
+        rig, frame, real = rig_and_frame(rig_name, realdata)
+        model_path = onnx_model(rig_name, work)
+        engine = Engine(model_path, [CPU], warmup=False)  # the contract and metadata, CPU-only onnxruntime
+        views = FusionPipeline(rig, engine).prepare(frame)
+        source = RIGS[rig_name][1]
+        if source.endswith(".onnx"):
+            net = calibrated_random_model(engine.info.kind, NetConfig.from_dict(engine.info.net_config))
+        else:
+            net = load_authors_checkpoint(authors_checkpoint(source, work), profile(source))
+        progress(f"{rig_name}: {len(views)} views, shapes "
+                 f"{', '.join(f'{v.window.height}x{v.window.width}' for v in views)}")
+        for row in time_modes(net, views, args.frames, not args.no_compile, progress):
+            bar = FP16_AGREEMENT if row["mode"].startswith("fp16") else FP32_AGREEMENT
+            rows.append({"rig": rig_name, "model": model_path.name, "provider": f"torch {row.pop('mode')}",
+                         "real_frame": real, "views": len(views), **row,
+                         **({"agreement_ok": row["agreement"] >= bar} if "agreement" in row else {})})
+    return rows
