@@ -55,9 +55,10 @@ def test_the_cpu_rows_run_here_and_print_the_table_as_json(tmp_path):
     table = json.loads(done.stdout)
     (row,) = table["rows"]
     assert row["rig"] == "synthetic" and row["provider"] == "cpu" and row["frames"] == 1
-    assert row["agreement"] == 1.0 and row["agreement_ok"]  # the CPU against itself
+    assert row["agreement"] == 1.0 and row["agreement_ok"]  # the CPU row is the reference frame
     assert row["inference"]["p50_ms"] > 0 and row["total"]["p50_ms"] >= row["inference"]["p50_ms"]
-    assert "bench-gpu: synthetic: cpu" in done.stderr  # progress on stderr, the table alone on stdout
+    # Progress on stderr, the table alone on stdout.
+    assert "bench-gpu: synthetic: cpu, the reference frame" in done.stderr
 
 
 def test_the_torch_backend_without_cuda_exits_2_with_one_line(tmp_path):

@@ -70,21 +70,22 @@ def rig_and_frame(rig_name: str, realdata: Path) -> tuple[Rig, Frame, bool]:
     return rig, random_frame(rig, seed=0), False
 
 
-def time_frames(pipeline: FusionPipeline, engine: Engine, frame: Frame, frames: int) -> dict:
-    """Inference (every view) and total (prepare, infer, merge) seconds per frame, after one untimed frame,
-    and the last frame's labels."""
+def time_frames(pipeline: FusionPipeline, engine: Engine, frame: Frame, frames: int, untimed: int = 1) -> dict:
+    """Inference (every view) and total (prepare, infer, merge) seconds per frame, after `untimed` frames,
+    the last frame's labels, confidence and views."""
     inference, total = [], []
-    for _ in range(frames + 1):
+    for _ in range(frames + untimed):
         start = time.perf_counter()
         views = pipeline.prepare(frame)
         prepared = time.perf_counter()
         outputs = [engine.run(v.lidar, v.rgb, v.pixel) for v in views]
         inferred = time.perf_counter()
-        labels, _ = merge_views(len(frame.points), [ViewLabels(v.index, *o) for v, o in zip(views, outputs,
-                                                                                           strict=True)])
+        labels, confidence = merge_views(len(frame.points), [ViewLabels(v.index, *o)
+                                                             for v, o in zip(views, outputs, strict=True)])
         inference.append(inferred - prepared)
         total.append(time.perf_counter() - start)
-    return {"inference": _ms(inference[1:]), "total": _ms(total[1:]), "labels": labels}
+    return {"inference": _ms(inference[untimed:]), "total": _ms(total[untimed:]), "labels": labels,
+            "confidence": confidence, "views": views}
 
 
 def provider_options(rig: Rig, provider: str, work: Path) -> dict:
@@ -112,12 +113,12 @@ def ort_row(rig_name: str, rig: Rig, model: Path, provider: str, frame: Frame, f
     row["engine_start_s"] = round(first.start_seconds, 2)
     if provider.startswith("trt"):
         row["restart_s"] = round(engine().start_seconds, 2)  # engines now come from the disk cache
-    timed = time_frames(FusionPipeline(rig, first), first, frame, 1 if provider == "cpu" else frames)
+    timed = time_frames(FusionPipeline(rig, first), first, frame, frames)
     labels, labelled = reference
-    agreement = float((timed.pop("labels")[labelled] == labels[labelled]).mean()) if labelled.any() else 1.0
+    agreement = float((timed["labels"][labelled] == labels[labelled]).mean()) if labelled.any() else 1.0
     bar = FP16_AGREEMENT if provider == "trt16" else FP32_AGREEMENT
-    return {**row, **timed, "frames": 1 if provider == "cpu" else frames, "agreement": round(agreement, 5),
-            "agreement_ok": agreement >= bar}
+    return {**row, "inference": timed["inference"], "total": timed["total"], "frames": frames,
+            "agreement": round(agreement, 5), "agreement_ok": agreement >= bar}
 
 
 def ort_rows(args: argparse.Namespace, work: Path) -> list[dict]:
@@ -126,16 +127,22 @@ def ort_rows(args: argparse.Namespace, work: Path) -> list[dict]:
     for rig_name in args.rigs:
         rig, frame, real = rig_and_frame(rig_name, realdata)
         model = onnx_model(rig_name, work)
-        progress(f"{rig_name}: CPU reference frame ({model.name})")
+        progress(f"{rig_name}: cpu, the reference frame ({model.name})")
         cpu = Engine(model, [CPU])
-        pipeline = FusionPipeline(rig, cpu)
-        segmentation = pipeline(frame)
-        shapes = list(dict.fromkeys((v.window.height, v.window.width) for v in segmentation.views))
-        reference = (segmentation.labels, segmentation.confidence > 0)
+        # The CPU row is the reference frame itself: one frame (a paper-size six-camera one takes a minute).
+        timed = time_frames(FusionPipeline(rig, cpu), cpu, frame, frames=1, untimed=0)
+        views = timed["views"]
+        shapes = list(dict.fromkeys((v.window.height, v.window.width) for v in views))
+        reference = (timed["labels"], timed["confidence"] > 0)
         for provider in args.providers:
-            progress(f"{rig_name}: {provider}")
-            row = ort_row(rig_name, rig, model, provider, frame, args.frames, work, reference, shapes)
-            rows.append({**row, "real_frame": real, "views": len(segmentation.views)})
+            if provider == "cpu":
+                row = {"rig": rig_name, "model": model.name, "provider": "cpu",
+                       "engine_start_s": round(cpu.start_seconds, 2), "inference": timed["inference"],
+                       "total": timed["total"], "frames": 1, "agreement": 1.0, "agreement_ok": True}
+            else:
+                progress(f"{rig_name}: {provider}")
+                row = ort_row(rig_name, rig, model, provider, frame, args.frames, work, reference, shapes)
+            rows.append({**row, "real_frame": real, "views": len(views)})
     return rows
 
 
