@@ -75,3 +75,25 @@ def test_bad_arguments_exit_2_with_one_line():
     done = _bench("--cpu-only", "--rigs", "mars")
     assert done.returncode == 2 and done.stderr.strip().splitlines() == ["bench-gpu: error: unknown rigs or "
                                                                          "providers: mars"]
+
+
+def test_the_torch_rows_label_as_the_cpu_reference_where_they_can_run_here():
+    """The torch backend's fp32 eager row on the CPU (the GPU modes need CUDA): agreement with its own
+    reference is total, and the row has the table's fields."""
+    torch = pytest.importorskip("torch")
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from epmf_ros.nn.export import calibrated_random_model
+    from epmf_ros.nn.gpu_bench import time_modes
+    from epmf_ros.nn.presets import preset
+
+    rng = np.random.default_rng(0)
+    views = [SimpleNamespace(lidar=rng.standard_normal((1, 5, h, w), dtype=np.float32),
+                             rgb=rng.standard_normal((1, 3, h, w), dtype=np.float32),
+                             pixel=rng.integers(0, h * w, 300)) for h, w in ((64, 128), (32, 96))]
+    net = calibrated_random_model("epmf", preset("small", 20))
+    (row,) = time_modes(net, views, frames=2, log=lambda message: None, device=torch.device("cpu"))
+    assert row["mode"] == "fp32 eager" and row["frames"] == 2 and row["agreement"] == 1.0
+    assert 0 < row["inference"]["p50_ms"] <= row["inference"]["p99_ms"]

@@ -37,7 +37,7 @@ def cpu_labels(net: InferenceNet, views: Views) -> np.ndarray:
 
 def _eager(net: InferenceNet, inputs: list, fp16: bool) -> Callable[[], list[torch.Tensor]]:
     def run() -> list[torch.Tensor]:
-        with torch.inference_mode(), torch.autocast("cuda", dtype=torch.float16, enabled=fp16):
+        with torch.inference_mode(), torch.autocast(inputs[0][0].device.type, dtype=torch.float16, enabled=fp16):
             return [net(*view)[0][0] for view in inputs]
     return run
 
@@ -65,11 +65,13 @@ def _graphs(net: InferenceNet, inputs: list, fp16: bool) -> Callable[[], list[to
     return run
 
 
-def _timed(run: Callable[[], list[torch.Tensor]], frames: int) -> tuple[list[float], np.ndarray]:
+def _timed(run: Callable[[], list[torch.Tensor]], frames: int, device: torch.device
+           ) -> tuple[list[float], np.ndarray]:
     """Seconds per frame (all views, labels copied back), after two untimed frames."""
     seconds = []
     for i in range(frames + 2):
-        torch.cuda.synchronize()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
         start = time.perf_counter()
         labels = np.concatenate([label.cpu().numpy() for label in run()])
         if i >= 2:
@@ -78,18 +80,21 @@ def _timed(run: Callable[[], list[torch.Tensor]], frames: int) -> tuple[list[flo
 
 
 def time_modes(model: TwoStreamNet | LidarOnlyNet, views: Views, frames: int, compile_net: bool = True,
-               log: Callable[[str], None] = print) -> list[dict]:
-    """One row per mode: setup seconds (capture, compile), per-frame p50/p99 ms and label agreement."""
+               log: Callable[[str], None] = print, device: torch.device | None = None) -> list[dict]:
+    """One row per mode: setup seconds (capture, compile), per-frame p50/p99 ms and label agreement.
+    `device` defaults to the GPU; on the CPU (for the tests) only the fp32 eager row is made."""
     net = InferenceNet(model.eval()).eval()
     reference = cpu_labels(net, views)
-    device = cuda_device()
+    device = device or cuda_device()
     net = net.to(device)
     inputs = _tensors(views, device)
-    builders = {"fp32 eager": lambda: _eager(net, inputs, False), "fp16 eager": lambda: _eager(net, inputs, True),
-                "fp32 cuda graph": lambda: _graphs(net, inputs, False),
-                "fp16 cuda graph": lambda: _graphs(net, inputs, True)}
-    if compile_net:
-        builders["fp16 compile"] = lambda: _eager(torch.compile(net), inputs, True)
+    builders = {"fp32 eager": lambda: _eager(net, inputs, False)}
+    if device.type == "cuda":
+        builders |= {"fp16 eager": lambda: _eager(net, inputs, True),
+                     "fp32 cuda graph": lambda: _graphs(net, inputs, False),
+                     "fp16 cuda graph": lambda: _graphs(net, inputs, True)}
+        if compile_net:
+            builders["fp16 compile"] = lambda: _eager(torch.compile(net), inputs, True)
     rows = []
     for mode, build in builders.items():
         log(f"torch {mode}")
@@ -97,9 +102,10 @@ def time_modes(model: TwoStreamNet | LidarOnlyNet, views: Views, frames: int, co
         try:
             run = build()
             run()
-            torch.cuda.synchronize()
+            if device.type == "cuda":
+                torch.cuda.synchronize()
             setup = time.perf_counter() - start
-            seconds, labels = _timed(run, frames)
+            seconds, labels = _timed(run, frames, device)
         except Exception as error:  # torch.compile and graph capture fail in many ways; the row says which
             rows.append({"mode": mode, "error": f"{type(error).__name__}: {str(error).splitlines()[0][:160]}"})
             continue
