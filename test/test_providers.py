@@ -26,7 +26,7 @@ from epmf_ros.core.providers import (
     with_engine_cache,
 )
 from epmf_ros.core.rig import load_rig
-from epmf_ros.core.warmup import camera_input_shapes
+from epmf_ros.core.warmup import camera_input_shapes, rig_input_shapes
 
 from .conftest import CONFIG, REPO
 from .ros_helpers import write_rig
@@ -214,3 +214,14 @@ def test_bench_engine_refuses_with_one_line_and_exit_2_when_a_required_gpu_is_mi
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and f"model.require_providers: {CUDA} cannot be had" in lines[0]
+
+
+def test_the_variable_canvas_note_is_told_only_where_tensorrt_is_asked_for(tmp_path):
+    info = ModelInfo(**{**profile_info(profile("semantickitti-pmf")).__dict__,
+                        "contract": type(profile_info(profile("semantickitti-pmf")).contract)()})
+    for providers, notes in (([CPU], 0), ([TRT, CPU], 1)):
+        log = RecordingLogger()
+        rig = load_rig(write_rig(tmp_path, **{"model.providers": providers}))
+        assert rig_input_shapes(rig, log)(info) == [(2 * info.stride, 8 * info.stride)]  # cac: the small default
+        assert len(log.infos) == notes
+    assert "TensorRT builds an engine for each new size" in log.infos[0] and "front, left" in log.infos[0]

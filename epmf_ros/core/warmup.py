@@ -15,6 +15,7 @@ from epmf_ros.core.engine import default_input_shapes
 from epmf_ros.core.fusion import view_rules
 from epmf_ros.core.model_info import ModelInfo
 from epmf_ros.core.rig import Rig
+from epmf_ros.core.rig_params import TENSORRT_PROVIDER
 
 
 def _ceil_to(value: int, multiple: int) -> int:
@@ -53,11 +54,11 @@ def variable_canvas_note(shapes: dict[str, tuple[int, int] | None], info: ModelI
 
 def rig_input_shapes(rig: Rig, logger=None) -> Callable[[ModelInfo], list[tuple[int, int]]]:
     """The Engine's `input_shapes` for this rig: every fixed camera shape (the engine's default small one
-    when none is fixed), with the variable-canvas note told to `logger` (a node's, or Python logging)."""
+    when none is fixed); where the rig asks for TensorRT, the variable-canvas note is told to `logger`."""
     def shapes(info: ModelInfo) -> list[tuple[int, int]]:
         per_camera = camera_input_shapes(rig, info)
         note = variable_canvas_note(per_camera, info)
-        if note is not None and logger is not None:
+        if note is not None and logger is not None and TENSORRT_PROVIDER in rig.providers:
             logger.info(note)
         fixed = [shape for shape in per_camera.values() if shape is not None]
         return list(dict.fromkeys(fixed)) or default_input_shapes(info)
