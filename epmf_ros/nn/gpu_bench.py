@@ -94,7 +94,8 @@ def time_modes(model: TwoStreamNet | LidarOnlyNet, views: Views, frames: int, co
                      "fp32 cuda graph": lambda: _graphs(net, inputs, False),
                      "fp16 cuda graph": lambda: _graphs(net, inputs, True)}
         if compile_net:
-            builders["fp16 compile"] = lambda: _eager(torch.compile(net), inputs, True)
+            # dynamic: one compile for every view's shape (six static compiles of a paper net cost minutes)
+            builders["fp16 compile"] = lambda: _eager(torch.compile(net, dynamic=True), inputs, True)
     rows = []
     for mode, build in builders.items():
         log(f"torch {mode}")

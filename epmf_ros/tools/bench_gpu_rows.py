@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
 from pathlib import Path
@@ -143,6 +144,7 @@ def ort_rows(args: argparse.Namespace, work: Path) -> list[dict]:
                 progress(f"{rig_name}: {provider}")
                 row = ort_row(rig_name, rig, model, provider, frame, args.frames, work, reference, shapes)
             rows.append({**row, "real_frame": real, "views": len(views)})
+            progress(f"row {json.dumps(rows[-1])}")  # a run cut short still leaves its rows in the log
     return rows
 
 
@@ -201,4 +203,5 @@ def torch_rows(args: argparse.Namespace, work: Path) -> list[dict]:
             rows.append({"rig": rig_name, "model": model_path.name, "provider": f"torch {row.pop('mode')}",
                          "real_frame": real, "views": len(views), **row,
                          **({"agreement_ok": row["agreement"] >= bar} if "agreement" in row else {})})
+            progress(f"row {json.dumps(rows[-1])}")
     return rows
