@@ -33,7 +33,7 @@ demo: $(STAMP)
 GPU_STAMP := $(VENV)/.installed-gpu
 
 $(GPU_STAMP): $(STAMP) requirements/gpu.txt
-	$(BIN)/pip uninstall --quiet --yes onnxruntime
+	$(BIN)/pip uninstall --quiet --yes onnxruntime onnxruntime-gpu  # a CPU reinstall may have overwritten its files
 	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements/gpu.txt
 	touch $@
 

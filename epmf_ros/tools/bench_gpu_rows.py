@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -54,11 +56,24 @@ def onnx_model(rig_name: str, work: Path) -> Path:
         return REPO / source
     out = work / f"{source}.onnx"
     if not out.is_file():
-        from epmf_ros.nn.authors import import_checkpoint
-
         progress(f"{rig_name}: importing the {source} checkpoint")
-        import_checkpoint(authors_checkpoint(source, work), source, out)
+        # In a child process: torch's CUDA build loads its own CUDA 13 and cuDNN libraries on import, and
+        # onnxruntime-gpu's CUDA 12 providers must not find a cuDNN of another CUDA already loaded here.
+        script = ("import sys; from pathlib import Path; from epmf_ros.tools.bench_gpu_rows import import_authors; "
+                  "import_authors(sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3]))")
+        done = subprocess.run([sys.executable, "-c", script, source, str(work), str(out)], capture_output=True,
+                              text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
+        if done.returncode != 0:
+            tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
+            raise InputError(f"importing {source} failed: {tail}")
     return out
+
+
+def import_authors(profile_name: str, work: Path, out: Path) -> None:
+    """`epmf import` of the seeded random-weight checkpoint (in the child process onnx_model starts)."""
+    from epmf_ros.nn.authors import import_checkpoint
+
+    import_checkpoint(authors_checkpoint(profile_name, work), profile_name, out)
 
 
 def rig_and_frame(rig_name: str, realdata: Path) -> tuple[Rig, Frame, bool]:
