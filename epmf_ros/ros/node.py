@@ -107,11 +107,16 @@ class Segmenter(Node):
         """Rig and model loaded and validated, the engine warmed up, publishers and the worker made; raises
         InputError (one line) with nothing left behind."""
         from epmf_ros.core.engine import Engine
+        from epmf_ros.core.warmup import rig_input_shapes
 
         rig = self._rig(self.params_file)  # require_model: model.path names a file
         # The model's class set (ids, names, palette) is the node's; a rig that names classes must agree.
+        # The provider choice, a fallback's warning and the variable-canvas note go through the ROS log; the
+        # engine runs every camera's input shape once here, so TensorRT builds before the first frame.
         engine = Engine(rig.model_path, rig.providers, rig.threads,
-                        expected_classes=len(rig.classes) if rig.classes_given else None)
+                        expected_classes=len(rig.classes) if rig.classes_given else None,
+                        provider_options=rig.provider_options, require_providers=rig.require_providers,
+                        logger=self.get_logger(), input_shapes=rig_input_shapes(rig, self.get_logger()))
         self.rig, self.engine = rig, engine
         self.pipeline = FusionPipeline(rig, engine)
         for line in model_rig_warnings(rig, engine.info):  # a model made for another rig: say so at configure
