@@ -16,6 +16,8 @@ from epmf_ros.base.errors import InputError
 from epmf_ros.base.system import available_cores
 from epmf_ros.core.io_binding import BoundRunner
 from epmf_ros.core.model_info import METADATA_KEY, OUTPUT_NAMES, ModelInfo, input_names
+from epmf_ros.core.prepare_graph import OUTPUT_NAMES as PREPARED_NAMES
+from epmf_ros.core.prepare_graph import preparation_feeds, preparation_model
 from epmf_ros.core.providers import (
     Logger,
     check_session_providers,
@@ -26,8 +28,10 @@ from epmf_ros.core.providers import (
     with_engine_cache,
 )
 from epmf_ros.core.rig_params import CPU_PROVIDER, TENSORRT_PROVIDER, default_of
+from epmf_ros.core.view_canvas import ViewCanvas
 
 DEFAULT_PROVIDERS = tuple(default_of("model.providers"))
+PREPARE_CHOICES = ("auto", "cpu", "engine")
 
 
 def session_options(threads: int = 0, optimize: bool = True):
@@ -50,12 +54,13 @@ def session_options(threads: int = 0, optimize: bool = True):
     return options
 
 
-def load_session(path: Path, options, providers: list):
-    """An InferenceSession; an unreadable graph is InputError naming the file."""
+def load_session(path: Path, options, providers: list, graph: bytes | None = None):
+    """An InferenceSession of the file at `path` (or of the serialised `graph`, which `path` then names); an
+    unreadable graph is InputError naming it."""
     import onnxruntime as ort
 
     try:
-        return ort.InferenceSession(str(path), options, providers=providers)
+        return ort.InferenceSession(str(path) if graph is None else graph, options, providers=providers)
     except Exception as error:  # ORT raises its own exception types for unreadable graphs
         reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise InputError(f"{path}: not a loadable ONNX model ({reason[:160]})") from None
@@ -76,9 +81,12 @@ class Engine:
                  threads: int = 0, expected_classes: int | None = None, warmup: bool = True, *,
                  provider_options: dict[str, dict] | None = None, require_providers: bool = False,
                  logger: Logger | None = None,
-                 input_shapes: Callable[[ModelInfo], list[tuple[int, int]]] | None = None) -> None:
+                 input_shapes: Callable[[ModelInfo], list[tuple[int, int]]] | None = None,
+                 prepare: str = "auto") -> None:
         """`providers` in order of preference with their `provider_options` (epmf_ros.core.providers);
-        `input_shapes(info)`: every (height, width) the rig's cameras will feed, run once by `warm_up`.
+        `input_shapes(info)`: every (height, width) the rig's cameras will feed, run once by `warm_up`;
+        `prepare` (the rig's model.prepare): where a view's tensors are painted, "cpu" (FusionPipeline, exact),
+        "engine" (core.prepare_graph, on the session's device) or "auto" (the engine's when that is a GPU).
         Warnings and the start-up line go to `logger` (the node's ROS logger; Python logging without)."""
         import onnxruntime as ort
 
@@ -100,6 +108,7 @@ class Engine:
             shapes = shapes_of(info)
             choice = with_engine_cache(choice, model_digest(path), shapes, input_names(info.kind))
         preload_gpu_libraries(choice)
+        self.threads = threads
         self.session = load_session(path, session_options(threads), choice.session_providers())
         self.providers = list(self.session.get_providers())
         check_session_providers(self.providers, choice, require_providers, self.log)
@@ -109,7 +118,12 @@ class Engine:
         self.bound = None
         if self.choice.on_device:
             self.bound = BoundRunner(self.session, "cuda", int(self.choice.options[0].get("device_id", 0)))
-        self.log.info(f"{path.name}: {self.info.kind} on {self.choice.describe()}")
+        if prepare not in PREPARE_CHOICES:
+            raise InputError(f"model.prepare: {prepare!r} is not one of {', '.join(PREPARE_CHOICES)}")
+        self.prepares = prepare == "engine" or (prepare == "auto" and self.choice.on_device)
+        self.preparations: dict[tuple, object] = {}  # preparation sessions by (resize, image mean, image std)
+        where = "the engine's graph" if self.prepares else "the CPU"
+        self.log.info(f"{path.name}: {self.info.kind} on {self.choice.describe()}; inputs painted on {where}")
         self.batched = self._has_batch_dimension()
         if not self.batched:
             self.log.info(f"{path.name}: no batch dimension (model format {self.info.format}): cameras run one "
@@ -168,6 +182,34 @@ class Engine:
                             else np.ascontiguousarray(rgb, dtype=np.float32))
         labels, confidence = self._session_run(feeds)
         return [(labels[i, :n].astype(np.uint16), confidence[i, :n]) for i, n in enumerate(counts)]
+
+    def run_canvas(self, canvas: ViewCanvas, pixel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """As `run`, the two tensors painted by the preparation graph from the view's ViewCanvas first."""
+        resize, feeds = preparation_feeds(canvas)
+        session = self._preparation(resize, canvas.image_mean, canvas.image_std)
+        if self.bound is None:
+            lidar, rgb = session.run(PREPARED_NAMES, feeds)
+            return self.run(lidar, rgb, pixel)
+        h, w = canvas.window.height, canvas.window.width
+        self._check_inputs(np.empty((1, len(self.info.lidar_channels), h, w), np.float32), None, pixel)
+        pixel = np.ascontiguousarray(pixel, dtype=np.int64)
+        labels, confidence = self.bound.run_prepared(session, feeds, pixel[None] if self.batched else pixel,
+                                                     self.needs_rgb)
+        if self.batched:
+            labels, confidence = labels[0], confidence[0]
+        return labels.astype(np.uint16), confidence
+
+    def _preparation(self, resize: bool, image_mean: tuple[float, ...], image_std: tuple[float, ...]):
+        """The preparation session of that kind, made on first use with the engine's providers less
+        TensorRT: it would build an engine for every image and point count, for a few gathers and sums."""
+        key = (resize, tuple(image_mean), tuple(image_std))
+        session = self.preparations.get(key)
+        if session is None:
+            graph = preparation_model(*key)
+            providers = [p for p in self.choice.session_providers() if p[0] != TENSORRT_PROVIDER]
+            session = load_session(Path("<preparation graph>"), session_options(self.threads), providers, graph)
+            self.preparations[key] = session
+        return session
 
     @property
     def needs_rgb(self) -> bool:

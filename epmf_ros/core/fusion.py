@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import NamedTuple, Protocol
 
@@ -13,7 +13,7 @@ import numpy as np
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.core.canvases import CameraCanvases
-from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, lidar_image, normalize_lidar
+from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, lidar_image, standardized
 from epmf_ros.core.frame import CameraView, Frame
 from epmf_ros.core.geometry import (
     CropPolicy,
@@ -28,11 +28,13 @@ from epmf_ros.core.geometry import (
 )
 from epmf_ros.core.model_info import DepthOrigin, FeatureFrame, InputContract, ModelInfo, PixelWinner
 from epmf_ros.core.rig import Rig
+from epmf_ros.core.view_canvas import ViewCanvas, lidar_tensor, resized_image, rgb_tensor
 
 
 @dataclass(frozen=True)
 class ModelInputs:
-    """What the network sees of one camera view, and where its points lie in it."""
+    """What the network sees of one camera view, and where its points lie in it. The two dense tensors are
+    painted from `canvas` on first use: an engine that prepares its own inputs never asks for them."""
 
     camera: str
     window: CropWindow
@@ -40,12 +42,22 @@ class ModelInputs:
     pixel: np.ndarray  # flat pixel (row * width + col) of each of those points in the window: each point
     # takes its pixel's label, occluded points included (Sec. 3.5)
     winner: np.ndarray  # the point shown at its pixel (the nearest)
-    lidar: np.ndarray  # 1 x 5 x h x w, normalised
-    rgb: np.ndarray  # 1 x 3 x h x w, normalised
+    canvas: ViewCanvas  # what the tensors are painted from
     blank: bool  # the camera was silent: a blank image stands in
     image_size: tuple[int, int] = (0, 0)  # (height, width) of the camera's own image, before any resize
     resize: tuple[float, float] = (1.0, 1.0)  # (rows, cols) scale from that image to the one the window is in
     outside: int = 0  # kept points beyond a fixed canvas, left unlabelled (InputContract.fixed_canvas)
+    canvases: CameraCanvases | None = field(default=None, repr=False, compare=False)  # the camera's reused tensors
+
+    @cached_property
+    def lidar(self) -> np.ndarray:
+        """1 x 5 x h x w, normalised."""
+        return lidar_tensor(self.canvas, self.canvases)
+
+    @cached_property
+    def rgb(self) -> np.ndarray:
+        """1 x 3 x h x w, normalised (the image resized by PIL first where the contract resizes it)."""
+        return rgb_tensor(self.canvas, self.canvases)
 
 
 @dataclass(frozen=True)
@@ -112,7 +124,8 @@ class ViewRules:
 
 
 class Engine(Protocol):
-    """What the pipeline needs of an inference engine (epmf_ros.core.engine.Engine is the real one)."""
+    """What the pipeline needs of an inference engine (epmf_ros.core.engine.Engine is the real one; one with
+    `prepares` true also has `run_canvas(canvas, pixel)` and paints the tensors itself)."""
 
     info: ModelInfo  # normalisation, stride and input contract, from the model file's metadata
 
@@ -174,12 +187,7 @@ def resize_view(view: CameraView, scale: tuple[float, float]) -> CameraView:
     if tuple(scale) == (1.0, 1.0):
         return view
     resized = resized_intrinsics(view.intrinsics, scale, view.name)
-    width, height = resized.width, resized.height
-    image = None
-    if view.image is not None:
-        from PIL import Image
-
-        image = np.asarray(Image.fromarray(view.image).resize((width, height), Image.Resampling.BILINEAR))
+    image = None if view.image is None else resized_image(view.image, (resized.height, resized.width))
     return replace(view, image=image, intrinsics=resized)
 
 
@@ -286,31 +294,34 @@ def prepare_view(
                 f"camera {view.name}: image is {view.image.shape[1]} x {view.image.shape[0]} but CameraInfo "
                 f"says {intrinsics.width} x {intrinsics.height}"
             )
-    view = resize_view(view, resize)
+    # The geometry needs only the resized camera; the image is resized when (and where) it is painted.
+    image = view.image
+    if tuple(resize) != (1.0, 1.0):
+        view = replace(view, image=None, intrinsics=resized_intrinsics(intrinsics, resize, view.name))
     points, geometry = view_geometry(points, view, policy, min_depth, xyz64)
     coords = None
     if camera_frame_features:
         coords = (points[:, :3] @ view.T_cam_lidar[:3, :3].T + view.T_cam_lidar[:3, 3]).astype(np.float32)
     scan = lidar_image(points, geometry, coords, depth_from_xyz=coords is not None and depth_origin == "camera",
                        winner=winner)
-    h, w = geometry.window.height, geometry.window.width
-    lidar_out = None if canvases is None else canvases.lidar(5, h, w, scan.target)
-    rgb_out = None if canvases is None else canvases.rgb(h, w)
-    lidar = normalize_lidar(scan, normalization.lidar_mean, normalization.lidar_std, lidar_out)[None]
-    rgb = camera_tensor(view.image, geometry.window, normalization.image_mean, normalization.image_std,
-                        geometry.content, rgb_out)[None]
+    canvas = ViewCanvas(
+        window=geometry.window, content=geometry.content, lidar_target=scan.target,
+        lidar_values=standardized(scan.values, normalization.lidar_mean, normalization.lidar_std), image=image,
+        image_size=(view.intrinsics.height, view.intrinsics.width), image_mean=normalization.image_mean,
+        image_std=normalization.image_std,
+    )
     return ModelInputs(
         camera=view.name,
         window=geometry.window,
         index=geometry.index,
         pixel=scan.pixel,
         winner=scan.winner,
-        lidar=lidar,
-        rgb=rgb,
-        blank=view.image is None,
+        canvas=canvas,
+        blank=image is None,
         image_size=(intrinsics.height, intrinsics.width),
         resize=tuple(resize),
         outside=geometry.outside,
+        canvases=canvases,
     )
 
 
@@ -431,13 +442,25 @@ class FusionPipeline:
         return camera_coverage(frame, self.rig, self.engine.info)
 
     def infer(self, inputs: ModelInputs) -> tuple[np.ndarray, np.ndarray]:
-        return self.engine.run(inputs.lidar, inputs.rgb, inputs.pixel)
+        if self.engine_prepares:
+            return self.engine.run_canvas(inputs.canvas, inputs.pixel)
+        return self.engine.run(inputs.lidar, inputs.rgb if self.needs_rgb else None, inputs.pixel)
+
+    @property
+    def engine_prepares(self) -> bool:
+        """Whether the engine paints the tensors from each view's ViewCanvas itself (core.prepare_graph)."""
+        return getattr(self.engine, "prepares", False)
+
+    @property
+    def needs_rgb(self) -> bool:
+        return getattr(self.engine, "needs_rgb", True)
 
     def infer_views(self, views: Sequence[ModelInputs]) -> list[ViewLabels]:
         """Each view's labels, in the views' order. Views of one shape run as one batch in one engine call
         when the model file has a batch dimension (format 4); otherwise, and for engines without
         `run_batch` (test fakes), one call per view."""
-        if not getattr(self.engine, "batched", False):
+        if not getattr(self.engine, "batched", False) or self.engine_prepares:
+            # The engine's preparation graph paints one view at a time (batching those is not built yet).
             return [ViewLabels(v.index, *self.infer(v)) for v in views]
         groups: dict[tuple[int, int], list[int]] = {}
         for i, view in enumerate(views):
@@ -445,7 +468,7 @@ class FusionPipeline:
         out: list[ViewLabels | None] = [None] * len(views)
         for members in groups.values():
             lidar = np.concatenate([views[i].lidar for i in members])
-            rgb = np.concatenate([views[i].rgb for i in members])
+            rgb = np.concatenate([views[i].rgb for i in members]) if self.needs_rgb else None
             answers = self.engine.run_batch(lidar, rgb, [views[i].pixel for i in members])
             for i, (labels, confidence) in zip(members, answers, strict=True):
                 out[i] = ViewLabels(views[i].index, labels, confidence)

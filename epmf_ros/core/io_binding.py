@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from epmf_ros.core.model_info import OUTPUT_NAMES
+from epmf_ros.core.prepare_graph import OUTPUT_NAMES as PREPARED_NAMES
 
 KEPT_BUFFERS = 16  # device buffers kept: six cameras of two tensors with room; variable canvases evict
 
@@ -44,6 +45,28 @@ class BoundRunner:
             value = self._buffer(name, array)
             value.update_inplace(array)  # the one host-to-device copy of this input
             binding.bind_ortvalue_input(name, value)
+        return self._labels(binding)
+
+    def run_prepared(self, preparation: Any, feeds: dict[str, np.ndarray], pixel: np.ndarray, rgb: bool
+                     ) -> list[np.ndarray]:
+        """The preparation graph's session on `feeds` (core.prepare_graph), its two tensors left on its device
+        and bound as the model's inputs: the host sends the image and the points, never the canvases."""
+        painting = preparation.io_binding()
+        for name, array in feeds.items():
+            painting.bind_cpu_input(name, array)
+        device = self.device if preparation.get_providers()[0] != "CPUExecutionProvider" else "cpu"
+        for name in PREPARED_NAMES:
+            painting.bind_output(name, device, self.device_id if device != "cpu" else 0)
+        preparation.run_with_iobinding(painting)
+        lidar, image = painting.get_outputs()
+        binding = self.session.io_binding()
+        binding.bind_ortvalue_input("lidar", lidar)
+        if rgb:
+            binding.bind_ortvalue_input("rgb", image)
+        binding.bind_cpu_input("pixel", pixel)
+        return self._labels(binding)
+
+    def _labels(self, binding: Any) -> list[np.ndarray]:
         for name in OUTPUT_NAMES:
             binding.bind_output(name, "cpu")
         self.session.run_with_iobinding(binding)

@@ -90,6 +90,7 @@ class Rig:
     providers: tuple[str, ...] = tuple(default_of("model.providers"))
     threads: int = default_of("model.threads")
     require_providers: bool = default_of("model.require_providers")
+    prepare: str = default_of("model.prepare")  # cpu | engine | auto (core.engine.Engine's `prepare`)
     # provider -> ONNX Runtime option -> value, every provider's table entries (engine cache path resolved)
     provider_options: dict[str, dict[str, Any]] = field(default_factory=lambda: provider_options_of(None))
     classes: tuple[str, ...] = tuple(default_of("classes"))
@@ -187,6 +188,7 @@ def rig_from_parameters(
         providers=tuple(get.value_or_default("model.providers")),
         threads=get.value("model.threads"),
         require_providers=get.value("model.require_providers"),
+        prepare=get.value("model.prepare"),
         provider_options=provider_options_of(get, base_dir),
         classes=_classes(get),
         classes_given=values.get("classes") is not None,

@@ -88,6 +88,10 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
               minimum=0),
     ParamSpec("model.require_providers", Kind.BOOL, False,
               "refuse to start when the first of model.providers cannot be had; false: warn and take the next"),
+    ParamSpec("model.prepare", Kind.STRING, "auto",
+              "where each view's input tensors are painted: cpu (PIL's exact resize), engine (a graph on the "
+              "engine's device, resize within one level of PIL's) or auto (engine on a GPU provider, else cpu)",
+              choices=("auto", "cpu", "engine")),
     ParamSpec(f"{PROVIDER_OPTIONS}{CUDA_PROVIDER}.device_id", Kind.INTEGER, 0, "GPU the CUDA provider runs on",
               minimum=0),
     ParamSpec(f"{PROVIDER_OPTIONS}{CUDA_PROVIDER}.cudnn_conv_algo_search", Kind.STRING, "EXHAUSTIVE",

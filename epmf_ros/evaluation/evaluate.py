@@ -181,7 +181,7 @@ def load_engine(path: str, rig: Rig, threads: int | None, warmup: bool = True) -
     return Engine(path, providers=rig.providers, threads=rig.threads if threads is None else threads,
                   expected_classes=len(rig.classes) if rig.classes_given else None, warmup=warmup,
                   provider_options=rig.provider_options, require_providers=rig.require_providers,
-                  input_shapes=rig_input_shapes(rig))
+                  input_shapes=rig_input_shapes(rig), prepare=rig.prepare)
 
 
 def common_classes(infos: dict[str, object], rig: Rig) -> tuple[str, ...]:

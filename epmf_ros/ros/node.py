@@ -116,7 +116,8 @@ class Segmenter(Node):
         engine = Engine(rig.model_path, rig.providers, rig.threads,
                         expected_classes=len(rig.classes) if rig.classes_given else None,
                         provider_options=rig.provider_options, require_providers=rig.require_providers,
-                        logger=self.get_logger(), input_shapes=rig_input_shapes(rig, self.get_logger()))
+                        prepare=rig.prepare, logger=self.get_logger(),
+                        input_shapes=rig_input_shapes(rig, self.get_logger()))
         self.rig, self.engine = rig, engine
         self.pipeline = FusionPipeline(rig, engine)
         for line in model_rig_warnings(rig, engine.info):  # a model made for another rig: say so at configure

@@ -1,0 +1,179 @@
+"""The engine's own preparation: an ONNX graph that paints a view's two input tensors from its ViewCanvas,
+the camera's uint8 image and the view's standardised points, so that on a GPU the resize, normalisation
+and canvases run there and only the image and a few thousand points cross the bus.
+
+The resize gives PIL's bytes exactly: PIL's antialiased bilinear filter (Pillow's Resample.c: its taps and
+weights in 22-bit fixed point, a horizontal pass rounded to uint8, then a vertical one) with the taps
+computed here, once per image size, and the two passes as integer gathers and sums in the graph. ONNX's own
+Resize (antialias, opset 18) computes other weights: on the shared nuScenes images 2.5-14 % of the pixels
+came out one level off PIL's, and that moved labels. On a CPU the graph costs more than PIL's C code does,
+which is why `model.prepare: auto` leaves CPU sessions to core.view_canvas.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from epmf_ros.core.features import image_region
+from epmf_ros.core.view_canvas import ViewCanvas
+
+OUTPUT_NAMES = ("lidar", "rgb")
+PRECISION_BITS = 22  # Pillow's for 8-bit images: 32 - 8 - 2
+
+
+@lru_cache(maxsize=32)
+def pil_taps(in_size: int, out_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pillow's bilinear resampling of one axis from `in_size` to `out_size` pixels (precompute_coeffs and
+    normalize_coeffs_8bpc): per output pixel, the input pixels it reads (out_size x K int64) and their
+    fixed-point weights (int32, summing to about 2**22); taps beyond a pixel's support read its first one at
+    weight 0."""
+    scale = in_size / out_size
+    filter_scale = max(scale, 1.0)  # antialias: the triangle widens with the reduction
+    support = filter_scale
+    k = int(math.ceil(support)) * 2 + 1
+    center = (np.arange(out_size) + 0.5) * scale
+    first = np.maximum((center - support + 0.5).astype(np.int64), 0)  # C's (int) truncation
+    count = np.minimum((center + support + 0.5).astype(np.int64), in_size) - first
+    taps = np.arange(k)
+    weight = np.maximum(1.0 - np.abs((taps + first[:, None] - center[:, None] + 0.5) / filter_scale), 0.0)
+    weight[taps >= count[:, None]] = 0.0
+    total = weight.sum(axis=1, keepdims=True)
+    weight = weight / np.where(total != 0.0, total, 1.0)
+    fixed = (0.5 + weight * (1 << PRECISION_BITS)).astype(np.int32)  # weights are >= 0: Pillow's rounding
+    index = np.where(taps < count[:, None], first[:, None] + taps, first[:, None])
+    return index.astype(np.int64), fixed
+
+
+def _pil_pass(source: str, taps: str, axis: int, out: str) -> list:
+    """One of Pillow's passes over the int32 1 x 3 x H x W image `source` along `axis` (3: columns, 2: rows)
+    with the taps fed as `<taps>_index` and `<taps>_weight`: sum of pixel x weight, plus half, shifted
+    down by PRECISION_BITS, clipped to 0-255 (Pillow's clip8)."""
+    from onnx import helper
+
+    summed = f"{out}_sum"
+    weight = f"{taps}_weight"
+    nodes = [helper.make_node("Gather", [source, f"{taps}_index"], [f"{out}_taps"], axis=axis)]
+    if axis == 2:  # the taps of rows land before the columns: (1, 3, h, K, W) x weight (h, K, 1)
+        nodes.append(helper.make_node("Unsqueeze", [weight, "last_axis"], [f"{weight}_rows"]))
+        weight = f"{weight}_rows"
+    nodes += [
+        helper.make_node("Mul", [f"{out}_taps", weight], [f"{out}_terms"]),
+        helper.make_node("ReduceSum", [f"{out}_terms", f"tap_axis_{axis}"], [summed], keepdims=0),
+        helper.make_node("Add", [summed, "half_unit"], [f"{out}_rounded"]),
+        helper.make_node("Div", [f"{out}_rounded", "unit"], [f"{out}_level"]),  # >= 0: division is a shift
+        helper.make_node("Clip", [f"{out}_level", "level_min", "level_max"], [out]),
+    ]
+    return nodes
+
+
+def preparation_model(resize: bool, image_mean: tuple[float, ...], image_std: tuple[float, ...]) -> bytes:
+    """The serialised graph for cameras whose image the contract resizes (`resize`) or shows as it is."""
+    from onnx import TensorProto, checker, helper, numpy_helper
+
+    def constant(name: str, value) -> object:
+        return helper.make_node("Constant", [], [name], value=numpy_helper.from_array(np.asarray(value), name))
+
+    mean, std = np.asarray(image_mean, np.float64), np.asarray(image_std, np.float64)
+    nodes = [
+        # The image as 1 x 3 x H x W, the layout of the model's rgb input.
+        helper.make_node("Transpose", ["image"], ["image_chw"], perm=[2, 0, 1]),
+        constant("axis0", np.array([0], np.int64)),
+        helper.make_node("Unsqueeze", ["image_chw", "axis0"], ["image_nchw"]),
+    ]
+    shown = "image_nchw"
+    if resize:
+        nodes += [
+            helper.make_node("Cast", ["image_nchw"], ["image_int"], to=TensorProto.INT32),
+            constant("last_axis", np.array([-1], np.int64)),
+            constant("tap_axis_3", np.array([4], np.int64)),
+            constant("tap_axis_2", np.array([3], np.int64)),
+            constant("half_unit", np.array(1 << (PRECISION_BITS - 1), np.int32)),
+            constant("unit", np.array(1 << PRECISION_BITS, np.int32)),
+            constant("level_min", np.array(0, np.int32)),
+            constant("level_max", np.array(255, np.int32)),
+            *_pil_pass("image_int", "columns", 3, "horizontal"),
+            *_pil_pass("horizontal", "rows", 2, "resized"),
+        ]
+        shown = "resized"
+    nodes += [
+        helper.make_node("Cast", [shown], ["image_float"], to=TensorProto.FLOAT),
+        helper.make_node("Split", ["image_crop"], ["crop_starts", "crop_ends"], axis=0, num_outputs=2),
+        constant("rows_cols", np.array([2, 3], np.int64)),
+        helper.make_node("Slice", ["image_float", "crop_starts", "crop_ends", "rows_cols"], ["cropped"]),
+        # features.camera_tensor's arithmetic: level * (1 / (255 std)) - mean / std, in float32.
+        constant("scale", (1.0 / (255.0 * std)).astype(np.float32).reshape(1, 3, 1, 1)),
+        constant("offset", (mean / std).astype(np.float32).reshape(1, 3, 1, 1)),
+        helper.make_node("Mul", ["cropped", "scale"], ["scaled"]),
+        helper.make_node("Sub", ["scaled", "offset"], ["standardised"]),
+        helper.make_node("Split", ["image_pads"], ["pads_begin", "pads_end"], axis=0, num_outputs=2),
+        constant("no_pad", np.zeros(2, np.int64)),
+        helper.make_node("Concat", ["no_pad", "pads_begin", "no_pad", "pads_end"], ["pads"], axis=0),
+        helper.make_node("Pad", ["standardised", "pads"], ["rgb"], mode="constant"),
+        # LiDAR: zeros, the points' values scattered to their pixels.
+        helper.make_node("ReduceProd", ["canvas"], ["area"], keepdims=1),
+        constant("five", np.array([5], np.int64)),
+        helper.make_node("Concat", ["five", "area"], ["flat_shape"], axis=0),
+        helper.make_node("ConstantOfShape", ["flat_shape"], ["empty"],
+                         value=numpy_helper.from_array(np.zeros(1, np.float32))),
+        helper.make_node("Transpose", ["lidar_values"], ["channels"], perm=[1, 0]),
+        helper.make_node("Unsqueeze", ["lidar_target", "axis0"], ["target_row"]),
+        helper.make_node("Shape", ["channels"], ["channels_shape"]),
+        helper.make_node("Expand", ["target_row", "channels_shape"], ["targets"]),
+        helper.make_node("ScatterElements", ["empty", "targets", "channels"], ["painted"], axis=1),
+        constant("one_five", np.array([1, 5], np.int64)),
+        helper.make_node("Concat", ["one_five", "canvas"], ["lidar_shape"], axis=0),
+        helper.make_node("Reshape", ["painted", "lidar_shape"], ["lidar"]),
+    ]
+    inputs = [
+        helper.make_tensor_value_info("image", TensorProto.UINT8, ["H", "W", 3]),
+        helper.make_tensor_value_info("image_crop", TensorProto.INT64, [4]),
+        helper.make_tensor_value_info("image_pads", TensorProto.INT64, [4]),
+        helper.make_tensor_value_info("lidar_values", TensorProto.FLOAT, ["M", 5]),
+        helper.make_tensor_value_info("lidar_target", TensorProto.INT64, ["M"]),
+        helper.make_tensor_value_info("canvas", TensorProto.INT64, [2]),
+    ]
+    if resize:
+        for taps, size in (("columns", "w"), ("rows", "h")):
+            inputs += [helper.make_tensor_value_info(f"{taps}_index", TensorProto.INT64, [size, f"K_{taps}"]),
+                       helper.make_tensor_value_info(f"{taps}_weight", TensorProto.INT32, [size, f"K_{taps}"])]
+    outputs = [helper.make_tensor_value_info("lidar", TensorProto.FLOAT, [1, 5, "h", "w"]),
+               helper.make_tensor_value_info("rgb", TensorProto.FLOAT, [1, 3, "h", "w"])]
+    model = helper.make_model(helper.make_graph(nodes, "epmf_prepare", inputs, outputs),
+                              opset_imports=[helper.make_opsetid("", 18)], producer_name="epmf_ros")
+    model.ir_version = 9  # what ONNX Runtime 1.26 (the GPU pin) reads
+    checker.check_model(model, full_check=True)
+    return model.SerializeToString()
+
+
+BLANK_IMAGE = np.zeros((1, 1, 3), dtype=np.uint8)  # a silent camera: nothing of it is shown
+
+
+def preparation_feeds(canvas: ViewCanvas) -> tuple[bool, dict[str, np.ndarray]]:
+    """Which graph paints the view (True: the one that resizes) and its inputs: the image uncropped, where
+    its crop lies and how it is padded, the taps of the resize."""
+    h, w = canvas.window.height, canvas.window.width
+    region = None if canvas.image is None else image_region(canvas.image_size, canvas.window, canvas.content)
+    if region is None:  # nothing shown: an empty crop padded to the window, all 0 (the blank image)
+        image, crop, pads = BLANK_IMAGE, (0, 0, 0, 0), (0, 0, h, w)
+    else:
+        (rows, cols), (dst_rows, dst_cols) = region
+        image = canvas.image
+        crop = (rows.start, cols.start, rows.stop, cols.stop)
+        pads = (dst_rows.start, dst_cols.start, h - dst_rows.stop, w - dst_cols.stop)
+    feeds = {
+        "image": np.ascontiguousarray(image),
+        "image_crop": np.asarray(crop, dtype=np.int64),
+        "image_pads": np.asarray(pads, dtype=np.int64),
+        "lidar_values": np.ascontiguousarray(canvas.lidar_values, dtype=np.float32),
+        "lidar_target": np.ascontiguousarray(canvas.lidar_target, dtype=np.int64),
+        "canvas": np.asarray((h, w), dtype=np.int64),
+    }
+    resize = region is not None and canvas.resized
+    if resize:
+        (height, width), (rows, cols) = canvas.image.shape[:2], canvas.image_size
+        feeds["columns_index"], feeds["columns_weight"] = pil_taps(width, cols)
+        feeds["rows_index"], feeds["rows_weight"] = pil_taps(height, rows)
+    return resize, feeds
