@@ -58,3 +58,13 @@ def test_bench_preprocess_on_a_six_camera_rig_uses_a_nuscenes_like_sweep():
     assert result.returncode == 0, result.stderr
     figures = json.loads(result.stdout)
     assert figures["points"] == 34_688 and len(figures["shapes"]) == 6
+
+
+def test_bench_preprocess_with_the_engine_painting_times_the_graph_apart():
+    import json
+
+    result = epmf("bench", "preprocess", "--rig", str(REPO / "config" / "kitti.yaml"), "--profile",
+                  "semantickitti-pmf", "--prepare", "engine", "--json", "--frames", "1")
+    assert result.returncode == 0, result.stderr
+    figures = json.loads(result.stdout)
+    assert figures["prepare"] == "engine" and figures["graph_p50_ms"] > 0 and figures["p50_ms"] > 0

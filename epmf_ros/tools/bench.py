@@ -85,9 +85,9 @@ def register(subparsers) -> None:
     engine.set_defaults(run=_engine)
 
     preprocess = kinds.add_parser("preprocess", help="latency of a frame's preparation under a model's contract",
-                                  description="Times FusionPipeline.prepare (projection, keep rule, canvases, "
-                                              "resize, features, tensors; every camera), without inference, "
-                                              "on random frames at the rig's camera sizes.")
+                                  description="Times the host's work before inference (projection, keep rule, "
+                                              "canvases, features; with --prepare cpu the resize and tensors "
+                                              "too; every camera) on random frames at the rig's camera sizes.")
     preprocess.add_argument("--rig", required=True, metavar="RIG.yaml")
     contract = preprocess.add_mutually_exclusive_group()
     contract.add_argument("--model", default=None, metavar="MODEL.onnx",
@@ -96,6 +96,9 @@ def register(subparsers) -> None:
                                                           "(semantickitti-pmf, nuscenes-epmf)")
     preprocess.add_argument("--fixed-canvas", action="store_true",
                             help="the contract with one input shape per camera (InputContract.fixed_canvas)")
+    preprocess.add_argument("--prepare", choices=("cpu", "engine"), default="cpu",
+                            help="where the tensors are painted (model.prepare): cpu, the default, times the "
+                                 "painting too; engine times the graph's feeds, and the graph apart")
     preprocess.add_argument("--frames", type=int, default=50, help="frames to time (default 50)")
     preprocess.add_argument("--json", action="store_true", help="print one JSON object")
     preprocess.set_defaults(run=_preprocess)

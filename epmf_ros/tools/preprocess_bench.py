@@ -1,8 +1,11 @@
 """`epmf bench preprocess`: the contract-driven preparation of a frame, without inference, on this CPU.
 
-Everything FusionPipeline.prepare does for every camera of the rig (projection (Eq. 1), the contract's keep
-rule, canvases, resize, LiDAR features, tensors) on random frames at the rig's camera sizes: a 34,688-point
-nuScenes-like sweep for a six-camera rig, a 120,000-point HDL-64E-like one otherwise (core.bench_frames).
+Everything the host does for every camera of the rig before the engine runs, on random frames at the rig's
+camera sizes: a 34,688-point nuScenes-like sweep for a six-camera rig, a 120,000-point HDL-64E-like one
+otherwise (core.bench_frames). `--prepare cpu` (what a CPU session does): FusionPipeline.prepare (projection
+(Eq. 1), the contract's keep rule, crop, LiDAR features) and the painting of both tensors, resize included.
+`--prepare engine` (a GPU session, model.prepare): prepare and the preparation graph's feeds; the graph itself
+runs on the accelerator, and its cost on this CPU is timed apart (`graph_p50_ms`).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from epmf_ros.core.bench_frames import random_frame
 from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD
 from epmf_ros.core.fusion import FusionPipeline
 from epmf_ros.core.model_info import InputContract, ModelInfo
+from epmf_ros.core.prepare_graph import OUTPUT_NAMES, preparation_feeds, preparation_model
 from epmf_ros.core.profiles import profile, profile_info
 from epmf_ros.core.rig import Rig, load_rig
 
@@ -51,16 +55,38 @@ def contract_info(rig: Rig, model: Path | None, profile_name: str | None) -> tup
                      contract=InputContract()), "default contract"
 
 
+class GraphOnThisCpu:
+    """The preparation graph on ONNX Runtime's CPU provider, one thread: what `model.prepare: engine` costs
+    on a machine without an accelerator."""
+
+    def __init__(self) -> None:
+        self.sessions: dict[tuple, object] = {}
+
+    def paint(self, canvas, resize: bool, feeds: dict) -> None:
+        import onnxruntime as ort
+
+        key = (resize, canvas.image_mean, canvas.image_std)
+        if key not in self.sessions:
+            options = ort.SessionOptions()
+            options.intra_op_num_threads = 1
+            self.sessions[key] = ort.InferenceSession(preparation_model(*key), options,
+                                                      providers=["CPUExecutionProvider"])
+        self.sessions[key].run(OUTPUT_NAMES, feeds)
+
+
 def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name: str | None = None,
-            fixed_canvas: bool = False) -> dict:
-    """Seconds of FusionPipeline.prepare per frame over `frames` random frames after WARMUP_FRAMES.
+            fixed_canvas: bool = False, prepare: str = "cpu") -> dict:
+    """Seconds of the host's work per frame over `frames` random frames after WARMUP_FRAMES, `prepare` as the
+    module says.
 
     Returns the figures `epmf bench preprocess` prints: p50/p99 wall and p50 CPU time in ms, the input shapes
-    seen per camera
-    ("h x w": frames), the sweep size and the 1-minute load average before and after.
+    seen per camera ("h x w": frames), the sweep size and the 1-minute load average before and after; with
+    `prepare` "engine" also the preparation graph's p50 on this CPU.
     """
     if frames < 1:
         raise InputError(f"--frames must be at least 1, got {frames}")
+    if prepare not in ("cpu", "engine"):
+        raise InputError(f"--prepare must be cpu or engine, got {prepare!r}")
     rig = load_rig(rig_path)
     info, source = contract_info(rig, model, profile_name)
     if fixed_canvas:
@@ -68,11 +94,23 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
     pipeline = FusionPipeline(rig, ContractOnly(info))
     load_before = os.getloadavg()[0]
     seconds, cpu_seconds, shapes, points = [], [], {name: Counter() for name in rig.camera_names}, 0
+    graph, graph_seconds = GraphOnThisCpu(), []
     for i in range(frames + WARMUP_FRAMES):
         frame = random_frame(rig, seed=i)
         start, cpu_start = time.perf_counter(), time.process_time()
         views = pipeline.prepare(frame)
+        if prepare == "cpu":
+            painted = [(view.lidar, view.rgb) for view in views]
+        else:
+            painted = [preparation_feeds(view.canvas) for view in views]
         elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu_start
+        if prepare == "engine" and i >= WARMUP_FRAMES - 1:  # the first graph runs allocate: warm them too
+            graph_start = time.perf_counter()
+            for view, (resize, feeds) in zip(views, painted, strict=True):
+                graph.paint(view.canvas, resize, feeds)
+            if i >= WARMUP_FRAMES:
+                graph_seconds.append(time.perf_counter() - graph_start)
+        del painted
         if i < WARMUP_FRAMES:
             continue
         seconds.append(elapsed)
@@ -81,8 +119,9 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
         for view in views:
             shapes[view.camera][f"{view.window.height} x {view.window.width}"] += 1
     ms = np.asarray(seconds) * 1000
+    extra = {"graph_p50_ms": round(float(np.median(graph_seconds)) * 1000, 2)} if graph_seconds else {}
     return {
-        "rig": str(rig_path), "contract": source, "frames": frames, "points": points,
+        "rig": str(rig_path), "contract": source, "prepare": prepare, **extra, "frames": frames, "points": points,
         "cameras": len(rig.camera_names), "p50_ms": round(float(np.median(ms)), 2),
         "p99_ms": round(float(np.percentile(ms, 99)), 2),
         # CPU time of this process: on a shared machine less disturbed by the others' load than wall time.
@@ -94,14 +133,17 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
 
 def main(args: argparse.Namespace) -> int:
     result = measure(Path(args.rig), args.frames, None if args.model is None else Path(args.model), args.profile,
-                     args.fixed_canvas)
+                     args.fixed_canvas, args.prepare)
     if args.json:
         print(json.dumps(result))
         return 0
-    print(f"preprocess, {result['cameras']} cameras, {result['points']} points, {result['contract']}: "
-          f"p50 {result['p50_ms']} ms, p99 {result['p99_ms']} ms (CPU time p50 {result['cpu_p50_ms']} ms) "
-          f"over {result['frames']} frames "
+    print(f"preprocess, {result['cameras']} cameras, {result['points']} points, {result['contract']}, painted "
+          f"on the {'CPU' if args.prepare == 'cpu' else 'engine'}: p50 {result['p50_ms']} ms, p99 {result['p99_ms']} "
+          f"ms (CPU time p50 {result['cpu_p50_ms']} ms) over {result['frames']} frames "
           f"(load average {result['load_average_1min'][0]} -> {result['load_average_1min'][1]})")
+    if "graph_p50_ms" in result:
+        print(f"  the preparation graph on this CPU (one thread), were it the engine's device: p50 "
+              f"{result['graph_p50_ms']} ms a frame")
     for name, counts in result["shapes"].items():
         print(f"  {name}: " + ", ".join(f"{shape} ({n})" for shape, n in counts.items()))
     return 0
