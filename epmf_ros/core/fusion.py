@@ -437,6 +437,15 @@ class FusionPipeline:
             if (view := frame.views.get(name)) is not None
         ]
 
+    def paint(self, views: Sequence[ModelInputs]) -> None:
+        """Paint the views' tensors now, where the engine takes them painted (the CPU route), so that a caller
+        timing its stages counts the painting as preparation, not inference."""
+        if not self.engine_prepares:
+            for view in views:
+                view.lidar  # noqa: B018 (cached on the view)
+                if self.needs_rgb:
+                    view.rgb  # noqa: B018
+
     def coverage(self, frame: Frame) -> np.ndarray:
         """The points some camera's view keeps under the model's contract (camera_coverage)."""
         return camera_coverage(frame, self.rig, self.engine.info)

@@ -136,8 +136,17 @@ class TimedEngine:
     def __init__(self, engine: Engine, times: StageTimes):
         self.info = engine.info
         self.batched = getattr(engine, "batched", False)  # equal-shaped views batched as in the node (fakes: no)
+        self.prepares = getattr(engine, "prepares", False)  # it paints the tensors (model.prepare): inference
+        self.needs_rgb = getattr(engine, "needs_rgb", True)
         self._engine = engine
         self._times = times
+
+    def run_canvas(self, canvas, pixel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        start = time.perf_counter()
+        try:
+            return self._engine.run_canvas(canvas, pixel)
+        finally:
+            self._times.add("inference", time.perf_counter() - start)
 
     def run_batch(self, lidar: np.ndarray, rgb: np.ndarray | None, pixels) -> list[tuple[np.ndarray, np.ndarray]]:
         start = time.perf_counter()

@@ -86,15 +86,17 @@ def rig_and_frame(rig_name: str, realdata: Path) -> tuple[Rig, Frame, bool]:
     return rig, random_frame(rig, seed=0), False
 
 
-def time_frames(pipeline: FusionPipeline, engine: Engine, frame: Frame, frames: int, untimed: int = 1) -> dict:
-    """Inference (every view) and total (prepare, infer, merge) seconds per frame, after `untimed` frames,
-    the last frame's labels, confidence and views."""
+def time_frames(pipeline: FusionPipeline, frame: Frame, frames: int, untimed: int = 1) -> dict:
+    """Inference (every view; on an engine that paints its own tensors, model.prepare, their painting too)
+    and total (prepare, infer, merge) seconds per frame, after `untimed` frames, the last frame's labels,
+    confidence and views."""
     inference, total = [], []
     for _ in range(frames + untimed):
         start = time.perf_counter()
         views = pipeline.prepare(frame)
+        pipeline.paint(views)
         prepared = time.perf_counter()
-        outputs = [engine.run(v.lidar, v.rgb, v.pixel) for v in views]
+        outputs = [pipeline.infer(v) for v in views]
         inferred = time.perf_counter()
         labels, confidence = merge_views(len(frame.points), [ViewLabels(v.index, *o)
                                                              for v, o in zip(views, outputs, strict=True)])
@@ -129,7 +131,7 @@ def ort_row(rig_name: str, rig: Rig, model: Path, provider: str, frame: Frame, f
     row["engine_start_s"] = round(first.start_seconds, 2)
     if provider.startswith("trt"):
         row["restart_s"] = round(engine().start_seconds, 2)  # engines now come from the disk cache
-    timed = time_frames(FusionPipeline(rig, first), first, frame, frames)
+    timed = time_frames(FusionPipeline(rig, first), frame, frames)
     labels, labelled = reference
     agreement = float((timed["labels"][labelled] == labels[labelled]).mean()) if labelled.any() else 1.0
     bar = FP16_AGREEMENT if provider == "trt16" else FP32_AGREEMENT
@@ -146,7 +148,7 @@ def ort_rows(args: argparse.Namespace, work: Path) -> list[dict]:
         progress(f"{rig_name}: cpu, the reference frame ({model.name})")
         cpu = Engine(model, [CPU])
         # The CPU row is the reference frame itself: one frame (a paper-size six-camera one takes a minute).
-        timed = time_frames(FusionPipeline(rig, cpu), cpu, frame, frames=1, untimed=0)
+        timed = time_frames(FusionPipeline(rig, cpu), frame, frames=1, untimed=0)
         views = timed["views"]
         shapes = list(dict.fromkeys((v.window.height, v.window.width) for v in views))
         reference = (timed["labels"], timed["confidence"] > 0)

@@ -46,6 +46,7 @@ def time_frames(rig: Rig, pipeline: FusionPipeline, engine: Engine, frames: int,
         frame = random_frame(rig, seed=i)
         start = time.perf_counter()
         views = pipeline.prepare(frame)
+        pipeline.paint(views)
         prepared = time.perf_counter()
         per_view = pipeline.infer_views(views)  # equal shapes batched where the model file allows
         inferred = time.perf_counter()

@@ -100,7 +100,8 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
         start, cpu_start = time.perf_counter(), time.process_time()
         views = pipeline.prepare(frame)
         if prepare == "cpu":
-            painted = [(view.lidar, view.rgb) for view in views]
+            pipeline.paint(views)
+            painted = []
         else:
             painted = [preparation_feeds(view.canvas) for view in views]
         elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu_start
