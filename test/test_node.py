@@ -127,7 +127,9 @@ def cloud_msg(points: np.ndarray, stamp: int, width=None, height=1):
 
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
-    """(tester, node process, in-test pipeline, log path) sharing one random ROS domain."""
+    """(tester, node process, in-test pipeline, log path) sharing one random ROS domain. The node paints its
+    inputs with the engine's graph (model.prepare: engine), the pipeline here on the CPU: the tests that
+    compare their labels compare the two routes as well."""
     if not SEGMENTER.exists():
         pytest.skip(f"{SEGMENTER} not installed: run `.venv/bin/pip install --no-deps --no-build-isolation -e .`")
     from epmf_ros.core.engine import Engine
@@ -136,9 +138,10 @@ def live(tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("node")
     model = export_small_model(folder / "small.onnx")
-    rig_file = rh.write_rig(folder, model.name)
+    rig_file = rh.write_rig(folder, model.name, **{"model.prepare": "engine"})
     rig = load_rig(rig_file)
-    pipeline = FusionPipeline(rig, Engine(rig.model_path, rig.providers, rig.threads, len(rig.classes)))
+    pipeline = FusionPipeline(rig, Engine(rig.model_path, rig.providers, rig.threads, len(rig.classes),
+                                          prepare="cpu"))
     domain = random.randint(1, 100)
     log = folder / "segmenter.log"
     with pytest.MonkeyPatch.context() as patch:  # the environment is restored when the module is done
@@ -254,7 +257,7 @@ def test_a_bad_parameter_stops_the_node_with_one_line(tmp_path, override, words)
 
 
 def test_labels_match_the_pipeline_run_here(live):
-    tester, process, pipeline, _ = live
+    tester, process, pipeline, log = live
     for seed in range(3):
         points, images = rh.points(seed), {name: rh.image(seed + k) for k, name in enumerate(rh.CAMERAS)}
         msg, cloud, seg = roundtrip(tester, pipeline, points, images)
@@ -264,6 +267,7 @@ def test_labels_match_the_pipeline_run_here(live):
         palette = np.array(pipeline.engine.info.palette, np.uint8)
         np.testing.assert_array_equal(unpack_rgb(cloud.extras["rgb"]), palette[seg.labels])
     assert process.poll() is None
+    assert "inputs painted on the engine's graph" in log.read_text()
     # output.overlay: one labelled image per camera, the size of the camera's image.
     assert tester.spin_until(lambda: set(tester.overlays) == set(rh.CAMERAS), 5)
     overlay = from_image(tester.overlays["front"])
