@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from epmf_ros.core.geometry import CropWindow, ViewGeometry, flat_pixel
+from epmf_ros.core.geometry import CropWindow, ViewGeometry, flat_pixel, row_products, xyz_float64
 from epmf_ros.core.model_info import PixelWinner
 
 # ImageNet statistics: the camera stream's input convention (RGB in [0, 1], then standardised).
@@ -42,40 +42,68 @@ class LidarImage:
         return dense.reshape(5, self.height, self.width)
 
 
+def camera_frame_xyz(points: np.ndarray, index: np.ndarray, T_cam_lidar: np.ndarray) -> np.ndarray:
+    """The x, y, z of the points `index` in the camera frame (k x 3 float32, camera-frame features): bit for
+    bit the rows of (points[:, :3] @ R.T + t).astype(float32) over the whole cloud."""
+    cam = row_products(xyz_float64(points, index), T_cam_lidar[:3, :3].T)
+    for c in range(3):  # + t column by column: the same sums, without numpy's loop per 3-value row
+        cam[:, c] += T_cam_lidar[c, 3]
+    return cam.astype(np.float32)
+
+
 def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None = None,
                 depth_from_xyz: bool = False, winner: PixelWinner = "nearest") -> LidarImage:
     """Scatter the view's points into the window, the nearest point (or, `winner="last"`, the last in
     cloud order) winning each pixel.
 
-    `xyz` replaces the points' own coordinates as the x, y, z channels (camera-frame features); the
-    range d is measured from the LiDAR, or with `depth_from_xyz` from the origin of `xyz` (the camera).
+    `xyz` (one row per point of the view, view.index) replaces the points' own coordinates as the x, y, z
+    channels (camera-frame features); the range d is measured from the LiDAR, or with `depth_from_xyz` from
+    the origin of `xyz` (the camera).
     """
-    pts = points[view.index]
-    coords = pts[:, :3] if xyz is None else xyz[view.index]
+    pts = points.take(view.index, axis=0)
+    coords = pts[:, :3] if xyz is None else xyz
     ranged = coords if depth_from_xyz else pts[:, :3]
     rng = np.sqrt(np.einsum("ij,ij->i", ranged, ranged))
     pixel = flat_pixel(view.rows, view.cols, view.window.width)
-    if winner == "last":
-        # The authors' plain scatter: the last write of a pixel stays. view.index ascends, so reversed
-        # cloud order puts the last point of each pixel first in a stable sort.
-        reverse = np.arange(len(pixel))[::-1]
-        order = reverse[np.argsort(pixel[::-1], kind="stable")]
-    else:
-        # Sort by pixel, then by range (mm steps): the first point of each run of equal pixels is the nearest.
-        key = pixel * (1 << 24) + np.minimum(rng * 1000, (1 << 24) - 1).astype(np.int64)
-        order = np.argsort(key, kind="stable")
-    sorted_pixel = pixel[order]
+    order, sorted_pixel = _pixel_order(pixel, rng, winner, view.window.height * view.window.width)
     first = np.empty(len(order), dtype=bool)
     first[:1] = True
     np.not_equal(sorted_pixel[1:], sorted_pixel[:-1], out=first[1:])
     won = order[first]
-    winner = np.zeros(len(pixel), dtype=bool)
-    winner[won] = True
+    is_winner = np.zeros(len(pixel), dtype=bool)
+    is_winner[won] = True
     values = np.empty((len(won), 5), dtype=np.float32)
     values[:, 0] = rng[won]
-    values[:, 1:4] = coords[won]
-    values[:, 4] = pts[won, 3]
-    return LidarImage(view.window.height, view.window.width, pixel[won], values, pixel, winner)
+    for c in range(3):  # column by column: numpy gathers 3-value rows with a loop per row
+        values[:, 1 + c] = coords[:, c][won]
+    values[:, 4] = pts[:, 3][won]
+    return LidarImage(view.window.height, view.window.width, sorted_pixel[first], values, pixel, is_winner)
+
+
+def _pixel_order(pixel: np.ndarray, rng: np.ndarray, winner: PixelWinner, pixels: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The view's points ordered by pixel, the winner of each pixel first, and their pixels in that order.
+    "last": the last point in cloud order first (the authors' plain scatter: the last write of a pixel
+    stays); "nearest": by range in mm steps, then cloud order.
+
+    Each point's sort key is made unique by the point's position in it, so a plain sort of the keys (numpy's
+    SIMD sort, not its stable merge sort of indices) gives the order; where the keys would not fit 63 bits,
+    the stable argsort of the pixel or pixel-and-range key does."""
+    n = len(pixel)
+    last = winner == "last"
+    if last:
+        key, shift = pixel.astype(np.int64, copy=False), 0
+        pixel = pixel[::-1]  # view.index ascends: reversed, the last point of each pixel comes first
+    else:
+        key, shift = pixel * (1 << 24) + np.minimum(rng * 1000, (1 << 24) - 1).astype(np.int64), 24
+    bits = max(n - 1, 0).bit_length()
+    if (pixels << shift) << bits < 1 << 63:
+        keys = np.sort((key[::-1] if last else key) << bits | np.arange(n))
+        order, sorted_pixel = keys & ((1 << bits) - 1), keys >> (bits + shift)
+    else:
+        order = np.argsort(pixel if last else key, kind="stable")
+        sorted_pixel = pixel.take(order)
+    return ((n - 1) - order if last else order), sorted_pixel
 
 
 def normalize_lidar(image: LidarImage, mean: np.ndarray, std: np.ndarray, out: np.ndarray | None = None

@@ -13,7 +13,14 @@ import numpy as np
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.core.canvases import CameraCanvases
-from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, lidar_image, normalize_lidar
+from epmf_ros.core.features import (
+    IMAGE_MEAN,
+    IMAGE_STD,
+    camera_frame_xyz,
+    camera_tensor,
+    lidar_image,
+    normalize_lidar,
+)
 from epmf_ros.core.frame import CameraView, Frame
 from epmf_ros.core.geometry import (
     CropPolicy,
@@ -290,7 +297,7 @@ def prepare_view(
     points, geometry = view_geometry(points, view, policy, min_depth, xyz64)
     coords = None
     if camera_frame_features:
-        coords = (points[:, :3] @ view.T_cam_lidar[:3, :3].T + view.T_cam_lidar[:3, 3]).astype(np.float32)
+        coords = camera_frame_xyz(points, geometry.index, view.T_cam_lidar)
     scan = lidar_image(points, geometry, coords, depth_from_xyz=coords is not None and depth_origin == "camera",
                        winner=winner)
     h, w = geometry.window.height, geometry.window.width

@@ -131,6 +131,25 @@ def lidar_to_pixel_matrix(T_cam_lidar: np.ndarray, intrinsics: Intrinsics) -> np
     return intrinsics.P @ homogeneous(intrinsics.R) @ T_cam_lidar
 
 
+def xyz_float64(points: np.ndarray, index: np.ndarray | None = None) -> np.ndarray:
+    """x, y, z of the points (rows `index`, else all) as a contiguous k x 3 float64 array, the exact values
+    of the float32 ones. Column by column: numpy copies an N x 3 block with a loop per 3-value row, 4x slower."""
+    rows = points if index is None else points.take(index, axis=0)
+    out = np.empty((len(rows), 3))
+    for c in range(3):
+        out[:, c] = rows[:, c]
+    return out
+
+
+def row_products(rows: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """rows @ matrix (k x 3 float64 by 3 x m or 3), each row's result bit for bit what it is in a product of
+    many rows: numpy hands a one-row product to BLAS's dot or gemv, which round differently from the gemm
+    (gemv with a matrix) of a whole cloud, so one row goes in twice."""
+    if len(rows) != 1:
+        return rows @ matrix
+    return (np.concatenate([rows, rows]) @ matrix)[:1]
+
+
 def project_points(
     xyz: np.ndarray,
     T_cam_lidar: np.ndarray,
