@@ -27,10 +27,10 @@ from epmf_ros.core.geometry import (
     CropWindow,
     Intrinsics,
     ViewGeometry,
-    cac,
-    keep_mask,
+    crop,
+    keep_points,
     largest_canvas,
-    project_points,
+    project_front,
     unflat_pixel,
 )
 from epmf_ros.core.model_info import DepthOrigin, FeatureFrame, InputContract, ModelInfo, PixelWinner
@@ -165,13 +165,12 @@ def view_geometry(
         points = np.where(finite[:, None], points, np.float32(0.0))
     intrinsics = view.intrinsics
     source = points[:, :3] if xyz64 is None else xyz64
-    projection = project_points(source, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
+    # Arrays over the points in front of the camera only, then over those kept: no N-long temporaries.
+    front = project_front(source, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
     if finite is not None:
-        projection.in_front[~finite] = False
-    keep = None
-    if policy.keep != "image":
-        keep = keep_mask(points, projection, view.T_cam_lidar, intrinsics.width, intrinsics.height, policy)
-    return points, cac(projection, intrinsics.width, intrinsics.height, policy, keep)
+        front = front.where(finite[front.index])
+    kept = keep_points(points, front, view.T_cam_lidar, intrinsics.width, intrinsics.height, policy)
+    return points, crop(kept, intrinsics.width, intrinsics.height, policy)
 
 
 def resize_view(view: CameraView, scale: tuple[float, float]) -> CameraView:

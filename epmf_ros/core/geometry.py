@@ -150,6 +150,38 @@ def row_products(rows: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     return (np.concatenate([rows, rows]) @ matrix)[:1]
 
 
+@dataclass(frozen=True)
+class ViewPoints:
+    """Some points of the cloud and where they land in one camera: `index` ascending into the cloud, u
+    (column) and v (row) in float64 per index. What view_geometry works on: the points in front of the
+    camera, then those the keep rule keeps, never arrays over the whole cloud."""
+
+    index: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+
+    def where(self, mask: np.ndarray) -> ViewPoints:
+        """The points where `mask` (one bool per index) holds."""
+        index = np.flatnonzero(mask)
+        return ViewPoints(self.index.take(index), self.u.take(index), self.v.take(index))
+
+
+def _homogeneous_pixels(xyz: np.ndarray, T_cam_lidar: np.ndarray, intrinsics: Intrinsics, rectified: bool
+                        ) -> np.ndarray:
+    """N x 3 float64 (u w, v w, w) of a camera without distortion to apply (Eq. 1)."""
+    M = lidar_to_pixel_matrix(T_cam_lidar, intrinsics) if rectified else intrinsics.K @ T_cam_lidar[:3]
+    # One fused affine transform per point (OpenCV): no copy beyond x, y, z and no BLAS threads.
+    # In float64, as the authors compute it: float32's relative error (~1e-7, 1e-4 px) moves a point that
+    # lies a hair left of a pixel boundary into the next pixel (three points of the shared nuScenes frame).
+    # Only x, y, z are converted: OpenCV's transform of 4-channel float64 was 4x slower than of 3.
+    source = xyz if xyz.dtype == np.float64 and xyz.shape[1] == 3 and xyz.flags.c_contiguous else xyz_float64(xyz)
+    return cv2.transform(source.reshape(-1, 1, 3), M).reshape(-1, 3)  # Eq. (1)
+
+
+def _undistorted(rectified: bool, intrinsics: Intrinsics) -> bool:
+    return rectified or not np.any(intrinsics.D)
+
+
 def project_points(
     xyz: np.ndarray,
     T_cam_lidar: np.ndarray,
@@ -163,25 +195,43 @@ def project_points(
     projected through K and the lens distortion D, which is what its pixels really show.
     """
     xyz = np.asarray(xyz)
-    if rectified or not np.any(intrinsics.D):
-        M = lidar_to_pixel_matrix(T_cam_lidar, intrinsics) if rectified else intrinsics.K @ T_cam_lidar[:3]
-        # One fused affine transform per point (OpenCV): no copy beyond x, y, z and no BLAS threads.
-        # In float64, as the authors compute it: float32's relative error (~1e-7, 1e-4 px) moves a point that
-        # lies a hair left of a pixel boundary into the next pixel (three points of the shared nuScenes frame).
-        # Only x, y, z are converted: OpenCV's transform of 4-channel float64 was 4x slower than of 3.
-        source = np.ascontiguousarray(xyz[:, :3], dtype=np.float64)
-        p = cv2.transform(source.reshape(-1, 1, 3), M).reshape(-1, 3)  # Eq. (1)
-        depth = p[:, 2]
-        in_front = depth > min_depth
-        # Divide only where the point is in front: most of a 360-degree sweep is behind any one camera.
-        front = np.flatnonzero(in_front)
-        u = np.full(len(depth), np.nan)
-        v = np.full(len(depth), np.nan)
-        inverse = 1.0 / depth[front]
-        u[front] = p[front, 0] * inverse
-        v[front] = p[front, 1] * inverse
-        return Projection(u=u, v=v, depth=depth, in_front=in_front)
-    return _project_distorted(xyz, T_cam_lidar, intrinsics, min_depth)
+    if not _undistorted(rectified, intrinsics):
+        return _project_distorted(xyz, T_cam_lidar, intrinsics, min_depth)
+    p = _homogeneous_pixels(xyz, T_cam_lidar, intrinsics, rectified)
+    depth = p[:, 2]
+    in_front = depth > min_depth
+    front = _divide(p, np.flatnonzero(in_front))
+    u = np.full(len(depth), np.nan)
+    v = np.full(len(depth), np.nan)
+    u[front.index] = front.u
+    v[front.index] = front.v
+    return Projection(u=u, v=v, depth=depth, in_front=in_front)
+
+
+def _divide(p: np.ndarray, front: np.ndarray) -> ViewPoints:
+    """u = u w / w and v = v w / w of the points `front` (as u w * (1 / w)): only where the point is in
+    front, most of a 360-degree sweep being behind any one camera."""
+    # Gathers from the columns as views (a strided array's take copies the whole column first).
+    inverse = 1.0 / p[:, 2][front]
+    return ViewPoints(front, p[:, 0][front] * inverse, p[:, 1][front] * inverse)
+
+
+def project_front(
+    xyz: np.ndarray,
+    T_cam_lidar: np.ndarray,
+    intrinsics: Intrinsics,
+    rectified: bool = True,
+    min_depth: float = 0.1,
+) -> ViewPoints:
+    """project_points' u and v of the points in front of the camera (depth > min_depth), bit for bit, and
+    nothing of the others."""
+    xyz = np.asarray(xyz)
+    if not _undistorted(rectified, intrinsics):
+        projection = _project_distorted(xyz, T_cam_lidar, intrinsics, min_depth)
+        front = np.flatnonzero(projection.in_front)
+        return ViewPoints(front, projection.u[front], projection.v[front])
+    p = _homogeneous_pixels(xyz, T_cam_lidar, intrinsics, rectified)
+    return _divide(p, np.flatnonzero(p[:, 2] > min_depth))
 
 
 def _project_distorted(
@@ -232,22 +282,39 @@ def fov_mask(projection: Projection, width: int, height: int, extend_above: int 
 
 def keep_mask(points: np.ndarray, projection: Projection, T_cam_lidar: np.ndarray, width: int, height: int,
               policy: CropPolicy) -> np.ndarray:
-    """The points a view keeps under the policy's keep rule (InputContract.keep)."""
-    if policy.keep == "image":
-        return fov_mask(projection, width, height, policy.extend_above)
-    if policy.keep == "kitti":
-        # The authors' SemanticKITTI rule: in front of the LiDAR, then strictly inside the image.
-        with np.errstate(invalid="ignore"):
-            return (projection.in_front & (points[:, 0] > policy.min_lidar_x) & (projection.u > 0)
-                    & (projection.u < width) & (projection.v > 0) & (projection.v < height))
+    """The points a view keeps under the policy's keep rule (InputContract.keep), as a mask over the cloud."""
+    front = np.flatnonzero(projection.in_front)
+    kept = keep_points(points, ViewPoints(front, projection.u[front], projection.v[front]), T_cam_lidar, width,
+                       height, policy)
+    mask = np.zeros(len(projection.in_front), dtype=bool)
+    mask[kept.index] = True
+    return mask
+
+
+def keep_points(points: np.ndarray, front: ViewPoints, T_cam_lidar: np.ndarray, width: int, height: int,
+                policy: CropPolicy) -> ViewPoints:
+    """The points in front of the camera (`front`) that a view keeps under the policy's keep rule
+    (InputContract.keep). Each rule is evaluated on those points only, with the arithmetic it has on the
+    whole cloud, so it decides every point as it would there."""
+    u, v = front.u, front.v
+    with np.errstate(invalid="ignore"):
+        if policy.keep == "image":
+            # CAC's alignment: inside the camera's horizontal field of view and the image rows, or up to
+            # `extend_above` rows above them (fov_mask).
+            return front.where((u >= 0) & (u < width) & (v >= -policy.extend_above) & (v < height))
+        if policy.keep == "kitti":
+            # The authors' SemanticKITTI rule: in front of the LiDAR, then strictly inside the image.
+            ahead = points[:, 0][front.index] > policy.min_lidar_x
+            return front.where(ahead & (u > 0) & (u < width) & (v > 0) & (v < height))
     if policy.keep == "sector":
         # The authors' nuScenes rule: a horizontal sector around the optical axis, above or below the image
         # or beside it alike (the canvas reaches there, black).
         R, t = T_cam_lidar[:3, :3], T_cam_lidar[:3, 3]
-        x_cam = points[:, :3] @ R[0] + t[0]
-        z_cam = points[:, :3] @ R[2] + t[2]
+        xyz = xyz_float64(points, front.index)
+        x_cam = row_products(xyz, R[0]) + t[0]
+        z_cam = row_products(xyz, R[2]) + t[2]
         angle = np.degrees(np.arctan2(x_cam, z_cam))
-        return projection.in_front & (np.abs(angle) <= policy.half_angle)
+        return front.where(np.abs(angle) <= policy.half_angle)
     raise InputError(f"unknown keep rule {policy.keep!r}")
 
 
@@ -350,9 +417,17 @@ def cac(projection: Projection, width: int, height: int, policy: CropPolicy, kee
     those in the image) and the window they cover. A fixed-size window smaller than that cover drops the
     points it cuts off."""
     index = np.flatnonzero(fov_mask(projection, width, height, policy.extend_above) if keep is None else keep)
+    return crop(ViewPoints(index, projection.u[index], projection.v[index]), width, height, policy)
+
+
+def crop(kept: ViewPoints, width: int, height: int, policy: CropPolicy) -> ViewGeometry:
+    """CAC's cropping of the points a view keeps: their pixels under the policy's rounding, the window they
+    cover (the policy's canvas) and their rows and columns in it; the points outside a fixed-size window
+    dropped."""
+    index = kept.index
     round_down = np.trunc if policy.rounding == "trunc" else np.floor
-    v = round_down(projection.v[index]).astype(np.int64)
-    u = round_down(projection.u[index]).astype(np.int64)
+    v = round_down(kept.v).astype(np.int64)
+    u = round_down(kept.u).astype(np.int64)
     window = crop_window(v, u, width, height, policy)
     content = None
     if policy.canvas == "points":
