@@ -21,6 +21,7 @@ from epmf_ros.core.geometry import (
     _cover,
     crop_window,
     flat_pixel,
+    in_sector,
     keep_mask,
     lidar_to_pixel_matrix,
     place_in_canvas,
@@ -279,3 +280,17 @@ def test_project_points_equals_the_reference():
         u, v, in_front = _ref_project(frame.points, view.T_cam_lidar, view.intrinsics, True, rig.min_depth)
         assert p.u.tobytes() == u.tobytes() and p.v.tobytes() == v.tobytes()
         assert np.array_equal(p.in_front, in_front)
+
+
+@pytest.mark.parametrize("half_angle", [0.5, 35.0, 40.0, 55.0, 80.0, 89.0, 89.5])
+def test_sector_decisions_a_few_ulps_from_the_border_equal_arctan2(half_angle):
+    """in_sector decides as |degrees(arctan2(x, z))| <= half-angle for every point, those within
+    SECTOR_MARGIN of the border (decided by arctan2) and those just outside it (by |x| / z) alike."""
+    rng = np.random.default_rng(int(half_angle * 10))
+    z = rng.uniform(0.1, 80.0, 20000)
+    steps = np.r_[np.arange(-3000, 3001), rng.integers(-10**8, 10**8, 14000)][rng.permutation(20001)[:20000]]
+    x = z * np.tan(np.radians(half_angle)) * (1 + steps * 2.0**-52) * rng.choice([-1, 1], len(z))
+    x[:50], z[50:100], z[100:150] = 0.0, -z[50:100], 0.0  # on the axis, behind the camera, beside it
+    reference = np.abs(np.degrees(np.arctan2(x, z))) <= half_angle
+    assert np.array_equal(in_sector(x, z, half_angle), reference)
+    assert 0 < reference.sum() < len(reference)

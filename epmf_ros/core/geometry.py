@@ -313,9 +313,34 @@ def keep_points(points: np.ndarray, front: ViewPoints, T_cam_lidar: np.ndarray, 
         xyz = xyz_float64(points, front.index)
         x_cam = row_products(xyz, R[0]) + t[0]
         z_cam = row_products(xyz, R[2]) + t[2]
-        angle = np.degrees(np.arctan2(x_cam, z_cam))
-        return front.where(np.abs(angle) <= policy.half_angle)
+        return front.where(in_sector(x_cam, z_cam, policy.half_angle))
     raise InputError(f"unknown keep rule {policy.keep!r}")
+
+
+# How far |x| / z may be from tan(half-angle) and still be decided by arctan2 itself. The decision the authors
+# make is |degrees(arctan2(x, z))| <= half-angle. For z > 0, |x| / z (rounded: relative error 2^-53) below
+# tan(half-angle) (1 - 1e-9) puts the angle more than about sin(2 h) / 2 * 1e-9 rad inside the border, a
+# million times what arctan2's few ulps and the degree conversion's rounding can move it (for 1 to 89
+# degrees): such points are kept by arctan2 too, and those beyond tan(half-angle) (1 + 1e-9) dropped.
+SECTOR_MARGIN = 1e-9
+SECTOR_FAST_RANGE = (1.0, 89.0)  # degrees: half-angles the comparison of |x| / z decides (see SECTOR_MARGIN)
+
+
+def in_sector(x_cam: np.ndarray, z_cam: np.ndarray, half_angle: float) -> np.ndarray:
+    """|degrees(arctan2(x, z))| <= half_angle, per point, decision for decision: arctan2 (40 ns a point here)
+    only for the points whose |x| / z lies within SECTOR_MARGIN of tan(half_angle) or that are not ahead
+    (z <= 0), the others decided by |x| / z alone."""
+    if half_angle is None or not SECTOR_FAST_RANGE[0] <= half_angle <= SECTOR_FAST_RANGE[1]:
+        return np.abs(np.degrees(np.arctan2(x_cam, z_cam))) <= half_angle
+    reach = np.tan(np.radians(half_angle))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.abs(x_cam) / z_cam
+    inside = ratio <= reach * (1 - SECTOR_MARGIN)
+    unsure = np.flatnonzero(~(inside | (ratio >= reach * (1 + SECTOR_MARGIN))) | (z_cam <= 0))
+    if len(unsure):
+        angle = np.degrees(np.arctan2(x_cam.take(unsure), z_cam.take(unsure)))
+        inside[unsure] = np.abs(angle) <= half_angle
+    return inside
 
 
 def _cover(rows: np.ndarray, cols: np.ndarray, width: int, height: int) -> tuple[int, int, int, int]:
