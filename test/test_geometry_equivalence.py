@@ -13,7 +13,7 @@ import pytest
 
 from epmf_ros.core.bench_frames import random_frame
 from epmf_ros.core.features import LidarImage, camera_frame_xyz, lidar_image
-from epmf_ros.core.fusion import FusionPipeline, resize_view, validate_points, view_geometry
+from epmf_ros.core.fusion import FusionPipeline, resize_view, usable_points, validate_points, view_geometry
 from epmf_ros.core.geometry import (
     CropPolicy,
     CropWindow,
@@ -294,3 +294,15 @@ def test_sector_decisions_a_few_ulps_from_the_border_equal_arctan2(half_angle):
     reference = np.abs(np.degrees(np.arctan2(x, z))) <= half_angle
     assert np.array_equal(in_sector(x, z, half_angle), reference)
     assert 0 < reference.sum() < len(reference)
+
+
+def test_usable_points_equals_the_reference_with_large_intensities():
+    """The whole-array check settles clouds within the coordinate limit; intensities beyond it (a 2e5 scale)
+    or non-finite ones fall to the per-column checks."""
+    points = random_frame(load_rig(CONFIG / "kitti.yaml"), 0).points.copy()
+    assert usable_points(points) is None
+    points[::7, 3] = 2e5
+    assert usable_points(points) is None
+    points[3, 3] = np.nan
+    points[5, 1] = -2e5
+    assert np.array_equal(usable_points(points), _ref_usable(points))

@@ -32,6 +32,7 @@ from epmf_ros.core.geometry import (
     largest_canvas,
     project_front,
     unflat_pixel,
+    xyz_float64,
 )
 from epmf_ros.core.model_info import DepthOrigin, FeatureFrame, InputContract, ModelInfo, PixelWinner
 from epmf_ros.core.rig import Rig
@@ -144,10 +145,13 @@ def usable_points(points: np.ndarray) -> np.ndarray | None:
     point is (the usual case, decided in one pass). Other points stay index-aligned, labelled 0."""
     xyz = points[:, :3]
     # A whole-array minimum and maximum (a per-column reduction over axis 0 was 4x slower): NaN fails every
-    # comparison and infinities exceed the limits, so the slow path then finds the rows.
+    # comparison and infinities exceed the limits, so the slow path then finds the rows. First over all four
+    # columns, contiguous (20x faster than over the x, y, z view): intensities within the limits too, the
+    # usual case, settle it.
     with np.errstate(invalid="ignore"):
-        if len(points) == 0 or (xyz.min() >= -MAX_COORDINATE_M and xyz.max() <= MAX_COORDINATE_M
-                                and np.isfinite(points[:, 3]).all()):
+        if len(points) == 0 or (points.min() >= -MAX_COORDINATE_M and points.max() <= MAX_COORDINATE_M):
+            return None
+        if xyz.min() >= -MAX_COORDINATE_M and xyz.max() <= MAX_COORDINATE_M and np.isfinite(points[:, 3]).all():
             return None
         return np.isfinite(points).all(axis=1) & (np.abs(points[:, :3]) <= MAX_COORDINATE_M).all(axis=1)
 
@@ -425,7 +429,7 @@ class FusionPipeline:
         """Every present camera's inputs, in the rig's camera order. One thread: on the shared 2-core machine
         (load 7) preparing the cameras side by side in threads was slower, not faster."""
         points = validate_points(frame.points)
-        xyz64 = np.ascontiguousarray(points[:, :3], dtype=np.float64) if usable_points(points) is None else None
+        xyz64 = xyz_float64(points) if usable_points(points) is None else None
         return [
             self.prepare_view(points, view, xyz64)
             for name in self.rig.camera_names
