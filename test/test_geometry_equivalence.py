@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from epmf_ros.core.bench_frames import random_frame
-from epmf_ros.core.features import LidarImage, camera_frame_xyz, lidar_image
+from epmf_ros.core.features import LidarImage, camera_frame_xyz, lidar_image, squared_norm
 from epmf_ros.core.fusion import FusionPipeline, resize_view, usable_points, validate_points, view_geometry
 from epmf_ros.core.geometry import (
     CropPolicy,
@@ -306,3 +306,11 @@ def test_usable_points_equals_the_reference_with_large_intensities():
     points[3, 3] = np.nan
     points[5, 1] = -2e5
     assert np.array_equal(usable_points(points), _ref_usable(points))
+
+
+@pytest.mark.parametrize("scale", [0.01, 1.0, 80.0, 1e5])
+def test_squared_norm_equals_einsum(scale):
+    """The range's sums are einsum's, in float32 and in order, for contiguous rows and strided ones."""
+    xyz = (np.random.default_rng(int(scale * 100)).normal(size=(200_000, 4)) * scale).astype(np.float32)
+    for rows in (xyz[:, :3], np.ascontiguousarray(xyz[:, :3])):
+        assert squared_norm(rows).tobytes() == np.einsum("ij,ij->i", rows, rows).tobytes()
