@@ -69,7 +69,8 @@ def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None =
     first = np.empty(len(order), dtype=bool)
     first[:1] = True
     np.not_equal(sorted_pixel[1:], sorted_pixel[:-1], out=first[1:])
-    won = order[first]
+    shown = np.flatnonzero(first)
+    won = order.take(shown)
     is_winner = np.zeros(len(pixel), dtype=bool)
     is_winner[won] = True
     values = np.empty((len(won), 5), dtype=np.float32)
@@ -77,7 +78,7 @@ def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None =
     for c in range(3):  # column by column: numpy gathers 3-value rows with a loop per row
         values[:, 1 + c] = coords[:, c][won]
     values[:, 4] = pts[:, 3][won]
-    return LidarImage(view.window.height, view.window.width, sorted_pixel[first], values, pixel, is_winner)
+    return LidarImage(view.window.height, view.window.width, sorted_pixel.take(shown), values, pixel, is_winner)
 
 
 def squared_norm(xyz: np.ndarray) -> np.ndarray:
