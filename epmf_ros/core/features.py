@@ -60,11 +60,9 @@ def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None =
     channels (camera-frame features); the range d is measured from the LiDAR, or with `depth_from_xyz` from
     the origin of `xyz` (the camera).
     """
-    pts = points.take(view.index, axis=0)
-    coords = pts[:, :3] if xyz is None else xyz
-    ranged = coords if depth_from_xyz else pts[:, :3]
-    rng = np.sqrt(squared_norm(ranged))
     pixel = flat_pixel(view.rows, view.cols, view.window.width)
+    # The range of every point of the view orders the nearest; the last in cloud order needs the winners' only.
+    rng = None if winner == "last" else np.sqrt(squared_norm(_ranged(points, view.index, xyz, depth_from_xyz)))
     order, sorted_pixel = _pixel_order(pixel, rng, winner, view.window.height * view.window.width)
     first = np.empty(len(order), dtype=bool)
     first[:1] = True
@@ -73,12 +71,23 @@ def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None =
     won = order.take(shown)
     is_winner = np.zeros(len(pixel), dtype=bool)
     is_winner[won] = True
+    # The shown points' rows only: range (row by row, the same sums as over the whole view), x, y, z, r.
+    pts = points.take(view.index.take(won), axis=0)
     values = np.empty((len(won), 5), dtype=np.float32)
-    values[:, 0] = rng[won]
-    for c in range(3):  # column by column: numpy gathers 3-value rows with a loop per row
-        values[:, 1 + c] = coords[:, c][won]
-    values[:, 4] = pts[:, 3][won]
+    for c in range(3):  # column by column: numpy copies and gathers 3-value rows with a loop per row
+        values[:, 1 + c] = pts[:, c] if xyz is None else xyz[:, c][won]
+    values[:, 4] = pts[:, 3]
+    if rng is None:
+        values[:, 0] = np.sqrt(squared_norm(values[:, 1:4] if xyz is None or depth_from_xyz else pts[:, :3]))
+    else:
+        values[:, 0] = rng[won]
     return LidarImage(view.window.height, view.window.width, sorted_pixel.take(shown), values, pixel, is_winner)
+
+
+def _ranged(points: np.ndarray, index: np.ndarray, xyz: np.ndarray | None, depth_from_xyz: bool) -> np.ndarray:
+    """The x, y, z the range of the points `index` is measured on: `xyz` (theirs) with depth_from_xyz, else
+    the points' own."""
+    return xyz if xyz is not None and depth_from_xyz else points.take(index, axis=0)[:, :3]
 
 
 def squared_norm(xyz: np.ndarray) -> np.ndarray:
