@@ -13,18 +13,19 @@ import numpy as np
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.core.canvases import CameraCanvases
-from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, lidar_image, standardized
+from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_frame_xyz, lidar_image, standardized
 from epmf_ros.core.frame import CameraView, Frame
 from epmf_ros.core.geometry import (
     CropPolicy,
     CropWindow,
     Intrinsics,
     ViewGeometry,
-    cac,
-    keep_mask,
+    crop,
+    keep_points,
     largest_canvas,
-    project_points,
+    project_front,
     unflat_pixel,
+    xyz_float64,
 )
 from epmf_ros.core.model_info import DepthOrigin, FeatureFrame, InputContract, ModelInfo, PixelWinner
 from epmf_ros.core.rig import Rig
@@ -150,10 +151,13 @@ def usable_points(points: np.ndarray) -> np.ndarray | None:
     point is (the usual case, decided in one pass). Other points stay index-aligned, labelled 0."""
     xyz = points[:, :3]
     # A whole-array minimum and maximum (a per-column reduction over axis 0 was 4x slower): NaN fails every
-    # comparison and infinities exceed the limits, so the slow path then finds the rows.
+    # comparison and infinities exceed the limits, so the slow path then finds the rows. First over all four
+    # columns, contiguous (20x faster than over the x, y, z view): intensities within the limits too, the
+    # usual case, settle it.
     with np.errstate(invalid="ignore"):
-        if len(points) == 0 or (xyz.min() >= -MAX_COORDINATE_M and xyz.max() <= MAX_COORDINATE_M
-                                and np.isfinite(points[:, 3]).all()):
+        if len(points) == 0 or (points.min() >= -MAX_COORDINATE_M and points.max() <= MAX_COORDINATE_M):
+            return None
+        if xyz.min() >= -MAX_COORDINATE_M and xyz.max() <= MAX_COORDINATE_M and np.isfinite(points[:, 3]).all():
             return None
         return np.isfinite(points).all(axis=1) & (np.abs(points[:, :3]) <= MAX_COORDINATE_M).all(axis=1)
 
@@ -171,13 +175,12 @@ def view_geometry(
         points = np.where(finite[:, None], points, np.float32(0.0))
     intrinsics = view.intrinsics
     source = points[:, :3] if xyz64 is None else xyz64
-    projection = project_points(source, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
+    # Arrays over the points in front of the camera only, then over those kept: no N-long temporaries.
+    front = project_front(source, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
     if finite is not None:
-        projection.in_front[~finite] = False
-    keep = None
-    if policy.keep != "image":
-        keep = keep_mask(points, projection, view.T_cam_lidar, intrinsics.width, intrinsics.height, policy)
-    return points, cac(projection, intrinsics.width, intrinsics.height, policy, keep)
+        front = front.where(finite[front.index])
+    kept = keep_points(points, front, view.T_cam_lidar, intrinsics.width, intrinsics.height, policy)
+    return points, crop(kept, intrinsics.width, intrinsics.height, policy)
 
 
 def resize_view(view: CameraView, scale: tuple[float, float]) -> CameraView:
@@ -301,7 +304,7 @@ def prepare_view(
     points, geometry = view_geometry(points, view, policy, min_depth, xyz64)
     coords = None
     if camera_frame_features:
-        coords = (points[:, :3] @ view.T_cam_lidar[:3, :3].T + view.T_cam_lidar[:3, 3]).astype(np.float32)
+        coords = camera_frame_xyz(points, geometry.index, view.T_cam_lidar)
     scan = lidar_image(points, geometry, coords, depth_from_xyz=coords is not None and depth_origin == "camera",
                        winner=winner)
     canvas = ViewCanvas(
@@ -430,7 +433,7 @@ class FusionPipeline:
         """Every present camera's inputs, in the rig's camera order. One thread: on the shared 2-core machine
         (load 7) preparing the cameras side by side in threads was slower, not faster."""
         points = validate_points(frame.points)
-        xyz64 = np.ascontiguousarray(points[:, :3], dtype=np.float64) if usable_points(points) is None else None
+        xyz64 = xyz_float64(points) if usable_points(points) is None else None
         return [
             self.prepare_view(points, view, xyz64)
             for name in self.rig.camera_names
