@@ -35,7 +35,7 @@ def _paint(canvas) -> tuple[np.ndarray, np.ndarray]:
     options = ort.SessionOptions()
     options.intra_op_num_threads = 1
     resize, feeds = preparation_feeds(canvas)
-    graph = preparation_model(resize, canvas.image_mean, canvas.image_std)
+    graph = preparation_model(resize, canvas.normalization)
     session = ort.InferenceSession(graph, options, providers=["CPUExecutionProvider"])
     return session.run(OUTPUT_NAMES, feeds)
 

@@ -28,7 +28,7 @@ from epmf_ros.core.providers import (
     with_engine_cache,
 )
 from epmf_ros.core.rig_params import CPU_PROVIDER, TENSORRT_PROVIDER, default_of
-from epmf_ros.core.view_canvas import ViewCanvas
+from epmf_ros.core.view_canvas import Normalization, ViewCanvas
 
 DEFAULT_PROVIDERS = tuple(default_of("model.providers"))
 PREPARE_CHOICES = ("auto", "cpu", "engine")
@@ -186,7 +186,7 @@ class Engine:
     def run_canvas(self, canvas: ViewCanvas, pixel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """As `run`, the two tensors painted by the preparation graph from the view's ViewCanvas first."""
         resize, feeds = preparation_feeds(canvas)
-        session = self._preparation(resize, canvas.image_mean, canvas.image_std)
+        session = self._preparation(resize, canvas.normalization)
         if self.bound is None:
             lidar, rgb = session.run(PREPARED_NAMES, feeds)
             return self.run(lidar, rgb, pixel)
@@ -199,13 +199,13 @@ class Engine:
             labels, confidence = labels[0], confidence[0]
         return labels.astype(np.uint16), confidence
 
-    def _preparation(self, resize: bool, image_mean: tuple[float, ...], image_std: tuple[float, ...]):
+    def _preparation(self, resize: bool, normalization: Normalization):
         """The preparation session of that kind, made on first use with the engine's providers less
         TensorRT: it would build an engine for every image and point count, for a few gathers and sums."""
-        key = (resize, tuple(image_mean), tuple(image_std))
+        key = (resize, normalization.key)
         session = self.preparations.get(key)
         if session is None:
-            graph = preparation_model(*key)
+            graph = preparation_model(resize, normalization)
             providers = [p for p in self.choice.session_providers() if p[0] != TENSORRT_PROVIDER]
             session = load_session(Path("<preparation graph>"), session_options(self.threads), providers, graph)
             self.preparations[key] = session

@@ -13,7 +13,7 @@ import numpy as np
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.core.canvases import CameraCanvases
-from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_frame_xyz, lidar_image, standardized
+from epmf_ros.core.features import camera_frame_xyz, lidar_image
 from epmf_ros.core.frame import CameraView, Frame
 from epmf_ros.core.geometry import (
     CropPolicy,
@@ -29,7 +29,7 @@ from epmf_ros.core.geometry import (
 )
 from epmf_ros.core.model_info import DepthOrigin, FeatureFrame, InputContract, ModelInfo, PixelWinner
 from epmf_ros.core.rig import Rig
-from epmf_ros.core.view_canvas import ViewCanvas, lidar_tensor, resized_image, rgb_tensor
+from epmf_ros.core.view_canvas import Normalization, ViewCanvas, lidar_tensor, resized_image, rgb_tensor
 
 
 @dataclass(frozen=True)
@@ -59,14 +59,6 @@ class ModelInputs:
     def rgb(self) -> np.ndarray:
         """1 x 3 x h x w, normalised (the image resized by PIL first where the contract resizes it)."""
         return rgb_tensor(self.canvas, self.canvases)
-
-
-@dataclass(frozen=True)
-class Normalization:
-    lidar_mean: np.ndarray
-    lidar_std: np.ndarray
-    image_mean: tuple[float, ...] = IMAGE_MEAN
-    image_std: tuple[float, ...] = IMAGE_STD
 
 
 @dataclass(frozen=True)
@@ -309,9 +301,8 @@ def prepare_view(
                        winner=winner)
     canvas = ViewCanvas(
         window=geometry.window, content=geometry.content, lidar_target=scan.target,
-        lidar_values=standardized(scan.values, normalization.lidar_mean, normalization.lidar_std), image=image,
-        image_size=(view.intrinsics.height, view.intrinsics.width), image_mean=normalization.image_mean,
-        image_std=normalization.image_std,
+        lidar_values=scan.values, image=image, image_size=(view.intrinsics.height, view.intrinsics.width),
+        normalization=normalization,
     )
     return ModelInputs(
         camera=view.name,

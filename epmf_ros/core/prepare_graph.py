@@ -18,7 +18,7 @@ from functools import lru_cache
 import numpy as np
 
 from epmf_ros.core.features import image_region
-from epmf_ros.core.view_canvas import ViewCanvas
+from epmf_ros.core.view_canvas import Normalization, ViewCanvas
 
 OUTPUT_NAMES = ("lidar", "rgb")
 PRECISION_BITS = 22  # Pillow's for 8-bit images: 32 - 8 - 2
@@ -69,14 +69,15 @@ def _pil_pass(source: str, taps: str, axis: int, out: str) -> list:
     return nodes
 
 
-def preparation_model(resize: bool, image_mean: tuple[float, ...], image_std: tuple[float, ...]) -> bytes:
-    """The serialised graph for cameras whose image the contract resizes (`resize`) or shows as it is."""
+def preparation_model(resize: bool, normalization: Normalization) -> bytes:
+    """The serialised graph for cameras whose image the contract resizes (`resize`) or shows as it is, and
+    a model of these statistics."""
     from onnx import TensorProto, checker, helper, numpy_helper
 
     def constant(name: str, value) -> object:
         return helper.make_node("Constant", [], [name], value=numpy_helper.from_array(np.asarray(value), name))
 
-    mean, std = np.asarray(image_mean, np.float64), np.asarray(image_std, np.float64)
+    mean, std = np.asarray(normalization.image_mean, np.float64), np.asarray(normalization.image_std, np.float64)
     nodes = [
         # The image as 1 x 3 x H x W, the layout of the model's rgb input.
         helper.make_node("Transpose", ["image"], ["image_chw"], perm=[2, 0, 1]),
@@ -112,13 +113,18 @@ def preparation_model(resize: bool, image_mean: tuple[float, ...], image_std: tu
         constant("no_pad", np.zeros(2, np.int64)),
         helper.make_node("Concat", ["no_pad", "pads_begin", "no_pad", "pads_end"], ["pads"], axis=0),
         helper.make_node("Pad", ["standardised", "pads"], ["rgb"], mode="constant"),
-        # LiDAR: zeros, the points' values scattered to their pixels.
+        # LiDAR: zeros, the points' standardised values scattered to their pixels (features.standardized's
+        # float32 subtraction and division).
+        constant("lidar_mean", np.asarray(normalization.lidar_mean, np.float32).reshape(1, 5)),
+        constant("lidar_std", np.asarray(normalization.lidar_std, np.float32).reshape(1, 5)),
+        helper.make_node("Sub", ["lidar_values", "lidar_mean"], ["centred"]),
+        helper.make_node("Div", ["centred", "lidar_std"], ["standardised_points"]),
         helper.make_node("ReduceProd", ["canvas"], ["area"], keepdims=1),
         constant("five", np.array([5], np.int64)),
         helper.make_node("Concat", ["five", "area"], ["flat_shape"], axis=0),
         helper.make_node("ConstantOfShape", ["flat_shape"], ["empty"],
                          value=numpy_helper.from_array(np.zeros(1, np.float32))),
-        helper.make_node("Transpose", ["lidar_values"], ["channels"], perm=[1, 0]),
+        helper.make_node("Transpose", ["standardised_points"], ["channels"], perm=[1, 0]),
         helper.make_node("Unsqueeze", ["lidar_target", "axis0"], ["target_row"]),
         helper.make_node("Shape", ["channels"], ["channels_shape"]),
         helper.make_node("Expand", ["target_row", "channels_shape"], ["targets"]),

@@ -10,8 +10,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from epmf_ros.core.canvases import CameraCanvases
-from epmf_ros.core.features import camera_tensor
+from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, standardized
 from epmf_ros.core.geometry import CropWindow
+
+
+@dataclass(frozen=True)
+class Normalization:
+    lidar_mean: np.ndarray
+    lidar_std: np.ndarray
+    image_mean: tuple[float, ...] = IMAGE_MEAN
+    image_std: tuple[float, ...] = IMAGE_STD
+
+    @property
+    def key(self) -> tuple[tuple[float, ...], ...]:
+        """The four statistics as tuples: what a preparation graph is made for."""
+        return (tuple(map(float, self.lidar_mean)), tuple(map(float, self.lidar_std)),
+                tuple(map(float, self.image_mean)), tuple(map(float, self.image_std)))
 
 
 @dataclass(frozen=True)
@@ -19,11 +33,10 @@ class ViewCanvas:
     window: CropWindow
     content: CropWindow | None  # the part of the window that shows the image; None: all of it
     lidar_target: np.ndarray  # int64 flat pixels (row * width + col) of the window holding a point
-    lidar_values: np.ndarray  # M x 5 float32: the standardised (d, x, y, z, r) at those pixels
+    lidar_values: np.ndarray  # M x 5 float32: the raw (d, x, y, z, r) at those pixels
     image: np.ndarray | None  # the camera's own H x W x 3 uint8 image; None: a silent camera (blank)
     image_size: tuple[int, int]  # (rows, cols) of the image the window lies in: `image` as the contract resizes it
-    image_mean: tuple[float, ...]
-    image_std: tuple[float, ...]
+    normalization: Normalization  # the model's statistics, which both tensors are standardised by
 
     @property
     def resized(self) -> bool:
@@ -46,7 +59,9 @@ def lidar_tensor(canvas: ViewCanvas, canvases: CameraCanvases | None = None) -> 
         dense = np.zeros((5, h, w), dtype=np.float32)
     else:
         dense = canvases.lidar(5, h, w, canvas.lidar_target)
-    dense.reshape(5, -1)[:, canvas.lidar_target] = canvas.lidar_values.T
+    norm = canvas.normalization
+    dense.reshape(5, -1)[:, canvas.lidar_target] = standardized(canvas.lidar_values, norm.lidar_mean,
+                                                                norm.lidar_std).T
     return dense[None]
 
 
@@ -57,4 +72,5 @@ def rgb_tensor(canvas: ViewCanvas, canvases: CameraCanvases | None = None) -> np
     if canvas.resized:
         image = resized_image(image, canvas.image_size)
     out = None if canvases is None else canvases.rgb(canvas.window.height, canvas.window.width)
-    return camera_tensor(image, canvas.window, canvas.image_mean, canvas.image_std, canvas.content, out)[None]
+    norm = canvas.normalization
+    return camera_tensor(image, canvas.window, norm.image_mean, norm.image_std, canvas.content, out)[None]

@@ -65,11 +65,11 @@ class GraphOnThisCpu:
     def paint(self, canvas, resize: bool, feeds: dict) -> None:
         import onnxruntime as ort
 
-        key = (resize, canvas.image_mean, canvas.image_std)
+        key = (resize, canvas.normalization.key)
         if key not in self.sessions:
             options = ort.SessionOptions()
             options.intra_op_num_threads = 1
-            self.sessions[key] = ort.InferenceSession(preparation_model(*key), options,
+            self.sessions[key] = ort.InferenceSession(preparation_model(resize, canvas.normalization), options,
                                                       providers=["CPUExecutionProvider"])
         self.sessions[key].run(OUTPUT_NAMES, feeds)
 
