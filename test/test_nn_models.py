@@ -138,3 +138,28 @@ def test_sparse_contextual_blocks_keep_empty_pixels_empty(config):
         out = stream.downCntx3(stream.downCntx2(stream.downCntx(x)))
     assert out[..., 16:, 16:].abs().max() == 0
     assert out[..., :6, :6].abs().max() > 0
+
+
+@pytest.mark.parametrize(("kind", "name"), [("epmf", "epmf"), ("epmf", "small-like"), ("pmf", "epmf"),
+                                            ("lidar_only", "small-like")])
+def test_a_view_inside_a_larger_canvas_labels_as_the_view_alone(kind, name):
+    """A fixed canvas (InputContract.fixed_canvas) holds the view at its top left, zeros beyond: with the
+    view's extent the network must label it as it labels the view alone (96 x 160 in 192 x 288; 96 is no
+    multiple of 64, so the deepest maps hold a cell that is partly the view's)."""
+    from epmf_ros.nn.export import calibrated_random_model, random_inputs
+
+    config = POINT_HEAD_CONFIGS[name]
+    model = calibrated_random_model(kind, config, seed=0)
+    net = InferenceNet(model, fixed_canvas=True).eval()
+    lidar, rgb = random_inputs(config, 96, 160, seed=1)
+    big_lidar, big_rgb = torch.zeros(1, 5, 192, 288), torch.zeros(1, 3, 192, 288)
+    big_lidar[..., :96, :160], big_rgb[..., :96, :160] = lidar, rgb
+    pixel = torch.arange(96 * 160)[None]
+    with torch.no_grad():
+        alone = net(lidar, rgb, pixel)
+        inside = net(big_lidar, big_rgb, pixel // 160 * 288 + pixel % 160, torch.tensor([[96, 160]]))
+        unmasked = net(big_lidar, big_rgb, pixel // 160 * 288 + pixel % 160)
+    assert torch.equal(alone[0], inside[0]) and torch.allclose(alone[1], inside[1], atol=1e-5)
+    assert (alone[0] != unmasked[0]).float().mean() > 0.05  # without the extent the padding shows
+    with pytest.raises(ValueError, match="fixed_canvas=True"):
+        InferenceNet(model)(lidar, rgb, pixel, torch.tensor([[96, 160]]))

@@ -64,8 +64,27 @@ def validity_mask(x: torch.Tensor) -> torch.Tensor:
     return x.abs().sum(1, keepdim=True).ne(0).to(x.dtype)
 
 
+def extent_cells(extent: torch.Tensor, stride: int) -> torch.Tensor:
+    """(B, 2) int64 (height, width) in input pixels -> the cells a map at `stride` (a power of 2) gives
+    them: ceil(extent / stride). Every down-sampling layer (3x3, stride 2, padding 1, convolution or
+    pooling) takes n to ceil(n / 2), and ceil(ceil(n / 2) / 2) = ceil(n / 4)."""
+    return torch.div(extent + (stride - 1), stride, rounding_mode="floor")
+
+
+def extent_mask(cells: torch.Tensor, height: int, width: int, dtype: torch.dtype) -> torch.Tensor:
+    """(B, 1, height, width): 1 in the top-left cells[b, 0] x cells[b, 1] of each map, else 0."""
+    rows = torch.arange(height, device=cells.device)[None, :] < cells[:, :1]
+    cols = torch.arange(width, device=cells.device)[None, :] < cells[:, 1:]
+    return (rows[:, None, :, None] & cols[:, None, None, :]).to(dtype)
+
+
 class ASPP(nn.Module):
-    """Atrous spatial pyramid pooling: image pooling plus rates 1, 6, 12, 18, fused by a 1x1 conv."""
+    """Atrous spatial pyramid pooling: image pooling plus rates 1, 6, 12, 18, fused by a 1x1 conv.
+
+    `forward(x, cells)`: the image pooling averages only the top-left cells (B, 2) of each map, the view's
+    own canvas inside a fixed, larger one (InputContract.fixed_canvas), so that the zeros beyond it do not
+    dilute the average; None averages the whole map (training, variable canvases).
+    """
 
     def __init__(self, in_channels: int, depth: int) -> None:
         super().__init__()
@@ -76,10 +95,19 @@ class ASPP(nn.Module):
         self.atrous_block18 = nn.Conv2d(in_channels, depth, 3, padding=18, dilation=18)
         self.conv_1x1_output = nn.Conv2d(depth * 5, depth, 1)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        pooled = self.conv(x.mean(dim=(2, 3), keepdim=True))
+    def forward(self, x: torch.Tensor, cells: torch.Tensor | None = None) -> torch.Tensor:
+        pooled = self.conv(image_pooling(x, cells))
         # Bilinear up-sampling of a 1x1 map is a broadcast; expand says so and exports to one cheap op.
         pooled = pooled.expand(-1, -1, x.shape[2], x.shape[3])
         branches = [pooled, self.atrous_block1(x), self.atrous_block6(x), self.atrous_block12(x),
                     self.atrous_block18(x)]
         return self.conv_1x1_output(torch.cat(branches, dim=1))
+
+
+def image_pooling(x: torch.Tensor, cells: torch.Tensor | None = None) -> torch.Tensor:
+    """(B, C, 1, 1): the mean of each map, or of its top-left cells (B, 2) alone (extent_mask)."""
+    if cells is None:
+        return x.mean(dim=(2, 3), keepdim=True)
+    mask = extent_mask(cells, x.shape[2], x.shape[3], x.dtype)
+    count = (cells[:, 0] * cells[:, 1]).to(x.dtype).view(-1, 1, 1, 1)
+    return (x * mask).sum(dim=(2, 3), keepdim=True) / count

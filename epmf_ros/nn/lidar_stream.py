@@ -21,7 +21,7 @@ from torch import nn
 
 from epmf_ros.core.geometry import flat_pixel, unflat_pixel
 from epmf_ros.core.model_info import ModelKind
-from epmf_ros.nn.blocks import ASPP, SparseInvariantConv, conv_act_bn, validity_mask
+from epmf_ros.nn.blocks import ASPP, SparseInvariantConv, conv_act_bn, extent_cells, validity_mask
 from epmf_ros.nn.fusion_block import ResidualFusionBlock
 from epmf_ros.nn.presets import LidarStem
 
@@ -200,6 +200,9 @@ class LidarStream(nn.Module):
                 ResidualFusionBlock(lc, cc) for lc, cc in zip(lidar_channels, camera_channels, strict=True)
             )
         self.aspp = ASPP(8 * width, 8 * width)
+        # ASPP's input is at 1/16 of the down blocks' input, which EPMF's contextual blocks put at 1/2
+        # (1/4 at input_stride 2): the stride at which an extent becomes ASPP's cells.
+        self.bottleneck_stride = 16 * (2 * input_stride if epmf else 1)
         if epmf:
             # Up by 2 (to the input resolution at input_stride 1): 4x channels, then PixelShuffle by 2.
             self.extraUpSample = nn.Sequential(*conv_act_bn(width, 4 * width), nn.PixelShuffle(2))
@@ -251,20 +254,24 @@ class LidarStream(nn.Module):
         return LidarOutput(upsample_nearest(self.logits(feature), self.input_stride), bottleneck)
 
     def point_features(self, x: torch.Tensor, pixel: torch.Tensor,
-                       camera: Sequence[torch.Tensor] | None = None) -> torch.Tensor:
+                       camera: Sequence[torch.Tensor] | None = None,
+                       extent: torch.Tensor | None = None) -> torch.Tensor:
         """The classifier's input feature at the points' pixels.
 
         Args:
             x: the LiDAR image, (B, 5, H, W).
             pixel: (B, N) flat input pixels, row * W + col.
             camera: the camera stream's four features, for a fusing stream.
+            extent: (B, 2) int64, the (height, width) of each view's own canvas at the top left of a
+                fixed, larger one: ASPP's image pooling averages over it alone (None: the whole input;
+                the zeroing of the layers' inputs beyond it is epmf_ros.nn.extent's).
 
         Returns:
             (B, N, width): `forward`'s logits at those pixels are `logits` of it. It is read from before
             EPMF's last PixelShuffle and without the 2 x 2 repeat, both mere re-indexing: nothing is
             computed for the pixels no point falls on, and no full-resolution map is written.
         """
-        feature, _ = self.features(x, camera)
+        feature, _ = self.features(x, camera, extent)
         batch, channels, height, width = feature.shape
         shuffle = self._shuffle
         row, col = unflat_pixel(pixel, x.shape[3])
@@ -276,11 +283,11 @@ class LidarStream(nn.Module):
         index = (sub_pixel * (height * width) + cell)[:, None, :].expand(-1, planes.shape[1], -1)
         return planes.gather(2, index).transpose(1, 2)
 
-    def features(self, x: torch.Tensor, camera: Sequence[torch.Tensor] | None = None
-                 ) -> tuple[torch.Tensor, torch.Tensor]:
+    def features(self, x: torch.Tensor, camera: Sequence[torch.Tensor] | None = None,
+                 extent: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(the decoder's last feature: for EPMF before the PixelShuffle of `extraUpSample`, whose output,
         at 1/input_stride of the input resolution, the 1x1 classifier `logits` reads; the bottleneck
-        feature)."""
+        feature). `extent` as point_features'."""
         if self.fused and camera is None:
             raise ValueError("this LiDAR stream fuses camera features; pass them")
         camera = camera if camera is not None else (None,) * 4
@@ -291,7 +298,8 @@ class LidarStream(nn.Module):
             x, skip = block(fuse_before(x, camera_feature))
             x = fuse_after(x, camera_feature)
             skips.append(skip)
-        bottleneck = self.aspp(self.resBlock5(x).down)
+        cells = None if extent is None else extent_cells(extent, self.bottleneck_stride)
+        bottleneck = self.aspp(self.resBlock5(x).down, cells)
 
         x = self.upBlock1(bottleneck, skips[3])
         x = self.upBlock2(x, skips[2])

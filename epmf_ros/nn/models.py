@@ -15,6 +15,7 @@ from torch import nn
 from epmf_ros.core.model_info import MODEL_KINDS, ModelKind
 from epmf_ros.nn.camera_decoder import CameraDecoder
 from epmf_ros.nn.camera_stream import ResNetEncoder
+from epmf_ros.nn.extent import PROBE_SIZE, ExtentMasking
 from epmf_ros.nn.lidar_stream import LidarStream
 from epmf_ros.nn.presets import LidarStem, NetConfig
 
@@ -86,21 +87,42 @@ class InferenceNet(nn.Module):
     `forward(lidar, rgb, pixel)` labels the flat input pixels `pixel` (B, N) (row * W + col: where the
     points fell) with the argmax of the LiDAR stream (Eq. (18)) and its confidence, the LiDAR stream's
     maximum softmax probability (in (1/S, 1]); `dense` labels every pixel.
+
+    `fixed_canvas=True`: `forward` also takes `extent` (B, 2) int64, the (height, width) of each view's own
+    canvas at the top left of a fixed, larger one (InputContract.fixed_canvas), and labels as the network
+    does on that canvas alone (epmf_ros.nn.extent), given that lidar and rgb are zero beyond it (as a
+    fixed canvas makes them); None: the whole input.
     """
 
-    def __init__(self, model: TwoStreamNet | LidarOnlyNet) -> None:
+    def __init__(self, model: TwoStreamNet | LidarOnlyNet, fixed_canvas: bool = False) -> None:
         super().__init__()
         self.kind = model.kind
         self.config = model.config
         # Only references: the decoder's parameters must not count as (or export into) the inference graph.
         self.camera_stream_encoder = getattr(model, "camera_stream_encoder", None)
         self.lidar_stream = model.lidar_stream
+        self.masking = None
+        if fixed_canvas:
+            size = (1, 1, PROBE_SIZE, PROBE_SIZE)
+            rgb = None if self.camera_stream_encoder is None else torch.zeros(size).expand(-1, 3, -1, -1)
+            probe = (torch.zeros(size).expand(-1, model.config.lidar_channels, -1, -1), rgb,
+                     torch.zeros(1, 1, dtype=torch.int64))
+            self.masking = ExtentMasking(self, probe)
 
-    def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None, pixel: torch.Tensor
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None, pixel: torch.Tensor,
+                extent: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Labels and confidences (B, N) of the flat pixels `pixel` (B, N) of the LiDAR image."""
+        if extent is None:
+            return self._labels(lidar, rgb, pixel)
+        if self.masking is None:
+            raise ValueError("an extent needs an InferenceNet made with fixed_canvas=True")
+        with self.masking.active(extent, zero_beyond=(lidar, rgb)):
+            return self._labels(lidar, rgb, pixel, extent)
+
+    def _labels(self, lidar: torch.Tensor, rgb: torch.Tensor | None, pixel: torch.Tensor,
+                extent: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         camera = None if self.camera_stream_encoder is None else self.camera_stream_encoder(rgb)
-        feature = self.lidar_stream.point_features(lidar, pixel, camera)
+        feature = self.lidar_stream.point_features(lidar, pixel, camera, extent)
         # Only the points' pixels are classified: a full map would be mostly empty pixels, and its
         # per-pixel reductions over classes cost ONNX Runtime more than the whole camera encoder.
         classifier = self.lidar_stream.logits
@@ -110,11 +132,12 @@ class InferenceNet(nn.Module):
         confidence = torch.exp(logits - top).sum(dim=-1).reciprocal()
         return label[..., 0].to(torch.int32), confidence
 
-    def dense(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def dense(self, lidar: torch.Tensor, rgb: torch.Tensor | None = None, extent: torch.Tensor | None = None
+              ) -> tuple[torch.Tensor, torch.Tensor]:
         """Label and confidence of every pixel, (B, H, W) each."""
         batch, _, height, width = lidar.shape
         pixel = torch.arange(height * width, device=lidar.device).expand(batch, -1)
-        label, confidence = self(lidar, rgb, pixel)
+        label, confidence = self(lidar, rgb, pixel, extent)
         return label.reshape(batch, height, width), confidence.reshape(batch, height, width)
 
 
