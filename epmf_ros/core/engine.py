@@ -98,7 +98,8 @@ class Engine:
             light = load_session(path, session_options(threads, optimize=False), [CPU_PROVIDER])
             info = self._read_info(light, expected_classes)
             shapes = shapes_of(info)
-            choice = with_engine_cache(choice, model_digest(path), shapes, input_names(info.kind))
+            choice = with_engine_cache(choice, model_digest(path), shapes,
+                                       input_names(info.kind, info.takes_extent))
         preload_gpu_libraries(choice)
         self.session = load_session(path, session_options(threads), choice.session_providers())
         self.providers = list(self.session.get_providers())
@@ -111,6 +112,7 @@ class Engine:
             self.bound = BoundRunner(self.session, "cuda", int(self.choice.options[0].get("device_id", 0)))
         self.log.info(f"{path.name}: {self.info.kind} on {self.choice.describe()}")
         self.batched = self._has_batch_dimension()
+        self.takes_extent = "extent" in self.info.input_names  # checked against the graph's inputs
         if not self.batched:
             self.log.info(f"{path.name}: no batch dimension (model format {self.info.format}): cameras run one "
                           "by one; export or import it again to batch them")
@@ -130,7 +132,7 @@ class Engine:
         if expected_classes is not None and len(info.classes) != expected_classes:
             raise InputError(f"{path}: model has {len(info.classes)} classes but the rig expects {expected_classes}")
         graph_inputs = tuple(i.name for i in session.get_inputs())
-        expected_inputs = input_names(info.kind)
+        expected_inputs = input_names(info.kind, info.takes_extent)
         if graph_inputs != expected_inputs or info.input_names != expected_inputs:
             raise InputError(f"{path}: inputs {list(graph_inputs)}, expected {list(expected_inputs)} "
                              f"for a {info.kind} model")
@@ -144,19 +146,22 @@ class Engine:
         pixel = next(i for i in self.session.get_inputs() if i.name == "pixel")
         return len(pixel.shape) == 2
 
-    def run_batch(self, lidar: np.ndarray, rgb: np.ndarray | None, pixels: Sequence[np.ndarray]
-                  ) -> list[tuple[np.ndarray, np.ndarray]]:
+    def run_batch(self, lidar: np.ndarray, rgb: np.ndarray | None, pixels: Sequence[np.ndarray],
+                  extents: Sequence[tuple[int, int] | None] | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
         """Views of one shape in one call: lidar (B, 5, h, w), rgb (B, 3, h, w) or None, and each view's flat
-        pixels -> per view (labels, confidence). A file without a batch dimension runs them one by one."""
+        pixels (and `extents`, as run's) -> per view (labels, confidence). A file without a batch dimension
+        runs them one by one."""
+        extents = extents if extents is not None else [None] * len(pixels)
         if not self.batched or len(pixels) == 1:
-            return [self.run(lidar[i:i + 1], None if rgb is None else rgb[i:i + 1], pixel)
+            return [self.run(lidar[i:i + 1], None if rgb is None else rgb[i:i + 1], pixel, extents[i])
                     for i, pixel in enumerate(pixels)]
         lidar = np.ascontiguousarray(lidar, dtype=np.float32)
         batch, _, h, w = lidar.shape
         if len(pixels) != batch:
             raise InputError(f"{batch} views but {len(pixels)} pixel arrays")
-        for i in range(batch):  # every view's checks, as one view's run makes them
-            self._check_inputs(lidar[i:i + 1], None if rgb is None else rgb[i:i + 1], pixels[i])
+        checked = [  # every view's checks, as one view's run makes them
+            self._check_inputs(lidar[i:i + 1], None if rgb is None else rgb[i:i + 1], pixels[i], extents[i])
+            for i in range(batch)]
         # Views label different numbers of points: pad with pixel 0 and cut the answers back.
         counts = [len(pixel) for pixel in pixels]
         padded = np.zeros((batch, max(counts)), dtype=np.int64)
@@ -166,6 +171,8 @@ class Engine:
         if self.needs_rgb:
             feeds["rgb"] = (np.zeros((batch, 3, h, w), dtype=np.float32) if rgb is None
                             else np.ascontiguousarray(rgb, dtype=np.float32))
+        if self.takes_extent:
+            feeds["extent"] = np.concatenate([view["extent"] for view in checked])
         labels, confidence = self._session_run(feeds)
         return [(labels[i, :n].astype(np.uint16), confidence[i, :n]) for i, n in enumerate(counts)]
 
@@ -181,11 +188,14 @@ class Engine:
             rgb = np.zeros((1, 3, h, w), dtype=np.float32) if self.needs_rgb else None
             self.run(lidar, rgb, np.arange(h * w, dtype=np.int64))
 
-    def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray,
+            extent: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """lidar (1, 5, h, w) and rgb (1, 3, h, w) float32, normalised, and pixel (N,): the flat pixels
         (row * w + col) to label -> labels (N,) uint16 and confidence (N,) float32. Without rgb a fusion
-        model sees a blank (mean-colour) image; LiDAR-only models ignore it."""
-        feeds = self._check_inputs(lidar, rgb, pixel)
+        model sees a blank (mean-colour) image; LiDAR-only models ignore it. `extent`: the (height, width) of
+        the view's own canvas at the top left of a fixed one (ModelInputs.extent; lidar and rgb zero beyond
+        it), for a graph that takes it (format 5); None, and for other graphs, the whole input."""
+        feeds = self._check_inputs(lidar, rgb, pixel, extent)
         if self.batched:
             feeds["pixel"] = feeds["pixel"][None]
         labels, confidence = self._session_run(feeds)
@@ -193,7 +203,8 @@ class Engine:
             labels, confidence = labels[0], confidence[0]
         return labels.astype(np.uint16), confidence
 
-    def _check_inputs(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray) -> dict[str, np.ndarray]:
+    def _check_inputs(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray,
+                      extent: tuple[int, int] | None = None) -> dict[str, np.ndarray]:
         """One view's feeds, as `run` takes them; InputError on a shape, size or pixel the model cannot take."""
         lidar = np.ascontiguousarray(lidar, dtype=np.float32)
         channels = len(self.info.lidar_channels)
@@ -219,6 +230,11 @@ class Engine:
             if rgb.shape != (1, 3, h, w):
                 raise InputError(f"RGB tensor must be 1 x 3 x {h} x {w}, got {rgb.shape}")
             feeds["rgb"] = rgb
+        if self.takes_extent:
+            extent = (h, w) if extent is None else tuple(int(v) for v in extent)
+            if not (0 < extent[0] <= h and 0 < extent[1] <= w):
+                raise InputError(f"extent {extent[0]} x {extent[1]} does not lie inside the {h} x {w} input")
+            feeds["extent"] = np.array([extent], dtype=np.int64)
         return feeds
 
     def _session_run(self, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:

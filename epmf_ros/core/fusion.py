@@ -46,6 +46,9 @@ class ModelInputs:
     image_size: tuple[int, int] = (0, 0)  # (height, width) of the camera's own image, before any resize
     resize: tuple[float, float] = (1.0, 1.0)  # (rows, cols) scale from that image to the one the window is in
     outside: int = 0  # kept points beyond a fixed canvas, left unlabelled (InputContract.fixed_canvas)
+    # (height, width) of the view's own canvas at the top left of a fixed one, which a format-5 graph labels
+    # as if alone; the window's size without a fixed canvas (None: the whole window).
+    extent: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -311,6 +314,7 @@ def prepare_view(
         image_size=(intrinsics.height, intrinsics.width),
         resize=tuple(resize),
         outside=geometry.outside,
+        extent=geometry.extent or (h, w),
     )
 
 
@@ -398,6 +402,7 @@ class FusionPipeline:
         self.camera_frame_features = first.camera_frame_features
         self.canvases = {name: CameraCanvases() for name in rig.camera_names}
         self.reported_outside: set[str] = set()  # cameras whose points fell outside their fixed canvas
+        self.fixed_canvas = info.contract.fixed_canvas  # the engine is told each view's own canvas
 
     def prepare_view(self, points: np.ndarray, view: CameraView, xyz64: np.ndarray | None = None) -> ModelInputs:
         """One camera's inputs under the model's contract (`points` already validated; `xyz64` as
@@ -431,6 +436,8 @@ class FusionPipeline:
         return camera_coverage(frame, self.rig, self.engine.info)
 
     def infer(self, inputs: ModelInputs) -> tuple[np.ndarray, np.ndarray]:
+        if self.fixed_canvas:
+            return self.engine.run(inputs.lidar, inputs.rgb, inputs.pixel, extent=inputs.extent)
         return self.engine.run(inputs.lidar, inputs.rgb, inputs.pixel)
 
     def infer_views(self, views: Sequence[ModelInputs]) -> list[ViewLabels]:
@@ -446,7 +453,9 @@ class FusionPipeline:
         for members in groups.values():
             lidar = np.concatenate([views[i].lidar for i in members])
             rgb = np.concatenate([views[i].rgb for i in members])
-            answers = self.engine.run_batch(lidar, rgb, [views[i].pixel for i in members])
+            pixels = [views[i].pixel for i in members]
+            answers = (self.engine.run_batch(lidar, rgb, pixels, extents=[views[i].extent for i in members])
+                       if self.fixed_canvas else self.engine.run_batch(lidar, rgb, pixels))
             for i, (labels, confidence) in zip(members, answers, strict=True):
                 out[i] = ViewLabels(views[i].index, labels, confidence)
         return out

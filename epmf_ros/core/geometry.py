@@ -297,7 +297,8 @@ def largest_canvas(intrinsics: Intrinsics, policy: CropPolicy) -> tuple[int, int
 
 def place_in_canvas(geometry: ViewGeometry, size: tuple[int, int]) -> tuple[ViewGeometry, int]:
     """The view's window grown (or cut) to `size` at its origin, image content only where the window was;
-    the points beyond `size` dropped. Returns the placed view and how many points were dropped."""
+    the points beyond `size` dropped. Returns the placed view, whose `extent` is the window's part inside
+    `size`, and how many points were dropped."""
     window = geometry.window
     placed = CropWindow(row=window.row, col=window.col, height=size[0], width=size[1])
     shown = geometry.content or window
@@ -310,7 +311,8 @@ def place_in_canvas(geometry: ViewGeometry, size: tuple[int, int]) -> tuple[View
     index, rows, cols = geometry.index, geometry.rows, geometry.cols
     if dropped:
         index, rows, cols = index[inside], rows[inside], cols[inside]
-    return ViewGeometry(index=index, rows=rows, cols=cols, window=placed, content=content), dropped
+    extent = (min(window.height, size[0]), min(window.width, size[1]))
+    return ViewGeometry(index=index, rows=rows, cols=cols, window=placed, content=content, extent=extent), dropped
 
 
 @dataclass(frozen=True)
@@ -323,6 +325,8 @@ class ViewGeometry:
     window: CropWindow
     content: CropWindow | None = None  # the part of the window showing the image; None: all of it
     outside: int = 0  # kept points beyond the policy's fixed canvas (dropped: a calibration that changed?)
+    # (height, width) of the view's own canvas at the top left of a fixed one; None: the whole window.
+    extent: tuple[int, int] | None = None
 
 
 def cac(projection: Projection, width: int, height: int, policy: CropPolicy, keep: np.ndarray | None = None

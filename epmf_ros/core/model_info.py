@@ -13,8 +13,13 @@ METADATA_KEY = "epmf_ros"  # metadata_props key holding the JSON below
 # 3: the input contract (`contract`); a format-2 file reads as the default contract, its behaviour then.
 # 4: a batch dimension: lidar (B, 5, h, w), rgb (B, 3, h, w), pixel (B, N) -> label, confidence (B, N); the
 #    engine runs views of equal shape in one call. Files of format 2 and 3 take one view, pixel (N,).
-FORMAT_VERSION = 4
-READABLE_FORMATS = (2, 3, 4)
+# 5: a fixed-canvas contract (InputContract.fixed_canvas) adds the input `extent` (B, 2) int64, the (height,
+#    width) of each view's own canvas at the top left of the fixed one (zeros beyond it): the graph labels
+#    as on that canvas alone (epmf_ros.nn.extent). Files without a fixed canvas are still written as format
+#    4, unchanged; a format-4 file with a fixed canvas has no `extent` and sees the padding, as before.
+FORMAT_VERSION = 5
+READABLE_FORMATS = (2, 3, 4, 5)
+EXTENT_FORMAT = 5
 OUTPUT_NAMES = ("label", "confidence")
 CONFIDENCE_DEFINITION = "maximum softmax probability of the LiDAR stream's prediction, in (1/classes, 1]"
 
@@ -45,9 +50,17 @@ class FeatureFrame(str, Enum):
         return self.value
 
 
-def input_names(kind: str) -> tuple[str, ...]:
-    """The LiDAR-only baseline has no camera input; `pixel` lists the flat pixels to label."""
-    return ("lidar", "pixel") if kind == ModelKind.LIDAR_ONLY else ("lidar", "rgb", "pixel")
+def input_names(kind: str, extent: bool = False) -> tuple[str, ...]:
+    """The LiDAR-only baseline has no camera input; `pixel` lists the flat pixels to label; `extent` (format
+    5, fixed canvas) each view's own canvas inside the fixed one."""
+    names = ("lidar", "pixel") if kind == ModelKind.LIDAR_ONLY else ("lidar", "rgb", "pixel")
+    return (*names, "extent") if extent else names
+
+
+def written_format(contract: InputContract) -> int:
+    """The format `epmf export` and `epmf import` write: 5 where the graph takes `extent`, else 4 (what
+    engines older than format 5 run too)."""
+    return EXTENT_FORMAT if contract.fixed_canvas else 4
 
 
 ImageScaling = Literal["imagenet", "unit"]  # RGB / 255 then ImageNet-standardised, or RGB / 255 alone
@@ -175,6 +188,11 @@ class ModelInfo:
     opset: int = 17
     format: int = FORMAT_VERSION
     contract: InputContract = InputContract()
+
+    @property
+    def takes_extent(self) -> bool:
+        """Whether the graph takes `extent` (format 5 with a fixed canvas)."""
+        return self.format >= EXTENT_FORMAT and self.contract.fixed_canvas
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))

@@ -185,8 +185,8 @@ def profile_shapes(input_names: Sequence[str], shapes: Sequence[tuple[int, int]]
     channels = {"lidar": 5, "rgb": 3}
 
     def profile(h: int, w: int, points: int) -> str:
-        return ",".join(f"{name}:{points}" if name == "pixel" else f"{name}:1x{channels[name]}x{h}x{w}"
-                        for name in input_names)
+        return ",".join(f"{name}:{points}" if name == "pixel" else "extent:1x2" if name == "extent"
+                        else f"{name}:1x{channels[name]}x{h}x{w}" for name in input_names)
 
     big = (max(heights), max(widths))
     return {"trt_profile_min_shapes": profile(min(heights), min(widths), 1),

@@ -139,17 +139,19 @@ class TimedEngine:
         self._engine = engine
         self._times = times
 
-    def run_batch(self, lidar: np.ndarray, rgb: np.ndarray | None, pixels) -> list[tuple[np.ndarray, np.ndarray]]:
+    def run_batch(self, lidar: np.ndarray, rgb: np.ndarray | None, pixels, **extents
+                  ) -> list[tuple[np.ndarray, np.ndarray]]:
         start = time.perf_counter()
         try:
-            return self._engine.run_batch(lidar, rgb, pixels)
+            return self._engine.run_batch(lidar, rgb, pixels, **extents)
         finally:
             self._times.add("inference", time.perf_counter() - start)
 
-    def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray, **extent
+            ) -> tuple[np.ndarray, np.ndarray]:
         start = time.perf_counter()
         try:
-            return self._engine.run(lidar, rgb, pixel)
+            return self._engine.run(lidar, rgb, pixel, **extent)  # extent= under a fixed canvas
         finally:
             self._times.add("inference", time.perf_counter() - start)
 

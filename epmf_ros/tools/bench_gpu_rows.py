@@ -94,7 +94,7 @@ def time_frames(pipeline: FusionPipeline, engine: Engine, frame: Frame, frames: 
         start = time.perf_counter()
         views = pipeline.prepare(frame)
         prepared = time.perf_counter()
-        outputs = [engine.run(v.lidar, v.rgb, v.pixel) for v in views]
+        outputs = [pipeline.infer(v) for v in views]  # each view's extent under a fixed canvas
         inferred = time.perf_counter()
         labels, confidence = merge_views(len(frame.points), [ViewLabels(v.index, *o)
                                                              for v, o in zip(views, outputs, strict=True)])
