@@ -77,6 +77,18 @@ def test_imported_metadata_carries_classes_and_contract(files):
         "CAM_BACK_LEFT": 45.0, "CAM_FRONT_LEFT": 40.0}
 
 
+def test_a_fixed_canvas_import_labels_a_view_inside_a_larger_canvas_as_the_eager_network(files, tmp_path, capsys):
+    """--fixed-canvas writes format 5 (the graph takes each view's extent); --verify then gives it the view
+    inside a larger canvas with its extent, against the eager network on the view alone."""
+    out = tmp_path / "fixed.onnx"
+    assert main(["import", "--authors-checkpoint", str(files["nuscenes-epmf"][0]), "--profile", "nuscenes-epmf",
+                 "--out", str(out), "--fixed-canvas", "--verify", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["passed"] and result["argmax_agreement"] == 1.0 and result["max_abs_diff"] <= 1e-5
+    info = Engine(out, warmup=False).info
+    assert info.format == 5 and info.contract.fixed_canvas and info.input_names[-1] == "extent"
+
+
 def _wrong_files(files, root):
     """(file, profile, words the one-line error must hold)."""
     pmf_pth, pmf_state, *_ = files["semantickitti-pmf"]

@@ -98,3 +98,15 @@ def _inputs(h, w):
     rng = np.random.default_rng(0)
     lidar = rng.standard_normal((1, 5, h, w), dtype=np.float32) * (rng.random((1, 1, h, w)) < 0.2)
     return lidar.astype(np.float32), rng.standard_normal((1, 3, h, w), dtype=np.float32), np.arange(h * w)
+
+
+def test_fixed_canvas_export_takes_the_extent_and_verifies_inside_a_larger_canvas(tmp_path, capsys):
+    """--verify gives a format-5 file the view inside a larger canvas with its extent (engine_labels)."""
+    out = tmp_path / "fixed.onnx"
+    _assert_parity(*_export(capsys, out, "--preset", "small", "--fixed-canvas"))
+    engine = Engine(out, warmup=False)
+    assert engine.info.format == 5 and engine.info.contract.fixed_canvas and engine.takes_extent
+    assert [i.name for i in engine.session.get_inputs()] == ["lidar", "rgb", "pixel", "extent"]
+    _assert_parity(*_export(capsys, tmp_path / "plain.onnx", "--preset", "small"))
+    plain = Engine(tmp_path / "plain.onnx", warmup=False)
+    assert plain.info.format == 4 and not plain.takes_extent  # files without a fixed canvas are unchanged

@@ -89,7 +89,9 @@ def test_points_outside_the_fixed_canvas_are_reported_once_per_camera_and_droppe
 
 
 @pytest.fixture(scope="module")
-def small_nuscenes_model(tmp_path_factory):
+def small_nuscenes_models(tmp_path_factory):
+    """One seeded small network exported twice: for the profile's variable canvases (format 4) and for a
+    fixed canvas (format 5: the graph also takes each view's extent)."""
     pytest.importorskip("torch")
     from epmf_ros.nn.export import calibrated_random_model, export, model_info
     from epmf_ros.nn.presets import preset
@@ -99,23 +101,55 @@ def small_nuscenes_model(tmp_path_factory):
     extra = {**{k: v for k, v in asdict(p).items() if k in ("classes", "palette", "lidar_mean", "lidar_std",
                                                              "feature_frame", "stride")},
              "contract": p.contract, "image_mean": (0.0, 0.0, 0.0), "image_std": (1.0, 1.0, 1.0)}
-    path = tmp_path_factory.mktemp("fixed") / "small_nuscenes.onnx"
-    export(model, path, model_info(model, None, 17, extra, "small"), (64, 128))
-    return path
+    folder = tmp_path_factory.mktemp("fixed")
+    paths = {}
+    for name, contract in (("variable", p.contract), ("fixed", replace(p.contract, fixed_canvas=True))):
+        paths[name] = folder / f"small_nuscenes_{name}.onnx"
+        export(model, paths[name], model_info(model, None, 17, {**extra, "contract": contract}, "small"), (64, 128))
+    return paths
 
 
-@pytest.mark.xfail(strict=True, reason="ASPP's image pooling averages the whole canvas, zeros included: the larger "
-                   "canvas shifts every pixel's pooled branch (58 % agreement with a seeded random small net); "
-                   "agreeing needs the pooling restricted to the variable canvas, an input the graph lacks")
-def test_labels_on_the_fixed_canvas_agree_with_the_variable_one(realdata, small_nuscenes_model):
+def test_a_fixed_canvas_file_takes_each_views_extent(small_nuscenes_models):
+    from epmf_ros.core.engine import Engine
+
+    variable, fixed = (Engine(small_nuscenes_models[name], threads=1, warmup=False) for name in ("variable", "fixed"))
+    assert (variable.info.format, variable.info.input_names) == (4, ("lidar", "rgb", "pixel"))
+    assert (fixed.info.format, fixed.info.input_names) == (5, ("lidar", "rgb", "pixel", "extent"))
+    assert [i.name for i in fixed.session.get_inputs()][-1] == "extent" and fixed.takes_extent
+    lidar, rgb = np.zeros((1, 5, 64, 128), np.float32), np.zeros((1, 3, 64, 128), np.float32)
+    with pytest.raises(InputError, match="extent 96 x 128 does not lie inside the 64 x 128 input"):
+        fixed.run(lidar, rgb, np.arange(10), extent=(96, 128))
+
+
+def test_views_of_one_fixed_canvas_with_other_extents_batch_as_one_by_one(small_nuscenes_models):
+    from epmf_ros.core.engine import Engine
+
+    engine = Engine(small_nuscenes_models["fixed"], threads=1, warmup=False)
+    rng = np.random.default_rng(0)
+    lidar = rng.normal(size=(2, 5, 128, 192)).astype(np.float32) * (rng.random((2, 1, 128, 192)) < 0.2)
+    extents = [(64, 128), (128, 192)]
+    lidar[0, :, 64:], lidar[0, :, :, 128:] = 0, 0  # zero beyond its extent, as a fixed canvas
+    rgb = np.zeros((2, 3, 128, 192), np.float32)
+    pixels = [np.arange(64 * 128) // 128 * 192 + np.arange(64 * 128) % 128, rng.integers(0, 128 * 192, 900)]
+    batched = engine.run_batch(lidar, rgb, pixels, extents=extents)
+    for i in range(2):
+        labels, confidence = engine.run(lidar[i:i + 1], rgb[i:i + 1], pixels[i], extent=extents[i])
+        assert np.array_equal(batched[i][0], labels) and np.allclose(batched[i][1], confidence, atol=1e-5)
+    whole, _ = engine.run(lidar[:1], rgb[:1], pixels[0])  # no extent: the whole canvas
+    assert (whole != batched[0][0]).mean() > 0.05
+
+
+def test_labels_on_the_fixed_canvas_agree_with_the_variable_one(realdata, small_nuscenes_models):
     from epmf_ros.core.engine import Engine
 
     rig = load_rig(CONFIG / "nuscenes.yaml")
-    engine = Engine(small_nuscenes_model, threads=1)
     frame = _real_frame(realdata, rig)
-    variable = FusionPipeline(rig, engine)(frame)
-    engine.info = _fixed(engine.info)
-    fixed = FusionPipeline(rig, engine)(frame)
+    variable = FusionPipeline(rig, Engine(small_nuscenes_models["variable"], threads=1))(frame)
+    fixed_pipeline = FusionPipeline(rig, Engine(small_nuscenes_models["fixed"], threads=1))
+    fixed = fixed_pipeline(frame)
+    assert {v.camera: v.lidar.shape[2:] for v in fixed.views} == {
+        name: rules.policy.fixed_canvas for name, rules in fixed_pipeline.rules.items()}
+    assert [v.extent for v in fixed.views] == [(v.window.height, v.window.width) for v in variable.views]
     labelled = variable.confidence > 0
     assert np.array_equal(labelled, fixed.confidence > 0)
     assert len(np.unique(variable.labels[labelled])) >= 4  # the random net tells classes apart

@@ -20,7 +20,7 @@ import torch
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.core.profiles import PROFILES, Profile, profile
-from epmf_ros.nn.export import export, model_info, random_inputs, random_pixels
+from epmf_ros.nn.export import engine_labels, export, model_info, random_inputs, random_pixels
 from epmf_ros.nn.models import TwoStreamNet, build_model
 from epmf_ros.nn.presets import preset
 
@@ -116,7 +116,8 @@ def verify_size(p: Profile) -> tuple[int, int]:
 
 def compare_with_eager(model: TwoStreamNet, path: Path, size: tuple[int, int], seed: int = 1) -> dict:
     """ONNX Runtime's per-point labels and confidence against the eager network's softmax (what the
-    authors' forward returns): argmax agreement and the largest probability difference."""
+    authors' forward returns): argmax agreement and the largest probability difference. A fixed-canvas
+    file labels the view inside a larger canvas (export.engine_labels)."""
     from epmf_ros.core.engine import Engine
 
     engine = Engine(path, warmup=False)
@@ -125,7 +126,7 @@ def compare_with_eager(model: TwoStreamNet, path: Path, size: tuple[int, int], s
     with torch.no_grad():
         probabilities = model(lidar, rgb).lidar.softmax(dim=1)[0].flatten(1)[:, pixel]
     top, label = probabilities.max(dim=0)
-    ort_label, ort_confidence = engine.run(lidar.numpy(), rgb.numpy(), pixel.numpy())
+    ort_label, ort_confidence = engine_labels(engine, lidar.numpy(), rgb.numpy(), pixel.numpy())
     return {
         "points": int(len(pixel)),
         "argmax_agreement": float((ort_label.astype(np.int64) == label.numpy()).mean()),

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,7 @@ from epmf_ros.core.model_info import (
     ModelInfo,
     ModelKind,
     input_names,
+    written_format,
 )
 from epmf_ros.core.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
 from epmf_ros.nn.models import STRIDE, InferenceNet, LidarOnlyNet, TwoStreamNet, build_model
@@ -116,6 +118,7 @@ def model_info(model: TwoStreamNet | LidarOnlyNet, fixed_size: tuple[int, int] |
     if len(classes) != model.config.classes:
         raise InputError(f"{len(classes)} class names for a network with {model.config.classes} outputs")
     palette = extra.get("palette") or CLASS_COLORS[: len(classes)]
+    contract = extra.get("contract", InputContract())
     if len(palette) != len(classes):
         raise InputError(f"{len(palette)} palette colours for {len(classes)} classes")
     return ModelInfo(
@@ -131,30 +134,33 @@ def model_info(model: TwoStreamNet | LidarOnlyNet, fixed_size: tuple[int, int] |
         preset=extra.get("preset", preset_name),
         feature_frame=FeatureFrame(extra.get("feature_frame", FeatureFrame.LIDAR)),
         trained_on=extra.get("trained_on", "untrained (random initialisation)"),
-        input_names=input_names(model.kind),
+        input_names=input_names(model.kind, contract.fixed_canvas),
         net_config=model.config.to_dict(),
         exporter_version=epmf_ros.__version__,
         opset=opset,
-        contract=extra.get("contract", InputContract()),
+        format=written_format(contract),
+        contract=contract,
     )
 
 
 class _ExportGraph(nn.Module):
     """InferenceNet as the engine runs it: a batch of views of one shape, lidar (B, 5, h, w), rgb (B, 3, h, w)
-    and pixel (B, N), so that equal-shaped cameras share one engine call (format 4)."""
+    and pixel (B, N), so that equal-shaped cameras share one engine call (format 4); under a fixed canvas
+    also extent (B, 2) (format 5)."""
 
     def __init__(self, net: InferenceNet) -> None:
         super().__init__()
         self.net = net
 
-    def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None, pixel: torch.Tensor
-                ) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.net(lidar, rgb, pixel)
+    def forward(self, lidar: torch.Tensor, rgb: torch.Tensor | None, pixel: torch.Tensor,
+                extent: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.net(lidar, rgb, pixel, extent)
 
 
 class _LidarOnlyExportGraph(_ExportGraph):
-    def forward(self, lidar: torch.Tensor, pixel: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return super().forward(lidar, None, pixel)
+    def forward(self, lidar: torch.Tensor, pixel: torch.Tensor, extent: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        return super().forward(lidar, None, pixel, extent)
 
 
 def random_pixels(height: int, width: int, seed: int) -> torch.Tensor:
@@ -171,16 +177,20 @@ def export(model: TwoStreamNet | LidarOnlyNet, out: Path, info: ModelInfo,
     lidar_only = model.kind == ModelKind.LIDAR_ONLY
     # The wrapper in eval mode too: torch.onnx.export restores the wrapper's mode afterwards, and a wrapper
     # left in training mode would switch the caller's network (shared submodules) to training.
-    graph = (_LidarOnlyExportGraph if lidar_only else _ExportGraph)(InferenceNet(model).eval()).eval()
+    net = InferenceNet(model, fixed_canvas=info.takes_extent).eval()
+    graph = (_LidarOnlyExportGraph if lidar_only else _ExportGraph)(net).eval()
     # Traced with two views, so that nothing specialises the graph to one.
     lidar, rgb = random_inputs(model.config, *trace_size, batch=2, seed=0)
     pixel = torch.stack([random_pixels(*trace_size, seed=0), random_pixels(*trace_size, seed=1)])
     args = (lidar, pixel) if lidar_only else (lidar, rgb, pixel)
+    if info.takes_extent:  # two views, two extents: neither is taken for a constant
+        h, w = trace_size
+        args = (*args, torch.tensor([[h, w], [h // 2, w // 2]], dtype=torch.int64))
     dynamic_axes = {name: {0: "batch", 1: "points"} for name in (*OUTPUT_NAMES, "pixel")}
     dynamic_axes.update({name: {0: "batch"} for name in info.input_names if name != "pixel"})
     if info.fixed_size is None:
         dynamic_axes.update({name: {0: "batch", 2: "height", 3: "width"} for name in info.input_names
-                             if name != "pixel"})
+                             if name not in ("pixel", "extent")})
     out.parent.mkdir(parents=True, exist_ok=True)
     with warnings.catch_warnings():
         # The TorchScript exporter is deprecated in favour of dynamo, which needs onnxscript (not installed).
@@ -201,8 +211,34 @@ def export(model: TwoStreamNet | LidarOnlyNet, out: Path, info: ModelInfo,
     onnx.save(proto, str(out))
 
 
+def on_a_larger_canvas(lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray, margin: int
+                       ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, tuple[int, int]]:
+    """One view (batch 1) at the top left of a canvas `margin` larger each way, zeros beyond, its flat pixels
+    renumbered, and its extent: what a fixed canvas gives the engine, to be labelled as the view alone."""
+    height, width = lidar.shape[2:]
+
+    def placed(x: np.ndarray) -> np.ndarray:
+        canvas = np.zeros((*x.shape[:2], height + margin, width + margin), dtype=x.dtype)
+        canvas[..., :height, :width] = x
+        return canvas
+
+    pixel = pixel // width * (width + margin) + pixel % width
+    return placed(lidar), None if rgb is None else placed(rgb), pixel, (height, width)
+
+
+def engine_labels(engine, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The engine's labels and confidence of one view; a graph that takes `extent` (format 5) is given the
+    view inside a larger canvas (on_a_larger_canvas), so that a verification checks that it labels as
+    the view alone."""
+    if not engine.takes_extent:
+        return engine.run(lidar, rgb, pixel)
+    *inputs, extent = on_a_larger_canvas(lidar, rgb, pixel, 2 * engine.info.stride)
+    return engine.run(*inputs, extent=extent)
+
+
 def verify(model: TwoStreamNet | LidarOnlyNet, path: Path, size: tuple[int, int], seed: int = 1) -> dict:
-    """ONNX Runtime against PyTorch eval mode on fresh random inputs of `size`."""
+    """ONNX Runtime against PyTorch eval mode on fresh random inputs of `size` (engine_labels)."""
     from epmf_ros.core.engine import Engine
 
     engine = Engine(path, expected_classes=model.config.classes)
@@ -210,8 +246,8 @@ def verify(model: TwoStreamNet | LidarOnlyNet, path: Path, size: tuple[int, int]
     pixel = random_pixels(*size, seed=seed)
     with torch.no_grad():
         label, confidence = InferenceNet(model).eval()(lidar, rgb, pixel[None])
-    ort_label, ort_confidence = engine.run(lidar.numpy(), None if model.kind == ModelKind.LIDAR_ONLY else rgb.numpy(),
-                                           pixel.numpy())
+    ort_label, ort_confidence = engine_labels(
+        engine, lidar.numpy(), None if model.kind == ModelKind.LIDAR_ONLY else rgb.numpy(), pixel.numpy())
     return {
         "max_abs_diff": float(np.abs(ort_confidence - confidence[0].numpy()).max()),
         "argmax_agreement": float((ort_label.astype(np.int64) == label[0].numpy()).mean()),
@@ -247,6 +283,8 @@ def run(args) -> int:
         raise InputError("give --checkpoint CKPT or --init random")
     if args.trained_on:
         extra = {**extra, "trained_on": args.trained_on}
+    if args.fixed_canvas:
+        extra = {**extra, "contract": replace(extra.get("contract", InputContract()), fixed_canvas=True)}
     info = model_info(model, fixed_size, args.opset, extra, args.preset)
     out = Path(args.out)
     # Trace at the fixed size, else at a small size that is not the verify size (dynamic shapes really work).
