@@ -4,8 +4,10 @@ one self-describing file, and its verification against PyTorch.
 The graph takes `lidar` (1, 5, h, w), except for the LiDAR-only baseline `rgb` (1, 3, h, w), both
 normalised, and `pixel` (N int64: the flat pixels row * w + col to label, one per point), and returns
 `label` (N int32: argmax of the LiDAR stream) and `confidence` (N float32: the LiDAR stream's maximum
-softmax probability). Its metadata (epmf_ros.core.model_info.ModelInfo, JSON under
-metadata_props["epmf_ros"]) carries everything the node needs besides the rig YAML.
+softmax probability); each with a leading batch dimension (format 4). Under a fixed-canvas contract it
+also takes `extent` (B, 2 int64: each view's own canvas inside the fixed one, format 5; epmf_ros.nn.extent).
+Its metadata (epmf_ros.core.model_info.ModelInfo, JSON under metadata_props["epmf_ros"]) carries everything
+the node needs besides the rig YAML.
 
 Checkpoints are dicts saved by torch.save with "model" (state_dict), "kind" and "net_config" (NetConfig
 fields) and optionally "preset", "classes", "palette", "lidar_mean", "lidar_std", "image_mean",
