@@ -1,10 +1,14 @@
-"""Shared test fixtures: paths to the repository, its configs and the real frames beside it."""
+"""Shared test fixtures: paths to the repository, its configs and the real frames beside it, and a small
+network under the authors' nuScenes contract."""
 
 from __future__ import annotations
 
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import pytest
+
+from epmf_ros.core.profiles import PROFILES
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
@@ -24,3 +28,24 @@ def artifacts_dir() -> Path:
     path = REPO / "out" / "test-artifacts"
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+@pytest.fixture(scope="session")
+def small_nuscenes_models(tmp_path_factory):
+    """One seeded small network under the authors' nuScenes contract, exported twice: for the profile's
+    variable canvases (format 4) and for a fixed canvas (format 5: the graph also takes each view's extent)."""
+    pytest.importorskip("torch")
+    from epmf_ros.nn.export import calibrated_random_model, export, model_info
+    from epmf_ros.nn.presets import preset
+
+    p = PROFILES["nuscenes-epmf"]
+    model = calibrated_random_model("epmf", preset("small", len(p.classes)), seed=0).eval()
+    extra = {**{k: v for k, v in asdict(p).items() if k in ("classes", "palette", "lidar_mean", "lidar_std",
+                                                             "feature_frame", "stride")},
+             "contract": p.contract, "image_mean": (0.0, 0.0, 0.0), "image_std": (1.0, 1.0, 1.0)}
+    folder = tmp_path_factory.mktemp("fixed")
+    paths = {}
+    for name, contract in (("variable", p.contract), ("fixed", replace(p.contract, fixed_canvas=True))):
+        paths[name] = folder / f"small_nuscenes_{name}.onnx"
+        export(model, paths[name], model_info(model, None, 17, {**extra, "contract": contract}, "small"), (64, 128))
+    return paths

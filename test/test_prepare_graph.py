@@ -4,7 +4,7 @@ on the same values, so the labels of both routes are equal too. The resize's tap
 
 from __future__ import annotations
 
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -124,27 +124,12 @@ def test_auto_paints_on_the_cpu_when_the_session_runs_there(tiny):
     assert not Engine(tiny, warmup=False).prepares
 
 
-@pytest.fixture(scope="module")
-def small_nuscenes_model(tmp_path_factory) -> Path:
-    pytest.importorskip("torch")
-    from epmf_ros.nn.export import calibrated_random_model, export, model_info
-    from epmf_ros.nn.presets import preset
-
-    p = PROFILES["nuscenes-epmf"]
-    model = calibrated_random_model("epmf", preset("small", len(p.classes)), seed=0).eval()
-    extra = {**{k: v for k, v in asdict(p).items() if k in ("classes", "palette", "lidar_mean", "lidar_std",
-                                                             "feature_frame", "stride")},
-             "contract": p.contract, "image_mean": (0.0, 0.0, 0.0), "image_std": (1.0, 1.0, 1.0)}
-    path = tmp_path_factory.mktemp("prepare") / "small_nuscenes.onnx"
-    export(model, path, model_info(model, None, 17, extra, "small"), (64, 128))
-    return path
-
-
-def test_the_engine_route_labels_the_shared_nuscenes_frame_as_the_cpu_path(realdata, small_nuscenes_model):
+def test_the_engine_route_labels_the_shared_nuscenes_frame_as_the_cpu_path(realdata, small_nuscenes_models):
     rig = load_rig(CONFIG / "nuscenes.yaml")
     frame = _nuscenes_frame(realdata, rig)
-    exact = FusionPipeline(rig, Engine(small_nuscenes_model, threads=1, warmup=False, prepare="cpu"))(frame)
-    graph = FusionPipeline(rig, Engine(small_nuscenes_model, threads=1, warmup=False, prepare="engine"))(frame)
+    model = small_nuscenes_models["variable"]
+    exact = FusionPipeline(rig, Engine(model, threads=1, warmup=False, prepare="cpu"))(frame)
+    graph = FusionPipeline(rig, Engine(model, threads=1, warmup=False, prepare="engine"))(frame)
     assert exact.seen.sum() > 10_000 and len(np.unique(exact.labels[exact.seen])) >= 4  # the net tells classes apart
     # The inputs are bit-identical; ONNX Runtime's kernels on differently allocated inputs still differ by
     # about 3e-7 in confidence here, so a near-tie may flip on another processor: the 99.99 % bound.

@@ -47,10 +47,11 @@ class BoundRunner:
             binding.bind_ortvalue_input(name, value)
         return self._labels(binding)
 
-    def run_prepared(self, preparation: Any, feeds: dict[str, np.ndarray], pixel: np.ndarray, rgb: bool
-                     ) -> list[np.ndarray]:
+    def run_prepared(self, preparation: Any, feeds: dict[str, np.ndarray], model_feeds: dict[str, np.ndarray],
+                     rgb: bool) -> list[np.ndarray]:
         """The preparation graph's session on `feeds` (core.prepare_graph), its two tensors left on its device
-        and bound as the model's inputs: the host sends the image and the points, never the canvases."""
+        and bound as the model's inputs beside `model_feeds` (pixel, and a fixed canvas's extent): the host
+        sends the image and the points, never the canvases."""
         painting = preparation.io_binding()
         for name, array in feeds.items():
             painting.bind_cpu_input(name, array)
@@ -63,7 +64,8 @@ class BoundRunner:
         binding.bind_ortvalue_input("lidar", lidar)
         if rgb:
             binding.bind_ortvalue_input("rgb", image)
-        binding.bind_cpu_input("pixel", pixel)
+        for name, array in model_feeds.items():
+            binding.bind_cpu_input(name, array)
         return self._labels(binding)
 
     def _labels(self, binding: Any) -> list[np.ndarray]:

@@ -96,7 +96,7 @@ def time_frames(pipeline: FusionPipeline, frame: Frame, frames: int, untimed: in
         views = pipeline.prepare(frame)
         pipeline.paint(views)
         prepared = time.perf_counter()
-        outputs = [pipeline.infer(v) for v in views]
+        outputs = [pipeline.infer(v) for v in views]  # each view's extent under a fixed canvas
         inferred = time.perf_counter()
         labels, confidence = merge_views(len(frame.points), [ViewLabels(v.index, *o)
                                                              for v, o in zip(views, outputs, strict=True)])
