@@ -314,3 +314,11 @@ def test_squared_norm_equals_einsum(scale):
     xyz = (np.random.default_rng(int(scale * 100)).normal(size=(200_000, 4)) * scale).astype(np.float32)
     for rows in (xyz[:, :3], np.ascontiguousarray(xyz[:, :3])):
         assert squared_norm(rows).tobytes() == np.einsum("ij,ij->i", rows, rows).tobytes()
+
+
+def test_the_pipelines_reused_memory_changes_nothing_across_clouds_of_other_sizes():
+    # FusionPipeline keeps its whole-cloud float64 arrays (geometry.Scratch) from frame to frame.
+    rig, pipeline = _pipeline("kitti", "semantickitti-pmf")
+    frame = random_frame(rig, 0)
+    for n in (len(frame.points), 50_000, 90_000, len(frame.points)):
+        _check_frame(rig, pipeline, frame.points[:n], frame.views)

@@ -19,6 +19,7 @@ from epmf_ros.core.geometry import (
     CropPolicy,
     CropWindow,
     Intrinsics,
+    Scratch,
     ViewGeometry,
     crop,
     keep_points,
@@ -159,19 +160,20 @@ def usable_points(points: np.ndarray) -> np.ndarray | None:
 
 def view_geometry(
     points: np.ndarray, view: CameraView, policy: CropPolicy, min_depth: float = 0.1,
-    xyz64: np.ndarray | None = None,
+    xyz64: np.ndarray | None = None, scratch: Scratch | None = None,
 ) -> tuple[np.ndarray, ViewGeometry]:
     """Project (Eq. 1), keep (the policy's rule) and crop (CAC, or the policy's canvas) one camera's view;
     unusable points (non-finite or absurdly far, zeroed in the returned copy) stay index-aligned and out of
     every view. `xyz64`: the points' x, y, z as float64 (N x 3), given only when every point is usable
-    (usable_points None): converted and checked once per frame for all cameras instead of once per camera."""
+    (usable_points None): converted and checked once per frame for all cameras instead of once per camera;
+    `scratch`: memory for the whole-cloud projection, reused across calls (geometry.Scratch)."""
     finite = None if xyz64 is not None else usable_points(points)  # xyz64: the caller found all usable
     if finite is not None:
         points = np.where(finite[:, None], points, np.float32(0.0))
     intrinsics = view.intrinsics
     source = points[:, :3] if xyz64 is None else xyz64
     # Arrays over the points in front of the camera only, then over those kept: no N-long temporaries.
-    front = project_front(source, view.T_cam_lidar, intrinsics, view.rectified, min_depth)
+    front = project_front(source, view.T_cam_lidar, intrinsics, view.rectified, min_depth, scratch)
     if finite is not None:
         front = front.where(finite[front.index])
     kept = keep_points(points, front, view.T_cam_lidar, intrinsics.width, intrinsics.height, policy)
@@ -279,10 +281,12 @@ def prepare_view(
     winner: PixelWinner = "nearest",
     canvases: CameraCanvases | None = None,
     xyz64: np.ndarray | None = None,
+    scratch: Scratch | None = None,
 ) -> ModelInputs:
-    """Project (Eq. 1), crop (CAC) and build the two input tensors for one camera; `resize`, `depth_origin`
-    and `winner` as ViewRules (a model's input contract) say. `canvases`: this camera's tensors of the last
-    frame, reused where nobody holds them any more (epmf_ros.core.canvases); `xyz64` as view_geometry's."""
+    """Project (Eq. 1), crop (CAC) and gather what the two input tensors of one camera are painted from (they
+    are painted on first use); `resize`, `depth_origin` and `winner` as ViewRules (a model's input contract)
+    say. `canvases`: this camera's tensors of the last frame, reused where nobody holds them any more
+    (epmf_ros.core.canvases); `xyz64` and `scratch` as view_geometry's."""
     intrinsics = view.intrinsics
     if view.image is not None:
         if view.image.ndim != 3 or view.image.shape[2] != 3:
@@ -296,7 +300,7 @@ def prepare_view(
     image = view.image
     if tuple(resize) != (1.0, 1.0):
         view = replace(view, image=None, intrinsics=resized_intrinsics(intrinsics, resize, view.name))
-    points, geometry = view_geometry(points, view, policy, min_depth, xyz64)
+    points, geometry = view_geometry(points, view, policy, min_depth, xyz64, scratch)
     coords = None
     if camera_frame_features:
         coords = camera_frame_xyz(points, geometry.index, view.T_cam_lidar)
@@ -407,6 +411,7 @@ class FusionPipeline:
         self.camera_frame_features = first.camera_frame_features
         self.canvases = {name: CameraCanvases() for name in rig.camera_names}
         self.reported_outside: set[str] = set()  # cameras whose points fell outside their fixed canvas
+        self.scratch = Scratch()  # the whole-cloud float64 arrays, reused frame to frame
         self.fixed_canvas = info.contract.fixed_canvas  # the engine is told each view's own canvas
 
     def prepare_view(self, points: np.ndarray, view: CameraView, xyz64: np.ndarray | None = None) -> ModelInputs:
@@ -417,7 +422,7 @@ class FusionPipeline:
             raise InputError(f"camera {view.name} is not a camera of the rig {self.rig.source}")
         inputs = prepare_view(points, view, rules.policy, self.normalization, self.rig.min_depth,
                               rules.camera_frame_features, rules.resize, rules.depth_origin, rules.winner,
-                              self.canvases[view.name], xyz64)
+                              self.canvases[view.name], xyz64, self.scratch)
         if inputs.outside and view.name not in self.reported_outside:
             self.reported_outside.add(view.name)  # once per camera: a changed calibration repeats every frame
             logging.getLogger(__name__).warning(
@@ -429,7 +434,9 @@ class FusionPipeline:
         """Every present camera's inputs, in the rig's camera order. One thread: on the shared 2-core machine
         (load 7) preparing the cameras side by side in threads was slower, not faster."""
         points = validate_points(frame.points)
-        xyz64 = xyz_float64(points) if usable_points(points) is None else None
+        xyz64 = None
+        if usable_points(points) is None:
+            xyz64 = xyz_float64(points, out=self.scratch.array("xyz", len(points)))
         return [
             self.prepare_view(points, view, xyz64)
             for name in self.rig.camera_names

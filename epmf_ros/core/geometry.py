@@ -131,11 +131,28 @@ def lidar_to_pixel_matrix(T_cam_lidar: np.ndarray, intrinsics: Intrinsics) -> np
     return intrinsics.P @ homogeneous(intrinsics.R) @ T_cam_lidar
 
 
-def xyz_float64(points: np.ndarray, index: np.ndarray | None = None) -> np.ndarray:
-    """x, y, z of the points (rows `index`, else all) as a contiguous k x 3 float64 array, the exact values
-    of the float32 ones. Column by column: numpy copies an N x 3 block with a loop per 3-value row, 4x slower."""
+class Scratch:
+    """k x 3 float64 arrays reused from frame to frame for the whole-cloud steps (x, y, z as float64 and their
+    projection): a fresh 120,000 x 3 one is 2.9 MB of page faults each time, 0.4-0.7 ms of a 4 ms KITTI
+    frame. Whatever a step returns is a copy (gathers of the points it keeps), never one of these."""
+
+    def __init__(self) -> None:
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def array(self, name: str, rows: int) -> np.ndarray:
+        """A rows x 3 float64 array of any content, the same memory as last time where it fits."""
+        array = self._arrays.get(name)
+        if array is None or len(array) < rows:
+            array = self._arrays[name] = np.empty((rows, 3))
+        return array[:rows]
+
+
+def xyz_float64(points: np.ndarray, index: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
+    """x, y, z of the points (rows `index`, else all) as a contiguous k x 3 float64 array (`out`, else a
+    fresh one), the exact values of the float32 ones. Column by column: numpy copies an N x 3 block with a
+    loop per 3-value row, 4x slower."""
     rows = points if index is None else points.take(index, axis=0)
-    out = np.empty((len(rows), 3))
+    out = np.empty((len(rows), 3)) if out is None else out
     for c in range(3):
         out[:, c] = rows[:, c]
     return out
@@ -166,16 +183,17 @@ class ViewPoints:
         return ViewPoints(self.index.take(index), self.u.take(index), self.v.take(index))
 
 
-def _homogeneous_pixels(xyz: np.ndarray, T_cam_lidar: np.ndarray, intrinsics: Intrinsics, rectified: bool
-                        ) -> np.ndarray:
-    """N x 3 float64 (u w, v w, w) of a camera without distortion to apply (Eq. 1)."""
+def _homogeneous_pixels(xyz: np.ndarray, T_cam_lidar: np.ndarray, intrinsics: Intrinsics, rectified: bool,
+                        out: np.ndarray | None = None) -> np.ndarray:
+    """N x 3 float64 (u w, v w, w) of a camera without distortion to apply (Eq. 1), into `out` if given."""
     M = lidar_to_pixel_matrix(T_cam_lidar, intrinsics) if rectified else intrinsics.K @ T_cam_lidar[:3]
     # One fused affine transform per point (OpenCV): no copy beyond x, y, z and no BLAS threads.
     # In float64, as the authors compute it: float32's relative error (~1e-7, 1e-4 px) moves a point that
     # lies a hair left of a pixel boundary into the next pixel (three points of the shared nuScenes frame).
     # Only x, y, z are converted: OpenCV's transform of 4-channel float64 was 4x slower than of 3.
     source = xyz if xyz.dtype == np.float64 and xyz.shape[1] == 3 and xyz.flags.c_contiguous else xyz_float64(xyz)
-    return cv2.transform(source.reshape(-1, 1, 3), M).reshape(-1, 3)  # Eq. (1)
+    dst = None if out is None else out.reshape(-1, 1, 3)
+    return cv2.transform(source.reshape(-1, 1, 3), M, dst=dst).reshape(-1, 3)  # Eq. (1)
 
 
 def _undistorted(rectified: bool, intrinsics: Intrinsics) -> bool:
@@ -222,15 +240,17 @@ def project_front(
     intrinsics: Intrinsics,
     rectified: bool = True,
     min_depth: float = 0.1,
+    scratch: Scratch | None = None,
 ) -> ViewPoints:
     """project_points' u and v of the points in front of the camera (depth > min_depth), bit for bit, and
-    nothing of the others."""
+    nothing of the others; the projection of every point goes into `scratch`'s memory if given."""
     xyz = np.asarray(xyz)
     if not _undistorted(rectified, intrinsics):
         projection = _project_distorted(xyz, T_cam_lidar, intrinsics, min_depth)
         front = np.flatnonzero(projection.in_front)
         return ViewPoints(front, projection.u[front], projection.v[front])
-    p = _homogeneous_pixels(xyz, T_cam_lidar, intrinsics, rectified)
+    out = None if scratch is None else scratch.array("projection", len(xyz))
+    p = _homogeneous_pixels(xyz, T_cam_lidar, intrinsics, rectified, out)
     return _divide(p, np.flatnonzero(p[:, 2] > min_depth))
 
 

@@ -74,6 +74,20 @@ class GraphOnThisCpu:
         self.sessions[key].run(OUTPUT_NAMES, feeds)
 
 
+def graph_on_this_cpu(pipeline: FusionPipeline, rig: Rig, frames: int) -> list[float]:
+    """Seconds per frame of the preparation graphs painting every view of the same random frames."""
+    graph, seconds = GraphOnThisCpu(), []
+    for i in range(frames + WARMUP_FRAMES):
+        views = pipeline.prepare(random_frame(rig, seed=i))
+        feeds = [preparation_feeds(view.canvas) for view in views]
+        start = time.perf_counter()
+        for view, (resize, inputs) in zip(views, feeds, strict=True):
+            graph.paint(view.canvas, resize, inputs)
+        if i >= WARMUP_FRAMES:
+            seconds.append(time.perf_counter() - start)
+    return seconds
+
+
 def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name: str | None = None,
             fixed_canvas: bool = False, prepare: str = "cpu") -> dict:
     """Seconds of the host's work per frame over `frames` random frames after WARMUP_FRAMES, `prepare` as the
@@ -94,24 +108,16 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
     pipeline = FusionPipeline(rig, ContractOnly(info))
     load_before = os.getloadavg()[0]
     seconds, cpu_seconds, shapes, points = [], [], {name: Counter() for name in rig.camera_names}, 0
-    graph, graph_seconds = GraphOnThisCpu(), []
     for i in range(frames + WARMUP_FRAMES):
         frame = random_frame(rig, seed=i)
         start, cpu_start = time.perf_counter(), time.process_time()
         views = pipeline.prepare(frame)
         if prepare == "cpu":
             pipeline.paint(views)
-            painted = []
         else:
-            painted = [preparation_feeds(view.canvas) for view in views]
+            for view in views:
+                preparation_feeds(view.canvas)
         elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu_start
-        if prepare == "engine" and i >= WARMUP_FRAMES - 1:  # the first graph runs allocate: warm them too
-            graph_start = time.perf_counter()
-            for view, (resize, feeds) in zip(views, painted, strict=True):
-                graph.paint(view.canvas, resize, feeds)
-            if i >= WARMUP_FRAMES:
-                graph_seconds.append(time.perf_counter() - graph_start)
-        del painted
         if i < WARMUP_FRAMES:
             continue
         seconds.append(elapsed)
@@ -119,6 +125,9 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
         points = len(frame.points)
         for view in views:
             shapes[view.camera][f"{view.window.height} x {view.window.width}"] += 1
+    # The graph apart, on the same frames: on a vehicle it runs on the accelerator, not between the host's
+    # frames, where its megabytes of temporaries would evict what the host's next frame works on.
+    graph_seconds = graph_on_this_cpu(pipeline, rig, frames) if prepare == "engine" else []
     ms = np.asarray(seconds) * 1000
     extra = {"graph_p50_ms": round(float(np.median(graph_seconds)) * 1000, 2)} if graph_seconds else {}
     return {
