@@ -1,5 +1,6 @@
-"""core: what a frame flows through, from sensor arrays to per-point labels (numpy, OpenCV, ONNX Runtime),
-and the facts it needs (the rig, the model's input contract, label sets, time).
+"""core: what a frame flows through, from sensor arrays to per-point labels (numpy, OpenCV, ONNX Runtime, and
+onnx to build the engine's own preparation graph), and the facts it needs (the rig, the model's input
+contract, label sets, time).
 
 Imports base only. Never rclpy, rosbags or torch: the node, the evaluator and training all call into it.
 """
