@@ -2,10 +2,11 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, crop_image, lidar_image, normalize_lidar
+from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, crop_image, lidar_image
 from epmf_ros.core.frame import CameraView
 from epmf_ros.core.fusion import Normalization, ViewLabels, merge_views, prepare_view
 from epmf_ros.core.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, project_points
+from epmf_ros.core.view_canvas import ViewCanvas, lidar_tensor
 
 from .test_geometry import CAMERA, T_AXES
 
@@ -30,7 +31,10 @@ def test_nearest_point_wins_its_pixel():
 def test_normalisation_leaves_empty_pixels_zero():
     points = np.array([[10, 0, 0, 1.0]], dtype=np.float32)
     image = lidar_image(points, geometry_of([0], [0]))
-    out = normalize_lidar(image, np.array([1.0, 2, 3, 4, 5]), np.array([2.0, 2, 2, 2, 2]))
+    norm = Normalization(lidar_mean=np.array([1.0, 2, 3, 4, 5]), lidar_std=np.array([2.0, 2, 2, 2, 2]))
+    canvas = ViewCanvas(window=CropWindow(0, 0, 4, 6), content=None, lidar_target=image.target,
+                        lidar_values=image.values, image=None, image_size=(4, 6), normalization=norm)
+    out = lidar_tensor(canvas)[0]
     assert np.allclose(out[:, 0, 0], [4.5, 4, -1.5, -2, -2])
     assert np.count_nonzero(out[:, 1:, :]) == 0 and np.count_nonzero(out[:, 0, 1:]) == 0
 

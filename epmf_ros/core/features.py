@@ -127,15 +127,6 @@ def _pixel_order(pixel: np.ndarray, rng: np.ndarray, winner: PixelWinner, pixels
     return ((n - 1) - order if last else order), sorted_pixel
 
 
-def normalize_lidar(image: LidarImage, mean: np.ndarray, std: np.ndarray, out: np.ndarray | None = None
-                    ) -> np.ndarray:
-    """The standardised 5 x h x w tensor; empty pixels stay exactly 0 (Sec. 3.1 zero-initialises them).
-    `out`: a zeroed 5 x h x w float32 canvas to write into (epmf_ros.core.canvases), else a fresh one."""
-    dense = np.zeros((5, image.height, image.width), dtype=np.float32) if out is None else out
-    dense.reshape(5, -1)[:, image.target] = standardized(image.values, mean, std).T
-    return dense
-
-
 def standardized(values: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
     """M x 5 raw (d, x, y, z, r) values standardised by the model's LiDAR statistics, float32."""
     return (values - np.asarray(mean, dtype=np.float32)) / np.asarray(std, dtype=np.float32)
