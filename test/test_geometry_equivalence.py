@@ -18,7 +18,6 @@ from epmf_ros.core.geometry import (
     CropPolicy,
     CropWindow,
     ViewGeometry,
-    _cover,
     crop_window,
     flat_pixel,
     in_sector,
@@ -27,6 +26,7 @@ from epmf_ros.core.geometry import (
     place_in_canvas,
     project_points,
 )
+from epmf_ros.core.geometry.windows import _cover
 from epmf_ros.core.model_info import InputContract
 from epmf_ros.core.profiles import PROFILES, profile_info
 from epmf_ros.core.rig import load_rig
