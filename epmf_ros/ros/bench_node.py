@@ -270,19 +270,23 @@ def _number(value: str | None) -> int | float | str | None:
     return value
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmark and print its figures (one JSON object with --json); 2 with one line for bad input."""
-    parser = argparse.ArgumentParser(prog="bench_node", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rig", required=True, type=Path, help="rig YAML (its cameras need intrinsics)")
-    parser.add_argument("--model", type=Path, help="ONNX model (default: the rig's model.path)")
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The benchmark's flags, on `epmf bench node` and on this module run as a script."""
+    parser.add_argument("--rig", required=True, type=Path, metavar="RIG.yaml",
+                        help="rig YAML (its cameras need intrinsics)")
+    parser.add_argument("--model", default=None, type=Path, metavar="MODEL.onnx",
+                        help="default: the rig's model.path")
     parser.add_argument("--rate", type=float, default=10.0, help="input rate in Hz (default 10)")
     parser.add_argument("--seconds", type=float, default=20.0, help="seconds to publish for (default 20)")
-    parser.add_argument("--threads", type=int, help="ONNX Runtime threads (default: the rig's)")
+    parser.add_argument("--threads", type=int, default=None, help="ONNX Runtime threads (default: the rig's)")
     parser.add_argument("--default-transports", action="store_true",
                         help="Fast DDS's default transports instead of config/fastdds_large_messages.xml")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    args = parser.parse_args(argv)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run the benchmark and print its figures (one JSON object with --json); 2 with one line for bad
+    input."""
     try:
         result = run(args.rig, args.model, args.rate, args.seconds, args.threads, not args.default_transports)
     except InputError as error:
@@ -297,5 +301,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
-
+    script = argparse.ArgumentParser(prog="bench_node", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(script)
+    sys.exit(main(script.parse_args()))
