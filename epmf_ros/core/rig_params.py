@@ -3,7 +3,8 @@
 `RIG_PARAMETERS` and `CAMERA_PARAMETERS` are the one source. `ParamValues` reads flat parameter values
 (dotted names) against them, so the rig parser takes every default, type check and bound from the table;
 the node builds its ROS parameter descriptors from the same entries (`epmf_ros/ros/parameters.py`), and
-the dataclasses of `rig.py` take their defaults through `default_of`.
+the dataclasses of `rig/model.py` take their defaults through `default_of` and `default_provider_options`.
+`is_ros_own` tells rclpy's own parameters from the rig's.
 """
 
 from __future__ import annotations
@@ -19,8 +20,10 @@ from epmf_ros.core.labels import CLASS_NAMES
 
 NODE_NAME = "segmenter"
 # rclpy's own parameters, declared by every node: not the rig's, and skipped where a rig file holds them
-# (a `ros2 param dump` of the node does).
-ROS_OWN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+# (a `ros2 param dump` of the node does). Ask `is_ros_own`, which knows rclpy's QoS overrides too.
+_ROS_OWN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+# rclpy's QoSOverridingOptions: `qos_overrides.<topic>.<publisher|subscription>.<policy>`, any topic.
+QOS_OVERRIDES = "qos_overrides."
 # The largest image a CameraInfo may declare (`input.max_image_pixels`): the CAC window and the feature images
 # are sized from it, so a message claiming 40000 x 40000 must not get that far.
 MAX_IMAGE_PIXELS = 4096 * 4096
@@ -59,7 +62,14 @@ class ParamSpec:
     # Settable on a running node (`ros2 param set`), applied from the next frame; every other parameter is
     # read once, at start (or at configure), and a set is refused with the reason.
     live: bool = False
+    # A live entry: the attribute of the Rig (a camera entry: of its Camera) that its value sets, dotted into
+    # nested settings (`sync.slop` is Rig.sync.slop), so `rig.live.with_live_values` needs no list of its own.
+    attribute: str = ""
     choices: tuple[str, ...] = ()  # the closed set a string must be one of; empty: any string
+
+    def __post_init__(self) -> None:
+        if self.live and not self.attribute:  # a new live entry fails here, not with a set on a running node
+            raise ValueError(f"{self.name}: a live parameter names the Rig attribute it sets")
 
 
 RIG_PARAMETERS: tuple[ParamSpec, ...] = (
@@ -117,20 +127,20 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("classes", Kind.STRING_ARRAY, list(CLASS_NAMES), "training class names; index 0 is unlabelled"),
     ParamSpec("sync.queue_size", Kind.INTEGER, 10, "messages kept per topic while waiting for a match", minimum=1),
     ParamSpec("sync.slop", Kind.DOUBLE, 0.05, "largest stamp difference (s) between a cloud and an image",
-              minimum=0.0, maximum=1.0, live=True),
+              minimum=0.0, maximum=1.0, live=True, attribute="sync.slop"),
     ParamSpec("sync.camera_timeout", Kind.DOUBLE, 0.5,
               "a camera silent this long (s) is fused with a blank image and the frame flagged degraded",
-              minimum=0.0, live=True),
+              minimum=0.0, live=True, attribute="sync.camera_timeout"),
     ParamSpec("sync.lidar_timeout", Kind.DOUBLE, 1.0, "warn when no cloud arrived for this long (s)", minimum=0.0,
-              live=True),
+              live=True, attribute="sync.lidar_timeout"),
     ParamSpec("output.topic", Kind.STRING, "~/labels", "labelled PointCloud2 topic"),
     ParamSpec("output.overlay", Kind.BOOL, False, "also publish one overlay Image per camera (~/overlay/<name>)",
-              live=True),
+              live=True, attribute="overlay"),
     ParamSpec("output.max_pending", Kind.INTEGER, 1,
               "frames waiting for inference; older ones are dropped (1: always the newest, the least latency)",
-              minimum=1, live=True),
+              minimum=1, live=True, attribute="max_pending"),
     ParamSpec("diagnostics.period", Kind.DOUBLE, 1.0, "seconds between /diagnostics messages", minimum=0.01,
-              live=True),
+              live=True, attribute="diagnostics_period"),
     ParamSpec("ego_motion.topic", Kind.STRING, "",
               "nav_msgs/Odometry of the vehicle pose in a fixed frame; when set, each camera's T_cam_lidar is "
               "formed at the camera's stamp (ego-motion compensation); empty: the static extrinsics"),
@@ -152,7 +162,7 @@ CAMERA_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("rotation", Kind.DOUBLE_ARRAY, None, "LiDAR-to-camera rotation quaternion [x, y, z, w]"),
     ParamSpec("rectified", Kind.BOOL, True, "the image is rectified (use P . R); else K and D are applied"),
     ParamSpec("time_offset", Kind.DOUBLE, 0.0, "added to the image stamp before matching it with a cloud (s)",
-              live=True),
+              live=True, attribute="time_offset"),
     ParamSpec("intrinsics.width", Kind.INTEGER, None, "image width, for offline use (CameraInfo wins live)"),
     ParamSpec("intrinsics.height", Kind.INTEGER, None, "image height, for offline use"),
     ParamSpec("intrinsics.K", Kind.DOUBLE_ARRAY, None, "3x3 camera matrix, row-major"),
@@ -169,6 +179,26 @@ def parameter_specs(camera_names: list[str] | tuple[str, ...]) -> list[ParamSpec
     for name in camera_names:
         specs += [replace(spec, name=f"camera.{name}.{spec.name}") for spec in CAMERA_PARAMETERS]
     return specs
+
+
+def is_ros_own(name: str) -> bool:
+    """Whether a parameter is rclpy's own (`use_sim_time`, a `qos_overrides.` entry), not the rig's: the rig
+    parser, the node's given values and its on-set check all skip these."""
+    return name in _ROS_OWN_PARAMETERS or name.startswith(QOS_OVERRIDES)
+
+
+def provider_option_specs() -> list[tuple[str, str, ParamSpec]]:
+    """(provider, option, entry) of every `model.provider_options.<provider>.<option>` entry of the table."""
+    return [(*spec.name[len(PROVIDER_OPTIONS):].split(".", 1), spec)
+            for spec in RIG_PARAMETERS if spec.name.startswith(PROVIDER_OPTIONS)]
+
+
+def default_provider_options() -> dict[str, dict[str, Any]]:
+    """provider -> ONNX Runtime option -> the table's default: a Rig's provider options when none is given."""
+    options: dict[str, dict[str, Any]] = {}
+    for provider, option, spec in provider_option_specs():
+        options.setdefault(provider, {})[option] = spec.default
+    return options
 
 
 def default_of(name: str, camera: bool = False) -> Any:

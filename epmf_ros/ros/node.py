@@ -43,7 +43,7 @@ from epmf_ros.ros.diagnostics import NodeCounts, diagnostic_values
 from epmf_ros.ros.frames import assemble, camera_intrinsics, make_sync
 from epmf_ros.ros.msgs.pointcloud import stamp_ns
 from epmf_ros.ros.outputs import Palette, labelled_cloud, overlay_image
-from epmf_ros.ros.parameters import ROS_OWN_PARAMETERS, declare, given_parameters, refusal
+from epmf_ros.ros.parameters import declare, given_parameters, is_ros_own, refusal
 from epmf_ros.ros.startup import FirstInterruptOnly, check_params_files, init_quietly, params_file, usage_exit
 from epmf_ros.ros.throttle import Throttle
 
@@ -239,7 +239,7 @@ class Segmenter(Node):
         """The one on-set callback: each value against the table (type, range, live or read-only)."""
         specs = {spec.name: spec for spec in parameter_specs(self.rig.camera_names)} if self.rig else {}
         for parameter in parameters:
-            if self.rig is None and parameter.name not in ROS_OWN_PARAMETERS:
+            if self.rig is None and not is_ros_own(parameter.name):
                 return SetParametersResult(successful=True)  # unconfigured: values read at configure
             reason = refusal(specs, parameter.name, parameter.value)
             if reason:
@@ -248,7 +248,7 @@ class Segmenter(Node):
 
     def _apply_set(self, parameters: list[Parameter]) -> None:
         """After a set was accepted: the new values in force from the next frame, logged once."""
-        changes = {p.name: p.value for p in parameters if p.name not in ROS_OWN_PARAMETERS}
+        changes = {p.name: p.value for p in parameters if not is_ros_own(p.name)}
         if not changes or self.rig is None:
             return
         rig = self.rig = with_live_values(self.rig, changes)

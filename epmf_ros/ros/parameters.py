@@ -17,7 +17,7 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.parameter import Parameter
 
 from epmf_ros.base.errors import InputError
-from epmf_ros.core.rig_params import ROS_OWN_PARAMETERS, Kind, ParamSpec, ParamValues
+from epmf_ros.core.rig_params import Kind, ParamSpec, ParamValues, is_ros_own
 
 PARAMETER_TYPES = {
     Kind.STRING: ParameterType.PARAMETER_STRING,
@@ -75,7 +75,7 @@ def given_parameters(node: Any) -> dict[str, Any]:
     """The values the node was started with (params files, -p), for a node created with
     `automatically_declare_parameters_from_overrides=True`, which declares each of them as it is given."""
     names = node.list_parameters([], 0).names
-    return {name: plain(node.get_parameter(name).value) for name in names if name not in ROS_OWN_PARAMETERS}
+    return {name: plain(node.get_parameter(name).value) for name in names if not is_ros_own(name)}
 
 
 def declare(node: Any, specs: list[ParamSpec], given: dict[str, Any]) -> None:
@@ -95,7 +95,7 @@ def refusal(specs: dict[str, ParamSpec], name: str, value: Any) -> str | None:
     type and range for a live entry; a read-only one says to restart."""
     spec = specs.get(name)
     if spec is None:
-        return None  # rclpy's own (use_sim_time): rclpy checks those
+        return None  # rclpy's own (use_sim_time, qos_overrides.*): rclpy checks those
     if not spec.live:
         return f"{name} is read-only on a running node: restart it with the new rig file"
     source = "set"
