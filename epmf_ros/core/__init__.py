@@ -1,6 +1,7 @@
 """core: what a frame flows through, from sensor arrays to per-point labels (numpy, OpenCV, ONNX Runtime, and
 onnx to build the engine's own preparation graph), and the facts it needs (the rig, the model's input
-contract, label sets, time).
+contract, label sets, time). The rig is a package of its own, `rig/`, read against the table in
+`rig_params.py`.
 
 Imports base only. Never rclpy, rosbags or torch: the node, the evaluator and training all call into it.
 """

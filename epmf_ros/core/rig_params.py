@@ -258,7 +258,8 @@ class ParamValues:
             return None
         if len(value) != shape[0] * shape[1]:
             raise InputError(
-                f"{self.source}: {key}: expected a {shape[0]}x{shape[1]} matrix ({shape[0] * shape[1]} values), "
+                f"{self.source}: {key}: expected a {shape[0]}x{shape[1]} matrix "
+                f"({shape[0] * shape[1]} values), "
                 f"got {len(value)} values"
             )
         return np.array(value, dtype=np.float64).reshape(shape)
@@ -290,7 +291,8 @@ class ParamValues:
         return value
 
     def _bounded(self, spec: ParamSpec, value: int | float) -> int | float:
-        # Says the bound the value misses, as `ros2 param set` answers: "sync.slop: 2.0 is above the maximum 1.0".
+        # Says the bound the value misses, as `ros2 param set` answers:
+        # "sync.slop: 2.0 is above the maximum 1.0".
         if spec.minimum is not None and value < spec.minimum:
             raise InputError(f"{self.source}: {spec.name}: {value!r} is below the minimum {spec.minimum}")
         if spec.maximum is not None and value > spec.maximum:

@@ -51,13 +51,16 @@ def camera_extrinsic(get: ParamValues, name: str) -> np.ndarray:
         if len(matrix) != 16:
             raise InputError(f"{get.source}: {key}T_cam_lidar: expected 16 values (4x4 row-major), "
                              f"got {len(matrix)}")
-        return check_rigid(np.array(matrix, dtype=np.float64).reshape(4, 4), f"{get.source}: {key}T_cam_lidar")
+        T = np.array(matrix, dtype=np.float64).reshape(4, 4)
+        return check_rigid(T, f"{get.source}: {key}T_cam_lidar")
     if translation is None or rotation is None:
-        raise InputError(f"{get.source}: camera {name}: no extrinsics (T_cam_lidar, or translation + rotation)")
+        raise InputError(f"{get.source}: camera {name}: no extrinsics "
+                         "(T_cam_lidar, or translation + rotation)")
     if len(translation) != 3:
         raise InputError(f"{get.source}: {key}translation: expected 3 values, got {len(translation)}")
     if len(rotation) != 4:
-        raise InputError(f"{get.source}: {key}rotation: expected a quaternion [x, y, z, w], got {len(rotation)}")
+        raise InputError(f"{get.source}: {key}rotation: expected a quaternion [x, y, z, w], "
+                         f"got {len(rotation)}")
     norm = float(np.linalg.norm(rotation))
     if abs(norm - 1.0) > 1e-3:
         raise InputError(f"{get.source}: {key}rotation: quaternion norm is {norm:.4f}, not 1")

@@ -17,7 +17,8 @@ T = TypeVar("T")
 
 
 def live_entries(camera_names: tuple[str, ...] | list[str]) -> dict[str, tuple[str | None, ParamSpec]]:
-    """Every live key of a rig with these cameras -> (its camera's name, None for the rig's own; its entry)."""
+    """Every live key of a rig with these cameras -> (its camera's name, None for the rig's own entries;
+    the entry)."""
     entries: dict[str, tuple[str | None, ParamSpec]] = {
         spec.name: (None, spec) for spec in rig_params.RIG_PARAMETERS if spec.live}
     for name in camera_names:

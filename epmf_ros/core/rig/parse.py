@@ -82,7 +82,8 @@ def provider_options_of(get: ParamValues, base_dir: Path | None = None) -> dict[
     options: dict[str, dict[str, Any]] = {}
     for provider, option, spec in provider_option_specs():
         value = get.value(spec.name)
-        if option == "trt_engine_cache_path" and value and base_dir is not None and not Path(value).is_absolute():
+        is_folder = option == "trt_engine_cache_path" and bool(value)
+        if is_folder and base_dir is not None and not Path(value).is_absolute():
             value = str((base_dir / value).resolve())
         options.setdefault(provider, {})[option] = value
     return options
@@ -102,7 +103,8 @@ def _crop(get: ParamValues) -> CropPolicy:
         raise InputError(f"{get.source}: crop.size: expected [height, width], got {size}")
     stride = get.value("crop.stride")
     if size != [0, 0] and (size[0] % stride or size[1] % stride or 0 in size):
-        raise InputError(f"{get.source}: crop.size: {size} is not a positive multiple of crop.stride {stride}")
+        raise InputError(f"{get.source}: crop.size: {size} is not a positive multiple of "
+                         f"crop.stride {stride}")
     return CropPolicy(stride=stride, size=None if size == [0, 0] else (size[0], size[1]),
                       extend_above=get.value("crop.extend_above"))
 
