@@ -84,6 +84,25 @@ def test_a_refused_set_says_why_and_an_accepted_one_acts_on_the_next_frame(node)
     assert process.poll() is None
 
 
+def test_rclpy_qos_overrides_in_the_params_file_do_not_stop_the_start(node, tmp_path):
+    """rclpy's own `qos_overrides.<topic>.<endpoint>.<policy>` parameters (QoSOverridingOptions) were refused
+    at start as unknown rig keys (issue 33, defect 10)."""
+    folder = node[4]
+    document = yaml.safe_load((folder / "rig.yaml").read_text())
+    params = document["segmenter"]["ros__parameters"]
+    params["model.path"] = str(folder / "small.onnx")
+    params["qos_overrides"] = {"/points": {"subscription": {"depth": 5}},
+                               "/segmenter/labels": {"publisher": {"reliability": "reliable"}}}
+    rig_file = tmp_path / "rig.yaml"
+    rig_file.write_text(yaml.safe_dump(document))
+    log = tmp_path / "segmenter.log"
+    process = nc.start([str(SEGMENTER), "--ros-args", "--params-file", str(rig_file)], log, nc.random_domain())
+    try:
+        assert nc.wait_for_log(log, "segmenting", 60, process), log.read_text()
+    finally:
+        stop(process)
+
+
 def test_a_dump_starts_the_same_node_again(node, tmp_path):
     """`ros2 param dump /segmenter > dump.yaml`, restart with `--params-file dump.yaml`, dump again: equal.
     The dump lies in another folder than the rig: model.path is dumped resolved."""

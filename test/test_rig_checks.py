@@ -9,7 +9,8 @@ import yaml
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.core import rig_params
-from epmf_ros.core.rig import check_rigid, flatten, is_ros_own, rig_from_parameters, with_live_values
+from epmf_ros.core.rig import check_rigid, flatten, is_ros_own, load_rig, rig_from_parameters
+from epmf_ros.core.rig.live import with_live_values
 from epmf_ros.core.rig_params import Kind
 
 from .conftest import CONFIG
@@ -49,7 +50,8 @@ def test_the_rigid_check_is_public_for_every_caller():
     T[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]  # a quarter turn about z
     T[:3, 3] = [0.2, -0.1, 1.5]
     assert check_rigid(T, "tf lidar->camera") is T
-    with pytest.raises(InputError, match=r"^tf lidar->camera: is a reflection \(determinant -1.0\), not a rotation$"):
+    reflection = r"^tf lidar->camera: is a reflection \(determinant -1.0\), not a rotation$"
+    with pytest.raises(InputError, match=reflection):
         check_rigid(MIRROR, "tf lidar->camera")
     with pytest.raises(InputError, match=r"^tf: expected a 4x4 matrix, got shape \(3, 3\)$"):
         check_rigid(np.eye(3), "tf")
@@ -61,7 +63,7 @@ def test_rclpy_own_parameters_are_an_exact_set_and_the_qos_overrides_prefix():
     assert is_ros_own("use_sim_time") and is_ros_own("start_type_description_service")
     assert is_ros_own("qos_overrides./sim/lidar/points.subscription.depth")
     assert is_ros_own("qos_overrides./segmenter/labels.publisher.durability")
-    assert not is_ros_own("qos_overrides") and not is_ros_own("use_sim_time.x") and not is_ros_own("sync.slop")
+    assert not any(is_ros_own(name) for name in ["qos_overrides", "use_sim_time.x", "sync.slop"])
 
 
 @pytest.mark.parametrize("name", ["synthetic", "kitti"])
@@ -74,6 +76,14 @@ def test_rclpy_qos_overrides_are_not_the_rigs_unknown_keys(name):
     assert rig.lidar_topic == plain.lidar_topic == topic
     with pytest.raises(InputError, match="qos_override./x.depth: unknown key"):  # a typo is still refused
         rig_from_parameters({**values, "qos_override./x.depth": 5})
+
+
+def test_a_rig_file_with_rclpy_qos_overrides_loads(tmp_path):
+    document = yaml.safe_load((CONFIG / "kitti.yaml").read_text())
+    params = document["segmenter"]["ros__parameters"]
+    params["qos_overrides"] = {params["lidar"]["topic"]: {"subscription": {"depth": 5}}}
+    (tmp_path / "kitti.yaml").write_text(yaml.safe_dump(document))
+    assert load_rig(tmp_path / "kitti.yaml").lidar_topic == "/kitti/velo/pointcloud"
 
 
 def test_the_node_skips_rclpy_qos_overrides_among_the_given_values():
