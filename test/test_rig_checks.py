@@ -152,3 +152,5 @@ def test_a_table_entry_made_live_is_applied_with_no_other_change(monkeypatch):
     monkeypatch.setattr(rig_params, "RIG_PARAMETERS", made_live)
     rig = rig_from_parameters(rig_values("synthetic"))
     assert with_live_values(rig, {"sync.queue_size": 3}).sync.queue_size == 3
+    with pytest.raises(ValueError, match="sync.queue_size: a live parameter names the Rig attribute it sets"):
+        replace(made_live[0], name="sync.queue_size", live=True, attribute="")  # fails at import, not at a set
