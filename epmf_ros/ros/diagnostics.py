@@ -1,17 +1,26 @@
-"""The node's counts and its /diagnostics key-value pairs (README.md, "/diagnostics", lists the keys).
+"""The node's counts, its recent history, its /diagnostics key-value pairs (README.md, "/diagnostics", lists
+the keys) and its one level: how it is doing now.
 
 Kept apart from the node so that what it reports reads as one table: namespaced keys without spaces or
-units, rates in Hz, latencies in ms, counts since start.
+units, rates in Hz, latencies in ms, counts since start. Processing-time diagnostics (time per stage) belong
+in NodeStats beside `pipeline_times`, and their keys in `diagnostic_values`.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
+from epmf_ros.base.system import NS_PER_S
 from epmf_ros.core.sync import SyncStats
+from epmf_ros.ros.parts import Part
+
+LATENCY_WINDOW = 500  # frames the latency percentiles are taken over
 
 
 @dataclass
@@ -59,3 +68,81 @@ def percentiles(seconds: deque[float]) -> tuple[float, float]:
         return float("nan"), float("nan")
     p50, p99 = np.percentile(np.array(seconds) * 1000, [50, 99])
     return float(p50), float(p99)
+
+
+def _latency_window() -> deque[float]:
+    return deque(maxlen=LATENCY_WINDOW)
+
+
+@dataclass
+class NodeStats(Part):
+    """The counts since configure, and what happened recently, by the node's clock (ROS ns)."""
+
+    counts: NodeCounts = field(default_factory=NodeCounts)
+    degraded_at: deque[int] = field(default_factory=deque)  # ROS times of recent degraded frames
+    arrivals: dict[str, deque[int]] = field(default_factory=dict)  # ROS arrival times within the rate window
+    latencies: deque[float] = field(default_factory=_latency_window)  # cloud received -> labels published (s)
+    pipeline_times: deque[float] = field(default_factory=_latency_window)  # FusionPipeline alone (s)
+
+    def arrived(self, topic: str, now: int) -> None:
+        self.arrivals.setdefault(topic, deque()).append(now)
+
+    def reset(self, now_ns: int) -> None:
+        """Times from an old time line say nothing of this one; the counts stay."""
+        self.degraded_at.clear()
+        self.arrivals.clear()
+
+    def values(self, stats: SyncStats, now: int, window: float) -> dict[str, str | int]:
+        """The /diagnostics pairs, with rates and degraded frames taken over the last `window` seconds."""
+        oldest = now - window * NS_PER_S
+        rates = {topic: len(_prune(times, oldest)) / window for topic, times in self.arrivals.items()}
+        _prune(self.degraded_at, oldest)
+        return diagnostic_values(self.counts, stats, rates, self.latencies, self.pipeline_times)
+
+
+def _prune(times: deque[int], oldest: float) -> deque[int]:
+    """`times` without those before `oldest` (the oldest first, so from the left)."""
+    while times and times[0] < oldest:
+        times.popleft()
+    return times
+
+
+def health(state: str, clock_silence: float, cloud_silence: float, lidar_timeout: float, lidar_topic: str,
+           degraded: bool) -> tuple[bytes, str]:
+    """The level and message of a configured node: a stuck sim clock first, then a silent LiDAR, then
+    degraded frames of the last window (not ever)."""
+    if clock_silence:
+        return DiagnosticStatus.WARN, f"use_sim_time: no /clock for {clock_silence:.0f} s"
+    if state != "active":
+        return DiagnosticStatus.OK, state
+    if cloud_silence > lidar_timeout:
+        return DiagnosticStatus.WARN, f"no cloud on {lidar_topic}"
+    if degraded:
+        return DiagnosticStatus.WARN, "degraded frames (a camera silent)"
+    return DiagnosticStatus.OK, "ok"
+
+
+Report = tuple[bytes, str, dict[str, Any], str]  # level, message, values, hardware id
+
+
+class DiagnosticsPublisher:
+    """/diagnostics on the node's steady clock (a stuck sim clock must not silence it), one status a tick,
+    as `report()` gives it, stamped by the node's clock; its period may change on the running node."""
+
+    def __init__(self, node: Any, steady: Any, period: float, report: Callable[[], Report]) -> None:
+        self.node, self.steady, self.report = node, steady, report
+        self.publisher = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.timer = node.create_timer(period, self.publish, clock=steady)
+
+    def set_period(self, period: float) -> None:
+        self.node.destroy_timer(self.timer)
+        self.timer = self.node.create_timer(period, self.publish, clock=self.steady)
+
+    def publish(self) -> None:
+        level, message, values, hardware_id = self.report()
+        pairs = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
+        status = DiagnosticStatus(level=level, name=f"{self.node.get_name()}: fusion", message=message,
+                                  hardware_id=hardware_id, values=pairs)
+        array_msg = DiagnosticArray(status=[status])
+        array_msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.publisher.publish(array_msg)

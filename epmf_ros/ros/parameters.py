@@ -2,8 +2,9 @@
 
 Each descriptor takes its type, range and description from the table entry, so `ros2 param describe
 /segmenter sync.slop` shows what the parser checks. The entries marked `live` may be set on a running node;
-`refusal` checks a set against the table (the node's one on-set callback), so a refused value or a
-read-only parameter comes back with the reason rather than rclpy's generic words. Unset optional entries
+`refusal` checks a set against the table (`check_set` is the node's one on-set callback), so a refused value
+or a read-only parameter comes back with the reason rather than rclpy's generic words; `node_rig` reads the
+values a node was started with as its Rig. Unset optional entries
 (`rotation` when `T_cam_lidar` is given) are not declared: a declared, unset parameter makes rclpy answer
 `get_parameters` with no values at all, and `ros2 param dump` would print an empty rig.
 """
@@ -11,12 +12,14 @@ read-only parameter comes back with the reason rather than rclpy's generic words
 from __future__ import annotations
 
 import array
+from pathlib import Path
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.parameter import Parameter
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.core.rig import NODE_NAME, Rig, parameter_specs, rig_from_parameters
 from epmf_ros.core.rig_params import ROS_OWN_PARAMETERS, Kind, ParamSpec, ParamValues
 
 PARAMETER_TYPES = {
@@ -104,3 +107,33 @@ def refusal(specs: dict[str, ParamSpec], name: str, value: Any) -> str | None:
     except InputError as error:
         return str(error).removeprefix(f"{source}: ")
     return None
+
+
+def check_set(parameters: list[Parameter], rig: Rig | None) -> SetParametersResult:
+    """The node's one on-set callback: each value against the table (type, range, live or read-only); an
+    unconfigured node (`rig` None) takes any value of the rig's, read at configure."""
+    specs = {spec.name: spec for spec in parameter_specs(rig.camera_names)} if rig else {}
+    for parameter in parameters:
+        if rig is None and parameter.name not in ROS_OWN_PARAMETERS:
+            return SetParametersResult(successful=True)  # unconfigured: values read at configure
+        reason = refusal(specs, parameter.name, parameter.value)
+        if reason:
+            return SetParametersResult(successful=False, reason=reason)
+    return SetParametersResult(successful=True)
+
+
+def rig_changes(parameters: list[Parameter]) -> dict[str, Any]:
+    """The rig's values of an accepted set, name -> value (rclpy's own, use_sim_time, left out)."""
+    return {p.name: p.value for p in parameters if p.name not in ROS_OWN_PARAMETERS}
+
+
+def node_rig(node: Any, params_file: Path | None) -> Rig:
+    """Validate the values the node was started with as a Rig (a typo, an unlisted camera or a bad value
+    is one InputError naming the file and the key), then declare that rig's parameters, typed by the
+    table. model.path is declared resolved, so that a dump of the parameters starts the node anywhere."""
+    given = given_parameters(node)
+    base_dir = params_file.parent if params_file else None  # model.path is relative to the rig file
+    source = str(params_file) if params_file else f"{NODE_NAME} parameters"
+    rig = rig_from_parameters(given, base_dir=base_dir, source=source, require_model=True)
+    declare(node, parameter_specs(rig.camera_names), {**given, "model.path": str(rig.model_path)})
+    return rig

@@ -1,18 +1,22 @@
-"""How the `segmenter` process starts: a usage line for --help or no arguments, params files checked before rcl
-sees them, rclpy.init without its log line on failure, and a signal handler that lets the first Ctrl-C stop the
-node and ignores the rest."""
+"""How the `segmenter` process starts and ends: a usage line for --help or no arguments, params files checked
+before rcl sees them, rclpy.init without its log line on failure, a signal handler that lets the first Ctrl-C
+stop the node and ignores the rest, and `run_node`, the executable's whole life (one line for any failure)."""
 
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import rclpy
+from rclpy.executors import ExternalShutdownException
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.core.rig import NODE_NAME
 
 USAGE = "usage: segmenter --ros-args --params-file RIG.yaml [-p KEY:=VALUE ...]"
 HELP = f"""{USAGE}
@@ -137,3 +141,45 @@ def init_quietly(argv: list[str]) -> None:
             if not failed:
                 captured.seek(0)
                 sys.stderr.write(captured.read().decode(errors="replace"))
+
+
+def _shutdown(node: Any) -> None:
+    if node is not None:
+        node.stop()
+        node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def run_node(argv: list[str], make_node: Callable[[Path | None], Any]) -> int:
+    """Exit 0 after Ctrl-C, 2 with one line for bad input (parameters, params files, the model), 1 with one
+    line for any other start-up failure. `make_node` builds the node from the params file (the managed
+    executable passes its own) and raises InputError for a bad rig or model; the node is spun until
+    Ctrl-C, then stopped and destroyed."""
+    if (code := usage_exit(argv)) is not None:
+        return code
+    interrupts = FirstInterruptOnly()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, interrupts)
+    node = None
+    try:
+        check_params_files(argv)
+        init_quietly(argv)
+        node = make_node(params_file(argv))
+        rclpy.spin(node)
+    except InputError as error:
+        print(f"{NODE_NAME}: error: {error}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as error:  # rcl, DDS, ONNX Runtime failing at start: one line, as for bad input
+        text = str(error).strip().splitlines()
+        print(f"{NODE_NAME}: error: {type(error).__name__}: {text[0] if text else ''}", file=sys.stderr)
+        return 1
+    finally:
+        interrupts.seen += 1  # from here on every signal is ignored, the first included
+        _shutdown(node)
+        # Python resets its own handlers to the default (death by SIGINT) while the interpreter finalises,
+        # but leaves SIG_IGN alone: a late Ctrl-C must not kill a process that is exiting cleanly.
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
+    return 0

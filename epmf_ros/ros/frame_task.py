@@ -1,0 +1,56 @@
+"""What the worker does with one matched set: assemble the Frame, check it, segment it, publish, count.
+
+Runs on the worker thread (frame_worker.py). The round's per-frame additions land here, each as a step:
+per-point deskew before the Frame is assembled (fusion stays free of time), and processing time per step
+into NodeStats for /diagnostics.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import replace
+
+from epmf_ros.base.system import NS_PER_S
+from epmf_ros.core.fusion import FusionPipeline
+from epmf_ros.core.rig import Rig
+from epmf_ros.core.sync import MatchedSet
+from epmf_ros.ros.diagnostics import NodeStats
+from epmf_ros.ros.frame_checks import FrameChecks
+from epmf_ros.ros.frames import assemble
+from epmf_ros.ros.parts import Part
+from epmf_ros.ros.publishers import Publishers
+from epmf_ros.ros.throttle import Throttle
+
+
+class FrameTask(Part):
+    """One frame from matched messages to published labels; `active()` says whether output may go out."""
+
+    def __init__(self, rig: Rig, pipeline: FusionPipeline, checks: FrameChecks, stats: NodeStats,
+                 publishers: Publishers, throttle: Throttle, active: Callable[[], bool],
+                 now_ns: Callable[[], int]) -> None:
+        self.rig, self.pipeline, self.checks, self.stats = rig, pipeline, checks, stats
+        self.publishers, self.throttle, self.active, self.now_ns = publishers, throttle, active, now_ns
+
+    def apply(self, rig: Rig) -> None:
+        self.rig = rig
+
+    def __call__(self, matched: MatchedSet) -> None:
+        msg, received = matched.cloud
+        self.checks.frame_id(msg.header.frame_id)
+        assembled = assemble(replace(matched, cloud=msg), self.rig)  # keeps the ego poses the sync found
+        self.checks.points(assembled.frame.points)
+        started = time.perf_counter()
+        segmentation = self.pipeline(assembled.frame)
+        self.stats.pipeline_times.append(time.perf_counter() - started)
+        if not self.active():
+            return  # deactivated while this frame ran: nothing goes out after the transition
+        self.publishers.publish_labels(msg, assembled, segmentation)
+        now = self.now_ns()
+        self.stats.latencies.append((now - received) / NS_PER_S)
+        self.stats.counts.published += 1
+        if assembled.missing or segmentation.degraded:
+            self.stats.counts.degraded += 1
+            self.stats.degraded_at.append(now)
+            self.throttle.warn(f"degraded frame: no image from {', '.join(assembled.missing)}")
+        self.publishers.publish_overlays(msg, assembled, segmentation)

@@ -1,0 +1,95 @@
+"""The node's one worker thread and the bounded hand-off to it from the executor's callbacks.
+
+Callbacks only stamp and queue matched sets; the worker decodes, infers and publishes, so the executor keeps
+taking messages while the network runs. Frames waiting are bounded by `output.max_pending`: when inference
+is slower than the sensor the oldest waiting frames are dropped and counted, never an unbounded backlog.
+A bad frame is dropped with one throttled warning and the next one served. A decode pool would sit between
+the hand-off and `process` (decoding frames ahead while one is inferred), with this queue's bound.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from collections.abc import Callable
+
+from epmf_ros.base.errors import InputError
+from epmf_ros.base.system import NS_PER_S
+from epmf_ros.core.rig import Rig
+from epmf_ros.core.sync import MatchedSet
+from epmf_ros.ros.diagnostics import NodeCounts
+from epmf_ros.ros.parts import Part
+from epmf_ros.ros.throttle import Throttle
+
+JOIN_TIMEOUT = 5.0  # s the worker's frame in flight may take to finish at cleanup
+
+
+class FrameWorker(Part):
+    """`process(matched)` on a thread of its own, for each matched set queued, newest first kept."""
+
+    def __init__(self, process: Callable[[MatchedSet], None], rig: Rig, counts: NodeCounts,
+                 throttle: Throttle, context_ok: Callable[[], bool]) -> None:
+        self.process, self.counts, self.throttle, self.context_ok = process, counts, throttle, context_ok
+        self.max_pending = rig.max_pending
+        self.pending: deque[MatchedSet] = deque()
+        self.wake = threading.Condition()
+        self.running = True
+        self.thread = threading.Thread(target=self._work, name="segmenter-inference", daemon=True)
+        self.thread.start()
+
+    def queue(self, matched: list[MatchedSet]) -> None:
+        """Executor thread: hand the sync's matched sets over, dropping the oldest beyond the bound."""
+        if not matched:
+            return
+        with self.wake:
+            self.pending.extend(matched)
+            while len(self.pending) > self.max_pending:
+                self.pending.popleft()  # the oldest: the newest frame is the one worth the CPU
+                self.counts.dropped_behind += 1
+            self.wake.notify()
+
+    def apply(self, rig: Rig) -> None:
+        self.max_pending = rig.max_pending
+
+    def deactivate(self) -> None:
+        """The waiting frames dropped; the one in flight, if any, finishes."""
+        with self.wake:
+            self.pending.clear()
+
+    def cleanup(self) -> None:
+        self.stop()
+
+    def stop(self) -> None:
+        """Idempotent: the worker is told once and joined; calling again does nothing more."""
+        with self.wake:
+            self.running = False
+            self.wake.notify_all()
+        if self.thread.is_alive() and self.thread is not threading.current_thread():
+            self.thread.join(timeout=JOIN_TIMEOUT)
+
+    def _work(self) -> None:
+        while True:
+            with self.wake:
+                while self.running and not self.pending:
+                    self.wake.wait()
+                if not self.running:
+                    return
+                matched = self.pending.popleft()
+            if not self._serve(matched):
+                return
+
+    def _serve(self, matched: MatchedSet) -> bool:
+        """One frame, its failure counted and warned (never taking the node down); False: shutting down."""
+        try:
+            self.process(matched)
+        except InputError as error:
+            self.counts.dropped_bad += 1
+            self.throttle.warn(f"frame at {matched.stamp_ns / NS_PER_S:.3f} s dropped: {error}")
+        except Exception as error:
+            if not self.context_ok():
+                return False  # shutting down: the publishers are gone
+            self.counts.dropped_bad += 1
+            first = str(error).splitlines()[0] if str(error) else ""
+            self.throttle.warn(f"frame at {matched.stamp_ns / NS_PER_S:.3f} s dropped: "
+                               f"{type(error).__name__}: {first}")
+        return True

@@ -1,0 +1,35 @@
+"""The model a configured node runs: the engine, warmed up for the rig's camera shapes, and its pipeline.
+
+Loaded at configure, with what the ROS log must say about it: the provider choice, a fallback's warning,
+the variable-canvas note, and a model made for another rig. The round's class-filtered output resolves its
+class names against the model's classes here (unknown names refused at configure).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from epmf_ros.core.fusion import FusionPipeline
+from epmf_ros.core.plausibility import model_rig_warnings
+from epmf_ros.core.rig import Rig
+
+if TYPE_CHECKING:
+    from epmf_ros.core.engine import Engine
+
+
+def load_model(rig: Rig, logger: Any) -> tuple[Engine, FusionPipeline]:
+    """The rig's model as an Engine and a FusionPipeline over it; raises InputError (one line) for a model
+    that cannot run this rig. The engine runs every camera's input shape once here, so that TensorRT builds
+    before the first frame."""
+    from epmf_ros.core.engine import Engine
+    from epmf_ros.core.warmup import rig_input_shapes
+
+    # The model's class set (ids, names, palette) is the node's; a rig that names classes must agree.
+    engine = Engine(rig.model_path, rig.providers, rig.threads,
+                    expected_classes=len(rig.classes) if rig.classes_given else None,
+                    provider_options=rig.provider_options, require_providers=rig.require_providers,
+                    prepare=rig.prepare, logger=logger, input_shapes=rig_input_shapes(rig, logger))
+    pipeline = FusionPipeline(rig, engine)
+    for line in model_rig_warnings(rig, engine.info):  # a model made for another rig: say so at configure
+        logger.warning(line)
+    return engine, pipeline
