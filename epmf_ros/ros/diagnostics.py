@@ -85,6 +85,7 @@ class NodeStats(Part):
     pipeline_times: deque[float] = field(default_factory=_latency_window)  # FusionPipeline alone (s)
 
     def arrived(self, topic: str, now: int) -> None:
+        """A message on `topic` came at `now` (ROS ns), for its rate."""
         self.arrivals.setdefault(topic, deque()).append(now)
 
     def reset(self, now_ns: int) -> None:

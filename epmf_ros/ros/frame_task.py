@@ -33,9 +33,11 @@ class FrameTask(Part):
         self.publishers, self.throttle, self.active, self.now_ns = publishers, throttle, active, now_ns
 
     def apply(self, rig: Rig) -> None:
+        """The rig in force (with its live values) for the next frame's assembly."""
         self.rig = rig
 
     def __call__(self, matched: MatchedSet) -> None:
+        """One matched set to published labels; raises InputError for a bad frame (the worker drops it)."""
         msg, received = matched.cloud
         self.checks.frame_id(msg.header.frame_id)
         assembled = assemble(replace(matched, cloud=msg), self.rig)  # keeps the ego poses the sync found

@@ -49,6 +49,7 @@ class FrameWorker(Part):
             self.wake.notify()
 
     def apply(self, rig: Rig) -> None:
+        """A live output.max_pending bounds the next hand-off."""
         self.max_pending = rig.max_pending
 
     def deactivate(self) -> None:
@@ -57,6 +58,7 @@ class FrameWorker(Part):
             self.pending.clear()
 
     def cleanup(self) -> None:
+        """The worker stopped and joined."""
         self.stop()
 
     def stop(self) -> None:

@@ -45,12 +45,14 @@ class Intake(Part):
         return qos_profile_sensor_data
 
     def reset(self, now_ns: int) -> None:
+        """Nothing waits in the sync, the LiDAR's clock is unknown again, and silence counts from now."""
         self.sync.reset()
         self.guard = StampGuard(self.rig.lidar_topic, STAMP_TOLERANCE)
         self.sensor_clock = (0, 0)  # (newest sensor stamp, ROS ns it came at): sensor time meanwhile
         self.last_cloud = now_ns
 
     def apply(self, rig: Rig) -> None:
+        """Live slop, camera timeout, time offsets and LiDAR timeout, from the next message."""
         self.rig = rig
         self.sync.retune(rig.sync.slop, rig.sync.camera_timeout,
                          {camera.name: camera.time_offset for camera in rig.cameras})
@@ -99,6 +101,7 @@ class Intake(Part):
             self.throttle.warn(f"no PointCloud2 on {self.rig.lidar_topic} for {silent:.0f} s")
 
     def on_cloud(self, msg: PointCloud2) -> None:
+        """A cloud: counted, its stamp judged against the LiDAR's clock, then to the sync."""
         now = self.last_cloud = self.now_ns()
         self.stats.counts.clouds += 1
         self.stats.arrived(self.rig.lidar_topic, now)
@@ -124,6 +127,7 @@ class Intake(Part):
                                "is not newer than the last cloud's (stamps must increase)")
 
     def on_image(self, camera: str, msg: Any) -> None:
+        """A camera's image: counted, its stamp (with the camera's time offset) judged, then to the sync."""
         settings = self.rig.camera(camera)
         now = self.now_ns()
         self.stats.arrived(settings.image_topic, now)
@@ -146,6 +150,7 @@ class Intake(Part):
         self.sync.add_info(camera, msg)
 
     def on_pose(self, msg: Any) -> None:
+        """An ego pose (Odometry) to the sync; a bad one is warned and dropped."""
         from epmf_ros.ros.msgs.odometry import from_odometry
 
         try:

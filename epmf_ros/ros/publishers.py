@@ -61,6 +61,7 @@ class Publishers(Part):
                 self.overlays[view.camera].publish(image)
 
     def cleanup(self) -> None:
+        """Every publisher destroyed through the node's factory."""
         for publisher in [self.labels, *self.overlays.values()]:
             self.destroy(publisher)
         self.overlays = {}
