@@ -16,7 +16,7 @@ from PIL import Image
 from epmf_ros.base.errors import InputError
 from epmf_ros.core.features import lidar_image
 from epmf_ros.core.frame import CameraView, Frame
-from epmf_ros.core.fusion import FusionPipeline, Normalization, prepare_view, resize_view
+from epmf_ros.core.fusion import FusionPipeline, Normalization, ViewRules, prepare_view, resize_view
 from epmf_ros.core.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, crop_window, project_points
 from epmf_ros.core.model_info import CameraContract, InputContract, ModelInfo
 from epmf_ros.core.profiles import PROFILES, profile_info
@@ -91,7 +91,7 @@ def test_points_canvas_shows_the_image_only_inside_the_points_box_and_black_else
     # Two points at pixels (row 40, col 80) and (row 50, col 100): a 11 x 21 box, padded to 16 x 32.
     points = np.array([[10.0, 0.0, 0.0, 0.5], [10.0, -2.0, -1.0, 0.5]], dtype=np.float32)
     policy = CropPolicy(stride=16, canvas="points", keep="sector", half_angle=60.0)
-    inputs = prepare_view(points, _view(image), policy, UNIT)
+    inputs = prepare_view(points, _view(image), ViewRules(policy), UNIT)
     assert inputs.window == CropWindow(row=40, col=80 - 5, height=16, width=32)
     shown = inputs.rgb[0, 0] > 0
     assert shown.sum() == 11 * 21 and shown[:11, 5:26].all()
@@ -107,9 +107,10 @@ def test_sector_keep_ignores_the_image_bounds_and_kitti_keep_is_strict():
         [10.0, 0.0, 9.0, 0],  # far above the image, on the axis horizontally
         [0.4, 0.0, 0.0, 0],  # LiDAR x 0.4 <= 0.5: dropped by the kitti rule
     ], dtype=np.float32)
-    sector = prepare_view(points, _view(), CropPolicy(keep="sector", canvas="points", half_angle=40.0), NORM)
+    sector_rules = ViewRules(CropPolicy(keep="sector", canvas="points", half_angle=40.0))
+    sector = prepare_view(points, _view(), sector_rules, NORM)
     assert sector.index.tolist() == [0, 1, 3, 4]
-    kitti = prepare_view(points, _view(), CropPolicy(keep="kitti", canvas="image"), NORM)
+    kitti = prepare_view(points, _view(), ViewRules(CropPolicy(keep="kitti", canvas="image")), NORM)
     assert kitti.index.tolist() == [0]
     projection = project_points(points, T_AXES, CAMERA)
     assert projection.u[1] == pytest.approx(160.0)  # on the border: out under 0 < u < W
@@ -131,8 +132,9 @@ def test_camera_depth_origin_measures_d_from_the_camera():
     T[:3, 3] = [0.2, -0.3, 1.5]  # the camera 1.5 m behind the LiDAR
     view = CameraView("CAM_FRONT", None, CAMERA, T)
     camera_xyz = T[:3, :3] @ points[0, :3] + T[:3, 3]
-    lidar_d = prepare_view(points, view, CropPolicy(), NORM, camera_frame_features=True)
-    camera_d = prepare_view(points, view, CropPolicy(), NORM, camera_frame_features=True, depth_origin="camera")
+    lidar_d = prepare_view(points, view, ViewRules(CropPolicy(), camera_frame_features=True), NORM)
+    camera_rules = ViewRules(CropPolicy(), camera_frame_features=True, depth_origin="camera")
+    camera_d = prepare_view(points, view, camera_rules, NORM)
     r, c = np.unravel_index(lidar_d.pixel[0], lidar_d.lidar.shape[2:])
     assert lidar_d.lidar[0, 0, r, c] == pytest.approx(np.linalg.norm(points[0, :3]), rel=1e-6)
     assert camera_d.lidar[0, 0, r, c] == pytest.approx(np.linalg.norm(camera_xyz), rel=1e-6)

@@ -4,7 +4,7 @@ from hypothesis import strategies as st
 
 from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD, camera_tensor, crop_image, lidar_image
 from epmf_ros.core.frame import CameraView
-from epmf_ros.core.fusion import Normalization, ViewLabels, merge_views, prepare_view
+from epmf_ros.core.fusion import Normalization, ViewLabels, ViewRules, merge_views, prepare_view
 from epmf_ros.core.geometry import CropPolicy, CropWindow, Intrinsics, ViewGeometry, cac, project_points
 from epmf_ros.core.view_canvas import ViewCanvas, lidar_tensor
 
@@ -59,7 +59,7 @@ def test_each_point_maps_to_the_pixel_it_shows_in(n, seed):
     rng = np.random.default_rng(seed)
     points = np.c_[rng.uniform([1, -20, -2], [40, 20, 3], (n, 3)), rng.uniform(0, 1, n)].astype(np.float32)
     view = CameraView("cam", None, CAMERA, T_AXES)
-    inputs = prepare_view(points, view, CropPolicy(), NORM)
+    inputs = prepare_view(points, view, ViewRules(CropPolicy()), NORM)
     window = inputs.window
     assert ((inputs.pixel >= 0) & (inputs.pixel < window.height * window.width)).all()
     flat_range = inputs.lidar[0, 0].reshape(-1)  # normalisation is the identity here
@@ -112,7 +112,7 @@ def test_merge_names_the_winning_view_and_its_pixel_in_the_camera_image():
 def test_non_finite_points_stay_index_aligned_and_unseen():
     points = np.array([[10, 0, 0, 1], [np.nan, 0, 0, 1], [10, np.inf, 0, 1], [12, 1, 0, 1]], dtype=np.float32)
     view = CameraView("cam", np.zeros((480, 640, 3), np.uint8), CAMERA, T_AXES)
-    inputs = prepare_view(points, view, CropPolicy(), NORM)
+    inputs = prepare_view(points, view, ViewRules(CropPolicy()), NORM)
     assert inputs.index.tolist() == [0, 3]
     assert np.isfinite(inputs.lidar).all()
 
@@ -120,7 +120,7 @@ def test_non_finite_points_stay_index_aligned_and_unseen():
 def test_camera_frame_features_are_the_points_in_the_camera_frame():
     points = np.array([[10, 1, 0.5, 0.3]], dtype=np.float32)
     view = CameraView("cam", None, CAMERA, T_AXES)
-    inputs = prepare_view(points, view, CropPolicy(), NORM, camera_frame_features=True)
+    inputs = prepare_view(points, view, ViewRules(CropPolicy(), camera_frame_features=True), NORM)
     r, c = divmod(int(inputs.pixel[0]), inputs.window.width)
     assert np.allclose(inputs.lidar[0, :, r, c], [np.linalg.norm(points[0, :3]), -1, -0.5, 10, 0.3], atol=1e-5)
 
@@ -140,4 +140,4 @@ def test_image_size_must_match_camera_info():
 
     view = CameraView("cam", np.zeros((100, 100, 3), np.uint8), Intrinsics.from_k(np.eye(3), 640, 480), T_AXES)
     with pytest.raises(InputError, match="image is 100 x 100 but CameraInfo says 640 x 480"):
-        prepare_view(np.zeros((1, 4), np.float32), view, CropPolicy(), NORM)
+        prepare_view(np.zeros((1, 4), np.float32), view, ViewRules(CropPolicy()), NORM)

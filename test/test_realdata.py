@@ -11,7 +11,7 @@ import sys
 import numpy as np
 
 from epmf_ros.core.frame import CameraView
-from epmf_ros.core.fusion import Normalization, prepare_view
+from epmf_ros.core.fusion import Normalization, ViewRules, prepare_view
 from epmf_ros.core.geometry import cac, project_points
 from epmf_ros.core.rig import load_rig
 
@@ -66,7 +66,8 @@ def test_nuscenes_inputs_build_for_every_view(realdata):
     normalization = Normalization(rig.lidar_mean, rig.lidar_std)
     for camera in rig.cameras:
         image = cv2.imread(str(realdata / NUSCENES / f"{camera.name}.jpg"))[:, :, ::-1]
-        inputs = prepare_view(points, camera.view(image), rig.crop, normalization, camera_frame_features=True)
+        rules = ViewRules(rig.crop, camera_frame_features=True)
+        inputs = prepare_view(points, camera.view(image), rules, normalization)
         assert inputs.lidar.shape[2:] == inputs.rgb.shape[2:]
         assert inputs.window.height % 32 == 0 and inputs.window.width % 32 == 0
         assert np.isfinite(inputs.lidar).all() and np.isfinite(inputs.rgb).all()
@@ -125,4 +126,5 @@ def test_camera_view_rejects_wrong_image_size(realdata):
     rig = load_rig(CONFIG / "kitti.yaml")
     view = CameraView("image_2", np.zeros((10, 10, 3), np.uint8), rig.cameras[0].intrinsics, rig.cameras[0].T_cam_lidar)
     with pytest.raises(InputError):
-        prepare_view(np.zeros((3, 4), np.float32), view, rig.crop, Normalization(rig.lidar_mean, rig.lidar_std))
+        prepare_view(np.zeros((3, 4), np.float32), view, ViewRules(rig.crop),
+                     Normalization(rig.lidar_mean, rig.lidar_std))

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -24,11 +25,13 @@ from epmf_ros.base.errors import InputError
 from epmf_ros.base.system import available_cores
 from epmf_ros.base.workers import run_in_processes
 from epmf_ros.core.engine import Engine
-from epmf_ros.core.fusion import FusionPipeline, camera_coverage
+from epmf_ros.core.fusion import Answer, Extent, FusionPipeline, RunOnly, as_engine, camera_coverage
 from epmf_ros.core.labels import LEARNING_MAPS, learning_lut
 from epmf_ros.core.metrics import DEFAULT_EDGES, MetricsAccumulator, confusion_matrix, mean_iou
+from epmf_ros.core.model_info import ModelInfo
 from epmf_ros.core.plausibility import extrinsic_warning
 from epmf_ros.core.rig import Rig, load_rig
+from epmf_ros.core.view_canvas import ViewCanvas
 from epmf_ros.core.warmup import rig_input_shapes
 from epmf_ros.evaluation.prediction_files import PointPredictions, from_recorded, from_segmentation, write_npz
 from epmf_ros.evaluation.settings import PROTOCOLS, Settings
@@ -131,36 +134,36 @@ def model_names(models: Iterable[str], predictions_topic: str | None) -> list[st
 
 
 class TimedEngine:
-    """The engine as the pipeline sees it, with the time spent in `run` counted as inference."""
+    """The engine as the pipeline sees it (a complete fusion.Engine: as_engine completes one that has only
+    `info` and `run`), with the time spent in its runs counted as inference."""
 
-    def __init__(self, engine: Engine, times: StageTimes):
-        self.info = engine.info
-        self.batched = getattr(engine, "batched", False)  # equal-shaped views batched as in the node (fakes: no)
-        self.prepares = getattr(engine, "prepares", False)  # it paints the tensors (model.prepare): inference
-        self.needs_rgb = getattr(engine, "needs_rgb", True)
-        self._engine = engine
+    def __init__(self, engine: Engine | RunOnly, times: StageTimes):
+        self._engine = engine = as_engine(engine)
         self._times = times
+        self.info: ModelInfo = engine.info
+        self.prepares: bool = engine.prepares  # it paints the tensors (model.prepare): counted as inference
+        self.needs_rgb: bool = engine.needs_rgb
+        self.batched: bool = engine.batched  # equal-shaped views run as one call, as in the node
 
-    def run_canvas(self, canvas, pixel: np.ndarray, **extent) -> tuple[np.ndarray, np.ndarray]:
+    def run_canvas(self, canvas: ViewCanvas, pixel: np.ndarray, extent: Extent | None = None) -> Answer:
+        with self._timed():
+            return self._engine.run_canvas(canvas, pixel, extent)
+
+    def run_batch(self, lidar: np.ndarray, rgb: np.ndarray | None, pixels: Sequence[np.ndarray],
+                  extents: Sequence[Extent | None] | None = None) -> list[Answer]:
+        with self._timed():
+            return self._engine.run_batch(lidar, rgb, pixels, extents)
+
+    def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray, extent: Extent | None = None
+            ) -> Answer:
+        with self._timed():
+            return self._engine.run(lidar, rgb, pixel, extent)
+
+    @contextmanager
+    def _timed(self) -> Iterator[None]:
         start = time.perf_counter()
         try:
-            return self._engine.run_canvas(canvas, pixel, **extent)
-        finally:
-            self._times.add("inference", time.perf_counter() - start)
-
-    def run_batch(self, lidar: np.ndarray, rgb: np.ndarray | None, pixels, **extents
-                  ) -> list[tuple[np.ndarray, np.ndarray]]:
-        start = time.perf_counter()
-        try:
-            return self._engine.run_batch(lidar, rgb, pixels, **extents)
-        finally:
-            self._times.add("inference", time.perf_counter() - start)
-
-    def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray, **extent
-            ) -> tuple[np.ndarray, np.ndarray]:
-        start = time.perf_counter()
-        try:
-            return self._engine.run(lidar, rgb, pixel, **extent)  # extent= under a fixed canvas
+            yield
         finally:
             self._times.add("inference", time.perf_counter() - start)
 
