@@ -13,14 +13,11 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from epmf_ros.core.engine import default_input_shapes
-from epmf_ros.core.fusion import view_rules
+from epmf_ros.core.fusion import resized_intrinsics, view_rules
+from epmf_ros.core.geometry import largest_canvas
 from epmf_ros.core.model_info import ModelInfo
 from epmf_ros.core.rig import Rig
 from epmf_ros.core.rig_params import TENSORRT_PROVIDER
-
-
-def _ceil_to(value: int, multiple: int) -> int:
-    return -(-value // multiple) * multiple
 
 
 def camera_input_shapes(rig: Rig, info: ModelInfo) -> dict[str, tuple[int, int] | None]:
@@ -37,9 +34,9 @@ def camera_input_shapes(rig: Rig, info: ModelInfo) -> dict[str, tuple[int, int] 
         elif policy.canvas == "cac" and policy.size is not None:
             shapes[camera.name] = tuple(policy.size)
         elif policy.canvas == "image" and camera.intrinsics is not None:
-            rows, cols = rules[camera.name].resize
-            height, width = int(rows * camera.intrinsics.height), int(cols * camera.intrinsics.width)
-            shapes[camera.name] = (_ceil_to(height, policy.stride), _ceil_to(width, policy.stride))
+            # The whole (resized) image padded to the stride: the one window the `image` canvas gives.
+            resized = resized_intrinsics(camera.intrinsics, rules[camera.name].resize, camera.name)
+            shapes[camera.name] = largest_canvas(resized, policy)
         else:
             shapes[camera.name] = None
     return shapes
