@@ -47,21 +47,15 @@ class Cloud(NamedTuple):
 
     points: np.ndarray  # N x 4 float32; the rows that are no measurement zeroed (they stay index-aligned)
     usable: np.ndarray | None  # N bool, the rows that are measurements (usable_points); None: every row
-    xyz64: np.ndarray | None  # N x 3 float64 x, y, z, converted once for every camera; None where not usable
-
-    @property
-    def xyz(self) -> np.ndarray:
-        """What each camera projects: x, y, z as float64 where every point is usable, else the zeroed
-        float32 columns (whose other rows the projection converts itself)."""
-        return self.points[:, :3] if self.xyz64 is None else self.xyz64
+    xyz64: np.ndarray  # N x 3 float64: x, y, z of `points` exactly, converted once for every camera
 
 
 def checked_cloud(points: np.ndarray, scratch: Scratch | None = None) -> Cloud:
-    """The validated points (validate_points) scanned for usability once: with every point usable, their
-    x, y, z as float64 too (into `scratch`'s memory if given); otherwise a copy with the unusable rows
-    zeroed, which no view keeps."""
+    """The validated points (validate_points) scanned for usability once, a copy with the unusable rows
+    zeroed where there are any (no view keeps them), and their x, y, z as float64 (into `scratch`'s
+    memory if given)."""
     usable = usable_points(points)
     if usable is not None:
-        return Cloud(np.where(usable[:, None], points, np.float32(0.0)), usable, None)
+        points = np.where(usable[:, None], points, np.float32(0.0))
     out = None if scratch is None else scratch.array("xyz", len(points))
-    return Cloud(points, None, xyz_float64(points, out=out))
+    return Cloud(points, usable, xyz_float64(points, out=out))

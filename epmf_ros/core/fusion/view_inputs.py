@@ -74,7 +74,7 @@ def view_geometry(
     cloud = points if isinstance(points, Cloud) else checked_cloud(points)
     intrinsics = view.intrinsics
     # Arrays over the points in front of the camera only, then over those kept: no N-long temporaries.
-    front = project_front(cloud.xyz, view.T_cam_lidar, intrinsics, view.rectified, min_depth, scratch)
+    front = project_front(cloud.xyz64, view.T_cam_lidar, intrinsics, view.rectified, min_depth, scratch)
     if cloud.usable is not None:
         front = front.where(cloud.usable[front.index])
     kept = keep_points(cloud.points, front, view.T_cam_lidar, intrinsics.width, intrinsics.height, policy)
