@@ -104,7 +104,8 @@ class FusionPipeline:
         return camera_coverage(frame, self.rig, self.engine.info)
 
     def __call__(self, frame: Frame) -> Segmentation:
-        cloud = self.check(frame.points)
+        """The frame's per-point labels and confidence, index-aligned with its points."""
+        cloud = self.check(frame.points)  # validated and scanned for unusable points once, for every camera
         views = self.prepare(frame, cloud)
         self.paint(views)
         per_view = self.infer_views(views)
