@@ -12,9 +12,23 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
-$(STAMP): $(BIN)/python requirements/runtime.txt requirements/training.txt requirements/dev.txt setup.py setup.cfg
+PIP_STAMP := $(VENV)/.installed-requirements
+TF2_STAMP := $(VENV)/.installed-tf2_msgs
+
+$(PIP_STAMP): $(BIN)/python requirements/runtime.txt requirements/training.txt requirements/build.txt \
+		requirements/dev.txt setup.py setup.cfg
 	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements/dev.txt
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	touch $@
+
+# tf2_msgs/msg/TFMessage (/tf, /tf_static): the distro's where it imports, else built from interfaces/tf2_msgs
+# with the rosidl generators of requirements/build.txt and copied into .venv (about 20 s, once).
+$(TF2_STAMP): $(PIP_STAMP) interfaces/install_tf2_msgs.py interfaces/tf2_msgs/package.xml \
+		interfaces/tf2_msgs/CMakeLists.txt interfaces/tf2_msgs/msg/TFMessage.msg
+	$(BIN)/python interfaces/install_tf2_msgs.py
+	touch $@
+
+$(STAMP): $(PIP_STAMP) $(TF2_STAMP)
 	touch $@
 
 test: $(STAMP)
