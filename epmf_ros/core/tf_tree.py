@@ -119,7 +119,7 @@ class TFTree:
                 raise ValueError(f"transform {parent} -> {child}: {child} is already an ancestor of {parent}")
             frame = self.parent(frame)
 
-    def _chain(self, frame: str) -> list[str]:
+    def chain(self, frame: str) -> list[str]:
         """frame, its parent, ..., the root."""
         chain = [frame]
         while (parent := self.parent(chain[-1])) is not None:
@@ -164,7 +164,7 @@ class TFTree:
         for frame in (target, source):
             if frame not in self.frames:
                 raise TransformMissing(target, source, f"frame {frame!r} is not in the tree")
-        up_target, up_source = self._chain(target), self._chain(source)
+        up_target, up_source = self.chain(target), self.chain(source)
         common = next((frame for frame in up_target if frame in set(up_source)), None)
         if common is None:
             raise TransformMissing(target, source, f"they are in two unconnected trees (roots "

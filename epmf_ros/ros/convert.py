@@ -8,7 +8,9 @@
 Both stream: one frame's files are read, written and dropped before the next, whatever the length. The bag
 goes to a hidden sibling folder and is renamed into place at the end, so a failure leaves no partial bag.
 The bag folder holds `rig.yaml`, the rig that replays it (`epmf eval --rig BAG/rig.yaml --bag BAG ...`).
-Topics and messages are listed in the README ("Real datasets as bags").
+Topics and messages are listed in the README ("Real datasets as bags"). The TF tree goes on `/tf_static` first
+(LiDAR and camera frames, each camera's frame its CameraInfo's frame_id; nuScenes' under base_link), and
+nuScenes' ego poses also on `/tf` (odom -> base_link), so `epmf rig from-bag` reads the rig back.
 """
 
 from __future__ import annotations
@@ -30,8 +32,9 @@ from epmf_ros.core.topics import EGO_POSE_TOPIC, ground_truth_topic
 
 KITTI_LIDAR_TOPIC = "/kitti/velo/pointcloud"
 KITTI_LIDAR_FRAME = "velo_link"
-NUSCENES_WORLD_FRAME = "global"
-NUSCENES_EGO_FRAME = "ego"
+# nuScenes' global frame and its ego, named as ROS's REP 105 names the odometry frame and the vehicle's
+NUSCENES_WORLD_FRAME = "odom"
+NUSCENES_EGO_FRAME = "base_link"
 RIG_FILE = "rig.yaml"
 
 
@@ -166,6 +169,7 @@ def kitti_messages(sequence: Any, frame_id: str, stamp: int, rig: Any, typestore
 def convert_semantickitti(args: argparse.Namespace) -> int:
     from epmf_ros.core.rig import rig_document
     from epmf_ros.datasets.semantickitti import frame_stamp_ns, open_sequence, read_times
+    from epmf_ros.ros.tf_messages import rig_static_transforms
 
     out = output_folder(args.out, "--out", new=True)  # before any frame is read
     folder = Path(args.sequence)
@@ -181,6 +185,7 @@ def convert_semantickitti(args: argparse.Namespace) -> int:
     rig = kitti_rig(sequence, args.images, args.compressed)
     start = time.perf_counter()
     with new_bag(out, args.storage) as bag, progress(len(positions), "convert", not args.no_progress) as bar:
+        bag.write_all([static_tf(rig_static_transforms(rig, frame_stamp_ns(times, positions[0])), bag)])
         for i in positions:
             stamp = frame_stamp_ns(times, i)
             bag.write_all(kitti_messages(sequence, sequence.frame_ids[i], stamp, rig, bag.typestore))
@@ -189,6 +194,13 @@ def convert_semantickitti(args: argparse.Namespace) -> int:
                 "semantickitti.\nP = P<k> of calib.txt, R = R0_rect (identity when absent), T_cam_lidar = Tr.")
         (bag.path / RIG_FILE).write_text(rig_document(rig, note))
     return report(out, len(positions), time.perf_counter() - start)
+
+
+def static_tf(transforms: list[Any], bag: Any) -> tuple[str, Any, int]:
+    """The /tf_static message of these transforms, recorded at their stamp (before the first sensor message)."""
+    from epmf_ros.ros.tf_messages import TF_STATIC_TOPIC, make_tf_message
+
+    return TF_STATIC_TOPIC, make_tf_message(transforms, bag.typestore), min(t.stamp_ns for t in transforms)
 
 
 def report(out: Path, frames: int, seconds: float) -> int:
@@ -232,6 +244,16 @@ def nuscenes_rig(ds: Any, scenes: list[str], slop: float) -> Any:
                ego_topic=EGO_POSE_TOPIC, T_ego_lidar=T_ego_lidar, source="epmf convert nuscenes")
 
 
+def nuscenes_static_transforms(ds: Any, scene: str, rig: Any, stamp: int) -> list[Any]:
+    """/tf_static of the scene's calibration: base_link -> LIDAR_TOP and base_link -> each camera, the
+    calibrated_sensor records' own poses (so camera <- LiDAR through base_link is nus.static_extrinsic)."""
+    from epmf_ros.ros.tf_messages import rig_static_transforms
+
+    first = next(ds.keyframes(scene))
+    cameras = {name: record.T_ego_sensor for name, record in first.cameras.items()}
+    return rig_static_transforms(rig, stamp, NUSCENES_EGO_FRAME, first.lidar.T_ego_sensor, cameras)
+
+
 def nuscenes_events(ds: Any, scene: str, sweeps: bool) -> list[tuple[int, str, str]]:
     """(timestamp us, channel, sample_data token) of the scene's LiDAR and camera records, in time order."""
     from epmf_ros.datasets import nuscenes as nus
@@ -257,6 +279,7 @@ def nuscenes_messages(ds: Any, channel: str, token: str, rig: Any, typestore: An
     from epmf_ros.ros.msgs.camera_info import make_camera_info
     from epmf_ros.ros.msgs.odometry import make_odometry_tq
     from epmf_ros.ros.msgs.pointcloud import make_header
+    from epmf_ros.ros.tf_messages import TF_TOPIC, Transform, make_tf_message
 
     record = ds.record(token)
     stamp = record.stamp_ns
@@ -266,6 +289,8 @@ def nuscenes_messages(ds: Any, channel: str, token: str, rig: Any, typestore: An
         header = make_header(stamp, NUSCENES_WORLD_FRAME, typestore)
         out.append((rig.ego_topic, make_odometry_tq(record.translation, record.rotation_xyzw, header,
                                                     NUSCENES_EGO_FRAME, typestore), stamp))
+        pose = Transform(NUSCENES_WORLD_FRAME, NUSCENES_EGO_FRAME, stamp, record.pose)
+        out.append((TF_TOPIC, make_tf_message([pose], typestore), stamp))
     if channel == nus.LIDAR:
         points = nus.read_points(record.path)
         header = make_header(stamp, rig.lidar_frame, typestore)
@@ -302,6 +327,8 @@ def convert_nuscenes(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     posed: set[int] = set()
     with new_bag(out, args.storage) as bag, progress(clouds, "convert", not args.no_progress) as bar:
+        first_ns = events[0][0] * 1000 if events else 0
+        bag.write_all([static_tf(nuscenes_static_transforms(ds, scenes[0], rig, first_ns), bag)])
         for _, channel, token in events:
             bag.write_all(nuscenes_messages(ds, channel, token, rig, bag.typestore, posed))
             if channel == rig.lidar_topic.strip("/"):

@@ -5,7 +5,9 @@ installation knows plays, and nothing is decoded on the way.
 Before the first message it waits (bounded, `--wait-for-subscribers`, 5 s by default) until every topic has a
 matched subscriber, or discovery has settled with some topics unsubscribed: a message published before
 discovery matched a subscriber is lost to it. With `--clock [HZ]` it publishes /clock from the bag's time, as
-`ros2 bag play --clock` does, so that nodes under use_sim_time run on the bag's clock."""
+`ros2 bag play --clock` does, so that nodes under use_sim_time run on the bag's clock. `/tf_static` goes out
+transient local (latched), as its real publishers and `ros2 bag play` send it, so that a node started after the
+bag's first message still receives the TF tree."""
 
 from __future__ import annotations
 
@@ -53,7 +55,19 @@ def message_class(msgtype: str) -> type:
     try:
         return getattr(importlib.import_module(f"{package}.msg"), name)
     except (ImportError, AttributeError):
-        raise InputError(f"message type {msgtype} is not installed in this ROS environment") from None
+        hint = " (the set-up builds it: `make test`, or python interfaces/install_tf2_msgs.py)" \
+            if package == "tf2_msgs" else ""
+        raise InputError(f"message type {msgtype} is not installed in this ROS environment{hint}") from None
+
+
+def topic_qos(topic: str) -> Any:
+    """Reliable, as `ros2 bag play` offers (it matches reliable and best-effort subscribers alike); /tf_static
+    also transient local, as its publishers latch it."""
+    from rclpy.qos import QoSProfile
+
+    from epmf_ros.ros.tf_messages import TF_STATIC_TOPIC, static_qos
+
+    return static_qos() if topic == TF_STATIC_TOPIC else QoSProfile(depth=10)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -66,7 +80,6 @@ def run(args: argparse.Namespace) -> int:
     if args.wait_for_subscribers < 0 or args.delay < 0:
         raise InputError("--wait-for-subscribers and --delay must not be negative")
     import rclpy
-    from rclpy.qos import QoSProfile
 
     from epmf_ros.ros.bags import open_bag
 
@@ -81,8 +94,7 @@ def run(args: argparse.Namespace) -> int:
         init_rclpy()
         try:
             node = rclpy.create_node("epmf_play")
-            # Reliable, as `ros2 bag play` offers: it matches reliable and best-effort subscribers alike.
-            publishers = {c.topic: node.create_publisher(message_class(c.msgtype), c.topic, QoSProfile(depth=10))
+            publishers = {c.topic: node.create_publisher(message_class(c.msgtype), c.topic, topic_qos(c.topic))
                           for c in connections}
             clock = SimClock(node, args.clock, args.rate) if args.clock else None
             waited = {**publishers, "/clock": clock.publisher} if clock else publishers  # sim-time nodes want it

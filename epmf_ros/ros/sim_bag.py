@@ -8,6 +8,8 @@ index-aligned with the LiDAR cloud and carrying its stamp. Record (bag) times ad
 With a simulator camera delay (`epmf sim bag --camera-delay-ms`), the images carry their exposure stamp
 (sweep + delay, no jitter) and the LiDAR's pose in the world at both stamps goes on epmf_ros.core.topics.EGO_POSE_TOPIC
 (nav_msgs/Odometry, child frame the LiDAR's: a rig with `ego_motion.topic` and T_ego_lidar = I compensates).
+The rig's TF tree (LiDAR -> each camera, the camera's frame its CameraInfo's frame_id) goes on /tf_static once,
+before the first sweep.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from epmf_ros.ros.msgs.camera_info import make_camera_info
 from epmf_ros.ros.msgs.image import make_image
 from epmf_ros.ros.msgs.odometry import make_odometry
 from epmf_ros.ros.msgs.pointcloud import build_cloud, make_header, make_pointcloud2
+from epmf_ros.ros.tf_messages import TF_STATIC_TOPIC, make_tf_message, rig_static_transforms
 from epmf_ros.sim.simulate import SimFrame, Simulator
 
 CAMERA_DELAY_NS = 12_000_000  # cameras fire when the spinning LiDAR sweeps past the front
@@ -80,6 +83,9 @@ def write_sim_bag(path: str | Path, sim: Simulator, frames: Iterable[int], stora
                                        disable=not progress), start=1):
             if stop is not None and stop():
                 break
+            if n == 1:  # the rig's TF tree, latched, before the first sweep's messages
+                static = rig_static_transforms(sim.rig, frame.stamp_ns)
+                bag.write(TF_STATIC_TOPIC, make_tf_message(static, bag.typestore), frame.stamp_ns)
             bag.write_all(frame_messages(frame, sim, bag.typestore, sim.seed))
             if on_written is not None:
                 on_written(n)

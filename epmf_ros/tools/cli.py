@@ -20,6 +20,7 @@ SUBCOMMAND_MODULES = (
     "epmf_ros.ros.play",  # play
     "epmf_ros.ros.record",  # record
     "epmf_ros.ros.convert",  # convert semantickitti | nuscenes
+    "epmf_ros.ros.rig_from_bag",  # rig from-bag
 )
 
 
