@@ -74,6 +74,9 @@ WALK: list[tuple[str, list[str]]] = [
     ("convert nuscenes", ["convert", "nuscenes", "--dataroot", "{tmp}", "--scene", "scene-0061", "--out", "{file}"]),
     ("convert nuscenes", ["convert", "nuscenes", "--dataroot", "{tmp}", "--scene", "scene-0061",
                           "--out", f"{UNWRITABLE}/bag"]),
+    ("rig from-bag", ["rig", "from-bag", "{missing}", "--out", "{tmp}/rig.yaml"]),
+    ("rig from-bag", ["rig", "from-bag", "{tmp}", "--out", "{file}/rig.yaml"]),
+    ("rig from-bag", ["rig", "from-bag", "{tmp}", "--out", f"{UNWRITABLE}/rig.yaml"]),
     ("record", ["record", "--topic", "/points", "--out", "{file}"]),
     ("record", ["record", "--topic", "/points", "--out", f"{UNWRITABLE}/bag"]),
 ]

@@ -32,6 +32,13 @@ def convert(*args: str) -> int:
     return main(["convert", *args, "--no-progress"])
 
 
+def header_stamp(msg, recorded: int) -> int:
+    """The header's stamp; a TFMessage (/tf, /tf_static) has none of its own: its record time."""
+    if not hasattr(msg, "header"):
+        return recorded
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
 def rosbags_messages(bag: Path) -> dict[str, list[tuple[int, object]]]:
     """topic -> [(header stamp ns, message)] read with rosbags alone."""
     from rosbags.highlevel import AnyReader
@@ -39,9 +46,9 @@ def rosbags_messages(bag: Path) -> dict[str, list[tuple[int, object]]]:
 
     out: dict[str, list] = {}
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-        for connection, _, raw in reader.messages():
+        for connection, recorded, raw in reader.messages():
             msg = reader.deserialize(raw, connection.msgtype)
-            stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            stamp = header_stamp(msg, recorded)
             out.setdefault(connection.topic, []).append((stamp, msg))
     return out
 
@@ -53,7 +60,7 @@ def mcap_messages(bag: Path) -> dict[str, list[tuple[int, object]]]:
     out: dict[str, list] = {}
     for item in read_ros2_messages(next(bag.glob("*.mcap"))):
         msg = item.ros_msg
-        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        stamp = header_stamp(msg, item.log_time_ns)
         out.setdefault(item.channel.topic, []).append((stamp, msg))
     return out
 
