@@ -93,8 +93,8 @@ def check_import(python: str) -> None:
     code = ("from tf2_msgs.msg import TFMessage; from rclpy.type_support import check_for_type_support; "
             "check_for_type_support(TFMessage); print(TFMessage.__module__)")
     # the wheels' start-up hook re-executes Python once with the library path set, unless told it has
-    env = {key: value for key, value in os.environ.items()
-           if key not in ("PYTHONPATH", "LD_LIBRARY_PATH", "AMENT_PREFIX_PATH", "_ROS_WHEELS_BOOTSTRAP_COMPLETE")}
+    unset = ("PYTHONPATH", "LD_LIBRARY_PATH", "AMENT_PREFIX_PATH", "_ROS_WHEELS_BOOTSTRAP_COMPLETE")
+    env = {key: value for key, value in os.environ.items() if key not in unset}
     probe = subprocess.run([python, "-c", code], capture_output=True, text=True, env=env, cwd="/")
     if probe.returncode != 0:
         raise SystemExit(f"the installed {PACKAGE} does not import: {probe.stderr.strip()[-2000:]}")

@@ -1,6 +1,6 @@
-"""`epmf rig from-bag` (issue 32): a bag converted from the real KITTI and six-camera nuScenes frames gives back
-the shipped rigs' calibration through its CameraInfo and TF tree alone, and `epmf segment` labels the frame
-with the generated rig exactly as with the shipped one; what a bag lacks is said one line each."""
+"""`epmf rig from-bag` (issue 32): a bag converted from the real KITTI and six-camera nuScenes frames gives
+back the shipped rigs' calibration through its CameraInfo and TF tree alone, and `epmf segment` labels the
+frame with the generated rig exactly as with the shipped one; what a bag lacks is said one line each."""
 
 from __future__ import annotations
 
@@ -19,7 +19,8 @@ from .dataset_fixtures import kitti_from_realdata, nuscenes_from_realdata
 SHIPPED = REPO / "models" / "epmf_synthetic.onnx"
 NUSCENES = "nuscenes_n015_1532402927"
 # the shipped nuScenes rig's order (the authors'); a bag lists its cameras in the order they first fired
-NUSCENES_ORDER = ["CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_FRONT_LEFT"]
+NUSCENES_ORDER = ["CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT", "CAM_BACK", "CAM_BACK_LEFT",
+                  "CAM_FRONT_LEFT"]
 # TF carries a rotation as a unit quaternion, so only the orthonormal part of a calibration crosses it.
 # The published KITTI Tr_velo_to_cam and nuScenes' float32 T_cam_lidar are orthonormal to ~8e-8 (measured:
 # |R^T R - I| = 8.2e-8 for KITTI 000008, 3.5e-8 to 5.7e-8 for the six nuScenes cameras), which moves an
@@ -46,7 +47,8 @@ def assert_same_intrinsics(a, b) -> None:
 
 
 def assert_close_intrinsics(a, b) -> None:
-    """Equal to the 10 significant digits a shipped rig prints; no coefficients and five zeros are one lens."""
+    """Equal to the 10 significant digits a shipped rig prints; no coefficients and five zeros are one
+    lens."""
     assert (a.width, a.height, a.distortion_model) == (b.width, b.height, b.distortion_model)
     for name in "KPR":
         assert np.allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=1e-10), name
@@ -64,8 +66,9 @@ def test_kitti_rig_from_a_converted_bag_is_the_shipped_rig(realdata, tmp_path, c
     assert made.camera_names == ("image_2",) and made.lidar_frame == "velo_link"
     camera, expected = made.camera("image_2"), shipped.camera("image_2")
     assert camera.rectified and not camera.compressed
-    # the bag's CameraInfo is calib.txt's P2 and R0_rect as they are; the shipped file prints 10 digits of them
-    assert_same_intrinsics(camera.intrinsics, load_rig(tmp_path / "bag" / "rig.yaml").camera("image_2").intrinsics)
+    # the bag's CameraInfo is calib.txt's P2 and R0_rect as they are; the shipped file prints 10 digits
+    converted = load_rig(tmp_path / "bag" / "rig.yaml").camera("image_2")
+    assert_same_intrinsics(camera.intrinsics, converted.intrinsics)
     assert_close_intrinsics(camera.intrinsics, expected.intrinsics)
     assert np.allclose(camera.T_cam_lidar, expected.T_cam_lidar, rtol=0, atol=ORTHONORMAL_PART)
     calib = json.loads((frame / "calib.json").read_text())
@@ -119,7 +122,8 @@ def test_nuscenes_rig_from_a_converted_bag_is_the_shipped_rig(realdata, tmp_path
     theirs = segment(capsys, CONFIG / "nuscenes.yaml", tmp_path / "theirs", *inputs)
     for key in theirs:
         assert np.array_equal(ours[key], theirs[key]), key
-    # in the bag's own camera order the merge's choice between two equally sure views may differ, not the labels
+    # in the bag's own camera order the merge's choice between two equally sure views may differ, not the
+    # labels
     rc, err = from_bag(capsys, bag, tmp_path / "bag_order.yaml")
     assert rc == 0, err
     assert set(load_rig(tmp_path / "bag_order.yaml").camera_names) == set(NUSCENES_ORDER)
@@ -129,8 +133,8 @@ def test_nuscenes_rig_from_a_converted_bag_is_the_shipped_rig(realdata, tmp_path
 
 
 def write_small_bag(path: Path, tf_cameras: tuple[str, ...], info_cameras: tuple[str, ...]) -> None:
-    """Two frames of the test rig (front, left) with /tf_static for `tf_cameras` (via base_link) and CameraInfo
-    for `info_cameras`."""
+    """Two frames of the test rig (front, left) with /tf_static for `tf_cameras` (via base_link) and
+    CameraInfo for `info_cameras`."""
     from epmf_ros.core.tf_tree import invert
     from epmf_ros.ros.bags import BagWriter
     from epmf_ros.ros.msgs.camera_info import make_camera_info
@@ -146,8 +150,9 @@ def write_small_bag(path: Path, tf_cameras: tuple[str, ...], info_cameras: tuple
     with BagWriter(path, "sqlite3") as bag:
         ts = bag.typestore
         static = [Transform("base_link", "lidar", 0, T_base_lidar)]
-        static += [Transform("base_link", name, 0, T_base_lidar @ invert(np.array(rh.CAMERAS[name], float)
-                                                                           .reshape(4, 4))) for name in tf_cameras]
+        for name in tf_cameras:
+            T_cam_lidar = np.array(rh.CAMERAS[name], float).reshape(4, 4)
+            static.append(Transform("base_link", name, 0, T_base_lidar @ invert(T_cam_lidar)))
         bag.write("/tf_static", make_tf_message(static, ts), 1)
         for k in range(2):
             t = 1_000_000_000 + k * 100_000_000

@@ -74,6 +74,8 @@ def test_bag_reads_back_with_rosbags_and_through_the_evaluators_reader(tmp_path,
             assert timestamp >= last
             last = timestamp
             msg = reader.deserialize(raw, connection.msgtype)
+            if connection.topic == "/tf_static":  # the rig's TF tree (test_tf_bags.py), no header of its own
+                continue
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             if connection.topic == rig.lidar_topic:
                 clouds[stamp] = structured(msg)

@@ -16,11 +16,12 @@ from pathlib import Path
 REAL_HASH_SOURCE = "rosbags' ROS2_JAZZY type store"
 
 # what a fresh shell has: none of what sourcing a workspace or the wheels' start-up hook sets
-CLEAN = {key: value for key, value in os.environ.items()
-         if key not in ("PYTHONPATH", "LD_LIBRARY_PATH", "AMENT_PREFIX_PATH", "_ROS_WHEELS_BOOTSTRAP_COMPLETE")}
+UNSET = ("PYTHONPATH", "LD_LIBRARY_PATH", "AMENT_PREFIX_PATH", "_ROS_WHEELS_BOOTSTRAP_COMPLETE")
+CLEAN = {key: value for key, value in os.environ.items() if key not in UNSET}
 
 
-def run_clean(code: str, env: dict[str, str] | None = None, timeout: float = 60) -> subprocess.CompletedProcess:
+def run_clean(code: str, env: dict[str, str] | None = None,
+              timeout: float = 60) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True,
                           env=env or CLEAN, cwd="/", timeout=timeout)
 

@@ -1,6 +1,7 @@
 """Bags carry the TF tree (issue 32): `epmf convert` and `epmf sim bag` write /tf_static (tf2_msgs/TFMessage,
-read here with rosbags alone) whose chains give each camera's T_cam_lidar, CameraInfo frame ids name its frames,
-nuScenes' ego poses also go on /tf; `epmf play` latches /tf_static for a subscriber that comes late."""
+read here with rosbags alone) whose chains give each camera's T_cam_lidar, CameraInfo frame ids name its
+frames, nuScenes' ego poses also go on /tf; `epmf play` latches /tf_static for a subscriber that comes
+late."""
 
 from __future__ import annotations
 
@@ -78,10 +79,9 @@ def test_a_nuscenes_bag_holds_the_vehicle_frame_and_the_ego_poses_on_tf(tmp_path
         assert (t.header.frame_id, t.child_frame_id) == ("odom", "base_link")
         assert t.header.stamp.sec * 10**9 + t.header.stamp.nanosec == stamp
         pose = poses[stamp]
-        assert np.allclose([t.transform.translation.x, t.transform.translation.y], [pose.position.x, pose.position.y])
-        q = t.transform.rotation
-        assert abs(abs(np.dot([q.x, q.y, q.z, q.w], [pose.orientation.x, pose.orientation.y, pose.orientation.z,
-                                                     pose.orientation.w])) - 1) < 1e-12
+        p, q, o = t.transform.translation, t.transform.rotation, pose.orientation
+        assert np.allclose([p.x, p.y, p.z], [pose.position.x, pose.position.y, pose.position.z])
+        assert abs(abs(np.dot([q.x, q.y, q.z, q.w], [o.x, o.y, o.z, o.w])) - 1) < 1e-12
     assert {msg.child_frame_id for _, msg in topics[rig.ego_topic]} == {"base_link"}
 
 
@@ -121,7 +121,8 @@ def test_play_latches_tf_static_for_a_subscriber_that_comes_after_it_was_sent(tm
     seq = write_kitti_sequence(tmp_path / "08", frames=80, points=100)
     bag = tmp_path / "bag"
     assert main(["convert", "semantickitti", str(seq), "--out", str(bag), "--no-progress"]) == 0
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     player = subprocess.Popen([sys.executable, "-m", "epmf_ros.tools.cli", "play", str(bag), "--rate", "1",
                                "--wait-for-subscribers", "0", "--delay", "0"], cwd=REPO, env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

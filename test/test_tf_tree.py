@@ -82,7 +82,8 @@ def test_slerp_agrees_with_the_quaternion_formula_off_axis():
     angle = np.arccos(q0 @ q1)
     f = 0.3
     q = (np.sin((1 - f) * angle) * q0 + np.sin(f * angle) * q1) / np.sin(angle)
-    assert np.allclose(tree.lookup("odom", "base_link", int(0.3 * S)), pose_matrix([0.3, 0.6, 0.9], q), atol=1e-12)
+    expected = pose_matrix([0.3, 0.6, 0.9], q)
+    assert np.allclose(tree.lookup("odom", "base_link", int(0.3 * S)), expected, atol=1e-12)
 
 
 def test_past_the_newest_sample_the_transform_holds_for_the_bounded_age_and_then_fails():

@@ -1,10 +1,10 @@
-"""The vehicle's transform tree (what ROS calls TF), in plain numpy: frames, static and timed transforms, chains.
+"""The vehicle's transform tree (ROS's TF) in plain numpy: frames, static and timed transforms, chains.
 
 Each frame has at most one parent. An edge parent -> child holds T_parent_child, the pose of the child in the
 parent's frame, which carries a point from child coordinates into parent coordinates: what a
 geometry_msgs/TransformStamped with header.frame_id = parent and child_frame_id = child says. A static edge
-(`/tf_static`, a URDF's fixed joints, the calibration) holds at all times; a dynamic one (`/tf`, odometry) is a
-series of stamped samples, interpolated between the two nearest ones (translation linear, rotation by slerp)
+(`/tf_static`, a URDF's fixed joints, the calibration) holds at all times; a dynamic one (`/tf`, odometry) is
+a series of stamped samples, interpolated between the two nearest ones (translation linear, rotation by slerp)
 and never extrapolated: past the newest sample (or before the oldest) the nearest one stands in for at most
 `max_age_ns`, after that the lookup fails and says so.
 
@@ -27,9 +27,9 @@ import numpy as np
 
 from epmf_ros.core.ego_motion import interpolate
 
-DEFAULT_MAX_AGE_NS = 200_000_000      # how long the newest sample of a dynamic transform stands in for later ones
+DEFAULT_MAX_AGE_NS = 200_000_000      # how long a timed transform's newest sample stands in for later ones
 DEFAULT_MAX_GAP_NS = 1_000_000_000    # samples further apart than this are not interpolated between
-DEFAULT_CACHE_NS = 10_000_000_000     # dynamic samples older than this before the newest are forgotten, as tf2
+DEFAULT_CACHE_NS = 10_000_000_000     # samples this much older than the newest are forgotten, as tf2's cache
 RIGID_TOLERANCE = 1e-6
 
 
@@ -49,8 +49,8 @@ def _checked_rigid(T: np.ndarray, what: str) -> np.ndarray:
     if T.shape != (4, 4) or not np.isfinite(T).all():
         raise ValueError(f"{what}: expected a finite 4 x 4 transform, got shape {T.shape}")
     R = T[:3, :3]
-    if (np.abs(T[3] - [0, 0, 0, 1]).max() > RIGID_TOLERANCE or np.abs(R.T @ R - np.eye(3)).max() > RIGID_TOLERANCE
-            or np.linalg.det(R) < 0):
+    error = max(np.abs(T[3] - [0, 0, 0, 1]).max(), np.abs(R.T @ R - np.eye(3)).max())
+    if error > RIGID_TOLERANCE or np.linalg.det(R) < 0:
         raise ValueError(f"{what}: not a rigid transform (orthonormal rotation, last row 0 0 0 1)")
     return T
 
@@ -146,8 +146,9 @@ class TFTree:
         age = abs(stamp_ns - stamps[nearest])
         if age > self.max_age_ns:
             side = "newest" if nearest else "oldest"
+            limit = self.max_age_ns / 1e9
             raise TransformMissing(target, source, f"{edge.parent} -> {child}: the {side} sample is "
-                                   f"{age / 1e9:.3f} s from the time asked (at most {self.max_age_ns / 1e9:g} s)")
+                                   f"{age / 1e9:.3f} s from the time asked (at most {limit:g} s)")
         return poses[nearest]
 
     def _to_ancestor(self, chain: list[str], stamp_ns: int | None, target: str, source: str) -> np.ndarray:
@@ -158,7 +159,7 @@ class TFTree:
         return T
 
     def lookup(self, target: str, source: str, stamp_ns: int | None = None) -> np.ndarray:
-        """T_target_source at `stamp_ns` (None: the newest of every timed transform); raises TransformMissing."""
+        """T_target_source at `stamp_ns` (None: each timed transform's newest); raises TransformMissing."""
         if target == source:
             return np.eye(4)
         for frame in (target, source):

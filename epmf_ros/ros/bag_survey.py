@@ -1,6 +1,6 @@
-"""What a recorded bag says about the rig that recorded it: its sensor topics, each camera's CameraInfo, the TF
-tree (/tf_static and /tf) and the LiDAR's statistics in the cameras' views. `epmf rig from-bag` writes a rig
-YAML from it (ros/rig_from_bag.py).
+"""What a recorded bag says about the rig that recorded it: its sensor topics, each camera's CameraInfo, the
+TF tree (/tf_static and /tf) and the LiDAR's statistics in the cameras' views. `epmf rig from-bag` writes a
+rig YAML from it (ros/rig_from_bag.py).
 
 A camera is an Image or CompressedImage topic; its CameraInfo is the camera_info topic of the same namespace
 (`/ns/image_raw`, `/ns/image_rect_compressed`, `/ns/image_raw/compressed` -> `/ns/camera_info`), its frame is
@@ -26,8 +26,8 @@ from epmf_ros.ros.msgs.odometry import ODOMETRY
 from epmf_ros.ros.msgs.pointcloud import from_pointcloud2, stamp_ns
 from epmf_ros.ros.tf_messages import TF_STATIC_TOPIC, TF_TOPICS, TFMESSAGE, feed
 
-IMAGE_SUFFIXES = ("/image_rect_compressed", "/image_raw_compressed", "/compressed", "/image_raw", "/image_rect",
-                  "/image_rect_color", "/image_color", "/image")
+IMAGE_SUFFIXES = ("/image_rect_compressed", "/image_raw_compressed", "/compressed", "/image_raw",
+                  "/image_rect", "/image_rect_color", "/image_color", "/image")
 
 
 @dataclass
@@ -76,7 +76,8 @@ def choose_lidar(topics: dict[str, str], wanted: str | None, where: Path) -> str
     clouds = sorted(t for t, kind in topics.items() if kind == POINTCLOUD2)
     if wanted is not None:
         if wanted not in clouds:
-            raise InputError(f"{where}: no PointCloud2 topic {wanted} (clouds: {', '.join(clouds) or 'none'})")
+            listed = ", ".join(clouds) or "none"
+            raise InputError(f"{where}: no PointCloud2 topic {wanted} (clouds: {listed})")
         return wanted
     candidates = [t for t in clouds if not any(ground_truth_topic(other) == t for other in clouds)]
     if len(candidates) != 1:
@@ -106,7 +107,8 @@ def survey(path: Path, lidar_topic: str | None = None, cameras: dict[str, str] |
     reader = open_bag(path)
     try:
         topics = {c.topic: c.msgtype for c in reader.connections}
-        found = BagSurvey(path, choose_lidar(topics, lidar_topic, path), choose_cameras(topics, cameras, path))
+        found = BagSurvey(path, choose_lidar(topics, lidar_topic, path),
+                          choose_cameras(topics, cameras, path))
         named = {c.frame for c in found.cameras if c.frame}
         by_info = {c.info_topic: c for c in found.cameras}
         wanted = [c for c in reader.connections if c.topic in by_info or c.topic == found.lidar_topic
@@ -174,8 +176,8 @@ def view_features(points: np.ndarray, views: Iterable[tuple[np.ndarray, Intrinsi
     return np.concatenate(rows).astype(np.float64) if rows else np.zeros((0, 5))
 
 
-def lidar_moments(path: Path, topic: str, views: list[tuple[np.ndarray, Intrinsics, bool]], camera_frame: bool,
-                  min_depth: float, max_clouds: int | None = None,
+def lidar_moments(path: Path, topic: str, views: list[tuple[np.ndarray, Intrinsics, bool]],
+                  camera_frame: bool, min_depth: float, max_clouds: int | None = None,
                   on_cloud: Callable[[], None] | None = None) -> Moments:
     """The features' running sums over the bag's clouds on `topic` (the first `max_clouds` of them)."""
     moments = Moments()

@@ -42,15 +42,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                  description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bag", metavar="BAG", help="rosbag2 folder (sqlite3 or mcap)")
     parser.add_argument("--out", required=True, metavar="RIG.yaml", help="the rig file to write")
-    parser.add_argument("--lidar-topic", metavar="TOPIC", help="the LiDAR's PointCloud2 topic, when the bag has "
-                                                               "several")
+    parser.add_argument("--lidar-topic", metavar="TOPIC",
+                        help="the LiDAR's PointCloud2 topic, when the bag has several")
     parser.add_argument("--camera", action="append", default=[], metavar="NAME=TOPIC",
                         help="a camera and its image topic, repeatable, in the rig's order (default: every "
                              "image topic, named after its CameraInfo's frame)")
     parser.add_argument("--feature-frame", choices=("lidar", "camera"),
-                        help="frame of the x, y, z features and their statistics (default: camera with several "
-                             "cameras, as the nuScenes rig, else lidar)")
-    parser.add_argument("--max-clouds", type=int, metavar="N", help="measure the statistics on the first N clouds")
+                        help="frame of the x, y, z features and their statistics (default: camera "
+                             "with several cameras, as the nuScenes rig, else lidar)")
+    parser.add_argument("--max-clouds", type=int, metavar="N",
+                        help="measure the statistics on the first N clouds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
 
@@ -81,17 +82,17 @@ def usable_cameras(found: Any, say: Any) -> list[tuple[Any, np.ndarray]]:
         try:
             T = found.tree.lookup(camera.frame, found.lidar_frame, found.first_cloud_ns)
         except TransformMissing as missing:
-            say(f"camera {camera.name}: no transform between frames {camera.frame!r} and {found.lidar_frame!r} "
-                f"in TF ({missing.reason}) (left out)")
+            say(f"camera {camera.name}: no transform between frames {camera.frame!r} and "
+                f"{found.lidar_frame!r} in TF ({missing.reason}) (left out)")
             continue
         usable.append((camera, T))
     return usable
 
 
 def rectified(camera: Any) -> bool:
-    """A rectified image is projected with P . R; a raw one with lens distortion through K and D. A topic named
-    image_rect* is rectified; so is one whose CameraInfo has no distortion (P and R are then its geometry,
-    as in KITTI's image_raw topics of rectified images)."""
+    """A rectified image is projected with P . R; a raw one with lens distortion through K and D. A topic
+    named image_rect* is rectified; so is one whose CameraInfo has no distortion (P and R are then its
+    geometry, as in KITTI's image_raw topics of rectified images)."""
     return "image_rect" in camera.image_topic or not np.any(camera.intrinsics.D)
 
 
@@ -101,8 +102,8 @@ def flat(matrix: np.ndarray) -> list[float]:
 
 def camera_entry(camera: Any, T: np.ndarray) -> dict[str, Any]:
     i = camera.intrinsics
-    return {"image_topic": camera.image_topic, "info_topic": camera.info_topic, "compressed": camera.compressed,
-            "rectified": rectified(camera), "T_cam_lidar": flat(T),
+    return {"image_topic": camera.image_topic, "info_topic": camera.info_topic,
+            "compressed": camera.compressed, "rectified": rectified(camera), "T_cam_lidar": flat(T),
             "intrinsics": {"width": i.width, "height": i.height, "K": flat(i.K), "D": flat(i.D),
                            "distortion_model": i.distortion_model, "R": flat(i.R), "P": flat(i.P)}}
 
@@ -116,7 +117,8 @@ def measure(found: Any, cameras: list[tuple[Any, np.ndarray]], camera_frame: boo
 
     views = [(T, camera.intrinsics, rectified(camera)) for camera, T in cameras]
     total = found.clouds if args.max_clouds is None else min(found.clouds, args.max_clouds)
-    with tqdm(total=total, desc="rig from-bag", unit="cloud", disable=args.no_progress, file=sys.stderr) as bar:
+    with tqdm(total=total, desc="rig from-bag", unit="cloud", disable=args.no_progress,
+              file=sys.stderr) as bar:
         moments = lidar_moments(found.path, found.lidar_topic, views, camera_frame, DEFAULT_MIN_DEPTH,
                                 args.max_clouds, lambda: bar.update(1))
     if moments.count == 0:
@@ -159,13 +161,14 @@ def document(found: Any, params: dict[str, Any], cameras: list, normalization: t
     head = [f"Rig of the vehicle that recorded {Path(found.path).resolve()}, written by `epmf rig from-bag`.",
             f"LiDAR: {found.lidar_topic}, frame {found.lidar_frame} (the clouds' header.frame_id).",
             "Each camera: its CameraInfo as recorded (K, D, R, P, size, distortion model) and T_cam_lidar,",
-            "which takes LiDAR points into the camera frame, composed from the bag's TF tree (/tf_static, /tf):"]
+            "which takes LiDAR points into the camera frame, composed from the bag's TF tree (/tf_static,",
+            "/tf):"]
     for camera, _ in cameras:
         chain = " <- ".join(_chain(found.tree, camera.frame, found.lidar_frame))
         head.append(f"  {camera.name}: {camera.image_topic}, {camera.info_topic}; TF {chain}")
     if normalization is not None:
-        head.append(f"lidar.normalization: (range, x, y, z, intensity) of {normalization[2]} returns inside the "
-                    f"cameras' images, {params['lidar']['feature_frame']} frame x, y, z.")
+        head.append(f"lidar.normalization: (range, x, y, z, intensity) of {normalization[2]} returns inside "
+                    f"the cameras' images, {params['lidar']['feature_frame']} frame x, y, z.")
     head.append("Add model.path (and a model trained for this LiDAR) before running the node.")
     text = yaml.safe_dump({NODE_NAME: {"ros__parameters": params}}, sort_keys=False, width=200,
                           default_flow_style=None)

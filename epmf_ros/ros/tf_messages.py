@@ -61,8 +61,8 @@ def make_transform_stamped(parent: str, child: str, stamp: int, translation: Seq
 def make_tf_message(transforms: Iterable[Transform], typestore: Any = None) -> Any:
     """A TFMessage (rclpy's, or the rosbags typestore's) holding these transforms."""
     TFMessage = _types(typestore)[0]
-    stamped = [make_transform_stamped(t.parent, t.child, t.stamp_ns, t.T[:3, 3], matrix_quaternion(t.T[:3, :3]),
-                                      typestore) for t in transforms]
+    stamped = [make_transform_stamped(t.parent, t.child, t.stamp_ns, t.T[:3, 3],
+                                      matrix_quaternion(t.T[:3, :3]), typestore) for t in transforms]
     return TFMessage(transforms=stamped)
 
 
@@ -78,7 +78,7 @@ def from_tf_message(msg: Any, where: str = "TFMessage") -> list[Transform]:
         if not parent or not child:
             raise InputError(f"{where}: a transform without a frame name ({parent!r} -> {child!r})")
         if not np.isfinite(values).all() or abs(norm - 1.0) > 1e-3:
-            raise InputError(f"{where}: {parent} -> {child}: not finite, or quaternion norm {norm:.4f}, not 1")
+            raise InputError(f"{where}: {parent} -> {child}: not finite, or quaternion norm {norm:.4f}")
         out.append(Transform(parent, child, stamp_ns(stamped.header), pose_matrix(values[:3], values[3:])))
     return out
 
@@ -111,7 +111,8 @@ def rig_static_transforms(rig: Any, stamp: int, base_frame: str | None = None,
     out = [Transform(base_frame, rig.lidar_frame, stamp, T_lidar)]
     for camera in rig.cameras:
         T = cameras.get(camera.name)
-        out.append(Transform(base_frame, camera.name, stamp, T_lidar @ invert(camera.T_cam_lidar) if T is None else T))
+        T = T_lidar @ invert(camera.T_cam_lidar) if T is None else T
+        out.append(Transform(base_frame, camera.name, stamp, T))
     return out
 
 
