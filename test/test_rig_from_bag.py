@@ -40,6 +40,21 @@ def segment(capsys, rig: Path, out: Path, *args: str) -> dict[str, np.ndarray]:
     return dict(np.load(saved))
 
 
+def assert_the_node_reads(rig: Path) -> None:
+    """The params file passes the node's own start-up checks and rcl's parser (as `segmenter --ros-args
+    --params-file RIG` reads it)."""
+    import subprocess
+    import sys
+
+    from epmf_ros.ros.startup import check_params_files
+
+    check_params_files(["--params-file", str(rig)])
+    code = ("import rclpy, sys; rclpy.init(args=['x', '--ros-args', '--params-file', sys.argv[1]]); "
+            "rclpy.shutdown()")
+    result = subprocess.run([sys.executable, "-c", code, str(rig)], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+
+
 def assert_same_intrinsics(a, b) -> None:
     assert (a.width, a.height, a.distortion_model) == (b.width, b.height, b.distortion_model)
     for name in "KPRD":
@@ -78,9 +93,12 @@ def test_kitti_rig_from_a_converted_bag_is_the_shipped_rig(realdata, tmp_path, c
     features = np.column_stack([np.linalg.norm(points[:, :3], axis=1), points])
     assert np.allclose(made.lidar_mean, features.mean(axis=0).round(4), atol=1e-9)
     assert np.allclose(made.lidar_std, features.std(axis=0).round(4), atol=1e-9)
+    assert_the_node_reads(tmp_path / "kitti.yaml")
     text = (tmp_path / "kitti.yaml").read_text()
     assert "# Rig of the vehicle that recorded" in text and "TF image_2 <- velo_link" in text
     inputs = ("--points", str(frame / "velodyne.bin"), "--image", f"image_2={frame / 'image_2.png'}")
+    assert main(["overlay", "--rig", str(tmp_path / "kitti.yaml"), *inputs, "--out", str(tmp_path / "o")]) == 0
+    assert (tmp_path / "o" / "image_2.png").is_file()
     ours = segment(capsys, tmp_path / "kitti.yaml", tmp_path / "ours", *inputs)
     theirs = segment(capsys, CONFIG / "kitti.yaml", tmp_path / "theirs", *inputs)
     assert ours.keys() == theirs.keys()
@@ -115,6 +133,7 @@ def test_nuscenes_rig_from_a_converted_bag_is_the_shipped_rig(realdata, tmp_path
         assert np.allclose(camera.T_cam_lidar, converted.camera(expected.name).T_cam_lidar, rtol=0, atol=1e-9)
         assert np.allclose(camera.T_cam_lidar, expected.T_cam_lidar, rtol=0, atol=ORTHONORMAL_PART)
     assert "TF CAM_BACK <- base_link <- LIDAR_TOP" in (tmp_path / "nuscenes.yaml").read_text()
+    assert_the_node_reads(tmp_path / "nuscenes.yaml")
     frame = realdata / NUSCENES
     inputs = ["--points", str(frame / "LIDAR_TOP.bin"), "--point-columns", "5"]
     inputs += [f"--image={name}={frame / name}.jpg" for name in NUSCENES_ORDER]

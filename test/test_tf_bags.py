@@ -98,6 +98,11 @@ def test_a_sim_bag_holds_its_rig_on_tf_static_and_the_rig_comes_back_from_it(tmp
         assert np.allclose(tree.lookup(camera.name, shipped.lidar_frame), camera.T_cam_lidar, atol=1e-9)
         assert np.allclose(made.camera(camera.name).T_cam_lidar, camera.T_cam_lidar, rtol=0, atol=1e-9)
         assert np.array_equal(made.camera(camera.name).intrinsics.K, camera.intrinsics.K)
+    # `epmf eval` takes the generated rig as it is, on the bag it came from
+    model = REPO / "models" / "epmf_synthetic.onnx"
+    assert main(["eval", "--bag", str(out), "--rig", str(tmp_path / "rig.yaml"), "--model", str(model),
+                 "--report", str(tmp_path / "report"), "--no-progress"]) == 0
+    assert (tmp_path / "report" / "report.json").is_file()
 
 
 LATE_LISTENER = """

@@ -102,10 +102,13 @@ def flat(matrix: np.ndarray) -> list[float]:
 
 def camera_entry(camera: Any, T: np.ndarray) -> dict[str, Any]:
     i = camera.intrinsics
+    intrinsics = {"width": i.width, "height": i.height, "K": flat(i.K), "D": flat(i.D),
+                  "distortion_model": i.distortion_model, "R": flat(i.R), "P": flat(i.P)}
+    if not len(i.D):
+        del intrinsics["D"]  # rcl cannot type an empty list; left out, it reads back as no coefficients
     return {"image_topic": camera.image_topic, "info_topic": camera.info_topic,
             "compressed": camera.compressed, "rectified": rectified(camera), "T_cam_lidar": flat(T),
-            "intrinsics": {"width": i.width, "height": i.height, "K": flat(i.K), "D": flat(i.D),
-                           "distortion_model": i.distortion_model, "R": flat(i.R), "P": flat(i.P)}}
+            "intrinsics": intrinsics}
 
 
 def measure(found: Any, cameras: list[tuple[Any, np.ndarray]], camera_frame: bool, args: argparse.Namespace,
