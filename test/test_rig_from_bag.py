@@ -51,7 +51,8 @@ def assert_the_node_reads(rig: Path) -> None:
     check_params_files(["--params-file", str(rig)])
     code = ("import rclpy, sys; rclpy.init(args=['x', '--ros-args', '--params-file', sys.argv[1]]); "
             "rclpy.shutdown()")
-    result = subprocess.run([sys.executable, "-c", code, str(rig)], capture_output=True, text=True, timeout=60)
+    result = subprocess.run([sys.executable, "-c", code, str(rig)], capture_output=True, text=True,
+                            timeout=60)
     assert result.returncode == 0, result.stderr
 
 
@@ -97,7 +98,8 @@ def test_kitti_rig_from_a_converted_bag_is_the_shipped_rig(realdata, tmp_path, c
     text = (tmp_path / "kitti.yaml").read_text()
     assert "# Rig of the vehicle that recorded" in text and "TF image_2 <- velo_link" in text
     inputs = ("--points", str(frame / "velodyne.bin"), "--image", f"image_2={frame / 'image_2.png'}")
-    assert main(["overlay", "--rig", str(tmp_path / "kitti.yaml"), *inputs, "--out", str(tmp_path / "o")]) == 0
+    overlay = ["overlay", "--rig", str(tmp_path / "kitti.yaml"), *inputs, "--out", str(tmp_path / "o")]
+    assert main(overlay) == 0
     assert (tmp_path / "o" / "image_2.png").is_file()
     ours = segment(capsys, tmp_path / "kitti.yaml", tmp_path / "ours", *inputs)
     theirs = segment(capsys, CONFIG / "kitti.yaml", tmp_path / "theirs", *inputs)
@@ -194,6 +196,12 @@ def test_what_a_bag_lacks_is_said_one_line_each(tmp_path, capsys):
     rig = load_rig(tmp_path / "rig.yaml")
     assert rig.camera_names == ("front",) and rig.lidar_topic == "/points"
     assert np.allclose(rig.camera("front").T_cam_lidar, np.array(rh.T_FRONT, float).reshape(4, 4), atol=1e-12)
+    # a camera named on the command line keeps its name; TF is asked for its CameraInfo's frame
+    rc, err = from_bag(capsys, tmp_path / "bag", tmp_path / "named.yaml", "--camera", "main=/front/image")
+    assert rc == 0 and not err.strip(), err
+    named = load_rig(tmp_path / "named.yaml")
+    assert named.camera_names == ("main",) and named.camera("main").info_topic == "/front/camera_info"
+    assert np.allclose(named.camera("main").T_cam_lidar, rig.camera("front").T_cam_lidar, atol=1e-12)
     write_small_bag(tmp_path / "bag2", tf_cameras=(), info_cameras=("front", "left"))
     rc, err = from_bag(capsys, tmp_path / "bag2", tmp_path / "rig2.yaml")
     lines = err.strip().splitlines()

@@ -9,6 +9,7 @@ the CameraInfo's header.frame_id and its name that frame. Messages are decoded w
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,12 +38,16 @@ class CameraSurvey:
     image_topic: str
     info_topic: str
     compressed: bool
-    frame: str | None = None
+    frame: str | None = None  # the CameraInfo's header.frame_id: where TF is asked
     intrinsics: Intrinsics | None = None
+    given_name: str | None = None  # --camera NAME=TOPIC
 
     @property
     def name(self) -> str:
-        return self.frame or self.info_topic.strip("/").split("/")[0]
+        """The rig's name of the camera: as given, else its frame, else its topic's namespace; a character
+        that a parameter name cannot hold (camera.<name>.image_topic) becomes '_'."""
+        name = self.given_name or self.frame or self.info_topic.strip("/").split("/")[0]
+        return re.sub(r"[^A-Za-z0-9_]", "_", name.strip("/"))
 
 
 @dataclass
@@ -96,7 +101,7 @@ def choose_cameras(topics: dict[str, str], wanted: dict[str, str] | None, where:
                              f"(images: {', '.join(sorted(images)) or 'none'})")
     cameras = [CameraSurvey(t, info_topic_of(t), images[t] == COMPRESSED_IMAGE) for t in chosen]
     for camera, name in zip(cameras, wanted or {}, strict=False):
-        camera.frame = name  # named on the command line: a frame of that name is looked for in TF
+        camera.given_name = name
     return cameras
 
 
@@ -109,19 +114,18 @@ def survey(path: Path, lidar_topic: str | None = None, cameras: dict[str, str] |
         topics = {c.topic: c.msgtype for c in reader.connections}
         found = BagSurvey(path, choose_lidar(topics, lidar_topic, path),
                           choose_cameras(topics, cameras, path))
-        named = {c.frame for c in found.cameras if c.frame}
         by_info = {c.info_topic: c for c in found.cameras}
         wanted = [c for c in reader.connections if c.topic in by_info or c.topic == found.lidar_topic
                   or (c.topic in TF_TOPICS and c.msgtype == TFMESSAGE) or c.msgtype == ODOMETRY]
         found.clouds = sum(c.msgcount for c in reader.connections if c.topic == found.lidar_topic)
         for connection, _, raw in reader.messages(connections=wanted):
-            _take(found, connection, reader.deserialize(raw, connection.msgtype), by_info, named)
+            _take(found, connection, reader.deserialize(raw, connection.msgtype), by_info)
         return found
     finally:
         reader.close()
 
 
-def _take(found: BagSurvey, connection: Any, msg: Any, by_info: dict[str, CameraSurvey], named: set) -> None:
+def _take(found: BagSurvey, connection: Any, msg: Any, by_info: dict[str, CameraSurvey]) -> None:
     topic, where = connection.topic, f"{found.path}: {connection.topic}"
     if topic in TF_TOPICS and connection.msgtype == TFMESSAGE:
         feed(found.tree, msg, static=topic == TF_STATIC_TOPIC, where=where)
@@ -132,8 +136,7 @@ def _take(found: BagSurvey, connection: Any, msg: Any, by_info: dict[str, Camera
     elif topic in by_info and by_info[topic].intrinsics is None and connection.msgtype == CAMERA_INFO:
         camera = by_info[topic]
         camera.intrinsics = from_camera_info(msg, where)
-        if camera.frame is None or camera.frame not in named:
-            camera.frame = str(msg.header.frame_id) or None
+        camera.frame = str(msg.header.frame_id) or None
 
 
 @dataclass

@@ -79,6 +79,10 @@ def usable_cameras(found: Any, say: Any) -> list[tuple[Any, np.ndarray]]:
         if camera.intrinsics is None:
             say(f"camera {camera.name}: no CameraInfo on {camera.info_topic} (left out)")
             continue
+        if camera.frame is None:
+            say(f"camera {camera.name}: its CameraInfo names no frame (header.frame_id), so TF cannot "
+                "place it (left out)")
+            continue
         try:
             T = found.tree.lookup(camera.frame, found.lidar_frame, found.first_cloud_ns)
         except TransformMissing as missing:
