@@ -128,3 +128,37 @@ def test_a_tfmessage_crosses_dds_with_the_real_type_hash():
     assert "received ['camera_optical']" in result.stdout, result.stdout + result.stderr
     hash_hex = real_hash().removeprefix("RIHS01_")
     assert hash_hex in result.stdout, result.stdout
+
+
+def test_the_set_up_uses_a_distros_tf2_msgs_where_one_imports(tmp_path):
+    """With a tf2_msgs importable from outside the venv (a sourced ROS 2 Jazzy puts its own on PYTHONPATH),
+    the set-up step builds nothing and says whose it uses."""
+    distro = tmp_path / "opt" / "ros" / "jazzy" / "lib" / "python3.11" / "site-packages" / "tf2_msgs"
+    (distro / "msg").mkdir(parents=True)
+    (distro / "__init__.py").write_text("")
+    (distro / "msg" / "__init__.py").write_text("class TFMessage:\n    pass\n")
+    env = dict(CLEAN, PYTHONPATH=str(distro.parent))
+    script = Path(__file__).resolve().parents[1] / "interfaces" / "install_tf2_msgs.py"
+    result = subprocess.run([sys.executable, str(script), "--work", str(tmp_path / "work")],
+                            capture_output=True, text=True, env=env, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == f"tf2_msgs: the distro's, {distro / '__init__.py'}"
+    assert not (tmp_path / "work").exists()
+
+
+def test_rclpy_tfmessages_feed_the_tree_as_bag_messages_do():
+    """ros/tf_messages is duck-typed: rclpy's TFMessage (the node's) and rosbags' (a bag's) read alike."""
+    import numpy as np
+
+    from epmf_ros.core.ego_motion import pose_matrix
+    from epmf_ros.core.tf_tree import TFTree
+    from epmf_ros.ros.bags import jazzy_typestore
+    from epmf_ros.ros.tf_messages import Transform, feed, make_tf_message
+
+    T = pose_matrix([0.9, 0.1, 1.8], [0.01, -0.02, 0.7, 0.71])
+    transforms = [Transform("base_link", "lidar", 5_000_000_123, T)]
+    for typestore in (None, jazzy_typestore()):
+        tree = TFTree()
+        (read,) = feed(tree, make_tf_message(transforms, typestore), static=False)
+        assert (read.parent, read.child, read.stamp_ns) == ("base_link", "lidar", 5_000_000_123)
+        assert np.allclose(tree.lookup("base_link", "lidar", 5_000_000_123), T, atol=1e-15)
