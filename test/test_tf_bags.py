@@ -80,8 +80,8 @@ def test_a_nuscenes_bag_holds_the_vehicle_frame_and_the_ego_poses_on_tf(tmp_path
         assert t.header.stamp.sec * 10**9 + t.header.stamp.nanosec == stamp
         pose = poses[stamp]
         p, q, o = t.transform.translation, t.transform.rotation, pose.orientation
-        assert np.allclose([p.x, p.y, p.z], [pose.position.x, pose.position.y, pose.position.z])
-        assert abs(abs(np.dot([q.x, q.y, q.z, q.w], [o.x, o.y, o.z, o.w])) - 1) < 1e-12
+        assert [p.x, p.y, p.z] == [pose.position.x, pose.position.y, pose.position.z]
+        assert [q.x, q.y, q.z, q.w] == [o.x, o.y, o.z, o.w]  # the same numbers: the same matrix
     assert {msg.child_frame_id for _, msg in topics[rig.ego_topic]} == {"base_link"}
 
 

@@ -279,7 +279,7 @@ def nuscenes_messages(ds: Any, channel: str, token: str, rig: Any, typestore: An
     from epmf_ros.ros.msgs.camera_info import make_camera_info
     from epmf_ros.ros.msgs.odometry import make_odometry_tq
     from epmf_ros.ros.msgs.pointcloud import make_header
-    from epmf_ros.ros.tf_messages import TF_TOPIC, Transform, make_tf_message
+    from epmf_ros.ros.tf_messages import TF_TOPIC, make_transform_stamped, tf_message
 
     record = ds.record(token)
     stamp = record.stamp_ns
@@ -289,8 +289,10 @@ def nuscenes_messages(ds: Any, channel: str, token: str, rig: Any, typestore: An
         header = make_header(stamp, NUSCENES_WORLD_FRAME, typestore)
         out.append((rig.ego_topic, make_odometry_tq(record.translation, record.rotation_xyzw, header,
                                                     NUSCENES_EGO_FRAME, typestore), stamp))
-        pose = Transform(NUSCENES_WORLD_FRAME, NUSCENES_EGO_FRAME, stamp, record.pose)
-        out.append((TF_TOPIC, make_tf_message([pose], typestore), stamp))
+        # the pose's own numbers, as on the Odometry topic: both routes give the same matrix
+        pose = make_transform_stamped(NUSCENES_WORLD_FRAME, NUSCENES_EGO_FRAME, stamp, record.translation,
+                                      record.rotation_xyzw, typestore)
+        out.append((TF_TOPIC, tf_message([pose], typestore), stamp))
     if channel == nus.LIDAR:
         points = nus.read_points(record.path)
         header = make_header(stamp, rig.lidar_frame, typestore)

@@ -60,10 +60,14 @@ def make_transform_stamped(parent: str, child: str, stamp: int, translation: Seq
 
 def make_tf_message(transforms: Iterable[Transform], typestore: Any = None) -> Any:
     """A TFMessage (rclpy's, or the rosbags typestore's) holding these transforms."""
-    TFMessage = _types(typestore)[0]
     stamped = [make_transform_stamped(t.parent, t.child, t.stamp_ns, t.T[:3, 3],
                                       matrix_quaternion(t.T[:3, :3]), typestore) for t in transforms]
-    return TFMessage(transforms=stamped)
+    return tf_message(stamped, typestore)
+
+
+def tf_message(stamped: list[Any], typestore: Any = None) -> Any:
+    """A TFMessage of TransformStamped messages made with make_transform_stamped."""
+    return _types(typestore)[0](transforms=stamped)
 
 
 def from_tf_message(msg: Any, where: str = "TFMessage") -> list[Transform]:
