@@ -22,7 +22,7 @@ $(PIP_STAMP): $(BIN)/python requirements/runtime.txt requirements/training.txt r
 	touch $@
 
 # tf2_msgs/msg/TFMessage (/tf, /tf_static): the distro's where it imports, else built from interfaces/tf2_msgs
-# with the rosidl generators of requirements/build.txt and copied into .venv (about 20 s, once).
+# with the rosidl generators of requirements/build.txt and copied into .venv (20 to 50 s here, once).
 $(TF2_STAMP): $(PIP_STAMP) interfaces/install_tf2_msgs.py interfaces/tf2_msgs/package.xml \
 		interfaces/tf2_msgs/CMakeLists.txt interfaces/tf2_msgs/msg/TFMessage.msg
 	$(BIN)/python interfaces/install_tf2_msgs.py
