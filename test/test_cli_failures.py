@@ -232,7 +232,8 @@ def test_ctrl_c_before_discovery_leaves_a_valid_empty_bag(tmp_path, ros_env):
 
     code, _, err = interrupted(["record", "--topic", "/nobody/publishes", "--out", str(tmp_path / "bag")], ros_env,
                                "waiting up to 30 s for a publisher on /nobody/publishes", "stderr")
-    assert code == 0 and "Traceback" not in err, err
+    assert code == 130 and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1] == f"epmf record: interrupted: {tmp_path / 'bag'} holds 0 messages", err
     assert (tmp_path / "bag" / "metadata.yaml").is_file()
     reader = open_bag(tmp_path / "bag")
     assert reader.message_count == 0
@@ -245,5 +246,6 @@ def test_ctrl_c_on_a_looping_play_ends_quietly(tmp_path, ros_env):
     write_demo_bag(tmp_path / "bag", "mcap", frames=3, gt=False)
     play = ["play", str(tmp_path / "bag"), "--loop", "--delay", "0", "--wait-for-subscribers", "0"]
     code, out, err = interrupted(play, ros_env, "played", "stdout", signals=2)
-    assert code == 0 and not err.strip(), err  # no traceback, no RCLError
+    assert code == 130 and "Traceback" not in err and "RCLError" not in err, err
+    assert err.strip().splitlines()[-1] == "epmf play: interrupted", err
     assert out.strip().splitlines()[-1].endswith("(interrupted)")

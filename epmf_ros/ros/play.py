@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -71,8 +72,8 @@ def topic_qos(topic: str) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Publish the bag (once, or `--loop` until interrupted); 0 when it played or Ctrl-C stopped it, 1 when
-    nothing was played."""
+    """Publish the bag (once, or `--loop` until interrupted); 0 when it played, 1 when nothing was played,
+    130 when Ctrl-C or SIGTERM stopped it."""
     if not args.rate > 0:
         raise InputError(f"--rate must be positive, got {args.rate}")
     if args.clock is not None and not args.clock > 0:
@@ -108,7 +109,10 @@ def run(args: argparse.Namespace) -> int:
                 print(f"played {count} messages in {seconds:.1f} s from {args.bag}{ended}", flush=True)
                 if not args.loop:
                     break
-            return 0 if total or stop.requested else 1
+            if stop.requested:  # as every interrupted command: a line saying so, and 130
+                print("epmf play: interrupted", file=sys.stderr, flush=True)
+                return 130
+            return 0 if total else 1
         finally:
             reader.close()
             rclpy.try_shutdown()

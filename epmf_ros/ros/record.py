@@ -9,7 +9,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.base.outputs import output_folder
@@ -74,13 +74,18 @@ def discover(node: Any, executor: Any, topics: list[str], types: dict[str, str],
     return types
 
 
+class Recording(NamedTuple):
+    counts: dict[str, int]  # messages written, per topic
+    interrupted: bool  # SIGINT or SIGTERM ended it, not --duration or --count
+
+
 def record(
     topics: list[str], out: Path, storage: str = "mcap", duration: float | None = None, count: int | None = None,
     discovery_timeout: float = 30.0,
-) -> dict[str, int]:
+) -> Recording:
     """Record `topics` until `duration` seconds pass, `count` messages of the first topic arrive, or SIGINT /
-    SIGTERM. Returns the number of messages written per topic. Interrupted at any moment after the bag is
-    opened, the bag is closed whole (metadata included), with the topics known by then, possibly empty."""
+    SIGTERM. Interrupted at any moment after the bag is opened, the bag is closed whole (metadata included),
+    with the topics known by then, possibly empty."""
     from rclpy.executors import SingleThreadedExecutor
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -106,14 +111,14 @@ def record(
             for topic in (t for t in topics if t in types):
                 _subscribe(node, writer, topic, types[topic], topic in typed_up_front, typestore, counts)
             if not stop.requested:
-                print(f"recording {len(types)} topics to {out}", file=sys.stderr, flush=True)
+                print(f"recording {plural(len(types), 'topic')} to {out}", file=sys.stderr, flush=True)
             _spin_until_done(executor, stop, duration, lambda: count is not None and counts[topics[0]] >= count)
         finally:
             if writer is not None:
                 writer.close()
             node.destroy_node()
             rclpy.try_shutdown()
-    return counts
+    return Recording(counts, stop.requested)
 
 
 def _subscribe(node: Any, writer: Any, topic: str, msgtype: str, typed_up_front: bool, typestore: Any,
@@ -141,10 +146,20 @@ def _spin_until_done(executor: Any, stop: StopRequest, duration: float | None, e
 
 
 def run(args: argparse.Namespace) -> int:
-    counts = record(list(args.topic), Path(args.out), args.storage, args.duration, args.count, args.discovery_timeout)
+    counts, interrupted = record(list(args.topic), Path(args.out), args.storage, args.duration, args.count,
+                                 args.discovery_timeout)
     summary = ", ".join(f"{topic}: {n}" for topic, n in counts.items())
     print(f"recorded {args.out} ({summary})", file=sys.stderr)
+    if interrupted:  # as every interrupted command: a line saying so, and 130
+        print(f"epmf record: interrupted: {args.out} holds {plural(sum(counts.values()), 'message')}",
+              file=sys.stderr)
+        return 130
     return 0
+
+
+def plural(count: int, noun: str) -> str:
+    """`1 topic`, `2 topics`."""
+    return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
