@@ -25,7 +25,7 @@ Camera-LiDAR fusion semantic segmentation (EPMF) as a ROS 2 node: subscribes to 
 camera topics, publishes per-point labels and confidence on /segmenter/labels.
 
   --params-file RIG.yaml   the rig (topics, cameras, calibration, model): config/*.yaml
-  -p KEY:=VALUE            override one rig parameter (README, "Rig parameters")
+  -p KEY:=VALUE            override one rig parameter (README, "Rig files")
 
 Example: ros2 run epmf_ros segmenter --ros-args --params-file config/synthetic.yaml"""
 

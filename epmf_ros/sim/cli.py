@@ -23,6 +23,9 @@ def default_rig() -> Path:
     raise InputError("no --rig given and config/synthetic.yaml not found beside the package")
 
 
+STATS_FRAMES = 50  # `epmf sim stats`' default set: about 20 s here, shares within a few percent
+
+
 def register(subparsers) -> None:
     sim = subparsers.add_parser("sim", help="simulate a sensor rig: dataset folders, bags, previews",
                                 description="Procedural street scenes seen by a ray-cast LiDAR and rendered cameras.")
@@ -59,7 +62,10 @@ def register(subparsers) -> None:
             parser.add_argument("--frame", type=int, default=0, help="frame index")
             parser.add_argument("--out", type=Path, required=True, help="PNG file")
         else:
-            parser.add_argument("--frames", type=int, required=True, help="number of frames")
+            if name == "stats":  # a look at the shares needs no decision on the set's size
+                parser.add_argument("--frames", type=int, default=STATS_FRAMES, help="number of frames")
+            else:
+                parser.add_argument("--frames", type=int, required=True, help="number of frames")
             parser.add_argument("--start", type=int, default=0, help="index of the first frame")
             if name != "stats":
                 parser.add_argument("--out", type=Path, required=True,
