@@ -30,3 +30,21 @@ def test_segmenter_help_points_to_a_readme_section_that_exists():
                 if line.startswith("#")}
     named = re.findall(r'README, "([^"]+)"', HELP)
     assert named and all(name in sections for name in named), named
+
+
+def test_pcd_label_is_the_uint32_pcl_reads_and_unseen_points_stay_expressible(tmp_path):
+    import numpy as np
+
+    from epmf_ros.evaluation.prediction_files import UNSEEN_PCD_LABEL, PointPredictions, write_pcd
+
+    n = 3
+    predictions = PointPredictions(np.array([4, -1, 0], np.int32), np.array([0.9, 0, 0.5], np.float32),
+                                   np.array([0, -1, 0], np.int16), np.zeros(n, np.int32), np.zeros(n, np.int32))
+    points = np.arange(n * 4, dtype=np.float32).reshape(n, 4)
+    data = write_pcd(tmp_path / "f.pcd", points, predictions, ((0, 0, 0),) * 5).read_bytes()
+    header, _, body = data.partition(b"DATA binary\n")
+    lines = dict(line.split(" ", 1) for line in header.decode().splitlines() if not line.startswith("#"))
+    fields, types = lines["FIELDS"].split(), lines["TYPE"].split()
+    assert types[fields.index("label")] == "U"  # PCL's PointXYZL / PointXYZRGBL: uint32_t label
+    record = np.frombuffer(body, dtype=[(f, "<u4" if f == "label" else "<f4") for f in fields])
+    assert record["label"].tolist() == [4, UNSEEN_PCD_LABEL, 0]

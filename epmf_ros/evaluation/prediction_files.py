@@ -14,6 +14,8 @@ from epmf_ros.core.fusion import Segmentation
 from epmf_ros.core.labels import inverse_learning_lut
 
 FORMATS = ("npz", "label", "pcd", "ply")
+# A PCD label is uint32, as PCL reads it; "no camera saw it" is its largest value, the bytes of int32 -1.
+UNSEEN_PCD_LABEL = np.iinfo(np.uint32).max
 UNSEEN_RGB = (128, 128, 128)  # grey, not class 0's black: a point no camera saw stays visible in a viewer
 
 
@@ -95,17 +97,18 @@ def _cloud_fields(points: np.ndarray, predictions: PointPredictions) -> list[tup
 def write_pcd(path: Path, points: np.ndarray, predictions: PointPredictions,
               palette: tuple[tuple[int, int, int], ...]) -> Path:
     """A binary PCD v0.7 (PCL, Open3D, CloudCompare, Foxglove): x y z intensity label confidence rgb, with
-    rgb packed into a float32 as PCL does."""
+    rgb packed into a float32 as PCL does. The label is PCL's uint32 (`PointXYZL`), UNSEEN_PCD_LABEL where no
+    camera sees the point."""
     rgb = point_colors(predictions, palette).astype(np.uint32)
     packed = ((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]).view(np.float32)
     columns = [*_cloud_fields(points, predictions), ("rgb", packed)]
-    record = np.empty(len(points), dtype=[(name, "<i4" if name == "label" else "<f4") for name, _ in columns])
+    record = np.empty(len(points), dtype=[(name, "<u4" if name == "label" else "<f4") for name, _ in columns])
     for name, values in columns:
-        record[name] = values
+        record[name] = np.where(values < 0, UNSEEN_PCD_LABEL, values) if name == "label" else values
     header = (
         "# .PCD v0.7 - Point Cloud Data file format (epmf segment)\nVERSION 0.7\n"
         f"FIELDS {' '.join(name for name, _ in columns)}\nSIZE {' '.join('4' for _ in columns)}\n"
-        f"TYPE {' '.join('I' if name == 'label' else 'F' for name, _ in columns)}\n"
+        f"TYPE {' '.join('U' if name == 'label' else 'F' for name, _ in columns)}\n"
         f"COUNT {' '.join('1' for _ in columns)}\nWIDTH {len(points)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\n"
         f"POINTS {len(points)}\nDATA binary\n"
     )
