@@ -48,3 +48,44 @@ def test_pcd_label_is_the_uint32_pcl_reads_and_unseen_points_stay_expressible(tm
     assert types[fields.index("label")] == "U"  # PCL's PointXYZL / PointXYZRGBL: uint32_t label
     record = np.frombuffer(body, dtype=[(f, "<u4" if f == "label" else "<f4") for f in fields])
     assert record["label"].tolist() == [4, UNSEEN_PCD_LABEL, 0]
+
+
+def test_epmf_version_prints_the_package_version(capsys):
+    import epmf_ros
+
+    with pytest.raises(SystemExit) as exit_info:
+        build_parser().parse_args(["--version"])
+    assert exit_info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"epmf {epmf_ros.__version__}"
+
+
+def test_overlay_refuses_a_folder_that_holds_files_as_segment_does(tmp_path, capsys):
+    from epmf_ros.tools.cli import main
+
+    out = tmp_path / "overlay"
+    out.mkdir()
+    (out / "front.png").write_bytes(b"an earlier run's picture")
+    points = tmp_path / "p.bin"
+    points.write_bytes(bytes(16))
+    from test.conftest import CONFIG
+
+    code = main(["overlay", "--rig", str(CONFIG / "synthetic.yaml"), "--points", str(points), "--out", str(out)])
+    assert code == 2
+    assert f"--out {out}: holds files already; choose a new or empty folder" in capsys.readouterr().err
+    assert (out / "front.png").read_bytes() == b"an earlier run's picture"
+
+
+def test_the_same_option_reads_alike_in_every_command(capsys):
+    overlay = help_text(capsys, "overlay")
+    assert "--point-columns K" in overlay
+    convert = help_text(capsys, "convert", "nuscenes")
+    segment = help_text(capsys, "segment")
+    wording = "--version V           nuScenes table version (default: the only one there)"
+    assert wording in convert and wording in segment
+
+
+@pytest.mark.parametrize("fmt", ["semantickitti", "nuscenes"])
+def test_each_convert_format_has_a_description(capsys, fmt):
+    text = help_text(capsys, "convert", fmt)
+    body = text.split("\n\n")[1]  # usage, then the description, then the options
+    assert not body.startswith(("positional", "options")), text

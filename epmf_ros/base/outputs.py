@@ -13,13 +13,16 @@ from pathlib import Path
 from epmf_ros.base.errors import InputError
 
 
-def output_folder(path: str | Path, option: str, new: bool = False) -> Path:
-    """A folder the command will create or fill (`new`: it must not exist yet, as a bag's)."""
+def output_folder(path: str | Path, option: str, new: bool = False, empty: bool = False) -> Path:
+    """A folder the command will create or fill (`new`: it must not exist yet, as a bag's; `empty`: it may
+    exist but hold nothing, so no earlier result is overwritten)."""
     path = Path(path)
     if new and path.exists():
         raise InputError(f"{option} {path}: exists already; choose a new folder")
     if path.exists() and not path.is_dir():
         raise InputError(f"{option} {path}: is a file, not a folder")
+    if empty and path.is_dir() and any(path.iterdir()):
+        raise InputError(f"{option} {path}: holds files already; choose a new or empty folder")
     _check_writable(path, option)
     return path
 

@@ -85,13 +85,14 @@ class Keyframe:
 class NuScenes:
     """The tables of one version under a dataroot, indexed for the joins the converter and eval make."""
 
-    def __init__(self, dataroot: str | Path, version: str = "v1.0-mini"):
+    def __init__(self, dataroot: str | Path, version: str | None = "v1.0-mini"):
+        """`version` None: the only one the dataroot holds."""
         self.root = Path(dataroot)
-        self.version = version
-        if version not in VERSIONS:
+        if version is not None and version not in VERSIONS:
             raise InputError(f"--version must be one of {', '.join(VERSIONS)}, got {version!r}")
         if not self.root.is_dir():
             raise InputError(f"{self.root}: nuScenes dataroot not found")
+        self.version = version = version or find_version(self.root)
         folder = self.root / version
         if not folder.is_dir():
             raise InputError(f"{self.root}: no {version}/ folder of tables (is this a nuScenes dataroot?)")

@@ -115,10 +115,7 @@ def check_arguments(args) -> Path:
         if file and not Path(file).is_file():
             raise InputError(f"--image {item}: {file}: no such file")
     parse_frames(args.frames)
-    out = output_folder(args.out, "--out")
-    if out.is_dir() and any(out.iterdir()):
-        raise InputError(f"--out {out}: holds files already; choose a new or empty folder")
-    return out
+    return output_folder(args.out, "--out", empty=True)
 
 
 def model_path(args, rig: Rig) -> str:

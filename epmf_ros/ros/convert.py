@@ -335,7 +335,7 @@ def convert_nuscenes(args: argparse.Namespace) -> int:
             bag.write_all(nuscenes_messages(ds, channel, token, rig, bag.typestore, posed))
             if channel == rig.lidar_topic.strip("/"):
                 bar.update(1)
-        note = (f"Rig of nuScenes {args.version} scene(s) {', '.join(scenes)} as converted to this bag by epmf "
+        note = (f"Rig of nuScenes {ds.version} scene(s) {', '.join(scenes)} as converted to this bag by epmf "
                 "convert nuscenes.\nT_cam_lidar = cam_to_ego^-1 . lidar_to_ego (calibrated_sensor); the ego poses "
                 f"on {EGO_POSE_TOPIC} make it\nthe devkit's chain at each camera's stamp (ego_motion).")
         (bag.path / RIG_FILE).write_text(rig_document(rig, note))
@@ -350,7 +350,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     formats = parser.add_subparsers(dest="format", metavar="FORMAT", required=True)
 
-    kitti = formats.add_parser("semantickitti", help="one SemanticKITTI sequence folder")
+    kitti = formats.add_parser(
+        "semantickitti", help="one SemanticKITTI sequence folder",
+        description="Writes one SemanticKITTI sequence (scans, labels, the chosen camera folders) as a rosbag2 "
+                    "with ground truth, its calib.txt as the bag's rig YAML.")
     kitti.add_argument("sequence", metavar="SEQUENCE_DIR",
                        help="velodyne/*.bin, labels/*.label (optional), image_2/*.png, calib.txt, times.txt")
     kitti.add_argument("--images", nargs="+", default=["image_2"], metavar="CAM",
@@ -361,9 +364,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _common(kitti)
     kitti.set_defaults(run=convert_semantickitti)
 
-    nus = formats.add_parser("nuscenes", help="nuScenes scenes (v1.0-mini or v1.0-trainval)")
+    nus = formats.add_parser(
+        "nuscenes", help="nuScenes scenes (v1.0-mini or v1.0-trainval)",
+        description="Writes nuScenes scenes (LIDAR_TOP, the six cameras, lidarseg ground truth, ego poses) as a "
+                    "rosbag2, with the scenes' calibration as the bag's rig YAML.")
     nus.add_argument("--dataroot", required=True, metavar="DIR", help="holds samples/, sweeps/, lidarseg/, v1.0-*/")
-    nus.add_argument("--version", default="v1.0-mini", help="table folder: v1.0-mini (default), v1.0-trainval")
+    nus.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
     nus.add_argument("--scene", action="append", required=True, metavar="NAME",
                      help="scene name (e.g. scene-0061); repeatable, scenes of one calibration")
     nus.add_argument("--sweeps", action="store_true",

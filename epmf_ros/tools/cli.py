@@ -7,6 +7,7 @@ import argparse
 import importlib
 import sys
 
+from epmf_ros import __version__
 from epmf_ros.base.errors import InputError
 
 # Each module has `register(subparsers)`, which adds its parsers and sets `run(args) -> exit code`.
@@ -71,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="epmf", description="EPMF camera-LiDAR fusion: simulate, train, export, evaluate, benchmark."
     )
+    parser.add_argument("--version", action="version", version=f"epmf {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in SUBCOMMAND_MODULES:
         importlib.import_module(name).register(subparsers)

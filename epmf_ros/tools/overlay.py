@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     """`epmf overlay`: one PNG per camera in --out, and the counts of points in view."""
     from epmf_ros.core.rig import load_rig
 
-    out = output_folder(args.out, "--out")
+    out = output_folder(args.out, "--out", empty=True)
     rig = load_rig(args.rig)
     points = read_point_file(Path(args.points), args.point_columns)
     images = read_camera_images(rig, args.image)
@@ -203,10 +203,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--rig", required=True, help="rig YAML")
     parser.add_argument("--points", required=True, help="float32 point file (x, y, z, intensity, ...)")
-    parser.add_argument("--point-columns", type=int, default=4, help="float32 values per point (default 4)")
+    parser.add_argument("--point-columns", type=int, default=4, metavar="K",
+                        help="float32 values per point of --points")
     parser.add_argument("--image", action="append", default=[], metavar="CAMERA=FILE",
                         help="the image of one camera (repeatable); cameras without one are drawn on black")
-    parser.add_argument("--out", required=True, help="folder for the PNGs")
+    parser.add_argument("--out", required=True, metavar="DIR", help="a new (or empty) folder for the PNGs")
     parser.add_argument("--model", metavar="MODEL.onnx",
                         help="show what this model looks at: the points its input contract keeps and its canvas "
                              "per camera (after its resize; black where the canvas reaches beyond the image)")
