@@ -89,3 +89,30 @@ def test_each_convert_format_has_a_description(capsys, fmt):
     text = help_text(capsys, "convert", fmt)
     body = text.split("\n\n")[1]  # usage, then the description, then the options
     assert not body.startswith(("positional", "options")), text
+
+
+@pytest.mark.parametrize("what", ["points", "model", "image"])
+def test_a_folder_where_a_file_belongs_is_called_a_folder(tmp_path, capsys, what):
+    from epmf_ros.tools.cli import main
+    from test.conftest import CONFIG
+
+    folder = tmp_path / "a_folder"
+    folder.mkdir()
+    points = tmp_path / "p.bin"
+    points.write_bytes(bytes(16))
+    given = {"points": str(points), "model": None, "image": None, **{what: str(folder)}}
+    command = ["overlay", "--rig", str(CONFIG / "synthetic.yaml"), "--points", given["points"],
+               "--out", str(tmp_path / "o")]
+    command += ["--model", given["model"]] if given["model"] else []
+    command += ["--image", f"image_2={given['image']}"] if given["image"] else []
+    assert main(command) == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"{folder}: is a folder, not a" in line and "not found" not in line, line
+
+
+def test_a_params_file_that_is_a_folder_is_called_a_folder(tmp_path):
+    from epmf_ros.base.errors import InputError
+    from epmf_ros.ros.startup import check_params_files
+
+    with pytest.raises(InputError, match=r"is a folder, not a params file"):
+        check_params_files(["segmenter", "--ros-args", "--params-file", str(tmp_path)])

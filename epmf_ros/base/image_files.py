@@ -7,15 +7,14 @@ from pathlib import Path
 import numpy as np
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.base.input_files import existing_file
 
 
 def read_image(path: str | Path) -> np.ndarray:
     """A PNG or JPEG file as H x W x 3 uint8 RGB; an InputError when it is missing or not an image."""
     import cv2
 
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: image file not found")
+    path = existing_file(path, "image file")
     bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if bgr is None:
         raise InputError(f"{path}: not an image OpenCV can read")

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.base.input_files import existing_file
 from epmf_ros.base.system import available_cores
 from epmf_ros.core.io_binding import BoundRunner
 from epmf_ros.core.model_info import METADATA_KEY, OUTPUT_NAMES, ModelInfo, input_names
@@ -91,10 +92,8 @@ class Engine:
         import onnxruntime as ort
 
         started = time.perf_counter()
-        path = Path(path)
+        path = existing_file(path, "model file")
         self.path = path
-        if not path.is_file():
-            raise InputError(f"{path}: model file not found")
         self.log = logger or default_logger()
         shapes_of = input_shapes or default_input_shapes
         shapes = None

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.base.input_files import existing_file
 from epmf_ros.base.outputs import output_folder
 
 if TYPE_CHECKING:
@@ -107,13 +108,17 @@ def check_arguments(args) -> Path:
         raise InputError("--frames goes with --dataset")
     if (args.scene or args.version) and not args.dataset:
         raise InputError("--scene and --version go with a nuScenes --dataset")
-    for path in [args.rig, args.points or args.dataset or args.bag, *([args.model] if args.model else [])]:
-        if not Path(path).exists():
-            raise InputError(f"{path}: no such file or folder")
+    existing_file(args.rig, "rig file")
+    if args.points:
+        existing_file(args.points, "points file")
+    elif not Path(args.dataset or args.bag).exists():
+        raise InputError(f"{args.dataset or args.bag}: no such folder")
+    if args.model:
+        existing_file(args.model, "model file")
     for item in args.image:
         file = item.partition("=")[2]
-        if file and not Path(file).is_file():
-            raise InputError(f"--image {item}: {file}: no such file")
+        if file:
+            existing_file(file, "image file")
     parse_frames(args.frames)
     return output_folder(args.out, "--out", empty=True)
 

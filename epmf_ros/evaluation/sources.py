@@ -17,6 +17,7 @@ import numpy as np
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.base.image_files import read_image
+from epmf_ros.base.input_files import existing_file
 from epmf_ros.core.frame import Frame
 from epmf_ros.core.plausibility import check_point_file
 from epmf_ros.core.rig import Rig
@@ -72,8 +73,7 @@ def read_point_file(path: Path, columns: int) -> np.ndarray:
     """A flat float32 point file (x, y, z, intensity, ... per point) as N x 4, checked as plausible."""
     if columns < 4:
         raise InputError(f"--point-columns must be at least 4 (x, y, z, intensity), got {columns}")
-    if not path.is_file():
-        raise InputError(f"{path}: points file not found")
+    existing_file(path, "points file")
     return check_point_file(path, np.fromfile(path, dtype=np.float32), columns)[:, :4]
 
 

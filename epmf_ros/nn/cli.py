@@ -4,9 +4,8 @@ the other subcommands start without it."""
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from epmf_ros.base.errors import InputError
+from epmf_ros.base.input_files import existing_file
 from epmf_ros.core.profiles import PROFILES
 from epmf_ros.nn.presets import MODEL_KINDS, PRESETS
 
@@ -24,8 +23,8 @@ def _export(args: argparse.Namespace) -> int:
     from epmf_ros.base.outputs import output_file
 
     output_file(args.out, "--out")  # before torch loads and the graph is traced
-    if args.checkpoint and not Path(args.checkpoint).is_file():
-        raise InputError(f"{args.checkpoint}: checkpoint file not found")
+    if args.checkpoint:
+        existing_file(args.checkpoint, "checkpoint file")
     from epmf_ros.nn import export
 
     return export.run(args)

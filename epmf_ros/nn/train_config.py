@@ -11,6 +11,7 @@ from typing import Any
 import yaml
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.base.input_files import existing_file
 from epmf_ros.core.model_info import MODEL_KINDS, ModelKind
 from epmf_ros.nn.dataset import Augment
 from epmf_ros.nn.losses import RECIPES, LossSettings
@@ -66,9 +67,7 @@ class TrainConfig:
 
 def load_config(path: str | Path) -> TrainConfig:
     """Read and validate a training config; every problem is an InputError naming the file and key."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: config file not found")
+    path = existing_file(path, "config file")
     try:
         values = yaml.safe_load(path.read_text())  # JSON is YAML
     except yaml.YAMLError as error:

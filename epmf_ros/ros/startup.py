@@ -16,6 +16,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.base.input_files import existing_file
 from epmf_ros.core.rig import NODE_NAME
 
 USAGE = "usage: segmenter --ros-args --params-file RIG.yaml [-p KEY:=VALUE ...]"
@@ -61,9 +62,7 @@ def check_params_files(argv: list[str]) -> None:
             continue
         if i + 1 >= len(argv):
             raise InputError("--params-file: no file given")
-        path = Path(argv[i + 1])
-        if not path.is_file():
-            raise InputError(f"{path}: params file not found")
+        path = existing_file(argv[i + 1], "params file")
         try:
             document = yaml.safe_load(path.read_text())
         except (yaml.YAMLError, UnicodeDecodeError) as error:
