@@ -116,3 +116,16 @@ def test_a_params_file_that_is_a_folder_is_called_a_folder(tmp_path):
 
     with pytest.raises(InputError, match=r"is a folder, not a params file"):
         check_params_files(["segmenter", "--ros-args", "--params-file", str(tmp_path)])
+
+
+def test_scene_on_a_folder_of_neither_layout_says_it_is_neither(tmp_path, capsys):
+    from epmf_ros.tools.cli import main
+    from test.conftest import CONFIG
+
+    folder = tmp_path / "some_folder"
+    (folder / "whatever").mkdir(parents=True)
+    code = main(["segment", "--rig", str(CONFIG / "synthetic.yaml"), "--dataset", str(folder),
+                 "--scene", "scene-0061", "--out", str(tmp_path / "o")])
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert code == 2 and "neither a nuScenes dataroot" in line and "SemanticKITTI-layout folder" in line, line
+    assert "--scene is for nuScenes" not in line

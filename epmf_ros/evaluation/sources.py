@@ -138,9 +138,17 @@ def dataset_frames(root: str, settings: Settings | None = None) -> list:
         scenes = list(settings.scenes) if settings and settings.scenes else sorted(dataset.scenes)
         return [key for scene in scenes for key in dataset.keyframes(scene)]
     if settings is not None and settings.scenes:
+        if not sequence_folder_layout(root):
+            raise InputError(f"{root}: neither a nuScenes dataroot (no v1.0-*/sample_data.json) nor a "
+                             "SemanticKITTI-layout folder (no sequences/ and no velodyne/)")
         raise InputError(f"{root}: --scene is for nuScenes; this is a SemanticKITTI-layout folder")
     return [(sequence, i) for path in sequence_dirs(root)
             for sequence in [open_sequence(path)] for i in range(len(sequence.frame_ids))]
+
+
+def sequence_folder_layout(root: str | Path) -> bool:
+    """A SemanticKITTI-layout folder: one sequence (velodyne/) or a dataset of them (sequences/)."""
+    return (Path(root) / "velodyne").is_dir() or (Path(root) / "sequences").is_dir()
 
 
 def dataset_length(root: str, settings: Settings | None = None) -> int:
