@@ -129,3 +129,25 @@ def test_scene_on_a_folder_of_neither_layout_says_it_is_neither(tmp_path, capsys
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert code == 2 and "neither a nuScenes dataroot" in line and "SemanticKITTI-layout folder" in line, line
     assert "--scene is for nuScenes" not in line
+
+
+def test_the_six_camera_preview_is_a_grid_that_fits_a_screen():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from epmf_ros.core.rig import load_rig
+    from epmf_ros.sim.preview import SCREEN, preview_image
+    from test.conftest import CONFIG
+
+    rig = load_rig(CONFIG / "nuscenes.yaml")
+    rng = np.random.default_rng(0)
+    points = np.c_[rng.uniform(-30, 30, (2000, 3)), np.zeros(2000)].astype(np.float32)
+    cameras = {c.name: SimpleNamespace(image=np.full((c.intrinsics.height, c.intrinsics.width, 3), 90, np.uint8))
+               for c in rig.cameras}
+    frame = SimpleNamespace(scan=SimpleNamespace(points=points, labels=np.full(2000, 40, np.uint32)),
+                            cameras=cameras, index=0, lighting="day")
+    picture = preview_image(frame, rig)
+    height, width = picture.shape[:2]
+    assert width <= SCREEN[0] and height <= SCREEN[1], picture.shape
+    assert 1.0 <= width / height <= 2.0, picture.shape  # a screen's shape, not a 1600 x 10858 strip

@@ -3,6 +3,8 @@ into it and coloured by their ground-truth class, with a legend of the classes p
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -11,31 +13,46 @@ from epmf_ros.core.labels import CLASS_COLORS, CLASS_NAMES, to_training_ids
 from epmf_ros.core.rig import Rig
 from epmf_ros.sim.simulate import SimFrame
 
+SCREEN = (1920, 1200)  # the preview is scaled to fit this (width, height), whatever the rig's cameras
+
 
 def preview_image(frame: SimFrame, rig: Rig) -> np.ndarray:
-    """H x W x 3 uint8 RGB."""
+    """H x W x 3 uint8 RGB: per camera its image above the labelled LiDAR projection, the cameras in a grid
+    of about as many columns as rows, scaled to fit SCREEN, and the legend below."""
     train = to_training_ids(frame.scan.labels)
-    palette = np.array(CLASS_COLORS, dtype=np.uint8)
-    panels = []
-    for camera in rig.cameras:
-        image = frame.cameras[camera.name].image
-        h, w = image.shape[:2]
-        proj = project_points(frame.scan.points[:, :3], camera.T_cam_lidar, camera.intrinsics, camera.rectified,
-                              rig.min_depth)
-        idx = np.flatnonzero(fov_mask(proj, w, h))
-        idx = idx[np.argsort(-proj.depth[idx])]  # far first, so near points are drawn on top
-        canvas = (image * 0.25).astype(np.uint8)
-        rows, cols = np.floor(proj.v[idx]).astype(int), np.floor(proj.u[idx]).astype(int)
-        colors = palette[train[idx]]
-        for dr in (0, 1):
-            for dc in (0, 1):
-                r, c = np.clip(rows + dr, 0, h - 1), np.clip(cols + dc, 0, w - 1)
-                canvas[r, c] = colors
-        title = f"{camera.name}  frame {frame.index}  {frame.lighting}  {len(frame.scan.points)} returns"
-        panels += [caption(image, title), caption(canvas, f"LiDAR ground truth, {len(idx)} returns in view")]
-    width = max(p.shape[1] for p in panels)
-    panels.append(_legend(np.unique(train), width))
-    return np.vstack([np.pad(p, ((0, 0), (0, width - p.shape[1]), (0, 0))) for p in panels])
+    columns = math.ceil(math.sqrt(len(rig.cameras)))
+    rows = math.ceil(len(rig.cameras) / columns)
+    cell_w = max(c.intrinsics.width for c in rig.cameras)
+    cell_h = 2 * max(c.intrinsics.height for c in rig.cameras)
+    scale = min(1.0, SCREEN[0] / (columns * cell_w), (SCREEN[1] - 60) / (rows * cell_h))
+    cells = [_camera_cell(frame, rig, camera, train, scale) for camera in rig.cameras]
+    width, height = max(c.shape[1] for c in cells), max(c.shape[0] for c in cells)
+    cells += [np.zeros((height, width, 3), np.uint8)] * (rows * columns - len(cells))
+    padded = [np.pad(c, ((0, height - c.shape[0]), (0, width - c.shape[1]), (0, 0))) for c in cells]
+    grid = np.vstack([np.hstack(padded[r * columns:(r + 1) * columns]) for r in range(rows)])
+    return np.vstack([grid, _legend(np.unique(train), grid.shape[1])])
+
+
+def _camera_cell(frame: SimFrame, rig: Rig, camera, train: np.ndarray, scale: float) -> np.ndarray:
+    """One camera's image above its labelled LiDAR projection, scaled, then captioned (legible at any scale)."""
+    image = frame.cameras[camera.name].image
+    h, w = image.shape[:2]
+    proj = project_points(frame.scan.points[:, :3], camera.T_cam_lidar, camera.intrinsics, camera.rectified,
+                          rig.min_depth)
+    idx = np.flatnonzero(fov_mask(proj, w, h))
+    idx = idx[np.argsort(-proj.depth[idx])]  # far first, so near points are drawn on top
+    canvas = (image * 0.25).astype(np.uint8)
+    rows, cols = np.floor(proj.v[idx]).astype(int), np.floor(proj.u[idx]).astype(int)
+    colors = np.array(CLASS_COLORS, dtype=np.uint8)[train[idx]]
+    dot = max(2, round(2 / scale))  # a point stays visible after the scaling
+    for dr in range(dot):
+        for dc in range(dot):
+            r, c = np.clip(rows + dr, 0, h - 1), np.clip(cols + dc, 0, w - 1)
+            canvas[r, c] = colors
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    image, canvas = (cv2.resize(p, size, interpolation=cv2.INTER_AREA) if scale < 1 else p for p in (image, canvas))
+    title = f"{camera.name}  frame {frame.index}  {frame.lighting}  {len(frame.scan.points)} returns"
+    return np.vstack([caption(image, title), caption(canvas, f"LiDAR ground truth, {len(idx)} returns in view")])
 
 
 # The dark outline is the thin text shifted by a pixel each way: OpenCV advances thicker text further per
