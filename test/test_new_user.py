@@ -151,3 +151,27 @@ def test_the_six_camera_preview_is_a_grid_that_fits_a_screen():
     height, width = picture.shape[:2]
     assert width <= SCREEN[0] and height <= SCREEN[1], picture.shape
     assert 1.0 <= width / height <= 2.0, picture.shape  # a screen's shape, not a 1600 x 10858 strip
+
+
+@pytest.mark.parametrize("models", [1, 2])
+def test_confusion_titles_stay_inside_the_figure_and_clear_of_the_colour_bars(models):
+    import numpy as np
+
+    from epmf_ros.core.labels import CLASS_NAMES
+    from epmf_ros.evaluation.report import confusion_figure
+
+    class Acc:  # the one field the figure reads
+        overall = np.eye(len(CLASS_NAMES), dtype=np.int64) * 10
+
+    names = ["/segmenter/labels", "models/lidar_only_synthetic.onnx"][:models]
+    figure = confusion_figure({name: Acc() for name in names}, CLASS_NAMES)
+    renderer = figure.canvas.get_renderer()
+    whole = figure.bbox
+    titles = [ax.title.get_window_extent(renderer) for ax in figure.axes if ax.get_title()]
+    bars = [ax.get_window_extent(renderer) for ax in figure.axes if not ax.get_title()]
+    assert len(titles) == models and len(bars) == models
+    for title in titles:
+        assert whole.x0 <= title.x0 and title.x1 <= whole.x1 and title.y1 <= whole.y1, (title, whole)
+        assert not any(title.overlaps(bar) for bar in bars), (title, bars)
+    for a, b in zip(titles, titles[1:], strict=False):
+        assert not a.overlaps(b)

@@ -9,10 +9,14 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from epmf_ros.core.metrics import SCORE_DEFINITIONS, MetricsAccumulator, bin_bounds, scored_iou
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def _percent(value: float) -> float | None:
@@ -173,26 +177,33 @@ def confusion_panel(confusion: np.ndarray, class_names: tuple[str, ...]) -> tupl
 
 
 def plot_confusion(accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...], path: Path) -> None:
+    """confusion.png: confusion_figure, written."""
+    confusion_figure(accumulators, class_names).savefig(path, dpi=110)
+
+
+def confusion_figure(accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...]) -> Figure:
     """Row-normalised overall confusion (recall per ground-truth class), one panel per model; the rows of
-    classes absent from the ground truth in light grey."""
+    classes absent from the ground truth in light grey. The title goes on two lines over its own panel, as
+    wide as the panel, so it never runs under the colour bar or into the next panel's title."""
     import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     n = len(accumulators)
-    fig = Figure(figsize=(7 * n, 6.5))
+    fig = Figure(figsize=(7 * n, 7), layout="constrained")
+    FigureCanvasAgg(fig)
     axes = fig.subplots(1, n, squeeze=False)
     colours = matplotlib.colormaps["viridis"].with_extremes(bad="lightgrey")
     for ax, (name, acc) in zip(axes[0], accumulators.items(), strict=True):
         values, rows = confusion_panel(acc.overall, class_names)
         image = ax.imshow(values, vmin=0, vmax=1, cmap=colours)
-        ax.set_title(f"{name}: fraction of each ground-truth class (grey: absent)")
+        ax.set_title(f"{name}\nfraction of each ground-truth class (grey: absent)", fontsize=9, wrap=True)
         ax.set_xticks(range(len(class_names)), class_names, rotation=90, fontsize=7)
         ax.set_yticks(range(len(rows)), rows, fontsize=7)
         ax.set_xlabel("predicted")
         ax.set_ylabel("ground truth")
         fig.colorbar(image, ax=ax, fraction=0.046)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    return fig
 
 
 def write_report(
