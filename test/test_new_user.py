@@ -175,3 +175,49 @@ def test_confusion_titles_stay_inside_the_figure_and_clear_of_the_colour_bars(mo
         assert not any(title.overlaps(bar) for bar in bars), (title, bars)
     for a, b in zip(titles, titles[1:], strict=False):
         assert not a.overlaps(b)
+
+
+def _rig_with(path, source, **extra):
+    """The rig file `source` with more keys under its parameters (`model={"path": ...}`)."""
+    import yaml
+
+    document = yaml.safe_load(source.read_text())
+    document["segmenter"]["ros__parameters"].update(extra)
+    path.write_text(yaml.safe_dump(document))
+    return path
+
+
+def test_eval_runs_the_rigs_model_when_no_model_is_given(tmp_path, capsys):
+    import json
+
+    from epmf_ros.tools.cli import main
+
+    from . import nn_helpers
+    from .test_evaluate import tiny_model
+
+    root = nn_helpers.write_folder(tmp_path / "data", frames=2)
+    model = tiny_model(tmp_path / "tiny.onnx")
+    rig = _rig_with(tmp_path / "rig_model.yaml", nn_helpers.write_rig(tmp_path / "rig.yaml"),
+                    model={"path": str(model)})
+    code = main(["eval", "--dataset", str(root), "--rig", str(rig), "--report", str(tmp_path / "r"),
+                 "--no-progress"])
+    assert code == 0, capsys.readouterr().err
+    assert list(json.loads((tmp_path / "r" / "report.json").read_text())["models"]) == ["tiny"]
+
+
+def test_eval_warns_of_a_model_made_for_another_rig_as_segment_does(tmp_path, capsys):
+    from epmf_ros.tools.cli import main
+
+    from . import nn_helpers
+    from .test_evaluate import tiny_model
+
+    root = nn_helpers.write_folder(tmp_path / "data", frames=1)
+    model = tiny_model(tmp_path / "tiny.onnx")
+    other_sensor = {"normalization": {"mean": [40.0, 9.0, 0.0, -1.2, 0.4], "std": [5.0, 5.0, 4.0, 0.5, 0.2]},
+                    "topic": "/points", "frame_id": "lidar"}
+    rig = _rig_with(tmp_path / "rig_other.yaml", nn_helpers.write_rig(tmp_path / "rig.yaml"), lidar=other_sensor)
+    code = main(["eval", "--dataset", str(root), "--rig", str(rig), "--model", str(model),
+                 "--report", str(tmp_path / "r"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "epmf eval: warning: " in err and "lidar.normalization (this LiDAR's statistics) is not the model's" in err

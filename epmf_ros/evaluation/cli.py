@@ -79,8 +79,6 @@ def register(subparsers) -> None:
 
 
 def _check(args) -> None:
-    if not args.model and not args.predictions_topic:
-        raise InputError("give at least one --model, or --predictions-topic")
     if args.dataset and args.predictions_topic:
         raise InputError("--predictions-topic reads bags; a dataset folder has no recorded predictions")
     if args.max_frames is not None and args.max_frames < 1:
@@ -100,24 +98,30 @@ def _check(args) -> None:
 def run(args) -> int:
     from tqdm import tqdm
 
+    from epmf_ros.core.plausibility import model_rig_warnings
     from epmf_ros.core.rig import load_rig
-    from epmf_ros.evaluation.evaluate import evaluate, label_lut, nothing_scored, run_classes
+    from epmf_ros.evaluation.evaluate import common_classes, evaluate, label_lut, load_engine, nothing_scored
     from epmf_ros.evaluation.report import distance_table, write_per_frame, write_report
-    from epmf_ros.evaluation.rig_fit import check_sources
+    from epmf_ros.evaluation.rig_fit import check_sources, rig_model
     from epmf_ros.evaluation.settings import Settings
-    from epmf_ros.evaluation.sources import make_tasks
+    from epmf_ros.evaluation.sources import make_tasks, warn
 
     _check(args)
     rig = load_rig(args.rig)
+    models = args.model or ([] if args.predictions_topic else [rig_model(rig)])  # as segment: the rig's model
     check_sources(args.bag, args.dataset, rig)  # a rig that fits no camera would score nothing
     label_lut(args.label_map)  # a bad map fails here, once, not in every worker
     settings = Settings(
-        rig=args.rig, models=tuple(args.model), predictions_topic=args.predictions_topic, gt_topic=args.gt_topic,
+        rig=args.rig, models=tuple(models), predictions_topic=args.predictions_topic, gt_topic=args.gt_topic,
         label_map=args.label_map, edges=validate_edges(args.bins), max_frames=args.max_frames,
         save_dir=args.save_predictions, protocol=args.protocol, per_frame=args.per_frame, version=args.version,
         scenes=tuple(args.scene),
     )
-    classes = run_classes(settings, rig)  # the models' class set: names in the report
+    infos = {path: load_engine(path, rig, 1, warmup=False).info for path in models}  # read, not run
+    for path, info in infos.items():  # as segment, overlay --model and the node say at start-up
+        for line in model_rig_warnings(rig, info):
+            warn(f"epmf eval: warning: {Path(path).name}: {line}")
+    classes = common_classes(infos, rig)  # the models' class set: names in the report
     tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, rig.lidar_topic, settings)
     start = time.perf_counter()
     with tqdm(total=total, unit="frame", desc="eval", disable=args.no_progress, file=sys.stderr) as bar:

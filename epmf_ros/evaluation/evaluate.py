@@ -207,11 +207,6 @@ def common_classes(infos: dict[str, object], rig: Rig) -> tuple[str, ...]:
     return sets.pop() if sets else rig.classes
 
 
-def run_classes(settings: Settings, rig: Rig) -> tuple[str, ...]:
-    """common_classes of the run's models, read without running them."""
-    return common_classes({path: load_engine(path, rig, 1, warmup=False).info for path in settings.models}, rig)
-
-
 def build_predictors(settings: Settings, rig: Rig, times: StageTimes, infos: dict | None = None
                      ) -> dict[str, Predictor]:
     """One predictor per model (and the recorded labels); `infos` receives each model's ModelInfo by path."""

@@ -12,6 +12,15 @@ from epmf_ros.base.errors import InputError
 from epmf_ros.core.rig import Rig
 
 
+def rig_model(rig: Rig) -> str:
+    """The model the rig names (`model.path`), for a command given no --model; an InputError if none is there."""
+    if rig.model_path is None:
+        raise InputError(f"give --model (the rig {rig.source} names no model.path)")
+    if not rig.model_path.is_file():
+        raise InputError(f"{rig.source}: model.path {rig.model_path}: no such file (give --model)")
+    return str(rig.model_path)
+
+
 def check_sources(bags: Iterable[str] | None, dataset: str | None, rig: Rig) -> None:
     """Raise InputError when the rig cannot fit a source; a line on stderr when only some cameras miss."""
     for bag in bags or ():

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 from epmf_ros.base.errors import InputError
 from epmf_ros.base.input_files import existing_file
 from epmf_ros.base.outputs import output_folder
+from epmf_ros.evaluation.rig_fit import rig_model
 
 if TYPE_CHECKING:
     import numpy as np
@@ -124,13 +125,7 @@ def check_arguments(args) -> Path:
 
 
 def model_path(args, rig: Rig) -> str:
-    if args.model:
-        return args.model
-    if rig.model_path is None:
-        raise InputError(f"give --model (the rig {rig.source} names no model.path)")
-    if not rig.model_path.is_file():
-        raise InputError(f"{rig.source}: model.path {rig.model_path}: no such file (give --model)")
-    return str(rig.model_path)
+    return args.model or rig_model(rig)
 
 
 def scan_frame(args, rig: Rig) -> NamedFrame:
