@@ -306,3 +306,14 @@ def test_shipped_configs_train_alike_within_the_budget_and_the_candidates_change
     assert (wider.train, wider.val, wider.sampling, wider.schedule) == (fusion.train, fusion.val, fusion.sampling,
                                                                         fusion.schedule)
     assert wider.out != fusion.out
+
+
+def test_training_shows_its_progress_with_rates_on_any_stream(data, tmp_path, capsys):
+    """Issue 36, item 4: a bar per epoch and per validation, with rates, also when stderr is no terminal."""
+    train(_config(data, tmp_path / "bars", epochs=1, data={"train": {"root": ".", "sequences": ["00"]},
+                                                              "val": {"root": ".", "sequences": ["01"]}}))
+    err = capsys.readouterr().err
+    assert "epoch 1/1" in err and "batch/s" in err, err
+    assert "validate" in err and "frame/s" in err, err
+    train(_config(data, tmp_path / "quiet", epochs=1), progress=False)
+    assert "epoch 1/1" not in capsys.readouterr().err

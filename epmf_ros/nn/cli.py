@@ -41,6 +41,7 @@ def register(subparsers) -> None:
                                   description="Train EPMF, PMF or the LiDAR-only baseline.")
     train.add_argument("--config", required=True, metavar="FILE", help="training configuration (YAML)")
     train.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
+    train.add_argument("--no-progress", action="store_true", help="no progress bars")
     train.set_defaults(run=_train)
 
     export = subparsers.add_parser(

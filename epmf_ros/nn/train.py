@@ -51,6 +51,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -106,6 +107,7 @@ class Run:
     per_epoch: int = 0  # optimiser steps per epoch
     weights: np.ndarray | None = None  # class-aware sampling's weight per item; None: uniform
     history: list[dict] = dataclasses.field(default_factory=list)  # metrics rows (rank 0)
+    show_progress: bool = True  # bars on stderr (rank 0), as every long command has
 
     @property
     def out(self) -> Path:
@@ -118,7 +120,7 @@ def main(args) -> int:
     if resume is True:
         resume = Path(config.out) / "last.pt"
     try:
-        return train(config, Path(resume) if resume else None)
+        return train(config, Path(resume) if resume else None, progress=not getattr(args, "no_progress", False))
     except KeyboardInterrupt:
         print(f"epmf train: {interrupted_line(config, args.config)}", file=sys.stderr)
         return 130
@@ -135,10 +137,13 @@ def interrupted_line(config: TrainConfig, config_path: str) -> str:
             f"`epmf train --config {config_path} --resume` continues from there")
 
 
-def train(config: TrainConfig, resume: Path | None = None, stop_after: int | None = None) -> int:
+def train(config: TrainConfig, resume: Path | None = None, stop_after: int | None = None,
+          progress: bool = True) -> int:
     """Run (or continue) one training; returns 0. `stop_after` ends this process after that many epochs
-    (of the whole run) as an interruption would, leaving the schedule of `config.epochs` in place."""
+    (of the whole run) as an interruption would, leaving the schedule of `config.epochs` in place;
+    `progress`: a bar per epoch and per validation on stderr."""
     run = prepare_run(config)
+    run.show_progress = progress
     if resume is not None:
         run.progress = restore(resume, run.model, run.criterion, run.optimizers, config.model, run.net_config,
                                run.device)
@@ -239,8 +244,8 @@ def train_epoch(run: Run, epoch: int) -> dict[str, Any]:
     loader = epoch_loader(run, epoch)
     run.trained.train()
     sums: dict[str, float] = {}
-    bar = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", disable=None if run.processes.main else True,
-               dynamic_ncols=True, leave=False)
+    bar = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch", file=sys.stderr,
+               disable=not (run.show_progress and run.processes.main), dynamic_ncols=True, leave=False)
     for batch in bar:
         set_lr(run.optimizers, schedule(run.progress.step, run.per_epoch, config))
         total, terms = train_step(run, batch, epoch)
@@ -294,7 +299,12 @@ def validate_epoch(run: Run, row: dict[str, Any]) -> float:
     mine = Subset(run.val_set, range(processes.rank, len(run.val_set), processes.world))
     loader = DataLoader(mine, batch_size=1, num_workers=run.config.workers, collate_fn=collate,
                         worker_init_fn=_worker_init)
-    confusion = validate(run.model, loader, len(run.rig.classes), run.device)
+    from tqdm import tqdm
+
+    bar = tqdm(loader, desc="validate", unit="frame", file=sys.stderr, dynamic_ncols=True, leave=False,
+               disable=not (run.show_progress and processes.main))
+    confusion = validate(run.model, bar, len(run.rig.classes), run.device)
+    bar.close()
     confusion = sum_over_processes(confusion, processes, run.device)
     miou = mean_iou(confusion)
     row["val_miou"] = None if math.isnan(miou) else miou
@@ -304,7 +314,7 @@ def validate_epoch(run: Run, row: dict[str, Any]) -> float:
 
 
 @torch.no_grad()
-def validate(model: TwoStreamNet | LidarOnlyNet, loader: DataLoader, n_classes: int, device: torch.device
+def validate(model: TwoStreamNet | LidarOnlyNet, loader: Iterable[dict], n_classes: int, device: torch.device
              ) -> np.ndarray:
     """Confusion matrix over the views' points: each point takes its pixel's prediction (Sec. 3.5)."""
     net = InferenceNet(model).eval()
