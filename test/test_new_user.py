@@ -221,3 +221,19 @@ def test_eval_warns_of_a_model_made_for_another_rig_as_segment_does(tmp_path, ca
     err = capsys.readouterr().err
     assert code == 0, err
     assert "epmf eval: warning: " in err and "lidar.normalization (this LiDAR's statistics) is not the model's" in err
+
+
+def test_bench_engine_shows_its_progress_while_it_measures(tmp_path, capsys):
+    from epmf_ros.tools.cli import main
+
+    from . import nn_helpers
+    from .test_evaluate import tiny_model
+
+    model = tiny_model(tmp_path / "tiny.onnx")
+    rig = nn_helpers.write_rig(tmp_path / "rig.yaml")
+    assert main(["bench", "engine", "--model", str(model), "--rig", str(rig), "--frames", "2", "--no-eager"]) == 0
+    err = capsys.readouterr().err
+    assert "building the engine" in err and "frame/s" in err, err
+    assert main(["bench", "engine", "--model", str(model), "--rig", str(rig), "--frames", "2", "--no-eager",
+                 "--no-progress", "--json"]) == 0
+    assert "frame/s" not in capsys.readouterr().err

@@ -84,6 +84,7 @@ def _add_engine(kinds) -> None:
     _common(engine, "rig", "frames")
     engine.add_argument("--threads", type=int, default=None, help="intra-op threads (default: the rig's)")
     engine.add_argument("--no-eager", action="store_true", help="skip the PyTorch eager comparison")
+    engine.add_argument("--no-progress", action="store_true", help="no progress on stderr")
     _common(engine, "json")
     engine.set_defaults(run=_engine)
 

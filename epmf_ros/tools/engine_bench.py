@@ -13,6 +13,7 @@ import argparse
 import importlib.util
 import json
 import os
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -36,13 +37,18 @@ def _percentiles(seconds: list[float]) -> dict:
     return {"p50_ms": round(float(np.median(ms)), 2), "p99_ms": round(float(np.percentile(ms, 99)), 2)}
 
 
-def time_frames(rig: Rig, pipeline: FusionPipeline, engine: Engine, frames: int,
-                eager_run: Callable | None) -> tuple[dict[str, list[float]], set[tuple[int, int]]]:
+def time_frames(
+    rig: Rig, pipeline: FusionPipeline, engine: Engine, frames: int, eager_run: Callable | None,
+    progress: bool = False,
+) -> tuple[dict[str, list[float]], set[tuple[int, int]]]:
     """Seconds per stage (and eager inference) of each of `frames` synthetic scans after the warm-up ones,
-    and the crop sizes the scans gave."""
+    and the crop sizes the scans gave; `progress`: a bar on stderr."""
+    from tqdm import tqdm
+
     times: dict[str, list[float]] = {stage: [] for stage in (*STAGES, "eager")}
     crops = set()
-    for i in range(frames + WARMUP_FRAMES):
+    for i in tqdm(range(frames + WARMUP_FRAMES), desc="bench engine", unit="frame", file=sys.stderr,
+                  disable=not progress, leave=False):
         frame = random_frame(rig, seed=i)
         start = time.perf_counter()
         views = pipeline.prepare(frame)
@@ -69,13 +75,15 @@ def time_frames(rig: Rig, pipeline: FusionPipeline, engine: Engine, frames: int,
     return times, crops
 
 
-def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager: bool) -> dict:
+def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager: bool,
+            progress: bool = False) -> dict:
     """Time the node's three stages on `frames` synthetic scans through the rig's pipeline.
 
     Args:
         model: the ONNX model; rig_path: the rig YAML.
         threads: ONNX Runtime intra-op threads; None: the rig's.
         eager: also time the PyTorch network eagerly, when torch is installed.
+        progress: say on stderr what is being built, and a bar over the frames.
 
     Returns:
         The figures `epmf bench engine` prints (milliseconds per stage, threads, crops).
@@ -84,6 +92,8 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
         raise InputError(f"--frames must be at least 1, got {frames}")
     rig = load_rig(rig_path)
     threads = rig.threads if threads is None else threads
+    if progress:  # a session, engines and every camera shape's first run: seconds to minutes, said first
+        print(f"building the engine for {model} (every camera shape run once)", file=sys.stderr, flush=True)
     engine = Engine(model, providers=rig.providers, threads=threads,
                     expected_classes=len(rig.classes) if rig.classes_given else None,
                     provider_options=rig.provider_options, require_providers=rig.require_providers,
@@ -95,7 +105,7 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
 
         eager_run = eager_runner(engine.info, threads or available_cores())
 
-    times, crops = time_frames(rig, pipeline, engine, frames, eager_run)
+    times, crops = time_frames(rig, pipeline, engine, frames, eager_run, progress)
     result = {
         "model": str(model), "kind": engine.info.kind, "preset": engine.info.preset, "rig": str(rig_path),
         "frames": frames, "crops": sorted(crops), "threads": threads or available_cores(),
@@ -115,7 +125,8 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
 
 def main(args: argparse.Namespace) -> int:
     """`epmf bench engine`: measure and print the table (or JSON)."""
-    result = measure(Path(args.model), Path(args.rig), args.frames, args.threads, not args.no_eager)
+    result = measure(Path(args.model), Path(args.rig), args.frames, args.threads, not args.no_eager,
+                     progress=not args.no_progress)
     if args.json:
         print(json.dumps(result))
         return 0
