@@ -237,3 +237,55 @@ def test_bench_engine_shows_its_progress_while_it_measures(tmp_path, capsys):
     assert main(["bench", "engine", "--model", str(model), "--rig", str(rig), "--frames", "2", "--no-eager",
                  "--no-progress", "--json"]) == 0
     assert "frame/s" not in capsys.readouterr().err
+
+
+def _inverted_rig(tmp_path):
+    import numpy as np
+    import yaml
+
+    from . import nn_helpers
+
+    path = nn_helpers.write_rig(tmp_path / "rig.yaml")
+    document = yaml.safe_load(path.read_text())
+    camera = document["segmenter"]["ros__parameters"]["camera"]["image_2"]
+    camera["T_cam_lidar"] = np.linalg.inv(np.reshape(camera["T_cam_lidar"], (4, 4))).ravel().tolist()
+    path.write_text(yaml.safe_dump(document))
+    return path
+
+
+def test_dataset_says_which_calibration_it_uses_and_warns_when_the_rigs_differs(tmp_path, capsys):
+    import numpy as np
+
+    from epmf_ros.tools.cli import main
+
+    from . import nn_helpers
+    from .test_evaluate import tiny_model
+
+    root = nn_helpers.write_folder(tmp_path / "data", frames=1)
+    model, rig = tiny_model(tmp_path / "tiny.onnx"), _inverted_rig(tmp_path)
+    common = ["segment", "--dataset", str(root), "--rig", str(rig), "--model", str(model), "--no-progress"]
+    assert main([*common, "--out", str(tmp_path / "dataset")]) == 0
+    err = capsys.readouterr().err
+    assert "calibration: the dataset's" in err, err
+    assert "image_2: the rig's T_cam_lidar differs from the dataset's by" in err, err
+    assert main([*common, "--calibration", "rig", "--out", str(tmp_path / "rig")]) == 0
+    assert "calibration: the rig's" in capsys.readouterr().err
+    (by_dataset,) = (tmp_path / "dataset").rglob("*.npz")
+    (by_rig,) = (tmp_path / "rig").rglob("*.npz")
+    assert (np.load(by_dataset)["label"] >= 0).sum() > 100
+    assert (np.load(by_rig)["label"] >= 0).sum() == 0  # the inverted extrinsic puts no point in view
+
+
+def test_transform_difference_in_metres_and_degrees():
+    import numpy as np
+
+    from epmf_ros.core.transform_difference import transform_difference
+
+    a = np.eye(4)
+    b = np.eye(4)
+    b[:3, 3] = [0.03, 0.04, 0.0]
+    angle = np.radians(0.5)
+    b[:3, :3] = [[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]]
+    difference = transform_difference(a, b)
+    assert difference.metres == pytest.approx(0.05) and difference.degrees == pytest.approx(0.5)
+    assert difference.exceeds() and not transform_difference(a, a).exceeds()

@@ -10,6 +10,7 @@ from pathlib import Path
 from epmf_ros.base.errors import InputError
 from epmf_ros.base.outputs import output_folder
 from epmf_ros.core.metrics import DEFAULT_EDGES, SCORES, validate_edges
+from epmf_ros.evaluation.settings import CALIBRATIONS
 
 DESCRIPTION = """\
 Replay rosbag2 files (sqlite3 or mcap), a SemanticKITTI-layout dataset folder or a nuScenes dataroot
@@ -56,6 +57,8 @@ def register(subparsers) -> None:
                              "confidence; camera, row, col) and beside them gt (training ids) and range_m; "
                              "with several models, one subfolder per model")
     parser.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
+    parser.add_argument("--calibration", choices=CALIBRATIONS, default="dataset",
+                        help="with --dataset: the dataset's calibration (calib.txt; default), or the rig's")
     parser.add_argument("--scene", action="append", default=[], metavar="NAME",
                         help="a nuScenes scene to evaluate; repeatable (default: every scene of the version)")
     parser.add_argument("--protocol", choices=("all-cameras", "front-view"), default="all-cameras",
@@ -115,14 +118,19 @@ def run(args) -> int:
         rig=args.rig, models=tuple(models), predictions_topic=args.predictions_topic, gt_topic=args.gt_topic,
         label_map=args.label_map, edges=validate_edges(args.bins), max_frames=args.max_frames,
         save_dir=args.save_predictions, protocol=args.protocol, per_frame=args.per_frame, version=args.version,
-        scenes=tuple(args.scene),
+        scenes=tuple(args.scene), calibration=args.calibration,
     )
     infos = {path: load_engine(path, rig, 1, warmup=False).info for path in models}  # read, not run
+    classes = common_classes(infos, rig)  # the models' class set: names in the report
+    tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, rig.lidar_topic, settings)
+    if args.dataset:
+        from epmf_ros.evaluation.calibration import calibration_lines
+
+        for line in calibration_lines(args.dataset, rig, settings):
+            warn(f"epmf eval: {line}")
     for path, info in infos.items():  # as segment, overlay --model and the node say at start-up
         for line in model_rig_warnings(rig, info):
             warn(f"epmf eval: warning: {Path(path).name}: {line}")
-    classes = common_classes(infos, rig)  # the models' class set: names in the report
-    tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, rig.lidar_topic, settings)
     start = time.perf_counter()
     with tqdm(total=total, unit="frame", desc="eval", disable=args.no_progress, file=sys.stderr) as bar:
         result = evaluate(tasks, settings, args.workers, bar.update)

@@ -17,6 +17,7 @@ from epmf_ros.base.errors import InputError
 from epmf_ros.base.input_files import existing_file
 from epmf_ros.base.outputs import output_folder
 from epmf_ros.evaluation.rig_fit import rig_model
+from epmf_ros.evaluation.settings import CALIBRATIONS
 
 if TYPE_CHECKING:
     import numpy as np
@@ -72,6 +73,8 @@ def register(subparsers) -> None:
     parser.add_argument("--scene", action="append", default=[], metavar="NAME",
                         help="with a nuScenes dataroot: a scene to label; repeatable (default: every scene)")
     parser.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
+    parser.add_argument("--calibration", choices=CALIBRATIONS, default="dataset",
+                        help="with --dataset: the dataset's calibration (calib.txt; default), or the rig's")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
 
@@ -159,13 +162,17 @@ def dataset_frames(args, rig: Rig) -> tuple[Iterator[NamedFrame], int]:
     from epmf_ros.evaluation.sources import Source, Task, dataset_items, dataset_length
 
     check_sources(None, args.dataset, rig)  # a rig that fits no camera of the folders would label nothing
-    settings = Settings(rig=args.rig, version=args.version, scenes=tuple(args.scene))
+    from epmf_ros.evaluation.calibration import calibration_lines
+
+    settings = Settings(rig=args.rig, version=args.version, scenes=tuple(args.scene), calibration=args.calibration)
     start, stop = parse_frames(args.frames)
     n = dataset_length(args.dataset, settings)
     stop = n if stop is None else min(stop, n)
     if start >= n:
         raise InputError(f"--frames {args.frames}: the dataset has {n} frames")
     kitti = not nuscenes.is_dataroot(args.dataset)
+    for line in calibration_lines(args.dataset, rig, settings):  # once the frames are known to be there
+        print(f"epmf segment: {line}", file=sys.stderr)
 
     def frames() -> Iterator[NamedFrame]:
         for item in dataset_items(Task(Source.DATASET, args.dataset, start, stop), rig, settings):

@@ -7,6 +7,8 @@ from dataclasses import dataclass
 from epmf_ros.core.metrics import DEFAULT_EDGES
 
 PROTOCOLS = ("all-cameras", "front-view")  # fuse and score every rig camera, or only its first (front) one
+# A dataset folder's frames take their calibration from the dataset (calib.txt), or from the rig file.
+CALIBRATIONS = ("dataset", "rig")
 
 
 @dataclass(frozen=True)
@@ -26,3 +28,4 @@ class Settings:
     per_frame: bool = False  # keep one FrameRow per frame and predictor
     version: str | None = None  # nuScenes table version; None: the only one under the dataroot
     scenes: tuple[str, ...] = ()  # nuScenes scenes to evaluate; empty: all
+    calibration: str = "dataset"  # see CALIBRATIONS

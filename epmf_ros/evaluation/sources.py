@@ -31,6 +31,7 @@ from epmf_ros.datasets.semantickitti import (
     read_times,
     sequence_dirs,
 )
+from epmf_ros.evaluation.calibration import with_rig_calibration
 from epmf_ros.evaluation.settings import Settings
 
 
@@ -180,6 +181,8 @@ def dataset_items(task: Task, rig: Rig, settings: Settings | None = None) -> Ite
         if sequence.path not in times:
             times[sequence.path] = read_times(sequence)
         frame = replace(frame, stamp_ns=frame_stamp_ns(times[sequence.path], position))
+        if settings is not None and settings.calibration == "rig":
+            frame = with_rig_calibration(frame, rig)
         yield DatasetFrame(frame, raw, sequence.name, frame_id)
 
 
