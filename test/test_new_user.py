@@ -289,3 +289,59 @@ def test_transform_difference_in_metres_and_degrees():
     difference = transform_difference(a, b)
     assert difference.metres == pytest.approx(0.05) and difference.degrees == pytest.approx(0.5)
     assert difference.exceeds() and not transform_difference(a, a).exceeds()
+
+
+def _rig_file(target, **model):
+    import yaml
+
+    from test.conftest import CONFIG
+
+    document = yaml.safe_load((CONFIG / "synthetic.yaml").read_text())
+    document["segmenter"]["ros__parameters"]["model"] = model
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(yaml.safe_dump(document))
+    return target
+
+
+def test_a_relative_model_path_that_misses_says_it_is_taken_from_the_rig_files_folder(tmp_path, monkeypatch):
+    from epmf_ros.base.errors import InputError
+    from epmf_ros.core.rig import load_rig
+
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "m.onnx").write_bytes(b"")
+    monkeypatch.chdir(tmp_path)  # the repository, where the user types
+    rig = _rig_file(tmp_path / "config" / "myrig.yaml", path="models/m.onnx")  # README step 4, as a user reads it
+    with pytest.raises(InputError, match=r"model.path: file not found: .*config/models/m.onnx \(a relative "
+                                         r"model.path is taken from the rig file's folder, .*config/; "
+                                         r"write \.\./models/m.onnx\)"):
+        load_rig(rig, require_model=True)
+
+
+def test_a_model_path_naming_a_folder_says_it_is_a_folder(tmp_path):
+    from epmf_ros.base.errors import InputError
+    from epmf_ros.core.rig import load_rig
+
+    (tmp_path / "models").mkdir()
+    rig = _rig_file(tmp_path / "rig.yaml", path="models")
+    with pytest.raises(InputError, match=r"model.path: .*models: is a folder, not a model file"):
+        load_rig(rig, require_model=True)
+
+
+def test_relative_paths_are_taken_from_where_they_were_given(tmp_path, monkeypatch):
+    """A file's relative path from that file's folder, whichever file comes last; `-p` from the working
+    directory (issue 33, defect 5; issue 36, item 1)."""
+    import yaml
+
+    from epmf_ros.ros.startup import given_paths
+
+    rig = _rig_file(tmp_path / "config" / "rig.yaml", path="../models/m.onnx")
+    over = tmp_path / "elsewhere" / "over.yaml"
+    over.parent.mkdir()
+    over.write_text(yaml.safe_dump({"segmenter": {"ros__parameters": {"sync": {"slop": 0.08}}}}))
+    argv = ["segmenter", "--ros-args", "--params-file", str(rig), "--params-file", str(over)]
+    (model,) = [p for p in given_paths(argv) if p.key == "model.path"]
+    assert model.path == (tmp_path / "models" / "m.onnx").resolve() and model.source == str(rig)
+    monkeypatch.chdir(tmp_path)
+    argv += ["-p", "model.path:=models/x.onnx"]
+    (model,) = [p for p in given_paths(argv) if p.key == "model.path"]
+    assert model.path == (tmp_path / "models" / "x.onnx").resolve() and model.source == "-p model.path"

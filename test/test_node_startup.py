@@ -64,3 +64,28 @@ def test_an_empty_list_given_with_minus_p_names_the_key():
     assert result.returncode == 2, result.stderr
     (line,) = result.stderr.strip().splitlines()
     assert line == "segmenter: error: -p cameras:=[]: at least one camera is needed"
+
+
+def test_relative_paths_are_taken_from_where_they_were_given(tmp_path):
+    """Issue 33, defect 5; issue 36, item 1: a second params file elsewhere does not move the first's
+    model.path, and a `-p model.path:=` is the working directory's (here, the repository)."""
+    over = tmp_path / "over.yaml"
+    over.write_text(yaml.safe_dump({"segmenter": {"ros__parameters": {"sync": {"slop": 0.08}}}}))
+    result = segmenter("--ros-args", "--params-file", str(CONFIG / "synthetic.yaml"), "--params-file", str(over),
+                       "-p", "model.path:=models/no_such_model.onnx")
+    assert result.returncode == 2, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    missing = REPO / "models" / "no_such_model.onnx"
+    assert line == f"segmenter: error: -p model.path: model.path: {missing}: model file not found", line
+    result = segmenter("--ros-args", "--params-file", str(CONFIG / "synthetic.yaml"), "--params-file", str(over),
+                       "-p", "model.path:=models")
+    assert result.stderr.strip().endswith(f"{REPO / 'models'}: is a folder, not a model file"), result.stderr
+
+
+def test_a_second_params_file_elsewhere_does_not_move_the_first_files_model_path(tmp_path):
+    over = tmp_path / "over.yaml"
+    over.write_text(yaml.safe_dump({"segmenter": {"ros__parameters": {"sync": {"slop": 5.0}}}}))
+    result = segmenter("--ros-args", "--params-file", str(CONFIG / "synthetic.yaml"), "--params-file", str(over))
+    assert result.returncode == 2, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert "model.path" not in line and "sync.slop" in line, line  # the model was found; the bad value named

@@ -20,13 +20,14 @@ from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallba
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.ros.node import Segmenter, main
+from epmf_ros.ros.startup import GivenPath
 
 
 class ManagedSegmenter(LifecycleNodeMixin, Segmenter):
     """Starts unconfigured, with its parameters given (checked at configure) and /diagnostics on."""
 
-    def __init__(self, params_file: Path | None = None):
-        Segmenter.__init__(self, params_file, managed=True)
+    def __init__(self, params_file: Path | None = None, paths: tuple[GivenPath, ...] = ()):
+        Segmenter.__init__(self, params_file, managed=True, paths=paths)
         LifecycleNodeMixin.__init__(self)
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:

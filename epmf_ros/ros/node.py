@@ -33,7 +33,7 @@ from epmf_ros.ros.outputs import Palette
 from epmf_ros.ros.parameters import check_set, node_rig, rig_changes
 from epmf_ros.ros.parts import Part
 from epmf_ros.ros.publishers import Publishers
-from epmf_ros.ros.startup import run_node
+from epmf_ros.ros.startup import GivenPath, run_node
 from epmf_ros.ros.throttle import LoggedWarnings, Throttle
 
 POLL_PERIOD = 0.05  # s between checks for timed-out clouds and a silent LiDAR
@@ -53,11 +53,12 @@ class Segmenter(Node):
     run on the steady clock, so that a /clock that never comes is noticed and said instead of silencing
     them."""
 
-    def __init__(self, params_file: Path | None = None, managed: bool = False):
+    def __init__(self, params_file: Path | None = None, managed: bool = False, paths: tuple[GivenPath, ...] = ()):
         # rclpy declares each value the node is started with as given (its public way to show them);
         # `configure` validates them and declares the rig's parameters again, typed by the table.
         super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True)
         self.params_file = params_file
+        self.paths = paths  # model.path and other file names as given, resolved where they were given
         self.throttle = Throttle(self.get_logger())
         self.python_warnings = LoggedWarnings(self.throttle)  # to the ROS log; given back at destroy
         self.state = "unconfigured"  # lifecycle state label, for /diagnostics
@@ -82,7 +83,7 @@ class Segmenter(Node):
     def configure(self) -> None:
         """Rig and model loaded and validated, the engine warmed up, the parts made; raises InputError (one
         line), and `cleanup` releases what was made before it."""
-        rig = node_rig(self, self.params_file)  # require_model: model.path names a file
+        rig = node_rig(self, self.params_file, self.paths)  # require_model: model.path names a file
         self.engine, self.pipeline = load_model(rig, self.get_logger())
         self.rig, engine = rig, self.engine
         publishers = self._make_parts(rig)
@@ -203,7 +204,7 @@ class Segmenter(Node):
         return level, message, values, rig.lidar_frame
 
 
-def main(argv: list[str] | None = None, make_node: Callable[[Path | None], Node] = Segmenter) -> int:
+def main(argv: list[str] | None = None, make_node: Callable[..., Node] = Segmenter) -> int:
     """The `segmenter` console script (startup.run_node): exit 0 after Ctrl-C, 2 with one line for bad
     input, 1 with one line for any other start-up failure. The managed executable passes its own node."""
     return run_node(sys.argv if argv is None else argv, make_node)

@@ -10,7 +10,7 @@ import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -149,7 +149,7 @@ def _shutdown(node: Any) -> None:
     rclpy.try_shutdown()
 
 
-def run_node(argv: list[str], make_node: Callable[[Path | None], Any]) -> int:
+def run_node(argv: list[str], make_node: Callable[..., Any]) -> int:
     """Exit 0 after Ctrl-C, 2 with one line for bad input (parameters, params files, the model), 1 with one
     line for any other start-up failure. `make_node` builds the node from the params file (the managed
     executable passes its own) and raises InputError for a bad rig or model; the node is spun until
@@ -163,7 +163,7 @@ def run_node(argv: list[str], make_node: Callable[[Path | None], Any]) -> int:
     try:
         check_params_files(argv)
         init_quietly(argv)
-        node = make_node(params_file(argv))
+        node = make_node(params_file(argv), paths=tuple(given_paths(argv)))
         rclpy.spin(node)
     except InputError as error:
         print(f"{NODE_NAME}: error: {error}", file=sys.stderr)
@@ -182,3 +182,38 @@ def run_node(argv: list[str], make_node: Callable[[Path | None], Any]) -> int:
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, signal.SIG_IGN)
     return 0
+
+
+# Parameters that name a file or folder: a relative one is taken from where it was given.
+PATH_KEYS = ("model.path", "model.provider_options.TensorrtExecutionProvider.trt_engine_cache_path")
+
+
+class GivenPath(NamedTuple):
+    key: str
+    path: Path  # resolved
+    source: str  # the params file that gave it, or "-p KEY"
+
+
+def given_paths(argv: list[str]) -> list[GivenPath]:
+    """Where each PATH_KEYS value of this command line comes from, resolved: a params file's relative path
+    from that file's folder (the last file giving the key wins, as in rcl), a `-p KEY:=VALUE` from the
+    working directory (rcl applies `-p` after every file)."""
+    import yaml
+
+    from epmf_ros.core.rig import flatten
+
+    ros_args = argv[argv.index("--ros-args") + 1:] if "--ros-args" in argv else []
+    found: dict[str, GivenPath] = {}
+    for flag, value in zip(ros_args, ros_args[1:], strict=False):
+        if flag == "--params-file":
+            path = Path(value).resolve()
+            for section in (yaml.safe_load(path.read_text()) or {}).values():
+                values = flatten((section or {}).get("ros__parameters") or {}) if isinstance(section, dict) else {}
+                for key in PATH_KEYS:
+                    if values.get(key):
+                        found[key] = GivenPath(key, (path.parent / str(values[key])).resolve(), str(path))
+    for flag, value in zip(ros_args, ros_args[1:], strict=False):
+        key, sep, text = value.partition(":=")
+        if flag in ("-p", "--param") and sep and key in PATH_KEYS and text:
+            found[key] = GivenPath(key, (Path.cwd() / text).resolve(), f"-p {key}")
+    return list(found.values())

@@ -8,6 +8,7 @@ same values from a file with `yaml_file.load_rig`. The calibration keys are read
 from __future__ import annotations
 
 import difflib
+import os
 from pathlib import Path
 from typing import Any
 
@@ -117,9 +118,22 @@ def _model_path(get: ParamValues, base_dir: Path | None, require_model: bool) ->
             raise InputError(f"{get.source}: model.path: no model given")
         return None
     path = Path(model) if Path(model).is_absolute() or base_dir is None else (base_dir / model).resolve()
+    if require_model and path.is_dir():
+        raise InputError(f"{get.source}: model.path: {path}: is a folder, not a model file")
     if require_model and not path.is_file():
-        raise InputError(f"{get.source}: model.path: file not found: {path}")
+        raise InputError(f"{get.source}: model.path: file not found: {path}{_relative_hint(model, base_dir)}")
     return path
+
+
+def _relative_hint(model: str, base_dir: Path | None) -> str:
+    """Why a relative model.path missed: it is the rig file's, not the working directory's; and what to write
+    when the working directory holds the file."""
+    if Path(model).is_absolute() or base_dir is None:
+        return ""
+    hint = f" (a relative model.path is taken from the rig file's folder, {base_dir}/"
+    if (Path.cwd() / model).is_file():
+        hint += f"; write {os.path.relpath(Path.cwd() / model, base_dir)}"
+    return hint + ")"
 
 
 def _feature_frame(get: ParamValues) -> FeatureFrame:
