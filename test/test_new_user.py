@@ -91,7 +91,7 @@ def test_each_convert_format_has_a_description(capsys, fmt):
     assert not body.startswith(("positional", "options")), text
 
 
-@pytest.mark.parametrize("what", ["points", "model", "image"])
+@pytest.mark.parametrize("what", ["points", "model", "image", "rig"])
 def test_a_folder_where_a_file_belongs_is_called_a_folder(tmp_path, capsys, what):
     from epmf_ros.tools.cli import main
     from test.conftest import CONFIG
@@ -100,8 +100,9 @@ def test_a_folder_where_a_file_belongs_is_called_a_folder(tmp_path, capsys, what
     folder.mkdir()
     points = tmp_path / "p.bin"
     points.write_bytes(bytes(16))
-    given = {"points": str(points), "model": None, "image": None, **{what: str(folder)}}
-    command = ["overlay", "--rig", str(CONFIG / "synthetic.yaml"), "--points", given["points"],
+    given = {"points": str(points), "model": None, "image": None, "rig": str(CONFIG / "synthetic.yaml"),
+             **{what: str(folder)}}
+    command = ["overlay", "--rig", given["rig"], "--points", given["points"],
                "--out", str(tmp_path / "o")]
     command += ["--model", given["model"]] if given["model"] else []
     command += ["--image", f"image_2={given['image']}"] if given["image"] else []

@@ -13,6 +13,7 @@ import numpy as np
 import yaml
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.base.input_files import existing_file
 from epmf_ros.core.model_info import FeatureFrame
 from epmf_ros.core.rig.model import Rig
 from epmf_ros.core.rig.parse import rig_from_parameters
@@ -21,9 +22,7 @@ from epmf_ros.core.rig_params import NODE_NAME
 
 def load_rig(path: str | Path, require_model: bool = False) -> Rig:
     """Read and validate a rig YAML; every problem raises InputError naming the file and the key."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: rig file not found")
+    path = existing_file(path, "rig file")
     try:
         document = yaml.safe_load(path.read_text())
     except yaml.YAMLError as error:
