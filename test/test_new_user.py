@@ -346,3 +346,16 @@ def test_relative_paths_are_taken_from_where_they_were_given(tmp_path, monkeypat
     argv += ["-p", "model.path:=models/x.onnx"]
     (model,) = [p for p in given_paths(argv) if p.key == "model.path"]
     assert model.path == (tmp_path / "models" / "x.onnx").resolve() and model.source == "-p model.path"
+
+
+def test_the_shipped_models_batching_line_gives_advice_a_user_can_follow(caplog):
+    import logging
+
+    from epmf_ros.core.engine import Engine
+    from test.conftest import REPO
+
+    with caplog.at_level(logging.INFO, logger="epmf_ros"):
+        Engine(REPO / "models" / "epmf_synthetic.onnx", threads=1, warmup=False)
+    (line,) = [r.getMessage() for r in caplog.records if "batch dimension" in r.getMessage()]
+    assert "export or import it again" not in line  # no checkpoint of the shipped model is shipped
+    assert "make models" in line and "epmf export --checkpoint" in line, line

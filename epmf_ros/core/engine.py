@@ -127,8 +127,9 @@ class Engine:
         self.batched = self._has_batch_dimension()
         self.takes_extent = "extent" in self.info.input_names  # checked against the graph's inputs
         if not self.batched:
-            self.log.info(f"{path.name}: no batch dimension (model format {self.info.format}): cameras run one "
-                          "by one; export or import it again to batch them")
+            self.log.info(f"{path.name}: model format {self.info.format} has no batch dimension, so cameras run "
+                          "one by one; `epmf export --checkpoint` (or `epmf import`) writes a file that batches "
+                          "them, and the shipped models will once retrained (`make models`)")
         if warmup:
             self.warm_up()
         self.start_seconds = time.perf_counter() - started  # load, engine builds (or cache loads), warm-up
