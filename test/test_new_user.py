@@ -359,3 +359,14 @@ def test_the_shipped_models_batching_line_gives_advice_a_user_can_follow(caplog)
     (line,) = [r.getMessage() for r in caplog.records if "batch dimension" in r.getMessage()]
     assert "export or import it again" not in line  # no checkpoint of the shipped model is shipped
     assert "make models" in line and "epmf export --checkpoint" in line, line
+
+
+def test_bench_node_counts_only_the_run_and_prints_cameras_as_a_person_writes_them():
+    from epmf_ros.ros.bench_node import RUN_COUNTS, printable, run_counts
+
+    before = {"clouds/received": "5", "frames/published": "5", "frames/dropped/inference_behind": "0"}
+    after = {"clouds/received": "105", "frames/published": "98", "frames/dropped/inference_behind": "2"}
+    counts = run_counts(before, after)
+    assert counts == {"node_clouds_received": 100, "node_frames_published": 93, "dropped_inference_behind": 2}
+    assert set(counts) == set(RUN_COUNTS)
+    assert printable({"image_2": "1242x375", "image_3": "1242x375"}) == "image_2 1242x375, image_3 1242x375"

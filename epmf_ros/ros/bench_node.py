@@ -6,7 +6,8 @@ Starts the installed `segmenter` in its own process on the caller's ROS_DOMAIN_I
 1-101 (localhost only), publishes
 frames of an HDL-64E-like sweep and noise images at the rig's camera sizes at `--rate`, and reports the
 end-to-end latency (publish here -> labelled cloud received here, through DDS both ways), the node's own
-receive -> publish latency from /diagnostics, the sustained output rate and the drops.
+receive -> publish latency from /diagnostics, the sustained output rate and the drops. The node's counts are
+the run's: the five warm-up frames before it are taken off.
 """
 
 from __future__ import annotations
@@ -190,6 +191,7 @@ def _wait_for_node(probe: _Probe, process: subprocess.Popen, messages: _Messages
     for _ in range(5):
         probe.publish(messages, time.time_ns())
         probe.spin_for(1.0)
+    probe.spin_for(1.5)  # a status after the last warm-up frame: the counts the run's are taken from
     probe.received.clear()
 
 
@@ -207,8 +209,30 @@ def _flood(probe: _Probe, messages: _Messages, rate: float, count: int) -> list[
     return sorted((probe.received[s] - t, probe.received[s]) for s, t in sent.items() if s in probe.received)
 
 
+# The node's counts since its start, reported for the run alone (the warm-up frames taken off).
+RUN_COUNTS = {"node_clouds_received": "clouds/received", "node_frames_published": "frames/published",
+              "dropped_inference_behind": "frames/dropped/inference_behind"}
+
+
+def run_counts(before: dict[str, str], after: dict[str, str]) -> dict[str, int | None]:
+    """RUN_COUNTS between two /diagnostics statuses (None where the node did not say)."""
+    counts: dict[str, int | None] = {}
+    for name, key in RUN_COUNTS.items():
+        start, end = _number(before.get(key, "0")), _number(after.get(key))
+        counts[name] = end - start if isinstance(end, int) and isinstance(start, int) else None
+    return counts
+
+
+def printable(value: Any) -> Any:
+    """A figure as the text report shows it: a mapping as `name value, ...`, anything else as it is."""
+    if isinstance(value, dict):
+        return ", ".join(f"{k} {v}" for k, v in value.items())
+    return value
+
+
 def _report(rig_path: Path, rig: Any, messages: _Messages, rate: float, count: int,
-            answered: list[tuple[float, float]], diagnostics: dict[str, str], large_messages: bool) -> dict:
+            answered: list[tuple[float, float]], diagnostics: dict[str, str], large_messages: bool,
+            before: dict[str, str]) -> dict:
     """The figures: end-to-end latency and sustained rate measured here, the node's own from /diagnostics."""
     from epmf_ros.base.system import available_cores
 
@@ -225,9 +249,7 @@ def _report(rig_path: Path, rig: Any, messages: _Messages, rate: float, count: i
         "node_latency_p50_ms": _number(diagnostics.get("latency/p50")),
         "node_latency_p99_ms": _number(diagnostics.get("latency/p99")),
         "node_pipeline_p50_ms": _number(diagnostics.get("pipeline/p50")),
-        "node_clouds_received": _number(diagnostics.get("clouds/received")),
-        "node_frames_published": _number(diagnostics.get("frames/published")),
-        "dropped_inference_behind": _number(diagnostics.get("frames/dropped/inference_behind")),
+        **run_counts(before, diagnostics),
         "transports": "default" if not large_messages else LARGE_MESSAGES.name,
         "cores": available_cores(), "load_average": round(os.getloadavg()[0], 2),
     }
@@ -248,9 +270,10 @@ def run(rig_path: Path, model: Path | None, rate: float, seconds: float, threads
     probe = _Probe(rig, domain)
     try:
         _wait_for_node(probe, process, messages, Path(log.name))
+        before = dict(probe.diagnostics)  # the warm-up frames' counts, taken off the run's
         count = int(seconds * rate)
         answered = _flood(probe, messages, rate, count)
-        return _report(rig_path, rig, messages, rate, count, answered, probe.diagnostics, large_messages)
+        return _report(rig_path, rig, messages, rate, count, answered, probe.diagnostics, large_messages, before)
     finally:
         probe.close()
         process.terminate()
@@ -296,7 +319,7 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(result))
     else:
         for key, value in result.items():
-            print(f"{key:>26}: {value}")
+            print(f"{key:>26}: {printable(value)}")
     return 0
 
 
