@@ -17,7 +17,7 @@ def test_frames_the_recorder_never_received_are_named_and_the_count_adds_up(tmp_
             t = 1_000_000_000 + k * 100 * MS
             bag.write("/points", cloud_msg(rh.points(k, 500), t, bag.typestore), t + 2 * MS)
     line = frames_summary(tmp_path / "played", tmp_path / "recorded", "/points", scored=3)
-    assert "6 frames played: 3 scored, 1 not scored (listed by eval above), 2 never received by the recorder" in line
+    assert "6 frames played: 3 scored, 1 not scored (listed in report.md), 2 never received by the recorder" in line
     assert "1.300000 s" in line and "1.500000 s" in line
 
 

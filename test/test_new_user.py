@@ -370,3 +370,33 @@ def test_bench_node_counts_only_the_run_and_prints_cameras_as_a_person_writes_th
     assert counts == {"node_clouds_received": 100, "node_frames_published": 93, "dropped_inference_behind": 2}
     assert set(counts) == set(RUN_COUNTS)
     assert printable({"image_2": "1242x375", "image_3": "1242x375"}) == "image_2 1242x375, image_3 1242x375"
+
+
+def test_the_nodes_account_says_where_every_cloud_went():
+    from epmf_ros.core.sync import SyncStats
+    from epmf_ros.ros.diagnostics import NodeCounts, account
+
+    counts = NodeCounts(clouds=80, published=74, dropped_behind=3, dropped_bad=1, degraded=2)
+    line = account(counts, SyncStats(clouds_dropped_late=1, clouds_dropped_overflow=1), pending=0)
+    assert line == ("account: 80 clouds received, 74 published (2 degraded); not published: 3 inference behind, "
+                    "1 bad input, 2 sync (late or queue overflow), 0 off clock, 0 pending at stop")
+
+
+def test_the_report_lists_the_frames_it_did_not_score(tmp_path):
+    import json
+
+    import numpy as np
+
+    from epmf_ros.core.labels import CLASS_NAMES
+    from epmf_ros.core.metrics import MetricsAccumulator
+    from epmf_ros.evaluation.evaluate import NotScored
+    from epmf_ros.evaluation.report import write_report
+
+    acc = MetricsAccumulator(len(CLASS_NAMES))
+    acc.add(np.array([1, 2, 9]), np.array([1, 2, 9]), np.array([5.0, 15.0, 25.0]))
+    skipped = [NotScored("without recorded prediction", 1_700_000_000_100_000_000, "recorded")]
+    write_report(tmp_path, {"m": acc}, CLASS_NAMES, ["recorded"], not_scored=skipped)
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["not_scored"] == [{"stamp_s": 1700000000.1, "source": "recorded",
+                                     "reason": "without recorded prediction"}]
+    assert "| 1700000000.100000 | recorded | without recorded prediction |" in (tmp_path / "report.md").read_text()

@@ -609,6 +609,9 @@ def test_repeated_sigints_shut_the_node_down_quietly(live, tmp_path):
         node.kill() if node.poll() is None else None
     text = out.read_text()
     assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
+    # Issue 36, item 3: the node says where its clouds went when it stops (none came: all zero).
+    assert ("account: 0 clouds received, 0 published (0 degraded); not published: 0 inference behind, "
+            "0 bad input, 0 sync (late or queue overflow), 0 off clock, 0 pending at stop") in text, text
 
 
 def test_epmf_play_feeds_the_node_from_a_bag(live, tmp_path):

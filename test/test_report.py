@@ -26,7 +26,8 @@ def test_report_json_schema_and_values(tmp_path):
     report = write_report(tmp_path, {"a": perfect, "b": wrong}, NAMES, ["x.mcap"])
     on_disk = json.loads((tmp_path / "report.json").read_text())
     assert on_disk == report
-    assert set(on_disk) == {"frames", "models", "score", "score_definition", "classes"}
+    assert set(on_disk) == {"frames", "models", "score", "score_definition", "classes", "not_scored"}
+    assert on_disk["not_scored"] == []
     assert on_disk["score"] == "ours" and on_disk["classes"] == list(NAMES)
     assert on_disk["frames"] == 1
     a = on_disk["models"]["a"]

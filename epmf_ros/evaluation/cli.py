@@ -141,7 +141,8 @@ def run(args) -> int:
         print(f"{args.prog}: error: no point scored, so no report: {why}", file=sys.stderr)
         return 1
     sources = [task.path for task in tasks if task.start == 0]
-    report = write_report(Path(args.report), result.accumulators, classes, sources, args.score)
+    report = write_report(Path(args.report), result.accumulators, classes, sources, args.score,
+                          result.not_scored)
     if args.per_frame:
         write_per_frame(Path(args.report), result.rows)
     print(distance_table(report))

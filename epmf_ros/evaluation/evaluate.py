@@ -35,7 +35,7 @@ from epmf_ros.core.view_canvas import ViewCanvas
 from epmf_ros.core.warmup import rig_input_shapes
 from epmf_ros.evaluation.prediction_files import PointPredictions, from_recorded, from_segmentation, write_npz
 from epmf_ros.evaluation.settings import PROTOCOLS, Settings
-from epmf_ros.evaluation.sources import Sample, Task, open_samples, warn
+from epmf_ros.evaluation.sources import NotScored, Sample, Task, open_samples, warn
 
 STAGES = ("read", "preprocess", "inference", "metrics", "save")
 @dataclass
@@ -82,6 +82,7 @@ class Partial:
     skipped: Counter = field(default_factory=Counter)  # frames not scored, by reason
     rows: list[FrameRow] = field(default_factory=list)  # per frame, with Settings.per_frame
     labelled: int = 0  # ground-truth points not 0 before the camera-view mask (why nothing was scored)
+    not_scored: list[NotScored] = field(default_factory=list)  # the frames `skipped` counts, with their stamps
 
     def merge(self, other: Partial) -> Partial:
         return Partial(
@@ -92,6 +93,7 @@ class Partial:
             self.skipped + other.skipped,
             self.rows + other.rows,
             self.labelled + other.labelled,
+            self.not_scored + other.not_scored,
         )
 
 
@@ -327,12 +329,13 @@ def run_task(task: Task, task_index: int, settings: Settings, progress: Callable
     save = None
     if settings.save_dir:
         save = _saver(Path(settings.save_dir), task_index, several=len(predictors) > 1)
-    skipped: Counter = Counter()
+    skipped: list[NotScored] = []
     counts: Counter = Counter()
     samples = in_camera_view(open_samples(task, settings, rig, lut, skipped), rig, info, counts)
     partial = score_samples(samples, predictors, len(classes),
                             settings.edges, times, save, settings.max_frames, progress, settings.per_frame)
-    partial.skipped = skipped
+    partial.not_scored = skipped
+    partial.skipped = Counter(frame.reason for frame in skipped)
     partial.labelled = counts["labelled"]
     return partial
 

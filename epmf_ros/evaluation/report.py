@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -208,17 +209,29 @@ def confusion_figure(accumulators: dict[str, MetricsAccumulator], class_names: t
 
 def write_report(
     directory: Path, accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...], sources: list[str],
-    score: str = "ours",
+    score: str = "ours", not_scored: Sequence = (),
 ) -> dict:
-    """Write the report folder; returns the report.json tree."""
+    """Write the report folder; returns the report.json tree. `not_scored`: the frames seen and not scored
+    (evaluation.sources.NotScored: reason, stamp_ns, source), listed in both files."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     report = build_report(accumulators, class_names, score)
+    report["not_scored"] = [{"stamp_s": frame.stamp_ns / 1e9, "source": frame.source, "reason": frame.reason}
+                            for frame in sorted(not_scored, key=lambda f: (f.source, f.stamp_ns))]
     (directory / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    (directory / "report.md").write_text(markdown(report, class_names, sources))
+    (directory / "report.md").write_text(markdown(report, class_names, sources) + _not_scored_md(report))
     plot_per_distance(report, directory / "per_distance.png")
     plot_confusion(accumulators, class_names, directory / "confusion.png")
     return report
+
+
+def _not_scored_md(report: dict) -> str:
+    """report.md's list of the frames seen and not scored, by stamp."""
+    if not report["not_scored"]:
+        return ""
+    lines = ["", "## Frames not scored", "", _md_row(["stamp (s)", "source", "why"]), _md_row(["---"] * 3)]
+    lines += [_md_row([f"{f['stamp_s']:.6f}", f["source"], f["reason"]]) for f in report["not_scored"]]
+    return "\n".join(lines) + "\n"
 
 
 def write_per_frame(directory: Path, rows: list, worst: int = 5) -> None:

@@ -6,7 +6,6 @@ is opened, so this module imports no ROS), SemanticKITTI-layout dataset folders 
 from __future__ import annotations
 
 import sys
-from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from enum import Enum
@@ -90,15 +89,24 @@ def read_camera_images(rig: Rig, items: list[str]) -> dict[str, np.ndarray]:
     return images
 
 
-def open_samples(task: Task, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
-    """The Samples of one task, in stamp (or file) order; frames that cannot be scored are counted in
-    `skipped` by reason."""
+class NotScored(NamedTuple):
+    """A frame the run saw and did not score, and why (report.json and report.md list them)."""
+
+    reason: str
+    stamp_ns: int
+    source: str  # the bag, sequence or scene
+
+
+def open_samples(task: Task, settings: Settings, rig: Rig, lut: np.ndarray,
+                 skipped: list[NotScored]) -> Iterator[Sample]:
+    """The Samples of one task, in stamp (or file) order; frames that cannot be scored go to `skipped`."""
     if task.kind == Source.BAG:
         return bag_samples(task.path, settings, rig, lut, skipped)
     return dataset_samples(task, rig, lut, skipped, settings)
 
 
-def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
+def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray,
+                skipped: list[NotScored]) -> Iterator[Sample]:
     """A bag through the node's sync and frame assembly (epmf_ros.ros.bags); ground truth and recorded
     labels are joined to clouds by stamp. Frames without either are skipped, so that every predictor is
     scored on the same frames; a bag where no ground truth meets a cloud is an error."""
@@ -107,17 +115,17 @@ def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray, skippe
     gt_topic = settings.gt_topic or ground_truth_topic(rig.lidar_topic)
     stats = ReadStats()
     scored = 0
+    name = Path(path).name
     for item in read_frames([path], rig, gt_topic, settings.predictions_topic, stats, warn):
         if item.labels is None:
-            skipped["without ground truth"] += 1
+            skipped.append(NotScored("without ground truth", item.frame.stamp_ns, name))
             continue
         if settings.predictions_topic and item.predictions is None:
-            skipped["without recorded prediction"] += 1
+            skipped.append(NotScored("without recorded prediction", item.frame.stamp_ns, name))
             continue
         scored += 1
         yield Sample(item.frame, to_training(item.labels, lut), item.predictions, Path(path).name)
-    if stats.skipped:
-        skipped["undecodable"] += len(stats.skipped)
+    skipped += [NotScored("undecodable", stamp, name) for stamp in stats.skipped_stamps]
     if scored == 0 and stats.without_gt:
         raise InputError(f"{path}: ground truth on {gt_topic} matches no cloud on {rig.lidar_topic} "
                          f"({stats.without_gt} clouds, none with a ground-truth cloud of the same stamp)")
@@ -186,12 +194,12 @@ def dataset_items(task: Task, rig: Rig, settings: Settings | None = None) -> Ite
         yield DatasetFrame(frame, raw, sequence.name, frame_id)
 
 
-def dataset_samples(task: Task, rig: Rig, lut: np.ndarray, skipped: Counter,
+def dataset_samples(task: Task, rig: Rig, lut: np.ndarray, skipped: list[NotScored],
                     settings: Settings | None = None) -> Iterator[Sample]:
     """Frames [start, stop) of a dataset; frames without ground truth (labels/, lidarseg) are skipped."""
     for item in dataset_items(task, rig, settings):
         if item.raw is None:
-            skipped["without ground truth"] += 1
+            skipped.append(NotScored("without ground truth", item.frame.stamp_ns, item.source))
             continue
         yield Sample(item.frame, to_training(item.raw, lut), source=item.source)
 

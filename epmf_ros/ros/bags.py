@@ -81,6 +81,7 @@ class ReadStats:
     frames: int = 0
     degraded: int = 0
     skipped: list[str] = field(default_factory=list)
+    skipped_stamps: list[int] = field(default_factory=list)  # ns, one per `skipped`
     without_gt: int = 0
 
 
@@ -220,6 +221,7 @@ def _frame(
     except InputError as error:
         reason = f"{path}: frame at {matched.stamp_ns / NS_PER_S:.6f} s skipped: {error}"
         stats.skipped.append(reason)
+        stats.skipped_stamps.append(matched.stamp_ns)
         on_skip(reason)
         return None
     stats.frames += 1

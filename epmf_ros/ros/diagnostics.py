@@ -62,6 +62,15 @@ def diagnostic_values(counts: NodeCounts, stats: SyncStats, rates: dict[str, flo
     }
 
 
+def account(counts: NodeCounts, stats: SyncStats, pending: int) -> str:
+    """Where every cloud went, one line for the log at stop: received, published, and each reason a cloud
+    was not (`pending`: frames still waiting when the node stopped)."""
+    sync = stats.clouds_dropped_late + stats.clouds_dropped_overflow
+    return (f"account: {counts.clouds} clouds received, {counts.published} published ({counts.degraded} "
+            f"degraded); not published: {counts.dropped_behind} inference behind, {counts.dropped_bad} bad input, "
+            f"{sync} sync (late or queue overflow), {counts.off_clock_clouds} off clock, {pending} pending at stop")
+
+
 def percentiles(seconds: deque[float]) -> tuple[float, float]:
     """p50 and p99 in ms; NaN before the first frame."""
     if not seconds:

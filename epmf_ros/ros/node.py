@@ -23,7 +23,7 @@ from rclpy.parameter import Parameter
 from epmf_ros.core.rig import NODE_NAME, Rig, with_live_values
 from epmf_ros.core.rig_params import default_of
 from epmf_ros.ros.clock_watch import ClockWatch, jump_words, watch_jumps
-from epmf_ros.ros.diagnostics import DiagnosticsPublisher, NodeStats, Report, health
+from epmf_ros.ros.diagnostics import DiagnosticsPublisher, NodeStats, Report, account, health
 from epmf_ros.ros.frame_checks import FrameChecks
 from epmf_ros.ros.frame_task import FrameTask
 from epmf_ros.ros.frame_worker import FrameWorker
@@ -140,9 +140,11 @@ class Segmenter(Node):
         self.state = "unconfigured"
 
     def stop(self) -> None:
-        """Idempotent: the worker is told once and joined; calling again does nothing more."""
-        if self.worker is not None:
+        """Idempotent: the worker is told once and joined, and the node's account of its clouds logged once
+        (where each went: the demo and a log reader find it there, not only on /diagnostics)."""
+        if self.worker is not None and self.worker.running:
             self.worker.stop()
+            self.get_logger().info(account(self.stats.counts, self.intake.sync.stats, len(self.worker.pending)))
 
     def destroy_node(self) -> None:
         """The process's warnings hook given back, then rclpy's destroy."""

@@ -105,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     run([tool("epmf"), "eval", "--bag", shown(recording), "--rig", shown(RIG), "--predictions-topic",
          rig.labels_topic, "--report", shown(report), "--no-progress"], env)
     scored = json.loads((report / "report.json").read_text())["frames"]
+    print(f"[demo] node's {node_account(out / 'segmenter.log')}", flush=True)
     print(f"[demo] {frames_summary(BAG, recording, rig.lidar_topic, scored)}", flush=True)
     print(f"[demo] done in {time.monotonic() - started:.0f} s: {shown(report / 'report.md')}, "
           f"{shown(report / 'per_distance.png')}; node log {shown(out / 'segmenter.log')}", flush=True)
@@ -189,11 +190,17 @@ def frames_summary(played: Path, recorded: Path, topic: str, scored: int) -> str
     sent, received = cloud_stamps(played, topic), set(cloud_stamps(recorded, topic))
     lost = [stamp for stamp in sent if stamp not in received]
     seen = len(sent) - len(lost)
-    line = (f"{len(sent)} frames played: {scored} scored, {seen - scored} not scored (listed by eval above), "
+    line = (f"{len(sent)} frames played: {scored} scored, {seen - scored} not scored (listed in report.md), "
             f"{len(lost)} never received by the recorder")
     if lost:
         line += " (stamps " + ", ".join(f"{stamp / NS_PER_S:.6f} s" for stamp in lost) + ")"
     return line
+
+
+def node_account(log: Path) -> str:
+    """The account the node logs when it stops (received, published, and why the rest were not)."""
+    lines = [line for line in log.read_text(errors="replace").splitlines() if "account: " in line]
+    return lines[-1][lines[-1].index("account: "):] if lines else f"account: none in {shown(log)} (killed?)"
 
 
 def wait_for_log(log: Path, child: subprocess.Popen, marker: str, timeout: float = 90.0) -> None:
