@@ -130,7 +130,7 @@ def test_bad_transforms_and_loops_are_refused():
     tree = vehicle_tree()
     sheared = np.eye(4)
     sheared[0, 1] = 0.2
-    with pytest.raises(ValueError, match="not a rigid transform"):
+    with pytest.raises(ValueError, match="rotation is not orthonormal"):
         tree.set_static("base_link", "radar", sheared)
     with pytest.raises(ValueError, match="already an ancestor"):
         tree.set_static("camera_optical", "base_link", np.eye(4))

@@ -74,7 +74,13 @@ class ParamSpec:
 
 RIG_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("lidar.topic", Kind.STRING, "/points", "PointCloud2 topic of the LiDAR"),
-    ParamSpec("lidar.frame_id", Kind.STRING, "lidar", "frame of the LiDAR cloud, for the output header check"),
+    ParamSpec("lidar.frame_id", Kind.STRING, "lidar",
+              "frame of the LiDAR cloud, for the output header check; with TF extrinsics, when given, the frame "
+              "looked up instead of the cloud's header.frame_id"),
+    ParamSpec("extrinsics", Kind.STRING, "yaml",
+              "where each camera's T_cam_lidar comes from: yaml (this file's camera.<name>.T_cam_lidar) or tf "
+              "(/tf_static and /tf, camera frame <- LiDAR frame at the cloud's stamp); camera.<name>.extrinsics "
+              "overrides it per camera", choices=("yaml", "tf")),
     ParamSpec("lidar.normalization.mean", Kind.DOUBLE_ARRAY, list(KITTI_LIDAR_MEAN),
               "mean of the (d, x, y, z, r) LiDAR features, used when training on this rig"),
     ParamSpec("lidar.normalization.std", Kind.DOUBLE_ARRAY, list(KITTI_LIDAR_STD),
@@ -147,6 +153,15 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("ego_motion.T_ego_lidar", Kind.DOUBLE_ARRAY, None,
               "LiDAR-to-vehicle transform (4x4 row-major) of the frame the poses are of; default identity "
               "(the poses are the LiDAR's own)"),
+    ParamSpec("ego_motion.source", Kind.STRING, "odometry",
+              "where the vehicle poses come from: odometry (nav_msgs/Odometry on ego_motion.topic) or tf "
+              "(ego_motion.fixed_frame <- ego_motion.base_frame from /tf, ego_motion.topic unused)",
+              choices=("odometry", "tf")),
+    ParamSpec("ego_motion.fixed_frame", Kind.STRING, "odom",
+              "with ego_motion.source tf: the fixed frame the vehicle's poses are in"),
+    ParamSpec("ego_motion.base_frame", Kind.STRING, "base_link",
+              "with ego_motion.source tf: the vehicle frame whose poses are taken (ego_motion.T_ego_lidar "
+              "is the LiDAR's mounting on it)"),
     ParamSpec("input.max_image_pixels", Kind.INTEGER, MAX_IMAGE_PIXELS,
               "largest width x height a CameraInfo may declare; a larger one is dropped, the last good one kept",
               minimum=1),
@@ -157,7 +172,13 @@ CAMERA_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("image_topic", Kind.STRING, None, "sensor_msgs/Image (or CompressedImage) topic", required=True),
     ParamSpec("info_topic", Kind.STRING, None, "sensor_msgs/CameraInfo topic", required=True),
     ParamSpec("compressed", Kind.BOOL, False, "the image topic carries sensor_msgs/CompressedImage (jpeg, png)"),
-    ParamSpec("T_cam_lidar", Kind.DOUBLE_ARRAY, None, "LiDAR-to-camera transform, 4x4 row-major (16 values)"),
+    ParamSpec("T_cam_lidar", Kind.DOUBLE_ARRAY, None,
+              "LiDAR-to-camera transform, 4x4 row-major (16 values); optional with TF extrinsics, where a given "
+              "one is compared with TF's at the first frame (a warning past 1 cm or 0.1 deg)"),
+    ParamSpec("extrinsics", Kind.STRING, None, "yaml or tf for this camera; unset: the rig's `extrinsics`",
+              choices=("yaml", "tf")),
+    ParamSpec("frame_id", Kind.STRING, None,
+              "with TF extrinsics: the camera frame looked up; unset: its CameraInfo's header.frame_id"),
     ParamSpec("translation", Kind.DOUBLE_ARRAY, None, "LiDAR-to-camera translation [x, y, z] (m), with rotation"),
     ParamSpec("rotation", Kind.DOUBLE_ARRAY, None, "LiDAR-to-camera rotation quaternion [x, y, z, w]"),
     ParamSpec("rectified", Kind.BOOL, True, "the image is rectified (use P . R); else K and D are applied"),

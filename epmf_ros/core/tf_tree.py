@@ -26,11 +26,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from epmf_ros.core.ego_motion import interpolate
+from epmf_ros.core.rig.calibration import check_rigid
 
 DEFAULT_MAX_AGE_NS = 200_000_000      # how long a timed transform's newest sample stands in for later ones
 DEFAULT_MAX_GAP_NS = 1_000_000_000    # samples further apart than this are not interpolated between
 DEFAULT_CACHE_NS = 10_000_000_000     # samples this much older than the newest are forgotten, as tf2's cache
-RIGID_TOLERANCE = 1e-6
 
 
 class TransformMissing(LookupError):
@@ -39,20 +39,6 @@ class TransformMissing(LookupError):
     def __init__(self, target: str, source: str, reason: str):
         super().__init__(f"no transform from {source!r} to {target!r}: {reason}")
         self.target, self.source, self.reason = target, source, reason
-
-
-def _checked_rigid(T: np.ndarray, what: str) -> np.ndarray:
-    """4 x 4 float64 copy of T, refused unless an orthonormal right-handed rotation with last row 0 0 0 1.
-
-    Private for now: core/rig's calibration check is to become the one check (noted for the lead)."""
-    T = np.array(T, dtype=np.float64)
-    if T.shape != (4, 4) or not np.isfinite(T).all():
-        raise ValueError(f"{what}: expected a finite 4 x 4 transform, got shape {T.shape}")
-    R = T[:3, :3]
-    error = max(np.abs(T[3] - [0, 0, 0, 1]).max(), np.abs(R.T @ R - np.eye(3)).max())
-    if error > RIGID_TOLERANCE or np.linalg.det(R) < 0:
-        raise ValueError(f"{what}: not a rigid transform (orthonormal rotation, last row 0 0 0 1)")
-    return T
 
 
 def invert(T: np.ndarray) -> np.ndarray:
@@ -90,13 +76,13 @@ class TFTree:
 
     def set_static(self, parent: str, child: str, T_parent_child: np.ndarray) -> None:
         """A transform that holds at all times; a later one for the same child replaces it (as /tf_static)."""
-        T = _checked_rigid(T_parent_child, f"static transform {parent} -> {child}")
+        T = np.array(check_rigid(T_parent_child, f"static transform {parent} -> {child}"))  # a copy: kept
         self._check_edge(parent, child)
         self._edges[child] = _Edge(parent, static=True, stamps=[0], poses=[T])
 
     def add(self, parent: str, child: str, stamp_ns: int, T_parent_child: np.ndarray) -> None:
         """One sample of a timed transform (/tf); a child re-parented or turned dynamic starts afresh."""
-        T = _checked_rigid(T_parent_child, f"transform {parent} -> {child}")
+        T = np.array(check_rigid(T_parent_child, f"transform {parent} -> {child}"))
         self._check_edge(parent, child)
         edge = self._edges.get(child)
         if edge is None or edge.static or edge.parent != parent:
@@ -109,6 +95,10 @@ class TFTree:
             edge.poses.insert(at, T)
         keep = bisect.bisect_left(edge.stamps, edge.stamps[-1] - self.cache_ns)
         del edge.stamps[:keep], edge.poses[:keep]
+
+    def forget_timed(self) -> None:
+        """Every timed transform forgotten, the static ones kept: a new time line (a bag played again)."""
+        self._edges = {child: edge for child, edge in self._edges.items() if edge.static}
 
     def _check_edge(self, parent: str, child: str) -> None:
         if not parent or not child or parent == child:

@@ -27,10 +27,12 @@ class FrameChecks:
         self.lidar_topic, self.lidar_frame = rig.lidar_topic, rig.lidar_frame
         self.info, self.counts, self.throttle, self.logger = info, counts, throttle, logger
         self.intensity_checked = False  # warn once when the rig's intensities are not the model's scale
+        # Every camera's extrinsic from TF, asked for the cloud's own frame: any frame_id is right.
+        self.any_frame = not rig.lidar_frame_given and all(camera.from_tf for camera in rig.cameras)
 
     def frame_id(self, frame_id: str) -> None:
         """A cloud stamped in another frame than lidar.frame_id: the extrinsics may not apply."""
-        if frame_id != self.lidar_frame:
+        if frame_id != self.lidar_frame and not self.any_frame:
             self.throttle.warn(f"cloud frame_id {frame_id!r} is not lidar.frame_id "
                                f"{self.lidar_frame!r}: the rig's extrinsics may not apply")
 

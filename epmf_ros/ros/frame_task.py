@@ -22,15 +22,19 @@ from epmf_ros.ros.parts import Part
 from epmf_ros.ros.publishers import Publishers
 from epmf_ros.ros.throttle import Throttle
 
+# (matched set, rig) -> the rig for this frame and the cameras left out of it
+Extrinsics = Callable[[MatchedSet, Rig], tuple[Rig, tuple[str, ...]]]
+
 
 class FrameTask(Part):
     """One frame from matched messages to published labels; `active()` says whether output may go out."""
 
     def __init__(self, rig: Rig, pipeline: FusionPipeline, checks: FrameChecks, stats: NodeStats,
                  publishers: Publishers, throttle: Throttle, active: Callable[[], bool],
-                 now_ns: Callable[[], int]) -> None:
+                 now_ns: Callable[[], int], extrinsics: Extrinsics | None = None) -> None:
         self.rig, self.pipeline, self.checks, self.stats = rig, pipeline, checks, stats
         self.publishers, self.throttle, self.active, self.now_ns = publishers, throttle, active, now_ns
+        self.extrinsics = extrinsics  # TF's per-frame T_cam_lidar (tf_listener.py), None: the file's alone
 
     def apply(self, rig: Rig) -> None:
         """The rig in force (with its live values) for the next frame's assembly."""
@@ -40,7 +44,10 @@ class FrameTask(Part):
         """One matched set to published labels; raises InputError for a bad frame (the worker drops it)."""
         msg, received = matched.cloud
         self.checks.frame_id(msg.header.frame_id)
-        assembled = assemble(replace(matched, cloud=msg), self.rig)  # keeps the ego poses the sync found
+        rig, left_out = self.extrinsics(matched, self.rig) if self.extrinsics else (self.rig, ())
+        assembled = assemble(replace(matched, cloud=msg), rig)  # keeps the ego poses the sync found
+        if left_out:  # no transform in TF yet: served without those cameras, as without a silent one
+            assembled = replace(assembled, missing=(*assembled.missing, *left_out))
         self.checks.points(assembled.frame.points)
         started = time.perf_counter()
         segmentation = self.pipeline(assembled.frame)

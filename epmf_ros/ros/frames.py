@@ -19,14 +19,15 @@ from epmf_ros.ros.msgs.pointcloud import Cloud, from_pointcloud2
 
 def make_sync(rig: Rig, ego_motion: bool | None = None) -> ApproximateSync:
     """The synchroniser the rig's sync settings and camera time offsets describe; it takes vehicle poses when
-    the rig names an ego_motion.topic (or as `ego_motion` says: a bag without that topic)."""
+    the rig names an ego_motion.topic or takes its poses from TF (or as `ego_motion` says: a bag without
+    that topic)."""
     return ApproximateSync(
         rig.camera_names,
         queue_size=rig.sync.queue_size,
         slop=rig.sync.slop,
         camera_timeout=rig.sync.camera_timeout,
         time_offsets={camera.name: camera.time_offset for camera in rig.cameras},
-        ego_motion=bool(rig.ego_topic) if ego_motion is None else ego_motion,
+        ego_motion=rig.ego_motion if ego_motion is None else ego_motion,
     )
 
 

@@ -69,10 +69,10 @@ class Intake(Part):
                 self._subscribe(CameraInfo, camera.info_topic,
                                 lambda msg, name=camera.name: self.on_info(name, msg)),
             ]
-        if rig.ego_topic:  # ego-motion compensation: poses go to the synchroniser beside the sensors
+        if rig.odometry_topic:  # ego-motion compensation: poses go to the synchroniser beside the sensors
             from nav_msgs.msg import Odometry
 
-            self.subscriptions.append(self._subscribe(Odometry, rig.ego_topic, self.on_pose))
+            self.subscriptions.append(self._subscribe(Odometry, rig.odometry_topic, self.on_pose))
 
     def deactivate(self) -> None:
         """Unsubscribed, and what the sync holds forgotten."""
@@ -157,3 +157,7 @@ class Intake(Part):
             self.queue(self.sync.add_pose(stamp_ns(msg.header), from_odometry(msg, self.rig.ego_topic)))
         except InputError as error:
             self.throttle.warn(str(error))
+
+    def add_pose(self, stamp: int, pose: Any) -> None:
+        """An ego pose (4 x 4, vehicle to fixed frame) from TF (tf_listener.py) to the sync, as on_pose's."""
+        self.queue(self.sync.add_pose(stamp, pose))

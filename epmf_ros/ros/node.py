@@ -34,6 +34,7 @@ from epmf_ros.ros.parameters import check_set, node_rig, rig_changes
 from epmf_ros.ros.parts import Part
 from epmf_ros.ros.publishers import Publishers
 from epmf_ros.ros.startup import GivenPath, run_node
+from epmf_ros.ros.tf_listener import TFListener, tf_health
 from epmf_ros.ros.throttle import LoggedWarnings, Throttle
 
 POLL_PERIOD = 0.05  # s between checks for timed-out clouds and a silent LiDAR
@@ -64,7 +65,7 @@ class Segmenter(Node):
         self.state = "unconfigured"  # lifecycle state label, for /diagnostics
         self.failure = ""  # the last configure failure, until a configure succeeds
         self.rig: Rig | None = None
-        self.engine = self.pipeline = self.intake = self.worker = self.stats = None
+        self.engine = self.pipeline = self.intake = self.worker = self.stats = self.tf = None
         self.parts: list[Part] = []  # in the order built; cleaned up in reverse
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.clock = ClockWatch(self.get_clock(), self.throttle)
@@ -106,8 +107,12 @@ class Segmenter(Node):
         publishers = self._add(Publishers(rig, Palette(info.palette), self._output_publisher,
                                           self._destroy_output_publisher))
         checks = FrameChecks(rig, info, self.stats.counts, self.throttle, logger)
+        if rig.uses_tf:  # extrinsics or ego poses from TF: the intake (made below) takes TF's poses
+            self.tf = self._add(TFListener(self, rig, self.throttle, logger,
+                                           lambda stamp, pose: self.intake.add_pose(stamp, pose)))
         task = self._add(FrameTask(rig, self.pipeline, checks, self.stats, publishers, self.throttle,
-                                   lambda: self.state == "active", self.clock.now_ns))
+                                   lambda: self.state == "active", self.clock.now_ns,
+                                   self.tf.extrinsics if self.tf else None))
         self.worker = self._add(FrameWorker(task, rig, self.stats.counts, self.throttle, self.context.ok))
         self.intake = self._add(Intake(self, rig, self.stats, self.worker.queue, self.throttle,
                                        self.clock.now_ns))
@@ -136,7 +141,7 @@ class Segmenter(Node):
         for part in reversed(self.parts):
             part.cleanup()
         self.parts = []
-        self.engine = self.pipeline = self.intake = self.worker = self.stats = self.rig = None
+        self.engine = self.pipeline = self.intake = self.worker = self.stats = self.tf = self.rig = None
         self.state = "unconfigured"
 
     def stop(self) -> None:
@@ -203,6 +208,8 @@ class Segmenter(Node):
         values.update(self.stats.values(self.intake.sync.stats, now, window))
         level, message = health(self.state, self.clock.silence(), self.intake.cloud_silence(now),
                                 rig.sync.lidar_timeout, rig.lidar_topic, bool(self.stats.degraded_at))
+        if self.tf is not None:
+            level, message = tf_health(self.tf, values, level, message)
         return level, message, values, rig.lidar_frame
 
 

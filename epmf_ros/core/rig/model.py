@@ -24,11 +24,17 @@ class Camera:
     name: str
     image_topic: str
     info_topic: str
-    T_cam_lidar: np.ndarray
+    T_cam_lidar: np.ndarray | None  # None: taken from TF at each frame (extrinsics tf, none in the file)
     rectified: bool = default_of("rectified", camera=True)
     compressed: bool = default_of("compressed", camera=True)
     time_offset: float = default_of("time_offset", camera=True)
     intrinsics: Intrinsics | None = None
+    extrinsics: str = default_of("extrinsics")  # yaml | tf, the rig's unless camera.<name>.extrinsics says
+    frame_id: str = ""  # the frame TF is asked for; empty: the CameraInfo's header.frame_id
+
+    @property
+    def from_tf(self) -> bool:
+        return self.extrinsics == "tf"
 
     def view(self, image: np.ndarray | None, intrinsics: Intrinsics | None = None,
              stamp_ns: int = 0) -> CameraView:
@@ -36,6 +42,8 @@ class Camera:
         intrinsics = intrinsics or self.intrinsics
         if intrinsics is None:
             raise InputError(f"camera {self.name}: no CameraInfo received and no intrinsics in the rig")
+        if self.T_cam_lidar is None:
+            raise InputError(f"camera {self.name}: its extrinsics come from TF and none was looked up")
         return CameraView(self.name, image, intrinsics, self.T_cam_lidar, self.rectified, stamp_ns)
 
 
@@ -58,6 +66,7 @@ class Rig:
     cameras: tuple[Camera, ...]
     lidar_topic: str = default_of("lidar.topic")
     lidar_frame: str = default_of("lidar.frame_id")
+    lidar_frame_given: bool = False  # the file names it: TF is asked for it instead of the cloud's frame_id
     lidar_mean: np.ndarray = field(default_factory=lambda: np.array(default_of("lidar.normalization.mean")))
     lidar_std: np.ndarray = field(default_factory=lambda: np.array(default_of("lidar.normalization.std")))
     feature_frame: FeatureFrame = FeatureFrame(default_of("lidar.feature_frame"))
@@ -82,6 +91,9 @@ class Rig:
     diagnostics_period: float = default_of("diagnostics.period")
     ego_topic: str = default_of("ego_motion.topic")  # empty: no ego-motion compensation
     T_ego_lidar: np.ndarray = field(default_factory=lambda: np.eye(4))
+    ego_source: str = default_of("ego_motion.source")  # odometry (ego_topic) | tf
+    ego_fixed_frame: str = default_of("ego_motion.fixed_frame")
+    ego_base_frame: str = default_of("ego_motion.base_frame")
     max_image_pixels: int = default_of("input.max_image_pixels")
     source: str = "<parameters>"
 
@@ -91,6 +103,21 @@ class Rig:
             if camera.name == name:
                 return camera
         raise InputError(f"{self.source}: no camera named {name!r} (cameras: {', '.join(self.camera_names)})")
+
+    @property
+    def ego_motion(self) -> bool:
+        """Ego-motion compensation is on: poses from ego_topic's Odometry, or from TF."""
+        return self.ego_source == "tf" or bool(self.ego_topic)
+
+    @property
+    def odometry_topic(self) -> str:
+        """The Odometry topic the poses come from; empty when there is none (off, or poses from TF)."""
+        return self.ego_topic if self.ego_source == "odometry" else ""
+
+    @property
+    def uses_tf(self) -> bool:
+        """Some camera's extrinsics or the ego poses come from TF: the node listens to /tf and /tf_static."""
+        return self.ego_source == "tf" or any(camera.from_tf for camera in self.cameras)
 
     @property
     def camera_names(self) -> tuple[str, ...]:

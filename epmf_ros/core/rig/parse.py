@@ -44,6 +44,7 @@ def rig_from_parameters(values: dict[str, Any], base_dir: Path | None = None, so
         cameras=tuple(_camera(get, name) for name in names),
         lidar_topic=get.value("lidar.topic"),
         lidar_frame=get.value("lidar.frame_id"),
+        lidar_frame_given=values.get("lidar.frame_id") is not None,
         lidar_mean=mean,
         lidar_std=std,
         feature_frame=_feature_frame(get),
@@ -71,6 +72,9 @@ def rig_from_parameters(values: dict[str, Any], base_dir: Path | None = None, so
         diagnostics_period=get.value("diagnostics.period"),
         ego_topic=get.value("ego_motion.topic"),
         T_ego_lidar=mounting(get, "ego_motion.T_ego_lidar"),
+        ego_source=get.value("ego_motion.source"),
+        ego_fixed_frame=get.value("ego_motion.fixed_frame"),
+        ego_base_frame=get.value("ego_motion.base_frame"),
         max_image_pixels=get.value("input.max_image_pixels"),
         source=source,
     )
@@ -175,11 +179,16 @@ def _unknown_key_hint(key: str, cameras: list[str], known: set[str]) -> str:
 
 def _camera(get: ParamValues, name: str) -> Camera:
     key = f"camera.{name}."
+    extrinsics = get.value(key + "extrinsics") or get.value("extrinsics")
+    given = any(get.values.get(key + entry) is not None for entry in ("T_cam_lidar", "translation", "rotation"))
     return Camera(
         name=name,
         image_topic=get.value(key + "image_topic"),
         info_topic=get.value(key + "info_topic"),
-        T_cam_lidar=camera_extrinsic(get, name),
+        # from TF, a file's own extrinsic is optional: given, it is compared with TF's at the first frame
+        T_cam_lidar=camera_extrinsic(get, name) if extrinsics == "yaml" or given else None,
+        extrinsics=extrinsics,
+        frame_id=get.value(key + "frame_id") or "",
         rectified=get.value(key + "rectified"),
         compressed=get.value(key + "compressed"),
         time_offset=get.value(key + "time_offset"),

@@ -57,7 +57,13 @@ def _cameras(rig: Rig) -> dict[str, dict[str, Any]]:
     for camera in rig.cameras:
         entry: dict[str, Any] = {"image_topic": camera.image_topic, "info_topic": camera.info_topic,
                                  "compressed": camera.compressed, "rectified": camera.rectified,
-                                 "time_offset": camera.time_offset, "T_cam_lidar": _flat(camera.T_cam_lidar)}
+                                 "time_offset": camera.time_offset}
+        if camera.T_cam_lidar is not None:
+            entry["T_cam_lidar"] = _flat(camera.T_cam_lidar)
+        if camera.from_tf:
+            entry["extrinsics"] = "tf"
+        if camera.frame_id:
+            entry["frame_id"] = camera.frame_id
         if camera.intrinsics is not None:
             i = camera.intrinsics
             entry["intrinsics"] = {"width": i.width, "height": i.height, "K": _flat(i.K), "D": _flat(i.D),
