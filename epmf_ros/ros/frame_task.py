@@ -61,5 +61,7 @@ class FrameTask(Part):
         if assembled.missing or segmentation.degraded:
             self.stats.counts.degraded += 1
             self.stats.degraded_at.append(now)
-            self.throttle.warn(f"degraded frame: no image from {', '.join(assembled.missing)}")
+            silent = [name for name in assembled.missing if name not in left_out]  # TFListener says the rest
+            if silent:
+                self.throttle.warn(f"degraded frame: no image from {', '.join(silent)}")
         self.publishers.publish_overlays(msg, assembled, segmentation)
