@@ -1,5 +1,5 @@
-"""The node with its extrinsics and ego poses from TF (issue 32, items 1 and 2), over real DDS: one node process
-for the module, on the rig of a bag converted from the shared KITTI frame with `extrinsics: tf`, no
+"""The node with its extrinsics and ego poses from TF (issue 32, items 1 and 2), over real DDS: one node
+process for the module, on the rig of a bag converted from the shared KITTI frame with `extrinsics: tf`, no
 T_cam_lidar of its own and `ego_motion.source: tf`. Its /tf_static comes from `epmf play` of that bag, a
 separate process; frames and /tf are published from here.
 
@@ -24,7 +24,13 @@ from epmf_ros.core.frame import Frame
 from epmf_ros.core.tf_tree import TFTree
 from epmf_ros.ros.msgs.camera_info import make_camera_info
 from epmf_ros.ros.msgs.image import make_image
-from epmf_ros.ros.msgs.pointcloud import build_cloud, from_pointcloud2, make_header, make_pointcloud2, stamp_ns
+from epmf_ros.ros.msgs.pointcloud import (
+    build_cloud,
+    from_pointcloud2,
+    make_header,
+    make_pointcloud2,
+    stamp_ns,
+)
 from epmf_ros.ros.tf_messages import Transform, feed, make_tf_message
 
 from . import node_clients as nc
@@ -76,8 +82,9 @@ class TFTester:
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
             if status.name.startswith("segmenter"):
-                level = int.from_bytes(status.level, "little") if isinstance(status.level, bytes) else status.level
-                self.status = (int(level), status.message, {kv.key: kv.value for kv in status.values})
+                level = status.level
+                level = int.from_bytes(level, "little") if isinstance(level, bytes) else int(level)
+                self.status = (level, status.message, {kv.key: kv.value for kv in status.values})
 
     def spin_until(self, condition, timeout: float) -> bool:
         end = time.monotonic() + timeout
@@ -147,7 +154,8 @@ def live(tmp_path_factory):
     yaml_rig = load_rig(bag / "rig.yaml")
     (item,) = list(read_frames(bag, yaml_rig))
     view = item.frame.views[CAMERA]
-    kitti = {"points": item.frame.points, "image": np.ascontiguousarray(view.image), "intrinsics": view.intrinsics}
+    kitti = {"points": item.frame.points, "image": np.ascontiguousarray(view.image),
+             "intrinsics": view.intrinsics}
     pipeline = FusionPipeline(yaml_rig, Engine(model, ("CPUExecutionProvider",), 1, len(yaml_rig.classes),
                                                prepare="cpu"))
     domain, log = nc.random_domain(), folder / "segmenter.log"
@@ -195,7 +203,8 @@ def test_without_tf_static_frames_are_served_degraded_and_diagnostics_name_the_p
     assert tester.spin_until(lambda: tester.status and tester.status[2].get(f"camera/{CAMERA}/tf_missing"), 5)
     level, message, values = tester.status
     assert level == 1 and f"no transform {CAMERA} <- {LIDAR} (camera {CAMERA}) in TF" in message
-    assert values[f"camera/{CAMERA}/tf_missing"].startswith(f"{CAMERA} <- {LIDAR}: frame '{CAMERA}' is not in")
+    missing = values[f"camera/{CAMERA}/tf_missing"]
+    assert missing.startswith(f"{CAMERA} <- {LIDAR}: frame '{CAMERA}' is not in"), missing
     assert int(values["frames/degraded"]) >= 1
     assert f"camera {CAMERA}: no transform {CAMERA} <- {LIDAR} in TF" in log.read_text()
 

@@ -41,9 +41,10 @@ def test_a_tf_rig_needs_no_t_cam_lidar_and_a_camera_may_keep_the_files():
         rig_from_parameters(params(extrinsics="yaml"))
     with pytest.raises(InputError, match="extrinsics: expected one of yaml, tf"):
         rig_from_parameters(params(extrinsics="urdf"))
-    assert not rig_from_parameters(params(**{"camera.front.extrinsics": "yaml", "camera.left.extrinsics": "yaml",
-                                             "camera.front.T_cam_lidar": np.eye(4).ravel().tolist(),
-                                             "camera.left.T_cam_lidar": np.eye(4).ravel().tolist()})).uses_tf
+    eye = np.eye(4).ravel().tolist()
+    both_yaml = {"camera.front.extrinsics": "yaml", "camera.left.extrinsics": "yaml",
+                 "camera.front.T_cam_lidar": eye, "camera.left.T_cam_lidar": eye}
+    assert not rig_from_parameters(params(**both_yaml)).uses_tf
 
 
 def test_each_camera_is_looked_up_through_the_chain_from_its_header_frame_and_the_clouds():
@@ -73,7 +74,8 @@ def test_a_missing_transform_names_the_pair_and_leaves_that_camera_out():
     assert "set camera.left.frame_id" in look_up(tree, rig, "lidar", {}, 0)["left"].reason
     # the transform arrives: the next lookup has it
     tree.set_static("base_link", "left_optical", T_MOUNT_OPTICAL)
-    assert look_up(tree, rig, "lidar", {"front": "camera_optical", "left": "left_optical"}, 0)["left"].T is not None
+    again = look_up(tree, rig, "lidar", {"front": "camera_optical", "left": "left_optical"}, 0)
+    assert again["left"].T is not None
 
 
 def test_a_dynamic_edge_is_interpolated_at_the_clouds_stamp_and_not_extrapolated():
@@ -84,7 +86,8 @@ def test_a_dynamic_edge_is_interpolated_at_the_clouds_stamp_and_not_extrapolated
     rig = rig_from_parameters(params())
     frames = {"front": "camera_optical", "left": "left_optical"}
     half = look_up(tree, rig, "lidar", frames, 50 * MS)["left"].T
-    assert np.allclose(half, invert(rot("z", 5.0, (1.0, 0.0, 1.0)) @ T_MOUNT_OPTICAL) @ T_BASE_LIDAR, atol=1e-9)
+    by_hand = invert(rot("z", 5.0, (1.0, 0.0, 1.0)) @ T_MOUNT_OPTICAL) @ T_BASE_LIDAR
+    assert np.allclose(half, by_hand, atol=1e-9)
     late = look_up(tree, rig, "lidar", frames, 900 * MS)["left"]
     assert late.T is None and "newest sample is 0.800 s" in late.reason
 

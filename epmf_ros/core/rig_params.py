@@ -75,12 +75,12 @@ class ParamSpec:
 RIG_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("lidar.topic", Kind.STRING, "/points", "PointCloud2 topic of the LiDAR"),
     ParamSpec("lidar.frame_id", Kind.STRING, "lidar",
-              "frame of the LiDAR cloud, for the output header check; with TF extrinsics, when given, the frame "
-              "looked up instead of the cloud's header.frame_id"),
+              "frame of the LiDAR cloud, for the output header check; with TF extrinsics, when given, "
+              "the frame looked up instead of the cloud's header.frame_id"),
     ParamSpec("extrinsics", Kind.STRING, "yaml",
-              "where each camera's T_cam_lidar comes from: yaml (this file's camera.<name>.T_cam_lidar) or tf "
-              "(/tf_static and /tf, camera frame <- LiDAR frame at the cloud's stamp); camera.<name>.extrinsics "
-              "overrides it per camera", choices=("yaml", "tf")),
+              "where each camera's T_cam_lidar comes from: yaml (this file's camera.<name>.T_cam_lidar) "
+              "or tf (/tf_static and /tf, camera frame <- LiDAR frame at the cloud's stamp); "
+              "camera.<name>.extrinsics overrides it per camera", choices=("yaml", "tf")),
     ParamSpec("lidar.normalization.mean", Kind.DOUBLE_ARRAY, list(KITTI_LIDAR_MEAN),
               "mean of the (d, x, y, z, r) LiDAR features, used when training on this rig"),
     ParamSpec("lidar.normalization.std", Kind.DOUBLE_ARRAY, list(KITTI_LIDAR_STD),
@@ -173,8 +173,8 @@ CAMERA_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("info_topic", Kind.STRING, None, "sensor_msgs/CameraInfo topic", required=True),
     ParamSpec("compressed", Kind.BOOL, False, "the image topic carries sensor_msgs/CompressedImage (jpeg, png)"),
     ParamSpec("T_cam_lidar", Kind.DOUBLE_ARRAY, None,
-              "LiDAR-to-camera transform, 4x4 row-major (16 values); optional with TF extrinsics, where a given "
-              "one is compared with TF's at the first frame (a warning past 1 cm or 0.1 deg)"),
+              "LiDAR-to-camera transform, 4x4 row-major (16 values); optional with TF extrinsics, where "
+              "a given one is compared with TF's at the first frame (a warning past 1 cm or 0.1 deg)"),
     ParamSpec("extrinsics", Kind.STRING, None, "yaml or tf for this camera; unset: the rig's `extrinsics`",
               choices=("yaml", "tf")),
     ParamSpec("frame_id", Kind.STRING, None,

@@ -99,7 +99,8 @@ def yaml_tf_warning(rig: Rig, found: CameraLookup) -> str:
             f"(more than 1 cm or 0.1 deg): TF's is used; is one of them another calibration?")
 
 
-def ego_poses(tree: TFTree, moved: Iterable[tuple[str, int]], fixed: str, base: str) -> list[tuple[int, np.ndarray]]:
+def ego_poses(tree: TFTree, moved: Iterable[tuple[str, int]], fixed: str,
+              base: str) -> list[tuple[int, np.ndarray]]:
     """(stamp, T_fixed_base) at each stamp of `moved` ((child frame, stamp) of transforms just added) whose
     child lies on the chain between `fixed` and `base`; a stamp the tree cannot answer gives none."""
     up_base, up_fixed = tree.chain(base), tree.chain(fixed)

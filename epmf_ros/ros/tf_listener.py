@@ -1,5 +1,6 @@
-"""The node's TF listener: /tf_static and /tf into core's TFTree, each TF camera's extrinsic looked up per frame,
-and the vehicle's poses from /tf for ego-motion compensation (rig `extrinsics: tf`, `ego_motion.source: tf`).
+"""The node's TF listener: /tf_static and /tf into core's TFTree, each TF camera's extrinsic looked up per
+frame, and the vehicle's poses from /tf for ego-motion compensation (rig `extrinsics: tf`,
+`ego_motion.source: tf`).
 
 Subscribed as tf2's TransformListener subscribes: /tf_static reliable and transient local (a node started
 after the publisher still gets the latched tree), /tf reliable and volatile, depth 100 each. Callbacks run on
@@ -113,7 +114,8 @@ class TFListener(Part):
         out for want of their transform (worker thread)."""
         msg, _ = matched.cloud
         with self.lock:
-            lookups = look_up(self.tree, rig, str(msg.header.frame_id), header_frames(matched), matched.stamp_ns)
+            lookups = look_up(self.tree, rig, str(msg.header.frame_id), header_frames(matched),
+                              matched.stamp_ns)
         for found in lookups.values():
             self._said(rig, found)
         return rig_with(rig, lookups)

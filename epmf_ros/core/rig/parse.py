@@ -180,7 +180,8 @@ def _unknown_key_hint(key: str, cameras: list[str], known: set[str]) -> str:
 def _camera(get: ParamValues, name: str) -> Camera:
     key = f"camera.{name}."
     extrinsics = get.value(key + "extrinsics") or get.value("extrinsics")
-    given = any(get.values.get(key + entry) is not None for entry in ("T_cam_lidar", "translation", "rotation"))
+    given = any(get.values.get(key + entry) is not None
+                for entry in ("T_cam_lidar", "translation", "rotation"))
     return Camera(
         name=name,
         image_topic=get.value(key + "image_topic"),
