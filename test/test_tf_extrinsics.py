@@ -47,6 +47,19 @@ def test_a_tf_rig_needs_no_t_cam_lidar_and_a_camera_may_keep_the_files():
     assert not rig_from_parameters(params(**both_yaml)).uses_tf
 
 
+def test_a_tf_rig_written_out_reads_back_the_same(tmp_path):
+    from epmf_ros.core.rig import load_rig, rig_document
+
+    rig = rig_from_parameters(params(**{"camera.left.extrinsics": "yaml", "camera.front.frame_id": "optical",
+                                        "camera.left.T_cam_lidar": np.eye(4).ravel().tolist(),
+                                        "ego_motion.source": "tf", "ego_motion.base_frame": "lidar"}))
+    (tmp_path / "rig.yaml").write_text(rig_document(rig))
+    back = load_rig(tmp_path / "rig.yaml")
+    assert [(c.extrinsics, c.frame_id) for c in back.cameras] == [("tf", "optical"), ("yaml", "")]
+    assert back.camera("front").T_cam_lidar is None
+    assert (back.ego_source, back.ego_fixed_frame, back.ego_base_frame) == ("tf", "odom", "lidar")
+
+
 def test_each_camera_is_looked_up_through_the_chain_from_its_header_frame_and_the_clouds():
     tree = vehicle_tree()
     tree.set_static("base_link", "left_optical", rot("z", 90.0) @ T_MOUNT_OPTICAL)
