@@ -17,7 +17,7 @@ import shutil
 import sqlite3
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -29,6 +29,7 @@ from epmf_ros.base.system import NS_PER_S
 from epmf_ros.core.frame import Frame
 from epmf_ros.core.rig import Rig
 from epmf_ros.core.sync import MatchedSet
+from epmf_ros.ros.bag_tf import BagTF
 from epmf_ros.ros.frames import assemble, make_sync
 from epmf_ros.ros.msgs.odometry import ODOMETRY, from_odometry
 from epmf_ros.ros.msgs.pointcloud import from_pointcloud2, stamp_ns
@@ -136,15 +137,16 @@ def _read_bag(
     reader = open_bag(path)
     try:
         roles = _roles(path, reader.topics, rig, gt_topic, predictions_topic)
-        wanted = set(roles) | {t for t in (gt_topic, predictions_topic) if t}
-        sync = make_sync(rig, ego_motion=rig.ego_topic in roles)
+        tf = BagTF(path, rig, reader.topics)  # a rig's extrinsics or poses from TF: the bag's /tf_static, /tf
+        wanted = set(roles) | tf.topics | {t for t in (gt_topic, predictions_topic) if t}
+        sync = make_sync(rig, ego_motion=rig.ego_topic in roles or tf.poses)
         gt = _StampJoin(gt_topic, rig.lidar_topic == gt_topic)
         predictions = _StampJoin(predictions_topic, False)
         held: deque[MatchedSet] = deque()  # emitted sets waiting for their ground truth or predictions
 
         def release(final: bool = False) -> Iterator[BagFrame]:
             while held and (final or len(held) > GT_WINDOW or (gt.settled(held[0]) and predictions.settled(held[0]))):
-                item = _frame(path, held.popleft(), rig, gt, predictions, stats, on_skip)
+                item = _frame(path, held.popleft(), tf, gt, predictions, stats, on_skip)
                 if item is not None:
                     yield item
 
@@ -162,6 +164,9 @@ def _read_bag(
                 sync.add_info(camera, msg)
             elif kind == "pose":
                 held.extend(sync.add_pose(stamp_ns(msg.header), from_odometry(msg, rig.ego_topic)))
+            elif topic in tf.topics:
+                for stamp, pose in tf.add(topic, msg):
+                    held.extend(sync.add_pose(stamp, pose))
             yield from release()
         held.extend(sync.flush())
         yield from release(final=True)
@@ -183,7 +188,7 @@ def _roles(path: Path, topics: dict[str, Any], rig: Rig, gt_topic: str | None,
     if absent:
         raise InputError(f"{path}: bag has no topic {', '.join(absent)} (topics: {', '.join(sorted(topics))})")
     _check_types(path, topics, rig)
-    if rig.ego_topic and rig.ego_topic in topics:
+    if rig.odometry_topic and rig.odometry_topic in topics:
         if topics[rig.ego_topic].msgtype != ODOMETRY:
             raise InputError(f"{path}: topic {rig.ego_topic} carries {topics[rig.ego_topic].msgtype}, "
                              f"expected {ODOMETRY}")
@@ -206,11 +211,14 @@ def _messages(path: Path, reader: Any, connections: list[Any]) -> Iterator[tuple
 
 
 def _frame(
-    path: Path, matched: MatchedSet, rig: Rig, gt: _StampJoin, predictions: _StampJoin, stats: ReadStats,
+    path: Path, matched: MatchedSet, tf: BagTF, gt: _StampJoin, predictions: _StampJoin, stats: ReadStats,
     on_skip: Callable[[str], None],
 ) -> BagFrame | None:
     try:
+        rig, left_out = tf.frame_rig(matched, on_skip)
         assembled = assemble(matched, rig, extras=("label",) if gt.same_as_cloud else ())
+        if left_out:  # no transform in TF for them yet: as the node, the frame goes on without them
+            assembled = replace(assembled, missing=(*assembled.missing, *left_out))
         n = len(assembled.frame.points)
         if gt.same_as_cloud:
             labels = assembled.cloud.extras["label"]
