@@ -197,13 +197,21 @@ def served(tester: TFTester, kitti: dict, want, tries: int = 8, speed: float = 0
 
 def test_without_tf_static_frames_are_served_degraded_and_diagnostics_name_the_pair(live):
     tester, kitti, _, _, log = live
-    found, labels = served(tester, kitti, lambda labels, _: True)
-    assert found, log.read_text()
-    assert not labels.any()  # the only camera left out: every point unlabelled
-    assert tester.spin_until(lambda: tester.status and tester.status[2].get(f"camera/{CAMERA}/tf_missing"), 5)
+    key = f"camera/{CAMERA}/tf_missing"
+
+    def named() -> bool:  # a frame whose CameraInfo came: the pair is known (before it, "? <- velo_link")
+        return bool(tester.status) and tester.status[2].get(key, "").startswith(f"{CAMERA} <- {LIDAR}")
+
+    for _ in range(5):
+        found, labels = served(tester, kitti, lambda labels, _: True)
+        assert found, log.read_text()
+        assert not labels.any()  # the only camera left out: every point unlabelled
+        if tester.spin_until(named, 2):
+            break
+    assert named(), (tester.status, log.read_text())
     level, message, values = tester.status
     assert level == 1 and f"no transform {CAMERA} <- {LIDAR} (camera {CAMERA}) in TF" in message
-    missing = values[f"camera/{CAMERA}/tf_missing"]
+    missing = values[key]
     assert missing.startswith(f"{CAMERA} <- {LIDAR}: frame '{CAMERA}' is not in"), missing
     assert int(values["frames/degraded"]) >= 1
     assert f"camera {CAMERA}: no transform {CAMERA} <- {LIDAR} in TF" in log.read_text()

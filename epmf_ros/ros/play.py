@@ -47,6 +47,7 @@ def register(subparsers: Any) -> None:
 
 WAIT_FOR_SUBSCRIBERS = 5.0  # s; the issue measured 22 of 40 clouds lost without a wait
 SETTLE = 1.0  # s without a new match, once some topic matched: discovery has settled
+ACK_WAIT = 3.0  # s at the end for the reliable subscribers to acknowledge the last messages
 CLOCK_HZ = 40.0  # as `ros2 bag play --clock`
 
 
@@ -112,10 +113,25 @@ def run(args: argparse.Namespace) -> int:
             if stop.requested:  # as every interrupted command: a line saying so, and 130
                 print("epmf play: interrupted", file=sys.stderr, flush=True)
                 return 130
+            wait_for_acks(publishers.values(), ACK_WAIT)
             return 0 if total else 1
         finally:
             reader.close()
             rclpy.try_shutdown()
+
+
+def wait_for_acks(publishers: Any, timeout: float) -> None:
+    """Before the publishers go: every subscriber has acknowledged what was sent, or `timeout` s passed (as
+    `ros2 bag play --wait-for-all-acked`). Else a bag's last messages, and a latched /tf_static a subscriber
+    had not yet matched from its side, would leave with the process unread."""
+    from rclpy.duration import Duration
+
+    end = time.monotonic() + timeout
+    for publisher in publishers:
+        left = max(0.0, end - time.monotonic())
+        if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * NS_PER_S))):
+            print(f"not every subscriber of {publisher.topic_name} acknowledged within {timeout:g} s", flush=True)
+            return
 
 
 def wait_for_subscribers(publishers: dict[str, Any], timeout: float, stop: StopRequest) -> None:
