@@ -67,6 +67,14 @@ def test_ego_poses_from_a_bags_tf_give_the_transforms_its_odometry_gives(tmp_pat
             assert np.array_equal(view.T_cam_lidar, b.frame.views[name].T_cam_lidar)  # the same, to the bit
             moved += not np.allclose(view.T_cam_lidar, odometry.camera(name).T_cam_lidar)
     assert moved  # the poses did compensate
+    # without the file's T_ego_lidar, the LiDAR's mounting comes from the bag's /tf_static (base_link ->
+    # LIDAR_TOP, calibrated_sensor's numbers through a quaternion: within 1e-9 of the file's)
+    del document["segmenter"]["ros__parameters"]["ego_motion"]["T_ego_lidar"]
+    (bag.parent / "ego_tf.yaml").write_text(yaml.safe_dump(document))
+    mounted = list(read_frames(bag, load_rig(bag.parent / "ego_tf.yaml")))
+    for a, b in zip(frames[0], mounted, strict=True):
+        for name, view in a.frame.views.items():
+            assert np.allclose(view.T_cam_lidar, b.frame.views[name].T_cam_lidar, rtol=0, atol=1e-9)
 
 
 def test_a_bag_without_the_transform_leaves_the_camera_out_and_says_so_once(tmp_path):

@@ -75,6 +75,24 @@ def test_each_camera_is_looked_up_through_the_chain_from_its_header_frame_and_th
     assert np.allclose(look_up(tree, named, "velodyne", {"front": "camera_optical"}, 0)["front"].T, FRONT)
 
 
+def test_with_poses_from_tf_the_lidars_mounting_comes_from_tf_unless_the_file_gives_it():
+    from epmf_ros.core.tf_extrinsics import MOUNTING
+
+    tree = vehicle_tree()
+    rig = rig_from_parameters(params(**{"ego_motion.source": "tf"}))
+    found = look_up(tree, rig, "lidar", {"front": "camera_optical"}, 0)
+    assert found[MOUNTING].pair == "base_link <- lidar" and np.allclose(found[MOUNTING].T, T_BASE_LIDAR)
+    framed, _ = rig_with(rig, found)
+    assert np.allclose(framed.T_ego_lidar, T_BASE_LIDAR)
+    # not in the tree: that frame's rig has none, and the frame goes uncompensated
+    missing = look_up(TFTree(), rig, "lidar", {}, 0)[MOUNTING]
+    assert missing.T is None and "frame 'base_link' is not in the tree" in missing.reason
+    assert rig_with(rig, {MOUNTING: missing})[0].T_ego_lidar is None
+    given = rig_from_parameters(params(**{"ego_motion.source": "tf",
+                                          "ego_motion.T_ego_lidar": np.eye(4).ravel().tolist()}))
+    assert MOUNTING not in look_up(tree, given, "lidar", {}, 0)
+
+
 def test_a_missing_transform_names_the_pair_and_leaves_that_camera_out():
     tree = vehicle_tree()
     rig = rig_from_parameters(params())

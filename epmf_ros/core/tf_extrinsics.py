@@ -29,15 +29,23 @@ from epmf_ros.core.rig import Rig, check_rigid
 from epmf_ros.core.tf_tree import TFTree, TransformMissing
 from epmf_ros.core.transform_difference import transform_difference
 
+MOUNTING = "ego_motion.T_ego_lidar"  # the lookup of the LiDAR's mounting, beside the cameras' (by their names)
+
 
 @dataclass(frozen=True)
-class CameraLookup:
-    """One camera's camera <- LiDAR transform at a frame: found (T) or not (`reason` says why)."""
+class Lookup:
+    """One transform of a frame, a camera's camera <- LiDAR (`name` the camera's) or the LiDAR's mounting on
+    the vehicle frame (`name` MOUNTING): found (T) or not (`reason` says why)."""
 
-    camera: str
-    pair: str  # "camera_frame <- lidar_frame", the two frames asked for ("?" for a frame not known)
-    T: np.ndarray | None  # 4 x 4 T_cam_lidar, None when missing
+    name: str
+    pair: str  # "target_frame <- lidar_frame", the two frames asked for ("?" for a frame not known)
+    T: np.ndarray | None  # 4 x 4 T_target_lidar, None when missing
     reason: str = ""
+
+    @property
+    def subject(self) -> str:
+        """What the transform is for, as the node's lines name it."""
+        return self.name if self.name == MOUNTING else f"camera {self.name}"
 
 
 def lidar_frame(rig: Rig, cloud_frame: str) -> str:
@@ -46,35 +54,37 @@ def lidar_frame(rig: Rig, cloud_frame: str) -> str:
 
 
 def look_up(tree: TFTree, rig: Rig, cloud_frame: str, camera_frames: Mapping[str, str],
-            stamp_ns: int) -> dict[str, CameraLookup]:
+            stamp_ns: int) -> dict[str, Lookup]:
     """Each TF camera's T_cam_lidar at `stamp_ns` (the cloud's). `camera_frames`: camera -> its CameraInfo's
-    (or image's) header.frame_id, for the cameras that have sent one; camera.<name>.frame_id wins."""
+    (or image's) header.frame_id, for the cameras that have sent one; camera.<name>.frame_id wins. With ego
+    poses from TF and no ego_motion.T_ego_lidar in the file, also the LiDAR's mounting on the vehicle frame
+    (ego_motion.base_frame <- LiDAR), under MOUNTING."""
     source = lidar_frame(rig, cloud_frame)
-    out = {}
-    for camera in rig.cameras:
-        if not camera.from_tf:
-            continue
-        target = camera.frame_id or camera_frames.get(camera.name, "")
-        pair = f"{target or '?'} <- {source or '?'}"
-        if not target or not source:
-            which = f"camera.{camera.name}.frame_id" if not target else "lidar.frame_id"
-            out[camera.name] = CameraLookup(camera.name, pair, None,
-                                            f"no frame_id known yet (none received; set {which})")
-            continue
-        try:
-            T = tree.lookup(target, source, stamp_ns)
-            T = check_rigid(T, f"camera {camera.name}: TF {pair}")
-        except (TransformMissing, InputError) as error:
-            reason = error.reason if isinstance(error, TransformMissing) else str(error)
-            out[camera.name] = CameraLookup(camera.name, pair, None, reason)
-            continue
-        out[camera.name] = CameraLookup(camera.name, pair, T)
-    return out
+    targets = {camera.name: camera.frame_id or camera_frames.get(camera.name, "")
+               for camera in rig.cameras if camera.from_tf}
+    if rig.ego_source == "tf" and not rig.ego_mounting_given:
+        targets[MOUNTING] = rig.ego_base_frame
+    return {name: _one(tree, name, target, source, stamp_ns) for name, target in targets.items()}
 
 
-def rig_with(rig: Rig, lookups: Mapping[str, CameraLookup]) -> tuple[Rig, tuple[str, ...]]:
+def _one(tree: TFTree, name: str, target: str, source: str, stamp_ns: int) -> Lookup:
+    pair = f"{target or '?'} <- {source or '?'}"
+    if not target or not source:
+        which = f"camera.{name}.frame_id" if not target else "lidar.frame_id"
+        return Lookup(name, pair, None, f"no frame_id known yet (none received; set {which})")
+    try:
+        T = check_rigid(tree.lookup(target, source, stamp_ns), f"{name}: TF {pair}")
+    except (TransformMissing, InputError) as error:
+        return Lookup(name, pair, None, error.reason if isinstance(error, TransformMissing) else str(error))
+    return Lookup(name, pair, T)
+
+
+def rig_with(rig: Rig, lookups: Mapping[str, Lookup]) -> tuple[Rig, tuple[str, ...]]:
     """The rig for one frame: each TF camera with its looked-up T_cam_lidar, those without one left out
-    (their points stay unlabelled, as a camera without calibration); returns it and the cameras left out."""
+    (their points stay unlabelled, as a camera without calibration); returns it and the cameras left out.
+    A mounting looked up sets T_ego_lidar; one missing sets it None: that frame is not compensated."""
+    if MOUNTING in lookups:
+        rig = replace(rig, T_ego_lidar=lookups[MOUNTING].T)
     cameras, left_out = [], []
     for camera in rig.cameras:
         found = lookups.get(camera.name)
@@ -87,15 +97,17 @@ def rig_with(rig: Rig, lookups: Mapping[str, CameraLookup]) -> tuple[Rig, tuple[
     return replace(rig, cameras=tuple(cameras)), tuple(left_out)
 
 
-def yaml_tf_warning(rig: Rig, found: CameraLookup) -> str:
+def yaml_tf_warning(rig: Rig, found: Lookup) -> str:
     """A line when the file's T_cam_lidar for this camera and TF's differ by over 1 cm or 0.1 deg; else ''."""
-    given = rig.camera(found.camera).T_cam_lidar
-    if given is None or found.T is None:
+    if found.name == MOUNTING or found.T is None:
+        return ""
+    given = rig.camera(found.name).T_cam_lidar
+    if given is None:
         return ""
     difference = transform_difference(given, found.T)
     if not difference.exceeds():
         return ""
-    return (f"camera {found.camera}: the rig's T_cam_lidar and TF's {found.pair} differ by {difference} "
+    return (f"camera {found.name}: the rig's T_cam_lidar and TF's {found.pair} differ by {difference} "
             f"(more than 1 cm or 0.1 deg): TF's is used; is one of them another calibration?")
 
 

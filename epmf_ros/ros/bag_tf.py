@@ -20,7 +20,7 @@ from epmf_ros.core.rig import Rig
 from epmf_ros.core.sync import MatchedSet
 from epmf_ros.core.tf_extrinsics import ego_poses, look_up, rig_with
 from epmf_ros.core.tf_tree import TFTree
-from epmf_ros.ros.tf_listener import header_frames
+from epmf_ros.ros.tf_listener import header_frames, missing_consequence
 from epmf_ros.ros.tf_messages import TF_STATIC_TOPIC, TF_TOPICS, TFMESSAGE, feed
 
 
@@ -51,13 +51,13 @@ class BagTF:
     def frame_rig(self, matched: MatchedSet, on_skip: Callable[[str], None]) -> tuple[Rig, tuple[str, ...]]:
         """The rig for this frame (TF cameras with their looked-up T_cam_lidar) and the cameras left out; a
         camera's first missing transform is said through `on_skip`."""
-        if not any(camera.from_tf for camera in self.rig.cameras):
+        if not self.rig.uses_tf:
             return self.rig, ()
         frame = str(matched.cloud.header.frame_id)
         lookups = look_up(self.tree, self.rig, frame, header_frames(matched), matched.stamp_ns)
         for name, found in lookups.items():
             if found.T is None and name not in self.said:
                 self.said.add(name)
-                on_skip(f"{self.path}: frame at {matched.stamp_ns / NS_PER_S:.6f} s: camera {name}: no transform "
-                        f"{found.pair} in TF ({found.reason}): its points unlabelled while it lacks one")
+                on_skip(f"{self.path}: frame at {matched.stamp_ns / NS_PER_S:.6f} s: {found.subject}: no "
+                        f"transform {found.pair} in TF ({found.reason}): {missing_consequence(found)}")
         return rig_with(self.rig, lookups)

@@ -79,7 +79,8 @@ def assemble(matched: MatchedSet, rig: Rig, extras: Sequence[str] = ()) -> Assem
                              f"x {camera.intrinsics.height} (camera.{camera.name}.intrinsics)")
         view = camera.view(image, intrinsics, match.stamp_ns if match else 0)
         pose = matched.camera_poses.get(camera.name)
-        if pose is not None and matched.lidar_pose is not None:
+        # T_ego_lidar None: the mounting is to come from TF and was not there at this frame
+        if pose is not None and matched.lidar_pose is not None and rig.T_ego_lidar is not None:
             # the Frame carries the transform at this camera's stamp, so fusion needs no notion of time
             view = replace(view, T_cam_lidar=compensated(camera.T_cam_lidar, rig.T_ego_lidar,
                                                          matched.lidar_pose, pose))

@@ -24,7 +24,7 @@ import numpy as np
 from epmf_ros.base.errors import InputError
 from epmf_ros.core.rig import Rig
 from epmf_ros.core.sync import MatchedSet
-from epmf_ros.core.tf_extrinsics import CameraLookup, ego_poses, look_up, rig_with, yaml_tf_warning
+from epmf_ros.core.tf_extrinsics import MOUNTING, Lookup, ego_poses, look_up, rig_with, yaml_tf_warning
 from epmf_ros.core.tf_tree import TFTree
 from epmf_ros.ros.parts import Part
 from epmf_ros.ros.tf_messages import TF_STATIC_TOPIC, TF_TOPIC, feed
@@ -64,7 +64,7 @@ class TFListener(Part):
         self.tree = TFTree()
         self.lock = threading.Lock()
         self.subscriptions: list[Any] = []
-        self.missing: dict[str, CameraLookup] = {}  # camera -> its failed lookup, as of the last frame
+        self.missing: dict[str, Lookup] = {}  # camera -> its failed lookup, as of the last frame
         self.compared: set[str] = set()  # cameras whose file extrinsic was held against TF's
 
     def activate(self) -> None:
@@ -120,16 +120,16 @@ class TFListener(Part):
             self._said(rig, found)
         return rig_with(rig, lookups)
 
-    def _said(self, rig: Rig, found: CameraLookup) -> None:
+    def _said(self, rig: Rig, found: Lookup) -> None:
         """The warnings of one lookup: missing (throttled), back again, and the file-vs-TF comparison once."""
-        name = found.camera
+        name = found.name
         if found.T is None:
             self.missing[name] = found
-            self.throttle.warn(f"camera {name}: no transform {found.pair} in TF ({found.reason}): frames are "
-                               "served without it")
+            self.throttle.warn(f"{found.subject}: no transform {found.pair} in TF ({found.reason}): "
+                               f"{missing_consequence(found)}")
             return
         if self.missing.pop(name, None) is not None:
-            self.logger.info(f"camera {name}: transform {found.pair} found in TF: in use from this frame")
+            self.logger.info(f"{found.subject}: transform {found.pair} found in TF: in use from this frame")
         if name not in self.compared:
             self.compared.add(name)
             warning = yaml_tf_warning(rig, found)
@@ -137,14 +137,18 @@ class TFListener(Part):
                 self.logger.warning(warning)
 
     def diagnostic_values(self) -> dict[str, str]:
-        """`camera/<name>/tf_missing` of each TF camera: the missing pair and why, empty when found."""
-        missing = dict(self.missing)
-        return {f"camera/{camera.name}/tf_missing": _words(missing.get(camera.name))
-                for camera in self.rig.cameras if camera.from_tf}
+        """`camera/<name>/tf_missing` of each TF camera (and `ego_motion/tf_missing` with the mounting from
+        TF): the missing pair and why, empty when found."""
+        missing, rig = dict(self.missing), self.rig
+        values = {f"camera/{camera.name}/tf_missing": _words(missing.get(camera.name))
+                  for camera in rig.cameras if camera.from_tf}
+        if rig.ego_source == "tf" and not rig.ego_mounting_given:
+            values["ego_motion/tf_missing"] = _words(missing.get(MOUNTING))
+        return values
 
     def missing_words(self) -> str:
         """The missing transforms as words for /diagnostics' message; empty when none."""
-        pairs = [f"{found.pair} (camera {name})" for name, found in sorted(dict(self.missing).items())]
+        pairs = [f"{found.pair} ({found.subject})" for _, found in sorted(dict(self.missing).items())]
         return "no transform " + ", ".join(pairs) + " in TF" if pairs else ""
 
 
@@ -159,5 +163,12 @@ def tf_health(listener: TFListener, values: dict[str, Any], level: bytes, messag
     return max(level, DiagnosticStatus.WARN), words if message == "ok" else f"{message}; {words}"
 
 
-def _words(found: CameraLookup | None) -> str:
+def missing_consequence(found: Lookup) -> str:
+    """What a missing transform does to the frames."""
+    if found.name == MOUNTING:
+        return "frames are not compensated for ego motion until it comes (or set ego_motion.T_ego_lidar)"
+    return "frames are served without it"
+
+
+def _words(found: Lookup | None) -> str:
     return "" if found is None else f"{found.pair}: {found.reason}"

@@ -90,7 +90,9 @@ class Rig:
     max_pending: int = default_of("output.max_pending")
     diagnostics_period: float = default_of("diagnostics.period")
     ego_topic: str = default_of("ego_motion.topic")  # empty: no ego-motion compensation
-    T_ego_lidar: np.ndarray = field(default_factory=lambda: np.eye(4))
+    # None only in one frame's rig whose mounting was to come from TF and did not (tf_extrinsics.rig_with)
+    T_ego_lidar: np.ndarray | None = field(default_factory=lambda: np.eye(4))
+    ego_mounting_given: bool = False  # the file gives ego_motion.T_ego_lidar; else, with TF poses, TF does
     ego_source: str = default_of("ego_motion.source")  # odometry (ego_topic) | tf
     ego_fixed_frame: str = default_of("ego_motion.fixed_frame")
     ego_base_frame: str = default_of("ego_motion.base_frame")

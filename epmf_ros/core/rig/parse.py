@@ -72,6 +72,7 @@ def rig_from_parameters(values: dict[str, Any], base_dir: Path | None = None, so
         diagnostics_period=get.value("diagnostics.period"),
         ego_topic=get.value("ego_motion.topic"),
         T_ego_lidar=mounting(get, "ego_motion.T_ego_lidar"),
+        ego_mounting_given=values.get("ego_motion.T_ego_lidar") is not None,
         ego_source=get.value("ego_motion.source"),
         ego_fixed_frame=get.value("ego_motion.fixed_frame"),
         ego_base_frame=get.value("ego_motion.base_frame"),

@@ -93,8 +93,9 @@ def rig_document(rig: Rig, note: str = "") -> str:
         params["ego_motion"] = {"topic": rig.ego_topic, "T_ego_lidar": _flat(rig.T_ego_lidar)}
     if rig.ego_source == "tf":
         params["ego_motion"] = {**params.get("ego_motion", {}), "source": "tf",
-                                "fixed_frame": rig.ego_fixed_frame, "base_frame": rig.ego_base_frame,
-                                "T_ego_lidar": _flat(rig.T_ego_lidar)}
+                                "fixed_frame": rig.ego_fixed_frame, "base_frame": rig.ego_base_frame}
+        if rig.ego_mounting_given:  # else TF gives the mounting too
+            params["ego_motion"]["T_ego_lidar"] = _flat(rig.T_ego_lidar)
     comment = "".join(f"# {line}\n" for line in note.splitlines())
     document = {NODE_NAME: {"ros__parameters": params}}
     return comment + yaml.safe_dump(document, sort_keys=False, width=200, default_flow_style=None)
