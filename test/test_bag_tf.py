@@ -29,7 +29,8 @@ def tf_rig_file(bag, frame_id: str = "", **params) -> object:
     return path
 
 
-def test_the_shared_kitti_frame_with_extrinsics_from_its_bags_tf_labels_as_the_shipped_rig(realdata, tmp_path):
+def test_the_shared_kitti_frame_with_extrinsics_from_its_bags_tf_labels_as_the_shipped_rig(realdata,
+                                                                                             tmp_path):
     seq = kitti_from_realdata(realdata / "kitti_000008", tmp_path / "seq")
     bag = tmp_path / "bag"
     assert main(["convert", "semantickitti", str(seq), "--out", str(bag), "--no-progress"]) == 0
@@ -86,4 +87,4 @@ def test_a_bag_without_the_transform_leaves_the_camera_out_and_says_so_once(tmp_
     frames = list(read_frames(bag, rig, on_skip=said.append))
     assert len(frames) == 3 and all(item.missing == ("image_2",) and not item.frame.views for item in frames)
     (line,) = said
-    assert "camera image_2: no transform no_such_frame <- velo_link in TF (frame 'no_such_frame' is not" in line
+    assert "camera image_2: no transform no_such_frame <- velo_link in TF (frame 'no_such_frame'" in line

@@ -29,7 +29,7 @@ from epmf_ros.core.rig import Rig, check_rigid
 from epmf_ros.core.tf_tree import TFTree, TransformMissing
 from epmf_ros.core.transform_difference import transform_difference
 
-MOUNTING = "ego_motion.T_ego_lidar"  # the lookup of the LiDAR's mounting, beside the cameras' (by their names)
+MOUNTING = "ego_motion.T_ego_lidar"  # the LiDAR's mounting's lookup, beside the cameras' (by their names)
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
-"""A bag's /tf_static and /tf read for a rig that takes its extrinsics or ego poses from TF, so that `epmf eval`
-and `epmf segment` fuse a TF rig's frames as the node does (ros/tf_listener.py): the same lookups
+"""A bag's /tf_static and /tf read for a rig that takes its extrinsics or ego poses from TF, so that
+`epmf eval` and `epmf segment` fuse a TF rig's frames as the node does (ros/tf_listener.py): the same lookups
 (core.tf_extrinsics) at the cloud's stamp, a camera without its transform left out of that frame, the
 vehicle's poses from /tf into the synchroniser.
 

@@ -130,7 +130,8 @@ def wait_for_acks(publishers: Any, timeout: float) -> None:
     for publisher in publishers:
         left = max(0.0, end - time.monotonic())
         if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * NS_PER_S))):
-            print(f"not every subscriber of {publisher.topic_name} acknowledged within {timeout:g} s", flush=True)
+            print(f"not every subscriber of {publisher.topic_name} acknowledged within {timeout:g} s",
+                  flush=True)
             return
 
 
