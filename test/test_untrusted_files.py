@@ -4,6 +4,7 @@ from its header, before anything is decoded."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import struct
 import subprocess
@@ -209,14 +210,18 @@ def test_a_malformed_checkpoint_is_an_input_error_on_resume(kind, tmp_path):
 @pytest.mark.parametrize("write", [png_claiming, jpeg_claiming])
 def test_an_image_file_over_max_pixels_is_refused_from_its_header(write, tmp_path):
     from epmf_ros.base.errors import InputError
-    from epmf_ros.base.image_files import image_size, read_image
+    from epmf_ros.base.image_files import DEFAULT_MAX_PIXELS, image_size, read_image
 
-    bomb = write(tmp_path / ("bomb.png" if write is png_claiming else "bomb.jpg"), BOMB_SIDE, BOMB_SIDE)
-    assert bomb.stat().st_size < 1000
-    assert image_size(bomb, max_pixels=BOMB_SIDE ** 2) == (BOMB_SIDE, BOMB_SIDE)
-    with pytest.raises(InputError, match=rf"{bomb}: .*20000 x 20000.*max_image_pixels"):
+    suffix = ".png" if write is png_claiming else ".jpg"
+    bomb = write(tmp_path / f"bomb{suffix}", BOMB_SIDE, BOMB_SIDE)
+    large = write(tmp_path / f"large{suffix}", 10_000, 8_000)  # under PIL's own ceiling
+    assert bomb.stat().st_size < 1000 and large.stat().st_size < 1000
+    assert image_size(large, max_pixels=10_000 * 8_000) == (10_000, 8_000)
+    with pytest.raises(InputError, match=rf"{large}: .*10000 x 8000.*max_image_pixels {DEFAULT_MAX_PIXELS}"):
+        read_image(large)
+    with pytest.raises(InputError, match=rf"{bomb}: the file claims more than .*max_image_pixels"):
         read_image(bomb)
-    with pytest.raises(InputError, match=rf"{bomb}: .*max_image_pixels 1000"):
+    with pytest.raises(InputError, match=rf"{bomb}: the file claims more than .*max_image_pixels 1000"):
         image_size(bomb, max_pixels=1000)
 
 
@@ -247,7 +252,7 @@ def test_segment_refuses_an_image_bomb_in_one_line_within_300_mb(tmp_path):
                                      "--image", f"image_2={bomb}", "--out", str(tmp_path / "out"), cwd=tmp_path)
     assert result.returncode == 2, result.stderr
     line = _one_line(result.stderr)
-    assert str(bomb) in line and "20000 x 20000" in line
+    assert str(bomb) in line and "max_image_pixels" in line
     assert peak_mb < PEAK_LIMIT_MB, f"peak {peak_mb:.0f} MB"
     print(f"segment on a 20000 x 20000 PNG claim: refused, peak {peak_mb:.0f} MB")
 
@@ -260,10 +265,14 @@ def test_the_training_loader_refuses_an_image_bomb(tmp_path):
 
     from . import nn_helpers as nh
 
-    nh.write_folder(tmp_path, frames=1, sequences=("00",))
+    nh.write_folder(tmp_path, frames=2, sequences=("00",))
     nh.write_rig(tmp_path / "rig.yaml")
+    rig = load_rig(tmp_path / "rig.yaml")
+    tight = dataclasses.replace(rig, max_image_pixels=100)  # the rig's own limit is the one applied
+    with pytest.raises(InputError, match=r"000001.png: the file claims .* input.max_image_pixels 100;"):
+        FolderDataset(str(tmp_path), ["00"], tight, model_info_for(rig, "epmf"), crop=(32, 128))[1]
     bomb = png_claiming(tmp_path / "sequences" / "00" / "image_2" / "000000.png", BOMB_SIDE, BOMB_SIDE)
     rig = load_rig(tmp_path / "rig.yaml")
     dataset = FolderDataset(str(tmp_path), ["00"], rig, model_info_for(rig, "epmf"), crop=(32, 128))
-    with pytest.raises(InputError, match=rf"{bomb}: .*20000 x 20000"):
+    with pytest.raises(InputError, match=rf"{bomb}: the file claims more than"):
         dataset[0]

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from epmf_ros.base.errors import InputError
-from epmf_ros.base.image_files import read_image
+from epmf_ros.base.image_files import DEFAULT_MAX_PIXELS, read_image
 from epmf_ros.core.ego_motion import compensated, pose_matrix
 from epmf_ros.core.frame import CameraView, Frame
 from epmf_ros.core.geometry import Intrinsics
@@ -230,16 +230,17 @@ def camera_extrinsic(lidar: SensorData, camera: SensorData) -> np.ndarray:
 
 
 
-def load_frame(keyframe: Keyframe, cameras: tuple[str, ...]) -> Frame:
+def load_frame(keyframe: Keyframe, cameras: tuple[str, ...], max_pixels: int = DEFAULT_MAX_PIXELS) -> Frame:
     """The keyframe as the pipeline's Frame: x, y, z, intensity, and each camera's view with its own stamp
-    and its ego-motion-compensated extrinsic."""
+    and its ego-motion-compensated extrinsic; images over `max_pixels` (the rig's input.max_image_pixels)
+    are refused before they are decoded."""
     points = read_points(keyframe.lidar.path)[:, :4]
     views = {}
     for name in cameras:
         record = keyframe.cameras.get(name)
         if record is None:
             continue
-        image = read_image(record.path)
+        image = read_image(record.path, max_pixels)
         intrinsics = Intrinsics.from_k(record.K, image.shape[1], image.shape[0])
         views[name] = CameraView(name, image, intrinsics, camera_extrinsic(keyframe.lidar, record), True,
                                  record.stamp_ns)

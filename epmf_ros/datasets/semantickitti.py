@@ -128,7 +128,7 @@ def camera_view(sequence: Sequence, rig: Rig, camera: str, frame_id: str) -> Cam
     path = image_path(sequence, camera, frame_id)
     if path is None:
         return None
-    image = read_image(path)
+    image = read_image(path, rig.max_image_pixels)
     from_calib = calib_camera(sequence.calib, camera)
     if from_calib is None:
         view = rig.camera(camera).view(image)

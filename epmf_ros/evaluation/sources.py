@@ -85,7 +85,7 @@ def read_camera_images(rig: Rig, items: list[str]) -> dict[str, np.ndarray]:
         if not sep:
             raise InputError(f"--image {item!r}: expected CAMERA=FILE")
         rig.camera(name)
-        images[name] = read_image(Path(file))
+        images[name] = read_image(Path(file), rig.max_image_pixels)
     return images
 
 
@@ -161,7 +161,7 @@ def dataset_items(task: Task, rig: Rig, settings: Settings | None = None) -> Ite
     times: dict[Path, np.ndarray | None] = {}
     for item in dataset_frames(task.path, settings)[task.start:task.stop]:
         if isinstance(item, nuscenes.Keyframe):
-            frame = nuscenes.load_frame(item, rig.camera_names)
+            frame = nuscenes.load_frame(item, rig.camera_names, rig.max_image_pixels)
             raw = None if item.labels is None else nuscenes.read_labels(item.labels, len(frame.points))
             yield DatasetFrame(frame, raw, item.scene, item.lidar.token)
             continue

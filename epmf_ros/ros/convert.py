@@ -103,9 +103,9 @@ def progress(total: int, desc: str, enabled: bool) -> Any:
 
 def kitti_rig(sequence: Any, cameras: list[str], compressed: bool) -> Any:
     """The rig of a SemanticKITTI sequence: P<k> as P and K, R = R0_rect (identity in SemanticKITTI's
-    calib.txt), T_cam_lidar = Tr, as the authors project (P2 . Tr); the image size from the first image."""
-    import cv2
-
+    calib.txt), T_cam_lidar = Tr, as the authors project (P2 . Tr); the image size from the first image's
+    header (input.max_image_pixels' default bounds it)."""
+    from epmf_ros.base.image_files import image_size
     from epmf_ros.core.geometry import Intrinsics
     from epmf_ros.core.rig import Camera, Rig
     from epmf_ros.datasets.semantickitti import calib_camera, image_path
@@ -117,12 +117,11 @@ def kitti_rig(sequence: Any, cameras: list[str], compressed: bool) -> Any:
             key = f"P{name[6:]}" if name.startswith("image_") else f"P_{name}"
             raise InputError(f"{sequence.path}/calib.txt: no {key} for camera {name}")
         first = image_path(sequence, name, sequence.frame_ids[0])
-        image = None if first is None else cv2.imread(str(first), cv2.IMREAD_UNCHANGED)
-        if image is None:
+        if first is None:
             raise InputError(f"{sequence.path}/{name}: no readable image for frame {sequence.frame_ids[0]}")
+        width, height = image_size(first)
         P, R, T = calib
-        intrinsics = Intrinsics(width=image.shape[1], height=image.shape[0], K=P[:, :3].copy(), P=P, R=R,
-                                D=np.zeros(5))
+        intrinsics = Intrinsics(width=width, height=height, K=P[:, :3].copy(), P=P, R=R, D=np.zeros(5))
         image_topic = f"/kitti/{name}/image_raw" + ("/compressed" if compressed else "")
         rig_cameras.append(Camera(name, image_topic, f"/kitti/{name}/camera_info", T, rectified=True,
                                   compressed=compressed, intrinsics=intrinsics))
@@ -131,9 +130,9 @@ def kitti_rig(sequence: Any, cameras: list[str], compressed: bool) -> Any:
 
 
 def kitti_messages(sequence: Any, frame_id: str, stamp: int, rig: Any, typestore: Any) -> list[tuple[str, Any, int]]:
-    """(topic, message, record time) of one SemanticKITTI frame."""
-    import cv2
-
+    """(topic, message, record time) of one SemanticKITTI frame; each image measured from its header
+    before it is read or copied (input.max_image_pixels)."""
+    from epmf_ros.base.image_files import image_size, read_image
     from epmf_ros.datasets.semantickitti import image_path, load_labels, read_points
     from epmf_ros.ros.msgs.camera_info import make_camera_info
     from epmf_ros.ros.msgs.image import make_image
@@ -151,13 +150,11 @@ def kitti_messages(sequence: Any, frame_id: str, stamp: int, rig: Any, typestore
             raise InputError(f"{sequence.path}/{camera.name}: no image for frame {frame_id}")
         cam_header = make_header(stamp, camera.name, typestore)
         if camera.compressed:
+            image_size(path, rig.max_image_pixels)  # the bag's readers would decode what it claims
             fmt = "png" if path.suffix.lower() == ".png" else "jpeg"
             image = compressed_image(path.read_bytes(), fmt, cam_header, typestore)
         else:
-            bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if bgr is None:
-                raise InputError(f"{path}: not a readable image")
-            image = make_image(bgr[:, :, ::-1], cam_header, typestore=typestore)
+            image = make_image(read_image(path, rig.max_image_pixels), cam_header, typestore=typestore)
         out.append((camera.image_topic, image, stamp))
         out.append((camera.info_topic, make_camera_info(camera.intrinsics, cam_header, typestore=typestore), stamp))
     return out
@@ -253,6 +250,7 @@ def nuscenes_slop(ds: Any, scenes: list[str]) -> float:
 def nuscenes_messages(ds: Any, channel: str, token: str, rig: Any, typestore: Any,
                       posed: set[int]) -> list[tuple[str, Any, int]]:
     """(topic, message, record time) of one sample_data record, and the ego pose at its stamp (once)."""
+    from epmf_ros.base.image_files import image_size
     from epmf_ros.datasets import nuscenes as nus
     from epmf_ros.ros.msgs.camera_info import make_camera_info
     from epmf_ros.ros.msgs.odometry import make_odometry_tq
@@ -278,6 +276,7 @@ def nuscenes_messages(ds: Any, channel: str, token: str, rig: Any, typestore: An
     camera = rig.camera(channel)
     if not record.path.is_file():
         raise InputError(f"{record.path}: image file missing")
+    image_size(record.path, rig.max_image_pixels)  # copied as it is, but measured: the bag's readers decode it
     header = make_header(stamp, channel, typestore)
     fmt = "png" if record.path.suffix.lower() == ".png" else "jpeg"
     out.append((camera.image_topic, compressed_image(record.path.read_bytes(), fmt, header, typestore), stamp))

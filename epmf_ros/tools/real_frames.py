@@ -42,11 +42,12 @@ def kitti_rig_and_frame(rig: Rig, root: Path = REALDATA) -> tuple[Rig, Frame]:
     camera = replace(rig.cameras[0], intrinsics=intrinsics, T_cam_lidar=T @ velo, rectified=True)
     rig = replace(rig, cameras=(camera,))
     points = np.fromfile(folder / "velodyne.bin", dtype=np.float32).reshape(-1, 4)
-    return rig, Frame(points, {camera.name: camera.view(read_image(folder / "image_2.png"))})
+    return rig, Frame(points, {camera.name: camera.view(read_image(folder / "image_2.png", rig.max_image_pixels))})
 
 
 def nuscenes_frame(rig: Rig, root: Path = REALDATA) -> Frame:
     """The nuScenes sample for config/nuscenes.yaml (whose calibration is this sample's)."""
     folder = _folder(root, NUSCENES)
     points = np.fromfile(folder / "LIDAR_TOP.bin", dtype=np.float32).reshape(-1, 5)[:, :4]
-    return Frame(points, {c.name: c.view(read_image(folder / f"{c.name}.jpg")) for c in rig.cameras})
+    return Frame(points, {c.name: c.view(read_image(folder / f"{c.name}.jpg", rig.max_image_pixels))
+                          for c in rig.cameras})
