@@ -3,11 +3,19 @@
 A checkpoint holds the weights, the loss's state (its uncertainty weights), the optimisers', the progress
 (epochs done, global step, best score) and what `epmf export` needs besides the weights
 (`checkpoint_entries`).
+
+A checkpoint may come from a colleague or a download, so it is read weights-only (`read_checkpoint`): tensors,
+containers and plain values load, any other Python object is refused before it is built, so the file runs no
+code. Every entry is such a plain value (the configs as `to_dict()`'s dicts), so checkpoints written before
+the weights-only reading load as they are.
 """
 
 from __future__ import annotations
 
 import math
+import pickle
+import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,6 +62,32 @@ def save_checkpoint(path: Path, state: dict) -> None:
     tmp.replace(path)  # never a half-written last.pt
 
 
+def read_checkpoint(path: Path, device: torch.device | str = "cpu", what: str = "checkpoint") -> dict:
+    """A checkpoint file's entries, read weights-only (no pickled object is built, no code runs).
+
+    Raises:
+        InputError: no such file, a file torch cannot read, one holding Python objects other than tensors and
+            plain values (named: what its pickle would have called), or one that is not a mapping.
+    """
+    if not path.is_file():
+        raise InputError(f"{path}: {what} not found")
+    try:
+        with warnings.catch_warnings():  # torch warns of pickle protocols; the error below says it all
+            warnings.simplefilter("ignore")
+            state = torch.load(path, map_location=device, weights_only=True)
+    except pickle.UnpicklingError as error:
+        called = re.search(r"GLOBAL (\S+)", str(error))
+        if called:
+            raise InputError(f"{path}: refused: its pickle would build {called.group(1)}, and a checkpoint holds "
+                             "only tensors and plain values (it was not run)") from None
+        raise InputError(f"{path}: not a readable {what} (pickle data a weights-only load refuses)") from None
+    except Exception as error:  # torch raises many types for a corrupt or foreign file
+        raise InputError(f"{path}: not a readable {what} ({type(error).__name__})") from None
+    if not isinstance(state, dict):
+        raise InputError(f"{path}: not an epmf_ros {what} (a {type(state).__name__}, expected a mapping)")
+    return state
+
+
 def restore(path: Path, model: nn.Module, criterion: nn.Module, optimizers: list[torch.optim.Optimizer],
             kind: str, net_config: NetConfig, device: torch.device) -> Progress:
     """Loads a checkpoint into the model, the loss and the optimisers.
@@ -66,15 +100,22 @@ def restore(path: Path, model: nn.Module, criterion: nn.Module, optimizers: list
         The progress the checkpoint had reached.
 
     Raises:
-        InputError: no such file, or a network of another kind or size.
+        InputError: no such file, one `read_checkpoint` refuses, a network of another kind or size, or entries
+            that do not fit the model, the loss or the optimisers.
     """
-    if not path.is_file():
-        raise InputError(f"{path}: checkpoint to resume from not found")
-    state = torch.load(path, map_location=device, weights_only=False)
+    state = read_checkpoint(path, device, "checkpoint to resume from")
     if state.get("kind") != kind or state.get("net_config") != net_config.to_dict():
         raise InputError(f"{path}: a {state.get('kind')} network of another size than this config's")
-    model.load_state_dict(state["model"])
-    criterion.load_state_dict(state["criterion"])
-    for optimizer, saved in zip(optimizers, state["optimizers"], strict=True):
-        optimizer.load_state_dict(saved)
-    return Progress(state["epoch"], state["step"], state["best"])
+    try:
+        model.load_state_dict(state["model"])
+        criterion.load_state_dict(state["criterion"])
+        saved = state["optimizers"]
+        if not isinstance(saved, list) or len(saved) != len(optimizers):
+            raise ValueError(f"{len(optimizers)} optimisers in this run, the checkpoint has other ones")
+        for optimizer, values in zip(optimizers, saved, strict=True):
+            optimizer.load_state_dict(values)
+        return Progress(int(state["epoch"]), int(state["step"]), float(state["best"]))
+    except KeyError as error:
+        raise InputError(f"{path}: not a checkpoint to resume from (no {error} entry)") from None
+    except (ValueError, TypeError, RuntimeError, AttributeError, IndexError) as error:
+        raise InputError(f"{path}: does not fit this run: {str(error).strip().splitlines()[0][:200]}") from None

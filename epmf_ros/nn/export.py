@@ -40,6 +40,7 @@ from epmf_ros.core.model_info import (
     written_format,
 )
 from epmf_ros.core.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
+from epmf_ros.nn.checkpoints import read_checkpoint
 from epmf_ros.nn.models import STRIDE, InferenceNet, LidarOnlyNet, TwoStreamNet, build_model
 from epmf_ros.nn.presets import NetConfig, parse_settings, preset, with_settings
 
@@ -87,28 +88,35 @@ def random_inputs(config: NetConfig, height: int, width: int, batch: int = 1, se
 
 
 def load_checkpoint(path: Path) -> tuple[TwoStreamNet | LidarOnlyNet, dict]:
-    """The network of a training checkpoint and the checkpoint's other entries."""
-    if not path.is_file():
-        raise InputError(f"{path}: checkpoint not found")
-    try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as error:  # torch raises many types for a corrupt file
-        raise InputError(f"{path}: not a readable checkpoint ({type(error).__name__})") from None
-    if isinstance(checkpoint, dict) and checkpoint and all(torch.is_tensor(v) for v in checkpoint.values()):
+    """The network of a training checkpoint and the checkpoint's other entries, read weights-only
+    (`read_checkpoint`: a pickled object is refused, not run); every problem is one InputError."""
+    checkpoint = read_checkpoint(path)
+    if checkpoint and all(torch.is_tensor(v) for v in checkpoint.values()):
         from epmf_ros.core.profiles import PROFILES
 
         raise InputError(f"{path}: a bare state_dict, as the EPMF authors release theirs, not an epmf_ros training "
                          f"checkpoint: import it with `epmf import --authors-checkpoint {path} --profile "
                          f"{'|'.join(PROFILES)} --out MODEL.onnx`")
-    if not isinstance(checkpoint, dict) or "model" not in checkpoint:
-        raise InputError(f"{path}: not an epmf_ros checkpoint (no 'model' entry)")
+    if not isinstance(checkpoint.get("model"), dict):
+        raise InputError(f"{path}: not an epmf_ros checkpoint (no 'model' entry of weights)")
     kind = checkpoint.get("kind", ModelKind.EPMF.value)
-    config = NetConfig.from_dict(checkpoint.get("net_config", {}))
+    net_config = checkpoint.get("net_config", {})
+    if not isinstance(net_config, dict):
+        raise InputError(f"{path}: not an epmf_ros checkpoint ('net_config' is a {type(net_config).__name__})")
+    try:
+        config = NetConfig.from_dict(net_config)
+    except InputError as error:
+        raise InputError(f"{path}: {error}") from None
+    except TypeError as error:
+        raise InputError(f"{path}: 'net_config' does not build a network: {error}") from None
     try:
         model = build_model(kind, config)
         model.load_state_dict(checkpoint["model"])
-    except (ValueError, RuntimeError) as error:
-        raise InputError(f"{path}: weights do not fit a {kind} network: {str(error).splitlines()[0]}") from None
+    except (ValueError, RuntimeError, TypeError) as error:
+        # load_state_dict's first line only says that it failed; the next one says which tensors
+        lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+        reason = lines[1] if len(lines) > 1 and lines[0].startswith("Error(s)") else lines[0] if lines else ""
+        raise InputError(f"{path}: weights do not fit a {kind} network: {reason[:200]}") from None
     return model.eval(), checkpoint
 
 
