@@ -128,6 +128,18 @@ def test_a_checkpoint_that_would_run_code_is_refused_on_resume_and_runs_nothing(
     assert str(out / "last.pt") in line and "posix.system" in line
 
 
+def test_a_checkpoint_that_would_run_code_is_refused_by_import_and_runs_nothing(tmp_path, capsys):
+    from epmf_ros.tools.cli import main
+
+    marker = tmp_path / "PWNED"
+    pth = crafted_checkpoint(tmp_path / "best_IOU_model.pth", marker)
+    rc = main(["import", "--authors-checkpoint", str(pth), "--profile", "semantickitti-pmf",
+               "--out", str(tmp_path / "x.onnx")])
+    assert not marker.exists() and rc == 2
+    line = _one_line(capsys.readouterr().err)
+    assert str(pth) in line and "posix.system" in line
+
+
 def _malformed(tmp_path: Path, kind: str) -> Path:
     torch = pytest.importorskip("torch")
     import pickle

@@ -20,6 +20,7 @@ import torch
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.core.profiles import PROFILES, Profile, profile
+from epmf_ros.nn.checkpoints import read_checkpoint
 from epmf_ros.nn.export import engine_labels, export, model_info, random_inputs, random_pixels
 from epmf_ros.nn.models import TwoStreamNet, build_model
 from epmf_ros.nn.presets import preset
@@ -57,12 +58,7 @@ def write_random_authors_checkpoint(profile_name: str, path: Path, seed: int = 0
 
 def read_state_dict(path: Path) -> dict[str, torch.Tensor]:
     """A bare state_dict from a .pth file, without a `module.` prefix (DataParallel's)."""
-    if not path.is_file():
-        raise InputError(f"{path}: checkpoint not found")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # torch raises many types for a file it cannot read
-        raise InputError(f"{path}: not a PyTorch checkpoint ({type(error).__name__})") from None
+    state = read_checkpoint(path, "cpu", "PyTorch checkpoint")  # weights-only: a pickled object is refused
     if not isinstance(state, Mapping) or not state:
         raise InputError(f"{path}: not a state_dict (a {type(state).__name__}, expected name -> tensor)")
     if not all(isinstance(v, torch.Tensor) for v in state.values()):

@@ -62,12 +62,12 @@ def save_checkpoint(path: Path, state: dict) -> None:
     tmp.replace(path)  # never a half-written last.pt
 
 
-def read_checkpoint(path: Path, device: torch.device | str = "cpu", what: str = "checkpoint") -> dict:
-    """A checkpoint file's entries, read weights-only (no pickled object is built, no code runs).
+def read_checkpoint(path: Path, device: torch.device | str = "cpu", what: str = "checkpoint") -> Any:
+    """What a checkpoint file holds, read weights-only (no pickled object is built, no code runs).
 
     Raises:
-        InputError: no such file, a file torch cannot read, one holding Python objects other than tensors and
-            plain values (named: what its pickle would have called), or one that is not a mapping.
+        InputError: no such file, a file torch cannot read, or one holding Python objects other than tensors
+            and plain values (named: what its pickle would have called).
     """
     if not path.is_file():
         raise InputError(f"{path}: {what} not found")
@@ -80,9 +80,15 @@ def read_checkpoint(path: Path, device: torch.device | str = "cpu", what: str = 
         if called:
             raise InputError(f"{path}: refused: its pickle would build {called.group(1)}, and a checkpoint holds "
                              "only tensors and plain values (it was not run)") from None
-        raise InputError(f"{path}: not a readable {what} (pickle data a weights-only load refuses)") from None
+        raise InputError(f"{path}: not a {what} torch can read (pickle data a weights-only load refuses)") from None
     except Exception as error:  # torch raises many types for a corrupt or foreign file
-        raise InputError(f"{path}: not a readable {what} ({type(error).__name__})") from None
+        raise InputError(f"{path}: not a {what} torch can read ({type(error).__name__})") from None
+    return state
+
+
+def read_training_checkpoint(path: Path, device: torch.device | str = "cpu", what: str = "checkpoint") -> dict:
+    """`read_checkpoint`, and an InputError unless it holds a mapping of entries (what epmf_ros writes)."""
+    state = read_checkpoint(path, device, what)
     if not isinstance(state, dict):
         raise InputError(f"{path}: not an epmf_ros {what} (a {type(state).__name__}, expected a mapping)")
     return state
@@ -103,7 +109,7 @@ def restore(path: Path, model: nn.Module, criterion: nn.Module, optimizers: list
         InputError: no such file, one `read_checkpoint` refuses, a network of another kind or size, or entries
             that do not fit the model, the loss or the optimisers.
     """
-    state = read_checkpoint(path, device, "checkpoint to resume from")
+    state = read_training_checkpoint(path, device, "checkpoint to resume from")
     if state.get("kind") != kind or state.get("net_config") != net_config.to_dict():
         raise InputError(f"{path}: a {state.get('kind')} network of another size than this config's")
     try:

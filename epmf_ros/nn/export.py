@@ -40,7 +40,7 @@ from epmf_ros.core.model_info import (
     written_format,
 )
 from epmf_ros.core.rig import KITTI_LIDAR_MEAN, KITTI_LIDAR_STD
-from epmf_ros.nn.checkpoints import read_checkpoint
+from epmf_ros.nn.checkpoints import read_training_checkpoint
 from epmf_ros.nn.models import STRIDE, InferenceNet, LidarOnlyNet, TwoStreamNet, build_model
 from epmf_ros.nn.presets import NetConfig, parse_settings, preset, with_settings
 
@@ -89,8 +89,8 @@ def random_inputs(config: NetConfig, height: int, width: int, batch: int = 1, se
 
 def load_checkpoint(path: Path) -> tuple[TwoStreamNet | LidarOnlyNet, dict]:
     """The network of a training checkpoint and the checkpoint's other entries, read weights-only
-    (`read_checkpoint`: a pickled object is refused, not run); every problem is one InputError."""
-    checkpoint = read_checkpoint(path)
+    (nn/checkpoints.py: a pickled object is refused, not run); every problem is one InputError."""
+    checkpoint = read_training_checkpoint(path)
     if checkpoint and all(torch.is_tensor(v) for v in checkpoint.values()):
         from epmf_ros.core.profiles import PROFILES
 
