@@ -4,12 +4,15 @@
     ros2 launch epmf_ros segmenter.launch.py rig:=kitti
     ros2 launch epmf_ros segmenter.launch.py rig:=/path/to/my_rig.yaml points:=/velodyne_points
     ros2 launch epmf_ros segmenter.launch.py rig:=nuscenes managed:=true autostart:=true rviz:=true
+    ros2 launch epmf_ros segmenter.launch.py enclave:=/epmf/segmenter    # under SROS2 (README "Security")
 
 `rig` is a YAML in this package's config/ (by name) or a path; `points` remaps the rig's LiDAR topic.
 `managed:=true` starts `segmenter_managed` as a launch_ros LifecycleNode (unconfigured; `autostart:=true`
 configures it and, once inactive, activates it, through the lifecycle transition events); `rviz:=true`
 starts rviz2 with the layout of the chosen rig (epmf_ros/ros/layouts.py renders it; share/epmf_ros/rviz
-holds the default rig's). launch and launch_ros are imported inside the function: the package itself runs
+holds the default rig's). `enclave:=/epmf/segmenter` runs the node in that SROS2 enclave (`--ros-args
+--enclave`; the keystore and the switches come from ROS_SECURITY_KEYSTORE, ROS_SECURITY_ENABLE and
+ROS_SECURITY_STRATEGY). launch and launch_ros are imported inside the functions: the package itself runs
 without them.
 """
 
@@ -40,7 +43,8 @@ def generate_launch_description():
         remappings = [(rig.lidar_topic, points)] if points else []
         # The file goes on the command line, not in `parameters=`: the node resolves model.path against it.
         common = dict(package="epmf_ros", name="segmenter", output="screen", remappings=remappings,
-                      arguments=["--ros-args", "--params-file", rig_file])
+                      arguments=["--ros-args", "--params-file", rig_file],
+                      ros_arguments=enclave_arguments(LaunchConfiguration("enclave").perform(context)))
         actions = []
         if truth(context, "managed"):
             node = LifecycleNode(executable="segmenter_managed", namespace="", **common)
@@ -65,8 +69,16 @@ def generate_launch_description():
         DeclareLaunchArgument("autostart", default_value="false",
                               description="with managed:=true, configure and then activate it"),
         DeclareLaunchArgument("rviz", default_value="false", description="start rviz2 with the rig's layout"),
+        DeclareLaunchArgument("enclave", default_value="",
+                              description="SROS2 enclave of the node, e.g. /epmf/segmenter (empty: none)"),
         OpaqueFunction(function=segmenter),
     ])
+
+
+def enclave_arguments(enclave: str) -> list[str]:
+    """The node's `--enclave` ROS argument, none for an empty `enclave:=`."""
+    enclave = enclave.strip()
+    return ["--enclave", enclave] if enclave else []
 
 
 def _autostart(node):

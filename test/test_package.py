@@ -78,9 +78,22 @@ def test_the_launch_file_declares_its_arguments_and_starts_installed_executables
     calls = [node for node in ast.walk(tree) if isinstance(node, ast.Call)]
     declared = {call.args[0].value for call in calls
                 if getattr(call.func, "id", "") == "DeclareLaunchArgument" and isinstance(call.args[0], ast.Constant)}
-    assert declared == {"rig", "points", "managed", "autostart", "rviz"}
+    assert declared == {"rig", "points", "managed", "autostart", "rviz", "enclave"}
     executables = {kw.value.value for call in calls for kw in call.keywords
                    if kw.arg == "executable" and isinstance(kw.value, ast.Constant)}
     setup = (REPO / "setup.py").read_text()
     assert executables == {"segmenter", "segmenter_managed", "rviz2"}
     assert all(f'"{name} = ' in setup for name in executables - {"rviz2"})
+
+
+def test_the_launch_files_enclave_argument_becomes_the_nodes_enclave_ros_argument():
+    """launch imports stay inside its functions, so the file loads without launch; `enclave:=` gives the
+    node `--ros-args --enclave NAME` (launch_ros' ros_arguments), nothing when empty."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("segmenter_launch", REPO / "launch" / "segmenter.launch.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.enclave_arguments("/epmf/segmenter") == ["--enclave", "/epmf/segmenter"]
+    assert module.enclave_arguments("") == [] and module.enclave_arguments("  ") == []
+    assert "ros_arguments=enclave_arguments(" in (REPO / "launch" / "segmenter.launch.py").read_text()
