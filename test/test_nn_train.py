@@ -109,7 +109,7 @@ def test_authors_recipe_uses_adamw_and_channel_dropout_in_the_camera_stream():
 def test_authors_recipe_trains_and_checkpoints_its_weights(data, tmp_path):
     out = tmp_path / "authors"
     train(_config(data, out, epochs=1, recipe="authors", data={"train": {"root": ".", "sequences": ["00"]}}))
-    state = torch.load(out / "last.pt", weights_only=False)
+    state = torch.load(out / "last.pt", weights_only=True)
     assert state["config"]["recipe"] == "authors"
     assert state["criterion"]["sigmas"].shape == (6,) and "log_vars" not in state["criterion"]
     rig = load_rig(data / "rig.yaml")
@@ -136,8 +136,8 @@ def test_best_checkpoint_is_the_epoch_of_the_highest_validation_miou(data, tmp_p
     out = tmp_path / "best"
     train(_config(data, out, epochs=3, data={"train": {"root": ".", "sequences": ["00"]},
                                               "val": {"root": ".", "sequences": ["01"]}}))
-    best = torch.load(out / "best.pt", weights_only=False)
-    last = torch.load(out / "last.pt", weights_only=False)
+    best = torch.load(out / "best.pt", weights_only=True)
+    last = torch.load(out / "last.pt", weights_only=True)
     assert best["epoch"] == 2 and last["epoch"] == 3
     assert best["metrics"]["val_miou"] == pytest.approx(_history(out)[1]["val_miou"])
     assert max(row["val_miou"] for row in _history(out)) == best["metrics"]["val_miou"]
@@ -210,7 +210,9 @@ def test_checkpoint_round_trips_into_the_exporter(data, tmp_path):
     train(_config(data, out, epochs=1, data={"train": {"root": ".", "sequences": ["00"]},
                                               "val": {"root": ".", "sequences": ["01"]}}))
     model, state = load_checkpoint(out / "last.pt")
-    saved = torch.load(out / "last.pt", weights_only=False)
+    # Plain values and tensors only: export and resume read checkpoints weights-only (issue 38).
+    assert torch.serialization.get_unsafe_globals_in_checkpoint(out / "last.pt") == []
+    saved = torch.load(out / "last.pt", weights_only=True)
     for key, value in model.state_dict().items():
         assert torch.equal(value, saved["model"][key]), key
     assert state["kind"] == "epmf" and state["epoch"] == 1 and state["step"] == 2
@@ -232,8 +234,8 @@ def test_resuming_continues_the_same_schedule(data, tmp_path):
     assert [r["lr"] for r in a] == pytest.approx([r["lr"] for r in b], abs=0)
     assert [r["lr_camera"] for r in a] == pytest.approx([r["lr_camera"] for r in b], abs=0)
     assert [r["train"]["task"] for r in a] == pytest.approx([r["train"]["task"] for r in b], rel=1e-4)
-    wa = torch.load(whole / "last.pt", weights_only=False)["model"]
-    wb = torch.load(parts / "last.pt", weights_only=False)["model"]
+    wa = torch.load(whole / "last.pt", weights_only=True)["model"]
+    wb = torch.load(parts / "last.pt", weights_only=True)["model"]
     for key in wa:
         assert torch.allclose(wa[key].float(), wb[key].float(), atol=1e-5), key
 
@@ -243,7 +245,7 @@ def test_time_limit_stops_at_an_epoch_boundary_and_dropout_is_settable(data, tmp
     train(_config(data, out, epochs=5, time_limit_minutes=1e-6, dropout=0.0,
                   data={"train": {"root": ".", "sequences": ["00"]}}))
     assert [row["epoch"] for row in _history(out)] == [0]  # the first epoch ends past the limit
-    state = torch.load(out / "last.pt", weights_only=False)
+    state = torch.load(out / "last.pt", weights_only=True)
     assert state["net_config"]["dropout"] == 0.0 and state["epoch"] == 1
 
 
@@ -262,7 +264,7 @@ def test_cli_trains_the_lidar_only_baseline_from_a_config_file(data, tmp_path):
     config.write_text(config.read_text().replace("epochs: 1", "epochs: 2"))
     assert cli_main(["train", "--config", str(config), "--resume"]) == 0
     assert [row["epoch"] for row in _history(tmp_path / "lidar_only")] == [0, 1]
-    assert torch.load(tmp_path / "lidar_only" / "last.pt", weights_only=False)["step"] == 2
+    assert torch.load(tmp_path / "lidar_only" / "last.pt", weights_only=True)["step"] == 2
 
 
 def test_bad_configs_are_one_line_errors(data, tmp_path, capsys):

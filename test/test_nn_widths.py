@@ -49,7 +49,7 @@ def test_training_config_net_settings_reach_the_checkpoint(tmp_path):
               "data": {"train": {"root": ".", "sequences": ["00"]}}, "epochs": 1, "batch_size": 2,
               "crop": [32, 128], "workers": 0, "threads": 1, "net": {"lidar_width": 16}}
     train(config_from_dict(values, tmp_path))
-    state = torch.load(tmp_path / "run" / "last.pt", weights_only=False)
+    state = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
     assert state["net_config"]["lidar_width"] == 16
     with pytest.raises(InputError, match="net: unknown network settings: lidar_widht"):
         config_from_dict({**values, "net": {"lidar_widht": 16}}, tmp_path)

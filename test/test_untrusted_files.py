@@ -22,6 +22,7 @@ RIG = str(REPO / "config" / "synthetic.yaml")
 MODEL = str(REPO / "models" / "epmf_synthetic.onnx")
 BOMB_SIDE = 20_000
 PEAK_LIMIT_MB = 300
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 class _RunsCode:
@@ -42,14 +43,15 @@ def crafted_checkpoint(path: Path, marker: Path) -> Path:
 
 
 def _chunk(kind: bytes, data: bytes) -> bytes:
-    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+    crc = zlib.crc32(kind + data) & 0xFFFFFFFF
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", crc)
 
 
 def png_claiming(path: Path, width: int, height: int) -> Path:
     """A PNG whose IHDR says width x height RGB but whose image data is a few hundred bytes."""
     ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
     rows = zlib.compress(b"\x00" + b"\x80" * 3 * 64)  # one row's start: the rest is missing
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", rows) + _chunk(b"IEND", b""))
+    path.write_bytes(PNG_SIGNATURE + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", rows) + _chunk(b"IEND", b""))
     return path
 
 
@@ -60,7 +62,7 @@ def png_bomb(path: Path, side: int) -> Path:
     block = b"\x00" * ((side + 1) * 500)  # 500 rows, each a filter byte and its zero pixels
     stream = b"".join(packer.compress(block) for _ in range(side // 500)) + packer.flush()
     ihdr = struct.pack(">IIBBBBB", side, side, 8, 0, 0, 0, 0)
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", stream) + _chunk(b"IEND", b""))
+    path.write_bytes(PNG_SIGNATURE + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", stream) + _chunk(b"IEND", b""))
     return path
 
 
@@ -82,13 +84,14 @@ def epmf_with_peak(*argv: str, cwd: Path) -> tuple[subprocess.CompletedProcess, 
     """`epmf ARGV` in a fresh interpreter whose only child it is, and that child's peak RSS in MB."""
     script = textwrap.dedent(f"""
         import resource, subprocess, sys
-        done = subprocess.run([sys.executable, "-m", "epmf_ros.tools.cli", *{list(argv)!r}], cwd={str(REPO)!r},
-                              capture_output=True, text=True)
+        done = subprocess.run([sys.executable, "-m", "epmf_ros.tools.cli", *{list(argv)!r}],
+                              cwd={str(REPO)!r}, capture_output=True, text=True)
         sys.stdout.write(str(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss))
         sys.stderr.write(done.stderr)
         sys.exit(done.returncode)
     """)
-    result = subprocess.run([sys.executable, "-c", script], cwd=cwd, capture_output=True, text=True, timeout=300)
+    result = subprocess.run([sys.executable, "-c", script], cwd=cwd, capture_output=True, text=True,
+                            timeout=300)
     return result, int(result.stdout.strip() or 0) / 1024
 
 
@@ -170,7 +173,8 @@ def _malformed(tmp_path: Path, kind: str) -> Path:
     elif kind == "unknown-kind":
         torch.save({"model": {}, "kind": "rocket", "net_config": preset("small").to_dict()}, path)
     elif kind == "wrong-weights":
-        torch.save({"model": {"w": torch.zeros(2)}, "kind": "epmf", "net_config": preset("small").to_dict()}, path)
+        torch.save({"model": {"w": torch.zeros(2)}, "kind": "epmf", "net_config": preset("small").to_dict()},
+                   path)
     return path
 
 
@@ -260,8 +264,9 @@ def test_segment_refuses_an_image_bomb_in_one_line_within_300_mb(tmp_path):
     bomb = png_bomb(tmp_path / "bomb.png", BOMB_SIDE)
     assert bomb.stat().st_size < 1_000_000
     np.zeros((10, 4), np.float32).tofile(tmp_path / "scan.bin")
-    result, peak_mb = epmf_with_peak("segment", "--rig", RIG, "--model", MODEL, "--points", str(tmp_path / "scan.bin"),
-                                     "--image", f"image_2={bomb}", "--out", str(tmp_path / "out"), cwd=tmp_path)
+    result, peak_mb = epmf_with_peak("segment", "--rig", RIG, "--model", MODEL, "--points",
+                                     str(tmp_path / "scan.bin"), "--image", f"image_2={bomb}",
+                                     "--out", str(tmp_path / "out"), cwd=tmp_path)
     assert result.returncode == 2, result.stderr
     line = _one_line(result.stderr)
     assert str(bomb) in line and "max_image_pixels" in line

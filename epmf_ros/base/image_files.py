@@ -35,14 +35,16 @@ def image_size(path: str | Path, max_pixels: int = DEFAULT_MAX_PIXELS) -> tuple[
             with Image.open(path) as image:  # reads the header only; nothing is decoded
                 width, height = image.size
     except Image.DecompressionBombError:
-        raise InputError(f"{path}: the file claims more than {2 * (Image.MAX_IMAGE_PIXELS or 0)} pixels (twice "
-                         f"PIL's Image.MAX_IMAGE_PIXELS), more than input.max_image_pixels {max_pixels}; refused "
-                         "before decoding") from None
+        ceiling = 2 * (Image.MAX_IMAGE_PIXELS or 0)
+        raise InputError(f"{path}: the file claims more than {ceiling} pixels (twice PIL's "
+                         f"Image.MAX_IMAGE_PIXELS), more than input.max_image_pixels {max_pixels}; "
+                         "refused before decoding") from None
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as error:
-        raise InputError(f"{path}: not an image ({type(error).__name__}: {str(error).strip()[:80]})") from None
+        reason = f"{type(error).__name__}: {str(error).strip()[:80]}"
+        raise InputError(f"{path}: not an image ({reason})") from None
     if width * height > max_pixels:
-        raise InputError(f"{path}: the file claims {width} x {height} pixels, more than input.max_image_pixels "
-                         f"{max_pixels}; refused before decoding")
+        raise InputError(f"{path}: the file claims {width} x {height} pixels, more than "
+                         f"input.max_image_pixels {max_pixels}; refused before decoding")
     return width, height
 
 

@@ -78,15 +78,17 @@ def read_checkpoint(path: Path, device: torch.device | str = "cpu", what: str = 
     except pickle.UnpicklingError as error:
         called = re.search(r"GLOBAL (\S+)", str(error))
         if called:
-            raise InputError(f"{path}: refused: its pickle would build {called.group(1)}, and a checkpoint holds "
-                             "only tensors and plain values (it was not run)") from None
-        raise InputError(f"{path}: not a {what} torch can read (pickle data a weights-only load refuses)") from None
+            raise InputError(f"{path}: refused: its pickle would build {called.group(1)}, and a checkpoint "
+                             "holds only tensors and plain values (it was not run)") from None
+        raise InputError(f"{path}: not a {what} torch can read (pickle data a weights-only load "
+                         "refuses)") from None
     except Exception as error:  # torch raises many types for a corrupt or foreign file
         raise InputError(f"{path}: not a {what} torch can read ({type(error).__name__})") from None
     return state
 
 
-def read_training_checkpoint(path: Path, device: torch.device | str = "cpu", what: str = "checkpoint") -> dict:
+def read_training_checkpoint(path: Path, device: torch.device | str = "cpu",
+                             what: str = "checkpoint") -> dict:
     """`read_checkpoint`, and an InputError unless it holds a mapping of entries (what epmf_ros writes)."""
     state = read_checkpoint(path, device, what)
     if not isinstance(state, dict):
@@ -124,4 +126,5 @@ def restore(path: Path, model: nn.Module, criterion: nn.Module, optimizers: list
     except KeyError as error:
         raise InputError(f"{path}: not a checkpoint to resume from (no {error} entry)") from None
     except (ValueError, TypeError, RuntimeError, AttributeError, IndexError) as error:
-        raise InputError(f"{path}: does not fit this run: {str(error).strip().splitlines()[0][:200]}") from None
+        reason = (str(error).strip().splitlines() or [type(error).__name__])[0][:200]
+        raise InputError(f"{path}: does not fit this run: {reason}") from None

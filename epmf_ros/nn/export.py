@@ -102,7 +102,8 @@ def load_checkpoint(path: Path) -> tuple[TwoStreamNet | LidarOnlyNet, dict]:
     kind = checkpoint.get("kind", ModelKind.EPMF.value)
     net_config = checkpoint.get("net_config", {})
     if not isinstance(net_config, dict):
-        raise InputError(f"{path}: not an epmf_ros checkpoint ('net_config' is a {type(net_config).__name__})")
+        raise InputError(f"{path}: not an epmf_ros checkpoint ('net_config' is a "
+                         f"{type(net_config).__name__})")
     try:
         config = NetConfig.from_dict(net_config)
     except InputError as error:

@@ -276,7 +276,7 @@ def nuscenes_messages(ds: Any, channel: str, token: str, rig: Any, typestore: An
     camera = rig.camera(channel)
     if not record.path.is_file():
         raise InputError(f"{record.path}: image file missing")
-    image_size(record.path, rig.max_image_pixels)  # copied as it is, but measured: the bag's readers decode it
+    image_size(record.path, rig.max_image_pixels)  # copied as it is, but measured: bag readers decode it
     header = make_header(stamp, channel, typestore)
     fmt = "png" if record.path.suffix.lower() == ".png" else "jpeg"
     out.append((camera.image_topic, compressed_image(record.path.read_bytes(), fmt, header, typestore), stamp))

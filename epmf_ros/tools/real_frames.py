@@ -42,7 +42,8 @@ def kitti_rig_and_frame(rig: Rig, root: Path = REALDATA) -> tuple[Rig, Frame]:
     camera = replace(rig.cameras[0], intrinsics=intrinsics, T_cam_lidar=T @ velo, rectified=True)
     rig = replace(rig, cameras=(camera,))
     points = np.fromfile(folder / "velodyne.bin", dtype=np.float32).reshape(-1, 4)
-    return rig, Frame(points, {camera.name: camera.view(read_image(folder / "image_2.png", rig.max_image_pixels))})
+    image = read_image(folder / "image_2.png", rig.max_image_pixels)
+    return rig, Frame(points, {camera.name: camera.view(image)})
 
 
 def nuscenes_frame(rig: Rig, root: Path = REALDATA) -> Frame:
