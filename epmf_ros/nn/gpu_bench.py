@@ -24,6 +24,11 @@ def cuda_device() -> torch.device:
     return torch.device("cuda")
 
 
+def bench_device(cpu_only: bool) -> torch.device:
+    """The GPU (InputError for a torch without CUDA), or the CPU for `bench-gpu --cpu-only`."""
+    return torch.device("cpu") if cpu_only else cuda_device()
+
+
 def _tensors(views: Views, device: torch.device) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
     return [(torch.from_numpy(v.lidar).to(device), torch.from_numpy(v.rgb).to(device),
              torch.from_numpy(v.pixel.astype(np.int64))[None].to(device)) for v in views]
@@ -67,14 +72,16 @@ def _graphs(net: InferenceNet, inputs: list, fp16: bool) -> Callable[[], list[to
 
 def _timed(run: Callable[[], list[torch.Tensor]], frames: int, device: torch.device
            ) -> tuple[list[float], np.ndarray]:
-    """Seconds per frame (all views, labels copied back), after two untimed frames."""
+    """Seconds per frame (all views, labels copied back), after two untimed frames on a GPU (on the CPU the
+    setup run was the warm-up: a paper net's CPU frame takes seconds)."""
     seconds = []
-    for i in range(frames + 2):
+    untimed = 2 if device.type == "cuda" else 0
+    for i in range(frames + untimed):
         if device.type == "cuda":
             torch.cuda.synchronize()
         start = time.perf_counter()
         labels = np.concatenate([label.cpu().numpy() for label in run()])
-        if i >= 2:
+        if i >= untimed:
             seconds.append(time.perf_counter() - start)
     return seconds, labels
 

@@ -5,10 +5,13 @@ the authors' file format (PMF for SemanticKITTI, EPMF for nuScenes) and takes th
 the synthetic rig, and prints one table: per rig and provider (CPU for one frame, CUDA, TensorRT fp32 and
 fp16) engine start (session, engine build or cache load, warm-up), inference and total per frame p50/p99,
 and label agreement with the CPU on the shared real frames (the synthetic rig: a random frame). With
-`--backend torch` (a GPU machine without onnxruntime-gpu) the same weights run in our paper nets in PyTorch
-on CUDA: fp32 and fp16, eager and CUDA graphs, torch.compile where it works. Progress goes to stderr.
+`--backend torch` (a GPU machine without onnxruntime-gpu or a package index: it needs only numpy and torch,
+tools/bench_gpu_torch) the same weights run in our paper nets in PyTorch on CUDA, on the shared frames'
+geometry with synthesised images: fp32 and fp16, eager and CUDA graphs, torch.compile where it works.
+Progress goes to stderr.
 
-Without an NVIDIA GPU it exits 2 with one line (`--cpu-only` runs the CPU rows, to check the command).
+Without an NVIDIA GPU it exits 2 with one line (`--cpu-only` runs the CPU rows, to check the command; with
+`--backend torch`, fp32 eager on the CPU, `--preset small` in seconds).
 Nothing here imports ROS; torch, onnxruntime and numpy load only after the GPU check.
 """
 
@@ -54,6 +57,9 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--work", default="runs/bench_gpu", help="models and the engine cache (kept)")
     parser.add_argument("--realdata", default=None, help="the shared real frames (default ../shared/realdata)")
     parser.add_argument("--no-compile", action="store_true", help="torch backend: skip torch.compile")
+    parser.add_argument("--preset", choices=("paper", "small"), default="paper",
+                        help="torch backend: the authors' rigs' nets, `paper` (theirs, default) or `small` "
+                             "(the shipped model's size: a check of the route in seconds on a CPU)")
     parser.add_argument("--cpu-only", action="store_true", help="only the CPU rows; runs without a GPU")
     parser.add_argument("--json", action="store_true", help="print the table as one JSON object")
     parser.add_argument("--check-gpu", action="store_true", help="only check for a GPU (`make bench-gpu` first)")

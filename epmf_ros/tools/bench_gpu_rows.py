@@ -38,17 +38,6 @@ def _ms(seconds: list[float]) -> dict:
     return {"p50_ms": round(float(np.median(ms)), 2), "p99_ms": round(float(np.percentile(ms, 99)), 2)}
 
 
-def authors_checkpoint(profile_name: str, work: Path) -> Path:
-    """A seeded random-weight checkpoint in the authors' format (nuScenes' with DataParallel's prefix)."""
-    from epmf_ros.nn.authors import write_random_authors_checkpoint
-
-    path = work / f"{profile_name}.pth"
-    if not path.is_file():
-        write_random_authors_checkpoint(profile_name, path, seed=0,
-                                        prefix="module." if profile_name.startswith("nuscenes") else "")
-    return path
-
-
 def onnx_model(rig_name: str, work: Path) -> Path:
     """The rig's model: the shipped `small` one, or the authors' profile imported as `epmf import` does."""
     source = RIGS[rig_name][1]
@@ -72,6 +61,7 @@ def onnx_model(rig_name: str, work: Path) -> Path:
 def import_authors(profile_name: str, work: Path, out: Path) -> None:
     """`epmf import` of the seeded random-weight checkpoint (in the child process onnx_model starts)."""
     from epmf_ros.nn.authors import import_checkpoint
+    from epmf_ros.tools.bench_gpu_torch import authors_checkpoint
 
     import_checkpoint(authors_checkpoint(profile_name, work), profile_name, out)
 
@@ -168,7 +158,12 @@ def ort_rows(args: argparse.Namespace, work: Path) -> list[dict]:
 def run_table(args: argparse.Namespace, device: str) -> dict:
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
-    rows = torch_rows(args, work) if args.backend == "torch" else ort_rows(args, work)
+    if args.backend == "torch":
+        from epmf_ros.tools.bench_gpu_torch import torch_rows
+
+        rows = torch_rows(args, work)
+    else:
+        rows = ort_rows(args, work)
     return {"device": device, "backend": args.backend, "date": time.strftime("%Y-%m-%d"),
             "load_average_1min": round(os.getloadavg()[0], 2), "rows": rows}
 
@@ -189,36 +184,3 @@ def format_table(table: dict) -> str:
                      f"{total['p50_ms']:>10.2f} {total['p99_ms']:>8.2f} "
                      f"{100 * row['agreement']:>7.2f}{'' if row['agreement_ok'] else '!'}")
     return "\n".join(lines)
-
-
-def torch_rows(args: argparse.Namespace, work: Path) -> list[dict]:
-    """Our paper nets with the authors'-format weights (the synthetic rig: `small`, seeded random weights),
-    on the views the pipeline builds from each rig's frame (the contract's input shapes)."""
-    from epmf_ros.core.profiles import profile
-    from epmf_ros.nn.authors import load_authors_checkpoint
-    from epmf_ros.nn.export import calibrated_random_model
-    from epmf_ros.nn.gpu_bench import cuda_device, time_modes
-    from epmf_ros.nn.presets import NetConfig
-
-    cuda_device()  # before minutes of CPU work: refuse a torch without CUDA now
-    rows = []
-    realdata = Path(args.realdata) if args.realdata else REALDATA
-    for rig_name in args.rigs:
-        rig, frame, real = rig_and_frame(rig_name, realdata)
-        model_path = onnx_model(rig_name, work)
-        engine = Engine(model_path, [CPU], warmup=False)  # the contract and metadata, CPU-only onnxruntime
-        views = FusionPipeline(rig, engine).prepare(frame)
-        source = RIGS[rig_name][1]
-        if source.endswith(".onnx"):
-            net = calibrated_random_model(engine.info.kind, NetConfig.from_dict(engine.info.net_config))
-        else:
-            net = load_authors_checkpoint(authors_checkpoint(source, work), profile(source))
-        progress(f"{rig_name}: {len(views)} views, shapes "
-                 f"{', '.join(f'{v.window.height}x{v.window.width}' for v in views)}")
-        for row in time_modes(net, views, args.frames, not args.no_compile, progress):
-            bar = FP16_AGREEMENT if row["mode"].startswith("fp16") else FP32_AGREEMENT
-            rows.append({"rig": rig_name, "model": model_path.name, "provider": f"torch {row.pop('mode')}",
-                         "real_frame": real, "views": len(views), **row,
-                         **({"agreement_ok": row["agreement"] >= bar} if "agreement" in row else {})})
-            progress(f"row {json.dumps(rows[-1])}")
-    return rows

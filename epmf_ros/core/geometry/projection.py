@@ -2,12 +2,15 @@
 or without distortion to apply, through K and OpenCV's lens distortion otherwise.
 
 OpenCV loads on the first projection, not with the package: what only reads intrinsics, windows or keep
-rules (the frame, a torch route) imports the geometry without it.
+rules (the frame, a torch route) imports the geometry without it. Where OpenCV is not installed at all (the
+torch bench on a GPU machine without a package index, tools/bench_gpu_torch), the undistorted projection is
+the same sums in numpy; distortion still needs OpenCV.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -48,6 +51,30 @@ def _cv2():
     return cv2
 
 
+@lru_cache(maxsize=1)
+def _has_cv2() -> bool:
+    try:
+        _cv2()
+    except ImportError:
+        return False
+    return True
+
+
+def _affine(source: np.ndarray, M: np.ndarray, dst: np.ndarray | None) -> np.ndarray:
+    """M (3 x 4) applied to each row (x, y, z, 1) of the N x 3 float64 `source`, into `dst` if given. Without
+    OpenCV the same sums in numpy: OpenCV's fused multiply-adds round differently, in the last place of a
+    float64 (1e-16 of a coordinate), which leaves every pixel of the shared frames' points as it was."""
+    if _has_cv2():
+        pixels = None if dst is None else dst.reshape(-1, 1, 3)
+        return _cv2().transform(source.reshape(-1, 1, 3), M, dst=pixels)
+    out = np.empty((len(source), 3)) if dst is None else dst.reshape(-1, 3)
+    np.multiply(source[:, 0:1], M[:, 0], out=out)
+    for k in (1, 2):
+        out += source[:, k:k + 1] * M[:, k]
+    out += M[:, 3]
+    return out
+
+
 def homogeneous(matrix: np.ndarray) -> np.ndarray:
     """A 3x3 rotation or 3x4 transform expanded to 4x4 (the paper's R with R(4,4) = 1)."""
     out = np.eye(4)
@@ -71,8 +98,7 @@ def _homogeneous_pixels(xyz: np.ndarray, T_cam_lidar: np.ndarray, intrinsics: In
     # Only x, y, z are converted: OpenCV's transform of 4-channel float64 was 4x slower than of 3.
     ready = xyz.dtype == np.float64 and xyz.shape[1] == 3 and xyz.flags.c_contiguous
     source = xyz if ready else xyz_float64(xyz)
-    dst = None if out is None else out.reshape(-1, 1, 3)
-    return _cv2().transform(source.reshape(-1, 1, 3), M, dst=dst).reshape(-1, 3)  # Eq. (1)
+    return _affine(source, M, out).reshape(-1, 3)  # Eq. (1)
 
 
 def _undistorted(rectified: bool, intrinsics: Intrinsics) -> bool:

@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.core.model_info import FeatureFrame
@@ -21,6 +20,8 @@ from epmf_ros.core.rig_params import NODE_NAME
 
 def load_rig(path: str | Path, require_model: bool = False) -> Rig:
     """Read and validate a rig YAML; every problem raises InputError naming the file and the key."""
+    import yaml  # here, not at the top: the torch bench (tools/bench_gpu) imports core where PyYAML is absent
+
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: rig file not found")
@@ -69,6 +70,8 @@ def _cameras(rig: Rig) -> dict[str, dict[str, Any]]:
 
 def rig_document(rig: Rig, note: str = "") -> str:
     """A Rig as a YAML file load_rig reads back (what `epmf convert` writes beside a bag), comment first."""
+    import yaml
+
     params: dict[str, Any] = {
         "lidar": {"topic": rig.lidar_topic, "frame_id": rig.lidar_frame,
                   "feature_frame": FeatureFrame(rig.feature_frame).value,
