@@ -40,7 +40,8 @@ $(GPU_STAMP): $(STAMP) requirements/gpu.txt
 gpu: $(GPU_STAMP)
 
 # `make bench-gpu`: on a machine with an NVIDIA GPU, the table of README's "GPU" section (about 8 minutes).
-# Where onnxruntime-gpu cannot be installed, run the torch rows from the checkout instead:
+# Where onnxruntime-gpu cannot be installed, run the torch rows from the checkout instead (numpy and torch
+# are all they need; ../shared/realdata beside the checkout):
 #   PYTHONPATH=. python3 -m epmf_ros.tools.bench_gpu --backend torch
 # The GPU check runs first, with the bare python and no venv: without a GPU nothing is installed (exit 2).
 bench-gpu:
