@@ -75,6 +75,9 @@ def register(subparsers) -> None:
                              "preprocess (projection, CAC, feature images, merge), inference "
                              "(ONNX Runtime), metrics, save")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from epmf_ros.evaluation.ray_runner import add_arguments
+
+    add_arguments(parser)
     parser.set_defaults(run=run)
 
 
@@ -98,16 +101,15 @@ def _check(args) -> None:
 
 
 def run(args) -> int:
-    from tqdm import tqdm
-
     from epmf_ros.core.rig import load_rig
-    from epmf_ros.evaluation.evaluate import evaluate, label_lut, nothing_scored, run_classes
+    from epmf_ros.evaluation.evaluate import label_lut, nothing_scored, run_classes
+    from epmf_ros.evaluation.ray_runner import RayStats, options_from
     from epmf_ros.evaluation.report import distance_table, write_per_frame, write_report
     from epmf_ros.evaluation.rig_fit import check_sources
     from epmf_ros.evaluation.settings import Settings
-    from epmf_ros.evaluation.sources import make_tasks
 
     _check(args)
+    ray, stats = options_from(args), RayStats()
     rig = load_rig(args.rig)
     check_sources(args.bag, args.dataset, rig)  # a rig that fits no camera would score nothing
     label_lut(args.label_map)  # a bad map fails here, once, not in every worker
@@ -118,10 +120,8 @@ def run(args) -> int:
         scenes=tuple(args.scene),
     )
     classes = run_classes(settings, rig)  # the models' class set: names in the report
-    tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, rig.lidar_topic, settings)
     start = time.perf_counter()
-    with tqdm(total=total, unit="frame", desc="eval", disable=args.no_progress, file=sys.stderr) as bar:
-        result = evaluate(tasks, settings, args.workers, bar.update)
+    tasks, result = run_tasks(args, settings, rig.lidar_topic, ray, stats)
     wall = time.perf_counter() - start
     if result.frames == 0:
         raise InputError("no frame to evaluate: no cloud with ground truth in " + ", ".join(t.path for t in tasks))
@@ -135,12 +135,38 @@ def run(args) -> int:
     print(distance_table(report))
     if result.skipped:
         print("frames not scored: " + ", ".join(f"{n} {why}" for why, n in sorted(result.skipped.items())))
+    if ray is not None:
+        from epmf_ros.evaluation.ray_jobs import write_stats
+
+        write_stats(Path(args.report), stats)
+        print(stats.line())
     if args.profile:
-        workers = min(args.workers, len(tasks))
+        workers = stats.workers if ray is not None else min(args.workers, len(tasks))
         print(f"\n{result.frames} frames in {wall:.2f} s wall, {workers} worker(s); stage times summed over workers:")
         print(result.times.table(result.frames))
     print(f"report: {report_path(args.report)}")
     return 0
+
+
+def run_tasks(args, settings, lidar_topic: str, ray, stats) -> tuple[list, object]:
+    """The run's tasks, and their merged Partial: serial, in --workers processes, or on Ray (`ray`: RayOptions)."""
+    from tqdm import tqdm
+
+    from epmf_ros.evaluation.evaluate import evaluate
+    from epmf_ros.evaluation.sources import make_tasks
+
+    if ray is None:
+        tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, lidar_topic, settings)
+    else:
+        from epmf_ros.evaluation.ray_jobs import eval_tasks
+
+        tasks, total = eval_tasks(args.bag, args.dataset, ray, args.max_frames, lidar_topic, settings)
+    with tqdm(total=total, unit="frame", desc="eval", disable=args.no_progress, file=sys.stderr) as bar:
+        if ray is None:
+            return tasks, evaluate(tasks, settings, args.workers, bar.update)
+        from epmf_ros.evaluation.ray_jobs import evaluate_on_ray
+
+        return tasks, evaluate_on_ray(tasks, settings, ray, bar.update, stats)
 
 
 def report_path(folder: str) -> str:

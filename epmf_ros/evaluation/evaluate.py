@@ -317,26 +317,38 @@ def safe_name(name: str) -> str:
     return name.strip("/").replace("/", "_") or "predictions"
 
 
+class TaskRunner:
+    """A worker's side of the run: rig, label map and engines loaded once, then any number of tasks (a Ray
+    actor keeps one across its tasks; a task's result does not depend on what ran before)."""
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+        self.rig = protocol_rig(load_rig(settings.rig), settings.protocol)
+        self.lut = label_lut(settings.label_map)
+        self.times = StageTimes()  # the predictors add to it; each task starts it from zero
+        infos: dict = {}
+        self.predictors = build_predictors(settings, self.rig, self.times, infos)
+        self.n_classes = len(common_classes(infos, self.rig))
+        self.info = next(iter(infos.values()), None)  # the first model's contract says which points are in view
+
+    def __call__(self, task: Task, task_index: int, progress: Callable[[int], None] | None = None) -> Partial:
+        """Replay the task's samples and score them."""
+        settings = self.settings
+        self.times.seconds = dict.fromkeys(STAGES, 0.0)
+        save = _saver(Path(settings.save_dir), task_index, len(self.predictors) > 1) if settings.save_dir else None
+        skipped, counts = Counter(), Counter()
+        samples = in_camera_view(open_samples(task, settings, self.rig, self.lut, skipped), self.rig, self.info,
+                                 counts)
+        partial = score_samples(samples, self.predictors, self.n_classes, settings.edges, self.times, save,
+                                settings.max_frames, progress, settings.per_frame)
+        partial.times, partial.skipped = StageTimes(dict(self.times.seconds)), skipped
+        partial.labelled = counts["labelled"]
+        return partial
+
+
 def run_task(task: Task, task_index: int, settings: Settings, progress: Callable[[int], None] | None = None) -> Partial:
-    """One worker's job: open the rig and the engines, replay the task's samples, score them."""
-    rig = protocol_rig(load_rig(settings.rig), settings.protocol)
-    lut = label_lut(settings.label_map)
-    times = StageTimes()
-    infos: dict = {}
-    predictors = build_predictors(settings, rig, times, infos)
-    classes = common_classes(infos, rig)
-    info = next(iter(infos.values()), None)  # the first model's contract says which points are in view
-    save = None
-    if settings.save_dir:
-        save = _saver(Path(settings.save_dir), task_index, several=len(predictors) > 1)
-    skipped: Counter = Counter()
-    counts: Counter = Counter()
-    samples = in_camera_view(open_samples(task, settings, rig, lut, skipped), rig, info, counts)
-    partial = score_samples(samples, predictors, len(classes),
-                            settings.edges, times, save, settings.max_frames, progress, settings.per_frame)
-    partial.skipped = skipped
-    partial.labelled = counts["labelled"]
-    return partial
+    """One worker process's job: open the rig and the engines, replay the task's samples, score them."""
+    return TaskRunner(settings)(task, task_index, progress)
 
 
 def nothing_scored(result: Partial) -> str | None:

@@ -24,6 +24,8 @@ if TYPE_CHECKING:
     from epmf_ros.core.model_info import ModelInfo
     from epmf_ros.core.rig import Rig
     from epmf_ros.evaluation.prediction_files import PointPredictions
+    from epmf_ros.evaluation.settings import Settings
+    from epmf_ros.evaluation.sources import Task
 
 FORMAT_CHOICES = ("npz", "label", "pcd", "ply")  # epmf_ros.evaluation.prediction_files.FORMATS, unimported
 
@@ -71,6 +73,9 @@ def register(subparsers) -> None:
                         help="with a nuScenes dataroot: a scene to label; repeatable (default: every scene)")
     parser.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from epmf_ros.evaluation.ray_runner import add_arguments
+
+    add_arguments(parser)
     parser.set_defaults(run=run)
 
 
@@ -156,10 +161,9 @@ def scan_frame(args, rig: Rig) -> NamedFrame:
 
 def dataset_frames(args, rig: Rig) -> tuple[Iterator[NamedFrame], int]:
     """The dataset's frames through epmf eval's reader (evaluation.sources), ground truth or not."""
-    from epmf_ros.datasets import nuscenes
     from epmf_ros.evaluation.rig_fit import check_sources
     from epmf_ros.evaluation.settings import Settings
-    from epmf_ros.evaluation.sources import Source, Task, dataset_items, dataset_length
+    from epmf_ros.evaluation.sources import Source, Task, dataset_length
 
     check_sources(None, args.dataset, rig)  # a rig that fits no camera of the folders would label nothing
     settings = Settings(rig=args.rig, version=args.version, scenes=tuple(args.scene))
@@ -168,31 +172,48 @@ def dataset_frames(args, rig: Rig) -> tuple[Iterator[NamedFrame], int]:
     stop = n if stop is None else min(stop, n)
     if start >= n:
         raise InputError(f"--frames {args.frames}: the dataset has {n} frames")
-    kitti = not nuscenes.is_dataroot(args.dataset)
+    return named_dataset_frames(Task(Source.DATASET, args.dataset, start, stop), rig, settings), stop - start
 
-    def frames() -> Iterator[NamedFrame]:
-        for item in dataset_items(Task(Source.DATASET, args.dataset, start, stop), rig, settings):
-            name = f"sequences/{item.source}/predictions/{item.name}" if kitti else f"{item.source}/{item.name}"
-            yield NamedFrame(item.frame, name)
 
-    return frames(), stop - start
+def named_dataset_frames(task: Task, rig: Rig, settings: Settings) -> Iterator[NamedFrame]:
+    """Frames [start, stop) of a dataset, named by sequence and frame id, or by scene and sample token."""
+    from epmf_ros.datasets import nuscenes
+    from epmf_ros.evaluation.sources import dataset_items
+
+    kitti = not nuscenes.is_dataroot(task.path)
+    for item in dataset_items(task, rig, settings):
+        name = f"sequences/{item.source}/predictions/{item.name}" if kitti else f"{item.source}/{item.name}"
+        yield NamedFrame(item.frame, name)
 
 
 def bag_frames(args, rig: Rig) -> tuple[Iterator[NamedFrame], int]:
     """The bag's frames through the node's sync and frame assembly (epmf_ros.ros.bags)."""
     from epmf_ros.evaluation.rig_fit import check_sources
-    from epmf_ros.evaluation.sources import bag_clouds, warn
-    from epmf_ros.ros.bags import read_frames
+    from epmf_ros.evaluation.sources import bag_clouds
 
     check_sources([args.bag], None, rig)
-    total = bag_clouds(args.bag, rig.lidar_topic)
-    stem = Path(args.bag).name
+    return named_bag_frames(args.bag, rig), bag_clouds(args.bag, rig.lidar_topic)
 
-    def frames() -> Iterator[NamedFrame]:
-        for k, item in enumerate(read_frames([args.bag], rig, on_skip=warn)):
+
+def named_bag_frames(bag: str, rig: Rig, start: int = 0, stop: int | None = None) -> Iterator[NamedFrame]:
+    """Frames [start, stop) of a bag, named <bag>/<NNNNNN>_<stamp ns>, read from its start (the sync must see
+    what came before); a frame skipped as undecodable is named by the chunk it falls in only."""
+    from epmf_ros.evaluation.sources import warn
+    from epmf_ros.ros.bags import read_frames
+
+    stem = Path(bag).name
+    position = 0
+
+    def on_skip(line: str) -> None:
+        if position >= start:
+            warn(line)
+
+    for k, item in enumerate(read_frames([bag], rig, on_skip=on_skip)):
+        if k >= start:
             yield NamedFrame(item.frame, f"{stem}/{k:06d}_{item.frame.stamp_ns}")
-
-    return frames(), total
+        position = k + 1
+        if stop is not None and position >= stop:
+            return
 
 
 def run(args) -> int:
@@ -203,15 +224,21 @@ def run(args) -> int:
     from epmf_ros.core.rig import load_rig
     from epmf_ros.evaluation.evaluate import load_engine
     from epmf_ros.evaluation.prediction_files import label_lut
+    from epmf_ros.evaluation.ray_runner import options_from
     from epmf_ros.evaluation.sources import warn
 
     out = check_arguments(args)
+    ray = options_from(args)
+    if ray is not None and args.points:
+        raise InputError("--ray labels a --dataset or a --bag (one scan is one frame)")
     rig = load_rig(args.rig)
     scan = scan_frame(args, rig) if args.points else None  # a bad file or image is refused before the model
-    engine = load_engine(model_path(args, rig), rig, None)
+    engine = load_engine(model_path(args, rig), rig, None, warmup=ray is None)  # Ray: the workers run it
     pipeline = FusionPipeline(rig, engine)  # refuses a rig whose cameras the model's contract does not name
     for line in model_rig_warnings(rig, engine.info):
         warn(f"epmf segment: warning: {line}")
+    if ray is not None:
+        return run_on_ray(args, rig, out, ray)
     lut = label_lut(engine.info.classes) if args.format == "label" else None
     if scan is not None:
         frames, total = iter([scan]), 1
@@ -230,11 +257,44 @@ def run(args) -> int:
         print(f"epmf segment: interrupted: {writer.frames} of {total} frame(s) written to {out} (each file whole)",
               file=sys.stderr)
         return 130
-    if writer.frames == 0:
+    return wrote(args, out, writer.frames, writer.points, writer.labelled)
+
+
+def wrote(args, out: Path, frames: int, points: int, labelled: int) -> int:
+    """The closing line (or the error of a run that labelled no frame)."""
+    if frames == 0:
         raise InputError(f"no frame to label in {args.points or args.dataset or args.bag}")
-    print(f"wrote {writer.frames} frame(s) as {args.format}{' with overlays' if args.overlay else ''} to {out}: "
-          f"{writer.labelled} of {writer.points} points labelled")
+    print(f"wrote {frames} frame(s) as {args.format}{' with overlays' if args.overlay else ''} to {out}: "
+          f"{labelled} of {points} points labelled")
     return 0
+
+
+def run_on_ray(args, rig: Rig, out: Path, ray) -> int:
+    """The dataset's or the bag's frames labelled by Ray workers, each writing its tasks' files under --out."""
+    from tqdm import tqdm
+
+    from epmf_ros.evaluation.ray_jobs import SegmentConfig, segment_on_ray, segment_tasks
+    from epmf_ros.evaluation.ray_runner import RayStats
+    from epmf_ros.evaluation.rig_fit import check_sources
+    from epmf_ros.evaluation.settings import Settings
+    from epmf_ros.evaluation.sources import dataset_length
+
+    check_sources([args.bag] if args.bag else None, args.dataset, rig)
+    start, stop = (0, None) if args.bag else parse_frames(args.frames)
+    if args.dataset:
+        n = dataset_length(args.dataset, Settings(rig=args.rig, version=args.version, scenes=tuple(args.scene)))
+        stop = n if stop is None else min(stop, n)
+        if start >= n:
+            raise InputError(f"--frames {args.frames}: the dataset has {n} frames")
+    tasks, total = segment_tasks(args, rig, start, stop)
+    config = SegmentConfig(args.rig, model_path(args, rig), str(out.resolve()), args.format, args.overlay,
+                           ray.threads, args.version, tuple(args.scene))
+    stats = RayStats()
+    with tqdm(total=total, unit="frame", desc="segment", file=sys.stderr, disable=args.no_progress) as bar:
+        written = segment_on_ray(config, tasks, ray, bar.update, stats)
+    code = wrote(args, out, *written)
+    print(stats.line())
+    return code
 
 
 class FrameWriter:

@@ -55,7 +55,8 @@ class Sample:
 
 @dataclass(frozen=True)
 class Task:
-    """One worker's share of the run: a whole bag, or frames [start, stop) of a dataset folder."""
+    """One worker's share of the run: a whole bag, or frames [start, stop) of a dataset folder or of a bag
+    (a bag's frames counted as its scored Samples)."""
 
     kind: Source
     path: str
@@ -92,9 +93,29 @@ def read_camera_images(rig: Rig, items: list[str]) -> dict[str, np.ndarray]:
 def open_samples(task: Task, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
     """The Samples of one task, in stamp (or file) order; frames that cannot be scored are counted in
     `skipped` by reason."""
-    if task.kind == Source.BAG:
+    if task.kind == Source.BAG and (task.start, task.stop) == (0, None):
         return bag_samples(task.path, settings, rig, lut, skipped)
+    if task.kind == Source.BAG:
+        return bag_chunk(task, settings, rig, lut, skipped)
     return dataset_samples(task, rig, lut, skipped, settings)
+
+
+def bag_chunk(task: Task, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
+    """Samples [start, stop) of a bag, read from its start (the synchroniser must see what came before).
+    Frames not scored count where they fall: before Sample `start` they are the chunk before's, so the
+    chunks of a bag count each once, as the whole bag does (`undecodable` at the bag's end: the last chunk)."""
+    seen: Counter = Counter()
+    position = 0
+    for sample in bag_samples(task.path, settings, rig, lut, seen):
+        if position >= task.start:
+            skipped.update(seen)
+            yield sample
+        seen.clear()
+        position += 1
+        if task.stop is not None and position >= task.stop:
+            return
+    if position >= task.start:
+        skipped.update(seen)
 
 
 def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
