@@ -19,14 +19,10 @@ from epmf_ros.evaluation.sources import Source, Task, bag_clouds, dataset_frames
 
 
 def frame_chunks(start: int, stop: int, size: int, cuts: tuple[int, ...] = ()) -> list[tuple[int, int]]:
-    """[start, stop) in pieces of at most `size`, also cut at each of `cuts` (where a sequence begins)."""
-    bounds = sorted({*range(start, stop, size), *(c for c in cuts if start < c < stop), stop})
-    pieces, begin = [], start
-    for end in bounds:
-        if end > begin:
-            pieces.append((begin, end))
-            begin = end
-    return pieces
+    """[start, stop) cut at each of `cuts` (where a sequence begins), each piece in chunks of at most `size`."""
+    bounds = sorted({start, stop, *(c for c in cuts if start < c < stop)})
+    return [(a, min(a + size, end)) for begin, end in zip(bounds, bounds[1:], strict=False)
+            for a in range(begin, end, size)]
 
 
 def sequence_starts(root: str, settings: Settings | None) -> tuple[int, ...]:
