@@ -116,6 +116,13 @@ def processes_in(netns: str, title: str = "") -> list[int]:
     return found
 
 
+def title_of(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
 def wait_for(netns: str, title: str, timeout: float = 120.0, running: subprocess.Popen | None = None) -> int:
     """The first pid of `title` in the namespace; fails after `timeout` or when `running` exits first."""
     end = time.monotonic() + timeout

@@ -46,7 +46,8 @@ def test_without_ray_the_flag_names_the_install(tmp_path):
                          cwd=REPO, capture_output=True, text=True, timeout=120)
     assert run.returncode == 2
     assert run.stderr.strip().splitlines() == [
-        "epmf eval: error: --ray needs Ray, which is not installed here: pip install -r requirements/cluster.txt"]
+        "epmf eval: error: --ray needs Ray, which is not installed here: "
+        "pip install -r requirements/cluster.txt"]
 
 
 # --- on a cluster --------------------------------------------------------------------------------------
@@ -116,9 +117,13 @@ def serial(data, tmp_path_factory):
     return folder, run.stdout
 
 
-def assert_same_report(a: Path, b: Path) -> None:
-    for name in ("report.json", "report.md"):
+def assert_same_files(a: Path, b: Path, *names: str) -> None:
+    for name in names:
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
+
+
+def assert_same_report(a: Path, b: Path) -> None:
+    assert_same_files(a, b, "report.json", "report.md")
 
 
 def assert_same_npz(a: Path, b: Path) -> None:
@@ -141,7 +146,7 @@ def test_eval_on_ray_reports_what_the_serial_run_does(data, serial, cluster, nam
     assert run.returncode == 0, run.stderr
     folder, stdout = serial
     assert_same_report(folder / "report", tmp_path / "report")
-    assert (folder / "report" / "per_frame.csv").read_bytes() == (tmp_path / "report" / "per_frame.csv").read_bytes()
+    assert_same_files(folder / "report", tmp_path / "report", "per_frame.csv")
     assert distance_table(run.stdout) == distance_table(stdout)
     names = sorted(p.name for p in (folder / "npz").iterdir())
     assert names == sorted(p.name for p in (tmp_path / "npz").iterdir()) and len(names) == 8
@@ -175,28 +180,30 @@ def test_segment_on_ray_writes_the_serial_run_files_bit_for_bit(data, cluster, n
     assert run.returncode == 0, run.stderr
     one, ray = tree(tmp_path / "one"), tree(tmp_path / "ray")
     assert len(one) == (4 if source == "bag" else 6) and one == ray
-    labelled = [r.stdout.splitlines()[0].rsplit(": ", 1)[1] for r in (serial, run)]  # "L of P points labelled"
+    labelled = [r.stdout.splitlines()[0].rsplit(": ", 1)[1] for r in (serial, run)]  # L of P points labelled
     assert labelled[0] == labelled[1]
 
 
 def test_a_worker_killed_during_its_task_is_replaced_and_nothing_is_lost_or_counted_twice(
         data, serial, cluster, namespace, tmp_path):
-    argv = [*rh.EPMF, *map(str, eval_args(data, tmp_path / "report", "--per-frame", "--ray", cluster,
-                                          "--ray-chunk-frames", 2))]
+    argv = [*rh.EPMF, *map(str, eval_args(data, tmp_path / "report", "--per-frame", "--ray", cluster))]
     run = subprocess.Popen(rh.inside(namespace, argv), cwd=REPO, env=rh.ENV, stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
     victim = rh.wait_for(rh.netns_of(namespace), "ray::TaskWorker.run", running=run)
+    time.sleep(0.5)  # into its first frames (a whole bag: four frames of seconds here)
+    assert rh.title_of(victim).startswith("ray::TaskWorker.run")
     os.kill(victim, signal.SIGKILL)
     out, err = run.communicate(timeout=300)
     assert run.returncode == 0, err
     folder, _ = serial
     assert_same_report(folder / "report", tmp_path / "report")
-    assert (folder / "report" / "per_frame.csv").read_bytes() == (tmp_path / "report" / "per_frame.csv").read_bytes()
+    assert_same_files(folder / "report", tmp_path / "report", "per_frame.csv")
     assert json.loads((tmp_path / "report" / "ray.json").read_text())["retried"] == 1
     assert "1 retried" in out
 
 
-def test_bad_input_in_a_task_names_it_and_its_frame_and_stops_with_one_line(data, cluster, namespace, tmp_path):
+def test_bad_input_in_a_task_names_it_and_its_frame_and_stops_with_one_line(data, cluster, namespace,
+                                                                              tmp_path):
     import shutil
 
     root = tmp_path / "dataset"
@@ -214,7 +221,8 @@ def test_bad_input_in_a_task_names_it_and_its_frame_and_stops_with_one_line(data
 
 
 def test_ctrl_c_cancels_the_tasks_shuts_the_local_cluster_down_and_exits_130(data, namespace, tmp_path):
-    argv = rh.isolated([*rh.EPMF, *map(str, eval_args(data, tmp_path / "r", "--ray", "--ray-chunk-frames", 1))])
+    command = eval_args(data, tmp_path / "r", "--ray", "--ray-chunk-frames", 1)
+    argv = rh.isolated([*rh.EPMF, *map(str, command)])
     run = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     netns = None
     while netns is None or netns == rh.netns_of(os.getpid()):  # until unshare has made the namespace
@@ -229,7 +237,8 @@ def test_ctrl_c_cancels_the_tasks_shuts_the_local_cluster_down_and_exits_130(dat
     assert not (tmp_path / "r" / "report.json").exists()
 
 
-def test_segment_on_ray_of_the_real_nuscenes_frame_equals_the_serial_run(realdata, cluster, namespace, tmp_path):
+def test_segment_on_ray_of_the_real_nuscenes_frame_equals_the_serial_run(realdata, cluster, namespace,
+                                                                         tmp_path):
     from .dataset_fixtures import nuscenes_from_realdata
     from .tiny_model import tiny_model
 

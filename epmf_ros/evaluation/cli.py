@@ -90,6 +90,8 @@ def _check(args) -> None:
         raise InputError(f"--max-frames must be at least 1, got {args.max_frames}")
     if args.workers < 1:
         raise InputError(f"--workers must be at least 1, got {args.workers}")
+    if args.workers != 1 and args.ray is not None:
+        raise InputError("--workers starts local processes; with --ray, give --ray-workers N")
     if args.save_predictions and any(Path(args.save_predictions).glob("*.npz")):
         raise InputError(f"--save-predictions {args.save_predictions}: holds .npz files already; choose a new folder")
     for path in [*(args.bag or []), *([args.dataset] if args.dataset else []), *args.model, args.rig]:

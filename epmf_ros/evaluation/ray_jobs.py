@@ -19,7 +19,7 @@ from epmf_ros.evaluation.sources import Source, Task, bag_clouds, dataset_frames
 
 
 def frame_chunks(start: int, stop: int, size: int, cuts: tuple[int, ...] = ()) -> list[tuple[int, int]]:
-    """[start, stop) cut at each of `cuts` (where a sequence begins), each piece in chunks of at most `size`."""
+    """[start, stop) cut where a sequence begins (`cuts`), each piece in chunks of `size` frames at most."""
     bounds = sorted({start, stop, *(c for c in cuts if start < c < stop)})
     return [(a, min(a + size, end)) for begin, end in zip(bounds, bounds[1:], strict=False)
             for a in range(begin, end, size)]
@@ -110,7 +110,7 @@ class SegmentRunner:
         from epmf_ros.core.rig import load_rig
         from epmf_ros.evaluation.evaluate import load_engine
         from epmf_ros.evaluation.prediction_files import label_lut
-        from epmf_ros.evaluation.segment import FrameWriter
+        from epmf_ros.evaluation.segment_frames import FrameWriter
 
         self.config = config
         self.rig = load_rig(config.rig)
@@ -121,7 +121,7 @@ class SegmentRunner:
         self.settings = Settings(rig=config.rig, version=config.version, scenes=config.scenes)
 
     def __call__(self, task: Task, task_index: int, progress: Callable[[int], None]) -> Written:
-        from epmf_ros.evaluation.segment import named_bag_frames, named_dataset_frames
+        from epmf_ros.evaluation.segment_frames import named_bag_frames, named_dataset_frames
 
         if task.kind == Source.BAG:
             frames = named_bag_frames(task.path, self.rig, task.start, task.stop)
@@ -142,7 +142,8 @@ def segment_tasks(args, rig, start: int, stop: int | None) -> tuple[list[Task], 
         clouds = bag_clouds(args.bag, rig.lidar_topic)
         return bag_tasks(args.bag, clouds, options_chunk, None), clouds
     settings = Settings(rig=args.rig, version=args.version, scenes=tuple(args.scene))
-    pieces = frame_chunks(start, stop, options_chunk or DEFAULT_CHUNK_FRAMES, sequence_starts(args.dataset, settings))
+    size = options_chunk or DEFAULT_CHUNK_FRAMES
+    pieces = frame_chunks(start, stop, size, sequence_starts(args.dataset, settings))
     return [Task(Source.DATASET, args.dataset, a, b) for a, b in pieces], stop - start
 
 

@@ -65,16 +65,17 @@ class RayStats:
 
     def line(self) -> str:
         load = max(self.load_s, default=0.0)
-        return (f"ray: {self.jobs} task(s) on {self.workers} worker(s), {self.retried} retried; cluster start "
-                f"{self.start_s:.1f} s, model loading {load:.1f} s (slowest worker)")
+        return (f"ray: {self.jobs} task(s) on {self.workers} worker(s), {self.retried} retried; "
+                f"cluster start {self.start_s:.1f} s, model loading {load:.1f} s (slowest worker)")
 
 
 def add_arguments(parser) -> None:
     """The `--ray*` flags of `epmf eval` and `epmf segment`."""
     group = parser.add_argument_group(f"Ray cluster (needs `{INSTALL}`)")
     group.add_argument("--ray", nargs="?", const=LOCAL, metavar="ADDRESS",
-                       help="run the tasks on Ray: alone, a local cluster on this machine (shut down at the end); "
-                            "`auto`, HOST:PORT or ray://HOST:PORT: join a running cluster (`ray start --head`)")
+                       help="run the tasks on Ray: alone, a local cluster on this machine (shut down at the "
+                            "end); `auto`, HOST:PORT or ray://HOST:PORT: join a running cluster "
+                            "(`ray start --head`)")
     group.add_argument("--ray-workers", type=int, metavar="N",
                        help="Ray workers (actors); default: as many as the cluster's CPUs and GPUs fit")
     group.add_argument("--ray-cpus-per-worker", type=float, default=1.0, metavar="C",
@@ -83,8 +84,8 @@ def add_arguments(parser) -> None:
                        help="GPUs a worker reserves; fractions share a GPU (0.25: four workers on one)")
     group.add_argument("--ray-chunk-frames", type=int, metavar="N",
                        help="cut bags and dataset sequences or scenes into tasks of N frames (default: whole "
-                            f"bags; datasets in tasks of {DEFAULT_CHUNK_FRAMES}); a bag's chunk re-reads the bag "
-                            "from its start, since the synchroniser must see what came before")
+                            f"bags; datasets in tasks of {DEFAULT_CHUNK_FRAMES}); a bag's chunk re-reads the "
+                            "bag from its start, since the synchroniser must see what came before")
 
 
 def options_from(args) -> RayOptions | None:
@@ -149,14 +150,16 @@ class TaskWorker:
         start = time.perf_counter()
         self.run_job = factory()
         self.load_s = time.perf_counter() - start
-        self.board = ray.get_actor(board)  # by name: a handle among the arguments would keep them in the store
+        self.board = ray.get_actor(board)  # by name: a handle among the arguments keeps them in the store
 
     def facts(self) -> tuple[int, float, float]:
         """(pid, loading seconds, peak resident MB): for the tests' fault injection and the closing note."""
         return os.getpid(), self.load_s, peak_mb()
 
     def run(self, index: int, job: tuple) -> Any:
-        self.board.started.remote(index)
+        import ray
+
+        ray.get(self.board.started.remote(index))  # counted before any frame: a retry is always seen as one
         done, told = 0, time.perf_counter()
 
         def progress(n: int) -> None:
@@ -169,7 +172,8 @@ class TaskWorker:
         try:
             result = self.run_job(*job, progress)
         except InputError as error:  # name the task and the frame, as one line for the driver
-            raise InputError(f"{describe(job[0])}, frame {getattr(job[0], 'start', 0) + done}: {error}") from None
+            frame = getattr(job[0], "start", 0) + done
+            raise InputError(f"{describe(job[0])}, frame {frame}: {error}") from None
         self.board.set.remote(index, done)
         return result
 
@@ -217,7 +221,8 @@ def connect(options: RayOptions) -> Cluster:
         try:
             ray.init(address=options.address, **common)
         except (ConnectionError, RuntimeError, ValueError) as error:
-            raise InputError(f"--ray {options.address}: no Ray cluster there ({str(error).splitlines()[0]})") from None
+            why = str(error).splitlines()[0]
+            raise InputError(f"--ray {options.address}: no Ray cluster there ({why})") from None
     return Cluster(ray, temp_dir, time.perf_counter() - start)
 
 
@@ -263,7 +268,8 @@ def _drive(ray: Any, factory, jobs: list, options: RayOptions, progress, stats: 
     board = ray.remote(num_cpus=0)(ProgressBoard).options(name=name).remote()
     actor = ray.remote(TaskWorker).options(num_cpus=options.cpus_per_worker, num_gpus=options.gpus_per_worker,
                                            max_restarts=options.retries, max_task_retries=options.retries)
-    workers = [actor.remote(factory, name, os.getcwd()) for _ in range(fitting_workers(ray, options, len(jobs)))]
+    count = fitting_workers(ray, options, len(jobs))
+    workers = [actor.remote(factory, name, os.getcwd()) for _ in range(count)]
     stats.workers, stats.jobs = len(workers), len(jobs)
     results: list = [None] * len(jobs)
     waiting = list(range(len(jobs)))[::-1]
