@@ -103,17 +103,8 @@ def netns_of(pid: int) -> str | None:
 
 def processes_in(netns: str, title: str = "") -> list[int]:
     """Pids in network namespace `netns` whose command line starts with `title`."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit() or netns_of(int(entry.name)) != netns:
-            continue
-        try:
-            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
-            continue
-        if cmdline.startswith(title):
-            found.append(int(entry.name))
-    return found
+    pids = [int(entry.name) for entry in Path("/proc").iterdir() if entry.name.isdigit()]
+    return [pid for pid in pids if netns_of(pid) == netns and title_of(pid).startswith(title)]
 
 
 def title_of(pid: int) -> str:
