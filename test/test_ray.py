@@ -103,9 +103,10 @@ def epmf(argv: list, namespace_pid: int | None = None, timeout: float = 300) -> 
     return subprocess.run(command, cwd=REPO, env=rh.ENV, capture_output=True, text=True, timeout=timeout)
 
 
-def eval_args(data, report: Path, *extra) -> list:
+def eval_args(data, report: Path, *extra, progress: bool = False) -> list:
     bags = [arg for bag in data["bags"] for arg in ("--bag", bag)]
-    return ["eval", *bags, "--rig", RIG, "--model", MODEL, "--report", report, "--no-progress", *extra]
+    quiet = [] if progress else ["--no-progress"]
+    return ["eval", *bags, "--rig", RIG, "--model", MODEL, "--report", report, *quiet, *extra]
 
 
 @pytest.fixture(scope="module")
@@ -142,8 +143,11 @@ def distance_table(stdout: str) -> str:
 def test_eval_on_ray_reports_what_the_serial_run_does(data, serial, cluster, namespace, tmp_path, chunk):
     extra = ["--per-frame", "--save-predictions", tmp_path / "npz", "--ray", cluster]
     extra += ["--ray-chunk-frames", chunk] if chunk else []
-    run = epmf(eval_args(data, tmp_path / "report", *extra), namespace)
+    run = epmf(eval_args(data, tmp_path / "report", *extra, progress=chunk is not None), namespace)
     assert run.returncode == 0, run.stderr
+    if chunk is not None:  # the bar counts the cluster's frames, with their rate, as the serial one
+        assert "eval: 100%" in run.stderr and "8/8 [" in run.stderr
+        assert "frame/s" in run.stderr or "s/frame" in run.stderr
     folder, stdout = serial
     assert_same_report(folder / "report", tmp_path / "report")
     assert_same_files(folder / "report", tmp_path / "report", "per_frame.csv")

@@ -116,7 +116,14 @@ def import_ray() -> Any:
 
 
 def peak_mb() -> float:
-    """This process's peak resident memory (MB)."""
+    """This process's peak resident memory (MB): VmHWM, which starts anew at exec (ru_maxrss keeps the
+    high-water mark of the process that forked it)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
@@ -172,8 +179,10 @@ class TaskWorker:
         try:
             result = self.run_job(*job, progress)
         except InputError as error:  # name the task and the frame, as one line for the driver
-            frame = getattr(job[0], "start", 0) + done
-            raise InputError(f"{describe(job[0])}, frame {frame}: {error}") from None
+            where = f"{describe(job[0])}, frame {getattr(job[0], 'start', 0) + done}"
+            text, path = str(error), getattr(job[0], "path", None)
+            text = text[len(path) + 2:] if path and text.startswith(f"{path}: ") else text  # named once
+            raise InputError(f"{where}: {text}") from None
         self.board.set.remote(index, done)
         return result
 
