@@ -259,3 +259,19 @@ def test_segment_on_ray_of_the_real_nuscenes_frame_equals_the_serial_run(realdat
     assert a.relative_to(tmp_path / "one-npz") == b.relative_to(tmp_path / "ray-npz")
     assert_same_npz(a, b)
     assert np.count_nonzero(np.load(a)["label"] >= 0) > 10_000
+
+
+def test_nuscenes_scenes_and_kitti_sequences_start_tasks_of_their_own(tmp_path, data):
+    from epmf_ros.evaluation.ray_jobs import eval_tasks, sequence_starts
+    from epmf_ros.evaluation.ray_runner import RayOptions
+    from epmf_ros.evaluation.settings import Settings
+
+    from .dataset_fixtures import write_nuscenes
+
+    root = write_nuscenes(tmp_path / "nus", scenes=2, samples=3, sweeps=0)
+    assert sequence_starts(str(root), None) == (0, 3)
+    settings = Settings(rig=str(RIG))
+    tasks, total = eval_tasks(None, str(root), RayOptions(chunk_frames=2), None, "", settings)
+    assert total == 6 and [(t.start, t.stop) for t in tasks] == [(0, 2), (2, 3), (3, 5), (5, 6)]
+    tasks, total = eval_tasks(None, str(data["dataset"]), RayOptions(), 5, "", settings)
+    assert total == 5 and [(t.start, t.stop) for t in tasks] == [(0, 3), (3, 5)]
