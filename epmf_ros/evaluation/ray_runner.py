@@ -224,8 +224,13 @@ def connect(options: RayOptions) -> Cluster:
     temp_dir = None
     if options.address == LOCAL:
         temp_dir = Path(tempfile.mkdtemp(prefix=f"ray-{os.getuid()}-", dir="/tmp"))
-        ray.init(num_cpus=available_cores(), include_dashboard=False, _temp_dir=str(temp_dir),
-                 object_store_memory=options.object_store_mb << 20, **common)
+        try:
+            ray.init(num_cpus=available_cores(), include_dashboard=False, _temp_dir=str(temp_dir),
+                     object_store_memory=options.object_store_mb << 20, **common)
+        except Exception as error:  # a cluster that did not start leaves nothing behind
+            shutil.rmtree(temp_dir, ignore_errors=True)
+            why = str(error).splitlines()[0]
+            raise InputError(f"--ray: a local Ray cluster did not start ({why})") from None
     else:
         try:
             ray.init(address=options.address, **common)
