@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from epmf_ros.base.errors import InputError
@@ -78,6 +79,9 @@ def register(subparsers) -> None:
                              "preprocess (projection, CAC, feature images, merge), inference "
                              "(ONNX Runtime), metrics, save")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from epmf_ros.evaluation.ray_runner import add_arguments
+
+    add_arguments(parser)
     parser.set_defaults(run=run)
 
 
@@ -88,6 +92,8 @@ def _check(args) -> None:
         raise InputError(f"--max-frames must be at least 1, got {args.max_frames}")
     if args.workers < 1:
         raise InputError(f"--workers must be at least 1, got {args.workers}")
+    if args.workers != 1 and args.ray is not None:
+        raise InputError("--workers starts local processes; with --ray, give --ray-workers N")
     if args.save_predictions and any(Path(args.save_predictions).glob("*.npz")):
         raise InputError(f"--save-predictions {args.save_predictions}: holds .npz files already; choose a new folder")
     for path in [*(args.bag or []), *([args.dataset] if args.dataset else []), *args.model, args.rig]:
@@ -99,17 +105,15 @@ def _check(args) -> None:
 
 
 def run(args) -> int:
-    from tqdm import tqdm
-
-    from epmf_ros.core.plausibility import model_rig_warnings
     from epmf_ros.core.rig import load_rig
-    from epmf_ros.evaluation.evaluate import common_classes, evaluate, label_lut, load_engine, nothing_scored
+    from epmf_ros.evaluation.evaluate import common_classes, label_lut, load_engine, nothing_scored
+    from epmf_ros.evaluation.ray_runner import RayStats, options_from
     from epmf_ros.evaluation.report import distance_table, write_per_frame, write_report
     from epmf_ros.evaluation.rig_fit import check_sources, rig_model
     from epmf_ros.evaluation.settings import Settings
-    from epmf_ros.evaluation.sources import make_tasks, warn
 
     _check(args)
+    ray, stats = options_from(args), RayStats()
     rig = load_rig(args.rig)
     models = args.model or ([] if args.predictions_topic else [rig_model(rig)])  # as segment: the rig's model
     check_sources(args.bag, args.dataset, rig)  # a rig that fits no camera would score nothing
@@ -122,18 +126,9 @@ def run(args) -> int:
     )
     infos = {path: load_engine(path, rig, 1, warmup=False).info for path in models}  # read, not run
     classes = common_classes(infos, rig)  # the models' class set: names in the report
-    tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, rig.lidar_topic, settings)
-    if args.dataset:
-        from epmf_ros.evaluation.calibration import calibration_lines
-
-        for line in calibration_lines(args.dataset, rig, settings):
-            warn(f"epmf eval: {line}")
-    for path, info in infos.items():  # as segment, overlay --model and the node say at start-up
-        for line in model_rig_warnings(rig, info):
-            warn(f"epmf eval: warning: {Path(path).name}: {line}")
     start = time.perf_counter()
-    with tqdm(total=total, unit="frame", desc="eval", disable=args.no_progress, file=sys.stderr) as bar:
-        result = evaluate(tasks, settings, args.workers, bar.update)
+    tasks, result = run_tasks(args, settings, rig.lidar_topic, ray, stats,
+                              lambda: announce(args, rig, settings, infos))
     wall = time.perf_counter() - start
     if result.frames == 0:
         raise InputError("no frame to evaluate: no cloud with ground truth in " + ", ".join(t.path for t in tasks))
@@ -148,12 +143,56 @@ def run(args) -> int:
     print(distance_table(report))
     if result.skipped:
         print("frames not scored: " + ", ".join(f"{n} {why}" for why, n in sorted(result.skipped.items())))
+    if ray is not None:
+        from epmf_ros.evaluation.ray_jobs import write_stats
+
+        write_stats(Path(args.report), stats)
+        print(stats.line())
     if args.profile:
-        workers = min(args.workers, len(tasks))
+        workers = stats.workers if ray is not None else min(args.workers, len(tasks))
         print(f"\n{result.frames} frames in {wall:.2f} s wall, {workers} worker(s); stage times summed over workers:")
         print(result.times.table(result.frames))
     print(f"report: {report_path(args.report)}")
     return 0
+
+
+def announce(args, rig, settings, infos: dict) -> None:
+    """What the run says before its first frame, once its sources are known good: whose calibration a dataset
+    uses, and each model that was made for another rig (as segment, overlay --model and the node say)."""
+    from epmf_ros.core.plausibility import model_rig_warnings
+    from epmf_ros.evaluation.sources import warn
+
+    if args.dataset:
+        from epmf_ros.evaluation.calibration import calibration_lines
+
+        for line in calibration_lines(args.dataset, rig, settings):
+            warn(f"epmf eval: {line}")
+    for path, info in infos.items():
+        for line in model_rig_warnings(rig, info):
+            warn(f"epmf eval: warning: {Path(path).name}: {line}")
+
+
+def run_tasks(args, settings, lidar_topic: str, ray, stats, announce: Callable[[], None]) -> tuple[list, object]:
+    """The run's tasks, and their merged Partial: serial, in --workers processes, or on Ray (`ray`: RayOptions);
+    `announce` speaks once the tasks are made (a missing scene or bag is the one line before it)."""
+    from tqdm import tqdm
+
+    from epmf_ros.evaluation.evaluate import evaluate
+    from epmf_ros.evaluation.sources import make_tasks
+
+    if ray is None:
+        tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, lidar_topic, settings)
+    else:
+        from epmf_ros.evaluation.ray_jobs import eval_tasks
+
+        tasks, total = eval_tasks(args.bag, args.dataset, ray, args.max_frames, lidar_topic, settings)
+    announce()
+    with tqdm(total=total, unit="frame", desc="eval", disable=args.no_progress, file=sys.stderr) as bar:
+        if ray is None:
+            return tasks, evaluate(tasks, settings, args.workers, bar.update)
+        from epmf_ros.evaluation.ray_jobs import evaluate_on_ray
+
+        return tasks, evaluate_on_ray(tasks, settings, ray, bar.update, stats)
 
 
 def report_path(folder: str) -> str:

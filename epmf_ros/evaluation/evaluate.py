@@ -19,20 +19,19 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.base.system import available_cores
 from epmf_ros.base.workers import run_in_processes
 from epmf_ros.core.engine import Engine
 from epmf_ros.core.fusion import Answer, Extent, FusionPipeline, RunOnly, as_engine, camera_coverage
-from epmf_ros.core.labels import LEARNING_MAPS, learning_lut
 from epmf_ros.core.metrics import DEFAULT_EDGES, MetricsAccumulator, confusion_matrix, mean_iou
 from epmf_ros.core.model_info import ModelInfo
 from epmf_ros.core.plausibility import extrinsic_warning
 from epmf_ros.core.rig import Rig, load_rig
 from epmf_ros.core.view_canvas import ViewCanvas
 from epmf_ros.core.warmup import rig_input_shapes
+from epmf_ros.evaluation.label_maps import label_lut
 from epmf_ros.evaluation.prediction_files import PointPredictions, from_recorded, from_segmentation, write_npz
 from epmf_ros.evaluation.settings import PROTOCOLS, Settings
 from epmf_ros.evaluation.sources import NotScored, Sample, Task, open_samples, warn
@@ -95,30 +94,6 @@ class Partial:
             self.labelled + other.labelled,
             self.not_scored + other.not_scored,
         )
-
-
-def label_lut(spec: str | None) -> np.ndarray:
-    """Raw label id (lower 16 bits) -> training id: SemanticKITTI's learning map by default, a named map
-    (`semantickitti`, `nuscenes`), `identity`, or a YAML file with a `learning_map` (semantic-kitti.yaml) or
-    a plain {raw: training} mapping."""
-    if spec is None:
-        return learning_lut()
-    if spec in LEARNING_MAPS:
-        return learning_lut(LEARNING_MAPS[spec])
-    if spec == "identity":
-        return np.arange(1 << 16, dtype=np.uint16)
-    path = Path(spec)
-    if not path.is_file():
-        raise InputError(f"label map {spec}: no such file")
-    try:
-        tree = yaml.safe_load(path.read_text())
-        mapping = tree.get("learning_map", tree) if isinstance(tree, dict) else None
-        mapping = {int(raw): int(train) for raw, train in mapping.items()}
-    except (yaml.YAMLError, AttributeError, TypeError, ValueError) as error:
-        raise InputError(f"label map {spec}: expected a mapping of raw ids to training ids ({error})") from None
-    if any(not 0 <= raw < 1 << 16 or train < 0 for raw, train in mapping.items()):
-        raise InputError(f"label map {spec}: raw ids must be in [0, 65536) and training ids non-negative")
-    return learning_lut(mapping)
 
 
 def model_names(models: Iterable[str], predictions_topic: str | None) -> list[str]:
@@ -317,27 +292,40 @@ def safe_name(name: str) -> str:
     return name.strip("/").replace("/", "_") or "predictions"
 
 
+class TaskRunner:
+    """A worker's side of the run: rig, label map and engines loaded once, then any number of tasks (a Ray
+    actor keeps one across its tasks; a task's result does not depend on what ran before)."""
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+        self.rig = protocol_rig(load_rig(settings.rig), settings.protocol)
+        self.lut = label_lut(settings.label_map)
+        self.times = StageTimes()  # the predictors add to it; each task starts it from zero
+        infos: dict = {}
+        self.predictors = build_predictors(settings, self.rig, self.times, infos)
+        self.n_classes = len(common_classes(infos, self.rig))
+        self.info = next(iter(infos.values()), None)  # the first model's contract says which points are in view
+
+    def __call__(self, task: Task, task_index: int, progress: Callable[[int], None] | None = None) -> Partial:
+        """Replay the task's samples and score them."""
+        settings = self.settings
+        self.times.seconds = dict.fromkeys(STAGES, 0.0)
+        save = _saver(Path(settings.save_dir), task_index, len(self.predictors) > 1) if settings.save_dir else None
+        skipped: list[NotScored] = []
+        counts: Counter = Counter()
+        samples = in_camera_view(open_samples(task, settings, self.rig, self.lut, skipped), self.rig, self.info,
+                                 counts)
+        partial = score_samples(samples, self.predictors, self.n_classes, settings.edges, self.times, save,
+                                settings.max_frames, progress, settings.per_frame)
+        partial.times, partial.not_scored = StageTimes(dict(self.times.seconds)), skipped
+        partial.skipped = Counter(frame.reason for frame in skipped)
+        partial.labelled = counts["labelled"]
+        return partial
+
+
 def run_task(task: Task, task_index: int, settings: Settings, progress: Callable[[int], None] | None = None) -> Partial:
-    """One worker's job: open the rig and the engines, replay the task's samples, score them."""
-    rig = protocol_rig(load_rig(settings.rig), settings.protocol)
-    lut = label_lut(settings.label_map)
-    times = StageTimes()
-    infos: dict = {}
-    predictors = build_predictors(settings, rig, times, infos)
-    classes = common_classes(infos, rig)
-    info = next(iter(infos.values()), None)  # the first model's contract says which points are in view
-    save = None
-    if settings.save_dir:
-        save = _saver(Path(settings.save_dir), task_index, several=len(predictors) > 1)
-    skipped: list[NotScored] = []
-    counts: Counter = Counter()
-    samples = in_camera_view(open_samples(task, settings, rig, lut, skipped), rig, info, counts)
-    partial = score_samples(samples, predictors, len(classes),
-                            settings.edges, times, save, settings.max_frames, progress, settings.per_frame)
-    partial.not_scored = skipped
-    partial.skipped = Counter(frame.reason for frame in skipped)
-    partial.labelled = counts["labelled"]
-    return partial
+    """One worker process's job: open the rig and the engines, replay the task's samples, score them."""
+    return TaskRunner(settings)(task, task_index, progress)
 
 
 def nothing_scored(result: Partial) -> str | None:

@@ -6,10 +6,8 @@ bag through epmf_ros.ros.bags); the files are epmf_ros.evaluation.prediction_fil
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -17,16 +15,11 @@ from epmf_ros.base.errors import InputError
 from epmf_ros.base.input_files import existing_file
 from epmf_ros.base.outputs import output_folder
 from epmf_ros.evaluation.rig_fit import rig_model
+from epmf_ros.evaluation.segment_frames import FrameWriter, NamedFrame, named_bag_frames, named_dataset_frames
 from epmf_ros.evaluation.settings import CALIBRATIONS
 
 if TYPE_CHECKING:
-    import numpy as np
-
-    from epmf_ros.core.frame import Frame
-    from epmf_ros.core.fusion import Segmentation
-    from epmf_ros.core.model_info import ModelInfo
     from epmf_ros.core.rig import Rig
-    from epmf_ros.evaluation.prediction_files import PointPredictions
 
 FORMAT_CHOICES = ("npz", "label", "pcd", "ply")  # epmf_ros.evaluation.prediction_files.FORMATS, unimported
 
@@ -76,15 +69,10 @@ def register(subparsers) -> None:
     parser.add_argument("--calibration", choices=CALIBRATIONS, default="dataset",
                         help="with --dataset: the dataset's calibration (calib.txt; default), or the rig's")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from epmf_ros.evaluation.ray_runner import add_arguments
+
+    add_arguments(parser)
     parser.set_defaults(run=run)
-
-
-@dataclass(frozen=True)
-class NamedFrame:
-    """A frame and where its files go: OUT/<name>.<ext>."""
-
-    frame: Frame
-    name: str
 
 
 def parse_frames(text: str | None) -> tuple[int, int | None]:
@@ -156,10 +144,9 @@ def scan_frame(args, rig: Rig) -> NamedFrame:
 
 def dataset_frames(args, rig: Rig) -> tuple[Iterator[NamedFrame], int]:
     """The dataset's frames through epmf eval's reader (evaluation.sources), ground truth or not."""
-    from epmf_ros.datasets import nuscenes
     from epmf_ros.evaluation.rig_fit import check_sources
     from epmf_ros.evaluation.settings import Settings
-    from epmf_ros.evaluation.sources import Source, Task, dataset_items, dataset_length
+    from epmf_ros.evaluation.sources import Source, Task, dataset_length
 
     check_sources(None, args.dataset, rig)  # a rig that fits no camera of the folders would label nothing
     from epmf_ros.evaluation.calibration import calibration_lines
@@ -170,33 +157,18 @@ def dataset_frames(args, rig: Rig) -> tuple[Iterator[NamedFrame], int]:
     stop = n if stop is None else min(stop, n)
     if start >= n:
         raise InputError(f"--frames {args.frames}: the dataset has {n} frames")
-    kitti = not nuscenes.is_dataroot(args.dataset)
     for line in calibration_lines(args.dataset, rig, settings):  # once the frames are known to be there
         print(f"epmf segment: {line}", file=sys.stderr)
-
-    def frames() -> Iterator[NamedFrame]:
-        for item in dataset_items(Task(Source.DATASET, args.dataset, start, stop), rig, settings):
-            name = f"sequences/{item.source}/predictions/{item.name}" if kitti else f"{item.source}/{item.name}"
-            yield NamedFrame(item.frame, name)
-
-    return frames(), stop - start
+    return named_dataset_frames(Task(Source.DATASET, args.dataset, start, stop), rig, settings), stop - start
 
 
 def bag_frames(args, rig: Rig) -> tuple[Iterator[NamedFrame], int]:
     """The bag's frames through the node's sync and frame assembly (epmf_ros.ros.bags)."""
     from epmf_ros.evaluation.rig_fit import check_sources
-    from epmf_ros.evaluation.sources import bag_clouds, warn
-    from epmf_ros.ros.bags import read_frames
+    from epmf_ros.evaluation.sources import bag_clouds
 
     check_sources([args.bag], None, rig)
-    total = bag_clouds(args.bag, rig.lidar_topic)
-    stem = Path(args.bag).name
-
-    def frames() -> Iterator[NamedFrame]:
-        for k, item in enumerate(read_frames([args.bag], rig, on_skip=warn)):
-            yield NamedFrame(item.frame, f"{stem}/{k:06d}_{item.frame.stamp_ns}")
-
-    return frames(), total
+    return named_bag_frames(args.bag, rig), bag_clouds(args.bag, rig.lidar_topic)
 
 
 def run(args) -> int:
@@ -207,15 +179,21 @@ def run(args) -> int:
     from epmf_ros.core.rig import load_rig
     from epmf_ros.evaluation.evaluate import load_engine
     from epmf_ros.evaluation.prediction_files import label_lut
+    from epmf_ros.evaluation.ray_runner import options_from
     from epmf_ros.evaluation.sources import warn
 
     out = check_arguments(args)
+    ray = options_from(args)
+    if ray is not None and args.points:
+        raise InputError("--ray labels a --dataset or a --bag (one scan is one frame)")
     rig = load_rig(args.rig)
     scan = scan_frame(args, rig) if args.points else None  # a bad file or image is refused before the model
-    engine = load_engine(model_path(args, rig), rig, None)
+    engine = load_engine(model_path(args, rig), rig, None, warmup=ray is None)  # Ray: the workers run it
     pipeline = FusionPipeline(rig, engine)  # refuses a rig whose cameras the model's contract does not name
     for line in model_rig_warnings(rig, engine.info):
         warn(f"epmf segment: warning: {line}")
+    if ray is not None:
+        return run_on_ray(args, rig, out, ray)
     lut = label_lut(engine.info.classes) if args.format == "label" else None
     if scan is not None:
         frames, total = iter([scan]), 1
@@ -234,64 +212,47 @@ def run(args) -> int:
         print(f"epmf segment: interrupted: {writer.frames} of {total} frame(s) written to {out} (each file whole)",
               file=sys.stderr)
         return 130
-    if writer.frames == 0:
+    return wrote(args, out, writer.frames, writer.points, writer.labelled)
+
+
+def wrote(args, out: Path, frames: int, points: int, labelled: int) -> int:
+    """The closing line (or the error of a run that labelled no frame)."""
+    if frames == 0:
         raise InputError(f"no frame to label in {args.points or args.dataset or args.bag}")
-    print(f"wrote {writer.frames} frame(s) as {args.format}{' with overlays' if args.overlay else ''} to {out}: "
-          f"{writer.labelled} of {writer.points} points labelled")
+    print(f"wrote {frames} frame(s) as {args.format}{' with overlays' if args.overlay else ''} to {out}: "
+          f"{labelled} of {points} points labelled")
     return 0
 
 
-class FrameWriter:
-    """Writes each frame's files (whole or not at all: a Ctrl-C leaves no half-written file) and warns, at the
-    first frame, of cameras the model keeps no point of."""
+def run_on_ray(args, rig: Rig, out: Path, ray) -> int:
+    """The dataset's or the bag's frames labelled by Ray workers, each writing its tasks' files under --out."""
+    from tqdm import tqdm
 
-    def __init__(self, out: Path, fmt: str, overlay: bool, rig: Rig, info: ModelInfo, lut: np.ndarray | None):
-        self.out, self.format, self.overlay, self.rig, self.info, self.lut = out, fmt, overlay, rig, info, lut
-        self.frames = self.points = self.labelled = 0
+    from epmf_ros.evaluation.ray_jobs import SegmentConfig, segment_on_ray, segment_tasks
+    from epmf_ros.evaluation.ray_runner import RayStats
+    from epmf_ros.evaluation.rig_fit import check_sources
+    from epmf_ros.evaluation.settings import Settings
+    from epmf_ros.evaluation.sources import dataset_length
 
-    def write(self, named: NamedFrame, segmentation: Segmentation) -> None:
-        from epmf_ros.base.image_files import write_image
-        from epmf_ros.core.plausibility import empty_views_warning, extrinsic_warning
-        from epmf_ros.evaluation import prediction_files as files
-        from epmf_ros.evaluation.label_overlay import label_overlay
-        from epmf_ros.evaluation.sources import warn
+    check_sources([args.bag] if args.bag else None, args.dataset, rig)
+    start, stop = (0, None) if args.bag else parse_frames(args.frames)
+    if args.dataset:
+        from epmf_ros.evaluation.calibration import calibration_lines
 
-        frame = named.frame
-        if self.frames == 0:
-            for view in frame.views.values():
-                if warning := extrinsic_warning(frame.points, view, self.rig.min_depth):
-                    warn(f"epmf segment: warning: {warning}")
-            in_view = {view.camera: len(view.index) for view in segmentation.views}
-            if warning := empty_views_warning(in_view, len(frame.points)):
-                warn(f"epmf segment: warning: {warning}")
-        predictions = files.from_segmentation(segmentation)
-        path = self.out / f"{named.name}.{self.format}"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        partial = path.with_name(f".partial-{path.name}")  # same suffix: np.savez adds .npz to any other
-        try:
-            self._write(partial, frame, predictions)
-            os.replace(partial, path)
-        except BaseException:  # a full disk or a Ctrl-C mid-file: no half-written file left behind
-            partial.unlink(missing_ok=True)
-            raise
-        if self.overlay:
-            for k, name in enumerate(self.rig.camera_names):
-                if name in frame.views:
-                    picture = label_overlay(frame.points, frame.views[name], k, predictions, self.info.classes,
-                                            self.info.palette)
-                    write_image(path.with_name(f"{path.name.rsplit('.', 1)[0]}_{name}.png"), picture)
-        self.frames += 1
-        self.points += len(predictions.label)
-        self.labelled += int((predictions.label >= 0).sum())
-
-    def _write(self, path: Path, frame: Frame, predictions: PointPredictions) -> None:
-        from epmf_ros.evaluation import prediction_files as files
-
-        if self.format == "npz":
-            files.write_npz(path, predictions)
-        elif self.format == "label":
-            files.write_label(path, predictions, self.lut)
-        elif self.format == "pcd":
-            files.write_pcd(path, frame.points, predictions, self.info.palette)
-        else:
-            files.write_ply(path, frame.points, predictions, self.info.palette)
+        settings = Settings(rig=args.rig, version=args.version, scenes=tuple(args.scene),
+                            calibration=args.calibration)
+        n = dataset_length(args.dataset, settings)
+        stop = n if stop is None else min(stop, n)
+        if start >= n:
+            raise InputError(f"--frames {args.frames}: the dataset has {n} frames")
+        for line in calibration_lines(args.dataset, rig, settings):
+            print(f"epmf segment: {line}", file=sys.stderr)
+    tasks, total = segment_tasks(args, rig, start, stop)
+    config = SegmentConfig(args.rig, model_path(args, rig), str(out.resolve()), args.format, args.overlay,
+                           ray.threads, args.version, tuple(args.scene), args.calibration)
+    stats = RayStats()
+    with tqdm(total=total, unit="frame", desc="segment", file=sys.stderr, disable=args.no_progress) as bar:
+        written = segment_on_ray(config, tasks, ray, bar.update, stats)
+    code = wrote(args, out, *written)
+    print(stats.line())
+    return code
