@@ -15,7 +15,7 @@ $(BIN)/python:
 PIP_STAMP := $(VENV)/.installed-requirements
 TF2_STAMP := $(VENV)/.installed-tf2_msgs
 
-$(PIP_STAMP): $(BIN)/python requirements/runtime.txt requirements/training.txt requirements/build.txt \
+$(PIP_STAMP): $(BIN)/python requirements/runtime.txt requirements/training.txt requirements/build.txt requirements/cluster.txt \
 		requirements/dev.txt setup.py setup.cfg
 	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements/dev.txt
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
