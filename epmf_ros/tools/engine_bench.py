@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.base.input_files import existing_file
 from epmf_ros.base.system import available_cores
 from epmf_ros.core.bench_frames import random_frame
 from epmf_ros.core.engine import Engine
@@ -92,6 +93,7 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
         raise InputError(f"--frames must be at least 1, got {frames}")
     rig = load_rig(rig_path)
     threads = rig.threads if threads is None else threads
+    existing_file(model, "model file")  # a missing one is the one line, before any other
     if progress:  # a session, engines and every camera shape's first run: seconds to minutes, said first
         print(f"building the engine for {model} (every camera shape run once)", file=sys.stderr, flush=True)
     engine = Engine(model, providers=rig.providers, threads=threads,
