@@ -3,6 +3,7 @@ network under the authors' nuScenes contract."""
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -12,7 +13,8 @@ from epmf_ros.core.profiles import PROFILES
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
-REALDATA = REPO.parent / "shared" / "realdata"
+# EPMF_REALDATA: the frames from elsewhere (a git worktree has no ../shared beside it)
+REALDATA = Path(os.environ.get("EPMF_REALDATA", REPO.parent / "shared" / "realdata"))
 
 
 @pytest.fixture

@@ -78,13 +78,15 @@ class Engine:
     """
 
     def __init__(self, path: str | Path, providers: tuple[str, ...] | list[str] | None = None,
-                 threads: int = 0, expected_classes: int | None = None, warmup: bool = True, *,
+                 threads: int = 0, expected_classes: int | None = None, warmup: bool = False, *,
                  provider_options: dict[str, dict] | None = None, require_providers: bool = False,
                  logger: Logger | None = None,
                  input_shapes: Callable[[ModelInfo], list[tuple[int, int]]] | None = None,
                  prepare: str = "auto") -> None:
         """`providers` in order of preference with their `provider_options` (epmf_ros.core.providers);
         `input_shapes(info)`: every (height, width) the rig's cameras will feed, run once by `warm_up`;
+        `warmup`: run them here (the node and `epmf bench engine` do: TensorRT and cuDNN then build before
+        the first frame; on a CPU a warm-up is one more inference per shape, so the library does not);
         `prepare` (the rig's model.prepare): where a view's tensors are painted, "cpu" (FusionPipeline, exact),
         "engine" (core.prepare_graph, on the session's device) or "auto" (the engine's when that is a GPU).
         Warnings and the start-up line go to `logger` (the node's ROS logger; Python logging without)."""

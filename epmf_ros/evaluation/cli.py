@@ -74,6 +74,9 @@ def register(subparsers) -> None:
                         help="print the time per stage: read (bag decoding, sync, frame assembly, label mapping), "
                              "preprocess (projection, CAC, feature images, merge), inference "
                              "(ONNX Runtime), metrics, save")
+    parser.add_argument("--warmup", action="store_true",
+                        help="run the model once at each fixed camera shape before the first frame (what the "
+                             "node does; pays on a GPU or TensorRT, on a CPU it is one more inference per shape)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
 
@@ -115,7 +118,7 @@ def run(args) -> int:
         rig=args.rig, models=tuple(args.model), predictions_topic=args.predictions_topic, gt_topic=args.gt_topic,
         label_map=args.label_map, edges=validate_edges(args.bins), max_frames=args.max_frames,
         save_dir=args.save_predictions, protocol=args.protocol, per_frame=args.per_frame, version=args.version,
-        scenes=tuple(args.scene),
+        scenes=tuple(args.scene), warmup=args.warmup,
     )
     classes = run_classes(settings, rig)  # the models' class set: names in the report
     tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, rig.lidar_topic, settings)

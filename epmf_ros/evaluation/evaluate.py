@@ -188,7 +188,9 @@ def recorded_predictor(sample: Sample) -> PointPredictions:
     return from_recorded(sample.recorded)
 
 
-def load_engine(path: str, rig: Rig, threads: int | None, warmup: bool = True) -> Engine:
+def load_engine(path: str, rig: Rig, threads: int | None, warmup: bool = False) -> Engine:
+    """The rig's engine for `path`; `warmup` (--warmup) runs each fixed camera shape once before the first
+    frame."""
     return Engine(path, providers=rig.providers, threads=rig.threads if threads is None else threads,
                   expected_classes=len(rig.classes) if rig.classes_given else None, warmup=warmup,
                   provider_options=rig.provider_options, require_providers=rig.require_providers,
@@ -215,7 +217,7 @@ def build_predictors(settings: Settings, rig: Rig, times: StageTimes, infos: dic
     predictors: dict[str, Predictor] = {}
     names = model_names(settings.models, settings.predictions_topic)
     for name, path in zip(names, settings.models, strict=False):
-        engine = load_engine(path, rig, settings.threads)
+        engine = load_engine(path, rig, settings.threads, settings.warmup)
         if infos is not None:
             infos[path] = engine.info
         predictors[name] = model_predictor(FusionPipeline(rig, TimedEngine(engine, times)), times)

@@ -70,6 +70,9 @@ def register(subparsers) -> None:
     parser.add_argument("--scene", action="append", default=[], metavar="NAME",
                         help="with a nuScenes dataroot: a scene to label; repeatable (default: every scene)")
     parser.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
+    parser.add_argument("--warmup", action="store_true",
+                        help="run the model once at each fixed camera shape before the first frame (what the "
+                             "node does; pays on a GPU or TensorRT, on a CPU it is one more inference per shape)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
 
@@ -208,7 +211,7 @@ def run(args) -> int:
     out = check_arguments(args)
     rig = load_rig(args.rig)
     scan = scan_frame(args, rig) if args.points else None  # a bad file or image is refused before the model
-    engine = load_engine(model_path(args, rig), rig, None)
+    engine = load_engine(model_path(args, rig), rig, None, args.warmup)
     pipeline = FusionPipeline(rig, engine)  # refuses a rig whose cameras the model's contract does not name
     for line in model_rig_warnings(rig, engine.info):
         warn(f"epmf segment: warning: {line}")

@@ -26,3 +26,4 @@ class Settings:
     per_frame: bool = False  # keep one FrameRow per frame and predictor
     version: str | None = None  # nuScenes table version; None: the only one under the dataroot
     scenes: tuple[str, ...] = ()  # nuScenes scenes to evaluate; empty: all
+    warmup: bool = False  # run each model's fixed camera shapes once before the first frame (--warmup)

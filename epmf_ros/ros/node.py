@@ -117,7 +117,7 @@ class Segmenter(Node):
                         expected_classes=len(rig.classes) if rig.classes_given else None,
                         provider_options=rig.provider_options, require_providers=rig.require_providers,
                         prepare=rig.prepare, logger=self.get_logger(),
-                        input_shapes=rig_input_shapes(rig, self.get_logger()))
+                        input_shapes=rig_input_shapes(rig, self.get_logger()), warmup=True)
         self.rig, self.engine = rig, engine
         self.pipeline = FusionPipeline(rig, engine)
         for line in model_rig_warnings(rig, engine.info):  # a model made for another rig: say so at configure

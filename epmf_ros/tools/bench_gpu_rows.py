@@ -122,7 +122,7 @@ def ort_row(rig_name: str, rig: Rig, model: Path, provider: str, frame: Frame, f
         # The frame's own canvases are the warm-up shapes: a variable canvas then gets one TensorRT profile
         # over the shapes timed here, instead of an engine build per new shape during the timing.
         return Engine(model, ORT_PROVIDERS[provider], provider_options=provider_options(rig, provider, work),
-                      require_providers=True, input_shapes=lambda info: shapes)
+                      require_providers=True, input_shapes=lambda info: shapes, warmup=True)
 
     try:
         first = engine()
@@ -146,7 +146,7 @@ def ort_rows(args: argparse.Namespace, work: Path) -> list[dict]:
         rig, frame, real = rig_and_frame(rig_name, realdata)
         model = onnx_model(rig_name, work)
         progress(f"{rig_name}: cpu, the reference frame ({model.name})")
-        cpu = Engine(model, [CPU])
+        cpu = Engine(model, [CPU], warmup=True)
         # The CPU row is the reference frame itself: one frame (a paper-size six-camera one takes a minute).
         timed = time_frames(FusionPipeline(rig, cpu), frame, frames=1, untimed=0)
         views = timed["views"]

@@ -87,7 +87,7 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
     engine = Engine(model, providers=rig.providers, threads=threads,
                     expected_classes=len(rig.classes) if rig.classes_given else None,
                     provider_options=rig.provider_options, require_providers=rig.require_providers,
-                    input_shapes=rig_input_shapes(rig), prepare=rig.prepare)
+                    input_shapes=rig_input_shapes(rig), prepare=rig.prepare, warmup=True)
     pipeline = FusionPipeline(rig, engine)
     eager_run = None
     if eager and importlib.util.find_spec("torch") is not None:

@@ -1,0 +1,69 @@
+"""Warm-up only where it pays (issue 31): the node and `epmf bench engine` run every fixed camera shape once at
+start; `epmf segment`, `epmf eval` and the library's `Engine(path)` do not, unless asked (`--warmup`,
+`warmup=True`). The runs are counted at the session, so a batched and an unbatched model count alike."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from epmf_ros.core.engine import Engine
+from epmf_ros.tools.cli import main
+
+from .conftest import CONFIG, REPO
+from .dataset_fixtures import write_kitti_sequence
+from .test_evaluate import tiny_model
+
+SHIPPED = REPO / "models" / "epmf_synthetic.onnx"
+
+
+@pytest.fixture
+def session_runs(monkeypatch) -> list[int]:
+    """Every call of an Engine's network, appended (as 1) while the test runs."""
+    runs: list[int] = []
+    original = Engine._session_run
+
+    def counted(self, feeds):
+        runs.append(1)
+        return original(self, feeds)
+
+    monkeypatch.setattr(Engine, "_session_run", counted)
+    return runs
+
+
+def _kitti_scan(realdata, tmp_path) -> tuple[str, ...]:
+    frame = realdata / "kitti_000008"
+    np.fromfile(frame / "velodyne.bin", dtype=np.float32).tofile(tmp_path / "scan.bin")
+    return ("segment", "--rig", str(CONFIG / "kitti.yaml"), "--model", str(SHIPPED),
+            "--points", str(tmp_path / "scan.bin"), "--image", f"image_2={frame / 'image_2.png'}", "--no-progress")
+
+
+def test_segment_of_one_kitti_frame_runs_the_network_once(realdata, tmp_path, session_runs):
+    assert main([*_kitti_scan(realdata, tmp_path), "--out", str(tmp_path / "out")]) == 0
+    assert (tmp_path / "out" / "scan.npz").is_file()
+    assert len(session_runs) == 1
+
+
+def test_segment_warmup_runs_each_fixed_shape_once_before_the_frame(realdata, tmp_path, session_runs):
+    assert main([*_kitti_scan(realdata, tmp_path), "--out", str(tmp_path / "out"), "--warmup"]) == 0
+    assert len(session_runs) == 2  # kitti.yaml: one camera, one fixed shape, then the frame
+
+
+def test_the_library_engine_does_not_warm_up_unless_asked(session_runs):
+    engine = Engine(SHIPPED)
+    assert session_runs == []
+    Engine(SHIPPED, warmup=True)
+    assert len(session_runs) == len(dict.fromkeys(engine.shapes)) >= 1
+
+
+def test_eval_warms_up_only_with_the_flag(tmp_path, session_runs):
+    seq = write_kitti_sequence(tmp_path / "08", frames=1, points=2000)
+    model = tiny_model(tmp_path / "tiny.onnx")
+    bag = tmp_path / "bag"
+    assert main(["convert", "semantickitti", str(seq), "--out", str(bag), "--no-progress"]) == 0
+    common = ["eval", "--dataset", str(seq), "--rig", str(bag / "rig.yaml"), "--model", str(model), "--no-progress"]
+    assert main([*common, "--report", str(tmp_path / "plain")]) == 0
+    plain = len(session_runs)
+    assert plain >= 1
+    assert main([*common, "--report", str(tmp_path / "warm"), "--warmup"]) == 0
+    assert len(session_runs) - plain > plain  # the same frame's runs, and the warm-up's before them
