@@ -51,3 +51,20 @@ def small_nuscenes_models(tmp_path_factory):
         paths[name] = folder / f"small_nuscenes_{name}.onnx"
         export(model, paths[name], model_info(model, None, 17, {**extra, "contract": contract}, "small"), (64, 128))
     return paths
+
+
+# The modules that take longest (pytest --durations, issue 31), first: with `-n N --dist loadfile` each
+# module goes whole to the next free worker in collection order, so the long ones start at once instead of
+# one of them being left for the end while the other workers idle.
+SLOW_FIRST = ("test_nn_train", "test_node", "test_node_parameters", "test_node_lifecycle", "test_node_sim_time",
+              "test_node_ego_motion", "test_node_providers", "test_package", "test_authors_import",
+              "test_authors_score", "test_evaluate", "test_plausibility", "test_sim", "test_segment")
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """Under pytest-xdist only, the SLOW_FIRST modules before the others (a stable sort: within a module and
+    among the rest, the order stays the file's)."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    rank = {name: index for index, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.stem, len(rank)))

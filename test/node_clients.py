@@ -21,8 +21,17 @@ def node_env(domain: int) -> dict[str, str]:
                 FASTRTPS_DEFAULT_PROFILES_FILE=str(REPO / "config" / "fastdds_large_messages.xml"))
 
 
-def random_domain() -> int:
-    return random.randint(1, 200)
+def _worker() -> tuple[int, int]:
+    """(this pytest-xdist worker's index, the number of workers); (0, 1) without xdist."""
+    name = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    return int(name.removeprefix("gw") or 0), max(int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")), 1)
+
+
+def random_domain(low: int = 1, high: int = 200) -> int:
+    """A random ROS domain in [low, high] that no other xdist worker draws (ids split by worker, modulo the
+    worker count), so two workers' nodes never share a domain."""
+    index, count = _worker()
+    return random.choice([d for d in range(low, high + 1) if d % count == index % count])
 
 
 def start(command: list[str], log: Path, domain: int) -> subprocess.Popen:

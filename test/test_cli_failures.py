@@ -176,9 +176,9 @@ def test_input_errors_of_nested_commands_name_the_whole_command(capsys):
 @pytest.fixture()
 def ros_env(monkeypatch):
     pytest.importorskip("rclpy")
-    import random
+    from . import node_clients as nc
 
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(random.randint(101, 200)))
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(nc.random_domain(101, 200)))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return dict(os.environ)
 

@@ -3,12 +3,13 @@ published from here, labelled clouds checked against FusionPipeline run here on 
 
 from __future__ import annotations
 
+import atexit
 import os
-import random
 import re
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from epmf_ros.ros.msgs.pointcloud import (
     unpack_rgb,
 )
 
+from . import node_clients as nc
 from . import ros_helpers as rh
 from .conftest import REPO
 
@@ -37,13 +39,22 @@ SEGMENTER = Path(sys.executable).parent / "segmenter"
 MS = 1_000_000
 
 
+_EXPORTED: list[Path] = []  # this process's one export (an xdist worker's own), copied for every later caller
+
+
 def export_small_model(out: Path) -> Path:
-    """`epmf export --init random --preset small`, in-process (the CLI entry point is the same function)."""
+    """`epmf export --init random --preset small`, in-process (the CLI entry point is the same function):
+    exported once a process (seed 0, so always the same network), then copied to `out`."""
     pytest.importorskip("torch")
     from epmf_ros.tools.cli import main as epmf
 
-    if epmf(["export", "--init", "random", "--preset", "small", "--out", str(out)]) != 0:
-        pytest.fail("epmf export failed")
+    if not _EXPORTED:
+        folder = Path(tempfile.mkdtemp(prefix="epmf-small-model-"))
+        atexit.register(shutil.rmtree, folder, ignore_errors=True)
+        if epmf(["export", "--init", "random", "--preset", "small", "--out", str(folder / "small.onnx")]) != 0:
+            pytest.fail("epmf export failed")
+        _EXPORTED.append(folder / "small.onnx")
+    shutil.copyfile(_EXPORTED[0], out)
     return out
 
 
@@ -142,7 +153,7 @@ def live(tmp_path_factory):
     rig = load_rig(rig_file)
     pipeline = FusionPipeline(rig, Engine(rig.model_path, rig.providers, rig.threads, len(rig.classes),
                                           prepare="cpu"))
-    domain = random.randint(1, 100)
+    domain = nc.random_domain(1, 100)
     log = folder / "segmenter.log"
     with pytest.MonkeyPatch.context() as patch:  # the environment is restored when the module is done
         patch.setenv("ROS_DOMAIN_ID", str(domain))
@@ -247,7 +258,7 @@ def test_a_bad_parameter_stops_the_node_with_one_line(tmp_path, override, words)
         pytest.skip(f"{SEGMENTER} not installed")
     (tmp_path / "m.onnx").write_bytes(b"")
     rig = rh.write_rig(tmp_path, "m.onnx", **override)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     result = subprocess.run([str(SEGMENTER), "--ros-args", "--params-file", str(rig)], capture_output=True,
                             text=True, env=env, timeout=60)
     assert result.returncode == 2
@@ -575,7 +586,7 @@ def test_start_up_failures_are_one_line(tmp_path, argv, words):
         pytest.skip(f"{SEGMENTER} not installed")
     (tmp_path / "broken.yaml").write_text("segmenter: {ros__parameters: [unclosed\n")
     argv = [arg.format(broken=tmp_path / "broken.yaml") for arg in argv]
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     result = subprocess.run([str(SEGMENTER), "--ros-args", *argv], capture_output=True, text=True, env=env,
                             timeout=60)
     assert result.returncode in (1, 2), result.stderr
@@ -588,7 +599,7 @@ def test_repeated_sigints_shut_the_node_down_quietly(live, tmp_path):
     import signal
 
     _, _, _, log = live
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(101, 200)))  # apart from the module's node
+    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(101, 200)))  # apart from the module's node
     out = tmp_path / "second.log"
     with open(out, "w") as handle:
         node = subprocess.Popen([str(SEGMENTER), "--ros-args", "--params-file", str(log.parent / "rig.yaml")],

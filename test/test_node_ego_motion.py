@@ -4,7 +4,6 @@ camera's T_cam_lidar the one at its image's stamp, exactly as the pipeline compu
 from __future__ import annotations
 
 import os
-import random
 import subprocess
 import time
 from dataclasses import replace
@@ -17,6 +16,7 @@ from epmf_ros.core.frame import Frame
 from epmf_ros.core.topics import EGO_POSE_TOPIC
 from epmf_ros.ros.msgs.pointcloud import from_pointcloud2, make_header
 
+from . import node_clients as nc
 from . import ros_helpers as rh
 from .conftest import REPO
 from .test_node import MS, SEGMENTER, Stamps, Tester, export_small_model, warm_up
@@ -44,7 +44,7 @@ def test_node_compensates_ego_motion_from_odometry(tmp_path):
     rig_file = rh.write_rig(tmp_path, model.name, **{"ego_motion.topic": EGO_POSE_TOPIC})
     rig = load_rig(rig_file)
     pipeline = FusionPipeline(rig, Engine(rig.model_path, rig.providers, rig.threads, len(rig.classes)))
-    domain = random.randint(101, 200)
+    domain = nc.random_domain(101, 200)
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
            "FASTRTPS_DEFAULT_PROFILES_FILE": str(REPO / "config" / "fastdds_large_messages.xml")}
     log = tmp_path / "segmenter.log"

@@ -4,7 +4,6 @@ stderr) and the node serves on the next one; `model.require_providers` refuses t
 from __future__ import annotations
 
 import os
-import random
 import subprocess
 import sys
 import time
@@ -12,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from . import node_clients as nc
 from . import ros_helpers as rh
 from .tiny_model import tiny_model
 
@@ -23,7 +23,7 @@ CUDA, CPU = "CUDAExecutionProvider", "CPUExecutionProvider"
 def env() -> dict:
     if not SEGMENTER.exists():
         pytest.skip(f"{SEGMENTER} not installed")
-    return dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    return dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
 def test_a_missing_provider_is_one_ros_log_warning_and_the_node_starts_on_the_next(tmp_path, env):

@@ -4,7 +4,6 @@ params file whose values ROS 2 cannot type stopped with the one line (exit 2) an
 from __future__ import annotations
 
 import os
-import random
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from . import node_clients as nc
 from .conftest import CONFIG, REPO
 
 SEGMENTER = Path(sys.executable).parent / "segmenter"
@@ -20,7 +20,7 @@ SEGMENTER = Path(sys.executable).parent / "segmenter"
 def segmenter(*argv: str) -> subprocess.CompletedProcess:
     if not SEGMENTER.exists():
         pytest.skip(f"{SEGMENTER} not installed")
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     return subprocess.run([str(SEGMENTER), *argv], capture_output=True, text=True, env=env, timeout=60, cwd=REPO)
 
 

@@ -10,21 +10,21 @@ import pytest
 from epmf_ros.core.engine import Engine
 from epmf_ros.tools.cli import main
 
+from . import nn_helpers
 from .conftest import CONFIG, REPO
-from .dataset_fixtures import write_kitti_sequence
 from .test_evaluate import tiny_model
 
 SHIPPED = REPO / "models" / "epmf_synthetic.onnx"
 
 
 @pytest.fixture
-def session_runs(monkeypatch) -> list[int]:
-    """Every call of an Engine's network, appended (as 1) while the test runs."""
-    runs: list[int] = []
+def session_runs(monkeypatch) -> list[bool]:
+    """Every call of an Engine's network while the test runs: whether its LiDAR input was all zeros."""
+    runs: list[bool] = []
     original = Engine._session_run
 
     def counted(self, feeds):
-        runs.append(1)
+        runs.append(not np.any(feeds["lidar"]))
         return original(self, feeds)
 
     monkeypatch.setattr(Engine, "_session_run", counted)
@@ -57,13 +57,15 @@ def test_the_library_engine_does_not_warm_up_unless_asked(session_runs):
 
 
 def test_eval_warms_up_only_with_the_flag(tmp_path, session_runs):
-    seq = write_kitti_sequence(tmp_path / "08", frames=1, points=2000)
-    model = tiny_model(tmp_path / "tiny.onnx")
-    bag = tmp_path / "bag"
-    assert main(["convert", "semantickitti", str(seq), "--out", str(bag), "--no-progress"]) == 0
-    common = ["eval", "--dataset", str(seq), "--rig", str(bag / "rig.yaml"), "--model", str(model), "--no-progress"]
-    assert main([*common, "--report", str(tmp_path / "plain")]) == 0
-    plain = len(session_runs)
-    assert plain >= 1
-    assert main([*common, "--report", str(tmp_path / "warm"), "--warmup"]) == 0
-    assert len(session_runs) - plain > plain  # the same frame's runs, and the warm-up's before them
+    from epmf_ros.core.rig import load_rig
+    from epmf_ros.evaluation.evaluate import StageTimes, build_predictors
+    from epmf_ros.evaluation.settings import Settings
+
+    root, rig = nn_helpers.write_folder(tmp_path / "data", frames=1), nn_helpers.write_rig(tmp_path / "rig.yaml")
+    model = str(tiny_model(tmp_path / "tiny.onnx"))
+    build_predictors(Settings(rig=str(rig), models=(model,)), load_rig(rig), StageTimes())  # as eval's default
+    assert session_runs == []
+    assert main(["eval", "--dataset", str(root), "--rig", str(rig), "--model", model, "--no-progress",
+                 "--report", str(tmp_path / "warm"), "--warmup"]) == 0
+    warm_up = [zero for zero in session_runs if zero]  # the warm-up's inputs are zeros, a frame's are not
+    assert 1 <= len(warm_up) < len(session_runs)
