@@ -11,6 +11,22 @@ import pytest
 
 from epmf_ros.core.profiles import PROFILES
 
+
+def _pin_xdist_worker() -> None:
+    """Under pytest-xdist, each worker (and the nodes and tools it starts) on a core of its own, before torch or
+    ONNX Runtime size their thread pools from the affinity mask (base.system.available_cores): N workers
+    each with a pool the size of the machine oversubscribe it N times, and torch's spinning threads then run
+    the training tests tens of times slower."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if not worker or not hasattr(os, "sched_setaffinity"):
+        return
+    cores = sorted(os.sched_getaffinity(0))
+    if len(cores) > 1:
+        os.sched_setaffinity(0, {cores[int(worker.removeprefix("gw") or 0) % len(cores)]})
+
+
+_pin_xdist_worker()
+
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
 # EPMF_REALDATA: the frames from elsewhere (a git worktree has no ../shared beside it)
