@@ -17,8 +17,8 @@ $(STAMP): $(BIN)/python requirements/runtime.txt requirements/training.txt requi
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	touch $@
 
-# The suite on every core, up to 4 (pytest-xdist; TEST_WORKERS=1 runs it in one process): a test module's tests
-# stay on one worker (--dist loadfile), so a module's started node or exported model is made once.
+# The suite on every core, up to 4 (pytest-xdist; TEST_WORKERS=1 runs it in one process): a test module's
+# tests stay on one worker (--dist loadfile), so a module's started node or exported model is made once.
 TEST_WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 4 ] && n=4; echo $$n)
 
 test: $(STAMP)

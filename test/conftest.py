@@ -13,8 +13,8 @@ from epmf_ros.core.profiles import PROFILES
 
 
 def _pin_xdist_worker() -> None:
-    """Under pytest-xdist, each worker (and the nodes and tools it starts) on a core of its own, before torch or
-    ONNX Runtime size their thread pools from the affinity mask (base.system.available_cores): N workers
+    """Under pytest-xdist, each worker (and the nodes and tools it starts) on a core of its own, before torch
+    or ONNX Runtime size their thread pools from the affinity mask (base.system.available_cores): N workers
     each with a pool the size of the machine oversubscribe it N times, and torch's spinning threads then run
     the training tests tens of times slower."""
     worker = os.environ.get("PYTEST_XDIST_WORKER")
@@ -72,9 +72,10 @@ def small_nuscenes_models(tmp_path_factory):
 # The modules that take longest (pytest --durations, issue 31), first: with `-n N --dist loadfile` each
 # module goes whole to the next free worker in collection order, so the long ones start at once instead of
 # one of them being left for the end while the other workers idle.
-SLOW_FIRST = ("test_nn_train", "test_node", "test_node_parameters", "test_node_lifecycle", "test_node_sim_time",
-              "test_node_ego_motion", "test_node_providers", "test_package", "test_authors_import",
-              "test_authors_score", "test_evaluate", "test_plausibility", "test_sim", "test_segment")
+SLOW_FIRST = ("test_nn_train", "test_node", "test_node_parameters", "test_node_lifecycle",
+              "test_node_sim_time", "test_node_ego_motion", "test_node_providers", "test_package",
+              "test_authors_import", "test_authors_score", "test_evaluate", "test_plausibility", "test_sim",
+              "test_segment")
 
 
 def pytest_collection_modifyitems(config, items) -> None:

@@ -51,9 +51,10 @@ def export_small_model(out: Path) -> Path:
     if not _EXPORTED:
         folder = Path(tempfile.mkdtemp(prefix="epmf-small-model-"))
         atexit.register(shutil.rmtree, folder, ignore_errors=True)
-        if epmf(["export", "--init", "random", "--preset", "small", "--out", str(folder / "small.onnx")]) != 0:
+        exported = folder / "small.onnx"
+        if epmf(["export", "--init", "random", "--preset", "small", "--out", str(exported)]) != 0:
             pytest.fail("epmf export failed")
-        _EXPORTED.append(folder / "small.onnx")
+        _EXPORTED.append(exported)
     shutil.copyfile(_EXPORTED[0], out)
     return out
 
@@ -258,7 +259,8 @@ def test_a_bad_parameter_stops_the_node_with_one_line(tmp_path, override, words)
         pytest.skip(f"{SEGMENTER} not installed")
     (tmp_path / "m.onnx").write_bytes(b"")
     rig = rh.write_rig(tmp_path, "m.onnx", **override)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     result = subprocess.run([str(SEGMENTER), "--ros-args", "--params-file", str(rig)], capture_output=True,
                             text=True, env=env, timeout=60)
     assert result.returncode == 2
@@ -586,7 +588,8 @@ def test_start_up_failures_are_one_line(tmp_path, argv, words):
         pytest.skip(f"{SEGMENTER} not installed")
     (tmp_path / "broken.yaml").write_text("segmenter: {ros__parameters: [unclosed\n")
     argv = [arg.format(broken=tmp_path / "broken.yaml") for arg in argv]
-    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     result = subprocess.run([str(SEGMENTER), "--ros-args", *argv], capture_output=True, text=True, env=env,
                             timeout=60)
     assert result.returncode in (1, 2), result.stderr

@@ -23,7 +23,8 @@ CUDA, CPU = "CUDAExecutionProvider", "CPUExecutionProvider"
 def env() -> dict:
     if not SEGMENTER.exists():
         pytest.skip(f"{SEGMENTER} not installed")
-    return dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    return dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)),
+                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
 def test_a_missing_provider_is_one_ros_log_warning_and_the_node_starts_on_the_next(tmp_path, env):

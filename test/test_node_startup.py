@@ -20,7 +20,8 @@ SEGMENTER = Path(sys.executable).parent / "segmenter"
 def segmenter(*argv: str) -> subprocess.CompletedProcess:
     if not SEGMENTER.exists():
         pytest.skip(f"{SEGMENTER} not installed")
-    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     return subprocess.run([str(SEGMENTER), *argv], capture_output=True, text=True, env=env, timeout=60, cwd=REPO)
 
 

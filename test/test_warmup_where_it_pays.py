@@ -1,5 +1,5 @@
-"""Warm-up only where it pays (issue 31): the node and `epmf bench engine` run every fixed camera shape once at
-start; `epmf segment`, `epmf eval` and the library's `Engine(path)` do not, unless asked (`--warmup`,
+"""Warm-up only where it pays (issue 31): the node and `epmf bench engine` run every fixed camera shape once
+at start; `epmf segment`, `epmf eval` and the library's `Engine(path)` do not, unless asked (`--warmup`,
 `warmup=True`). The runs are counted at the session, so a batched and an unbatched model count alike."""
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ def _kitti_scan(realdata, tmp_path) -> tuple[str, ...]:
     frame = realdata / "kitti_000008"
     np.fromfile(frame / "velodyne.bin", dtype=np.float32).tofile(tmp_path / "scan.bin")
     return ("segment", "--rig", str(CONFIG / "kitti.yaml"), "--model", str(SHIPPED),
-            "--points", str(tmp_path / "scan.bin"), "--image", f"image_2={frame / 'image_2.png'}", "--no-progress")
+            "--points", str(tmp_path / "scan.bin"), "--image", f"image_2={frame / 'image_2.png'}",
+            "--no-progress")
 
 
 def test_segment_of_one_kitti_frame_runs_the_network_once(realdata, tmp_path, session_runs):
@@ -61,9 +62,11 @@ def test_eval_warms_up_only_with_the_flag(tmp_path, session_runs):
     from epmf_ros.evaluation.evaluate import StageTimes, build_predictors
     from epmf_ros.evaluation.settings import Settings
 
-    root, rig = nn_helpers.write_folder(tmp_path / "data", frames=1), nn_helpers.write_rig(tmp_path / "rig.yaml")
+    root = nn_helpers.write_folder(tmp_path / "data", frames=1)
+    rig = nn_helpers.write_rig(tmp_path / "rig.yaml")
     model = str(tiny_model(tmp_path / "tiny.onnx"))
-    build_predictors(Settings(rig=str(rig), models=(model,)), load_rig(rig), StageTimes())  # as eval's default
+    # eval's default settings: the engines are built, and nothing runs before the first frame
+    build_predictors(Settings(rig=str(rig), models=(model,)), load_rig(rig), StageTimes())
     assert session_runs == []
     assert main(["eval", "--dataset", str(root), "--rig", str(rig), "--model", model, "--no-progress",
                  "--report", str(tmp_path / "warm"), "--warmup"]) == 0
