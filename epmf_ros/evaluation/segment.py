@@ -71,8 +71,9 @@ def register(subparsers) -> None:
                         help="with a nuScenes dataroot: a scene to label; repeatable (default: every scene)")
     parser.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
     parser.add_argument("--warmup", action="store_true",
-                        help="run the model once at each fixed camera shape before the first frame (what the "
-                             "node does; pays on a GPU or TensorRT, on a CPU it is one more inference per shape)")
+                        help="run the model once at each fixed camera shape before the first frame (as the "
+                             "node does; it pays on a GPU or TensorRT, on a CPU it is one more inference "
+                             "per shape)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
 
