@@ -78,6 +78,10 @@ def register(subparsers) -> None:
                         help="print the time per stage: read (bag decoding, sync, frame assembly, label mapping), "
                              "preprocess (projection, CAC, feature images, merge), inference "
                              "(ONNX Runtime), metrics, save")
+    parser.add_argument("--warmup", action="store_true",
+                        help="run the model once at each fixed camera shape before the first frame (as the "
+                             "node does; it pays on a GPU or TensorRT, on a CPU it is one more inference "
+                             "per shape)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     from epmf_ros.evaluation.ray_runner import add_arguments
 
@@ -122,7 +126,7 @@ def run(args) -> int:
         rig=args.rig, models=tuple(models), predictions_topic=args.predictions_topic, gt_topic=args.gt_topic,
         label_map=args.label_map, edges=validate_edges(args.bins), max_frames=args.max_frames,
         save_dir=args.save_predictions, protocol=args.protocol, per_frame=args.per_frame, version=args.version,
-        scenes=tuple(args.scene), calibration=args.calibration,
+        scenes=tuple(args.scene), calibration=args.calibration, warmup=args.warmup,
     )
     infos = {path: load_engine(path, rig, 1, warmup=False).info for path in models}  # read, not run
     classes = common_classes(infos, rig)  # the models' class set: names in the report

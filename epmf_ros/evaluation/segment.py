@@ -68,6 +68,10 @@ def register(subparsers) -> None:
     parser.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
     parser.add_argument("--calibration", choices=CALIBRATIONS, default="dataset",
                         help="with --dataset: the dataset's calibration (calib.txt; default), or the rig's")
+    parser.add_argument("--warmup", action="store_true",
+                        help="run the model once at each fixed camera shape before the first frame (as the "
+                             "node does; it pays on a GPU or TensorRT, on a CPU it is one more inference "
+                             "per shape)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     from epmf_ros.evaluation.ray_runner import add_arguments
 
@@ -188,7 +192,7 @@ def run(args) -> int:
         raise InputError("--ray labels a --dataset or a --bag (one scan is one frame)")
     rig = load_rig(args.rig)
     scan = scan_frame(args, rig) if args.points else None  # a bad file or image is refused before the model
-    engine = load_engine(model_path(args, rig), rig, None, warmup=ray is None)  # Ray: the workers run it
+    engine = load_engine(model_path(args, rig), rig, None, args.warmup and ray is None)  # Ray: the workers
     pipeline = FusionPipeline(rig, engine)  # refuses a rig whose cameras the model's contract does not name
     for line in model_rig_warnings(rig, engine.info):
         warn(f"epmf segment: warning: {line}")

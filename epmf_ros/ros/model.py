@@ -28,7 +28,8 @@ def load_model(rig: Rig, logger: Any) -> tuple[Engine, FusionPipeline]:
     engine = Engine(rig.model_path, rig.providers, rig.threads,
                     expected_classes=len(rig.classes) if rig.classes_given else None,
                     provider_options=rig.provider_options, require_providers=rig.require_providers,
-                    prepare=rig.prepare, logger=logger, input_shapes=rig_input_shapes(rig, logger))
+                    prepare=rig.prepare, logger=logger, input_shapes=rig_input_shapes(rig, logger),
+                    warmup=True)  # every camera shape run once here: TensorRT builds before the first frame
     pipeline = FusionPipeline(rig, engine)
     for line in model_rig_warnings(rig, engine.info):  # a model made for another rig: say so at configure
         logger.warning(line)
