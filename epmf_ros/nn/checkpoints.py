@@ -18,14 +18,16 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import nn
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.nn.presets import NetConfig
-from epmf_ros.nn.train_config import TrainConfig
+
+if TYPE_CHECKING:  # PyYAML, which the config reads, is no need of a checkpoint reader (the bare GPU bench)
+    from epmf_ros.nn.train_config import TrainConfig
 
 
 @dataclass
