@@ -77,7 +77,7 @@ def test_relative_paths_are_taken_from_where_they_were_given(tmp_path):
     assert result.returncode == 2, result.stderr
     (line,) = result.stderr.strip().splitlines()
     missing = REPO / "models" / "no_such_model.onnx"
-    assert line == f"segmenter: error: -p model.path: model.path: {missing}: model file not found", line
+    assert line == f"segmenter: error: -p model.path: model.path: file not found: {missing}", line
     result = segmenter("--ros-args", "--params-file", str(CONFIG / "synthetic.yaml"), "--params-file", str(over),
                        "-p", "model.path:=models")
     assert result.stderr.strip().endswith(f"{REPO / 'models'}: is a folder, not a model file"), result.stderr

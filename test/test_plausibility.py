@@ -67,6 +67,7 @@ def test_an_inverted_extrinsic_is_named_with_the_inverse_suggested(tmp_path, cap
     assert "epmf overlay: warning: camera front: only" in err and "inverse of its T_cam_lidar puts" in err
     assert "camera left" not in err  # its extrinsic is right
     args[2] = str(overlay_rig(tmp_path, T.ravel()))
+    args[-1] = str(tmp_path / "o2")  # overlay refuses a folder that holds the first run's pictures
     assert epmf(args) == 0
     assert "warning" not in capsys.readouterr().err
 

@@ -19,8 +19,7 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParameters
 from rclpy.parameter import Parameter
 
 from epmf_ros.base.errors import InputError
-from epmf_ros.base.input_files import existing_file
-from epmf_ros.core.rig import NODE_NAME, Rig, parameter_specs, rig_from_parameters
+from epmf_ros.core.rig import NODE_NAME, Rig, check_model_file, parameter_specs, rig_from_parameters
 from epmf_ros.core.rig_params import Kind, ParamSpec, ParamValues, is_ros_own
 
 PARAMETER_TYPES = {
@@ -134,14 +133,11 @@ def node_rig(node: Any, params_file: Path | None, paths: tuple = ()) -> Rig:
     table. model.path is declared resolved, so that a dump of the parameters starts the node anywhere.
     `paths` (startup.GivenPath): file names resolved where they were given, a missing model named there."""
     given = given_parameters(node)
-    for given_path in paths:
-        if given.get(given_path.key) and not Path(str(given[given_path.key])).is_absolute():
+    for given_path in paths:  # a value set since the start (`ros2 param set` while unconfigured) is its own
+        if str(given.get(given_path.key)) == given_path.text and not Path(given_path.text).is_absolute():
             given[given_path.key] = str(given_path.path)
-        if given_path.key == "model.path":
-            try:
-                existing_file(given_path.path, "model file")
-            except InputError as error:
-                raise InputError(f"{given_path.source}: model.path: {error}") from None
+            if given_path.key == "model.path":
+                check_model_file(given_path.path, given_path.source)
     base_dir = params_file.parent if params_file else None  # model.path is relative to the rig file
     source = str(params_file) if params_file else f"{NODE_NAME} parameters"
     rig = rig_from_parameters(given, base_dir=base_dir, source=source, require_model=True)

@@ -192,6 +192,7 @@ class GivenPath(NamedTuple):
     key: str
     path: Path  # resolved
     source: str  # the params file that gave it, or "-p KEY"
+    text: str  # as written there
 
 
 def given_paths(argv: list[str]) -> list[GivenPath]:
@@ -211,9 +212,10 @@ def given_paths(argv: list[str]) -> list[GivenPath]:
                 values = flatten((section or {}).get("ros__parameters") or {}) if isinstance(section, dict) else {}
                 for key in PATH_KEYS:
                     if values.get(key):
-                        found[key] = GivenPath(key, (path.parent / str(values[key])).resolve(), str(path))
+                        found[key] = GivenPath(key, (path.parent / str(values[key])).resolve(), str(path),
+                                               str(values[key]))
     for flag, value in zip(ros_args, ros_args[1:], strict=False):
         key, sep, text = value.partition(":=")
         if flag in ("-p", "--param") and sep and key in PATH_KEYS and text:
-            found[key] = GivenPath(key, (Path.cwd() / text).resolve(), f"-p {key}")
+            found[key] = GivenPath(key, (Path.cwd() / text).resolve(), f"-p {key}", text)
     return list(found.values())

@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 
 from epmf_ros.base.errors import InputError
-from epmf_ros.base.input_files import existing_file
 from epmf_ros.base.system import available_cores
 from epmf_ros.core.bench_frames import random_frame
 from epmf_ros.core.engine import Engine
@@ -93,13 +92,15 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
         raise InputError(f"--frames must be at least 1, got {frames}")
     rig = load_rig(rig_path)
     threads = rig.threads if threads is None else threads
-    existing_file(model, "model file")  # a missing one is the one line, before any other
-    if progress:  # a session, engines and every camera shape's first run: seconds to minutes, said first
-        print(f"building the engine for {model} (every camera shape run once)", file=sys.stderr, flush=True)
+    started = time.perf_counter()
     engine = Engine(model, providers=rig.providers, threads=threads,
                     expected_classes=len(rig.classes) if rig.classes_given else None,
                     provider_options=rig.provider_options, require_providers=rig.require_providers,
-                    input_shapes=rig_input_shapes(rig), prepare=rig.prepare, warmup=True)
+                    input_shapes=rig_input_shapes(rig), prepare=rig.prepare)
+    if progress:  # the model and its providers are good; every camera shape's first run can take minutes
+        print(f"building the engine for {model} (every camera shape run once)", file=sys.stderr, flush=True)
+    engine.warm_up()
+    engine_start = time.perf_counter() - started
     pipeline = FusionPipeline(rig, engine)
     eager_run = None
     if eager and importlib.util.find_spec("torch") is not None:
@@ -113,7 +114,7 @@ def measure(model: Path, rig_path: Path, frames: int, threads: int | None, eager
         "frames": frames, "crops": sorted(crops), "threads": threads or available_cores(),
         "providers": engine.providers, "provider_options": engine.choice.describe(),
         # Session made, engines built or loaded from the cache, every fixed camera shape run once.
-        "engine_start_s": round(engine.start_seconds, 3), "warmup_shapes": engine.shapes,
+        "engine_start_s": round(engine_start, 3), "warmup_shapes": engine.shapes,
         **{stage: _percentiles(times[stage]) for stage in STAGES},
         "eager_inference": None, "eager_over_ort": None,
         # Timings on a shared machine mean little without it.

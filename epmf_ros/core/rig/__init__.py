@@ -13,7 +13,7 @@ from here.
 from epmf_ros.core.rig.calibration import check_rigid
 from epmf_ros.core.rig.live import with_live_values
 from epmf_ros.core.rig.model import Camera, Rig, SyncSettings
-from epmf_ros.core.rig.parse import rig_from_parameters
+from epmf_ros.core.rig.parse import check_model_file, rig_from_parameters
 from epmf_ros.core.rig.yaml_file import flatten, load_rig, rig_document
 from epmf_ros.core.rig_params import (
     CAMERA_PARAMETERS,
@@ -29,6 +29,7 @@ from epmf_ros.core.rig_params import (
 
 __all__ = [
     "CAMERA_PARAMETERS", "KITTI_LIDAR_MEAN", "KITTI_LIDAR_STD", "MAX_IMAGE_PIXELS", "NODE_NAME",
-    "RIG_PARAMETERS", "Camera", "ParamSpec", "Rig", "SyncSettings", "check_rigid", "flatten", "is_ros_own",
+    "RIG_PARAMETERS", "Camera", "ParamSpec", "Rig", "SyncSettings", "check_model_file", "check_rigid", "flatten",
+    "is_ros_own",
     "load_rig", "parameter_specs", "rig_document", "rig_from_parameters", "with_live_values",
 ]

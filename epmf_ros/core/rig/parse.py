@@ -118,11 +118,17 @@ def _model_path(get: ParamValues, base_dir: Path | None, require_model: bool) ->
             raise InputError(f"{get.source}: model.path: no model given")
         return None
     path = Path(model) if Path(model).is_absolute() or base_dir is None else (base_dir / model).resolve()
-    if require_model and path.is_dir():
-        raise InputError(f"{get.source}: model.path: {path}: is a folder, not a model file")
-    if require_model and not path.is_file():
-        raise InputError(f"{get.source}: model.path: file not found: {path}{_relative_hint(model, base_dir)}")
+    if require_model:
+        check_model_file(path, get.source, _relative_hint(model, base_dir))
     return path
+
+
+def check_model_file(path: Path, source: str, hint: str = "") -> None:
+    """An InputError naming `source` (the file or `-p` that gave model.path) unless `path` is a file."""
+    if path.is_dir():
+        raise InputError(f"{source}: model.path: {path}: is a folder, not a model file")
+    if not path.is_file():
+        raise InputError(f"{source}: model.path: file not found: {path}{hint}")
 
 
 def _relative_hint(model: str, base_dir: Path | None) -> str:
