@@ -29,7 +29,8 @@ class CameraCanvases:
         return array, False
 
     def lidar(self, channels: int, height: int, width: int, targets: np.ndarray) -> np.ndarray:
-        """A zeroed channels x height x width canvas that the caller fills at the flat pixels `targets` only."""
+        """A zeroed channels x height x width canvas that the caller fills at the flat pixels `targets`
+        only."""
         array, reused = self._take("lidar", (channels, height, width))
         if reused and self._lidar_written is not None:
             array.reshape(channels, -1)[:, self._lidar_written] = 0.0

@@ -1,4 +1,5 @@
-"""Points drawn on an image: the core of `epmf overlay` and of the node's label overlay (no ROS, no OpenCV)."""
+"""Points drawn on an image: the core of `epmf overlay` and of the node's label overlay (no ROS, no
+OpenCV)."""
 
 from __future__ import annotations
 

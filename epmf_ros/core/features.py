@@ -61,8 +61,11 @@ def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None =
     the origin of `xyz` (the camera).
     """
     pixel = flat_pixel(view.rows, view.cols, view.window.width)
-    # The range of every point of the view orders the nearest; the last in cloud order needs the winners' only.
-    rng = None if winner == "last" else np.sqrt(squared_norm(_ranged(points, view.index, xyz, depth_from_xyz)))
+    # The range of every point of the view orders the nearest; the last in cloud order needs the
+    # winners' only.
+    rng = None
+    if winner != "last":
+        rng = np.sqrt(squared_norm(_ranged(points, view.index, xyz, depth_from_xyz)))
     order, sorted_pixel = _pixel_order(pixel, rng, winner, view.window.height * view.window.width)
     first = np.empty(len(order), dtype=bool)
     first[:1] = True
@@ -78,13 +81,23 @@ def lidar_image(points: np.ndarray, view: ViewGeometry, xyz: np.ndarray | None =
         values[:, 1 + c] = pts[:, c] if xyz is None else xyz[:, c][won]
     values[:, 4] = pts[:, 3]
     if rng is None:
-        values[:, 0] = np.sqrt(squared_norm(values[:, 1:4] if xyz is None or depth_from_xyz else pts[:, :3]))
+        ranged = values[:, 1:4] if xyz is None or depth_from_xyz else pts[:, :3]
+        values[:, 0] = np.sqrt(squared_norm(ranged))
     else:
         values[:, 0] = rng[won]
-    return LidarImage(view.window.height, view.window.width, sorted_pixel.take(shown), values, pixel, is_winner)
+    return LidarImage(
+        view.window.height,
+        view.window.width,
+        sorted_pixel.take(shown),
+        values,
+        pixel,
+        is_winner,
+    )
 
 
-def _ranged(points: np.ndarray, index: np.ndarray, xyz: np.ndarray | None, depth_from_xyz: bool) -> np.ndarray:
+def _ranged(
+    points: np.ndarray, index: np.ndarray, xyz: np.ndarray | None, depth_from_xyz: bool
+) -> np.ndarray:
     """The x, y, z the range of the points `index` is measured on: `xyz` (theirs) with depth_from_xyz, else
     the points' own."""
     return xyz if xyz is not None and depth_from_xyz else points.take(index, axis=0)[:, :3]

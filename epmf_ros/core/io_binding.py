@@ -30,7 +30,8 @@ class BoundRunner:
         key = (name, array.shape)
         value = self.buffers.pop(key, None)
         if value is None:
-            value = ort.OrtValue.ortvalue_from_shape_and_type(array.shape, array.dtype, self.device, self.device_id)
+            value = ort.OrtValue.ortvalue_from_shape_and_type(
+                array.shape, array.dtype, self.device, self.device_id)
         self.buffers[key] = value  # most recently used last
         while len(self.buffers) > KEPT_BUFFERS:
             self.buffers.popitem(last=False)

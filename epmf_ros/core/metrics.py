@@ -25,7 +25,8 @@ DEFAULT_EDGES: tuple[float, ...] = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0)
 
 
 def validate_edges(edges: tuple[float, ...] | list[float]) -> tuple[float, ...]:
-    """Lower bin edges: start at 0 (every range falls in a bin) and strictly increase; the last bin is open."""
+    """Lower bin edges: start at 0 (every range falls in a bin) and strictly increase; the last bin is
+    open."""
     edges = tuple(float(e) for e in edges)
     if not edges or edges[0] != 0.0:
         raise InputError(f"distance bin edges must start at 0, got {list(edges)}")
@@ -42,7 +43,8 @@ def bin_bounds(edges: tuple[float, ...]) -> list[tuple[float, float | None]]:
 def _check_labels(labels: np.ndarray, n_classes: int, what: str) -> np.ndarray:
     labels = np.asarray(labels).reshape(-1)
     if labels.size and (labels.min() < 0 or labels.max() >= n_classes):
-        raise InputError(f"{what} labels must be training ids in [0, {n_classes}), got {labels.min()}..{labels.max()}")
+        raise InputError(f"{what} labels must be training ids in [0, {n_classes}), "
+                         f"got {labels.min()}..{labels.max()}")
     return labels.astype(np.int64, copy=False)
 
 
@@ -60,7 +62,8 @@ def binned_confusion(
     gt = _check_labels(gt, n_classes, "ground-truth")
     range_m = np.asarray(range_m, dtype=np.float64).reshape(-1)
     if not pred.size == gt.size == range_m.size:
-        raise InputError(f"pred, gt and range_m must be index-aligned, got {pred.size}, {gt.size}, {range_m.size}")
+        raise InputError("pred, gt and range_m must be index-aligned, "
+                         f"got {pred.size}, {gt.size}, {range_m.size}")
     n_bins = len(edges)
     keep = (gt != 0) & np.isfinite(range_m)
     bins = np.searchsorted(np.asarray(edges), range_m[keep], side="right") - 1
@@ -95,7 +98,8 @@ def mean_iou(confusion: np.ndarray) -> float:
 
 SCORES = ("ours", "authors")
 SCORE_DEFINITIONS = {
-    "ours": "ground truth 0 ignored, a prediction of 0 a miss; mIoU over the classes present in the ground truth",
+    "ours": "ground truth 0 ignored, a prediction of 0 a miss; "
+            "mIoU over the classes present in the ground truth",
     "authors": "the EPMF authors' metric: ground truth 0 and predictions of 0 both dropped; mIoU over every "
                "class 1..C-1, an absent class counting 0",
 }

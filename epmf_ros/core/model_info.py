@@ -94,9 +94,10 @@ class InputContract:
     - image_scaling: `imagenet` standardises RGB / 255 with ModelInfo.image_mean/std; `unit` feeds RGB / 255
       (black outside the image).
     - depth_origin: d is the range from the LiDAR, or (`camera`, with camera-frame features) from the camera.
-    - keep: `image` keeps points that project into the image (rows above it up to the rig's crop.extend_above);
-      `sector` keeps camera depth > min_depth and |horizontal angle| <= the camera's half_angle, inside the
-      image or not; `kitti` keeps LiDAR x > min_lidar_x and 0 < u < W, 0 < v < H strictly.
+    - keep: `image` keeps points that project into the image (rows above it up to the rig's
+      crop.extend_above); `sector` keeps camera depth > min_depth and |horizontal angle| <= the camera's
+      half_angle, inside the image or not; `kitti` keeps LiDAR x > min_lidar_x and 0 < u < W, 0 < v < H
+      strictly.
     - canvas: `cac` is the CAC window over the points, padded centred to pad_multiple and clamped into the
       image; `points` is the points' bounding box padded at the bottom (rows) and floor(p / 2) on the left
       (columns), never clamped, with image content only inside the box; `image` is the whole image padded
@@ -126,7 +127,8 @@ class InputContract:
         for name, closed_set in CLOSED_SETS.items():
             allowed = get_args(closed_set)
             if getattr(self, name) not in allowed:
-                raise ValueError(f"contract {name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
+                raise ValueError(f"contract {name}: {getattr(self, name)!r} "
+                                 f"is not one of {', '.join(allowed)}")
         if self.pad_multiple < 0:
             raise ValueError(f"contract pad_multiple: {self.pad_multiple} is negative")
         names = [camera.name for camera in self.cameras]
@@ -134,7 +136,8 @@ class InputContract:
             raise ValueError("contract cameras: names repeat")
         for camera in self.cameras:
             if len(camera.resize) != 2 or not all(0 < s <= 8 for s in camera.resize):
-                raise ValueError(f"contract camera {camera.name}: resize {camera.resize} is not two scales in (0, 8]")
+                raise ValueError(f"contract camera {camera.name}: resize {camera.resize} "
+                                 "is not two scales in (0, 8]")
         if self.keep == "sector":
             missing = [camera.name for camera in self.cameras if camera.half_angle is None]
             if not self.cameras or missing:
@@ -205,8 +208,8 @@ class ModelInfo:
             raise ValueError("metadata is not a JSON object")
         if values.get("format") not in READABLE_FORMATS:
             raise ValueError(f"metadata format {values.get('format')!r}, expected one of "
-                             f"{', '.join(map(str, READABLE_FORMATS))}: re-export the model with this version's "
-                             "`epmf export`")
+                             f"{', '.join(map(str, READABLE_FORMATS))}: "
+                             "re-export the model with this version's `epmf export`")
         values["contract"] = InputContract.from_dict(values.get("contract") or {})
         values["feature_frame"] = FeatureFrame(values.get("feature_frame", FeatureFrame.LIDAR))
         tuples = ("classes", "lidar_mean", "lidar_std", "image_mean", "image_std", "lidar_channels",
@@ -219,10 +222,13 @@ class ModelInfo:
         info = cls(**values)
         if len(info.palette) != len(info.classes):
             raise ValueError(f"{len(info.classes)} classes but {len(info.palette)} palette colours")
-        if len(info.lidar_mean) != len(info.lidar_channels) or len(info.lidar_std) != len(info.lidar_channels):
+        channels = len(info.lidar_channels)
+        if len(info.lidar_mean) != channels or len(info.lidar_std) != channels:
             raise ValueError("LiDAR normalisation does not have one mean and std per channel")
-        if info.contract.image_scaling == "unit" and (any(info.image_mean) or any(v != 1 for v in info.image_std)):
+        standardised = any(info.image_mean) or any(v != 1 for v in info.image_std)
+        if info.contract.image_scaling == "unit" and standardised:
             raise ValueError("contract image_scaling 'unit' but image_mean/std are not 0 and 1")
         if info.contract.depth_origin == "camera" and info.feature_frame != FeatureFrame.CAMERA:
-            raise ValueError("contract depth_origin 'camera' needs camera-frame features (feature_frame camera)")
+            raise ValueError("contract depth_origin 'camera' needs camera-frame features "
+                             "(feature_frame camera)")
         return info

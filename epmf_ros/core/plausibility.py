@@ -37,19 +37,20 @@ def check_point_file(path: Path, raw: np.ndarray, columns: int, layout: str | No
     points = raw.reshape(-1, columns)
     if columns == 4 and raw.size % 5 == 0 and looks_like_ring(raw.reshape(-1, 5)[:, 4]):
         raise InputError(f"{path}: read as 4 float32 columns, but every 5th value is a small whole number "
-                         f"(a ring index, as nuScenes stores x, y, z, intensity, ring): {_remedy(5, 4, layout)}")
+                         "(a ring index, as nuScenes stores x, y, z, intensity, ring): "
+                         f"{_remedy(5, 4, layout)}")
     with np.errstate(invalid="ignore"):  # NaN rows (an organised cloud's lost returns) are not "far"
         far = (np.abs(points[:, :3]) > PLAUSIBLE_RANGE_M).any(axis=1)
     if far.mean() > 0.1:
         fix = "not this layout (--point-columns)?" if layout is None else f"not a {layout} scan?"
-        raise InputError(f"{path}: {far.mean():.0%} of the points read as {columns} float32 columns lie beyond "
-                         f"{PLAUSIBLE_RANGE_M:.0f} m: {fix}")
+        raise InputError(f"{path}: {far.mean():.0%} of the points read as {columns} float32 columns "
+                         f"lie beyond {PLAUSIBLE_RANGE_M:.0f} m: {fix}")
     return points
 
 
 def _size_hint(size: int, columns: int, layout: str | None) -> str:
-    """Why a file is not whole rows: cut short first (a copy that broke off), then another column count, which a
-    size that divides into other rows may be by chance alone."""
+    """Why a file is not whole rows: cut short first (a copy that broke off), then another column count,
+    which a size that divides into other rows may be by chance alone."""
     if size == 0:
         return ""
     other = _other_columns(size, columns)
@@ -57,7 +58,8 @@ def _size_hint(size: int, columns: int, layout: str | None) -> str:
         return " (truncated?)"
     if layout is None:
         return f" (truncated, or {other} values per point: then pass --point-columns {other})"
-    return f" (truncated, or a scan of another layout: it divides into rows of {other}, a {layout} scan has {columns})"
+    return (f" (truncated, or a scan of another layout: it divides into rows of {other}, "
+            f"a {layout} scan has {columns})")
 
 
 def _remedy(other: int, columns: int, layout: str | None) -> str:
@@ -80,7 +82,9 @@ def _other_columns(size: int, columns: int) -> int | None:
     return next((c for c in (4, 5, 6) if c != columns and size % c == 0), None)
 
 
-def view_share(points: np.ndarray, view: CameraView, T_cam_lidar: np.ndarray, min_depth: float = 0.1) -> float:
+def view_share(
+    points: np.ndarray, view: CameraView, T_cam_lidar: np.ndarray, min_depth: float = 0.1
+) -> float:
     """The share of the points that land in the camera's image through T_cam_lidar (Eq. 1)."""
     intrinsics = view.intrinsics
     projection = project_points(points[:, :3], T_cam_lidar, intrinsics, view.rectified, min_depth)
@@ -109,8 +113,9 @@ def intensity_warning(intensity: np.ndarray, mean: float, std: float, source: st
     typical = float(np.percentile(finite, 95))
     if abs(typical - mean) <= INTENSITY_SIGMAS * std:
         return None
-    return (f"{source}: intensities reach {typical:.3g} (95th percentile) but the model normalises intensity with "
-            f"mean {mean:.3g}, std {std:.3g}: scale the driver's intensity to the model's range (see README)")
+    return (f"{source}: intensities reach {typical:.3g} (95th percentile) but the model normalises "
+            f"intensity with mean {mean:.3g}, std {std:.3g}: "
+            "scale the driver's intensity to the model's range (see README)")
 
 
 # The rig's stated LiDAR statistics are another sensor's than the model's when a channel's mean lies this
@@ -128,25 +133,31 @@ def model_rig_warnings(rig: Rig, info: ModelInfo) -> list[str]:
     pipeline does not build. The node, `epmf overlay --model` and `epmf segment` call it at start-up."""
     if rig.classes_given and tuple(rig.classes) != tuple(info.classes):
         raise InputError(f"{rig.source}: classes: the rig names {len(rig.classes)} classes, the model has "
-                         f"{len(info.classes)} ({', '.join(info.classes[:4])}, ...): a model for another label set")
+                         f"{len(info.classes)} ({', '.join(info.classes[:4])}, ...): "
+                         "a model for another label set")
     if tuple(info.lidar_channels) != PIPELINE_LIDAR_CHANNELS or info.image_channels != "RGB":
         raise InputError(f"the model expects LiDAR channels {','.join(info.lidar_channels)} and image "
-                         f"{info.image_channels}; the pipeline builds {','.join(PIPELINE_LIDAR_CHANNELS)} and RGB")
+                         f"{info.image_channels}; "
+                         f"the pipeline builds {','.join(PIPELINE_LIDAR_CHANNELS)} and RGB")
     lines = []
     if rig.feature_frame_given and str(rig.feature_frame) != str(info.feature_frame):
         lines.append(f"{rig.source}: lidar.feature_frame is {rig.feature_frame}, the model was trained on "
-                     f"{info.feature_frame}-frame features: a model for another rig? (the model's frame is used)")
+                     f"{info.feature_frame}-frame features: "
+                     "a model for another rig? (the model's frame is used)")
     if rig.normalization_given:
         mean, std = np.asarray(info.lidar_mean, float), np.asarray(info.lidar_std, float)
         shift = np.abs(np.asarray(rig.lidar_mean, float) - mean) / std
         ratio = np.asarray(rig.lidar_std, float) / std
-        odd = (shift > NORMALIZATION_SIGMAS) | (ratio > NORMALIZATION_STD_RATIO) | (ratio < 1 / NORMALIZATION_STD_RATIO)
+        shifted = shift > NORMALIZATION_SIGMAS
+        scaled = (ratio > NORMALIZATION_STD_RATIO) | (ratio < 1 / NORMALIZATION_STD_RATIO)
+        odd = shifted | scaled
         if odd.any():
             k = int(np.argmax(shift + np.abs(np.log(ratio))))
             name = PIPELINE_LIDAR_CHANNELS[k]
             lines.append(f"{rig.source}: lidar.normalization (this LiDAR's statistics) is not the model's "
-                         f"({name}: mean {rig.lidar_mean[k]:.3g}, std {rig.lidar_std[k]:.3g} against the model's "
-                         f"{mean[k]:.3g}, {std[k]:.3g}): a model trained on another sensor? "
+                         f"({name}: mean {rig.lidar_mean[k]:.3g}, std {rig.lidar_std[k]:.3g} "
+                         f"against the model's {mean[k]:.3g}, {std[k]:.3g}): "
+                         "a model trained on another sensor? "
                          f"(trained on: {info.trained_on or 'not stated'})")
     return lines
 
@@ -158,5 +169,6 @@ def empty_views_warning(in_view: dict[str, int], n_points: int) -> str | None:
     empty = [name for name, count in in_view.items() if count == 0]
     if not empty or n_points == 0:
         return None
-    return (f"camera{'s' if len(empty) > 1 else ''} {', '.join(empty)}: the model's input contract keeps no point "
+    return (f"camera{'s' if len(empty) > 1 else ''} {', '.join(empty)}: "
+            "the model's input contract keeps no point "
             f"of the frame in view ({n_points} points): a model made for another rig's cameras?")

@@ -27,7 +27,9 @@ DEVICE_PROVIDERS = (TENSORRT_PROVIDER, CUDA_PROVIDER)  # they run on a GPU: inpu
 # Options that say where the cache lies: the key names that folder, so they are not part of it.
 CACHE_LOCATION_OPTIONS = ("trt_engine_cache_path", "trt_timing_cache_path")
 # TensorRT wheels that may carry the library, newest naming first; the version goes into the cache key.
-TENSORRT_DISTRIBUTIONS = ("tensorrt-cu12-libs", "tensorrt-cu12", "tensorrt-libs", "tensorrt", "tensorrt-cu13-libs")
+TENSORRT_DISTRIBUTIONS = (
+    "tensorrt-cu12-libs", "tensorrt-cu12", "tensorrt-libs", "tensorrt", "tensorrt-cu13-libs",
+)
 MAX_POINTS_PER_VIEW = 2**20  # the TensorRT profile's longest `pixel` input: more points than any sweep has
 
 
@@ -119,7 +121,8 @@ def check_session_providers(running: Sequence[str], choice: ProviderChoice, requ
     if not dropped:
         return
     if require and choice.providers[0] in dropped:
-        raise InputError(refusal(choice.providers[0], "its libraries did not load; is there a GPU and a driver?"))
+        raise InputError(refusal(
+            choice.providers[0], "its libraries did not load; is there a GPU and a driver?"))
     (log or default_logger()).warning(f"ONNX Runtime could not start {', '.join(dropped)}; "
                                       f"using {', '.join(running)}")
 

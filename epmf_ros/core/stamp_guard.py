@@ -45,7 +45,8 @@ class StampGuard:
         self.confirm = confirm
         self._last: tuple[int, int] | None = None  # (accepted cloud stamp, monotonic ns it came at)
         self._ahead: list[tuple[int, int]] = []  # clouds dropped for running ahead, in a row
-        self._behind: tuple[int, int] | None = None  # the last cloud, when it was dropped for lying far behind
+        # the last cloud, when it was dropped for lying far behind
+        self._behind: tuple[int, int] | None = None
 
     def reference(self, monotonic_ns: int) -> int | None:
         """The LiDAR's clock now: None before the first cloud."""
@@ -70,20 +71,23 @@ class StampGuard:
         self._ahead.append((stamp_ns, monotonic_ns))
         if len(self._ahead) >= self.confirm:
             return self._accept(stamp_ns, monotonic_ns, Verdict(Action.RESYNC, (
-                f"{self.lidar_topic}: stamps jumped ahead {ahead / NS_PER_S:.1f} s and stayed there: resynchronising")))
-        return Verdict(Action.DROP, f"{self.lidar_topic}: cloud stamped {ahead / NS_PER_S:.1f} s ahead of the LiDAR's "
-                                    f"clock (its previous clouds): dropped")
+                f"{self.lidar_topic}: stamps jumped ahead {ahead / NS_PER_S:.1f} s and stayed there: "
+                "resynchronising")))
+        return Verdict(Action.DROP, f"{self.lidar_topic}: cloud stamped {ahead / NS_PER_S:.1f} s ahead of "
+                                    f"the LiDAR's clock (its previous clouds): dropped")
 
     def _behind_cloud(self, stamp_ns: int, monotonic_ns: int, last: int) -> Verdict:
         """Far behind the last accepted cloud: a restart when the previous cloud was too and this one follows
         on from it (two clouds agree on the new clock), else one bad stamp, dropped alone."""
         previous, self._behind = self._behind, (stamp_ns, monotonic_ns)
-        if previous is not None and abs((stamp_ns - previous[0]) - (monotonic_ns - previous[1])) <= self.tolerance_ns:
+        follows = previous is not None and (
+            abs((stamp_ns - previous[0]) - (monotonic_ns - previous[1])) <= self.tolerance_ns)
+        if follows:
             return self._accept(stamp_ns, monotonic_ns, Verdict(Action.RESYNC, (
-                f"{self.lidar_topic}: stamps jumped back {(last - stamp_ns) / NS_PER_S:.1f} s (bag loop or restart?): "
-                "resynchronising")))
-        return Verdict(Action.DROP, f"{self.lidar_topic}: cloud stamped {(last - stamp_ns) / NS_PER_S:.1f} s behind "
-                                    "the LiDAR's clock (its previous clouds): dropped")
+                f"{self.lidar_topic}: stamps jumped back {(last - stamp_ns) / NS_PER_S:.1f} s "
+                "(bag loop or restart?): resynchronising")))
+        return Verdict(Action.DROP, f"{self.lidar_topic}: cloud stamped {(last - stamp_ns) / NS_PER_S:.1f} s "
+                                    "behind the LiDAR's clock (its previous clouds): dropped")
 
     def image(self, topic: str, shifted_stamp_ns: int, monotonic_ns: int) -> Verdict:
         """`shifted_stamp_ns`: the image's stamp with its camera's time offset added, as the sync sees it.
@@ -96,8 +100,9 @@ class StampGuard:
         if ahead <= self.tolerance_ns and behind <= self.tolerance_ns:
             return ACCEPT
         off = f"{ahead / NS_PER_S:.1f} s ahead of" if ahead > 0 else f"{behind / NS_PER_S:.1f} s behind"
-        return Verdict(Action.DROP, f"{topic}: stamps {off} the LiDAR's clock ({self.lidar_topic}): image dropped "
-                                    "(camera clock not synchronised? set the camera's time_offset)")
+        return Verdict(Action.DROP, f"{topic}: stamps {off} the LiDAR's clock ({self.lidar_topic}): "
+                                    "image dropped (camera clock not synchronised? "
+                                    "set the camera's time_offset)")
 
     def _keeps_time(self, stamp_ns: int, monotonic_ns: int) -> bool:
         stamp, at = self._ahead[-1]

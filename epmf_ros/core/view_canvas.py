@@ -35,7 +35,8 @@ class ViewCanvas:
     lidar_target: np.ndarray  # int64 flat pixels (row * width + col) of the window holding a point
     lidar_values: np.ndarray  # M x 5 float32: the raw (d, x, y, z, r) at those pixels
     image: np.ndarray | None  # the camera's own H x W x 3 uint8 image; None: a silent camera (blank)
-    image_size: tuple[int, int]  # (rows, cols) of the image the window lies in: `image` as the contract resizes it
+    # (rows, cols) of the image the window lies in: `image` as the contract resizes it
+    image_size: tuple[int, int]
     normalization: Normalization  # the model's statistics, which both tensors are standardised by
 
     @property
@@ -44,8 +45,8 @@ class ViewCanvas:
 
 
 def resized_image(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """`image` at (rows, cols) `size` with antialiased bilinear filtering: PIL's, as torchvision's Resize on the
-    authors' PIL images."""
+    """`image` at (rows, cols) `size` with antialiased bilinear filtering: PIL's, as torchvision's Resize on
+    the authors' PIL images."""
     from PIL import Image
 
     return np.asarray(Image.fromarray(image).resize((size[1], size[0]), Image.Resampling.BILINEAR))
