@@ -109,7 +109,8 @@ class NuScenes:
         self._by_sample: dict[str, dict[str, str]] = {}  # sample -> channel -> keyframe sample_data token
         for record in tables["sample_data"]:
             if record.get("is_key_frame"):
-                self._by_sample.setdefault(record["sample_token"], {})[self._channel(record)] = record["token"]
+                channels = self._by_sample.setdefault(record["sample_token"], {})
+                channels[self._channel(record)] = record["token"]
 
     @staticmethod
     def _table(path: Path) -> list[dict]:
@@ -125,7 +126,8 @@ class NuScenes:
 
     def _channel(self, record: dict) -> str:
         try:
-            return self.sensors[self.calibrations[record["calibrated_sensor_token"]]["sensor_token"]]["channel"]
+            calibration = self.calibrations[record["calibrated_sensor_token"]]
+            return self.sensors[calibration["sensor_token"]]["channel"]
         except KeyError as error:
             raise InputError(f"sample_data {record.get('token')}: dangling token {error}") from None
 
@@ -204,7 +206,8 @@ def read_points(path: Path) -> np.ndarray:
         raise InputError(f"{path}: sweep file missing")
     data = np.fromfile(path, dtype=np.float32)
     if data.size % POINT_COLUMNS:
-        raise InputError(f"{path}: {data.size} float32 values are not rows of 5 (x, y, z, intensity, ring): truncated?")
+        raise InputError(f"{path}: {data.size} float32 values are not rows of 5 "
+                         "(x, y, z, intensity, ring): truncated?")
     return data.reshape(-1, POINT_COLUMNS)
 
 

@@ -2,10 +2,10 @@
 
 Layout, the real SemanticKITTI's, which the simulator writes as well:
 
-    <root>/sequences/<seq>/velodyne/<id>.bin    float32 x, y, z, intensity per point
-    <root>/sequences/<seq>/labels/<id>.label    uint32 per point: raw label id, instance id in the upper 16 bits
-    <root>/sequences/<seq>/<camera>/<id>.png    RGB image of each rig camera (image_2 for KITTI), or .jpg
-    <root>/sequences/<seq>/calib.txt            optional KITTI calibration, "KEY: v1 v2 ..." per line
+    <root>/sequences/<seq>/velodyne/<id>.bin  float32 x, y, z, intensity per point
+    <root>/sequences/<seq>/labels/<id>.label  uint32 per point: raw label id, instance id in the upper 16 bits
+    <root>/sequences/<seq>/<camera>/<id>.png  RGB image of each rig camera (image_2 for KITTI), or .jpg
+    <root>/sequences/<seq>/calib.txt          optional KITTI calibration, "KEY: v1 v2 ..." per line
 
 `root` may also be one sequence folder itself (it holds velodyne/). calib.txt, where present, wins over the
 rig's calibration: camera `image_K` takes P<K> as P (3x4), R0_rect (3x3; identity when absent, as in the
@@ -51,7 +51,8 @@ def sequence_dirs(root: str | Path, sequences: list[str] | tuple[str, ...] | Non
     root = Path(root)
     if (root / "velodyne").is_dir():
         if sequences:
-            raise InputError(f"{root}: is a single sequence folder; sequences {list(sequences)} cannot be chosen")
+            raise InputError(f"{root}: is a single sequence folder; "
+                             f"sequences {list(sequences)} cannot be chosen")
         return [root]
     base = root / "sequences"
     if not base.is_dir():
@@ -93,7 +94,9 @@ def read_calib(path: str | Path) -> dict[str, np.ndarray]:
     return calib
 
 
-def calib_camera(calib: dict[str, np.ndarray], camera: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def calib_camera(
+    calib: dict[str, np.ndarray], camera: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """(P 3x4, R 3x3, T_cam_lidar 4x4) of a camera from calib.txt entries, or None if P is not there."""
     if camera.startswith("image_") and camera[6:].isdigit():
         p_key, r_keys, t_keys = f"P{camera[6:]}", ("R0_rect",), ("Tr", "Tr_velo_to_cam")
@@ -105,12 +108,14 @@ def calib_camera(calib: dict[str, np.ndarray], camera: str) -> tuple[np.ndarray,
     R = next((calib[k] for k in r_keys if k in calib), np.eye(3))
     T = next((calib[k] for k in t_keys if k in calib), None)
     if T is None or T.shape != (3, 4) or R.shape != (3, 3):
-        raise InputError(f"calib.txt: camera {camera} has {p_key} but no 3x4 {' or '.join(t_keys)} (or R is not 3x3)")
+        raise InputError(f"calib.txt: camera {camera} has {p_key} but no 3x4 {' or '.join(t_keys)} "
+                         "(or R is not 3x3)")
     return P, R, homogeneous(T)
 
 
 def read_points(path: Path) -> np.ndarray:
-    return check_point_file(path, np.fromfile(path, dtype=np.float32), 4, "SemanticKITTI")  # x, y, z, intensity
+    # x, y, z, intensity
+    return check_point_file(path, np.fromfile(path, dtype=np.float32), 4, "SemanticKITTI")
 
 
 
@@ -133,8 +138,10 @@ def camera_view(sequence: Sequence, rig: Rig, camera: str, frame_id: str) -> Cam
     if from_calib is None:
         view = rig.camera(camera).view(image)
         if view.image.shape[:2] != (view.intrinsics.height, view.intrinsics.width):
-            raise InputError(f"{path}: image is {image.shape[1]} x {image.shape[0]} but the rig's intrinsics say "
-                             f"{view.intrinsics.width} x {view.intrinsics.height} (and calib.txt has no {camera})")
+            raise InputError(f"{path}: image is {image.shape[1]} x {image.shape[0]} "
+                             "but the rig's intrinsics say "
+                             f"{view.intrinsics.width} x {view.intrinsics.height} "
+                             f"(and calib.txt has no {camera})")
         return view
     P, R, T = from_calib
     intrinsics = Intrinsics(width=image.shape[1], height=image.shape[0], K=P[:, :3].copy(), P=P, R=R,

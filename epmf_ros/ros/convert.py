@@ -45,7 +45,8 @@ def new_bag(out: Path, storage: str) -> Iterator[Any]:
 
     if out.exists():
         raise InputError(f"{out}: exists already; a bag is written to a new folder")
-    out.parent.mkdir(parents=True, exist_ok=True)  # as sim bag and eval do; output_folder checked it is writable
+    # as sim bag and eval do; output_folder checked it is writable
+    out.parent.mkdir(parents=True, exist_ok=True)
     staging = out.parent / f".{out.name}.converting"
     shutil.rmtree(staging, ignore_errors=True)  # a previous run's leftovers
     staging.mkdir()
@@ -132,7 +133,9 @@ def kitti_rig(sequence: Any, cameras: list[str], compressed: bool) -> Any:
                source="epmf convert semantickitti")
 
 
-def kitti_messages(sequence: Any, frame_id: str, stamp: int, rig: Any, typestore: Any) -> list[tuple[str, Any, int]]:
+def kitti_messages(
+    sequence: Any, frame_id: str, stamp: int, rig: Any, typestore: Any
+) -> list[tuple[str, Any, int]]:
     """(topic, message, record time) of one SemanticKITTI frame; each image measured from its header
     before it is read or copied (input.max_image_pixels)."""
     from epmf_ros.base.image_files import image_size, read_image
@@ -146,7 +149,8 @@ def kitti_messages(sequence: Any, frame_id: str, stamp: int, rig: Any, typestore
     header = make_header(stamp, rig.lidar_frame, typestore)
     out = [(rig.lidar_topic, cloud_message(points, header, typestore), stamp)]
     if labels is not None:
-        out.append((ground_truth_topic(rig.lidar_topic), truth_message(points, labels, header, typestore), stamp))
+        out.append((ground_truth_topic(rig.lidar_topic), truth_message(points, labels, header, typestore),
+                    stamp))
     for camera in rig.cameras:
         path = image_path(sequence, camera.name, frame_id)
         if path is None:
@@ -159,7 +163,8 @@ def kitti_messages(sequence: Any, frame_id: str, stamp: int, rig: Any, typestore
         else:
             image = make_image(read_image(path, rig.max_image_pixels), cam_header, typestore=typestore)
         out.append((camera.image_topic, image, stamp))
-        out.append((camera.info_topic, make_camera_info(camera.intrinsics, cam_header, typestore=typestore), stamp))
+        out.append((camera.info_topic, make_camera_info(camera.intrinsics, cam_header, typestore=typestore),
+                    stamp))
     return out
 
 
@@ -182,19 +187,22 @@ def convert_semantickitti(args: argparse.Namespace) -> int:
     rig = kitti_rig(sequence, args.images, args.compressed)
     start = time.perf_counter()
     with new_bag(out, args.storage) as bag, progress(len(positions), "convert", not args.no_progress) as bar:
-        bag.write_all([static_tf(rig_static_transforms(rig, frame_stamp_ns(times, positions[0])), bag)])
+        first_stamp = frame_stamp_ns(times, positions[0])
+        bag.write_all([static_tf(rig_static_transforms(rig, first_stamp), bag)])
         for i in positions:
             stamp = frame_stamp_ns(times, i)
             bag.write_all(kitti_messages(sequence, sequence.frame_ids[i], stamp, rig, bag.typestore))
             bar.update(1)
         note = (f"Rig of SemanticKITTI sequence {folder.resolve()} as converted to this bag by epmf convert "
-                "semantickitti.\nP = P<k> of calib.txt, R = R0_rect (identity when absent), T_cam_lidar = Tr.")
+                "semantickitti.\n"
+                "P = P<k> of calib.txt, R = R0_rect (identity when absent), T_cam_lidar = Tr.")
         (bag.path / RIG_FILE).write_text(rig_document(rig, note))
     return report(out, len(positions), time.perf_counter() - start)
 
 
 def static_tf(transforms: list[Any], bag: Any) -> tuple[str, Any, int]:
-    """The /tf_static message of these transforms, recorded at their stamp (before the first sensor message)."""
+    """The /tf_static message of these transforms, recorded at their stamp (before the first sensor
+    message)."""
     from epmf_ros.ros.tf_messages import TF_STATIC_TOPIC, make_tf_message
 
     return TF_STATIC_TOPIC, make_tf_message(transforms, bag.typestore), min(t.stamp_ns for t in transforms)
@@ -229,12 +237,17 @@ def nuscenes_rig(ds: Any, scenes: list[str], slop: float) -> Any:
         rigs.append((cameras, first.lidar.T_ego_sensor))
     cameras, T_ego_lidar = rigs[0]
     for scene, (other, other_T) in zip(scenes[1:], rigs[1:], strict=True):
-        same = [c.name for c in other] == [c.name for c in cameras] and np.allclose(other_T, T_ego_lidar) and all(
-            np.allclose(a.T_cam_lidar, b.T_cam_lidar) and np.allclose(a.intrinsics.K, b.intrinsics.K)
-            for a, b in zip(cameras, other, strict=True))
+        same = (
+            [c.name for c in other] == [c.name for c in cameras]
+            and np.allclose(other_T, T_ego_lidar)
+            and all(np.allclose(a.T_cam_lidar, b.T_cam_lidar) and np.allclose(a.intrinsics.K, b.intrinsics.K)
+                    for a, b in zip(cameras, other, strict=True))
+        )
         if not same:
-            raise InputError(f"scene {scene} has another calibration than {scenes[0]}: convert it to its own bag")
-    return Rig(cameras=cameras, lidar_topic=f"/{nus.LIDAR}", lidar_frame=nus.LIDAR, feature_frame=FeatureFrame.CAMERA,
+            raise InputError(f"scene {scene} has another calibration than {scenes[0]}: "
+                             "convert it to its own bag")
+    return Rig(cameras=cameras, lidar_topic=f"/{nus.LIDAR}", lidar_frame=nus.LIDAR,
+               feature_frame=FeatureFrame.CAMERA,
                lidar_mean=np.array([12.87, 0.01, 0.44, 11.97, 19.07]),
                lidar_std=np.array([13.21, 6.05, 1.96, 12.50, 21.23]), classes=NUSCENES_CLASS_NAMES,
                sync=SyncSettings(queue_size=12, slop=slop, camera_timeout=0.5),
@@ -298,7 +311,8 @@ def nuscenes_messages(ds: Any, channel: str, token: str, rig: Any, typestore: An
         labels_path = ds.labels_path(token) if record.is_key_frame else None
         if labels_path is not None:
             labels = nus.read_labels(labels_path, len(points))
-            out.append((ground_truth_topic(rig.lidar_topic), truth_message(points, labels, header, typestore), stamp))
+            out.append((ground_truth_topic(rig.lidar_topic), truth_message(points, labels, header, typestore),
+                        stamp))
         return out
     camera = rig.camera(channel)
     if not record.path.is_file():
@@ -306,7 +320,8 @@ def nuscenes_messages(ds: Any, channel: str, token: str, rig: Any, typestore: An
     image_size(record.path, rig.max_image_pixels)  # copied as it is, but measured: bag readers decode it
     header = make_header(stamp, channel, typestore)
     fmt = "png" if record.path.suffix.lower() == ".png" else "jpeg"
-    out.append((camera.image_topic, compressed_image(record.path.read_bytes(), fmt, header, typestore), stamp))
+    out.append((camera.image_topic, compressed_image(record.path.read_bytes(), fmt, header, typestore),
+                stamp))
     intrinsics = record.intrinsics() if record.K is not None else camera.intrinsics
     out.append((camera.info_topic, make_camera_info(intrinsics, header, typestore=typestore), stamp))
     return out
@@ -335,8 +350,9 @@ def convert_nuscenes(args: argparse.Namespace) -> int:
             if channel == rig.lidar_topic.strip("/"):
                 bar.update(1)
         note = (f"Rig of nuScenes {ds.version} scene(s) {', '.join(scenes)} as converted to this bag by epmf "
-                "convert nuscenes.\nT_cam_lidar = cam_to_ego^-1 . lidar_to_ego (calibrated_sensor); the ego poses "
-                f"on {EGO_POSE_TOPIC} make it\nthe devkit's chain at each camera's stamp (ego_motion).")
+                "convert nuscenes.\nT_cam_lidar = cam_to_ego^-1 . lidar_to_ego (calibrated_sensor); "
+                f"the ego poses on {EGO_POSE_TOPIC} make it\n"
+                "the devkit's chain at each camera's stamp (ego_motion).")
         (bag.path / RIG_FILE).write_text(rig_document(rig, note))
     return report(out, clouds, time.perf_counter() - start)
 
@@ -351,12 +367,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     kitti = formats.add_parser(
         "semantickitti", help="one SemanticKITTI sequence folder",
-        description="Writes one SemanticKITTI sequence (scans, labels, the chosen camera folders) as a rosbag2 "
-                    "with ground truth, its calib.txt as the bag's rig YAML.")
+        description="Writes one SemanticKITTI sequence (scans, labels, the chosen camera folders) "
+                    "as a rosbag2 with ground truth, its calib.txt as the bag's rig YAML.")
     kitti.add_argument("sequence", metavar="SEQUENCE_DIR",
                        help="velodyne/*.bin, labels/*.label (optional), image_2/*.png, calib.txt, times.txt")
     kitti.add_argument("--images", nargs="+", default=["image_2"], metavar="CAM",
-                       help="image folders to convert, each a camera with P<k> in calib.txt (default image_2)")
+                       help="image folders to convert, each a camera with P<k> in calib.txt "
+                            "(default image_2)")
     kitti.add_argument("--frames", metavar="A:B", help="only frames A to B-1 (indices into velodyne/)")
     kitti.add_argument("--compressed", action="store_true",
                        help="sensor_msgs/CompressedImage with the PNG bytes as they are, not raw rgb8 Images")
@@ -365,20 +382,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     nus = formats.add_parser(
         "nuscenes", help="nuScenes scenes (v1.0-mini or v1.0-trainval)",
-        description="Writes nuScenes scenes (LIDAR_TOP, the six cameras, lidarseg ground truth, ego poses) as a "
-                    "rosbag2, with the scenes' calibration as the bag's rig YAML.")
-    nus.add_argument("--dataroot", required=True, metavar="DIR", help="holds samples/, sweeps/, lidarseg/, v1.0-*/")
+        description="Writes nuScenes scenes (LIDAR_TOP, the six cameras, lidarseg ground truth, ego poses) "
+                    "as a rosbag2, with the scenes' calibration as the bag's rig YAML.")
+    nus.add_argument("--dataroot", required=True, metavar="DIR",
+                     help="holds samples/, sweeps/, lidarseg/, v1.0-*/")
     nus.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
     nus.add_argument("--scene", action="append", required=True, metavar="NAME",
                      help="scene name (e.g. scene-0061); repeatable, scenes of one calibration")
     nus.add_argument("--sweeps", action="store_true",
-                     help="every LiDAR and camera sweep between the keyframes, not only keyframes (labels stay "
-                          "on keyframes)")
+                     help="every LiDAR and camera sweep between the keyframes, not only keyframes "
+                          "(labels stay on keyframes)")
     _common(nus)
     nus.set_defaults(run=convert_nuscenes)
 
 
 def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="BAG", help="the new bag folder")
-    parser.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="bag storage plugin")
+    parser.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3",
+                        help="bag storage plugin")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -42,20 +42,22 @@ def _topic(name: str) -> dict[str, Any]:
 
 
 def _cloud(name: str, topic: str, colour: dict[str, Any], enabled: bool) -> dict[str, Any]:
-    return {"Class": "rviz_default_plugins/PointCloud2", "Name": name, "Enabled": enabled, "Topic": _topic(topic),
-            "Style": "Points", "Size (Pixels)": 3, "Alpha": 1, "Decay Time": 0, "Position Transformer": "XYZ",
-            "Selectable": True, **colour}
+    return {"Class": "rviz_default_plugins/PointCloud2", "Name": name, "Enabled": enabled,
+            "Topic": _topic(topic), "Style": "Points", "Size (Pixels)": 3, "Alpha": 1, "Decay Time": 0,
+            "Position Transformer": "XYZ", "Selectable": True, **colour}
 
 
 def rviz_config(rig: Rig) -> str:
     """An RViz2 display config (YAML, as rviz2 -d reads) for the rig's segmenter."""
     topics = layout_topics(rig)
     displays = [
-        {"Class": "rviz_default_plugins/Grid", "Name": "Grid", "Enabled": True, "Reference Frame": "<Fixed Frame>",
-         "Cell Size": 10, "Plane Cell Count": 20},
+        {"Class": "rviz_default_plugins/Grid", "Name": "Grid", "Enabled": True,
+         "Reference Frame": "<Fixed Frame>", "Cell Size": 10, "Plane Cell Count": 20},
         _cloud("labels", topics.labels, {"Color Transformer": "RGB8"}, True),  # the packed `rgb` field
-        _cloud("input cloud", topics.cloud, {"Color Transformer": "Intensity", "Channel Name": "intensity",
-                                            "Use rainbow": True, "Autocompute Intensity Bounds": True}, False),
+        _cloud("input cloud", topics.cloud,
+               {"Color Transformer": "Intensity", "Channel Name": "intensity", "Use rainbow": True,
+                "Autocompute Intensity Bounds": True},
+               False),
         *({"Class": "rviz_default_plugins/Image", "Name": f"overlay {camera}", "Enabled": True,
            "Topic": _topic(topic), "Normalize Range": True} for camera, topic in topics.overlays.items()),
     ]
@@ -65,13 +67,21 @@ def rviz_config(rig: Rig) -> str:
             "Class": "",
             "Displays": displays,
             "Enabled": True,
-            "Global Options": {"Fixed Frame": topics.frame, "Background Color": "48; 48; 48", "Frame Rate": 30},
+            "Global Options": {
+                "Fixed Frame": topics.frame, "Background Color": "48; 48; 48", "Frame Rate": 30,
+            },
             "Name": "root",
-            "Tools": [{"Class": "rviz_default_plugins/Interact"}, {"Class": "rviz_default_plugins/MoveCamera"},
-                      {"Class": "rviz_default_plugins/Select"}, {"Class": "rviz_default_plugins/FocusCamera"},
-                      {"Class": "rviz_default_plugins/Measure"}],
-            "Views": {"Current": {"Class": "rviz_default_plugins/Orbit", "Name": "Current View",
-                                  "Target Frame": "<Fixed Frame>", "Distance": 40, "Pitch": 0.6, "Yaw": 3.14}},
+            "Tools": [
+                {"Class": "rviz_default_plugins/Interact"},
+                {"Class": "rviz_default_plugins/MoveCamera"},
+                {"Class": "rviz_default_plugins/Select"},
+                {"Class": "rviz_default_plugins/FocusCamera"},
+                {"Class": "rviz_default_plugins/Measure"},
+            ],
+            "Views": {"Current": {
+                "Class": "rviz_default_plugins/Orbit", "Name": "Current View",
+                "Target Frame": "<Fixed Frame>", "Distance": 40, "Pitch": 0.6, "Yaw": 3.14,
+            }},
         },
         "Window Geometry": {"Width": 1600, "Height": 900},
     }
@@ -97,8 +107,8 @@ def foxglove_layout(rig: Rig) -> str:
                                "colorMap": "turbo", "pointSize": 2},
             },
         },
-        **{panel: {"imageMode": {"imageTopic": topic}} for panel, topic in zip(images, topics.overlays.values(),
-                                                                                strict=True)},
+        **{panel: {"imageMode": {"imageTopic": topic}}
+           for panel, topic in zip(images, topics.overlays.values(), strict=True)},
         diagnostics: {"topicToRender": DIAGNOSTICS},
     }
     side: Any = diagnostics

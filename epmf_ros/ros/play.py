@@ -2,12 +2,12 @@
 `ros2 bag`. Messages go out as the bag stores them (serialized CDR), so any message type the ROS
 installation knows plays, and nothing is decoded on the way.
 
-Before the first message it waits (bounded, `--wait-for-subscribers`, 5 s by default) until every topic has a
-matched subscriber, or discovery has settled with some topics unsubscribed: a message published before
+Before the first message it waits (bounded, `--wait-for-subscribers`, 5 s by default) until every topic has
+a matched subscriber, or discovery has settled with some topics unsubscribed: a message published before
 discovery matched a subscriber is lost to it. With `--clock [HZ]` it publishes /clock from the bag's time, as
 `ros2 bag play --clock` does, so that nodes under use_sim_time run on the bag's clock. `/tf_static` goes out
-transient local (latched), as its real publishers and `ros2 bag play` send it, so that a node started after the
-bag's first message still receives the TF tree."""
+transient local (latched), as its real publishers and `ros2 bag play` send it, so that a node started after
+the bag's first message still receives the TF tree."""
 
 from __future__ import annotations
 
@@ -37,7 +37,8 @@ def register(subparsers: Any) -> None:
     play.add_argument("--delay", type=float, default=0.5,
                       help="seconds to wait after the wait for subscribers, before the first message")
     play.add_argument("--wait-for-subscribers", type=float, default=WAIT_FOR_SUBSCRIBERS, metavar="SECONDS",
-                      help="wait up to this long until every topic has a subscriber, or discovery has settled "
+                      help="wait up to this long until every topic has a subscriber, "
+                           "or discovery has settled "
                            f"(default {WAIT_FOR_SUBSCRIBERS:g}; 0: don't)")
     play.add_argument("--clock", type=float, nargs="?", const=CLOCK_HZ, default=None, metavar="HZ",
                       help=f"publish /clock from the bag's time at HZ (default {CLOCK_HZ:g}) of wall time, "
@@ -95,10 +96,13 @@ def run(args: argparse.Namespace) -> int:
         init_rclpy()
         try:
             node = rclpy.create_node("epmf_play")
-            publishers = {c.topic: node.create_publisher(message_class(c.msgtype), c.topic, topic_qos(c.topic))
-                          for c in connections}
+            publishers = {
+                c.topic: node.create_publisher(message_class(c.msgtype), c.topic, topic_qos(c.topic))
+                for c in connections
+            }
             clock = SimClock(node, args.clock, args.rate) if args.clock else None
-            waited = {**publishers, "/clock": clock.publisher} if clock else publishers  # sim-time nodes want it
+            # sim-time nodes want /clock too
+            waited = {**publishers, "/clock": clock.publisher} if clock else publishers
             wait_for_subscribers(waited, args.wait_for_subscribers, stop)
             stop.sleep(args.delay)  # the subscribers' side of discovery completes a little after ours
             total = 0
@@ -144,8 +148,9 @@ def wait_for_subscribers(publishers: dict[str, Any], timeout: float, stop: StopR
 
 
 class SimClock:
-    """/clock from the bag's time: sim time = the first message's timestamp + wall time since the start x rate,
-    published every 1 / hz s of wall time and just before each message (so no message is ahead of it)."""
+    """/clock from the bag's time: sim time = the first message's timestamp + wall time since the start x
+    rate, published every 1 / hz s of wall time and just before each message (so no message is ahead of
+    it)."""
 
     def __init__(self, node: Any, hz: float, rate: float):
         from rclpy.qos import QoSProfile

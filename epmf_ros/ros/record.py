@@ -21,12 +21,14 @@ def checked_type(topic: str, msgtype: str, typestore: Any) -> str:
     """A message type both the bag writer and rclpy know, or an InputError with the nearest known name."""
     if msgtype not in typestore.types:
         close = difflib.get_close_matches(msgtype, list(typestore.types), n=1, cutoff=0.6)
-        hint = f" (did you mean {close[0]}?)" if close else " (expected package/msg/Name, e.g. sensor_msgs/msg/Image)"
+        expected = " (expected package/msg/Name, e.g. sensor_msgs/msg/Image)"
+        hint = f" (did you mean {close[0]}?)" if close else expected
         raise InputError(f"{topic}: unknown message type {msgtype!r}{hint}")
     try:
         message_class(msgtype)
     except (InputError, ValueError):
-        raise InputError(f"{topic}: message type {msgtype} is not installed in this ROS environment") from None
+        raise InputError(
+            f"{topic}: message type {msgtype} is not installed in this ROS environment") from None
     return msgtype
 
 
@@ -80,7 +82,11 @@ class Recording(NamedTuple):
 
 
 def record(
-    topics: list[str], out: Path, storage: str = "mcap", duration: float | None = None, count: int | None = None,
+    topics: list[str],
+    out: Path,
+    storage: str = "mcap",
+    duration: float | None = None,
+    count: int | None = None,
     discovery_timeout: float = 30.0,
 ) -> Recording:
     """Record `topics` until `duration` seconds pass, `count` messages of the first topic arrive, or SIGINT /
@@ -112,7 +118,8 @@ def record(
                 _subscribe(node, writer, topic, types[topic], topic in typed_up_front, typestore, counts)
             if not stop.requested:
                 print(f"recording {plural(len(types), 'topic')} to {out}", file=sys.stderr, flush=True)
-            _spin_until_done(executor, stop, duration, lambda: count is not None and counts[topics[0]] >= count)
+            _spin_until_done(
+                executor, stop, duration, lambda: count is not None and counts[topics[0]] >= count)
         finally:
             if writer is not None:
                 writer.close()
@@ -138,7 +145,9 @@ def _subscribe(node: Any, writer: Any, topic: str, msgtype: str, typed_up_front:
     node.create_subscription(message_class(msgtype), topic, write, qos, raw=True)
 
 
-def _spin_until_done(executor: Any, stop: StopRequest, duration: float | None, enough: Callable[[], bool]) -> None:
+def _spin_until_done(
+    executor: Any, stop: StopRequest, duration: float | None, enough: Callable[[], bool]
+) -> None:
     """Spin until a stop is requested, `duration` seconds pass, or `enough()`."""
     end = None if duration is None else time.monotonic() + duration
     while not stop.requested and (end is None or time.monotonic() < end) and not enough():
