@@ -133,9 +133,8 @@ def kitti_rig(sequence: Any, cameras: list[str], compressed: bool) -> Any:
                source="epmf convert semantickitti")
 
 
-def kitti_messages(
-    sequence: Any, frame_id: str, stamp: int, rig: Any, typestore: Any
-) -> list[tuple[str, Any, int]]:
+def kitti_messages(sequence: Any, frame_id: str, stamp: int, rig: Any,
+                   typestore: Any) -> list[tuple[str, Any, int]]:
     """(topic, message, record time) of one SemanticKITTI frame; each image measured from its header
     before it is read or copied (input.max_image_pixels)."""
     from epmf_ros.base.image_files import image_size, read_image
@@ -237,12 +236,10 @@ def nuscenes_rig(ds: Any, scenes: list[str], slop: float) -> Any:
         rigs.append((cameras, first.lidar.T_ego_sensor))
     cameras, T_ego_lidar = rigs[0]
     for scene, (other, other_T) in zip(scenes[1:], rigs[1:], strict=True):
-        same = (
-            [c.name for c in other] == [c.name for c in cameras]
-            and np.allclose(other_T, T_ego_lidar)
-            and all(np.allclose(a.T_cam_lidar, b.T_cam_lidar) and np.allclose(a.intrinsics.K, b.intrinsics.K)
-                    for a, b in zip(cameras, other, strict=True))
-        )
+        same = ([c.name for c in other] == [c.name for c in cameras] and np.allclose(other_T, T_ego_lidar)
+                and all(np.allclose(a.T_cam_lidar, b.T_cam_lidar)
+                        and np.allclose(a.intrinsics.K, b.intrinsics.K)
+                        for a, b in zip(cameras, other, strict=True)))
         if not same:
             raise InputError(f"scene {scene} has another calibration than {scenes[0]}: "
                              "convert it to its own bag")
