@@ -63,4 +63,5 @@ def dataset_extrinsics(root: str, rig: Rig, settings: Settings, kitti: bool) -> 
     keyframe = next(dataset.keyframes(scene, rig.camera_names), None)
     if keyframe is None:
         return {}
-    return {name: nuscenes.static_extrinsic(keyframe.lidar, record) for name, record in keyframe.cameras.items()}
+    return {name: nuscenes.static_extrinsic(keyframe.lidar, record)
+            for name, record in keyframe.cameras.items()}

@@ -18,7 +18,9 @@ def label_overlay(points: np.ndarray, view: CameraView, camera: int, predictions
     """The image (black where the camera sent none) with the points camera `camera` labelled, far ones
     drawn first, and below it the legend of their classes."""
     intrinsics = view.intrinsics
-    image = view.image if view.image is not None else np.zeros((intrinsics.height, intrinsics.width, 3), np.uint8)
+    image = view.image
+    if image is None:
+        image = np.zeros((intrinsics.height, intrinsics.width, 3), np.uint8)
     mine = np.flatnonzero((predictions.camera == camera) & (predictions.row >= 0))
     order = mine[np.argsort(-np.linalg.norm(points[mine, :3], axis=1))]
     colors = np.asarray(palette, dtype=np.uint8)[predictions.label[order]]
@@ -38,8 +40,9 @@ def legend(entries: list[tuple[str, tuple[int, int, int]]], width: int) -> np.nd
         top, left = 3 + (k // per_column) * LEGEND_ROW, 4 + (k % per_column) * LEGEND_COLUMN
         cv2.rectangle(strip, (left, top + 2), (left + 12, top + 14), tuple(int(c) for c in color), -1)
         cv2.rectangle(strip, (left, top + 2), (left + 12, top + 14), (0, 0, 0), 1)
-        cv2.putText(strip, name, (left + 18, top + 13), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    if not entries:
-        cv2.putText(strip, "no point labelled in this camera", (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1,
+        cv2.putText(strip, name, (left + 18, top + 13), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1,
                     cv2.LINE_AA)
+    if not entries:
+        cv2.putText(strip, "no point labelled in this camera", (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                    (0, 0, 0), 1, cv2.LINE_AA)
     return strip

@@ -70,7 +70,8 @@ def label_lut(classes: tuple[str, ...]) -> np.ndarray:
     """The inverse learning map for `--format label`, or an InputError for a model of another class set."""
     lut = inverse_learning_lut(classes)
     if lut is None:
-        raise InputError(f"--format label writes SemanticKITTI raw ids, but the model's {len(classes)} classes are "
+        raise InputError("--format label writes SemanticKITTI raw ids, "
+                         f"but the model's {len(classes)} classes are "
                          "not SemanticKITTI's (use --format npz, pcd or ply)")
     return lut
 
@@ -123,13 +124,18 @@ def write_ply(path: Path, points: np.ndarray, predictions: PointPredictions,
     """A binary little-endian PLY: x y z intensity (float), label (int), confidence (float) and red green
     blue (uchar), the colour properties every PLY reader knows."""
     rgb = point_colors(predictions, palette)
-    columns = [*_cloud_fields(points, predictions), ("red", rgb[:, 0]), ("green", rgb[:, 1]), ("blue", rgb[:, 2])]
-    types = {"label": ("<i4", "int"), "red": ("u1", "uchar"), "green": ("u1", "uchar"), "blue": ("u1", "uchar")}
+    columns = [*_cloud_fields(points, predictions),
+               ("red", rgb[:, 0]), ("green", rgb[:, 1]), ("blue", rgb[:, 2])]
+    types = {"label": ("<i4", "int"),
+             "red": ("u1", "uchar"), "green": ("u1", "uchar"), "blue": ("u1", "uchar")}
     record = np.empty(len(points), dtype=[(name, types.get(name, ("<f4",))[0]) for name, _ in columns])
     for name, values in columns:
         record[name] = values
-    header = "ply\nformat binary_little_endian 1.0\ncomment epmf segment\n" f"element vertex {len(points)}\n" + "".join(
-        f"property {types.get(name, (None, 'float'))[1]} {name}\n" for name, _ in columns) + "end_header\n"
+    header = (
+        "ply\nformat binary_little_endian 1.0\ncomment epmf segment\n" f"element vertex {len(points)}\n"
+        + "".join(f"property {types.get(name, (None, 'float'))[1]} {name}\n" for name, _ in columns)
+        + "end_header\n"
+    )
     with open(path, "wb") as handle:
         handle.write(header.encode("ascii"))
         handle.write(record.tobytes())

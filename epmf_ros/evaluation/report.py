@@ -128,7 +128,8 @@ def markdown(report: dict, class_names: tuple[str, ...], sources: list[str]) -> 
         _md_row(["---"] * (len(labels) + 2)),
     ]
     for name, summary in models.items():
-        lines.append(_md_row([name, *(_cell(b["miou"]) for b in summary["bins"]), _cell(summary["overall"]["miou"])]))
+        lines.append(_md_row([name, *(_cell(b["miou"]) for b in summary["bins"]),
+                              _cell(summary["overall"]["miou"])]))
     lines.append(_md_row(["points (%)", *(f"{100 * b['share']:.1f}" for b in first["bins"]), "100.0"]))
     lines.append(_md_row(["classes", *(str(len(b["iou"])) for b in first["bins"]),
                           str(len(first["overall"]["iou"]))]))
@@ -164,7 +165,9 @@ def plot_per_distance(report: dict, path: Path) -> None:
     fig.savefig(path, dpi=120)
 
 
-def confusion_panel(confusion: np.ndarray, class_names: tuple[str, ...]) -> tuple[np.ma.MaskedArray, list[str]]:
+def confusion_panel(
+    confusion: np.ndarray, class_names: tuple[str, ...]
+) -> tuple[np.ma.MaskedArray, list[str]]:
     """The rows of one panel: each ground-truth class (unlabelled left out) as fractions of its points, and
     its tick label. A class absent from the ground truth has no fractions at all: its row is masked and its
     label says so, where a zero row would look like a class that is there and never predicted right."""
@@ -177,7 +180,9 @@ def confusion_panel(confusion: np.ndarray, class_names: tuple[str, ...]) -> tupl
     return np.ma.masked_array(fractions, mask=absent), labels
 
 
-def plot_confusion(accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...], path: Path) -> None:
+def plot_confusion(
+    accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...], path: Path
+) -> None:
     """confusion.png: confusion_figure, written."""
     confusion_figure(accumulators, class_names).savefig(path, dpi=110)
 
@@ -208,8 +213,12 @@ def confusion_figure(accumulators: dict[str, MetricsAccumulator], class_names: t
 
 
 def write_report(
-    directory: Path, accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...], sources: list[str],
-    score: str = "ours", not_scored: Sequence = (),
+    directory: Path,
+    accumulators: dict[str, MetricsAccumulator],
+    class_names: tuple[str, ...],
+    sources: list[str],
+    score: str = "ours",
+    not_scored: Sequence = (),
 ) -> dict:
     """Write the report folder; returns the report.json tree. `not_scored`: the frames seen and not scored
     (evaluation.sources.NotScored: reason, stamp_ns, source), listed in both files."""
@@ -236,7 +245,8 @@ def _not_scored_md(report: dict) -> str:
 
 def write_per_frame(directory: Path, rows: list, worst: int = 5) -> None:
     """`--per-frame`: per_frame.csv, and report.md gains the per-frame table and the `worst` frames by
-    mIoU of each predictor. Rows are epmf_ros.evaluation.evaluate.FrameRow (name, stamp_ns, source, points, miou)."""
+    mIoU of each predictor. Rows are epmf_ros.evaluation.evaluate.FrameRow (name, stamp_ns, source, points,
+    miou)."""
     directory = Path(directory)
     lines = ["model,stamp_ns,source,points,miou_percent"]
     lines += [f"{r.name},{r.stamp_ns},{r.source},{r.points},{_percent(r.miou)}" for r in rows]
@@ -251,6 +261,7 @@ def write_per_frame(directory: Path, rows: list, worst: int = 5) -> None:
                for r in scored[:worst]]
         md += [f"\n## {name}: per frame\n", _md_row(["stamp (s)", "source", "points", "mIoU"]),
                _md_row(["---"] * 4)]
-        md += [_md_row([f"{r.stamp_ns / 1e9:.6f}", r.source, str(r.points), _cell(_percent(r.miou))]) for r in mine]
+        md += [_md_row([f"{r.stamp_ns / 1e9:.6f}", r.source, str(r.points), _cell(_percent(r.miou))])
+               for r in mine]
     with open(directory / "report.md", "a") as report:
         report.write("\n".join(md) + "\n")

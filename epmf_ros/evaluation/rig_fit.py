@@ -13,7 +13,8 @@ from epmf_ros.core.rig import Rig
 
 
 def rig_model(rig: Rig) -> str:
-    """The model the rig names (`model.path`), for a command given no --model; an InputError if none is there."""
+    """The model the rig names (`model.path`), for a command given no --model; an InputError if none is
+    there."""
     if rig.model_path is None:
         raise InputError(f"give --model (the rig {rig.source} names no model.path)")
     if not rig.model_path.is_file():
@@ -48,7 +49,8 @@ def check_topics(source: str, rig: Rig, topics: set[str]) -> None:
     missing = [camera for camera in rig.cameras if camera.image_topic not in topics]
     if missing:  # the bag reader needs every camera's image topic
         expected = "; ".join(f"{c.name}: {c.image_topic}" for c in rig.cameras)
-        raise InputError(f"{source}: the bag has no image topic for camera {', '.join(c.name for c in missing)} "
+        raise InputError(f"{source}: the bag has no image topic for camera "
+                         f"{', '.join(c.name for c in missing)} "
                          f"(the rig's cameras: {expected}); its topics: {', '.join(sorted(topics))}")
 
 
@@ -107,8 +109,10 @@ def check_folders(sequence: Path, rig: Rig) -> None:
     folders = sorted(path.name for path in sequence.iterdir() if path.is_dir())
     missing = [name for name in rig.camera_names if name not in folders]
     if len(missing) == len(rig.camera_names):
-        raise InputError(f"{sequence}: no image folder for any of the rig's cameras ({', '.join(rig.camera_names)}); "
-                         f"folders found: {', '.join(folders)} (rename the cameras in the rig, or the folders)")
+        raise InputError(f"{sequence}: no image folder for any of the rig's cameras "
+                         f"({', '.join(rig.camera_names)}); "
+                         f"folders found: {', '.join(folders)} "
+                         "(rename the cameras in the rig, or the folders)")
     for name in missing:
         _warn(f"{sequence}: camera {name} has no image folder: its points stay unscored")
 

@@ -40,7 +40,8 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 def has_default(action: argparse.Action) -> bool:
     """An option whose default is worth showing (not unset, not off, not empty)."""
     default = action.default  # identity, not equality: a default of 0 is worth showing, False (a flag) not
-    return bool(action.option_strings) and all(default is not none for none in (argparse.SUPPRESS, None, False)) \
+    unset = (argparse.SUPPRESS, None, False)
+    return bool(action.option_strings) and all(default is not none for none in unset) \
         and default not in ("", [])
 
 
@@ -85,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     args, unknown = parser.parse_known_args(argv)
     prog = getattr(args, "prog", f"epmf {args.command}")
     if unknown:  # argparse would report these from the top parser, as `epmf: error:`
-        print(f"{prog}: error: unrecognized arguments: {' '.join(unknown)} (see {prog} --help)", file=sys.stderr)
+        print(f"{prog}: error: unrecognized arguments: {' '.join(unknown)} (see {prog} --help)",
+              file=sys.stderr)
         sys.exit(2)
     try:
         return int(args.run(args) or 0)

@@ -86,8 +86,10 @@ def main(argv: list[str] | None = None) -> int:
     """Run the demo (module docstring); 0 when the report is written. A failing step raises
     CalledProcessError, after every child has been stopped."""
     parser = argparse.ArgumentParser(prog="make demo", description=__doc__)
-    parser.add_argument("--out", default=str(REPO / "out" / "demo"), help="folder for logs, recording and report")
-    parser.add_argument("--frames", type=int, default=DEMO_FRAMES, help="frames of a newly generated demo bag")
+    parser.add_argument("--out", default=str(REPO / "out" / "demo"),
+                        help="folder for logs, recording and report")
+    parser.add_argument("--frames", type=int, default=DEMO_FRAMES,
+                        help="frames of a newly generated demo bag")
     args = parser.parse_args(argv)
 
     rig = load_rig(RIG)
@@ -124,7 +126,8 @@ def demo_environment() -> dict[str, str]:
 
 
 def model_and_bag(rig: Rig, out: Path, frames: int, env: dict[str, str]) -> Path:
-    """The model the node runs (the rig's, or an untrained one written to `out`); the demo bag made if absent."""
+    """The model the node runs (the rig's, or an untrained one written to `out`); the demo bag made if
+    absent."""
     model = rig.model_path
     if model is None or not model.is_file():
         # Until a trained model ships, run the whole chain with an untrained network: the plumbing is real,
@@ -134,8 +137,8 @@ def model_and_bag(rig: Rig, out: Path, frames: int, env: dict[str, str]) -> Path
               flush=True)
         run([tool("epmf"), "export", "--init", "random", "--preset", "small", "--out", str(model)], env)
     if not BAG.exists():
-        run([tool("epmf"), "sim", "bag", "--rig", shown(RIG), "--frames", str(frames), "--seed", str(DEMO_SEED),
-             "--storage", "mcap", "--out", shown(BAG)], env)
+        run([tool("epmf"), "sim", "bag", "--rig", shown(RIG), "--frames", str(frames),
+             "--seed", str(DEMO_SEED), "--storage", "mcap", "--out", shown(BAG)], env)
     return model
 
 
@@ -145,7 +148,8 @@ def record_topics(rig: Rig) -> list[str]:
     topics = [f"{rig.lidar_topic}={cloud}", f"{rig.labels_topic}={cloud}",
               f"{rig.lidar_topic}{GROUND_TRUTH_SUFFIX}={cloud}"]
     for camera in rig.cameras:
-        topics += [f"{camera.image_topic}=sensor_msgs/msg/Image", f"{camera.info_topic}=sensor_msgs/msg/CameraInfo"]
+        topics += [f"{camera.image_topic}=sensor_msgs/msg/Image",
+                   f"{camera.info_topic}=sensor_msgs/msg/CameraInfo"]
     return topics
 
 

@@ -60,7 +60,9 @@ def with_depth_scale(picture: np.ndarray) -> np.ndarray:
     return np.vstack([picture, depth_scale(picture.shape[1])])
 
 
-def draw_window(image: np.ndarray, window: CropWindow, color: tuple[int, int, int] = (255, 255, 255)) -> np.ndarray:
+def draw_window(
+    image: np.ndarray, window: CropWindow, color: tuple[int, int, int] = (255, 255, 255)
+) -> np.ndarray:
     import cv2
 
     out = np.ascontiguousarray(image)
@@ -70,11 +72,15 @@ def draw_window(image: np.ndarray, window: CropWindow, color: tuple[int, int, in
     return out
 
 
-def view_overlay(points: np.ndarray, view: CameraView, geometry: ViewGeometry, colors: np.ndarray) -> np.ndarray:
+def view_overlay(
+    points: np.ndarray, view: CameraView, geometry: ViewGeometry, colors: np.ndarray
+) -> np.ndarray:
     """The camera image (black where there is none) with the view's points in `colors` (one per kept
     point) and the CAC window outlined."""
     intrinsics = view.intrinsics
-    canvas = view.image if view.image is not None else np.zeros((intrinsics.height, intrinsics.width, 3), np.uint8)
+    canvas = view.image
+    if canvas is None:
+        canvas = np.zeros((intrinsics.height, intrinsics.width, 3), np.uint8)
     rows = geometry.rows + geometry.window.row
     cols = geometry.cols + geometry.window.col
     order = np.argsort(-np.linalg.norm(points[geometry.index, :3], axis=1))
@@ -82,7 +88,9 @@ def view_overlay(points: np.ndarray, view: CameraView, geometry: ViewGeometry, c
     return draw_window(out, geometry.window)
 
 
-def canvas_overlay(points: np.ndarray, view: CameraView, geometry: ViewGeometry, colors: np.ndarray) -> np.ndarray:
+def canvas_overlay(
+    points: np.ndarray, view: CameraView, geometry: ViewGeometry, colors: np.ndarray
+) -> np.ndarray:
     """view_overlay on a picture large enough for both the image and the window (a model's canvas may reach
     beyond the image: black there), so every point the model keeps is drawn."""
     intrinsics = view.intrinsics
@@ -119,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
         view, geometry, picture = camera_overlay(rig, camera, images.get(camera.name), points, rules)
         seen[geometry.index] += 1
         write_image(out / f"{camera.name}.png", with_depth_scale(picture))
-        report["cameras"][camera.name] = {"in_view": int(len(geometry.index)), "crop": geometry.window.as_dict()}
+        report["cameras"][camera.name] = {"in_view": int(len(geometry.index)),
+                                          "crop": geometry.window.as_dict()}
         if rules is not None:
             report["cameras"][camera.name]["image"] = {"height": view.intrinsics.height,
                                                        "width": view.intrinsics.width}
@@ -170,7 +179,8 @@ def camera_overlay(rig: Rig, camera: Camera, image: np.ndarray | None, points: n
         projection = project_points(points[:, :3], view.T_cam_lidar, view.intrinsics, view.rectified,
                                     rig.min_depth)
         geometry = cac(projection, view.intrinsics.width, view.intrinsics.height, policy)
-        return view, geometry, view_overlay(points, view, geometry, depth_colors(projection.depth[geometry.index]))
+        colors = depth_colors(projection.depth[geometry.index])
+        return view, geometry, view_overlay(points, view, geometry, colors)
     from epmf_ros.core.fusion import resize_view, view_geometry
 
     view = resize_view(view, rules[camera.name].resize)
@@ -189,7 +199,9 @@ def print_report(report: dict, out: Path) -> None:
           f"{report['in_two_or_more']} in two or more; overlays in {out}/")
     for name, cam in report["cameras"].items():
         crop = cam["crop"]
-        seen_as = f" of the {cam['image']['height']} x {cam['image']['width']} image" if "image" in cam else ""
+        seen_as = ""
+        if "image" in cam:
+            seen_as = f" of the {cam['image']['height']} x {cam['image']['width']} image"
         print(f"  {name}: {cam['in_view']} in view, {'canvas' if seen_as else 'crop'} {crop['height']} x "
               f"{crop['width']} at row {crop['row']}, col {crop['col']}{seen_as}")
 
@@ -198,8 +210,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """The `epmf overlay` subcommand."""
     parser = subparsers.add_parser(
         "overlay", help="draw a scan on the camera images to check a rig's calibration",
-        description="Writes one PNG per camera: the points coloured by depth on the image (near red to far blue, "
-                    "the scale below it), the CAC window outlined.",
+        description="Writes one PNG per camera: the points coloured by depth on the image "
+                    "(near red to far blue, the scale below it), the CAC window outlined.",
     )
     parser.add_argument("--rig", required=True, help="rig YAML")
     parser.add_argument("--points", required=True, help="float32 point file (x, y, z, intensity, ...)")
@@ -209,7 +221,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="the image of one camera (repeatable); cameras without one are drawn on black")
     parser.add_argument("--out", required=True, metavar="DIR", help="a new (or empty) folder for the PNGs")
     parser.add_argument("--model", metavar="MODEL.onnx",
-                        help="show what this model looks at: the points its input contract keeps and its canvas "
-                             "per camera (after its resize; black where the canvas reaches beyond the image)")
+                        help="show what this model looks at: the points its input contract keeps "
+                             "and its canvas per camera "
+                             "(after its resize; black where the canvas reaches beyond the image)")
     parser.add_argument("--json", action="store_true", help="print the counts as JSON")
     parser.set_defaults(run=run)

@@ -38,7 +38,8 @@ def kitti_rig_and_frame(rig: Rig, root: Path = REALDATA) -> tuple[Rig, Frame]:
     T[:3, :3] = np.array(calib["R0_rect"])
     velo = np.eye(4)
     velo[:3] = np.array(calib["Tr_velo_to_cam"])
-    intrinsics = Intrinsics(width=int(calib["image_width"]), height=int(calib["image_height"]), K=P[:, :3], P=P)
+    intrinsics = Intrinsics(width=int(calib["image_width"]), height=int(calib["image_height"]),
+                            K=P[:, :3], P=P)
     camera = replace(rig.cameras[0], intrinsics=intrinsics, T_cam_lidar=T @ velo, rectified=True)
     rig = replace(rig, cameras=(camera,))
     points = np.fromfile(folder / "velodyne.bin", dtype=np.float32).reshape(-1, 4)
