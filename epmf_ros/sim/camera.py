@@ -59,8 +59,8 @@ def camera_model(camera: Camera) -> CameraModel:
     vignette = (1 - 0.22 * r2)[..., None].astype(np.float32)
     centre = -A_inv @ b
     # Camera depth as project_points measures it: the third row of P . R . T applied to the point.
-    return CameraModel(camera.name, w, h, centre, dirs.astype(np.float32), (dirs @ M[2, :3]).astype(np.float32),
-                       float(centre @ M[2, :3] + M[2, 3]), vignette)
+    return CameraModel(camera.name, w, h, centre, dirs.astype(np.float32),
+                       (dirs @ M[2, :3]).astype(np.float32), float(centre @ M[2, :3] + M[2, 3]), vignette)
 
 
 def render(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, model: CameraModel,
@@ -81,7 +81,8 @@ def render(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, 
     col, _, glow = albedo(points, n, scene.face_material[f], scene.materials, scene.marks)
     light = scene.lighting
     # Sky light: a surface facing up sees the whole sky, a wall half of it.
-    irradiance = (light.ambient * 0.55).astype(np.float32) + (light.ambient * 0.225).astype(np.float32) * (1 + n[:, 2:])
+    irradiance = ((light.ambient * 0.55).astype(np.float32)
+                  + (light.ambient * 0.225).astype(np.float32) * (1 + n[:, 2:]))
     if light.sun_color.any():
         sun = light.sun.astype(np.float32)
         lit = np.clip(n[:, 0] * sun[0] + n[:, 1] * sun[1] + n[:, 2] * sun[2], 0, None)
@@ -98,7 +99,8 @@ def render(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, 
     sky = np.flatnonzero(face < 0)
     up = np.clip(dirs[sky, 2:3] * 4, 0, 1)
     radiance[sky] = light.sky_horizon * (1 - up) + light.sky_top * up
-    sun_visible = light.name == "dusk" and not caster.occluded(origin[None], light.sun[None].astype(np.float32))[0]
+    sun_visible = light.name == "dusk" and not caster.occluded(origin[None],
+                                                                light.sun[None].astype(np.float32))[0]
     if sun_visible:
         _glare(radiance, dirs, light.sun.astype(np.float32), light.sun_color.astype(np.float32))
     image = radiance.reshape(model.height, model.width, 3)
@@ -139,7 +141,8 @@ def _in_shadow(caster: Caster, points: np.ndarray, n: np.ndarray, sun: np.ndarra
     shares = ~is_anchor & (anchor_pos >= 0) & (face[np.maximum(anchor, 0)] == face[hit])
     own = np.flatnonzero(facing & ~shares)
     shadow = np.zeros(len(hit), dtype=bool)
-    shadow[own] = caster.occluded(points[own] + n[own] * np.float32(0.03), np.broadcast_to(sun, (len(own), 3)))
+    shadow[own] = caster.occluded(points[own] + n[own] * np.float32(0.03),
+                                  np.broadcast_to(sun, (len(own), 3)))
     borrow = np.flatnonzero(facing & shares)
     shadow[borrow] = shadow[anchor_pos[borrow]]
     return shadow
@@ -153,7 +156,8 @@ def _noise_field(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray
     would cost more than the shading)."""
     h, w, c = shape
     if shape not in _NOISE_BANK:
-        _NOISE_BANK[shape] = np.random.default_rng(0x5E45).standard_normal((h + 64, w + 64, c), dtype=np.float32)
+        _NOISE_BANK[shape] = np.random.default_rng(0x5E45).standard_normal((h + 64, w + 64, c),
+                                                                           dtype=np.float32)
     dy, dx = rng.integers(0, 64, 2)
     field = _NOISE_BANK[shape][dy:dy + h, dx:dx + w]
     return field if rng.random() < 0.5 else -field
@@ -161,7 +165,8 @@ def _noise_field(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray
 
 def _night_lights(scene: Scene, points: np.ndarray, n: np.ndarray, origin: np.ndarray, dirs: np.ndarray,
                   forward: np.ndarray) -> np.ndarray:
-    """Headlights (a cone along the ego's heading, lighting what the camera looks at) and the nearest lamps."""
+    """Headlights (a cone along the ego's heading, lighting what the camera looks at) and the nearest
+    lamps."""
     d2 = np.einsum("ij,ij->i", points - origin, points - origin)
     cone = np.clip(dirs[:, 0] * forward[0] + dirs[:, 1] * forward[1] + dirs[:, 2] * forward[2], 0, 1) ** 12
     head = 60.0 * cone * np.abs(np.einsum("ij,ij->i", n, dirs)) / (d2 + 4.0)

@@ -29,7 +29,8 @@ def draw_lighting(rng: np.random.Generator) -> Lighting:
     azimuth = rng.uniform(0, 2 * np.pi)
     if name == "day":
         elevation = rng.uniform(np.radians(25), np.radians(65))
-        sun_color, ambient = np.full(3, rng.uniform(0.65, 0.85)), np.array([0.36, 0.38, 0.42]) * rng.uniform(0.9, 1.2)
+        sun_color, ambient = (np.full(3, rng.uniform(0.65, 0.85)),
+                              np.array([0.36, 0.38, 0.42]) * rng.uniform(0.9, 1.2))
         sky_top, sky_horizon = np.array([0.35, 0.55, 0.85]), np.array([0.75, 0.82, 0.9])
         noise, exposure = rng.uniform(1.0, 3.0), rng.uniform(1.0, 1.3)
     elif name == "dusk":
@@ -43,5 +44,6 @@ def draw_lighting(rng: np.random.Generator) -> Lighting:
         sun_color, ambient = np.zeros(3), np.array([0.03, 0.03, 0.045]) * rng.uniform(0.7, 1.4)
         sky_top, sky_horizon = np.array([0.01, 0.01, 0.03]), np.array([0.06, 0.05, 0.06])
         noise, exposure = rng.uniform(6.0, 12.0), rng.uniform(1.0, 1.5)
-    sun = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+    sun = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+                    np.sin(elevation)])
     return Lighting(name, sun, sun_color, ambient, sky_top, sky_horizon, float(noise), float(exposure))

@@ -166,7 +166,9 @@ def albedo(points: np.ndarray, normals: np.ndarray, material: np.ndarray, mats: 
     return out, paint, glow
 
 
-def _hits(points: np.ndarray, normals: np.ndarray, m: np.ndarray, mats: Materials, marks: np.ndarray) -> _Hits:
+def _hits(
+    points: np.ndarray, normals: np.ndarray, m: np.ndarray, mats: Materials, marks: np.ndarray
+) -> _Hits:
     x, y, z = points[:, 0], points[:, 1], points[:, 2]
     a, b = np.take(mats.color_a, m, axis=0), np.take(mats.color_b, m, axis=0)
     p, amp = np.take(mats.params, m, axis=0), np.take(mats.noise, m)[:, None]
@@ -213,7 +215,8 @@ def _foliage(h: _Hits) -> _Texture:
     x, y, z = h.x, h.y, h.z
     leaf = value_noise(x * 9 + z * 5, y * 9 - z * 7, 13)[:, None]
     blot = value_noise(x * 1.5 + z, y * 1.5 - z, 14)[:, None]
-    return _Texture((h.a * (1 - leaf * 0.6) + h.b * leaf * 0.6) * (0.7 + 0.6 * blot) * (1 + h.amp * h.grain * 4))
+    return _Texture((h.a * (1 - leaf * 0.6) + h.b * leaf * 0.6) * (0.7 + 0.6 * blot)
+                    * (1 + h.amp * h.grain * 4))
 
 
 def _facade(h: _Hits) -> _Texture:

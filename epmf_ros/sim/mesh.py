@@ -53,7 +53,8 @@ _SPHERES = {n: _icosphere(n) for n in (0, 1)}
 
 @dataclass
 class MeshBuilder:
-    """Collects primitives; `build` returns flat arrays. Primitives added while `velocity` is set move with it."""
+    """Collects primitives; `build` returns flat arrays. Primitives added while `velocity` is set move with
+    it."""
 
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
@@ -87,8 +88,8 @@ class MeshBuilder:
         scale = (radius, radius, height) if axis == "z" else (radius, height, radius)
         self.add(_place(verts * scale, center, yaw), faces, material, label)
 
-    def blob(self, center, radii, material: int, label: int, rng: np.random.Generator, roughness: float = 0.15,
-             subdivisions: int = 1) -> None:
+    def blob(self, center, radii, material: int, label: int, rng: np.random.Generator,
+             roughness: float = 0.15, subdivisions: int = 1) -> None:
         """A lumpy ellipsoid: tree canopies, bushes, low ground cover (sunk into the ground)."""
         v, f = _SPHERES[subdivisions]
         scale = 1.0 + roughness * (rng.random(len(v)) - 0.5) * 2
@@ -106,7 +107,8 @@ class MeshBuilder:
         verts = np.column_stack([gx.ravel(), gy.ravel(), np.asarray(heights).ravel()])
         r, c = np.meshgrid(np.arange(ny), np.arange(nx), indexing="ij")
         a = (r * (nx + 1) + c).ravel()
-        faces = np.concatenate([np.stack([a, a + 1, a + nx + 2], 1), np.stack([a, a + nx + 2, a + nx + 1], 1)])
+        faces = np.concatenate([np.stack([a, a + 1, a + nx + 2], 1),
+                                np.stack([a, a + nx + 2, a + nx + 1], 1)])
         self.add(verts, faces, material, label)
 
     def build(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -123,7 +125,8 @@ def _unit_prism(sides: int, axis: str) -> tuple[np.ndarray, np.ndarray]:
     if axis == "z":
         verts = np.vstack([np.column_stack([c, s, np.zeros(sides)]), np.column_stack([c, s, np.ones(sides)])])
     else:
-        verts = np.vstack([np.column_stack([c, np.full(sides, -0.5), s]), np.column_stack([c, np.full(sides, 0.5), s])])
+        verts = np.vstack([np.column_stack([c, np.full(sides, -0.5), s]),
+                           np.column_stack([c, np.full(sides, 0.5), s])])
     i = np.arange(sides)
     j = (i + 1) % sides
     side = np.concatenate([np.stack([i, j, j + sides], 1), np.stack([i, j + sides, i + sides], 1)])

@@ -34,7 +34,8 @@ def preview_image(frame: SimFrame, rig: Rig) -> np.ndarray:
 
 
 def _camera_cell(frame: SimFrame, rig: Rig, camera, train: np.ndarray, scale: float) -> np.ndarray:
-    """One camera's image above its labelled LiDAR projection, scaled, then captioned (legible at any scale)."""
+    """One camera's image above its labelled LiDAR projection, scaled, then captioned (legible at any
+    scale)."""
     image = frame.cameras[camera.name].image
     h, w = image.shape[:2]
     proj = project_points(frame.scan.points[:, :3], camera.T_cam_lidar, camera.intrinsics, camera.rectified,
@@ -50,9 +51,11 @@ def _camera_cell(frame: SimFrame, rig: Rig, camera, train: np.ndarray, scale: fl
             r, c = np.clip(rows + dr, 0, h - 1), np.clip(cols + dc, 0, w - 1)
             canvas[r, c] = colors
     size = (max(1, round(w * scale)), max(1, round(h * scale)))
-    image, canvas = (cv2.resize(p, size, interpolation=cv2.INTER_AREA) if scale < 1 else p for p in (image, canvas))
+    image, canvas = (cv2.resize(p, size, interpolation=cv2.INTER_AREA) if scale < 1 else p
+                     for p in (image, canvas))
     title = f"{camera.name}  frame {frame.index}  {frame.lighting}  {len(frame.scan.points)} returns"
-    return np.vstack([caption(image, title), caption(canvas, f"LiDAR ground truth, {len(idx)} returns in view")])
+    return np.vstack([caption(image, title),
+                      caption(canvas, f"LiDAR ground truth, {len(idx)} returns in view")])
 
 
 # The dark outline is the thin text shifted by a pixel each way: OpenCV advances thicker text further per

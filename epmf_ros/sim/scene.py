@@ -210,7 +210,8 @@ def _parking(s: _Side, edge: float) -> float:
     st, rng = s.st, s.st.rng
     width = rng.uniform(2.0, 2.6)
     lot = st.mats.add(M.PARKING, jitter(rng, (0.56, 0.36, 0.30), 0.08), (0.86, 0.86, 0.84),
-                      params=(rng.uniform(0.15, 0.25), rng.uniform(5.5, 6.5), rng.uniform(0, 6), s.y(edge), 0.06),
+                      params=(rng.uniform(0.15, 0.25), rng.uniform(5.5, 6.5), rng.uniform(0, 6), s.y(edge),
+                              0.06),
                       reflectivity=st.reflect(0.12), noise=0.08)
     parking_label = st.label("parking")
     parked: list[tuple[float, float]] = []
@@ -250,8 +251,10 @@ def _sidewalk(s: _Side, edge: float, rural: bool) -> _Walk:
     st, rng, mats = s.st, s.st.rng, s.st.mats
     curb = 0.0 if rural or rng.random() < 0.3 else rng.uniform(0.08, 0.17)
     sw = rng.uniform(1.8, 4.5)
-    walk = mats.add(M.PAVERS, jitter(rng, [(0.66, 0.64, 0.6), (0.7, 0.63, 0.52), (0.6, 0.62, 0.64)][rng.integers(3)],
-                                      0.08), None, params=(rng.uniform(0.3, 0.6), 0.06),
+    walk = mats.add(M.PAVERS,
+                    jitter(rng, [(0.66, 0.64, 0.6), (0.7, 0.63, 0.52), (0.6, 0.62, 0.64)][rng.integers(3)],
+                           0.08),
+                    None, params=(rng.uniform(0.3, 0.6), 0.06),
                     reflectivity=st.reflect(0.15), noise=0.06)
     mats.color_b[walk] = tuple(np.array(mats.color_a[walk]) * 0.65)
     walk_label = st.label("sidewalk")
@@ -278,8 +281,8 @@ def _furniture(s: _Side, edge: float, walk: _Walk, rural: bool) -> None:
         for k in range(1 + (rng.random() < place.group_chance) * rng.integers(1, place.group_size_max)):
             st.person(x + k * 0.7, s.y(edge + rng.uniform(0.6, walk.width - 0.4)), rng.uniform(0, 2 * np.pi))
     for _ in range(rng.poisson(0.8 * place.two_wheelers)):
-        st.two_wheeler(rng.uniform(-15, st.x1), s.y(edge + walk.width - 0.5), rng.uniform(-0.3, 0.3) + np.pi / 2 * (
-            rng.random() < 0.5), motor=False, rider=False)
+        st.two_wheeler(rng.uniform(-15, st.x1), s.y(edge + walk.width - 0.5),
+                       rng.uniform(-0.3, 0.3) + np.pi / 2 * (rng.random() < 0.5), motor=False, rider=False)
 
 
 def _verge(s: _Side, inner: float, walk: _Walk, rural: bool) -> tuple[float, bool]:
@@ -311,10 +314,11 @@ def _green_strip(s: _Side, inner: float, curb: float) -> float:
     # other-ground: gravel paths and driveways crossing the green strip
     for _ in range(rng.poisson(0.8)):
         gravel = st.mats.add(M.HATCH, jitter(rng, (0.62, 0.56, 0.45)), jitter(rng, (0.52, 0.47, 0.38)),
-                             params=(rng.uniform(0.6, 1.2), rng.uniform(0.0, 0.3)), reflectivity=st.reflect(0.2),
-                             noise=0.15)
+                             params=(rng.uniform(0.6, 1.2), rng.uniform(0.0, 0.3)),
+                             reflectivity=st.reflect(0.2), noise=0.15)
         a = rng.uniform(st.x0, st.x1)
-        st.strip(s.y(inner), s.y(facade), curb + 0.13, gravel, st.label("other-ground"), a, a + rng.uniform(3, 8))
+        st.strip(s.y(inner), s.y(facade), curb + 0.13, gravel, st.label("other-ground"), a,
+                 a + rng.uniform(3, 8))
     for _ in range(rng.poisson(green * 2.5)):
         st.bush(rng.uniform(st.x0, st.x1), s.y(inner + rng.uniform(0.5, green)), curb, foliage[1],
                 low=rng.random() < 0.5)
@@ -330,7 +334,8 @@ def _green_strip(s: _Side, inner: float, curb: float) -> float:
             elif rng.random() < 0.6:
                 st.hedge(a, b, s.y(fy), curb, foliage[1])
     for _ in range(rng.poisson(green * 0.8)):
-        st.tree(rng.uniform(st.x0, st.x1), s.y(inner + rng.uniform(1, green)), curb, foliage[0], s.palette.bark)
+        st.tree(rng.uniform(st.x0, st.x1), s.y(inner + rng.uniform(1, green)), curb, foliage[0],
+                s.palette.bark)
     return facade
 
 
@@ -339,7 +344,8 @@ def _buildings(s: _Side, facade: float, curb: float, urban: bool) -> None:
     st, rng = s.st, s.st.rng
     for a, b in _segments(rng, st.x0, st.x1, 8, 28):
         if rng.random() < (0.85 if urban else 0.6):
-            st.building(a, b - (rng.uniform(0.5, 6) if rng.random() < 0.3 else 0.0), s.y(facade), s.side, curb)
+            st.building(a, b - (rng.uniform(0.5, 6) if rng.random() < 0.3 else 0.0), s.y(facade), s.side,
+                        curb)
         elif rng.random() < _chance(0.4, s.place.fences):
             st.fence(a, b, s.y(facade), curb)
         else:  # a yard with trees
@@ -383,6 +389,6 @@ def _traffic(st: Street, lanes: int, lane_w: float, half: float, ego_lane: int, 
             speed = rng.uniform(3, 7)
             st.mesh.velocity = (speed * -side, 0.0, 0.0)
             motor = place.kerb_motor_share > 0 and rng.random() < place.kerb_motor_share  # no draw by default
-            st.two_wheeler(rng.uniform(-30, st.x1 - 10), side * (half - 0.45), np.pi * (side > 0), motor=motor,
-                           rider=True)
+            st.two_wheeler(rng.uniform(-30, st.x1 - 10), side * (half - 0.45), np.pi * (side > 0),
+                           motor=motor, rider=True)
     st.mesh.velocity = (0.0, 0.0, 0.0)

@@ -57,9 +57,9 @@ def set_statistics(sim: Simulator, frames: Iterable[int], progress: bool = True)
         n_view += len(p)
     mean = total / max(n_view, 1)
     std = np.sqrt(np.maximum(total_sq / max(n_view, 1) - mean ** 2, 0))
-    return {"frames": len(frames), "counts_all": counts_all, "counts_view": counts_view, "frames_with": frames_with,
-            "frames_with_light": frames_with_light, "counts_bins": counts_bins, "lighting": dict(lighting),
-            "mean": mean, "std": std}
+    return {"frames": len(frames), "counts_all": counts_all, "counts_view": counts_view,
+            "frames_with": frames_with, "frames_with_light": frames_with_light, "counts_bins": counts_bins,
+            "lighting": dict(lighting), "mean": mean, "std": std}
 
 
 def format_statistics(stats: dict) -> str:
@@ -76,11 +76,13 @@ def format_statistics(stats: dict) -> str:
     for k in range(1, len(CLASS_NAMES)):
         shares = " ".join(f"{100 * bins[b, k] / max(bins[b].sum(), 1):8.3f}" for b in range(len(bins)))
         per_light = "/".join(str(v) for v in stats["frames_with_light"][:, k])
-        lines.append(f"{CLASS_NAMES[k]:<14} {100 * all_[k] / all_.sum():7.3f} {100 * view[k] / view.sum():9.3f} "
+        lines.append(f"{CLASS_NAMES[k]:<14} {100 * all_[k] / all_.sum():7.3f} "
+                     f"{100 * view[k] / view.sum():9.3f} "
                      f"{stats['frames_with'][k]:6d} {shares}  {per_light}")
     present = int(np.count_nonzero(view[1:]))
-    lines.append(f"training classes present in view: {present} of {len(CLASS_NAMES) - 1}; per distance bin: the "
-                 "class's share of the bin's points in view (%)")
+    lines.append(f"training classes present in view: {present} of {len(CLASS_NAMES) - 1}; "
+                 "per distance bin: the class's share of the bin's points in view (%)")
     fmt = lambda v: "[" + ", ".join(f"{x:.2f}" for x in v) + "]"  # noqa: E731
-    lines.append(f"lidar.normalization (d, x, y, z, r) in view: mean: {fmt(stats['mean'])}  std: {fmt(stats['std'])}")
+    lines.append(f"lidar.normalization (d, x, y, z, r) in view: mean: {fmt(stats['mean'])}  "
+                 f"std: {fmt(stats['std'])}")
     return "\n".join(lines)

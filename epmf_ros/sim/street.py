@@ -130,7 +130,8 @@ class Street:
             self.mesh.prism([centre[0], centre[1], centre[2]], radius, 0.03, plate, label, sides=12, axis="y",
                             yaw=np.pi / 2)
         else:
-            self.mesh.box([centre[0], centre[1], centre[2] - radius], [0.03, 2 * radius, 2 * radius], plate, label)
+            self.mesh.box([centre[0], centre[1], centre[2] - radius], [0.03, 2 * radius, 2 * radius],
+                          plate, label)
 
     def building(self, x0: float, x1: float, y: float, side: int, z: float) -> None:
         """A building along [x0, x1) whose facade is at y, reaching away from the street on `side`."""
@@ -144,7 +145,8 @@ class Street:
                             reflectivity=self.reflect(0.3), noise=0.04)
         depth = rng.uniform(8, 16)
         height = floor * rng.integers(1, 7) + rng.uniform(0.3, 1.5)
-        self.mesh.box([(x0 + x1) / 2, y + side * depth / 2, z], [x1 - x0, depth, height], mat, self.label("building"))
+        self.mesh.box([(x0 + x1) / 2, y + side * depth / 2, z], [x1 - x0, depth, height], mat,
+                      self.label("building"))
 
     def fence(self, x0: float, x1: float, y: float, z: float) -> None:
         """A fence of posts and slats along [x0, x1) at y."""
@@ -173,13 +175,13 @@ class Street:
         self.mesh.box([x, y, z + 0.28], [length, width, body], paint, label, yaw)
         cab = length * rng.uniform(0.45, 0.6)
         off = -length * rng.uniform(0.0, 0.1)
-        self.mesh.box([x + c * off, y + s * off, z + 0.28 + body], [cab, width * 0.86, rng.uniform(0.45, 0.6)],
-                      glass, label, yaw)
+        self.mesh.box([x + c * off, y + s * off, z + 0.28 + body],
+                      [cab, width * 0.86, rng.uniform(0.45, 0.6)], glass, label, yaw)
         for fx in (-0.32, 0.32):
             for fy in (-0.5, 0.5):
                 lx, ly = fx * length, fy * (width - 0.1)
-                self.mesh.prism([x + c * lx - s * ly, y + s * lx + c * ly, z + 0.32], 0.32, 0.22, rubber, label,
-                                sides=8, axis="y", yaw=yaw)
+                self.mesh.prism([x + c * lx - s * ly, y + s * lx + c * ly, z + 0.32], 0.32, 0.22, rubber,
+                                label, sides=8, axis="y", yaw=yaw)
 
     def big_vehicle(self, x: float, y: float, yaw: float, kind: str) -> None:
         """A truck or other-vehicle (`kind`, the label) centred at (x, y), heading `yaw`."""
@@ -196,27 +198,29 @@ class Street:
             cargo = self.mats.add(M.FLAT, jitter(rng, [(0.85, 0.85, 0.85), (0.6, 0.6, 0.62), (0.2, 0.3, 0.6)][
                 rng.integers(3)]), reflectivity=self.reflect(0.4))
             fx = length / 2 - cab_len / 2
-            self.mesh.box([x + c * fx, y + s * fx, 0.5], [cab_len, width, rng.uniform(1.9, 2.4)], cab, label, yaw)
+            self.mesh.box([x + c * fx, y + s * fx, 0.5], [cab_len, width, rng.uniform(1.9, 2.4)], cab,
+                          label, yaw)
             self.mesh.box([x + c * (fx + cab_len * 0.5 - 0.05), y + s * (fx + cab_len * 0.5 - 0.05), 1.4],
                           [0.1, width * 0.85, 0.9], glass, label, yaw)
             bx = fx - cab_len / 2 - 0.3 - box_len / 2
-            self.mesh.box([x + c * bx, y + s * bx, 0.9], [box_len, width + 0.05, rng.uniform(2.4, 3.0)], cargo,
-                          label, yaw)
+            self.mesh.box([x + c * bx, y + s * bx, 0.9], [box_len, width + 0.05, rng.uniform(2.4, 3.0)],
+                          cargo, label, yaw)
         else:  # other-vehicle: a bus, or a caravan / trailer
             bus = rng.random() < 0.6
             length = rng.uniform(10, 12.5) if bus else rng.uniform(4.5, 7)
             height = rng.uniform(2.8, 3.2) if bus else rng.uniform(2.2, 2.7)
-            color = [(0.9, 0.75, 0.1), (0.85, 0.85, 0.85), (0.75, 0.12, 0.1), (0.2, 0.45, 0.3)][rng.integers(4)]
+            color = [(0.9, 0.75, 0.1), (0.85, 0.85, 0.85), (0.75, 0.12, 0.1), (0.2, 0.45, 0.3)][
+                rng.integers(4)]
             paint = self.mats.add(M.FLAT, jitter(rng, color, 0.05), reflectivity=self.reflect(0.4))
             self.mesh.box([x, y, 0.35], [length, width, height], paint, label, yaw)
             if bus:
-                self.mesh.box([x, y, 0.35 + height * 0.45], [length * 0.96, width + 0.04, height * 0.35], glass,
-                              label, yaw)
+                self.mesh.box([x, y, 0.35 + height * 0.45], [length * 0.96, width + 0.04, height * 0.35],
+                              glass, label, yaw)
         for fx in (-0.35, 0.3):
             for fy in (-0.5, 0.5):
                 lx, ly = fx * length, fy * (width - 0.15)
-                self.mesh.prism([x + c * lx - s * ly, y + s * lx + c * ly, 0.5], 0.5, 0.3, rubber, label, sides=8,
-                                axis="y", yaw=yaw)
+                self.mesh.prism([x + c * lx - s * ly, y + s * lx + c * ly, 0.5], 0.5, 0.3, rubber, label,
+                                sides=8, axis="y", yaw=yaw)
 
     def two_wheeler(self, x: float, y: float, yaw: float, motor: bool, rider: bool) -> None:
         """A motorcycle or bicycle at (x, y) heading `yaw`; with `rider`, a seated person labelled
@@ -230,7 +234,8 @@ class Street:
         radius, tyre = (0.32, 0.12) if motor else (0.34, 0.05)
         base = 0.55 if motor else 0.5
         for fx in (-base, base):
-            self.mesh.prism([x + c * fx, y + s * fx, radius], radius, tyre, rubber, label, sides=10, axis="y", yaw=yaw)
+            self.mesh.prism([x + c * fx, y + s * fx, radius], radius, tyre, rubber, label, sides=10, axis="y",
+                            yaw=yaw)
         if motor:
             self.mesh.box([x, y, 0.35], [1.2, 0.35, 0.5], frame, label, yaw)
             self.mesh.box([x + c * 0.45, y + s * 0.45, 0.85], [0.1, 0.7, 0.06], frame, label, yaw)
@@ -240,7 +245,8 @@ class Street:
             self.mesh.box([x + c * 0.42, y + s * 0.42, radius], [0.05, 0.05, 0.65], frame, label, yaw)
             self.mesh.box([x + c * 0.42, y + s * 0.42, radius + 0.62], [0.05, 0.55, 0.04], frame, label, yaw)
         if rider:
-            self.person(x - c * 0.1, y - s * 0.1, yaw, "motorcyclist" if motor else "bicyclist", z=0.45, seated=True)
+            self.person(x - c * 0.1, y - s * 0.1, yaw, "motorcyclist" if motor else "bicyclist", z=0.45,
+                        seated=True)
 
     def person(self, x: float, y: float, yaw: float, kind: str = "person", z: float = 0.0,
                seated: bool = False) -> None:
@@ -259,12 +265,13 @@ class Street:
         for side in (-1, 1):
             ly = side * width * 0.25
             if seated:
-                self.mesh.box([x - s * ly + c * 0.15, y + c * ly + s * 0.15, z - 0.15], [0.14, 0.14, hip - z + 0.2],
-                              pants, label, yaw)
+                self.mesh.box([x - s * ly + c * 0.15, y + c * ly + s * 0.15, z - 0.15],
+                              [0.14, 0.14, hip - z + 0.2], pants, label, yaw)
             else:
                 self.mesh.box([x - s * ly, y + c * ly, z], [0.16, 0.15, leg], pants, label, yaw)
             ay = side * (width / 2 + 0.05)
-            self.mesh.box([x - s * ay, y + c * ay, hip + torso * 0.3], [0.1, 0.09, torso * 0.75], shirt, label, yaw)
+            self.mesh.box([x - s * ay, y + c * ay, hip + torso * 0.3], [0.1, 0.09, torso * 0.75], shirt,
+                          label, yaw)
         self.mesh.box([x, y, hip], [0.24, width, torso], shirt, label, yaw)
         head = height * 0.13
         self.mesh.box([x, y, hip + torso + 0.03], [head * 1.1, head * 0.9, head * 1.15], skin, label, yaw)
