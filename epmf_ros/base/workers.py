@@ -35,7 +35,8 @@ def run_in_processes(function: Callable[..., Any], jobs: Sequence[tuple], worker
     # spawn: a fresh interpreter per worker, no inherited ONNX Runtime or tqdm threads
     context = multiprocessing.get_context("spawn")
     ticks = context.Queue()
-    with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker, initargs=(ticks,)) as pool:
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
+                             initargs=(ticks,)) as pool:
         futures = [pool.submit(_call, function, job) for job in jobs]
         pending = set(futures)
         try:

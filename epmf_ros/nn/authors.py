@@ -134,7 +134,8 @@ def compare_with_eager(model: TwoStreamNet, path: Path, size: tuple[int, int], s
 def import_checkpoint(path: Path, profile_name: str, out: Path, fixed_canvas: bool = False
                       ) -> tuple[TwoStreamNet, Profile]:
     """Read, load strictly, export with the profile's metadata; the loaded network for verification.
-    `fixed_canvas`: one input shape per camera (InputContract.fixed_canvas) instead of the authors' canvases."""
+    `fixed_canvas`: one input shape per camera (InputContract.fixed_canvas) instead of the authors'
+    canvases."""
     p = profile(profile_name)
     if fixed_canvas:
         p = replace(p, contract=replace(p.contract, fixed_canvas=True))
@@ -162,7 +163,8 @@ MAX_PROBABILITY_DIFF = 1e-3
 
 def verify_passed(result: dict) -> bool:
     """Whether compare_with_eager's figures show a faithful export (the limits above)."""
-    return result["argmax_agreement"] >= MIN_ARGMAX_AGREEMENT and result["max_abs_diff"] <= MAX_PROBABILITY_DIFF
+    return (result["argmax_agreement"] >= MIN_ARGMAX_AGREEMENT
+            and result["max_abs_diff"] <= MAX_PROBABILITY_DIFF)
 
 
 def run(args) -> int:
@@ -183,7 +185,8 @@ def run(args) -> int:
     if not passed:
         out.unlink(missing_ok=True)
     print(json.dumps({**result, "passed": passed}) if args.json else
-          f"{'wrote' if passed else 'removed'} {out} ({p.name}); ONNX Runtime vs eager softmax on {result['points']} "
+          f"{'wrote' if passed else 'removed'} {out} ({p.name}); "
+          f"ONNX Runtime vs eager softmax on {result['points']} "
           f"points: argmax agreement {result['argmax_agreement']:.5f} (limit {MIN_ARGMAX_AGREEMENT}), max "
           f"probability diff {result['max_abs_diff']:.3g} (limit {MAX_PROBABILITY_DIFF}): "
           f"{'ok' if passed else 'FAILED'}")

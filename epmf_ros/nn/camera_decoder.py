@@ -36,7 +36,8 @@ class CameraDecoder(nn.Module):
         first_in = c4
         if lidar_channels is not None:
             self.aspp = ASPP(c4, c4)
-            self.extraUpSample = nn.Sequential(*conv_act_bn(lidar_channels, lidar_channels), nn.PixelShuffle(2))
+            self.extraUpSample = nn.Sequential(*conv_act_bn(lidar_channels, lidar_channels),
+                                               nn.PixelShuffle(2))
             first_in = c4 + lidar_channels // 4
         self.up_4a = _up_stage(first_in, width)
         self.up_3a = _up_stage(c3 + width, width)

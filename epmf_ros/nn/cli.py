@@ -1,5 +1,5 @@
-"""`epmf train`, `epmf export` and `epmf import`. torch is imported only inside the run functions, so `epmf --help` and
-the other subcommands start without it."""
+"""`epmf train`, `epmf export` and `epmf import`. torch is imported only inside the run functions, so
+`epmf --help` and the other subcommands start without it."""
 
 from __future__ import annotations
 
@@ -56,7 +56,8 @@ def register(subparsers) -> None:
     export.add_argument("--preset", default="small", choices=sorted(PRESETS),
                         help="network size for --init random (default: small)")
     export.add_argument("--model", default="epmf", choices=MODEL_KINDS, help="network for --init random")
-    export.add_argument("--classes", type=int, default=None, help="class count for --init random (default 20)")
+    export.add_argument("--classes", type=int, default=None,
+                        help="class count for --init random (default 20)")
     export.add_argument("--seed", type=int, default=0, help="seed of --init random")
     export.add_argument("--set", action="append", default=[], metavar="NAME=INT",
                         help="a network setting of --init random over the preset's, e.g. lidar_width=16 "
@@ -67,8 +68,9 @@ def register(subparsers) -> None:
     export.add_argument("--opset", type=int, default=17, help="ONNX opset, 17 or newer (default 17)")
     export.add_argument("--trained-on", metavar="TEXT", help="describe the training data in the metadata")
     export.add_argument("--fixed-canvas", action="store_true",
-                        help="one input shape per camera (as epmf import --fixed-canvas): the graph also takes "
-                             "each view's own canvas, `extent`, and pools over it alone (model format 5)")
+                        help="one input shape per camera (as epmf import --fixed-canvas): the graph also "
+                             "takes each view's own canvas, `extent`, and pools over it alone "
+                             "(model format 5)")
     export.add_argument("--verify", action="store_true",
                         help="compare ONNX Runtime with PyTorch on random inputs; exit 1 if they disagree")
     export.add_argument("--json", action="store_true", help="print the verification result as JSON")
@@ -76,18 +78,20 @@ def register(subparsers) -> None:
 
     importer = subparsers.add_parser(
         "import", help="import the EPMF authors' released checkpoints into an ONNX model",
-        description="Read one of the authors' released files (a bare PyTorch state_dict, best_IOU_model.pth), "
+        description="Read one of the authors' released files (a bare PyTorch state_dict, "
+                    "best_IOU_model.pth), "
                     "load it strictly into the paper-size network and export one ONNX file whose metadata "
                     "carries the profile's classes, palette, normalisation and input contract.")
-    importer.add_argument("--authors-checkpoint", required=True, metavar="FILE", help="the authors' .pth file")
+    importer.add_argument("--authors-checkpoint", required=True, metavar="FILE",
+                          help="the authors' .pth file")
     importer.add_argument("--profile", required=True, choices=list(PROFILES),
                           help="which released model the file is: SemanticKITTI PMF-ResNet34 or nuScenes "
                                "EPMF-ResNet34")
     importer.add_argument("--out", required=True, metavar="MODEL.onnx")
     importer.add_argument("--fixed-canvas", action="store_true",
-                          help="one input shape per camera: each canvas placed into the largest one the camera's "
-                               "intrinsics and keep rule can give, computed at start (default: the authors' "
-                               "variable canvases)")
+                          help="one input shape per camera: each canvas placed into the largest one the "
+                               "camera's intrinsics and keep rule can give, computed at start "
+                               "(default: the authors' variable canvases)")
     importer.add_argument("--verify", action="store_true",
                           help="compare ONNX Runtime with the eager network on random inputs; exit 1 if they "
                                "disagree")

@@ -25,7 +25,14 @@ from epmf_ros.core.fusion import FusionPipeline, ModelInputs, validate_points
 from epmf_ros.core.labels import CLASS_COLORS, learning_lut
 from epmf_ros.core.model_info import FeatureFrame, ModelInfo
 from epmf_ros.core.rig import Rig
-from epmf_ros.datasets.semantickitti import Sequence, image_path, load_frame, load_labels, open_sequence, sequence_dirs
+from epmf_ros.datasets.semantickitti import (
+    Sequence,
+    image_path,
+    load_frame,
+    load_labels,
+    open_sequence,
+    sequence_dirs,
+)
 
 
 @dataclass(frozen=True)

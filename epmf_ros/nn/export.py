@@ -94,8 +94,9 @@ def load_checkpoint(path: Path) -> tuple[TwoStreamNet | LidarOnlyNet, dict]:
     if checkpoint and all(torch.is_tensor(v) for v in checkpoint.values()):
         from epmf_ros.core.profiles import PROFILES
 
-        raise InputError(f"{path}: a bare state_dict, as the EPMF authors release theirs, not an epmf_ros training "
-                         f"checkpoint: import it with `epmf import --authors-checkpoint {path} --profile "
+        raise InputError(f"{path}: a bare state_dict, as the EPMF authors release theirs, not an epmf_ros "
+                         "training checkpoint: import it with "
+                         f"`epmf import --authors-checkpoint {path} --profile "
                          f"{'|'.join(PROFILES)} --out MODEL.onnx`")
     if not isinstance(checkpoint.get("model"), dict):
         raise InputError(f"{path}: not an epmf_ros checkpoint (no 'model' entry of weights)")
@@ -213,9 +214,9 @@ def export(model: TwoStreamNet | LidarOnlyNet, out: Path, info: ModelInfo,
     proto = onnx.load(str(out))
     proto.producer_name = "epmf_ros"
     proto.producer_version = epmf_ros.__version__
-    proto.doc_string = (f"EPMF inference graph ({info.kind}, preset {info.preset}); labels the pixels `pixel` "
-                        f"with label and confidence ({info.confidence}); metadata_props['{METADATA_KEY}'] "
-                        "holds the input contract.")
+    proto.doc_string = (f"EPMF inference graph ({info.kind}, preset {info.preset}); labels the pixels "
+                        f"`pixel` with label and confidence ({info.confidence}); "
+                        f"metadata_props['{METADATA_KEY}'] holds the input contract.")
     entry = proto.metadata_props.add()
     entry.key, entry.value = METADATA_KEY, info.to_json()
     onnx.checker.check_model(proto)
@@ -273,7 +274,8 @@ def _size(args) -> tuple[int, int] | None:
     if not (args.height and args.width):
         raise InputError("give both --height and --width")
     if args.height % STRIDE or args.width % STRIDE:
-        raise InputError(f"--height and --width must be multiples of {STRIDE}, got {args.height} x {args.width}")
+        raise InputError(f"--height and --width must be multiples of {STRIDE}, "
+                         f"got {args.height} x {args.width}")
     return args.height, args.width
 
 

@@ -76,7 +76,9 @@ class ExtentMasking:
         return seen[1]
 
     @contextmanager
-    def active(self, extent: torch.Tensor, zero_beyond: tuple[torch.Tensor | None, ...] = ()) -> Iterator[None]:
+    def active(
+        self, extent: torch.Tensor, zero_beyond: tuple[torch.Tensor | None, ...] = ()
+    ) -> Iterator[None]:
         """`zero_beyond`: inputs already zero beyond the extent (a fixed canvas's LiDAR and RGB images),
         left as they are: masking them again changes nothing and would cost the largest multiplies."""
         self.extent, self.masked, self.masks = extent, {}, {}

@@ -31,7 +31,8 @@ class SparseContextBlock(nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int, stride: int = 1) -> None:
         super().__init__()
-        self.conv1 = SparseInvariantConv(in_channels, out_channels, 3, padding=1, stride=stride, input_masked=True)
+        self.conv1 = SparseInvariantConv(in_channels, out_channels, 3, padding=1, stride=stride,
+                                         input_masked=True)
         self.act1 = nn.LeakyReLU()
         self.conv2 = SparseInvariantConv(out_channels, out_channels, 3, padding=1, input_masked=True)
         self.act2 = nn.LeakyReLU()
@@ -55,7 +56,8 @@ class SparseStem(nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int, stride: int = 1) -> None:
         super().__init__()
-        self.conv1 = SparseInvariantConv(in_channels, out_channels, 3, padding=1, stride=stride, input_masked=True)
+        self.conv1 = SparseInvariantConv(in_channels, out_channels, 3, padding=1, stride=stride,
+                                         input_masked=True)
         self.act1 = nn.LeakyReLU()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -185,7 +187,8 @@ class LidarStream(nn.Module):
         if not epmf and input_stride != 1:
             raise ValueError("PMF's LiDAR stream has no down-sampling to move: input_stride must be 1")
         if stem == LidarStem.CONV and (not epmf or input_stride != 2):
-            raise ValueError("the one-conv LiDAR stem replaces EPMF's half-resolution block: input_stride 2 only")
+            raise ValueError("the one-conv LiDAR stem replaces EPMF's half-resolution block: "
+                             "input_stride 2 only")
         self.variant = ModelKind(variant).value
         self.width = width
         self.input_stride = input_stride
@@ -309,7 +312,8 @@ class LidarStream(nn.Module):
 
 
 def upsample_nearest(x: torch.Tensor, r: int) -> torch.Tensor:
-    """Each pixel of the last two axes repeated r x r times (Unsqueeze, Expand, Reshape in ONNX: no Resize)."""
+    """Each pixel of the last two axes repeated r x r times (Unsqueeze, Expand, Reshape in ONNX: no
+    Resize)."""
     if r == 1:
         return x
     *lead, h, w = x.shape

@@ -71,7 +71,9 @@ def lovasz_grad(gt_sorted: torch.Tensor) -> torch.Tensor:
     return torch.cat((jaccard[:1], jaccard[1:] - jaccard[:-1]), dim=0)
 
 
-def lovasz_softmax(probabilities: torch.Tensor, target: torch.Tensor, classes: str = "present") -> torch.Tensor:
+def lovasz_softmax(
+    probabilities: torch.Tensor, target: torch.Tensor, classes: str = "present"
+) -> torch.Tensor:
     """Eq. (13)-(16): the mean over classes of the Lovasz extension of the Jaccard loss of the error vector
     m(s) (1 - O_s where Y = s, O_s elsewhere) over the labelled pixels of the batch.
 

@@ -80,14 +80,13 @@ class NetConfig:
 
 PRESETS: dict[str, NetConfig] = {
     "paper": NetConfig(),
-    # 2.19 GFLOP at 256 x 1248: `epmf bench flops --preset small --height 256 --width 1248` (paper: 325). Widths
-    # are multiples of 8, ONNX Runtime's AVX2 channel block: odd widths cost the same time as the next
-    # multiple. Time is bound by memory traffic more than by FLOPs, so `small` moves work off the large
-    # maps: input_stride 2 (at 1 the full-resolution stem and contextual blocks made it 322 ms of ONNX
-    # Runtime inference on the 2-core machine), the classifier only at the points' pixels, and a 3 x 3
-    # camera stem and a one-conv LiDAR stem at half resolution (60 -> 49 ms, `epmf bench engine`,
-    # synthetic rig). A 2 x 2 output block rarely holds two returns of a 64-beam LiDAR at this rig's
-    # focal length.
+    # 2.19 GFLOP at 256 x 1248: `epmf bench flops --preset small --height 256 --width 1248` (paper: 325).
+    # Widths are multiples of 8, ONNX Runtime's AVX2 channel block: odd widths cost the same time as the next
+    # multiple. Time is bound by memory traffic more than by FLOPs, so `small` moves work off the large maps:
+    # input_stride 2 (at 1 the full-resolution stem and contextual blocks made it 322 ms of ONNX Runtime
+    # inference on the 2-core machine), the classifier only at the points' pixels, and a 3 x 3 camera stem and
+    # a one-conv LiDAR stem at half resolution (60 -> 49 ms, `epmf bench engine`, synthetic rig). A 2 x 2
+    # output block rarely holds two returns of a 64-beam LiDAR at this rig's focal length.
     "small": NetConfig(camera_depth=18, camera_width=8, lidar_width=8, input_stride=2, camera_stem_kernel=3,
                        lidar_stem=LidarStem.CONV.value),
 }

@@ -34,7 +34,9 @@ def _cosine(t: float, length: float, floor: float) -> float:
     return floor + (1.0 - floor) * 0.5 * (1.0 + math.cos(math.pi * t / max(length, 1)))
 
 
-def lr_factor(step: int, steps_per_epoch: int, epochs: int, warmup_epochs: float, schedule: Schedule) -> float:
+def lr_factor(
+    step: int, steps_per_epoch: int, epochs: int, warmup_epochs: float, schedule: Schedule
+) -> float:
     total = epochs * steps_per_epoch
     warmup = min(int(round(warmup_epochs * steps_per_epoch)), total - 1)
     if step < warmup:

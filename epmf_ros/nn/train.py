@@ -120,7 +120,8 @@ def main(args) -> int:
     if resume is True:
         resume = Path(config.out) / "last.pt"
     try:
-        return train(config, Path(resume) if resume else None, progress=not getattr(args, "no_progress", False))
+        return train(config, Path(resume) if resume else None,
+                     progress=not getattr(args, "no_progress", False))
     except KeyboardInterrupt:
         print(f"epmf train: {interrupted_line(config, args.config)}", file=sys.stderr)
         return 130
@@ -148,7 +149,8 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
         run.progress = restore(resume, run.model, run.criterion, run.optimizers, config.model, run.net_config,
                                run.device)
         if run.progress.epoch >= config.epochs:
-            print(f"{resume}: already trained for {run.progress.epoch} of {config.epochs} epochs; nothing to do")
+            print(f"{resume}: already trained for {run.progress.epoch} of {config.epochs} epochs; "
+                  "nothing to do")
             return 0
     begin_epochs(run)
     process_started = time.perf_counter()
@@ -165,7 +167,8 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
 
 
 def prepare_run(config: TrainConfig) -> Run:
-    """The process group, device and threads; the rig, the data sets, the network, the loss, the optimisers."""
+    """The process group, device and threads; the rig, the data sets, the network, the loss, the
+    optimisers."""
     processes = setup_distributed("cuda" if config.device != "cpu" and torch.cuda.is_available() else "cpu")
     device = pick_device(config.device, processes)
     torch.set_num_threads(cpu_threads(config.threads, processes.world))
@@ -209,8 +212,8 @@ def begin_epochs(run: Run) -> None:
     if config.sampling.kind == "class_aware":
         run.weights = repeat_factors(run.train_set.view_class_counts(), config.sampling)
         if processes.main:
-            print(f"class-aware sampling: {int((run.weights > 1).sum())} of {len(run.weights)} items repeated, "
-                  f"weights up to {run.weights.max():.2f}")
+            print(f"class-aware sampling: {int((run.weights > 1).sum())} of {len(run.weights)} items "
+                  f"repeated, weights up to {run.weights.max():.2f}")
     if processes.main:
         run.out.mkdir(parents=True, exist_ok=True)
         (run.out / "config.json").write_text(json.dumps(config.to_dict(), indent=1, default=list))
@@ -369,8 +372,8 @@ def out_of_time(run: Run, epoch: int, end_of_next: float) -> bool:
 
 
 def use_channel_dropout(model: nn.Module) -> None:
-    """The authors' recipe: the camera stream drops whole channels (Dropout2d) at the same rate. Training only:
-    inference has no dropout, so the exported graph is the same."""
+    """The authors' recipe: the camera stream drops whole channels (Dropout2d) at the same rate. Training
+    only: inference has no dropout, so the exported graph is the same."""
     encoder = getattr(model, "camera_stream_encoder", None)
     if encoder is not None and isinstance(encoder.dropout, nn.Dropout):
         encoder.dropout = nn.Dropout2d(encoder.dropout.p)
