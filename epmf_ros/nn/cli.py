@@ -67,10 +67,9 @@ def register(subparsers) -> None:
     export.add_argument("--dynamic", action="store_true", help="dynamic height and width (the default)")
     export.add_argument("--opset", type=int, default=17, help="ONNX opset, 17 or newer (default 17)")
     export.add_argument("--trained-on", metavar="TEXT", help="describe the training data in the metadata")
-    export.add_argument("--fixed-canvas", action="store_true",
-                        help="one input shape per camera (as epmf import --fixed-canvas): the graph also "
-                             "takes each view's own canvas, `extent`, and pools over it alone "
-                             "(model format 5)")
+    export.add_argument("--fixed-canvas", action="store_true", help="one input shape per camera "
+                        "(as epmf import --fixed-canvas): the graph also takes each view's own canvas, "
+                        "`extent`, and pools over it alone (model format 5)")
     export.add_argument("--verify", action="store_true",
                         help="compare ONNX Runtime with PyTorch on random inputs; exit 1 if they disagree")
     export.add_argument("--json", action="store_true", help="print the verification result as JSON")
