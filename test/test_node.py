@@ -295,7 +295,12 @@ def test_ros2_param_describe_shows_each_parameters_type_and_range_from_the_table
     low, high = specs["sync.slop"].minimum, specs["sync.slop"].maximum
     assert slop.additional_constraints.startswith(f"{low} <= value <= {high}; live")
     assert slop.description == specs["sync.slop"].description
+    # Defect 9: the structured ranges rqt_reconfigure and Foxglove read, besides the words.
+    (float_range,) = slop.floating_point_range
+    assert (float_range.from_value, float_range.to_value) == (low, high)
     assert stride.type == ParameterType.PARAMETER_INTEGER
+    (int_range,) = stride.integer_range
+    assert int_range.from_value == specs["crop.stride"].minimum and int_range.to_value == 2**63 - 1
     assert stride.additional_constraints.startswith(f"{specs['crop.stride'].minimum} <= value; read-only")
     assert extrinsic.type == ParameterType.PARAMETER_DOUBLE_ARRAY
     # Read once at start: a set is refused, saying why, rather than silently ignored.

@@ -103,6 +103,35 @@ def test_rclpy_qos_overrides_in_the_params_file_do_not_stop_the_start(node, tmp_
         stop(process)
 
 
+def flat(tree: dict, prefix: str = "") -> dict:
+    """A params file's nested names as the dotted names `ros2 param load` sets."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def test_loading_the_nodes_own_dump_sets_every_parameter_silently(node):
+    """Defect 7: `ros2 param load /segmenter dump.yaml` printed `Set parameter X failed: ... read-only` for
+    every read-only parameter, although each was set to the value it has."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    tester, process, _, _, _, _ = node
+    values = flat(nc.dump_parameters(tester)["/segmenter"]["ros__parameters"])
+    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()
+                                                for name, value in values.items()])
+    results = nc.call(tester, SetParameters, "/segmenter/set_parameters", request).results
+    failed = {name: r.reason for name, r in zip(values, results, strict=True) if not r.successful}
+    assert not failed, failed
+    # A read-only parameter set to another value is still refused, saying why.
+    assert nc.set_parameter(tester, "sync.queue_size", 7)[0] is False
+    assert process.poll() is None
+
+
 def test_a_dump_starts_the_same_node_again(node, tmp_path):
     """`ros2 param dump /segmenter > dump.yaml`, restart with `--params-file dump.yaml`, dump again: equal.
     The dump lies in another folder than the rig: model.path is dumped resolved."""

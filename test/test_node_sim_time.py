@@ -11,7 +11,7 @@ from epmf_ros.ros.msgs.pointcloud import from_pointcloud2
 
 from . import node_clients as nc
 from . import ros_helpers as rh
-from .test_node import MS, SEGMENTER, Tester, assert_matches, expected, export_small_model, stop
+from .test_node import MS, SEGMENTER, Stamps, Tester, assert_matches, expected, export_small_model, stop
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -60,6 +60,44 @@ def test_without_clock_the_node_says_so_and_diagnostics_go_on(sim_node):
         tester.levels[mark:]
     assert "no /clock" in tester.levels[-1][1]
     assert log.read_text().count("/clock has not moved") <= 3  # throttled: one line per 5 s at most
+
+
+def test_without_clock_rates_fall_back_to_zero_and_latency_is_not_made_up(sim_node):
+    """Defect 3: with ROS time standing at 0, every arrival stayed inside the rate window (the rate grew
+    without bound) and every latency read 0.0. Rates are over steady time; frames are not timed before the
+    first /clock."""
+    tester, process, _, _, _ = sim_node
+    points = rh.points(1, 300)
+    images = {name: rh.image(1) for name in rh.CAMERAS}
+    for _ in range(8):
+        tester.publish_frame(Stamps.take(100), points, images)
+        tester.spin_until(lambda: False, 0.1)
+    assert tester.spin_until(lambda: int(tester.diagnostics.get("clouds/received", 0)) >= 6, 5)
+    assert 0 < max(tester.lidar_rates[-3:]) <= 8 / 2.0 + 0.5, tester.lidar_rates[-3:]
+    assert tester.diagnostics["latency/p50"] == "nan"
+    # 2 s of steady time later the rate window holds no arrival: the rate is 0, not frozen.
+    assert tester.spin_until(lambda: tester.lidar_rates[-1] == 0.0, 5), tester.lidar_rates[-5:]
+    assert process.poll() is None
+
+
+def test_the_first_clock_starts_a_time_line_and_is_not_taken_for_silence(sim_node):
+    """Defect 4: the jump of ROS time from 0 to the bag's time read as `no PointCloud2 ... for 1700000000 s`
+    and a WARN."""
+    from rclpy.time import Time
+    from rosgraph_msgs.msg import Clock
+
+    tester, process, _, log, _ = sim_node
+    clock = tester.node.create_publisher(Clock, "/clock", 10)
+    try:
+        assert tester.spin_until(lambda: clock.get_subscription_count() > 0, 5)
+        mark = len(tester.levels)
+        clock.publish(Clock(clock=Time(seconds=1_700_000_000).to_msg()))
+        assert nc.wait_for_log(log, "first /clock", 5, process), log.read_text()[-2000:]
+        tester.spin_until(lambda: len(tester.levels) >= mark + 3, 3)
+        assert "for 1700000000 s" not in log.read_text()
+        assert not any(message.startswith("no cloud") for _, message in tester.levels[mark:]), tester.levels
+    finally:
+        tester.node.destroy_publisher(clock)
 
 
 @pytest.mark.parametrize("rate", [0.5, 2.0])

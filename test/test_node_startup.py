@@ -64,3 +64,14 @@ def test_an_empty_list_given_with_minus_p_names_the_key():
     assert result.returncode == 2, result.stderr
     (line,) = result.stderr.strip().splitlines()
     assert line == "segmenter: error: -p cameras:=[]: at least one camera is needed"
+
+
+@pytest.mark.parametrize("remap, node", [("__ns:=/car1", "/car1/segmenter"), ("__node:=seg_front", "/seg_front")])
+def test_a_file_keyed_for_another_node_name_says_how_to_key_it(remap, node):
+    """Defect 6: `-r __ns:=/car1` with the shipped file (keyed `segmenter:`) said `cameras: missing`."""
+    rig = CONFIG / "synthetic.yaml"
+    result = segmenter("--ros-args", "--params-file", str(rig), "-r", remap)
+    assert result.returncode == 2, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(f"segmenter: error: {rig}: no section for node {node}") and "cameras" not in line
+    assert f"key it `/**:` (every node) or `{node}:`" in line, line
