@@ -82,7 +82,7 @@ class Tester:
 
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
-            if status.name.startswith("segmenter"):
+            if status.name.lstrip("/").startswith("segmenter"):
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
                 self.levels.append((int.from_bytes(status.level, "little") if isinstance(status.level, bytes)
                                     else int(status.level), status.message))

@@ -153,7 +153,7 @@ class _Probe:
 
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:
-            if status.name.startswith("segmenter"):
+            if status.name.lstrip("/").startswith("segmenter"):
                 self.diagnostics.update({kv.key: kv.value for kv in status.values})
 
     def connected(self) -> bool:

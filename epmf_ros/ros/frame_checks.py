@@ -23,8 +23,10 @@ INTENSITY_SAMPLE = 64  # every 64th usable point's intensity is enough to tell i
 class FrameChecks:
     """The checks of one configured node: its rig's LiDAR, its model's intensity scale."""
 
-    def __init__(self, rig: Rig, info: Any, counts: NodeCounts, throttle: Throttle, logger: Any) -> None:
-        self.lidar_topic, self.lidar_frame = rig.lidar_topic, rig.lidar_frame
+    def __init__(self, rig: Rig, info: Any, counts: NodeCounts, throttle: Throttle, logger: Any,
+                 lidar_topic: str = "") -> None:
+        # the LiDAR's topic as the node subscribes it (resolved: namespace and remaps applied)
+        self.lidar_topic, self.lidar_frame = lidar_topic or rig.lidar_topic, rig.lidar_frame
         self.info, self.counts, self.throttle, self.logger = info, counts, throttle, logger
         self.intensity_checked = False  # warn once when the rig's intensities are not the model's scale
 

@@ -1,8 +1,9 @@
 """What the worker does with one matched set: assemble the Frame, check it, segment it, publish, count.
 
-Runs on the worker thread (frame_worker.py). The round's per-frame additions land here, each as a step:
-per-point deskew before the Frame is assembled (fusion stays free of time), and processing time per step
-into NodeStats for /diagnostics.
+Runs on the worker thread (frame_worker.py). With `output.lazy`, a frame no output has a subscriber for is
+counted and not inferred. Each frame's processing time (matched messages to messages published, steady
+clock) goes into NodeStats, whose p99 the diagnostics thresholds judge. The round's per-frame additions land
+here, each as a step: per-point deskew before the Frame is assembled (fusion stays free of time).
 """
 
 from __future__ import annotations
@@ -38,7 +39,11 @@ class FrameTask(Part):
 
     def __call__(self, matched: MatchedSet) -> None:
         """One matched set to published labels; raises InputError for a bad frame (the worker drops it)."""
+        begun = time.perf_counter()
         msg, received = matched.cloud
+        if self.rig.lazy and not self.publishers.wanted():
+            self.stats.counts.skipped_no_subscriber += 1
+            return
         self.checks.frame_id(msg.header.frame_id)
         assembled = assemble(replace(matched, cloud=msg), self.rig)  # keeps the ego poses the sync found
         self.checks.points(assembled.frame.points)
@@ -47,12 +52,14 @@ class FrameTask(Part):
         self.stats.pipeline_times.append(time.perf_counter() - started)
         if not self.active():
             return  # deactivated while this frame ran: nothing goes out after the transition
-        self.publishers.publish_labels(msg, assembled, segmentation)
+        self.publishers.publish_labels(msg, segmentation)
         now = self.now_ns()
-        self.stats.latencies.append((now - received) / NS_PER_S)
+        if received:  # ROS time 0: sim time before its first /clock, no time to measure by
+            self.stats.latencies.append((now - received) / NS_PER_S)
         self.stats.counts.published += 1
         if assembled.missing or segmentation.degraded:
             self.stats.counts.degraded += 1
             self.stats.degraded_at.append(now)
             self.throttle.warn(f"degraded frame: no image from {', '.join(assembled.missing)}")
         self.publishers.publish_overlays(msg, assembled, segmentation)
+        self.stats.processing_times.append(time.perf_counter() - begun)

@@ -3,8 +3,10 @@
 Each callback stamps its message by the node's clock, counts it, asks the StampGuard whether its stamp can
 be right and hands it to the synchroniser; matched sets go to the worker (`queue`). The poll releases a
 cloud whose cameras timed out, by the sensors' clock extrapolated with the node's (sim time under
-use_sim_time). Room for the round: per-endpoint QoS (`qos(topic)`, overridable by parameters), a TF listener
-beside the subscriptions, and poses from TF instead of an Odometry topic.
+use_sim_time). Topics are said by their resolved names (`names`: after the namespace and `-r` remaps), in
+the log and in the diagnostics keys, since that is where the subscription is. Each subscription's QoS is
+`qos(topic)`, overridable by `qos_overrides.` parameters (qos.py). Room for the round: a TF listener beside
+the subscriptions, and poses from TF instead of an Odometry topic.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 
 from epmf_ros.base.errors import InputError
@@ -24,6 +26,7 @@ from epmf_ros.ros.diagnostics import NodeStats
 from epmf_ros.ros.frames import camera_intrinsics, make_sync
 from epmf_ros.ros.msgs.pointcloud import stamp_ns
 from epmf_ros.ros.parts import Part
+from epmf_ros.ros.qos import input_qos, overriding
 from epmf_ros.ros.throttle import Throttle
 
 STAMP_TOLERANCE = 1.0  # s a stamp may be off the LiDAR's clock (a cloud this much older: time restarted)
@@ -38,16 +41,19 @@ class Intake(Part):
         self.throttle, self.now_ns = throttle, now_ns
         self.sync = make_sync(rig)
         self.subscriptions: list[Any] = []
+        topics = [rig.lidar_topic, *(camera.image_topic for camera in rig.cameras)]
+        self.names = {topic: node.resolve_topic_name(topic) for topic in topics}  # as subscribed
+        self.lidar = self.names[rig.lidar_topic]
         self.reset(now_ns())
 
     def qos(self, topic: str) -> QoSProfile:
-        """The subscription profile of one endpoint (one for all today)."""
-        return qos_profile_sensor_data
+        """The subscription profile of one endpoint before its overrides: sensor data for every one."""
+        return input_qos()
 
     def reset(self, now_ns: int) -> None:
         """Nothing waits in the sync, the LiDAR's clock is unknown again, and silence counts from now."""
         self.sync.reset()
-        self.guard = StampGuard(self.rig.lidar_topic, STAMP_TOLERANCE)
+        self.guard = StampGuard(self.lidar, STAMP_TOLERANCE)
         self.sensor_clock = (0, 0)  # (newest sensor stamp, ROS ns it came at): sensor time meanwhile
         self.last_cloud = now_ns
 
@@ -82,7 +88,8 @@ class Intake(Part):
         self.sync.reset()
 
     def _subscribe(self, msg_type: type, topic: str, callback: Callable[[Any], None]) -> Any:
-        return self.node.create_subscription(msg_type, topic, callback, self.qos(topic))
+        return self.node.create_subscription(msg_type, topic, callback, self.qos(topic),
+                                             qos_overriding_options=overriding())
 
     def cloud_silence(self, now: int) -> float:
         """Seconds since the last cloud came (or since the time line began)."""
@@ -98,13 +105,13 @@ class Intake(Part):
             self.queue(self.sync.poll(newest + now - self.sensor_clock[1]))
         silent = self.cloud_silence(now)
         if silent > self.rig.sync.lidar_timeout:
-            self.throttle.warn(f"no PointCloud2 on {self.rig.lidar_topic} for {silent:.0f} s")
+            self.throttle.warn(f"no PointCloud2 on {self.lidar} for {silent:.0f} s")
 
     def on_cloud(self, msg: PointCloud2) -> None:
         """A cloud: counted, its stamp judged against the LiDAR's clock, then to the sync."""
         now = self.last_cloud = self.now_ns()
         self.stats.counts.clouds += 1
-        self.stats.arrived(self.rig.lidar_topic, now)
+        self.stats.arrived(self.lidar)
         stamp = stamp_ns(msg.header)
         verdict = self.guard.cloud(stamp, now)
         if verdict.action is Action.DROP:
@@ -118,21 +125,21 @@ class Intake(Part):
             # Images taken before the LiDAR's clock was known, stamped far ahead of it: forget them.
             ahead = (self.sync.now_ns - stamp) / NS_PER_S
             self.throttle.warn(f"images stamped {ahead:.1f} s ahead of the first cloud on "
-                               f"{self.rig.lidar_topic}: resynchronising")
+                               f"{self.lidar}: resynchronising")
             self.sync.reset()
         late = self.sync.stats.clouds_dropped_late
         self.queue(self.sync.add_cloud(stamp, (msg, now)))
         if self.sync.stats.clouds_dropped_late > late:
-            self.throttle.warn(f"{self.rig.lidar_topic}: cloud dropped, its stamp {stamp / NS_PER_S:.3f} s "
+            self.throttle.warn(f"{self.lidar}: cloud dropped, its stamp {stamp / NS_PER_S:.3f} s "
                                "is not newer than the last cloud's (stamps must increase)")
 
     def on_image(self, camera: str, msg: Any) -> None:
         """A camera's image: counted, its stamp (with the camera's time offset) judged, then to the sync."""
         settings = self.rig.camera(camera)
-        now = self.now_ns()
-        self.stats.arrived(settings.image_topic, now)
+        now, topic = self.now_ns(), self.names[settings.image_topic]
+        self.stats.arrived(topic)
         stamp = stamp_ns(msg.header)
-        verdict = self.guard.image(settings.image_topic, stamp + round(settings.time_offset * NS_PER_S), now)
+        verdict = self.guard.image(topic, stamp + round(settings.time_offset * NS_PER_S), now)
         if verdict.action is Action.DROP:
             self.stats.counts.off_clock_images += 1
             self.throttle.warn(verdict.reason)

@@ -20,6 +20,7 @@ from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallba
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.ros.node import Segmenter, main
+from epmf_ros.ros.qos import output_qos, overriding
 
 
 class ManagedSegmenter(LifecycleNodeMixin, Segmenter):
@@ -68,7 +69,8 @@ class ManagedSegmenter(LifecycleNodeMixin, Segmenter):
         return TransitionCallbackReturn.SUCCESS  # back to unconfigured, ready to configure again
 
     def _output_publisher(self, msg_type: type, topic: str, depth: int) -> Any:
-        publisher = self.create_lifecycle_publisher(msg_type, topic, depth)
+        publisher = self.create_lifecycle_publisher(msg_type, topic, output_qos(depth),
+                                                    qos_overriding_options=overriding())
         if self.state == "active":  # an overlay switched on live while active
             publisher.on_activate(None)
         return publisher

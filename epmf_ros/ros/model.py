@@ -1,14 +1,15 @@
 """The model a configured node runs: the engine, warmed up for the rig's camera shapes, and its pipeline.
 
 Loaded at configure, with what the ROS log must say about it: the provider choice, a fallback's warning,
-the variable-canvas note, and a model made for another rig. The round's class-filtered output resolves its
-class names against the model's classes here (unknown names refused at configure).
+the variable-canvas note, and a model made for another rig; and the class filter of `~/filtered`, its class
+names resolved against the model's classes (unknown names refused at configure, with the nearest one).
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+from epmf_ros.core.class_filter import ClassFilter, make_class_filter
 from epmf_ros.core.fusion import FusionPipeline
 from epmf_ros.core.plausibility import model_rig_warnings
 from epmf_ros.core.rig import Rig
@@ -33,3 +34,11 @@ def load_model(rig: Rig, logger: Any) -> tuple[Engine, FusionPipeline]:
     for line in model_rig_warnings(rig, engine.info):  # a model made for another rig: say so at configure
         logger.warning(line)
     return engine, pipeline
+
+
+def class_filter(rig: Rig, classes: tuple[str, ...]) -> ClassFilter | None:
+    """The filter of `~/filtered` over the model's `classes`; None when the rig asks for no filtered cloud.
+    Raises InputError naming the rig and the key for a class the model does not have."""
+    filtered = rig.filtered
+    return make_class_filter(classes, filtered.keep_classes, filtered.drop_classes, filtered.keep_unseen,
+                             rig.source)

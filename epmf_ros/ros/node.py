@@ -16,23 +16,25 @@ from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType, TimeJump
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from epmf_ros.core.rig import NODE_NAME, Rig, with_live_values
 from epmf_ros.core.rig_params import default_of
-from epmf_ros.ros.clock_watch import ClockWatch, jump_words, watch_jumps
-from epmf_ros.ros.diagnostics import DiagnosticsPublisher, NodeStats, Report, health
+from epmf_ros.ros.clock_watch import ClockWatch, is_first_clock, jump_words, new_time_line, watch_jumps
+from epmf_ros.ros.diagnostics import DiagnosticsPublisher, NodeStats, Report, health, processing_health
 from epmf_ros.ros.frame_checks import FrameChecks
 from epmf_ros.ros.frame_task import FrameTask
 from epmf_ros.ros.frame_worker import FrameWorker
 from epmf_ros.ros.intake import Intake
-from epmf_ros.ros.model import load_model
+from epmf_ros.ros.model import class_filter, load_model
 from epmf_ros.ros.outputs import Palette
-from epmf_ros.ros.parameters import check_set, node_rig, rig_changes
+from epmf_ros.ros.parameters import check_set, node_rig, rig_changes, unchanged
 from epmf_ros.ros.parts import Part
 from epmf_ros.ros.publishers import Publishers
+from epmf_ros.ros.qos import output_qos, overriding
 from epmf_ros.ros.startup import run_node
 from epmf_ros.ros.throttle import LoggedWarnings, Throttle
 
@@ -93,7 +95,7 @@ class Segmenter(Node):
         self.clock.restart()
         self._new_time_line()
         self.get_logger().info(
-            f"segmenting {rig.lidar_topic} with cameras {', '.join(rig.camera_names)} using "
+            f"segmenting {self.intake.lidar} with cameras {', '.join(rig.camera_names)} using "
             f"{rig.model_path.name} ({engine.info.kind}, {', '.join(engine.providers)}); "
             f"output {publishers.topic}"
         )
@@ -103,8 +105,10 @@ class Segmenter(Node):
         info, logger = self.engine.info, self.get_logger()
         self.stats = self._add(NodeStats())
         publishers = self._add(Publishers(rig, Palette(info.palette), self._output_publisher,
-                                          self._destroy_output_publisher))
-        checks = FrameChecks(rig, info, self.stats.counts, self.throttle, logger)
+                                          self._destroy_output_publisher, class_filter(rig, info.classes),
+                                          logger.warning))
+        checks = FrameChecks(rig, info, self.stats.counts, self.throttle, logger,
+                             self.resolve_topic_name(rig.lidar_topic))
         task = self._add(FrameTask(rig, self.pipeline, checks, self.stats, publishers, self.throttle,
                                    lambda: self.state == "active", self.clock.now_ns))
         self.worker = self._add(FrameWorker(task, rig, self.stats.counts, self.throttle, self.context.ok))
@@ -155,12 +159,20 @@ class Segmenter(Node):
             part.reset(now)
 
     def _output_publisher(self, msg_type: type, topic: str, depth: int) -> Any:
-        return self.create_publisher(msg_type, topic, depth)
+        return self.create_publisher(msg_type, topic, output_qos(depth), qos_overriding_options=overriding())
 
     def _destroy_output_publisher(self, publisher: Any) -> None:
         self.destroy_publisher(publisher)
 
     # -- parameters -----------------------------------------------------------------------------------
+    def set_parameters_atomically(self, parameter_list: list[Parameter]) -> SetParametersResult:
+        """rclpy's, with parameters set to the value they have left out (`ros2 param load` of the node's own
+        dump): a read-only one, the rig's or rclpy's own QoS overrides, then succeeds silently."""
+        changing = [parameter for parameter in parameter_list if not unchanged(self, parameter)]
+        if not changing:
+            return SetParametersResult(successful=True)
+        return super().set_parameters_atomically(changing)
+
     def _apply_set(self, parameters: list[Parameter]) -> None:
         """After a set was accepted: the new values in force from the next frame, logged once."""
         changes = rig_changes(parameters)
@@ -176,9 +188,16 @@ class Segmenter(Node):
 
     # -- timers and the clock (executor thread) --------------------------------------------------------
     def _on_time_jump(self, jump: TimeJump) -> None:
+        now = self.clock.now_ns()
+        if not new_time_line(jump, now):
+            return  # time that passed (a gap in a bag): silence is what it says
         self.clock.restart()
         if self.rig is not None:
-            self.throttle.warn(jump_words(jump))
+            words = jump_words(jump, now)
+            if is_first_clock(jump, now):
+                self.get_logger().info(words)  # what sim time does at start: no warning
+            else:
+                self.throttle.warn(words)
             self._new_time_line()
 
     def _on_poll(self) -> None:
@@ -198,8 +217,11 @@ class Segmenter(Node):
         rig, now = self.rig, self.clock.now_ns()
         window = max(RATE_WINDOW, rig.diagnostics_period)
         values.update(self.stats.values(self.intake.sync.stats, now, window))
+        processing = processing_health(self.stats.processing_p99(), rig.processing_warn_ms,
+                                       rig.processing_error_ms)
         level, message = health(self.state, self.clock.silence(), self.intake.cloud_silence(now),
-                                rig.sync.lidar_timeout, rig.lidar_topic, bool(self.stats.degraded_at))
+                                rig.sync.lidar_timeout, self.intake.lidar, bool(self.stats.degraded_at),
+                                processing)
         return level, message, values, rig.lidar_frame
 
 

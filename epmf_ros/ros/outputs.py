@@ -1,4 +1,5 @@
-"""What the node publishes per frame, as messages: the labelled cloud and a camera's overlay image."""
+"""What the node publishes per frame, as messages: the labelled cloud (whole or class-filtered) and a camera's
+overlay image."""
 
 from __future__ import annotations
 
@@ -8,8 +9,9 @@ from sensor_msgs.msg import Image, PointCloud2
 from epmf_ros.core.fusion import ModelInputs, Segmentation
 from epmf_ros.core.geometry import unflat_pixel
 from epmf_ros.ros.frames import AssembledFrame
+from epmf_ros.ros.msgs.appended_fields import with_fields
 from epmf_ros.ros.msgs.image import make_image
-from epmf_ros.ros.msgs.pointcloud import build_cloud, make_pointcloud2, pack_rgb
+from epmf_ros.ros.msgs.pointcloud import pack_rgb
 
 
 class Palette:
@@ -23,16 +25,19 @@ class Palette:
         return np.minimum(labels, len(self.rgb) - 1)
 
 
-def labelled_cloud(msg: PointCloud2, assembled: AssembledFrame, seg: Segmentation, palette: Palette) -> PointCloud2:
-    """The input cloud's points, in its order and layout (width, height, is_dense) and with its header, with
-    label, confidence and rgb."""
-    points = assembled.frame.points
-    buffer = build_cloud(
-        {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], "intensity": points[:, 3],
-         "label": seg.labels, "confidence": seg.confidence, "rgb": palette.packed[palette.index(seg.labels)]},
-        width=assembled.cloud.width, height=assembled.cloud.height,
-    )
-    return make_pointcloud2(buffer, msg.header, is_dense=assembled.cloud.is_dense)
+LABEL_FIELDS = ("label", "confidence", "rgb")  # appended to the input's fields, in this order
+
+
+def labelled_cloud(msg: PointCloud2, seg: Segmentation, palette: Palette,
+                   rows: np.ndarray | None = None) -> PointCloud2:
+    """The input cloud as it came (every field, its order, padding, byte order, width and height, header)
+    with label (uint16), confidence (float32) and rgb (float32-packed) appended (msgs/appended_fields.py
+    says the layout and the rule for an input field of one of those names). With `rows` (a bool mask),
+    only those points, as an unorganised cloud: the class-filtered output."""
+    columns = {"label": seg.labels.astype(np.uint16, copy=False),
+               "confidence": seg.confidence.astype(np.float32, copy=False),
+               "rgb": palette.packed[palette.index(seg.labels)]}
+    return with_fields(msg, columns, rows)
 
 
 def overlay_image(msg: PointCloud2, assembled: AssembledFrame, view: ModelInputs, seg: Segmentation,

@@ -1,10 +1,13 @@
 """The rig's parameter table (epmf_ros.core.rig_params) as ROS 2 parameters: descriptors and declaration.
 
 Each descriptor takes its type, range and description from the table entry, so `ros2 param describe
-/segmenter sync.slop` shows what the parser checks. The entries marked `live` may be set on a running node;
-`refusal` checks a set against the table (`check_set` is the node's one on-set callback), so a refused value
-or a read-only parameter comes back with the reason rather than rclpy's generic words; `node_rig` reads the
-values a node was started with as its Rig. Unset optional entries
+/segmenter sync.slop` shows what the parser checks (the range also structured, for rqt_reconfigure and
+Foxglove: rclpy then refuses an out-of-range set with its own words). The entries marked `live` may be set
+on a running node; `refusal` checks a set against the table (`check_set` is the node's one on-set
+callback), so a read-only parameter comes back with the reason rather than rclpy's generic words, and a
+set to the value a parameter has succeeds silently (`unchanged`: `ros2 param load` of the node's own dump);
+`node_rig` reads the values a node was started with as its Rig, and says so when the params file has no
+section keyed for the node's name (`-r __ns:=/car1` with a file keyed `segmenter:`). Unset optional entries
 (`rotation` when `T_cam_lidar` is given) are not declared: a declared, unset parameter makes rclpy answer
 `get_parameters` with no values at all, and `ros2 param dump` would print an empty rig.
 """
@@ -12,10 +15,18 @@ values a node was started with as its Rig. Unset optional entries
 from __future__ import annotations
 
 import array
+import re
 from pathlib import Path
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+import yaml
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.parameter import Parameter
 
 from epmf_ros.base.errors import InputError
@@ -31,23 +42,41 @@ PARAMETER_TYPES = {
     Kind.INTEGER_ARRAY: ParameterType.PARAMETER_INTEGER_ARRAY,
     Kind.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
 }
+INT64 = (-(2**63), 2**63 - 1)  # an integer range's open ends
 LIVE = "live: may be set on the running node, applied from the next frame"
 READ_ONLY = "read-only: read at start (managed: at configure); restart with the new rig file to change it"
 
 
 def descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """The ROS descriptor of one table entry: type, description, and as constraints its range and whether it
-    may be set live (`ros2 param describe` shows both).
+    """The ROS descriptor of one table entry: type, description, its range structured (a number's) and as
+    constraints in words, and whether it may be set live (`ros2 param describe` shows them).
 
-    Neither is given to rclpy to enforce (`read_only`, `floating_point_range`): rclpy checks those before
-    the on-set callback, with words that do not say what to do; `refusal` checks the same table entry and
-    says it ("sync.slop: 2.0 is above the maximum 1.0", "... restart it with the new rig file")."""
+    `read_only` is not given to rclpy to enforce: rclpy checks it before the on-set callback, with words
+    that do not say what to do; `refusal` checks the table entry and says it ("... restart it with the new
+    rig file")."""
     return ParameterDescriptor(
         name=spec.name,
         type=PARAMETER_TYPES[spec.kind],
         description=spec.description,
         additional_constraints="; ".join(filter(None, [value_range(spec), LIVE if spec.live else READ_ONLY])),
+        **structured_range(spec),
     )
+
+
+def structured_range(spec: ParamSpec) -> dict[str, list]:
+    """A number's bounds as rclpy's `floating_point_range` / `integer_range` (an open end: inf, or int64's
+    end; step 0: any value); none for an entry without bounds."""
+    if spec.minimum is None and spec.maximum is None:
+        return {}
+    if spec.kind is Kind.DOUBLE:
+        low = float("-inf") if spec.minimum is None else float(spec.minimum)
+        high = float("inf") if spec.maximum is None else float(spec.maximum)
+        return {"floating_point_range": [FloatingPointRange(from_value=low, to_value=high, step=0.0)]}
+    if spec.kind is Kind.INTEGER:
+        low = INT64[0] if spec.minimum is None else int(spec.minimum)
+        high = INT64[1] if spec.maximum is None else int(spec.maximum)
+        return {"integer_range": [IntegerRange(from_value=low, to_value=high, step=0)]}
+    return {}
 
 
 def value_range(spec: ParamSpec) -> str:
@@ -122,6 +151,15 @@ def check_set(parameters: list[Parameter], rig: Rig | None) -> SetParametersResu
     return SetParametersResult(successful=True)
 
 
+def unchanged(node: Any, parameter: Parameter) -> bool:
+    """Whether a set would leave a declared parameter as it is (same type, same value): nothing to check,
+    nothing to apply, read-only or not."""
+    if not node.has_parameter(parameter.name):
+        return False
+    current = node.get_parameter(parameter.name)
+    return current.type_ == parameter.type_ and plain(current.value) == plain(parameter.value)
+
+
 def rig_changes(parameters: list[Parameter]) -> dict[str, Any]:
     """The rig's values of an accepted set, name -> value (rclpy's own, use_sim_time, left out)."""
     return {p.name: p.value for p in parameters if not is_ros_own(p.name)}
@@ -132,8 +170,34 @@ def node_rig(node: Any, params_file: Path | None) -> Rig:
     is one InputError naming the file and the key), then declare that rig's parameters, typed by the
     table. model.path is declared resolved, so that a dump of the parameters starts the node anywhere."""
     given = given_parameters(node)
+    if params_file is not None and "cameras" not in given:
+        check_section(params_file, node.get_fully_qualified_name())
     base_dir = params_file.parent if params_file else None  # model.path is relative to the rig file
     source = str(params_file) if params_file else f"{NODE_NAME} parameters"
     rig = rig_from_parameters(given, base_dir=base_dir, source=source, require_model=True)
     declare(node, parameter_specs(rig.camera_names), {**given, "model.path": str(rig.model_path)})
     return rig
+
+
+def section_matches(key: str, node_name: str) -> bool:
+    """Whether a params file's section `key` applies to the node `node_name` (fully qualified), as rcl
+    matches them: a relative key is taken from the root, `*` is one name, `**` any number of them."""
+    tokens = key.strip("/").split("/")
+    pattern = "".join("(/[^/]+)*" if token == "**" else "/[^/]+" if token == "*" else "/" + re.escape(token)
+                      for token in tokens)
+    return re.fullmatch(pattern, node_name) is not None
+
+
+def check_section(path: Path, node_name: str) -> None:
+    """InputError when no section of the params file applies to the node (its values would all be unset,
+    and `cameras: missing` said nothing of why): the file's sections and how to key it."""
+    try:
+        document = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError):
+        return  # rcl read it: the start-up checks have said what is wrong with it
+    if not isinstance(document, dict):
+        return
+    keys = [str(key) for key in document]
+    if not any(section_matches(key, node_name) for key in keys):
+        raise InputError(f"{path}: no section for node {node_name} (the file's: {', '.join(keys) or 'none'}): "
+                         f"key it `/**:` (every node) or `{node_name}:`")

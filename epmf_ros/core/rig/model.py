@@ -47,6 +47,21 @@ class SyncSettings:
     lidar_timeout: float = default_of("sync.lidar_timeout")
 
 
+@dataclass(frozen=True)
+class FilteredOutput:
+    """The class-filtered cloud: class names as the rig gives them (checked against the model's classes at
+    configure, `core.class_filter`); neither list: no filtered cloud."""
+
+    topic: str = default_of("output.filtered.topic")
+    keep_classes: tuple[str, ...] | None = None
+    drop_classes: tuple[str, ...] | None = None
+    keep_unseen: bool = default_of("output.filtered.keep_unseen")
+
+    @property
+    def enabled(self) -> bool:
+        return self.keep_classes is not None or self.drop_classes is not None
+
+
 def _default_crop() -> CropPolicy:
     size = default_of("crop.size")
     return CropPolicy(stride=default_of("crop.stride"), size=None if size == [0, 0] else tuple(size),
@@ -80,6 +95,10 @@ class Rig:
     overlay: bool = default_of("output.overlay")
     max_pending: int = default_of("output.max_pending")
     diagnostics_period: float = default_of("diagnostics.period")
+    processing_warn_ms: float = default_of("diagnostics.processing_warn_ms")  # 0: off
+    processing_error_ms: float = default_of("diagnostics.processing_error_ms")
+    lazy: bool = default_of("output.lazy")
+    filtered: FilteredOutput = FilteredOutput()
     ego_topic: str = default_of("ego_motion.topic")  # empty: no ego-motion compensation
     T_ego_lidar: np.ndarray = field(default_factory=lambda: np.eye(4))
     max_image_pixels: int = default_of("input.max_image_pixels")

@@ -17,7 +17,7 @@ from epmf_ros.base.errors import InputError
 from epmf_ros.core.geometry import CropPolicy
 from epmf_ros.core.model_info import FeatureFrame
 from epmf_ros.core.rig.calibration import camera_extrinsic, camera_intrinsics, mounting
-from epmf_ros.core.rig.model import Camera, Rig, SyncSettings
+from epmf_ros.core.rig.model import Camera, FilteredOutput, Rig, SyncSettings
 from epmf_ros.core.rig_params import CAMERA_PARAMETERS, ParamValues, is_ros_own, provider_option_specs
 
 
@@ -68,6 +68,10 @@ def rig_from_parameters(values: dict[str, Any], base_dir: Path | None = None, so
         overlay=get.value("output.overlay"),
         max_pending=get.value("output.max_pending"),
         diagnostics_period=get.value("diagnostics.period"),
+        processing_warn_ms=get.value("diagnostics.processing_warn_ms"),
+        processing_error_ms=get.value("diagnostics.processing_error_ms"),
+        lazy=get.value("output.lazy"),
+        filtered=_filtered(get),
         ego_topic=get.value("ego_motion.topic"),
         T_ego_lidar=mounting(get, "ego_motion.T_ego_lidar"),
         max_image_pixels=get.value("input.max_image_pixels"),
@@ -129,6 +133,19 @@ def _feature_frame(get: ParamValues) -> FeatureFrame:
     except ValueError:
         raise InputError(f"{get.source}: lidar.feature_frame: expected lidar or camera, "
                          f"got {feature_frame!r}") from None
+
+
+def _filtered(get: ParamValues) -> FilteredOutput:
+    """output.filtered.*: one of keep_classes and drop_classes (the names are the model's, checked at
+    configure, when the model is known)."""
+    keep, drop = get.value("output.filtered.keep_classes"), get.value("output.filtered.drop_classes")
+    if keep is not None and drop is not None:
+        raise InputError(f"{get.source}: output.filtered.keep_classes and output.filtered.drop_classes: "
+                         "give one of them, not both")
+    return FilteredOutput(topic=get.value("output.filtered.topic"),
+                          keep_classes=None if keep is None else tuple(keep),
+                          drop_classes=None if drop is None else tuple(drop),
+                          keep_unseen=get.value("output.filtered.keep_unseen"))
 
 
 def _classes(get: ParamValues) -> tuple[str, ...]:

@@ -61,6 +61,7 @@ class CloudBuffer:
     data: array.array  # uint8 ('B'): what rclpy's messages hold, and a buffer numpy and rosbags read in place
     width: int
     height: int = 1
+    big_endian: bool = False  # the byte order of `data` (build_cloud writes little-endian)
 
     @property
     def row_step(self) -> int:
@@ -244,7 +245,7 @@ def make_pointcloud2(buffer: CloudBuffer, header: Any, is_dense: bool = True, ty
         height=buffer.height,
         width=buffer.width,
         fields=[PointField(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count) for f in buffer.fields],
-        is_bigendian=False,
+        is_bigendian=buffer.big_endian,
         point_step=buffer.point_step,
         row_step=buffer.row_step,
         data=data,
