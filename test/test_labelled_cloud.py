@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from epmf_ros.base.errors import InputError
 from epmf_ros.core.class_filter import ClassFilter, class_indices, make_class_filter
 from epmf_ros.core.fusion import Segmentation
 from epmf_ros.ros.msgs.pointcloud import FLOAT32, UINT16, from_pointcloud2, make_header, unpack_rgb
@@ -55,7 +56,8 @@ def input_bytes(msg: PointCloud2) -> np.ndarray:
 
 
 @pytest.mark.parametrize("width, height, big, row_padding", [(50, 1, False, 0), (10, 3, True, 6)])
-def test_the_labelled_cloud_is_the_input_bytes_with_the_label_fields_appended(width, height, big, row_padding):
+def test_the_labelled_cloud_is_the_input_bytes_with_the_label_fields_appended(width, height, big,
+                                                                              row_padding):
     msg = input_cloud(width, height, big, row_padding)
     seg = segmentation(width * height)
     out = labelled_cloud(msg, seg, PALETTE)
@@ -101,9 +103,10 @@ def test_the_filtered_cloud_holds_the_chosen_classes_in_the_input_layout():
 
 def test_class_names_resolve_to_indices_and_unknown_ones_name_the_nearest():
     np.testing.assert_array_equal(class_indices(["road", "car"], CLASSES, "k"), [2, 1])
-    with pytest.raises(Exception, match=r"output.filtered.keep_classes: unknown class 'cars' \(did you mean 'car'\?\)"):
+    words = r"output.filtered.keep_classes: unknown class 'cars' \(did you mean 'car'\?\)"
+    with pytest.raises(InputError, match=words):
         make_class_filter(CLASSES, ["cars"], None, source="rig.yaml")
-    with pytest.raises(Exception, match="give one of them, not both"):
+    with pytest.raises(InputError, match="give one of them, not both"):
         make_class_filter(CLASSES, ["car"], ["road"])
     assert make_class_filter(CLASSES, None, None) is None
 

@@ -74,6 +74,7 @@ def cars(tmp_path_factory):
         nodes[car] = (nc.start(command, log, domain), log)
     tester = Tester(domain)
     statuses = Statuses(tester)
+    statuses.rig_file = rig_file  # for a start of its own
     try:
         for car, (process, log) in nodes.items():
             if not nc.wait_for_log(log, "segmenting", 60, process):
@@ -112,7 +113,8 @@ def test_a_remapped_lidar_is_named_by_its_resolved_topic(cars):
     tester, statuses, nodes = cars
     process, log = nodes["car1"]
     assert f"segmenting {REMAPPED} with cameras" in log.read_text()
-    assert tester.spin_until(lambda: f"no PointCloud2 on {REMAPPED} for" in log.read_text(), 5), log.read_text()
+    said = f"no PointCloud2 on {REMAPPED} for"
+    assert tester.spin_until(lambda: said in log.read_text(), 5), log.read_text()
     status = "/car1/segmenter: fusion"
     assert tester.spin_until(lambda: getattr(statuses.by_name.get(status), "message", "") ==
                              f"no cloud on {REMAPPED}", 5), statuses.by_name.get(status)
@@ -162,8 +164,10 @@ class Outputs:
 
         self.labels, self.filtered = {}, {}
         for topic, into in (("labels", self.labels), ("filtered", self.filtered)):
-            tester.node.create_subscription(PointCloud2, f"/car1/segmenter/{topic}",
-                                            lambda msg, into=into: into.__setitem__(stamp_ns(msg.header), msg),
+            def keep(msg, into=into) -> None:
+                into[stamp_ns(msg.header)] = msg
+
+            tester.node.create_subscription(PointCloud2, f"/car1/segmenter/{topic}", keep,
                                             qos_profile_sensor_data)
 
 
@@ -244,3 +248,16 @@ def test_a_lazy_node_infers_nothing_until_an_output_has_a_subscriber(cars):
             break
     assert got, "no labels once subscribed"
     assert tester.spin_until(lambda: int(statuses.values(name).get("frames/published", 0)) >= 1, 3)
+
+
+def test_an_unknown_class_name_stops_the_start_with_the_nearest_one(cars):
+    import subprocess
+
+    rig_file = cars[1].rig_file
+    result = subprocess.run([str(SEGMENTER), "--ros-args", "--params-file", str(rig_file), "-p",
+                             "output.filtered.keep_classes:=[cars,road]"], capture_output=True, text=True,
+                            env=nc.node_env(nc.random_domain()), timeout=60)
+    assert result.returncode == 2, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert line == (f"segmenter: error: {rig_file}: output.filtered.keep_classes: unknown class 'cars' "
+                    "(did you mean 'car'?)")

@@ -66,7 +66,7 @@ def test_a_refused_set_says_why_and_an_accepted_one_acts_on_the_next_frame(node)
 
     # rclpy checks the structured range (defect 9) before the node's callback, in its own words.
     assert nc.set_parameter(tester, "sync.slop", 2.0) == (
-        False, "Parameter sync.slop out of range. Min: 0.0, Max: 1.0, value: 2.0")
+        False, "Parameter sync.slop out of range Min: 0.0, Max: 1.0, value: 2.0")
     assert nc.set_parameter(tester, "sync.queue_size", 5) == (
         False, "sync.queue_size is read-only on a running node: restart it with the new rig file")
     # The left camera's stamps lag 200 ms: outside the 30 ms slop, so its view is blank ...

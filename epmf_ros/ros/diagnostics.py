@@ -178,8 +178,9 @@ class DiagnosticsPublisher:
     def publish(self) -> None:
         level, message, values, hardware_id = self.report()
         pairs = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
-        status = DiagnosticStatus(level=level, name=f"{self.node.get_fully_qualified_name()}: fusion", message=message,
-                                  hardware_id=hardware_id, values=pairs)
+        name = f"{self.node.get_fully_qualified_name()}: fusion"  # /car1/segmenter apart from /car2/segmenter
+        status = DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
+                                  values=pairs)
         array_msg = DiagnosticArray(status=[status])
         array_msg.header.stamp = self.node.get_clock().now().to_msg()
         self.publisher.publish(array_msg)

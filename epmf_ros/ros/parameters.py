@@ -199,5 +199,6 @@ def check_section(path: Path, node_name: str) -> None:
         return
     keys = [str(key) for key in document]
     if not any(section_matches(key, node_name) for key in keys):
-        raise InputError(f"{path}: no section for node {node_name} (the file's: {', '.join(keys) or 'none'}): "
+        sections = ", ".join(keys) or "none"
+        raise InputError(f"{path}: no section for node {node_name} (the file's: {sections}): "
                          f"key it `/**:` (every node) or `{node_name}:`")

@@ -1,5 +1,6 @@
-"""The QoS of the node's endpoints, each overridable by rclpy's `qos_overrides.<topic>.<publisher|subscription>.
-<policy>` parameters (QoSOverridingOptions), `<topic>` being the resolved name (after namespace and remaps).
+"""The QoS of the node's endpoints, each overridable by rclpy's
+`qos_overrides.<topic>.<publisher|subscription>.<policy>` parameters (QoSOverridingOptions), `<topic>`
+being the resolved name (after the namespace and remaps).
 
 Defaults: every subscription sensor data (best effort, volatile, keep last 5), as drivers publish; every
 publisher reliable, volatile, keep last its depth. Overridable: history, depth, reliability and durability
@@ -15,7 +16,8 @@ import copy
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions, QoSPolicyKind
 
-OVERRIDABLE = (QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH, QoSPolicyKind.RELIABILITY, QoSPolicyKind.DURABILITY)
+OVERRIDABLE = (QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH, QoSPolicyKind.RELIABILITY,
+               QoSPolicyKind.DURABILITY)
 
 
 def overriding() -> QoSOverridingOptions:

@@ -17,7 +17,14 @@ from typing import Any
 import numpy as np
 
 from epmf_ros.base.errors import InputError
-from epmf_ros.ros.msgs.pointcloud import DATATYPE_OF, DATATYPES, CloudBuffer, Field, make_pointcloud2, structured
+from epmf_ros.ros.msgs.pointcloud import (
+    DATATYPE_OF,
+    DATATYPES,
+    CloudBuffer,
+    Field,
+    make_pointcloud2,
+    structured,
+)
 
 STEP_ALIGN = 4  # the output's point step is a multiple of this (as PCL and RViz expect of float fields)
 
@@ -57,7 +64,8 @@ def with_fields(msg: Any, columns: Mapping[str, np.ndarray], rows: np.ndarray | 
         columns = {name: np.asarray(values)[rows] for name, values in columns.items()}
     count = len(old)
     data = array.array("B", [0]) * (count * point_step)  # zeroed: the gaps before the new fields are 0
-    out = np.frombuffer(data, np.uint8).reshape(count, point_step) if count else np.zeros((0, point_step), np.uint8)
+    out = np.frombuffer(data, np.uint8) if count else np.zeros(0, np.uint8)
+    out = out.reshape(count, point_step)
     out[:, :step] = old
     order = ">" if msg.is_bigendian else "<"
     added = fields[len(fields) - len(columns):]
