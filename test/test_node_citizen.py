@@ -258,6 +258,6 @@ def test_an_unknown_class_name_stops_the_start_with_the_nearest_one(cars):
                              "output.filtered.keep_classes:=[cars,road]"], capture_output=True, text=True,
                             env=nc.node_env(nc.random_domain()), timeout=60)
     assert result.returncode == 2, result.stderr
-    (line,) = result.stderr.strip().splitlines()
+    *_, line = result.stderr.strip().splitlines()  # after the model's INFO lines: the class check follows it
     assert line == (f"segmenter: error: {rig_file}: output.filtered.keep_classes: unknown class 'cars' "
                     "(did you mean 'car'?)")

@@ -133,7 +133,8 @@ def rig_fields(rig) -> dict:
 def test_the_live_keys_are_the_tables():
     assert {spec.name for spec in live_keys(["front"])} == {
         "sync.slop", "sync.camera_timeout", "sync.lidar_timeout", "output.overlay", "output.max_pending",
-        "diagnostics.period", "camera.front.time_offset"}
+        "diagnostics.period", "camera.front.time_offset", "output.lazy", "diagnostics.processing_warn_ms",
+        "diagnostics.processing_error_ms"}
 
 
 @pytest.mark.parametrize("spec", live_keys(rig_values("nuscenes")["cameras"]), ids=lambda spec: spec.name)

@@ -34,7 +34,7 @@ class Publishers(Part):
     of the label fields."""
 
     def __init__(self, rig: Rig, palette: Palette, make: MakePublisher, destroy: Callable[[Any], None],
-                 class_filter: ClassFilter | None = None, warn: Callable[[str], None] = print) -> None:
+                 class_filter: ClassFilter | None, warn: Callable[[str], None]) -> None:
         self.palette, self.make, self.destroy, self.warn = palette, make, destroy, warn
         self.class_filter = class_filter
         self.overlays: dict[str, Any] = {}
