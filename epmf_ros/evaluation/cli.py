@@ -10,6 +10,7 @@ from pathlib import Path
 from epmf_ros.base.errors import InputError
 from epmf_ros.base.outputs import output_folder
 from epmf_ros.core.metrics import DEFAULT_EDGES, SCORES, validate_edges
+from epmf_ros.evaluation.settings import CALIBRATIONS
 
 DESCRIPTION = """\
 Replay rosbag2 files (sqlite3 or mcap), a SemanticKITTI-layout dataset folder or a nuScenes dataroot
@@ -56,6 +57,8 @@ def register(subparsers) -> None:
                              "confidence; camera, row, col) and beside them gt (training ids) and range_m; "
                              "with several models, one subfolder per model")
     parser.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
+    parser.add_argument("--calibration", choices=CALIBRATIONS, default="dataset",
+                        help="with --dataset: the dataset's calibration (calib.txt; default), or the rig's")
     parser.add_argument("--scene", action="append", default=[], metavar="NAME",
                         help="a nuScenes scene to evaluate; repeatable (default: every scene of the version)")
     parser.add_argument("--protocol", choices=("all-cameras", "front-view"), default="all-cameras",
@@ -79,8 +82,6 @@ def register(subparsers) -> None:
 
 
 def _check(args) -> None:
-    if not args.model and not args.predictions_topic:
-        raise InputError("give at least one --model, or --predictions-topic")
     if args.dataset and args.predictions_topic:
         raise InputError("--predictions-topic reads bags; a dataset folder has no recorded predictions")
     if args.max_frames is not None and args.max_frames < 1:
@@ -100,25 +101,36 @@ def _check(args) -> None:
 def run(args) -> int:
     from tqdm import tqdm
 
+    from epmf_ros.core.plausibility import model_rig_warnings
     from epmf_ros.core.rig import load_rig
-    from epmf_ros.evaluation.evaluate import evaluate, label_lut, nothing_scored, run_classes
+    from epmf_ros.evaluation.evaluate import common_classes, evaluate, label_lut, load_engine, nothing_scored
     from epmf_ros.evaluation.report import distance_table, write_per_frame, write_report
-    from epmf_ros.evaluation.rig_fit import check_sources
+    from epmf_ros.evaluation.rig_fit import check_sources, rig_model
     from epmf_ros.evaluation.settings import Settings
-    from epmf_ros.evaluation.sources import make_tasks
+    from epmf_ros.evaluation.sources import make_tasks, warn
 
     _check(args)
     rig = load_rig(args.rig)
+    models = args.model or ([] if args.predictions_topic else [rig_model(rig)])  # as segment: the rig's model
     check_sources(args.bag, args.dataset, rig)  # a rig that fits no camera would score nothing
     label_lut(args.label_map)  # a bad map fails here, once, not in every worker
     settings = Settings(
-        rig=args.rig, models=tuple(args.model), predictions_topic=args.predictions_topic, gt_topic=args.gt_topic,
+        rig=args.rig, models=tuple(models), predictions_topic=args.predictions_topic, gt_topic=args.gt_topic,
         label_map=args.label_map, edges=validate_edges(args.bins), max_frames=args.max_frames,
         save_dir=args.save_predictions, protocol=args.protocol, per_frame=args.per_frame, version=args.version,
-        scenes=tuple(args.scene),
+        scenes=tuple(args.scene), calibration=args.calibration,
     )
-    classes = run_classes(settings, rig)  # the models' class set: names in the report
+    infos = {path: load_engine(path, rig, 1, warmup=False).info for path in models}  # read, not run
+    classes = common_classes(infos, rig)  # the models' class set: names in the report
     tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, rig.lidar_topic, settings)
+    if args.dataset:
+        from epmf_ros.evaluation.calibration import calibration_lines
+
+        for line in calibration_lines(args.dataset, rig, settings):
+            warn(f"epmf eval: {line}")
+    for path, info in infos.items():  # as segment, overlay --model and the node say at start-up
+        for line in model_rig_warnings(rig, info):
+            warn(f"epmf eval: warning: {Path(path).name}: {line}")
     start = time.perf_counter()
     with tqdm(total=total, unit="frame", desc="eval", disable=args.no_progress, file=sys.stderr) as bar:
         result = evaluate(tasks, settings, args.workers, bar.update)
@@ -129,7 +141,8 @@ def run(args) -> int:
         print(f"{args.prog}: error: no point scored, so no report: {why}", file=sys.stderr)
         return 1
     sources = [task.path for task in tasks if task.start == 0]
-    report = write_report(Path(args.report), result.accumulators, classes, sources, args.score)
+    report = write_report(Path(args.report), result.accumulators, classes, sources, args.score,
+                          result.not_scored)
     if args.per_frame:
         write_per_frame(Path(args.report), result.rows)
     print(distance_table(report))

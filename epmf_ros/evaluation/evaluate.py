@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -24,15 +25,17 @@ from epmf_ros.base.errors import InputError
 from epmf_ros.base.system import available_cores
 from epmf_ros.base.workers import run_in_processes
 from epmf_ros.core.engine import Engine
-from epmf_ros.core.fusion import FusionPipeline, camera_coverage
+from epmf_ros.core.fusion import Answer, Extent, FusionPipeline, RunOnly, as_engine, camera_coverage
 from epmf_ros.core.labels import LEARNING_MAPS, learning_lut
 from epmf_ros.core.metrics import DEFAULT_EDGES, MetricsAccumulator, confusion_matrix, mean_iou
+from epmf_ros.core.model_info import ModelInfo
 from epmf_ros.core.plausibility import extrinsic_warning
 from epmf_ros.core.rig import Rig, load_rig
+from epmf_ros.core.view_canvas import ViewCanvas
 from epmf_ros.core.warmup import rig_input_shapes
 from epmf_ros.evaluation.prediction_files import PointPredictions, from_recorded, from_segmentation, write_npz
 from epmf_ros.evaluation.settings import PROTOCOLS, Settings
-from epmf_ros.evaluation.sources import Sample, Task, open_samples, warn
+from epmf_ros.evaluation.sources import NotScored, Sample, Task, open_samples, warn
 
 STAGES = ("read", "preprocess", "inference", "metrics", "save")
 @dataclass
@@ -79,6 +82,7 @@ class Partial:
     skipped: Counter = field(default_factory=Counter)  # frames not scored, by reason
     rows: list[FrameRow] = field(default_factory=list)  # per frame, with Settings.per_frame
     labelled: int = 0  # ground-truth points not 0 before the camera-view mask (why nothing was scored)
+    not_scored: list[NotScored] = field(default_factory=list)  # the frames `skipped` counts, with their stamps
 
     def merge(self, other: Partial) -> Partial:
         return Partial(
@@ -89,6 +93,7 @@ class Partial:
             self.skipped + other.skipped,
             self.rows + other.rows,
             self.labelled + other.labelled,
+            self.not_scored + other.not_scored,
         )
 
 
@@ -131,36 +136,36 @@ def model_names(models: Iterable[str], predictions_topic: str | None) -> list[st
 
 
 class TimedEngine:
-    """The engine as the pipeline sees it, with the time spent in `run` counted as inference."""
+    """The engine as the pipeline sees it (a complete fusion.Engine: as_engine completes one that has only
+    `info` and `run`), with the time spent in its runs counted as inference."""
 
-    def __init__(self, engine: Engine, times: StageTimes):
-        self.info = engine.info
-        self.batched = getattr(engine, "batched", False)  # equal-shaped views batched as in the node (fakes: no)
-        self.prepares = getattr(engine, "prepares", False)  # it paints the tensors (model.prepare): inference
-        self.needs_rgb = getattr(engine, "needs_rgb", True)
-        self._engine = engine
+    def __init__(self, engine: Engine | RunOnly, times: StageTimes):
+        self._engine = engine = as_engine(engine)
         self._times = times
+        self.info: ModelInfo = engine.info
+        self.prepares: bool = engine.prepares  # it paints the tensors (model.prepare): counted as inference
+        self.needs_rgb: bool = engine.needs_rgb
+        self.batched: bool = engine.batched  # equal-shaped views run as one call, as in the node
 
-    def run_canvas(self, canvas, pixel: np.ndarray, **extent) -> tuple[np.ndarray, np.ndarray]:
+    def run_canvas(self, canvas: ViewCanvas, pixel: np.ndarray, extent: Extent | None = None) -> Answer:
+        with self._timed():
+            return self._engine.run_canvas(canvas, pixel, extent)
+
+    def run_batch(self, lidar: np.ndarray, rgb: np.ndarray | None, pixels: Sequence[np.ndarray],
+                  extents: Sequence[Extent | None] | None = None) -> list[Answer]:
+        with self._timed():
+            return self._engine.run_batch(lidar, rgb, pixels, extents)
+
+    def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray, extent: Extent | None = None
+            ) -> Answer:
+        with self._timed():
+            return self._engine.run(lidar, rgb, pixel, extent)
+
+    @contextmanager
+    def _timed(self) -> Iterator[None]:
         start = time.perf_counter()
         try:
-            return self._engine.run_canvas(canvas, pixel, **extent)
-        finally:
-            self._times.add("inference", time.perf_counter() - start)
-
-    def run_batch(self, lidar: np.ndarray, rgb: np.ndarray | None, pixels, **extents
-                  ) -> list[tuple[np.ndarray, np.ndarray]]:
-        start = time.perf_counter()
-        try:
-            return self._engine.run_batch(lidar, rgb, pixels, **extents)
-        finally:
-            self._times.add("inference", time.perf_counter() - start)
-
-    def run(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray, **extent
-            ) -> tuple[np.ndarray, np.ndarray]:
-        start = time.perf_counter()
-        try:
-            return self._engine.run(lidar, rgb, pixel, **extent)  # extent= under a fixed canvas
+            yield
         finally:
             self._times.add("inference", time.perf_counter() - start)
 
@@ -202,11 +207,6 @@ def common_classes(infos: dict[str, object], rig: Rig) -> tuple[str, ...]:
         raise InputError("the models have different class sets: "
                          + "; ".join(f"{path}: {len(info.classes)} classes" for path, info in infos.items()))
     return sets.pop() if sets else rig.classes
-
-
-def run_classes(settings: Settings, rig: Rig) -> tuple[str, ...]:
-    """common_classes of the run's models, read without running them."""
-    return common_classes({path: load_engine(path, rig, 1, warmup=False).info for path in settings.models}, rig)
 
 
 def build_predictors(settings: Settings, rig: Rig, times: StageTimes, infos: dict | None = None
@@ -329,12 +329,13 @@ def run_task(task: Task, task_index: int, settings: Settings, progress: Callable
     save = None
     if settings.save_dir:
         save = _saver(Path(settings.save_dir), task_index, several=len(predictors) > 1)
-    skipped: Counter = Counter()
+    skipped: list[NotScored] = []
     counts: Counter = Counter()
     samples = in_camera_view(open_samples(task, settings, rig, lut, skipped), rig, info, counts)
     partial = score_samples(samples, predictors, len(classes),
                             settings.edges, times, save, settings.max_frames, progress, settings.per_frame)
-    partial.skipped = skipped
+    partial.not_scored = skipped
+    partial.skipped = Counter(frame.reason for frame in skipped)
     partial.labelled = counts["labelled"]
     return partial
 

@@ -8,11 +8,16 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from epmf_ros.core.metrics import SCORE_DEFINITIONS, MetricsAccumulator, bin_bounds, scored_iou
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def _percent(value: float) -> float | None:
@@ -173,41 +178,60 @@ def confusion_panel(confusion: np.ndarray, class_names: tuple[str, ...]) -> tupl
 
 
 def plot_confusion(accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...], path: Path) -> None:
+    """confusion.png: confusion_figure, written."""
+    confusion_figure(accumulators, class_names).savefig(path, dpi=110)
+
+
+def confusion_figure(accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...]) -> Figure:
     """Row-normalised overall confusion (recall per ground-truth class), one panel per model; the rows of
-    classes absent from the ground truth in light grey."""
+    classes absent from the ground truth in light grey. The title goes on two lines over its own panel, as
+    wide as the panel, so it never runs under the colour bar or into the next panel's title."""
     import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     n = len(accumulators)
-    fig = Figure(figsize=(7 * n, 6.5))
+    fig = Figure(figsize=(7 * n, 7), layout="constrained")
+    FigureCanvasAgg(fig)
     axes = fig.subplots(1, n, squeeze=False)
     colours = matplotlib.colormaps["viridis"].with_extremes(bad="lightgrey")
     for ax, (name, acc) in zip(axes[0], accumulators.items(), strict=True):
         values, rows = confusion_panel(acc.overall, class_names)
         image = ax.imshow(values, vmin=0, vmax=1, cmap=colours)
-        ax.set_title(f"{name}: fraction of each ground-truth class (grey: absent)")
+        ax.set_title(f"{name}\nfraction of each ground-truth class (grey: absent)", fontsize=9, wrap=True)
         ax.set_xticks(range(len(class_names)), class_names, rotation=90, fontsize=7)
         ax.set_yticks(range(len(rows)), rows, fontsize=7)
         ax.set_xlabel("predicted")
         ax.set_ylabel("ground truth")
         fig.colorbar(image, ax=ax, fraction=0.046)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    return fig
 
 
 def write_report(
     directory: Path, accumulators: dict[str, MetricsAccumulator], class_names: tuple[str, ...], sources: list[str],
-    score: str = "ours",
+    score: str = "ours", not_scored: Sequence = (),
 ) -> dict:
-    """Write the report folder; returns the report.json tree."""
+    """Write the report folder; returns the report.json tree. `not_scored`: the frames seen and not scored
+    (evaluation.sources.NotScored: reason, stamp_ns, source), listed in both files."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     report = build_report(accumulators, class_names, score)
+    report["not_scored"] = [{"stamp_s": frame.stamp_ns / 1e9, "source": frame.source, "reason": frame.reason}
+                            for frame in sorted(not_scored, key=lambda f: (f.source, f.stamp_ns))]
     (directory / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    (directory / "report.md").write_text(markdown(report, class_names, sources))
+    (directory / "report.md").write_text(markdown(report, class_names, sources) + _not_scored_md(report))
     plot_per_distance(report, directory / "per_distance.png")
     plot_confusion(accumulators, class_names, directory / "confusion.png")
     return report
+
+
+def _not_scored_md(report: dict) -> str:
+    """report.md's list of the frames seen and not scored, by stamp."""
+    if not report["not_scored"]:
+        return ""
+    lines = ["", "## Frames not scored", "", _md_row(["stamp (s)", "source", "why"]), _md_row(["---"] * 3)]
+    lines += [_md_row([f"{f['stamp_s']:.6f}", f["source"], f["reason"]]) for f in report["not_scored"]]
+    return "\n".join(lines) + "\n"
 
 
 def write_per_frame(directory: Path, rows: list, worst: int = 5) -> None:

@@ -14,7 +14,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.base.input_files import existing_file
 from epmf_ros.base.outputs import output_folder
+from epmf_ros.evaluation.rig_fit import rig_model
+from epmf_ros.evaluation.settings import CALIBRATIONS
 
 if TYPE_CHECKING:
     import numpy as np
@@ -70,6 +73,8 @@ def register(subparsers) -> None:
     parser.add_argument("--scene", action="append", default=[], metavar="NAME",
                         help="with a nuScenes dataroot: a scene to label; repeatable (default: every scene)")
     parser.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
+    parser.add_argument("--calibration", choices=CALIBRATIONS, default="dataset",
+                        help="with --dataset: the dataset's calibration (calib.txt; default), or the rig's")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
 
@@ -107,28 +112,23 @@ def check_arguments(args) -> Path:
         raise InputError("--frames goes with --dataset")
     if (args.scene or args.version) and not args.dataset:
         raise InputError("--scene and --version go with a nuScenes --dataset")
-    for path in [args.rig, args.points or args.dataset or args.bag, *([args.model] if args.model else [])]:
-        if not Path(path).exists():
-            raise InputError(f"{path}: no such file or folder")
+    existing_file(args.rig, "rig file")
+    if args.points:
+        existing_file(args.points, "points file")
+    elif not Path(args.dataset or args.bag).exists():
+        raise InputError(f"{args.dataset or args.bag}: no such folder")
+    if args.model:
+        existing_file(args.model, "model file")
     for item in args.image:
         file = item.partition("=")[2]
-        if file and not Path(file).is_file():
-            raise InputError(f"--image {item}: {file}: no such file")
+        if file:
+            existing_file(file, "image file")
     parse_frames(args.frames)
-    out = output_folder(args.out, "--out")
-    if out.is_dir() and any(out.iterdir()):
-        raise InputError(f"--out {out}: holds files already; choose a new or empty folder")
-    return out
+    return output_folder(args.out, "--out", empty=True)
 
 
 def model_path(args, rig: Rig) -> str:
-    if args.model:
-        return args.model
-    if rig.model_path is None:
-        raise InputError(f"give --model (the rig {rig.source} names no model.path)")
-    if not rig.model_path.is_file():
-        raise InputError(f"{rig.source}: model.path {rig.model_path}: no such file (give --model)")
-    return str(rig.model_path)
+    return args.model or rig_model(rig)
 
 
 def scan_frame(args, rig: Rig) -> NamedFrame:
@@ -162,13 +162,17 @@ def dataset_frames(args, rig: Rig) -> tuple[Iterator[NamedFrame], int]:
     from epmf_ros.evaluation.sources import Source, Task, dataset_items, dataset_length
 
     check_sources(None, args.dataset, rig)  # a rig that fits no camera of the folders would label nothing
-    settings = Settings(rig=args.rig, version=args.version, scenes=tuple(args.scene))
+    from epmf_ros.evaluation.calibration import calibration_lines
+
+    settings = Settings(rig=args.rig, version=args.version, scenes=tuple(args.scene), calibration=args.calibration)
     start, stop = parse_frames(args.frames)
     n = dataset_length(args.dataset, settings)
     stop = n if stop is None else min(stop, n)
     if start >= n:
         raise InputError(f"--frames {args.frames}: the dataset has {n} frames")
     kitti = not nuscenes.is_dataroot(args.dataset)
+    for line in calibration_lines(args.dataset, rig, settings):  # once the frames are known to be there
+        print(f"epmf segment: {line}", file=sys.stderr)
 
     def frames() -> Iterator[NamedFrame]:
         for item in dataset_items(Task(Source.DATASET, args.dataset, start, stop), rig, settings):

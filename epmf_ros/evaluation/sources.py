@@ -6,7 +6,6 @@ is opened, so this module imports no ROS), SemanticKITTI-layout dataset folders 
 from __future__ import annotations
 
 import sys
-from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from enum import Enum
@@ -17,6 +16,7 @@ import numpy as np
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.base.image_files import read_image
+from epmf_ros.base.input_files import existing_file
 from epmf_ros.core.frame import Frame
 from epmf_ros.core.plausibility import check_point_file
 from epmf_ros.core.rig import Rig
@@ -30,6 +30,7 @@ from epmf_ros.datasets.semantickitti import (
     read_times,
     sequence_dirs,
 )
+from epmf_ros.evaluation.calibration import with_rig_calibration
 from epmf_ros.evaluation.settings import Settings
 
 
@@ -72,8 +73,7 @@ def read_point_file(path: Path, columns: int) -> np.ndarray:
     """A flat float32 point file (x, y, z, intensity, ... per point) as N x 4, checked as plausible."""
     if columns < 4:
         raise InputError(f"--point-columns must be at least 4 (x, y, z, intensity), got {columns}")
-    if not path.is_file():
-        raise InputError(f"{path}: points file not found")
+    existing_file(path, "points file")
     return check_point_file(path, np.fromfile(path, dtype=np.float32), columns)[:, :4]
 
 
@@ -85,19 +85,28 @@ def read_camera_images(rig: Rig, items: list[str]) -> dict[str, np.ndarray]:
         if not sep:
             raise InputError(f"--image {item!r}: expected CAMERA=FILE")
         rig.camera(name)
-        images[name] = read_image(Path(file))
+        images[name] = read_image(Path(file), rig.max_image_pixels)
     return images
 
 
-def open_samples(task: Task, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
-    """The Samples of one task, in stamp (or file) order; frames that cannot be scored are counted in
-    `skipped` by reason."""
+class NotScored(NamedTuple):
+    """A frame the run saw and did not score, and why (report.json and report.md list them)."""
+
+    reason: str
+    stamp_ns: int
+    source: str  # the bag, sequence or scene
+
+
+def open_samples(task: Task, settings: Settings, rig: Rig, lut: np.ndarray,
+                 skipped: list[NotScored]) -> Iterator[Sample]:
+    """The Samples of one task, in stamp (or file) order; frames that cannot be scored go to `skipped`."""
     if task.kind == Source.BAG:
         return bag_samples(task.path, settings, rig, lut, skipped)
     return dataset_samples(task, rig, lut, skipped, settings)
 
 
-def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray, skipped: Counter) -> Iterator[Sample]:
+def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray,
+                skipped: list[NotScored]) -> Iterator[Sample]:
     """A bag through the node's sync and frame assembly (epmf_ros.ros.bags); ground truth and recorded
     labels are joined to clouds by stamp. Frames without either are skipped, so that every predictor is
     scored on the same frames; a bag where no ground truth meets a cloud is an error."""
@@ -106,17 +115,17 @@ def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray, skippe
     gt_topic = settings.gt_topic or ground_truth_topic(rig.lidar_topic)
     stats = ReadStats()
     scored = 0
+    name = Path(path).name
     for item in read_frames([path], rig, gt_topic, settings.predictions_topic, stats, warn):
         if item.labels is None:
-            skipped["without ground truth"] += 1
+            skipped.append(NotScored("without ground truth", item.frame.stamp_ns, name))
             continue
         if settings.predictions_topic and item.predictions is None:
-            skipped["without recorded prediction"] += 1
+            skipped.append(NotScored("without recorded prediction", item.frame.stamp_ns, name))
             continue
         scored += 1
         yield Sample(item.frame, to_training(item.labels, lut), item.predictions, Path(path).name)
-    if stats.skipped:
-        skipped["undecodable"] += len(stats.skipped)
+    skipped += [NotScored("undecodable", stamp, name) for stamp in stats.skipped_stamps]
     if scored == 0 and stats.without_gt:
         raise InputError(f"{path}: ground truth on {gt_topic} matches no cloud on {rig.lidar_topic} "
                          f"({stats.without_gt} clouds, none with a ground-truth cloud of the same stamp)")
@@ -138,9 +147,17 @@ def dataset_frames(root: str, settings: Settings | None = None) -> list:
         scenes = list(settings.scenes) if settings and settings.scenes else sorted(dataset.scenes)
         return [key for scene in scenes for key in dataset.keyframes(scene)]
     if settings is not None and settings.scenes:
+        if not sequence_folder_layout(root):
+            raise InputError(f"{root}: neither a nuScenes dataroot (no v1.0-*/sample_data.json) nor a "
+                             "SemanticKITTI-layout folder (no sequences/ and no velodyne/)")
         raise InputError(f"{root}: --scene is for nuScenes; this is a SemanticKITTI-layout folder")
     return [(sequence, i) for path in sequence_dirs(root)
             for sequence in [open_sequence(path)] for i in range(len(sequence.frame_ids))]
+
+
+def sequence_folder_layout(root: str | Path) -> bool:
+    """A SemanticKITTI-layout folder: one sequence (velodyne/) or a dataset of them (sequences/)."""
+    return (Path(root) / "velodyne").is_dir() or (Path(root) / "sequences").is_dir()
 
 
 def dataset_length(root: str, settings: Settings | None = None) -> int:
@@ -161,7 +178,7 @@ def dataset_items(task: Task, rig: Rig, settings: Settings | None = None) -> Ite
     times: dict[Path, np.ndarray | None] = {}
     for item in dataset_frames(task.path, settings)[task.start:task.stop]:
         if isinstance(item, nuscenes.Keyframe):
-            frame = nuscenes.load_frame(item, rig.camera_names)
+            frame = nuscenes.load_frame(item, rig.camera_names, rig.max_image_pixels)
             raw = None if item.labels is None else nuscenes.read_labels(item.labels, len(frame.points))
             yield DatasetFrame(frame, raw, item.scene, item.lidar.token)
             continue
@@ -172,15 +189,17 @@ def dataset_items(task: Task, rig: Rig, settings: Settings | None = None) -> Ite
         if sequence.path not in times:
             times[sequence.path] = read_times(sequence)
         frame = replace(frame, stamp_ns=frame_stamp_ns(times[sequence.path], position))
+        if settings is not None and settings.calibration == "rig":
+            frame = with_rig_calibration(frame, rig)
         yield DatasetFrame(frame, raw, sequence.name, frame_id)
 
 
-def dataset_samples(task: Task, rig: Rig, lut: np.ndarray, skipped: Counter,
+def dataset_samples(task: Task, rig: Rig, lut: np.ndarray, skipped: list[NotScored],
                     settings: Settings | None = None) -> Iterator[Sample]:
     """Frames [start, stop) of a dataset; frames without ground truth (labels/, lidarseg) are skipped."""
     for item in dataset_items(task, rig, settings):
         if item.raw is None:
-            skipped["without ground truth"] += 1
+            skipped.append(NotScored("without ground truth", item.frame.stamp_ns, item.source))
             continue
         yield Sample(item.frame, to_training(item.raw, lut), source=item.source)
 

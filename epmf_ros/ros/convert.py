@@ -8,7 +8,9 @@
 Both stream: one frame's files are read, written and dropped before the next, whatever the length. The bag
 goes to a hidden sibling folder and is renamed into place at the end, so a failure leaves no partial bag.
 The bag folder holds `rig.yaml`, the rig that replays it (`epmf eval --rig BAG/rig.yaml --bag BAG ...`).
-Topics and messages are listed in the README ("Real datasets as bags").
+Topics and messages are listed in the README ("Real datasets as bags"). The TF tree goes on `/tf_static` first
+(LiDAR and camera frames, each camera's frame its CameraInfo's frame_id; nuScenes' under base_link), and
+nuScenes' ego poses also on `/tf` (odom -> base_link), so `epmf rig from-bag` reads the rig back.
 """
 
 from __future__ import annotations
@@ -30,8 +32,9 @@ from epmf_ros.core.topics import EGO_POSE_TOPIC, ground_truth_topic
 
 KITTI_LIDAR_TOPIC = "/kitti/velo/pointcloud"
 KITTI_LIDAR_FRAME = "velo_link"
-NUSCENES_WORLD_FRAME = "global"
-NUSCENES_EGO_FRAME = "ego"
+# nuScenes' global frame and its ego, named as ROS's REP 105 names the odometry frame and the vehicle's
+NUSCENES_WORLD_FRAME = "odom"
+NUSCENES_EGO_FRAME = "base_link"
 RIG_FILE = "rig.yaml"
 
 
@@ -103,9 +106,9 @@ def progress(total: int, desc: str, enabled: bool) -> Any:
 
 def kitti_rig(sequence: Any, cameras: list[str], compressed: bool) -> Any:
     """The rig of a SemanticKITTI sequence: P<k> as P and K, R = R0_rect (identity in SemanticKITTI's
-    calib.txt), T_cam_lidar = Tr, as the authors project (P2 . Tr); the image size from the first image."""
-    import cv2
-
+    calib.txt), T_cam_lidar = Tr, as the authors project (P2 . Tr); the image size from the first image's
+    header (input.max_image_pixels' default bounds it)."""
+    from epmf_ros.base.image_files import image_size
     from epmf_ros.core.geometry import Intrinsics
     from epmf_ros.core.rig import Camera, Rig
     from epmf_ros.datasets.semantickitti import calib_camera, image_path
@@ -117,12 +120,11 @@ def kitti_rig(sequence: Any, cameras: list[str], compressed: bool) -> Any:
             key = f"P{name[6:]}" if name.startswith("image_") else f"P_{name}"
             raise InputError(f"{sequence.path}/calib.txt: no {key} for camera {name}")
         first = image_path(sequence, name, sequence.frame_ids[0])
-        image = None if first is None else cv2.imread(str(first), cv2.IMREAD_UNCHANGED)
-        if image is None:
+        if first is None:
             raise InputError(f"{sequence.path}/{name}: no readable image for frame {sequence.frame_ids[0]}")
+        width, height = image_size(first)
         P, R, T = calib
-        intrinsics = Intrinsics(width=image.shape[1], height=image.shape[0], K=P[:, :3].copy(), P=P, R=R,
-                                D=np.zeros(5))
+        intrinsics = Intrinsics(width=width, height=height, K=P[:, :3].copy(), P=P, R=R, D=np.zeros(5))
         image_topic = f"/kitti/{name}/image_raw" + ("/compressed" if compressed else "")
         rig_cameras.append(Camera(name, image_topic, f"/kitti/{name}/camera_info", T, rectified=True,
                                   compressed=compressed, intrinsics=intrinsics))
@@ -131,9 +133,9 @@ def kitti_rig(sequence: Any, cameras: list[str], compressed: bool) -> Any:
 
 
 def kitti_messages(sequence: Any, frame_id: str, stamp: int, rig: Any, typestore: Any) -> list[tuple[str, Any, int]]:
-    """(topic, message, record time) of one SemanticKITTI frame."""
-    import cv2
-
+    """(topic, message, record time) of one SemanticKITTI frame; each image measured from its header
+    before it is read or copied (input.max_image_pixels)."""
+    from epmf_ros.base.image_files import image_size, read_image
     from epmf_ros.datasets.semantickitti import image_path, load_labels, read_points
     from epmf_ros.ros.msgs.camera_info import make_camera_info
     from epmf_ros.ros.msgs.image import make_image
@@ -151,13 +153,11 @@ def kitti_messages(sequence: Any, frame_id: str, stamp: int, rig: Any, typestore
             raise InputError(f"{sequence.path}/{camera.name}: no image for frame {frame_id}")
         cam_header = make_header(stamp, camera.name, typestore)
         if camera.compressed:
+            image_size(path, rig.max_image_pixels)  # the bag's readers would decode what it claims
             fmt = "png" if path.suffix.lower() == ".png" else "jpeg"
             image = compressed_image(path.read_bytes(), fmt, cam_header, typestore)
         else:
-            bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if bgr is None:
-                raise InputError(f"{path}: not a readable image")
-            image = make_image(bgr[:, :, ::-1], cam_header, typestore=typestore)
+            image = make_image(read_image(path, rig.max_image_pixels), cam_header, typestore=typestore)
         out.append((camera.image_topic, image, stamp))
         out.append((camera.info_topic, make_camera_info(camera.intrinsics, cam_header, typestore=typestore), stamp))
     return out
@@ -166,6 +166,7 @@ def kitti_messages(sequence: Any, frame_id: str, stamp: int, rig: Any, typestore
 def convert_semantickitti(args: argparse.Namespace) -> int:
     from epmf_ros.core.rig import rig_document
     from epmf_ros.datasets.semantickitti import frame_stamp_ns, open_sequence, read_times
+    from epmf_ros.ros.tf_messages import rig_static_transforms
 
     out = output_folder(args.out, "--out", new=True)  # before any frame is read
     folder = Path(args.sequence)
@@ -181,6 +182,7 @@ def convert_semantickitti(args: argparse.Namespace) -> int:
     rig = kitti_rig(sequence, args.images, args.compressed)
     start = time.perf_counter()
     with new_bag(out, args.storage) as bag, progress(len(positions), "convert", not args.no_progress) as bar:
+        bag.write_all([static_tf(rig_static_transforms(rig, frame_stamp_ns(times, positions[0])), bag)])
         for i in positions:
             stamp = frame_stamp_ns(times, i)
             bag.write_all(kitti_messages(sequence, sequence.frame_ids[i], stamp, rig, bag.typestore))
@@ -189,6 +191,13 @@ def convert_semantickitti(args: argparse.Namespace) -> int:
                 "semantickitti.\nP = P<k> of calib.txt, R = R0_rect (identity when absent), T_cam_lidar = Tr.")
         (bag.path / RIG_FILE).write_text(rig_document(rig, note))
     return report(out, len(positions), time.perf_counter() - start)
+
+
+def static_tf(transforms: list[Any], bag: Any) -> tuple[str, Any, int]:
+    """The /tf_static message of these transforms, recorded at their stamp (before the first sensor message)."""
+    from epmf_ros.ros.tf_messages import TF_STATIC_TOPIC, make_tf_message
+
+    return TF_STATIC_TOPIC, make_tf_message(transforms, bag.typestore), min(t.stamp_ns for t in transforms)
 
 
 def report(out: Path, frames: int, seconds: float) -> int:
@@ -232,6 +241,16 @@ def nuscenes_rig(ds: Any, scenes: list[str], slop: float) -> Any:
                ego_topic=EGO_POSE_TOPIC, T_ego_lidar=T_ego_lidar, source="epmf convert nuscenes")
 
 
+def nuscenes_static_transforms(ds: Any, scene: str, rig: Any, stamp: int) -> list[Any]:
+    """/tf_static of the scene's calibration: base_link -> LIDAR_TOP and base_link -> each camera, the
+    calibrated_sensor records' own poses (so camera <- LiDAR through base_link is nus.static_extrinsic)."""
+    from epmf_ros.ros.tf_messages import rig_static_transforms
+
+    first = next(ds.keyframes(scene))
+    cameras = {name: record.T_ego_sensor for name, record in first.cameras.items()}
+    return rig_static_transforms(rig, stamp, NUSCENES_EGO_FRAME, first.lidar.T_ego_sensor, cameras)
+
+
 def nuscenes_events(ds: Any, scene: str, sweeps: bool) -> list[tuple[int, str, str]]:
     """(timestamp us, channel, sample_data token) of the scene's LiDAR and camera records, in time order."""
     from epmf_ros.datasets import nuscenes as nus
@@ -253,10 +272,12 @@ def nuscenes_slop(ds: Any, scenes: list[str]) -> float:
 def nuscenes_messages(ds: Any, channel: str, token: str, rig: Any, typestore: Any,
                       posed: set[int]) -> list[tuple[str, Any, int]]:
     """(topic, message, record time) of one sample_data record, and the ego pose at its stamp (once)."""
+    from epmf_ros.base.image_files import image_size
     from epmf_ros.datasets import nuscenes as nus
     from epmf_ros.ros.msgs.camera_info import make_camera_info
     from epmf_ros.ros.msgs.odometry import make_odometry_tq
     from epmf_ros.ros.msgs.pointcloud import make_header
+    from epmf_ros.ros.tf_messages import TF_TOPIC, make_transform_stamped, tf_message
 
     record = ds.record(token)
     stamp = record.stamp_ns
@@ -266,6 +287,10 @@ def nuscenes_messages(ds: Any, channel: str, token: str, rig: Any, typestore: An
         header = make_header(stamp, NUSCENES_WORLD_FRAME, typestore)
         out.append((rig.ego_topic, make_odometry_tq(record.translation, record.rotation_xyzw, header,
                                                     NUSCENES_EGO_FRAME, typestore), stamp))
+        # the pose's own numbers, as on the Odometry topic: both routes give the same matrix
+        pose = make_transform_stamped(NUSCENES_WORLD_FRAME, NUSCENES_EGO_FRAME, stamp, record.translation,
+                                      record.rotation_xyzw, typestore)
+        out.append((TF_TOPIC, tf_message([pose], typestore), stamp))
     if channel == nus.LIDAR:
         points = nus.read_points(record.path)
         header = make_header(stamp, rig.lidar_frame, typestore)
@@ -278,6 +303,7 @@ def nuscenes_messages(ds: Any, channel: str, token: str, rig: Any, typestore: An
     camera = rig.camera(channel)
     if not record.path.is_file():
         raise InputError(f"{record.path}: image file missing")
+    image_size(record.path, rig.max_image_pixels)  # copied as it is, but measured: bag readers decode it
     header = make_header(stamp, channel, typestore)
     fmt = "png" if record.path.suffix.lower() == ".png" else "jpeg"
     out.append((camera.image_topic, compressed_image(record.path.read_bytes(), fmt, header, typestore), stamp))
@@ -302,11 +328,13 @@ def convert_nuscenes(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     posed: set[int] = set()
     with new_bag(out, args.storage) as bag, progress(clouds, "convert", not args.no_progress) as bar:
+        first_ns = events[0][0] * 1000 if events else 0
+        bag.write_all([static_tf(nuscenes_static_transforms(ds, scenes[0], rig, first_ns), bag)])
         for _, channel, token in events:
             bag.write_all(nuscenes_messages(ds, channel, token, rig, bag.typestore, posed))
             if channel == rig.lidar_topic.strip("/"):
                 bar.update(1)
-        note = (f"Rig of nuScenes {args.version} scene(s) {', '.join(scenes)} as converted to this bag by epmf "
+        note = (f"Rig of nuScenes {ds.version} scene(s) {', '.join(scenes)} as converted to this bag by epmf "
                 "convert nuscenes.\nT_cam_lidar = cam_to_ego^-1 . lidar_to_ego (calibrated_sensor); the ego poses "
                 f"on {EGO_POSE_TOPIC} make it\nthe devkit's chain at each camera's stamp (ego_motion).")
         (bag.path / RIG_FILE).write_text(rig_document(rig, note))
@@ -321,7 +349,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     formats = parser.add_subparsers(dest="format", metavar="FORMAT", required=True)
 
-    kitti = formats.add_parser("semantickitti", help="one SemanticKITTI sequence folder")
+    kitti = formats.add_parser(
+        "semantickitti", help="one SemanticKITTI sequence folder",
+        description="Writes one SemanticKITTI sequence (scans, labels, the chosen camera folders) as a rosbag2 "
+                    "with ground truth, its calib.txt as the bag's rig YAML.")
     kitti.add_argument("sequence", metavar="SEQUENCE_DIR",
                        help="velodyne/*.bin, labels/*.label (optional), image_2/*.png, calib.txt, times.txt")
     kitti.add_argument("--images", nargs="+", default=["image_2"], metavar="CAM",
@@ -332,9 +363,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _common(kitti)
     kitti.set_defaults(run=convert_semantickitti)
 
-    nus = formats.add_parser("nuscenes", help="nuScenes scenes (v1.0-mini or v1.0-trainval)")
+    nus = formats.add_parser(
+        "nuscenes", help="nuScenes scenes (v1.0-mini or v1.0-trainval)",
+        description="Writes nuScenes scenes (LIDAR_TOP, the six cameras, lidarseg ground truth, ego poses) as a "
+                    "rosbag2, with the scenes' calibration as the bag's rig YAML.")
     nus.add_argument("--dataroot", required=True, metavar="DIR", help="holds samples/, sweeps/, lidarseg/, v1.0-*/")
-    nus.add_argument("--version", default="v1.0-mini", help="table folder: v1.0-mini (default), v1.0-trainval")
+    nus.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
     nus.add_argument("--scene", action="append", required=True, metavar="NAME",
                      help="scene name (e.g. scene-0061); repeatable, scenes of one calibration")
     nus.add_argument("--sweeps", action="store_true",

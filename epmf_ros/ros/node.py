@@ -24,7 +24,14 @@ from rclpy.parameter import Parameter
 from epmf_ros.core.rig import NODE_NAME, Rig, with_live_values
 from epmf_ros.core.rig_params import default_of
 from epmf_ros.ros.clock_watch import ClockWatch, is_first_clock, jump_words, new_time_line, watch_jumps
-from epmf_ros.ros.diagnostics import DiagnosticsPublisher, NodeStats, Report, health, processing_health
+from epmf_ros.ros.diagnostics import (
+    DiagnosticsPublisher,
+    NodeStats,
+    Report,
+    account,
+    health,
+    processing_health,
+)
 from epmf_ros.ros.frame_checks import FrameChecks
 from epmf_ros.ros.frame_task import FrameTask
 from epmf_ros.ros.frame_worker import FrameWorker
@@ -35,7 +42,7 @@ from epmf_ros.ros.parameters import check_set, node_rig, rig_changes, unchanged
 from epmf_ros.ros.parts import Part
 from epmf_ros.ros.publishers import Publishers
 from epmf_ros.ros.qos import output_qos, overriding
-from epmf_ros.ros.startup import run_node
+from epmf_ros.ros.startup import GivenPath, run_node
 from epmf_ros.ros.throttle import LoggedWarnings, Throttle
 
 POLL_PERIOD = 0.05  # s between checks for timed-out clouds and a silent LiDAR
@@ -55,11 +62,12 @@ class Segmenter(Node):
     run on the steady clock, so that a /clock that never comes is noticed and said instead of silencing
     them."""
 
-    def __init__(self, params_file: Path | None = None, managed: bool = False):
+    def __init__(self, params_file: Path | None = None, managed: bool = False, paths: tuple[GivenPath, ...] = ()):
         # rclpy declares each value the node is started with as given (its public way to show them);
         # `configure` validates them and declares the rig's parameters again, typed by the table.
         super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True)
         self.params_file = params_file
+        self.paths = paths  # model.path and other file names as given, resolved where they were given
         self.throttle = Throttle(self.get_logger())
         self.python_warnings = LoggedWarnings(self.throttle)  # to the ROS log; given back at destroy
         self.state = "unconfigured"  # lifecycle state label, for /diagnostics
@@ -84,7 +92,7 @@ class Segmenter(Node):
     def configure(self) -> None:
         """Rig and model loaded and validated, the engine warmed up, the parts made; raises InputError (one
         line), and `cleanup` releases what was made before it."""
-        rig = node_rig(self, self.params_file)  # require_model: model.path names a file
+        rig = node_rig(self, self.params_file, self.paths)  # require_model: model.path names a file
         self.engine, self.pipeline = load_model(rig, self.get_logger())
         self.rig, engine = rig, self.engine
         publishers = self._make_parts(rig)
@@ -143,9 +151,11 @@ class Segmenter(Node):
         self.state = "unconfigured"
 
     def stop(self) -> None:
-        """Idempotent: the worker is told once and joined; calling again does nothing more."""
-        if self.worker is not None:
+        """Idempotent: the worker is told once and joined, and the node's account of its clouds logged once
+        (where each went: the demo and a log reader find it there, not only on /diagnostics)."""
+        if self.worker is not None and self.worker.running:
             self.worker.stop()
+            self.get_logger().info(account(self.stats.counts, self.intake.sync.stats, len(self.worker.pending)))
 
     def destroy_node(self) -> None:
         """The process's warnings hook given back, then rclpy's destroy."""
@@ -225,7 +235,7 @@ class Segmenter(Node):
         return level, message, values, rig.lidar_frame
 
 
-def main(argv: list[str] | None = None, make_node: Callable[[Path | None], Node] = Segmenter) -> int:
+def main(argv: list[str] | None = None, make_node: Callable[..., Node] = Segmenter) -> int:
     """The `segmenter` console script (startup.run_node): exit 0 after Ctrl-C, 2 with one line for bad
     input, 1 with one line for any other start-up failure. The managed executable passes its own node."""
     return run_node(sys.argv if argv is None else argv, make_node)
