@@ -79,9 +79,12 @@ def account(counts: NodeCounts, stats: SyncStats, pending: int) -> str:
     """Where every cloud went, one line for the log at stop: received, published, and each reason a cloud
     was not (`pending`: frames still waiting when the node stopped)."""
     sync = stats.clouds_dropped_late + stats.clouds_dropped_overflow
+    lazy = f", {counts.skipped_no_subscriber} skipped (output.lazy: no subscriber)" \
+        if counts.skipped_no_subscriber else ""
     return (f"account: {counts.clouds} clouds received, {counts.published} published ({counts.degraded} "
             f"degraded); not published: {counts.dropped_behind} inference behind, {counts.dropped_bad} bad input, "
-            f"{sync} sync (late or queue overflow), {counts.off_clock_clouds} off clock, {pending} pending at stop")
+            f"{sync} sync (late or queue overflow), {counts.off_clock_clouds} off clock, {pending} pending at stop"
+            f"{lazy}")
 
 
 def percentiles(seconds: deque[float]) -> tuple[float, float]:
