@@ -197,13 +197,33 @@ def test_the_input_layout_is_kept_and_the_filtered_cloud_holds_the_other_classes
     np.testing.assert_array_equal(kept, out[rows])
 
 
+def test_an_input_field_named_like_a_label_field_is_warned_once(cars):
+    from sensor_msgs.msg import PointField
+
+    from epmf_ros.ros.msgs.pointcloud import FLOAT32
+
+    tester, statuses, nodes = cars
+    log = nodes["car1"][1]
+    points = rh.points(5, 300)
+    for _ in range(5):
+        stamp = Stamps.take(200)
+        cloud, _ = cloud_with_ring_time_and_a_gap(points, stamp)
+        in_the_gap = PointField(name="rgb", offset=12, datatype=FLOAT32, count=1)
+        cloud.fields = [*cloud.fields, in_the_gap]
+        publish(tester, statuses.remapped, stamp, cloud)
+        if nc.wait_for_log(log, "the input cloud has fields named rgb", 1):
+            break
+    assert log.read_text().count("the input cloud has fields named rgb: the output's rgb are the node's") == 1
+
+
 def test_a_qos_override_makes_the_output_transient_local_for_a_late_subscriber(cars):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import PointCloud2
 
     tester, statuses, _ = cars
     late = []
-    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
     tester.node.create_subscription(PointCloud2, "/car1/segmenter/labels", late.append, qos)
     assert tester.spin_until(lambda: late, 5), "no message kept for a late subscriber"
 
@@ -237,10 +257,12 @@ def test_a_lazy_node_infers_nothing_until_an_output_has_a_subscriber(cars):
         stamp = Stamps.take(200)
         publish(tester, tester.clouds, stamp, cloud_msg(points, stamp))
         tester.spin_until(lambda: False, 0.3)
-    assert tester.spin_until(lambda: int(statuses.values(name).get("frames/skipped/no_subscriber", 0)) >= 2, 3)
+    skipped = "frames/skipped/no_subscriber"
+    assert tester.spin_until(lambda: int(statuses.values(name).get(skipped, 0)) >= 2, 3)
     assert statuses.values(name)["frames/published"] == "0"
     got = []
-    tester.node.create_subscription(PointCloud2, "/car2/segmenter/labels", got.append, qos_profile_sensor_data)
+    tester.node.create_subscription(PointCloud2, "/car2/segmenter/labels", got.append,
+                                    qos_profile_sensor_data)
     for _ in range(10):
         stamp = Stamps.take(200)
         publish(tester, tester.clouds, stamp, cloud_msg(points, stamp))

@@ -136,4 +136,7 @@ def test_a_bag_played_with_clock_is_served_whole_and_a_silent_camera_timed_out_i
                              5)
     p99 = float(tester.diagnostics["latency/p99"]) / 1000
     assert CAMERA_TIMEOUT - 0.1 < p99 < CAMERA_TIMEOUT + 0.5, f"latency p99 {p99:.2f} s at rate {rate}"
+    # Defect 3: after the bag (and its /clock) ended, the rate stayed frozen at its last value.
+    assert tester.spin_until(lambda: tester.lidar_rates and tester.lidar_rates[-1] == 0.0, 5), \
+        tester.lidar_rates[-5:]
     assert process.poll() is None
