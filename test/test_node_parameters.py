@@ -64,7 +64,9 @@ def test_a_refused_set_says_why_and_an_accepted_one_acts_on_the_next_frame(node)
     without_left = expected(pipeline, points, {"front": rh.image(4), "left": None}).labels
     assert not np.array_equal(whole, without_left)
 
-    assert nc.set_parameter(tester, "sync.slop", 2.0) == (False, "sync.slop: 2.0 is above the maximum 1.0")
+    # rclpy checks the structured range (defect 9) before the node's callback, in its own words.
+    assert nc.set_parameter(tester, "sync.slop", 2.0) == (
+        False, "Parameter sync.slop out of range Min: 0.0, Max: 1.0, value: 2.0")
     assert nc.set_parameter(tester, "sync.queue_size", 5) == (
         False, "sync.queue_size is read-only on a running node: restart it with the new rig file")
     # The left camera's stamps lag 200 ms: outside the 30 ms slop, so its view is blank ...
@@ -101,6 +103,35 @@ def test_rclpy_qos_overrides_in_the_params_file_do_not_stop_the_start(node, tmp_
         assert nc.wait_for_log(log, "segmenting", 60, process), log.read_text()
     finally:
         stop(process)
+
+
+def flat(tree: dict, prefix: str = "") -> dict:
+    """A params file's nested names as the dotted names `ros2 param load` sets."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def test_loading_the_nodes_own_dump_sets_every_parameter_silently(node):
+    """Defect 7: `ros2 param load /segmenter dump.yaml` printed `Set parameter X failed: ... read-only` for
+    every read-only parameter, although each was set to the value it has."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    tester, process, _, _, _, _ = node
+    values = flat(nc.dump_parameters(tester)["/segmenter"]["ros__parameters"])
+    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()
+                                                for name, value in values.items()])
+    results = nc.call(tester, SetParameters, "/segmenter/set_parameters", request).results
+    failed = {name: r.reason for name, r in zip(values, results, strict=True) if not r.successful}
+    assert not failed, failed
+    # A read-only parameter set to another value is still refused, saying why.
+    assert nc.set_parameter(tester, "sync.queue_size", 7)[0] is False
+    assert process.poll() is None
 
 
 def test_a_dump_starts_the_same_node_again(node, tmp_path):

@@ -67,6 +67,17 @@ def test_an_empty_list_given_with_minus_p_names_the_key():
     assert line == "segmenter: error: -p cameras:=[]: at least one camera is needed"
 
 
+@pytest.mark.parametrize("remap, node", [("__ns:=/car1", "/car1/segmenter"), ("__node:=seg_front", "/seg_front")])
+def test_a_file_keyed_for_another_node_name_says_how_to_key_it(remap, node):
+    """Defect 6: `-r __ns:=/car1` with the shipped file (keyed `segmenter:`) said `cameras: missing`."""
+    rig = CONFIG / "synthetic.yaml"
+    result = segmenter("--ros-args", "--params-file", str(rig), "-r", remap)
+    assert result.returncode == 2, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(f"segmenter: error: {rig}: no section for node {node}") and "cameras" not in line
+    assert f"key it `/**:` (every node) or `{node}:`" in line, line
+
+
 def test_relative_paths_are_taken_from_where_they_were_given(tmp_path):
     """Issue 33, defect 5; issue 36, item 1: a second params file elsewhere does not move the first's
     model.path, and a `-p model.path:=` is the working directory's (here, the repository)."""
