@@ -25,18 +25,31 @@ the ground truth of the run (or of the bin). Prints the per-distance table at th
 
 
 def register(subparsers) -> None:
+    """The `epmf eval` subcommand: what is read, how it is scored, how the run is spread."""
     parser = subparsers.add_parser(
         "eval", help="evaluate models (or recorded labels) on bags or a dataset folder, per distance",
         description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    _add_inputs(parser)
+    _add_scoring(parser)
+    _add_running(parser)
+    from epmf_ros.evaluation.ray_runner import add_arguments
+
+    add_arguments(parser)
+    parser.set_defaults(run=run)
+
+
+def _add_inputs(parser: argparse.ArgumentParser) -> None:
     source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--bag", action="append", metavar="BAG", help="a rosbag2 (folder or file); repeatable")
+    source.add_argument("--bag", action="append", metavar="BAG",
+                        help="a rosbag2 (folder or file); repeatable")
     source.add_argument("--dataset", metavar="DIR",
                         help="a SemanticKITTI-layout dataset folder, or a nuScenes dataroot "
                              "(v1.0-*/ tables, lidarseg/)")
     parser.add_argument("--rig", required=True, metavar="RIG", help="the rig YAML (topics, cameras, crop)")
     parser.add_argument("--model", action="append", default=[], metavar="MODEL",
-                        help="an ONNX model from `epmf export`; repeatable, one report entry each (its file stem)")
+                        help="an ONNX model from `epmf export`; repeatable, one report entry each (its file "
+                             "stem)")
     parser.add_argument("--predictions-topic", metavar="T",
                         help="also (or only) score the labels a live node recorded on this PointCloud2 topic "
                              "(its `label` field, training ids), without running a model")
@@ -44,49 +57,53 @@ def register(subparsers) -> None:
                         help="ground-truth PointCloud2 topic with a `label` field (default: the simulator's, "
                              "<LiDAR topic>/ground_truth)")
     parser.add_argument("--label-map", metavar="MAP",
-                        help="raw-to-training id map: `semantickitti`, `nuscenes` (lidarseg's 32 raw ids to its 16 "
-                             "classes), a semantic-kitti.yaml (its learning_map) or a plain YAML mapping, or "
-                             "`identity` when the ground truth already is training ids (default: semantickitti)")
-    parser.add_argument("--report", required=True, metavar="DIR", help="folder for the report")
-    parser.add_argument("--score", choices=SCORES, default="ours",
-                        help="ours (default): a prediction of 0 is a miss, mIoU over the classes in the ground "
-                             "truth; authors: the EPMF authors' metric, predictions of 0 dropped too, mIoU over "
-                             "every class 1..C-1 (absent ones count 0); the report says which")
-    parser.add_argument("--save-predictions", metavar="DIR",
-                        help="write NNNNNN_<bag or sequence>_<stamp ns>.npz per frame, index-aligned: the fields of "
-                             "`epmf segment --format npz` (label int32, -1 where no camera sees the point; "
-                             "confidence; camera, row, col) and beside them gt (training ids) and range_m; "
-                             "with several models, one subfolder per model")
+                        help="raw-to-training id map: `semantickitti`, `nuscenes` (lidarseg's 32 raw ids to "
+                             "its 16 classes), a semantic-kitti.yaml (its learning_map) or a plain YAML "
+                             "mapping, or `identity` when the ground truth already is training ids (default: "
+                             "semantickitti)")
     parser.add_argument("--version", metavar="V", help="nuScenes table version (default: the only one there)")
     parser.add_argument("--calibration", choices=CALIBRATIONS, default="dataset",
                         help="with --dataset: the dataset's calibration (calib.txt; default), or the rig's")
     parser.add_argument("--scene", action="append", default=[], metavar="NAME",
                         help="a nuScenes scene to evaluate; repeatable (default: every scene of the version)")
+    parser.add_argument("--max-frames", type=int, metavar="N",
+                        help="at most N frames of each bag (or the dataset)")
+
+
+def _add_scoring(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--report", required=True, metavar="DIR", help="folder for the report")
+    parser.add_argument("--score", choices=SCORES, default="ours",
+                        help="ours (default): a prediction of 0 is a miss, mIoU over the classes in the "
+                             "ground truth; authors: the EPMF authors' metric, predictions of 0 dropped too, "
+                             "mIoU over every class 1..C-1 (absent ones count 0); the report says which")
+    parser.add_argument("--save-predictions", metavar="DIR",
+                        help="write NNNNNN_<bag or sequence>_<stamp ns>.npz per frame, index-aligned: the "
+                             "fields of `epmf segment --format npz` (label int32, -1 where no camera sees "
+                             "the point; confidence; camera, row, col) and beside them gt (training ids) and "
+                             "range_m; with several models, one subfolder per model")
     parser.add_argument("--protocol", choices=("all-cameras", "front-view"), default="all-cameras",
-                        help="fuse and score the points of every rig camera (default), or of its first (front) "
-                             "camera only, the paper's front-view protocol")
+                        help="fuse and score the points of every rig camera (default), or of its first "
+                             "(front) camera only, the paper's front-view protocol")
     parser.add_argument("--per-frame", action="store_true",
-                        help="add a per-frame table (stamp, source, points, mIoU) and the five worst frames to "
-                             "report.md, and per_frame.csv")
-    parser.add_argument("--max-frames", type=int, metavar="N", help="at most N frames of each bag (or the dataset)")
-    parser.add_argument("--workers", type=int, default=1, metavar="N",
-                        help="worker processes; bags (or slices of the dataset) are split between them")
+                        help="add a per-frame table (stamp, source, points, mIoU) and the five worst frames "
+                             "to report.md, and per_frame.csv")
     parser.add_argument("--bins", type=float, nargs="+", default=list(DEFAULT_EDGES), metavar="M",
                         help="lower edges of the distance bins in metres, from 0; the last bin is open "
                              "(default: 0 10 20 30 40 50 60)")
+
+
+def _add_running(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--workers", type=int, default=1, metavar="N",
+                        help="worker processes; bags (or slices of the dataset) are split between them")
     parser.add_argument("--profile", action="store_true",
-                        help="print the time per stage: read (bag decoding, sync, frame assembly, label mapping), "
-                             "preprocess (projection, CAC, feature images, merge), inference "
+                        help="print the time per stage: read (bag decoding, sync, frame assembly, label "
+                             "mapping), preprocess (projection, CAC, feature images, merge), inference "
                              "(ONNX Runtime), metrics, save")
     parser.add_argument("--warmup", action="store_true",
                         help="run the model once at each fixed camera shape before the first frame (as the "
                              "node does; it pays on a GPU or TensorRT, on a CPU it is one more inference "
                              "per shape)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    from epmf_ros.evaluation.ray_runner import add_arguments
-
-    add_arguments(parser)
-    parser.set_defaults(run=run)
 
 
 def _check(args) -> None:
@@ -99,7 +116,8 @@ def _check(args) -> None:
     if args.workers != 1 and args.ray is not None:
         raise InputError("--workers starts local processes; with --ray, give --ray-workers N")
     if args.save_predictions and any(Path(args.save_predictions).glob("*.npz")):
-        raise InputError(f"--save-predictions {args.save_predictions}: holds .npz files already; choose a new folder")
+        raise InputError(f"--save-predictions {args.save_predictions}: holds .npz files already; "
+                         "choose a new folder")
     for path in [*(args.bag or []), *([args.dataset] if args.dataset else []), *args.model, args.rig]:
         if not Path(path).exists():
             raise InputError(f"{path}: no such file or folder")
@@ -125,7 +143,8 @@ def run(args) -> int:
     settings = Settings(
         rig=args.rig, models=tuple(models), predictions_topic=args.predictions_topic, gt_topic=args.gt_topic,
         label_map=args.label_map, edges=validate_edges(args.bins), max_frames=args.max_frames,
-        save_dir=args.save_predictions, protocol=args.protocol, per_frame=args.per_frame, version=args.version,
+        save_dir=args.save_predictions, protocol=args.protocol, per_frame=args.per_frame,
+        version=args.version,
         scenes=tuple(args.scene), calibration=args.calibration, warmup=args.warmup,
     )
     infos = {path: load_engine(path, rig, 1, warmup=False).info for path in models}  # read, not run
@@ -135,7 +154,8 @@ def run(args) -> int:
                               lambda: announce(args, rig, settings, infos))
     wall = time.perf_counter() - start
     if result.frames == 0:
-        raise InputError("no frame to evaluate: no cloud with ground truth in " + ", ".join(t.path for t in tasks))
+        sources = ", ".join(t.path for t in tasks)
+        raise InputError(f"no frame to evaluate: no cloud with ground truth in {sources}")
     if why := nothing_scored(result):
         print(f"{args.prog}: error: no point scored, so no report: {why}", file=sys.stderr)
         return 1
@@ -154,7 +174,8 @@ def run(args) -> int:
         print(stats.line())
     if args.profile:
         workers = stats.workers if ray is not None else min(args.workers, len(tasks))
-        print(f"\n{result.frames} frames in {wall:.2f} s wall, {workers} worker(s); stage times summed over workers:")
+        print(f"\n{result.frames} frames in {wall:.2f} s wall, {workers} worker(s); "
+              "stage times summed over workers:")
         print(result.times.table(result.frames))
     print(f"report: {report_path(args.report)}")
     return 0
@@ -176,16 +197,20 @@ def announce(args, rig, settings, infos: dict) -> None:
             warn(f"epmf eval: warning: {Path(path).name}: {line}")
 
 
-def run_tasks(args, settings, lidar_topic: str, ray, stats, announce: Callable[[], None]) -> tuple[list, object]:
-    """The run's tasks, and their merged Partial: serial, in --workers processes, or on Ray (`ray`: RayOptions);
-    `announce` speaks once the tasks are made (a missing scene or bag is the one line before it)."""
+def run_tasks(
+    args, settings, lidar_topic: str, ray, stats, announce: Callable[[], None],
+) -> tuple[list, object]:
+    """The run's tasks, and their merged Partial: serial, in --workers processes, or on Ray (`ray`:
+    RayOptions); `announce` speaks once the tasks are made (a missing scene or bag is the one line before
+    it)."""
     from tqdm import tqdm
 
     from epmf_ros.evaluation.evaluate import evaluate
     from epmf_ros.evaluation.sources import make_tasks
 
     if ray is None:
-        tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, lidar_topic, settings)
+        tasks, total = make_tasks(args.bag, args.dataset, args.workers, args.max_frames, lidar_topic,
+                                  settings)
     else:
         from epmf_ros.evaluation.ray_jobs import eval_tasks
 
@@ -200,5 +225,6 @@ def run_tasks(args, settings, lidar_topic: str, ray, stats, announce: Callable[[
 
 
 def report_path(folder: str) -> str:
-    """REPORT/report.md as the user would type it: no double slash after a folder given with a trailing one."""
+    """REPORT/report.md as the user would type it: no double slash after a folder given with a trailing
+    one."""
     return str(Path(folder) / "report.md")
