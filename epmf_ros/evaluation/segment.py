@@ -27,7 +27,8 @@ DESCRIPTION = """\
 Label LiDAR scans with a model through the node's FusionPipeline and write, per frame and index-aligned with
 the input cloud (same points, same order):
   --format npz (default)  label (int32 training id, -1 where no camera sees the point), confidence (float32,
-                          0 there), camera (int16 index into the rig's cameras of the view that gave the label,
+                          0 there), camera (int16 index into the rig's cameras of the view \
+that gave the label,
                           -1), row and col (int32 pixel of the point in that camera's image, -1)
   --format label          SemanticKITTI .label files: uint32 raw ids through the inverse learning map, 0 where
                           unpredicted (SemanticKITTI-class models only), read by the SemanticKITTI tools
@@ -36,7 +37,8 @@ the input cloud (same points, same order):
 Inputs: one scan (--points FILE and --image CAMERA=FILE per camera), a dataset (--dataset DIR: a
 SemanticKITTI-layout folder, or a nuScenes dataroot with --scene), or a rosbag2 (--bag BAG).
 Files: OUT/<points file stem>.<ext>; OUT/sequences/<seq>/predictions/<frame id>.<ext> (the layout the
-SemanticKITTI API evaluates); OUT/<scene>/<LiDAR sample_data token>.<ext>; OUT/<bag>/<NNNNNN>_<stamp ns>.<ext>.
+SemanticKITTI API evaluates); OUT/<scene>/<LiDAR sample_data token>.<ext>; \
+OUT/<bag>/<NNNNNN>_<stamp ns>.<ext>.
 Overlays sit beside each frame's file as <name>_<camera>.png."""
 
 
@@ -46,21 +48,25 @@ def register(subparsers) -> None:
         description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--points", metavar="FILE", help="a flat float32 point file (x, y, z, intensity, ...)")
+    source.add_argument("--points", metavar="FILE",
+                        help="a flat float32 point file (x, y, z, intensity, ...)")
     source.add_argument("--dataset", metavar="DIR",
-                        help="a SemanticKITTI-layout folder (sequences/NN/ or one sequence) or a nuScenes dataroot")
+                        help="a SemanticKITTI-layout folder (sequences/NN/ or one sequence) "
+                             "or a nuScenes dataroot")
     source.add_argument("--bag", metavar="BAG", help="a rosbag2 (folder or file) with the rig's topics")
-    parser.add_argument("--rig", required=True, metavar="RIG", help="the rig YAML (topics, cameras, calibration)")
+    parser.add_argument("--rig", required=True, metavar="RIG",
+                        help="the rig YAML (topics, cameras, calibration)")
     parser.add_argument("--model", metavar="MODEL",
-                        help="an ONNX model from `epmf export` or `epmf import` (default: the rig's model.path)")
+                        help="an ONNX model from `epmf export` or `epmf import` "
+                             "(default: the rig's model.path)")
     parser.add_argument("--out", required=True, metavar="DIR", help="a new (or empty) folder for the files")
     parser.add_argument("--format", choices=FORMAT_CHOICES, default="npz", help="what to write per frame")
     parser.add_argument("--overlay", action="store_true", help="also write a PNG per frame and camera")
     parser.add_argument("--point-columns", type=int, default=4, metavar="K",
                         help="float32 values per point of --points")
     parser.add_argument("--image", action="append", default=[], metavar="CAMERA=FILE",
-                        help="with --points: the image of one rig camera (repeatable); cameras without one label "
-                             "nothing")
+                        help="with --points: the image of one rig camera (repeatable); "
+                             "cameras without one label nothing")
     parser.add_argument("--frames", metavar="A:B", help="with --dataset: frames A to B-1 in dataset order "
                         "(sequences or scenes in name order; either end may be left out)")
     parser.add_argument("--scene", action="append", default=[], metavar="NAME",
@@ -99,7 +105,8 @@ def check_arguments(args) -> Path:
     if args.image and not args.points:
         raise InputError("--image goes with --points (datasets and bags carry their images)")
     if args.points and not args.image:
-        raise InputError("--points needs at least one --image CAMERA=FILE (a fusion model labels what cameras see)")
+        raise InputError("--points needs at least one --image CAMERA=FILE "
+                         "(a fusion model labels what cameras see)")
     if args.frames and not args.dataset:
         raise InputError("--frames goes with --dataset")
     if (args.scene or args.version) and not args.dataset:
@@ -138,8 +145,9 @@ def scan_frame(args, rig: Rig) -> NamedFrame:
             raise InputError(f"{rig.source}: camera {camera.name} has no intrinsics for offline use")
         image = images[camera.name]
         if image.shape[:2] != (camera.intrinsics.height, camera.intrinsics.width):
-            raise InputError(f"--image {camera.name}: the image is {image.shape[1]} x {image.shape[0]}, the rig "
-                             f"{rig.source} says {camera.intrinsics.width} x {camera.intrinsics.height}")
+            raise InputError(f"--image {camera.name}: the image is {image.shape[1]} x {image.shape[0]}, "
+                             f"the rig {rig.source} says "
+                             f"{camera.intrinsics.width} x {camera.intrinsics.height}")
         views[camera.name] = camera.view(image)
     if missing := [name for name in rig.camera_names if name not in views]:
         warn(f"epmf segment: warning: no --image for {', '.join(missing)}: their points stay unlabelled")
@@ -155,7 +163,12 @@ def dataset_frames(args, rig: Rig) -> tuple[Iterator[NamedFrame], int]:
     check_sources(None, args.dataset, rig)  # a rig that fits no camera of the folders would label nothing
     from epmf_ros.evaluation.calibration import calibration_lines
 
-    settings = Settings(rig=args.rig, version=args.version, scenes=tuple(args.scene), calibration=args.calibration)
+    settings = Settings(
+        rig=args.rig,
+        version=args.version,
+        scenes=tuple(args.scene),
+        calibration=args.calibration,
+    )
     start, stop = parse_frames(args.frames)
     n = dataset_length(args.dataset, settings)
     stop = n if stop is None else min(stop, n)
@@ -213,7 +226,8 @@ def run(args) -> int:
                 writer.write(named, pipeline(named.frame))
                 bar.update(1)
     except KeyboardInterrupt:  # as play and record: say what is there, and exit 130
-        print(f"epmf segment: interrupted: {writer.frames} of {total} frame(s) written to {out} (each file whole)",
+        print(f"epmf segment: interrupted: {writer.frames} of {total} frame(s) written to {out} "
+              "(each file whole)",
               file=sys.stderr)
         return 130
     return wrote(args, out, writer.frames, writer.points, writer.labelled)
@@ -229,7 +243,8 @@ def wrote(args, out: Path, frames: int, points: int, labelled: int) -> int:
 
 
 def run_on_ray(args, rig: Rig, out: Path, ray) -> int:
-    """The dataset's or the bag's frames labelled by Ray workers, each writing its tasks' files under --out."""
+    """The dataset's or the bag's frames labelled by Ray workers, each writing its
+    tasks' files under --out."""
     from tqdm import tqdm
 
     from epmf_ros.evaluation.ray_jobs import SegmentConfig, segment_on_ray, segment_tasks
