@@ -81,7 +81,8 @@ class Partial:
     skipped: Counter = field(default_factory=Counter)  # frames not scored, by reason
     rows: list[FrameRow] = field(default_factory=list)  # per frame, with Settings.per_frame
     labelled: int = 0  # ground-truth points not 0 before the camera-view mask (why nothing was scored)
-    not_scored: list[NotScored] = field(default_factory=list)  # the frames `skipped` counts, with their stamps
+    # the frames `skipped` counts, with their stamps
+    not_scored: list[NotScored] = field(default_factory=list)
 
     def merge(self, other: Partial) -> Partial:
         return Partial(
@@ -164,7 +165,8 @@ def model_predictor(pipeline: FusionPipeline, times: StageTimes) -> Predictor:
 
 def recorded_predictor(sample: Sample) -> PointPredictions:
     if sample.recorded is None:
-        raise InputError("no recorded prediction for a frame (the predictions topic has no cloud at its stamp)")
+        raise InputError("no recorded prediction for a frame "
+                         "(the predictions topic has no cloud at its stamp)")
     return from_recorded(sample.recorded)
 
 
@@ -178,7 +180,8 @@ def load_engine(path: str, rig: Rig, threads: int | None, warmup: bool = False) 
 
 
 def common_classes(infos: dict[str, object], rig: Rig) -> tuple[str, ...]:
-    """The class set a run scores in: the models' (ModelInfo by model path; they must agree), else the rig's."""
+    """The class set a run scores in: the models' (ModelInfo by model path; they must agree), else the
+    rig's."""
     sets = {info.classes for info in infos.values()}
     if len(sets) > 1:
         raise InputError("the models have different class sets: "
@@ -235,8 +238,8 @@ def score_samples(
     progress: Callable[[int], None] | None = None,
     per_frame: bool = False,
 ) -> Partial:
-    """Score every predictor on every sample; `save(frame_index, name, predictions, gt, range_m, tag)` keeps them
-    (tag: the frame's source and stamp); `per_frame` keeps a FrameRow per frame and predictor."""
+    """Score every predictor on every sample; `save(frame_index, name, predictions, gt, range_m, tag)` keeps
+    them (tag: the frame's source and stamp); `per_frame` keeps a FrameRow per frame and predictor."""
     times = times or StageTimes()
     partial = Partial({name: MetricsAccumulator(n_classes, edges) for name in predictors}, times,
                       saved={name: [] for name in predictors})
@@ -306,17 +309,23 @@ class TaskRunner:
         infos: dict = {}
         self.predictors = build_predictors(settings, self.rig, self.times, infos)
         self.n_classes = len(common_classes(infos, self.rig))
-        self.info = next(iter(infos.values()), None)  # the first model's contract says which points are in view
+        # the first model's contract says which points are in view
+        self.info = next(iter(infos.values()), None)
 
     def __call__(self, task: Task, task_index: int, progress: Callable[[int], None] | None = None) -> Partial:
         """Replay the task's samples and score them."""
         settings = self.settings
         self.times.seconds = dict.fromkeys(STAGES, 0.0)
-        save = _saver(Path(settings.save_dir), task_index, len(self.predictors) > 1) if settings.save_dir else None
+        save = (_saver(Path(settings.save_dir), task_index, len(self.predictors) > 1)
+                if settings.save_dir else None)
         skipped: list[NotScored] = []
         counts: Counter = Counter()
-        samples = in_camera_view(open_samples(task, settings, self.rig, self.lut, skipped), self.rig, self.info,
-                                 counts)
+        samples = in_camera_view(
+            open_samples(task, settings, self.rig, self.lut, skipped),
+            self.rig,
+            self.info,
+            counts,
+        )
         partial = score_samples(samples, self.predictors, self.n_classes, settings.edges, self.times, save,
                                 settings.max_frames, progress, settings.per_frame)
         partial.times, partial.not_scored = StageTimes(dict(self.times.seconds)), skipped
@@ -325,13 +334,19 @@ class TaskRunner:
         return partial
 
 
-def run_task(task: Task, task_index: int, settings: Settings, progress: Callable[[int], None] | None = None) -> Partial:
+def run_task(
+    task: Task,
+    task_index: int,
+    settings: Settings,
+    progress: Callable[[int], None] | None = None,
+) -> Partial:
     """One worker process's job: open the rig and the engines, replay the task's samples, score them."""
     return TaskRunner(settings)(task, task_index, progress)
 
 
 def nothing_scored(result: Partial) -> str | None:
-    """Why no predictor scored a single point (a report of empty tables would say nothing); None if some did."""
+    """Why no predictor scored a single point (a report of empty tables would say nothing); None if some
+    did."""
     if any(acc.overall.sum() for acc in result.accumulators.values()):
         return None
     if result.labelled == 0:
