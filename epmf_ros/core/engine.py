@@ -88,9 +88,10 @@ class Engine:
         `input_shapes(info)`: every (height, width) the rig's cameras will feed, run once by `warm_up`;
         `warmup`: run them here (the node and `epmf bench engine` do: TensorRT and cuDNN then build before
         the first frame; on a CPU a warm-up is one more inference per shape, so the library does not);
-        `prepare` (the rig's model.prepare): where a view's tensors are painted, "cpu" (FusionPipeline, exact),
-        "engine" (core.prepare_graph, on the session's device) or "auto" (the engine's when that is a GPU).
-        Warnings and the start-up line go to `logger` (the node's ROS logger; Python logging without)."""
+        `prepare` (the rig's model.prepare): where a view's tensors are painted, "cpu" (FusionPipeline,
+        exact), "engine" (core.prepare_graph, on the session's device) or "auto" (the engine's when that is
+        a GPU). Warnings and the start-up line go to `logger` (the node's ROS logger; Python logging
+        without)."""
         import onnxruntime as ort
 
         started = time.perf_counter()
@@ -129,9 +130,9 @@ class Engine:
         self.batched = self._has_batch_dimension()
         self.takes_extent = "extent" in self.info.input_names  # checked against the graph's inputs
         if not self.batched:
-            self.log.info(f"{path.name}: model format {self.info.format} has no batch dimension, so cameras run "
-                          "one by one; `epmf export --checkpoint` (or `epmf import`) writes a file that batches "
-                          "them, and the shipped models will once retrained (`make models`)")
+            self.log.info(f"{path.name}: model format {self.info.format} has no batch dimension, so cameras "
+                          "run one by one; `epmf export --checkpoint` (or `epmf import`) writes a file that "
+                          "batches them, and the shipped models will once retrained (`make models`)")
         if warmup:
             self.warm_up()
         self.start_seconds = time.perf_counter() - started  # load, engine builds (or cache loads), warm-up
@@ -146,7 +147,8 @@ class Engine:
         except (ValueError, KeyError, TypeError) as error:
             raise InputError(f"{path}: unreadable '{METADATA_KEY}' metadata ({error})") from None
         if expected_classes is not None and len(info.classes) != expected_classes:
-            raise InputError(f"{path}: model has {len(info.classes)} classes but the rig expects {expected_classes}")
+            raise InputError(f"{path}: model has {len(info.classes)} classes "
+                             f"but the rig expects {expected_classes}")
         graph_inputs = tuple(i.name for i in session.get_inputs())
         expected_inputs = input_names(info.kind, info.takes_extent)
         if graph_inputs != expected_inputs or info.input_names != expected_inputs:
@@ -162,8 +164,13 @@ class Engine:
         pixel = next(i for i in self.session.get_inputs() if i.name == "pixel")
         return len(pixel.shape) == 2
 
-    def run_batch(self, lidar: np.ndarray, rgb: np.ndarray | None, pixels: Sequence[np.ndarray],
-                  extents: Sequence[tuple[int, int] | None] | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+    def run_batch(
+        self,
+        lidar: np.ndarray,
+        rgb: np.ndarray | None,
+        pixels: Sequence[np.ndarray],
+        extents: Sequence[tuple[int, int] | None] | None = None,
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
         """Views of one shape in one call: lidar (B, 5, h, w), rgb (B, 3, h, w) or None, and each view's flat
         pixels (and `extents`, as run's) -> per view (labels, confidence). A file without a batch dimension
         runs them one by one."""
@@ -201,8 +208,12 @@ class Engine:
             lidar, rgb = session.run(PREPARED_NAMES, feeds)
             return self.run(lidar, rgb, pixel, extent)
         h, w = canvas.window.height, canvas.window.width
-        checked = self._check_inputs(np.empty((1, len(self.info.lidar_channels), h, w), np.float32), None, pixel,
-                                     extent)
+        checked = self._check_inputs(
+            np.empty((1, len(self.info.lidar_channels), h, w), np.float32),
+            None,
+            pixel,
+            extent,
+        )
         pixel = checked["pixel"]
         model_feeds = {"pixel": pixel[None] if self.batched else pixel}
         if "extent" in checked:
@@ -220,7 +231,12 @@ class Engine:
         if session is None:
             graph = preparation_model(resize, normalization)
             providers = [p for p in self.choice.session_providers() if p[0] != TENSORRT_PROVIDER]
-            session = load_session(Path("<preparation graph>"), session_options(self.threads), providers, graph)
+            session = load_session(
+                Path("<preparation graph>"),
+                session_options(self.threads),
+                providers,
+                graph,
+            )
             self.preparations[key] = session
         return session
 
@@ -253,7 +269,8 @@ class Engine:
 
     def _check_inputs(self, lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray,
                       extent: tuple[int, int] | None = None) -> dict[str, np.ndarray]:
-        """One view's feeds, as `run` takes them; InputError on a shape, size or pixel the model cannot take."""
+        """One view's feeds, as `run` takes them; InputError on a shape, size or pixel the model cannot
+        take."""
         lidar = np.ascontiguousarray(lidar, dtype=np.float32)
         channels = len(self.info.lidar_channels)
         if lidar.ndim != 4 or lidar.shape[:2] != (1, channels):
