@@ -18,7 +18,8 @@ class CameraView:
     name: str
     image: np.ndarray | None
     intrinsics: Intrinsics
-    T_cam_lidar: np.ndarray  # 4 x 4, LiDAR frame to camera frame (at the image's stamp when ego poses are known)
+    # 4 x 4, LiDAR frame to camera frame (at the image's stamp when ego poses are known)
+    T_cam_lidar: np.ndarray
     rectified: bool = True
     stamp_ns: int = 0
 

@@ -47,9 +47,9 @@ def variable_canvas_note(shapes: dict[str, tuple[int, int] | None], info: ModelI
     variable = [name for name, shape in shapes.items() if shape is None]
     if not variable:
         return None
-    return (f"cameras {', '.join(variable)}: the {info.contract.canvas!r} canvas changes size with the points, "
-            "so it cannot be warmed up before the first frame; TensorRT builds an engine for each new size "
-            "(a fixed canvas, or crop.size, avoids that)")
+    return (f"cameras {', '.join(variable)}: the {info.contract.canvas!r} canvas changes size with the "
+            "points, so it cannot be warmed up before the first frame; TensorRT builds an engine for each "
+            "new size (a fixed canvas, or crop.size, avoids that)")
 
 
 def rig_input_shapes(rig: Rig, logger=None) -> Callable[[ModelInfo], list[tuple[int, int]]]:

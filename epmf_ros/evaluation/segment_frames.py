@@ -99,8 +99,14 @@ class FrameWriter:
         if self.overlay:
             for k, name in enumerate(self.rig.camera_names):
                 if name in frame.views:
-                    picture = label_overlay(frame.points, frame.views[name], k, predictions, self.info.classes,
-                                            self.info.palette)
+                    picture = label_overlay(
+                        frame.points,
+                        frame.views[name],
+                        k,
+                        predictions,
+                        self.info.classes,
+                        self.info.palette,
+                    )
                     write_image(path.with_name(f"{path.name.rsplit('.', 1)[0]}_{name}.png"), picture)
         self.frames += 1
         self.points += len(predictions.label)
