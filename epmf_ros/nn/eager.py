@@ -16,7 +16,10 @@ from epmf_ros.nn.models import InferenceNet, build_model
 from epmf_ros.nn.presets import NetConfig
 
 
-def eager_runner(info: ModelInfo, threads: int) -> Callable[[np.ndarray, np.ndarray | None, np.ndarray], None]:
+def eager_runner(
+    info: ModelInfo,
+    threads: int,
+) -> Callable[[np.ndarray, np.ndarray | None, np.ndarray], None]:
     """A function running eval-mode PyTorch on (lidar, rgb, pixel) arrays with `threads` intra-op threads."""
     torch.set_num_threads(threads)
     net = InferenceNet(build_model(info.kind, NetConfig.from_dict(info.net_config))).eval()
@@ -24,7 +27,8 @@ def eager_runner(info: ModelInfo, threads: int) -> Callable[[np.ndarray, np.ndar
     def run(lidar: np.ndarray, rgb: np.ndarray | None, pixel: np.ndarray) -> None:
         # Flush denormals: untrained weights drive eager PyTorch into denormal arithmetic, 10x slower here,
         # which ONNX Runtime's fused kernels avoid; flushing gives eager its best, so the ratio is
-        # conservative. Only for the call: the flag is the processor's, and the caller's floats need subnormals.
+        # conservative. Only for the call: the flag is the processor's, and the caller's floats need
+        # subnormals.
         torch.set_flush_denormal(True)
         try:
             with torch.inference_mode():

@@ -1,7 +1,7 @@
 """PyTorch rows of `bench-gpu --backend torch`: our paper nets, with the authors'-format weights, timed on a
-CUDA GPU on the contract's input shapes (the views the pipeline builds from a frame): fp32 and fp16 (autocast),
-eager and CUDA graphs, and torch.compile where it works. Labels are compared with the same net in fp32 on the
-CPU, point by point over every view."""
+CUDA GPU on the contract's input shapes (the views the pipeline builds from a frame): fp32 and fp16
+(autocast), eager and CUDA graphs, and torch.compile where it works. Labels are compared with the same net in
+fp32 on the CPU, point by point over every view."""
 
 from __future__ import annotations
 
@@ -20,7 +20,8 @@ MODES = ("fp32 eager", "fp16 eager", "fp32 cuda graph", "fp16 cuda graph", "fp16
 
 def cuda_device() -> torch.device:
     if not torch.cuda.is_available():
-        raise InputError(f"no CUDA device for torch {torch.__version__} (built for CUDA {torch.version.cuda})")
+        raise InputError(f"no CUDA device for torch {torch.__version__} "
+                         f"(built for CUDA {torch.version.cuda})")
     return torch.device("cuda")
 
 
@@ -42,7 +43,9 @@ def cpu_labels(net: InferenceNet, views: Views) -> np.ndarray:
 
 def _eager(net: InferenceNet, inputs: list, fp16: bool) -> Callable[[], list[torch.Tensor]]:
     def run() -> list[torch.Tensor]:
-        with torch.inference_mode(), torch.autocast(inputs[0][0].device.type, dtype=torch.float16, enabled=fp16):
+        with torch.inference_mode(), torch.autocast(
+            inputs[0][0].device.type, dtype=torch.float16, enabled=fp16
+        ):
             return [net(*view)[0][0] for view in inputs]
     return run
 
@@ -52,14 +55,18 @@ def _graphs(net: InferenceNet, inputs: list, fp16: bool) -> Callable[[], list[to
     graphs, outputs = [], []
     stream = torch.cuda.Stream()
     stream.wait_stream(torch.cuda.current_stream())
-    with torch.cuda.stream(stream), torch.no_grad(), torch.autocast("cuda", dtype=torch.float16, enabled=fp16):
+    with torch.cuda.stream(stream), torch.no_grad(), torch.autocast(
+        "cuda", dtype=torch.float16, enabled=fp16
+    ):
         for view in inputs:
             for _ in range(3):  # cuDNN picks its algorithms and the allocator settles before capture
                 net(*view)
     torch.cuda.current_stream().wait_stream(stream)
     for view in inputs:
         graph = torch.cuda.CUDAGraph()
-        with torch.no_grad(), torch.autocast("cuda", dtype=torch.float16, enabled=fp16), torch.cuda.graph(graph):
+        with torch.no_grad(), torch.autocast(
+            "cuda", dtype=torch.float16, enabled=fp16
+        ), torch.cuda.graph(graph):
             outputs.append(net(*view)[0][0])
         graphs.append(graph)
 
@@ -115,7 +122,10 @@ def time_modes(model: TwoStreamNet | LidarOnlyNet, views: Views, frames: int, co
             setup = time.perf_counter() - start
             seconds, labels = _timed(run, frames, device)
         except Exception as error:  # torch.compile and graph capture fail in many ways; the row says which
-            rows.append({"mode": mode, "error": f"{type(error).__name__}: {str(error).splitlines()[0][:160]}"})
+            rows.append({
+                "mode": mode,
+                "error": f"{type(error).__name__}: {str(error).splitlines()[0][:160]}",
+            })
             continue
         ms = np.asarray(seconds) * 1000
         rows.append({"mode": mode, "setup_s": round(setup, 2), "frames": frames,
