@@ -55,14 +55,16 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
                         help=f"onnxruntime rows, comma-separated, of {', '.join(PROVIDERS)}")
     parser.add_argument("--frames", type=int, default=20, help="frames timed per row (default 20; CPU: 1)")
     parser.add_argument("--work", default="runs/bench_gpu", help="models and the engine cache (kept)")
-    parser.add_argument("--realdata", default=None, help="the shared real frames (default ../shared/realdata)")
+    parser.add_argument("--realdata", default=None,
+                        help="the shared real frames (default ../shared/realdata)")
     parser.add_argument("--no-compile", action="store_true", help="torch backend: skip torch.compile")
     parser.add_argument("--preset", choices=("paper", "small"), default="paper",
                         help="torch backend: the authors' rigs' nets, `paper` (theirs, default) or `small` "
                              "(the shipped model's size: a check of the route in seconds on a CPU)")
     parser.add_argument("--cpu-only", action="store_true", help="only the CPU rows; runs without a GPU")
     parser.add_argument("--json", action="store_true", help="print the table as one JSON object")
-    parser.add_argument("--check-gpu", action="store_true", help="only check for a GPU (`make bench-gpu` first)")
+    parser.add_argument("--check-gpu", action="store_true",
+                        help="only check for a GPU (`make bench-gpu` first)")
     args = parser.parse_args(argv)
     args.rigs = [r for r in args.rigs.split(",") if r]
     args.providers = ["cpu"] if args.cpu_only else [p for p in args.providers.split(",") if p]

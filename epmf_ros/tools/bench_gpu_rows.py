@@ -48,10 +48,15 @@ def onnx_model(rig_name: str, work: Path) -> Path:
         progress(f"{rig_name}: importing the {source} checkpoint")
         # In a child process: torch's CUDA build loads its own CUDA 13 and cuDNN libraries on import, and
         # onnxruntime-gpu's CUDA 12 providers must not find a cuDNN of another CUDA already loaded here.
-        script = ("import sys; from pathlib import Path; from epmf_ros.tools.bench_gpu_rows import import_authors; "
+        script = ("import sys; from pathlib import Path; "
+                  "from epmf_ros.tools.bench_gpu_rows import import_authors; "
                   "import_authors(sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3]))")
-        done = subprocess.run([sys.executable, "-c", script, source, str(work), str(out)], capture_output=True,
-                              text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
+        done = subprocess.run(
+            [sys.executable, "-c", script, source, str(work), str(out)],
+            capture_output=True,
+            text=True,
+            env={**os.environ, "PYTHONPATH": str(REPO)},
+        )
         if done.returncode != 0:
             tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
             raise InputError(f"importing {source} failed: {tail}")
@@ -169,7 +174,8 @@ def run_table(args: argparse.Namespace, device: str) -> dict:
 
 
 def format_table(table: dict) -> str:
-    lines = [f"{table['device']}, {table['backend']}, {table['date']}, load average {table['load_average_1min']}",
+    lines = [f"{table['device']}, {table['backend']}, {table['date']}, "
+             f"load average {table['load_average_1min']}",
              f"{'rig':<10} {'provider':<20} {'start s':>8} {'restart s':>9} {'infer p50':>10} {'p99':>8} "
              f"{'total p50':>10} {'p99':>8} {'agree %':>8}"]
     for row in table["rows"]:
@@ -177,7 +183,8 @@ def format_table(table: dict) -> str:
             lines.append(f"{row['rig']:<10} {row['provider']:<20} {row['error']}")
             continue
         restart = f"{row['restart_s']:.2f}" if "restart_s" in row else "-"
-        total = row.get("total", {"p50_ms": float("nan"), "p99_ms": float("nan")})  # torch rows: inference only
+        # torch rows: inference only
+        total = row.get("total", {"p50_ms": float("nan"), "p99_ms": float("nan")})
         start = row.get("engine_start_s", row.get("setup_s", 0.0))
         lines.append(f"{row['rig']:<10} {row['provider']:<20} {start:>8.2f} {restart:>9} "
                      f"{row['inference']['p50_ms']:>10.2f} {row['inference']['p99_ms']:>8.2f} "

@@ -66,8 +66,11 @@ def time_frames(
         if i < WARMUP_FRAMES:
             continue
         crops.update((v.window.height, v.window.width) for v in views)
-        for stage, seconds in zip(STAGES, (prepared - start, inferred - prepared, done - inferred, done - start),
-                                  strict=True):
+        for stage, seconds in zip(
+            STAGES,
+            (prepared - start, inferred - prepared, done - inferred, done - start),
+            strict=True,
+        ):
             times[stage].append(seconds)
         if eager_run is not None:
             times["eager"].append(eager_time)
