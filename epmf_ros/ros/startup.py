@@ -93,7 +93,8 @@ def check_empty_lists(path: Path, document: Any) -> None:
 def _empty_list_problem(key: str) -> str:
     if key == "cameras":  # the rig reader's words for the same mistake
         return "at least one camera is needed"
-    return "an empty list has no type for ROS 2; give at least one value, or leave the key out for its default"
+    return ("an empty list has no type for ROS 2; give at least one value, "
+            "or leave the key out for its default")
 
 
 def _first_empty_list(tree: dict, prefix: str = "") -> str | None:
@@ -209,7 +210,8 @@ def given_paths(argv: list[str]) -> list[GivenPath]:
         if flag == "--params-file":
             path = Path(value).resolve()
             for section in (yaml.safe_load(path.read_text()) or {}).values():
-                values = flatten((section or {}).get("ros__parameters") or {}) if isinstance(section, dict) else {}
+                values = (flatten((section or {}).get("ros__parameters") or {})
+                          if isinstance(section, dict) else {})
                 for key in PATH_KEYS:
                     if values.get(key):
                         found[key] = GivenPath(key, (path.parent / str(values[key])).resolve(), str(path),

@@ -1,1 +1,2 @@
-"""ROS messages <-> numpy; duck-typed, so rclpy messages and messages read by rosbags go through the same code."""
+"""ROS messages <-> numpy; duck-typed, so rclpy messages and messages read by rosbags go through the same
+code."""

@@ -54,5 +54,8 @@ def make_odometry_tq(translation: Any, quaternion_xyzw: Any, header: Any, child_
             pose=types["Pose"](position=types["Point"](x=x, y=y, z=z),
                                orientation=types["Quaternion"](x=qx, y=qy, z=qz, w=qw)),
             covariance=covariance),
-        twist=types["TwistWithCovariance"](twist=types["Twist"](linear=zero, angular=zero), covariance=covariance),
+        twist=types["TwistWithCovariance"](
+            twist=types["Twist"](linear=zero, angular=zero),
+            covariance=covariance,
+        ),
     )
