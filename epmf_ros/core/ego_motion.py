@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import bisect
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -77,6 +78,25 @@ def interpolate(T0: np.ndarray, T1: np.ndarray, fraction: float) -> np.ndarray:
     return pose_matrix((1 - fraction) * T0[:3, 3] + fraction * T1[:3, 3], q)
 
 
+class PoseSamples(NamedTuple):
+    """Vehicle poses (K x 4 x 4, vehicle to world) at K increasing stamps (int64 ns): what a pose source
+    (Odometry through the synchroniser, a TF tree) gives for the span of one sweep."""
+
+    stamps_ns: np.ndarray
+    poses: np.ndarray
+
+    def at(self, stamp_ns: int) -> np.ndarray | None:
+        """The pose at `stamp_ns`, interpolated; None outside the samples (no extrapolation)."""
+        stamps = self.stamps_ns
+        if len(stamps) == 0 or not stamps[0] <= stamp_ns <= stamps[-1]:
+            return None
+        k = int(np.searchsorted(stamps, stamp_ns, side="right")) - 1
+        if k == len(stamps) - 1:
+            return np.array(self.poses[k], dtype=np.float64)
+        fraction = (stamp_ns - stamps[k]) / (stamps[k + 1] - stamps[k])
+        return interpolate(self.poses[k], self.poses[k + 1], float(fraction))
+
+
 class PoseBuffer:
     """Timestamped vehicle poses (4 x 4, vehicle to world), bounded, looked up by interpolation."""
 
@@ -114,6 +134,15 @@ class PoseBuffer:
         if t1 - t0 > MAX_GAP_NS:
             return None
         return interpolate(self.poses[at - 1], self.poses[at], (stamp_ns - t0) / (t1 - t0))
+
+    def samples(self, start_ns: int, end_ns: int) -> PoseSamples:
+        """The poses over [start_ns, end_ns], with the one before and the one after it (to interpolate
+        from); empty where the buffer holds none there."""
+        first = max(bisect.bisect_right(self.stamps, start_ns) - 1, 0)
+        last = min(bisect.bisect_left(self.stamps, end_ns) + 1, len(self.stamps))
+        stamps = np.array(self.stamps[first:last], dtype=np.int64)
+        poses = np.array(self.poses[first:last], dtype=np.float64).reshape(-1, 4, 4)
+        return PoseSamples(stamps, poses)
 
     def prune(self, before_ns: int) -> None:
         """Forget poses older than `before_ns`, keeping the one just before it (to interpolate from)."""

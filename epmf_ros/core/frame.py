@@ -25,9 +25,17 @@ class CameraView:
 
 @dataclass(frozen=True)
 class Frame:
-    """Points are N x 4 float32 (x, y, z, intensity) in the LiDAR frame; a camera of the rig absent from
-    `views` has no calibration yet, and its points stay unlabelled."""
+    """Points are N x 4 float32 (x, y, z, intensity) in the LiDAR frame at `stamp_ns`; a camera of the rig
+    absent from `views` has no calibration yet, and its points stay unlabelled. Where each point was carried
+    from its own firing time to the stamp (core.deskew), `measured` holds the cloud as the LiDAR gave it,
+    for what is published, written or binned by range; the projection uses `points`."""
 
     points: np.ndarray
     views: dict[str, CameraView] = field(default_factory=dict)
     stamp_ns: int = 0
+    measured: np.ndarray | None = None
+
+    @property
+    def measured_points(self) -> np.ndarray:
+        """The cloud as the LiDAR measured it (N x 4): `measured`, or `points` where nothing was moved."""
+        return self.points if self.measured is None else self.measured

@@ -19,6 +19,9 @@ the cloud's stamp and at each matched image's (shifted) stamp, interpolated betw
 (epmf_ros.core.ego_motion.PoseBuffer), and come out in the MatchedSet. A cloud also waits until a pose stamped at
 or after t + slop + the largest camera offset is in (every matched image is then covered), or time has
 reached t + camera_timeout; a stamp the poses do not cover gets None (no compensation for that camera).
+With a sweep window (`sweep`: the span of the cloud's points relative to its stamp, from lidar.time_*), the
+cloud also waits for a pose past the sweep's end, and the MatchedSet carries the poses over the whole sweep
+(`sweep_poses`), from which each point's own time is looked up (epmf_ros.core.deskew).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from epmf_ros.base.system import NS_PER_S
-from epmf_ros.core.ego_motion import PoseBuffer
+from epmf_ros.core.ego_motion import PoseBuffer, PoseSamples
 from epmf_ros.core.rig_params import default_of
 
 
@@ -53,6 +56,7 @@ class MatchedSet:
     infos: dict[str, Any]  # latest CameraInfo per camera, also for cameras without an image
     lidar_pose: Any = None  # vehicle pose at the cloud's stamp (ego_motion only), or None
     camera_poses: dict[str, Any] = field(default_factory=dict)  # vehicle pose at each matched image's stamp
+    sweep_poses: PoseSamples | None = None  # the poses over the sweep's span (ego_motion with a sweep window)
 
     @property
     def missing(self) -> tuple[str, ...]:
@@ -95,6 +99,7 @@ class ApproximateSync:
         camera_timeout: float = default_of("sync.camera_timeout"),
         time_offsets: Mapping[str, float] | None = None,
         ego_motion: bool = False,
+        sweep: tuple[float, float] = (0.0, 0.0),
     ):
         if queue_size < 1:
             raise ValueError("queue_size must be at least 1")
@@ -110,7 +115,9 @@ class ApproximateSync:
         self._last_emitted: int | None = None
         self._now: int | None = None
         self._poses = PoseBuffer() if ego_motion else None
-        self._pose_lead_ns = self.slop_ns + max((abs(c.offset_ns) for c in self._cameras.values()), default=0)
+        # seconds relative to a cloud's stamp over which its points were fired: (0, 0) is one instant
+        self._sweep_ns = (round(sweep[0] * NS_PER_S), round(sweep[1] * NS_PER_S))
+        self._pose_lead_ns = self._pose_lead()
         self.stats = SyncStats(missing={name: 0 for name in self._cameras})
 
     @property
@@ -203,7 +210,13 @@ class ApproximateSync:
             state.offset_ns += shift
             state.stamps = [stamp + shift for stamp in state.stamps]  # one shift keeps them sorted
             state.newest_ns = None if state.newest_ns is None else state.newest_ns + shift
-        self._pose_lead_ns = self.slop_ns + max((abs(c.offset_ns) for c in self._cameras.values()), default=0)
+        self._pose_lead_ns = self._pose_lead()
+
+    def _pose_lead(self) -> int:
+        """How far past a cloud's stamp a pose must be in: past every image it may match, and past the
+        sweep's last point."""
+        images = self.slop_ns + max((abs(c.offset_ns) for c in self._cameras.values()), default=0)
+        return max(images, self._sweep_ns[1])
 
     def reset(self) -> None:
         """Forget every waiting message and the clock, keeping the stats and the latched CameraInfo: for
@@ -266,8 +279,10 @@ class ApproximateSync:
         else:
             camera_poses = {name: self._poses.at(match.stamp_ns + self._cameras[name].offset_ns)
                             for name, match in matches.items() if match is not None}
-            result = MatchedSet(stamp_ns, cloud, matches, infos, self._poses.at(stamp_ns), camera_poses)
-            self._poses.prune(stamp_ns - self._pose_lead_ns)
+            start, end = self._sweep_ns
+            sweep = self._poses.samples(stamp_ns + start, stamp_ns + end) if start != end else None
+            result = MatchedSet(stamp_ns, cloud, matches, infos, self._poses.at(stamp_ns), camera_poses, sweep)
+            self._poses.prune(stamp_ns - max(self._pose_lead_ns, -start))
         self.stats.emitted += 1
         if result.degraded:
             self.stats.degraded += 1

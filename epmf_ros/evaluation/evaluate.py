@@ -251,7 +251,7 @@ def score_samples(
         if len(sample.gt) != n_points:
             raise InputError(f"ground truth has {len(sample.gt)} labels for a cloud of {n_points} points")
         start = time.perf_counter()
-        range_m = point_range(sample.frame.points)
+        range_m = point_range(sample.frame.measured_points)  # the range measured, whatever the motion
         times.add("metrics", time.perf_counter() - start)
         for name, predict in predictors.items():
             predictions = predict(sample)

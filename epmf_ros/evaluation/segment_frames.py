@@ -114,6 +114,6 @@ class FrameWriter:
         elif self.format == "label":
             files.write_label(path, predictions, self.lut)
         elif self.format == "pcd":
-            files.write_pcd(path, frame.points, predictions, self.info.palette)
+            files.write_pcd(path, frame.measured_points, predictions, self.info.palette)
         else:
-            files.write_ply(path, frame.points, predictions, self.info.palette)
+            files.write_ply(path, frame.measured_points, predictions, self.info.palette)

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.core.deskew import deskewed_points
 from epmf_ros.core.ego_motion import compensated
 from epmf_ros.core.frame import Frame
 from epmf_ros.core.geometry import Intrinsics
@@ -27,6 +28,7 @@ def make_sync(rig: Rig, ego_motion: bool | None = None) -> ApproximateSync:
         camera_timeout=rig.sync.camera_timeout,
         time_offsets={camera.name: camera.time_offset for camera in rig.cameras},
         ego_motion=bool(rig.ego_topic) if ego_motion is None else ego_motion,
+        sweep=rig.sweep.window if rig.sweep.field else (0.0, 0.0),
     )
 
 
@@ -52,9 +54,13 @@ def camera_intrinsics(info: object, camera: Camera, rig: Rig) -> Intrinsics:
 def assemble(matched: MatchedSet, rig: Rig, extras: Sequence[str] = ()) -> AssembledFrame:
     """Decode the cloud and each matched image; a camera without an image gets a blank one (image None).
     A camera with neither CameraInfo nor rig intrinsics is left out (its points stay unlabelled)."""
-    cloud = from_pointcloud2(matched.cloud, extras)
+    time_field = rig.sweep.field if rig.sweep.field in (f.name for f in matched.cloud.fields) else ""
+    cloud = from_pointcloud2(matched.cloud, tuple(extras) + ((time_field,) if time_field else ()))
     if len(cloud.points) == 0:
         raise InputError("PointCloud2 is empty")
+    # each point carried from its own time to the stamp; the views below then carry the stamp to each camera
+    deskewed = deskewed_points(cloud.points, cloud.extras.get(time_field), rig.sweep, matched.stamp_ns,
+                               matched.sweep_poses, rig.T_ego_lidar)
     views, missing = {}, list(matched.missing)
     for camera in rig.cameras:
         info = matched.infos.get(camera.name)
@@ -83,6 +89,9 @@ def assemble(matched: MatchedSet, rig: Rig, extras: Sequence[str] = ()) -> Assem
             view = replace(view, T_cam_lidar=compensated(camera.T_cam_lidar, rig.T_ego_lidar,
                                                          matched.lidar_pose, pose))
         views[camera.name] = view
-    frame = Frame(points=cloud.points, views=views, stamp_ns=matched.stamp_ns)
+    if deskewed is None:
+        frame = Frame(points=cloud.points, views=views, stamp_ns=matched.stamp_ns)
+    else:
+        frame = Frame(points=deskewed, views=views, stamp_ns=matched.stamp_ns, measured=cloud.points)
     return AssembledFrame(frame, cloud, tuple(missing))
 

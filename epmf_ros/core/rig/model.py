@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.core.deskew import SweepClock
 from epmf_ros.core.frame import CameraView
 from epmf_ros.core.geometry import CropPolicy, Intrinsics
 from epmf_ros.core.model_info import FeatureFrame
@@ -101,6 +102,9 @@ class Rig:
     filtered: FilteredOutput = FilteredOutput()
     ego_topic: str = default_of("ego_motion.topic")  # empty: no ego-motion compensation
     T_ego_lidar: np.ndarray = field(default_factory=lambda: np.eye(4))
+    # lidar.time_*: how the cloud's per-point time reads (field "" : none, one compensation per sweep)
+    sweep: SweepClock = SweepClock(default_of("lidar.time_field"), default_of("lidar.time_unit"),
+                                   default_of("lidar.time_reference"), default_of("lidar.sweep_period"))
     max_image_pixels: int = default_of("input.max_image_pixels")
     source: str = "<parameters>"
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.core.deskew import SweepClock
 from epmf_ros.core.geometry import CropPolicy
 from epmf_ros.core.model_info import FeatureFrame
 from epmf_ros.core.rig.calibration import camera_extrinsic, camera_intrinsics, mounting
@@ -75,6 +76,8 @@ def rig_from_parameters(values: dict[str, Any], base_dir: Path | None = None, so
         filtered=_filtered(get),
         ego_topic=get.value("ego_motion.topic"),
         T_ego_lidar=mounting(get, "ego_motion.T_ego_lidar"),
+        sweep=SweepClock(get.value("lidar.time_field"), get.value("lidar.time_unit"),
+                         get.value("lidar.time_reference"), get.value("lidar.sweep_period")),
         max_image_pixels=get.value("input.max_image_pixels"),
         source=source,
     )

@@ -86,6 +86,9 @@ def rig_document(rig: Rig, note: str = "") -> str:
     }
     if rig.model_path is not None:
         params["model"] = {"path": str(rig.model_path)}
+    if rig.sweep.field:  # written only when set: a rig without it reads back unchanged
+        params["lidar"].update(time_field=rig.sweep.field, time_unit=rig.sweep.unit,
+                               time_reference=rig.sweep.reference, sweep_period=rig.sweep.period)
     if rig.ego_topic:
         params["ego_motion"] = {"topic": rig.ego_topic, "T_ego_lidar": _flat(rig.T_ego_lidar)}
     comment = "".join(f"# {line}\n" for line in note.splitlines())
