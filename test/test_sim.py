@@ -58,7 +58,9 @@ def test_frames_do_not_depend_on_what_was_made_before():
 def test_lidar_label_matches_the_rendered_label_where_the_camera_sees_the_return(seed, frames_per_scene, index, scale):
     rig = small_rig(scale)
     camera = rig.cameras[0]
-    frame = Simulator(rig, seed=seed, lidar=SMALL_LIDAR, frames_per_scene=frames_per_scene).frame(index)
+    # the instantaneous sweep: the camera sees the scene from where every point was cast
+    frame = Simulator(rig, seed=seed, lidar=SMALL_LIDAR, frames_per_scene=frames_per_scene,
+                      instant_sweep=True).frame(index)
     render = frame.cameras[camera.name]
     proj = project_points(frame.scan.points[:, :3], camera.T_cam_lidar, camera.intrinsics)
     h, w = render.labels.shape

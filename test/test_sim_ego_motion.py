@@ -34,15 +34,16 @@ def on_their_objects(frame, T: np.ndarray, rig) -> float:
 @pytest.mark.parametrize("speed", [10.0, 20.0])
 def test_compensation_puts_points_back_on_their_objects(speed):
     rig = small_rig(0.5)
-    moving = Simulator(rig, seed=5, lidar=SMALL_LIDAR, frames_per_scene=4, speed=speed, camera_delay_ns=DELAY_NS)
+    moving = Simulator(rig, seed=5, lidar=SMALL_LIDAR, frames_per_scene=4, speed=speed, camera_delay_ns=DELAY_NS,
+                       instant_sweep=True)  # one instant per sweep: the delay is the only time between them
     frame = moving.frame(2)
     assert frame.camera_stamp_ns == frame.stamp_ns + DELAY_NS
     assert frame.camera_pose[0, 3] - frame.pose[0, 3] == pytest.approx(speed * 0.04)
     static = rig.cameras[0].T_cam_lidar
     fixed = on_their_objects(frame, static, rig)
     fixed_up = on_their_objects(frame, compensated(static, np.eye(4), frame.pose, frame.camera_pose), rig)
-    still = on_their_objects(Simulator(rig, seed=5, lidar=SMALL_LIDAR, frames_per_scene=4, speed=speed).frame(2),
-                             static, rig)
+    still = on_their_objects(Simulator(rig, seed=5, lidar=SMALL_LIDAR, frames_per_scene=4, speed=speed,
+                                       instant_sweep=True).frame(2), static, rig)
     # 0.4 or 0.8 m of travel puts several % of the near points on other objects, about 0.4 % per m/s (measured
     # gains 4.15 % at 10 m/s, 8.98 % at 20 m/s, of 8318 near points). The bound, 0.3 % per m/s, keeps ~100
     # points of margin: the old fixed 0.04 left 12 at 10 m/s, which another processor's frame could eat.

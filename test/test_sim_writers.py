@@ -59,9 +59,9 @@ def test_bag_reads_back_with_rosbags_and_through_the_evaluators_reader(tmp_path,
 
     rig = small_rig()
     frames = 4
-    sim = Simulator(rig, seed=5, lidar=SMALL_LIDAR)
+    sim = Simulator(rig, seed=5, lidar=SMALL_LIDAR, instant_sweep=True)  # the classic bag: cameras jitter
     bag = write_sim_bag(tmp_path / "bag", sim, range(frames), storage, progress=False)
-    made = [Simulator(rig, seed=5, lidar=SMALL_LIDAR).frame(k) for k in range(frames)]
+    made = [Simulator(rig, seed=5, lidar=SMALL_LIDAR, instant_sweep=True).frame(k) for k in range(frames)]
     gt_topic = ground_truth_topic(rig.lidar_topic)
     camera = rig.cameras[0]
 

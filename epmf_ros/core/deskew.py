@@ -163,8 +163,11 @@ def deskew(xyz: np.ndarray, times_s: np.ndarray, stamp_ns: int, samples: PoseSam
         return None
     L = np.asarray(T_ego_lidar, dtype=np.float64)
     A = np.linalg.inv(L) @ np.linalg.inv(pose_at_stamp)
-    first = max(int(np.searchsorted(knots, low, side="right")) - 1, 0)
-    last = max(int(np.searchsorted(knots, high, side="left")), first + 1)
+    if len(knots) < 2:
+        return None
+    # the segments [knots[s], knots[s + 1]] the points fall in: first to last - 1
+    first = min(max(int(np.searchsorted(knots, low, side="right")) - 1, 0), len(knots) - 2)
+    last = max(min(int(np.searchsorted(knots, high, side="left")), len(knots) - 1), first + 1)
     if last - first == 1:
         return _apply(xyz, times_s, knots, first, samples.poses, A, L).T
     segment = np.searchsorted(knots[first + 1:last], times_s, side="right").astype(np.int16)

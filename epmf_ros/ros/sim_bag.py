@@ -10,6 +10,10 @@ With a simulator camera delay (`epmf sim bag --camera-delay-ms`), the images car
 (nav_msgs/Odometry, child frame the LiDAR's: a rig with `ego_motion.topic` and T_ego_lidar = I compensates).
 The rig's TF tree (LiDAR -> each camera, the camera's frame its CameraInfo's frame_id) goes on /tf_static once,
 before the first sweep.
+A rolling sweep (the default; `--instant-sweep` is the old one) adds a per-point `time` field (float32, seconds
+after the stamp, which is the sweep's start: the Velodyne convention; rig keys `lidar.time_field: time`,
+`lidar.time_reference: start`), and the poses then go out at 100 Hz over each sweep as well, with the
+images at their exact exposure stamps (sweep + delay).
 """
 
 from __future__ import annotations
@@ -40,20 +44,23 @@ def frame_messages(frame: SimFrame, sim: Simulator, typestore, seed: int) -> lis
     stamp = frame.stamp_ns
     pts = frame.scan.points
     header = make_header(stamp, rig.lidar_frame, typestore)
-    cloud = build_cloud({"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], "intensity": pts[:, 3],
-                         "ring": frame.scan.ring.astype(np.uint16)})
+    columns = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], "intensity": pts[:, 3],
+               "ring": frame.scan.ring.astype(np.uint16)}
+    rolling = frame.scan.time is not None
+    if rolling:
+        columns["time"] = frame.scan.time.astype(np.float32)
+    cloud = build_cloud(columns)
     truth = build_cloud({"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], "label": frame.scan.labels.astype(np.uint32)})
     lidar_received = stamp + 100_000_000 + int(rng.integers(2_000_000, 8_000_000))  # after the full sweep
     out = [(rig.lidar_topic, make_pointcloud2(cloud, header, typestore=typestore), lidar_received),
            (ground_truth_topic(rig.lidar_topic), make_pointcloud2(truth, header, typestore=typestore),
             lidar_received + 1)]
-    if sim.camera_delay_ns:
-        for pose, at in ((frame.pose, stamp), (frame.camera_pose, frame.camera_stamp_ns)):
-            odometry = make_odometry(pose, make_header(at, "world", typestore), rig.lidar_frame, typestore)
-            out.append((EGO_POSE_TOPIC, odometry, at + 1_000_000))
+    for pose, at in _poses(frame, sim, rolling):
+        odometry = make_odometry(pose, make_header(at, "world", typestore), rig.lidar_frame, typestore)
+        out.append((EGO_POSE_TOPIC, odometry, at + 1_000_000))
     for camera in rig.cameras:
         jitter = int(rng.integers(-CAMERA_JITTER_NS, CAMERA_JITTER_NS + 1))
-        if sim.camera_delay_ns:  # the image shows the ego at exactly this stamp
+        if sim.camera_delay_ns or rolling:  # the image shows the ego at exactly this stamp
             jitter = sim.camera_delay_ns - CAMERA_DELAY_NS
         lost = rng.random() < IMAGE_LOSS
         received = stamp + CAMERA_DELAY_NS + jitter + int(rng.integers(20_000_000, 35_000_000))
@@ -65,6 +72,16 @@ def frame_messages(frame: SimFrame, sim: Simulator, typestore, seed: int) -> lis
         out.append((camera.info_topic, make_camera_info(camera.intrinsics, cam_header, typestore=typestore),
                     received + 1))
     return sorted(out, key=lambda item: item[2])
+
+
+def _poses(frame: SimFrame, sim: Simulator, rolling: bool) -> list[tuple[np.ndarray, int]]:
+    """(pose, stamp) of the ego poses one frame publishes: none for the classic bag, the sweep's and the
+    cameras' stamps with a camera delay, and every 10 ms over the sweep when it rolls (SimFrame.poses)."""
+    if rolling:
+        return [(pose, at) for at, pose in frame.poses]
+    if not sim.camera_delay_ns:
+        return []
+    return [(frame.pose, frame.stamp_ns), (frame.camera_pose, frame.camera_stamp_ns)]
 
 
 def write_sim_bag(path: str | Path, sim: Simulator, frames: Iterable[int], storage: str = "sqlite3",

@@ -1,5 +1,10 @@
 """A spinning LiDAR: per-beam elevations, an azimuth step, range limits, range noise, dropout, and an intensity
 from the material's reflectivity and the angle of incidence. Every return carries the label of the face it hit.
+
+A sweep rolls: the head turns once per `sweep_period`, clockwise seen from above (as a Velodyne's), from
+`start_azimuth_deg` (180: behind the car, where a Velodyne's packets begin), so each column fires at its own
+time and, on a moving car, from its own pose (`scan` with `column_poses`); each return's time, seconds after
+the sweep's start (the cloud's stamp, the Velodyne convention), comes with it.
 """
 
 from __future__ import annotations
@@ -23,6 +28,9 @@ class BeamModel:
     min_range: float = 2.0  # the ego car's own roof is never returned
     range_noise: float = 0.02  # metres, 1 sigma
     dropout: float = 0.01  # base probability that a return is lost
+    sweep_period: float = 0.1  # seconds a turn takes (10 Hz)
+    start_azimuth_deg: float = 180.0  # where a sweep begins, degrees from the x axis (forward), left positive
+    clockwise: bool = True  # the head's spin seen from above
 
     @property
     def beams(self) -> int:
@@ -62,6 +70,7 @@ class LidarScan:
     points: np.ndarray  # N x 4 float32: x, y, z, intensity in [0, 1], LiDAR frame
     ring: np.ndarray  # N uint16, 0 = top beam
     labels: np.ndarray  # N uint32: raw label | instance << 16
+    time: np.ndarray | None = None  # N float32, s after the sweep's start; None: an instantaneous sweep
 
 
 def beam_directions(model: BeamModel) -> tuple[np.ndarray, np.ndarray]:
@@ -75,13 +84,37 @@ def beam_directions(model: BeamModel) -> tuple[np.ndarray, np.ndarray]:
     return dirs.reshape(-1, 3).astype(np.float32), ring
 
 
+def column_times(model: BeamModel) -> np.ndarray:
+    """Seconds after the sweep's start at which each azimuth column of beam_directions fires (float64)."""
+    az = np.pi - 2 * np.pi * (np.arange(model.azimuth_steps) + 0.5) / model.azimuth_steps
+    turned = np.radians(model.start_azimuth_deg) - az
+    if not model.clockwise:
+        turned = -turned
+    return model.sweep_period * np.mod(turned, 2 * np.pi) / (2 * np.pi)
+
+
+def _rays(local: np.ndarray, model: BeamModel, pose: np.ndarray, column_poses: np.ndarray | None
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """Each ray's origin and direction in the world: from one pose, or from its column's own pose."""
+    if column_poses is None:
+        world_dirs = rotate(local, pose[:3, :3])
+        return np.broadcast_to(pose[:3, 3].astype(np.float32), world_dirs.shape), world_dirs
+    beams, steps = model.beams, model.azimuth_steps
+    grid = local.reshape(beams, steps, 3)  # ring-major: column = ray % steps
+    R = column_poses[:, :3, :3].astype(np.float32)
+    world_dirs = np.einsum("bsj,sij->bsi", grid, R).reshape(-1, 3)
+    origins = np.broadcast_to(column_poses[None, :, :3, 3].astype(np.float32), (beams, steps, 3)).reshape(-1, 3)
+    return origins, world_dirs
+
+
 def scan(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, model: BeamModel,
-         rng: np.random.Generator, directions: tuple[np.ndarray, np.ndarray] | None = None) -> LidarScan:
-    """One sweep from `pose` (4 x 4, LiDAR frame to world)."""
+         rng: np.random.Generator, directions: tuple[np.ndarray, np.ndarray] | None = None,
+         column_poses: np.ndarray | None = None) -> LidarScan:
+    """One sweep from `pose` (4 x 4, LiDAR frame to world), or rolling: each azimuth column fired from its
+    own pose (`column_poses`, azimuth_steps x 4 x 4 at column_times), each return's time kept."""
     local, ring = directions if directions is not None else beam_directions(model)
-    R, t = pose[:3, :3], pose[:3, 3]
-    world_dirs = rotate(local, R)
-    distance, face = caster.cast(np.broadcast_to(t.astype(np.float32), world_dirs.shape), world_dirs)
+    origins, world_dirs = _rays(local, model, pose, column_poses)
+    distance, face = caster.cast(origins, world_dirs)
     hit = (distance >= model.min_range) & (distance <= model.max_range)
     idx = np.flatnonzero(hit)
     d, f = distance[idx], face[idx]
@@ -90,7 +123,7 @@ def scan(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, mo
     cos = np.abs(np.einsum("ij,ij->i", np.take(normals, f, axis=0), hit_dirs))
     reflect = scene.materials.reflectivity[material]
     painted = np.flatnonzero(np.isin(scene.materials.kind[material], PAINTED))
-    _, paint, _ = albedo(t.astype(np.float32) + hit_dirs[painted] * d[painted, None], normals[f[painted]],
+    _, paint, _ = albedo(origins[idx[painted]] + hit_dirs[painted] * d[painted, None], normals[f[painted]],
                       material[painted], scene.materials, scene.marks)
     reflect[painted[paint]] += 0.45
     # Lambertian return with a floor (no surface is a perfect diffuser), speckle, and a weak range falloff.
@@ -104,4 +137,7 @@ def scan(caster: Caster, scene: Scene, normals: np.ndarray, pose: np.ndarray, mo
     points = np.empty((len(idx), 4), dtype=np.float32)
     points[:, :3] = np.take(local, idx, axis=0).astype(np.float64) * d[:, None]
     points[:, 3] = intensity
-    return LidarScan(points=points, ring=ring[idx], labels=scene.face_label[f])
+    time = None
+    if column_poses is not None:
+        time = column_times(model).astype(np.float32)[idx % model.azimuth_steps]
+    return LidarScan(points=points, ring=ring[idx], labels=scene.face_label[f], time=time)

@@ -1,8 +1,12 @@
 """The simulator: a rig, a beam model and a seed give a deterministic sequence of frames.
 
-Frames come in scenes of `frames_per_scene`: within a scene the ego drives along its lane at `speed`; each
-scene is a new street. With `camera_delay_ns` the cameras expose that long after the sweep's stamp, from where
-the ego has moved to by then (other traffic stays where the sweep saw it, so only the ego's motion differs).
+Frames come in scenes of `frames_per_scene`: within a scene the ego drives along its lane at `speed`, or on an
+arc at `yaw_rate` (rad/s) whose chord is the lane (it starts heading right of the lane and ends left of it, so
+a scene stays on its street); each scene is a new street. The sweep rolls (sim.lidar): each column is cast from
+the ego's pose at its own firing time, and its time is kept; `instant_sweep` casts the whole sweep from the
+pose at the stamp, as before. With `camera_delay_ns` the cameras expose that long after the sweep's stamp
+(its start), from where the ego has moved to by then. Other traffic stays where it is at the stamp, for the
+sweep and the cameras alike, so only the ego's motion differs.
 Scene `k` draws from the seed and `k` only, frame `i`'s sensor noise from the seed and `i` only, so any
 frame can be made on its own and the same seed and rig give byte-identical output.
 """
@@ -20,12 +24,14 @@ from epmf_ros.base.system import NS_PER_S
 from epmf_ros.core.frame import Frame
 from epmf_ros.core.rig import Rig
 from epmf_ros.sim.camera import CameraRender, camera_model, render
-from epmf_ros.sim.lidar import HDL64E, BeamModel, LidarScan, beam_directions, scan
+from epmf_ros.sim.lidar import HDL64E, BeamModel, LidarScan, beam_directions, column_times, scan
 from epmf_ros.sim.raycast import Caster, face_normals, rotate
 from epmf_ros.sim.scene import Placement, Scene, generate_scene
 
 LIDAR_HEIGHT = 1.73  # metres above the road, as on KITTI's car
 FRAME_PERIOD_NS = 100_000_000  # 10 Hz
+POSE_PERIOD_NS = 10_000_000  # 100 Hz, as an INS publishes: the poses a rolling sweep is interpolated between
+SWEEP_END_NS = 99_999_000  # the sweep's last pose, short of the next stamp (where a new scene may start)
 
 
 @dataclass(frozen=True)
@@ -40,6 +46,9 @@ class SimFrame:
     cpu_seconds: float = 0.0
     camera_pose: np.ndarray | None = None  # LiDAR frame to world at the cameras' exposure (None: `pose`)
     camera_stamp_ns: int | None = None  # the cameras' exposure time (None: `stamp_ns`)
+    # (stamp ns, 4 x 4 LiDAR frame to world) every POSE_PERIOD_NS over a rolling sweep and at the cameras'
+    # exposure: what a vehicle's localisation would publish meanwhile; empty for an instantaneous sweep
+    poses: tuple[tuple[int, np.ndarray], ...] = ()
 
     def to_frame(self, rig: Rig) -> Frame:
         """The pipeline's view of this frame (what a dataset folder or a bag of it reads back as)."""
@@ -50,7 +59,7 @@ class SimFrame:
 class Simulator:
     def __init__(self, rig: Rig, seed: int = 0, lidar: BeamModel = HDL64E, frames_per_scene: int = 1,
                  speed: float = 8.0, start_ns: int = 1_700_000_000_000_000_000, camera_delay_ns: int = 0,
-                 placement: Placement | None = None):
+                 placement: Placement | None = None, yaw_rate: float = 0.0, instant_sweep: bool = False):
         self.rig = rig
         self.placement = placement or Placement()  # how often the scenes hold the rare classes
         self.seed = int(seed)
@@ -59,6 +68,9 @@ class Simulator:
         self.speed = float(speed)
         self.start_ns = int(start_ns)
         self.camera_delay_ns = int(camera_delay_ns)
+        self.yaw_rate = float(yaw_rate)  # rad/s, positive: turning left
+        self.instant_sweep = bool(instant_sweep)
+        self._column_times = column_times(lidar)
         self._cameras = [camera_model(c) for c in rig.cameras]
         self._beams = beam_directions(lidar)
         self._cached: tuple[int, Scene, Caster, np.ndarray, np.ndarray] | None = None
@@ -80,6 +92,9 @@ class Simulator:
         return self._cached[1:]
 
     def pose(self, index: int) -> np.ndarray:
+        """The LiDAR's pose (4 x 4, LiDAR frame to world) at frame `index`'s stamp."""
+        if self.yaw_rate:
+            return self.poses_at(index, np.zeros(1))[0]
         _, _, _, (y, yaw) = self.scene(index // self.frames_per_scene)
         x = self.speed * (index % self.frames_per_scene) * FRAME_PERIOD_NS / NS_PER_S
         c, s = np.cos(yaw), np.sin(yaw)
@@ -89,10 +104,33 @@ class Simulator:
         return pose
 
     def pose_at(self, index: int, offset_ns: int) -> np.ndarray:
-        """The ego's pose `offset_ns` after frame `index`'s stamp (it drives straight along x)."""
+        """The ego's pose `offset_ns` after frame `index`'s stamp."""
+        if self.yaw_rate:
+            return self.poses_at(index, np.array([offset_ns / NS_PER_S]))[0]
         pose = self.pose(index)
         pose[0, 3] += self.speed * offset_ns / NS_PER_S
         return pose
+
+    def poses_at(self, index: int, offsets_s: np.ndarray) -> np.ndarray:
+        """The ego's poses (n x 4 x 4) `offsets_s` seconds after frame `index`'s stamp: straight along x, or
+        on the arc of `yaw_rate` whose chord over the scene is the lane."""
+        offsets_s = np.asarray(offsets_s, dtype=np.float64)
+        if not self.yaw_rate:
+            poses = np.repeat(self.pose(index)[None], len(offsets_s), axis=0)
+            poses[:, 0, 3] += self.speed * offsets_s
+            return poses
+        _, _, _, (y, yaw) = self.scene(index // self.frames_per_scene)
+        seconds = (index % self.frames_per_scene) * FRAME_PERIOD_NS / NS_PER_S + offsets_s
+        middle = (self.frames_per_scene - 1) * FRAME_PERIOD_NS / NS_PER_S / 2
+        w, radius = self.yaw_rate, self.speed / self.yaw_rate
+        heading, first = w * (seconds - middle), -w * middle  # of the travel, against the lane
+        poses = np.repeat(np.eye(4)[None], len(offsets_s), axis=0)
+        c, s = np.cos(yaw + heading), np.sin(yaw + heading)
+        poses[:, 0, 0], poses[:, 0, 1], poses[:, 1, 0], poses[:, 1, 1] = c, -s, s, c
+        poses[:, 0, 3] = radius * (np.sin(heading) - np.sin(first))
+        poses[:, 1, 3] = y - radius * (np.cos(heading) - np.cos(first))
+        poses[:, 2, 3] = LIDAR_HEIGHT
+        return poses
 
     def caster(self, index: int) -> Caster:
         """The ray caster of frame `index`'s instant: traffic has moved since the scene began."""
@@ -108,7 +146,9 @@ class Simulator:
         """Frame `index`'s LiDAR sweep alone (and the frame's noise generator, drawn past the sweep)."""
         scene, _, normals, _ = self.scene(index // self.frames_per_scene)
         rng = np.random.default_rng([self.seed, index, 1])
-        return scan(self.caster(index), scene, normals, self.pose(index), self.lidar, rng, self._beams), rng
+        columns = None if self.instant_sweep else self.poses_at(index, self._column_times)
+        return scan(self.caster(index), scene, normals, self.pose(index), self.lidar, rng, self._beams,
+                    columns), rng
 
     def frame(self, index: int) -> SimFrame:
         """Frame `index`: the scan, every camera's render and the poses, all a function of (seed, index) only."""
@@ -117,9 +157,9 @@ class Simulator:
         pose = self.pose(index)
         lidar, rng = self.scan(index)
         caster = self.caster(index)
-        if self._world_dirs is None:  # the heading is constant within a scene
-            self._world_dirs = [rotate(m.directions, pose[:3, :3]) for m in self._cameras]
         camera_pose = self.pose_at(index, self.camera_delay_ns) if self.camera_delay_ns else pose
+        if self._world_dirs is None or self.yaw_rate:  # the heading is constant within a straight scene
+            self._world_dirs = [rotate(m.directions, camera_pose[:3, :3]) for m in self._cameras]
         cameras = {m.name: render(caster, scene, normals, camera_pose, m, rng, d)
                    for m, d in zip(self._cameras, self._world_dirs, strict=True)}
         seconds, cpu = time.perf_counter() - began, time.process_time() - began_cpu
@@ -127,7 +167,15 @@ class Simulator:
         self.frame_cpu_seconds.append(cpu)
         stamp = self.start_ns + index * FRAME_PERIOD_NS
         return SimFrame(index, stamp, lidar, cameras, pose, scene.lighting.name, seconds, cpu,
-                        camera_pose, stamp + self.camera_delay_ns)
+                        camera_pose, stamp + self.camera_delay_ns, self.sweep_poses(index, stamp))
+
+    def sweep_poses(self, index: int, stamp_ns: int) -> tuple[tuple[int, np.ndarray], ...]:
+        """SimFrame.poses of frame `index` (stamped from `stamp_ns`)."""
+        if self.instant_sweep:
+            return ()
+        offsets = sorted({*range(0, SWEEP_END_NS, POSE_PERIOD_NS), SWEEP_END_NS, self.camera_delay_ns})
+        poses = self.poses_at(index, np.array(offsets) / NS_PER_S)
+        return tuple((stamp_ns + offset, pose) for offset, pose in zip(offsets, poses, strict=True))
 
     def frames(self, indices: Iterable[int], workers: int = 1) -> Iterator[SimFrame]:
         """Frames in order, made by `workers` processes (each frame depends only on the seed and its index, so
@@ -141,7 +189,7 @@ class Simulator:
         # spawn: a forked child would inherit Embree's thread pool mid-state
         context = multiprocessing.get_context("spawn")
         settings = (self.rig, self.seed, self.lidar, self.frames_per_scene, self.speed, self.start_ns,
-                    self.camera_delay_ns, self.placement)
+                    self.camera_delay_ns, self.placement, self.yaw_rate, self.instant_sweep)
         with context.Pool(workers, _start_worker, settings) as pool:
             for frame in pool.imap(_worker_frame, indices, chunksize=self.frames_per_scene):
                 self.frame_seconds.append(frame.seconds)
@@ -156,7 +204,8 @@ class Simulator:
         cpu = float(np.median(self.frame_cpu_seconds))
         return (f"simulation {np.median(t):.3f} s/frame median (min {t.min():.3f}, max {t.max():.3f}, "
                 f"CPU {cpu:.3f} s; "
-                f"{self.lidar.beams} x {self.lidar.azimuth_steps} scan, "
+                f"{self.lidar.beams} x {self.lidar.azimuth_steps} {'instant' if self.instant_sweep else 'rolling'} "
+                "scan, "
                 + ", ".join(f"{m.width} x {m.height}" for m in self._cameras) + " image)")
 
 
@@ -164,11 +213,12 @@ _WORKER: Simulator | None = None
 
 
 def _start_worker(rig: Rig, seed: int, lidar: BeamModel, frames_per_scene: int, speed: float, start_ns: int,
-                  camera_delay_ns: int, placement: Placement) -> None:
+                  camera_delay_ns: int, placement: Placement, yaw_rate: float, instant_sweep: bool) -> None:
     global _WORKER
     # Ctrl-C reaches the whole process group: the parent decides when to stop, a worker must not die mid-frame
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _WORKER = Simulator(rig, seed, lidar, frames_per_scene, speed, start_ns, camera_delay_ns, placement)
+    _WORKER = Simulator(rig, seed, lidar, frames_per_scene, speed, start_ns, camera_delay_ns, placement, yaw_rate,
+                        instant_sweep)
 
 
 def _worker_frame(index: int) -> SimFrame:
