@@ -77,16 +77,16 @@ HELD_OUT := 3001 3002 3003 3004
 SHIPPED := --rig config/synthetic.yaml --model models/epmf_synthetic.onnx --model models/lidar_only_synthetic.onnx
 
 $(DATA)/00/sim.json: | $(STAMP)
-	$(BIN)/epmf sim dataset --rig config/synthetic.yaml --seed 0 --frames 600 --sequence 00 --rare 3 --out data/synthetic_rare
+	$(BIN)/epmf sim dataset --instant-sweep --rig config/synthetic.yaml --seed 0 --frames 600 --sequence 00 --rare 3 --out data/synthetic_rare
 
 $(DATA)/01/sim.json: | $(STAMP)
-	$(BIN)/epmf sim dataset --rig config/synthetic.yaml --seed 1 --frames 100 --sequence 01 --rare 3 --out data/synthetic_rare
+	$(BIN)/epmf sim dataset --instant-sweep --rig config/synthetic.yaml --seed 1 --frames 100 --sequence 01 --rare 3 --out data/synthetic_rare
 
 data/held_out/%/metadata.yaml: | $(STAMP)
-	$(BIN)/epmf sim bag --rig config/synthetic.yaml --seed $* --frames 50 --out data/held_out/$* --no-progress
+	$(BIN)/epmf sim bag --instant-sweep --rig config/synthetic.yaml --seed $* --frames 50 --out data/held_out/$* --no-progress
 
 data/held_out_rare/%/metadata.yaml: | $(STAMP)
-	$(BIN)/epmf sim bag --rig config/synthetic.yaml --seed $* --frames 50 --rare 3 --out data/held_out_rare/$* \
+	$(BIN)/epmf sim bag --instant-sweep --rig config/synthetic.yaml --seed $* --frames 50 --rare 3 --out data/held_out_rare/$* \
 		--no-progress
 
 models: $(STAMP) $(DATA)/00/sim.json $(DATA)/01/sim.json

@@ -182,3 +182,20 @@ def test_the_sync_waits_for_a_pose_past_the_sweep_and_hands_its_poses_on():
         assert sync.add_pose(stamp, np.eye(4)) == []  # the sweep's end is not covered yet
     (matched,) = sync.add_pose(100_000_000, np.eye(4))
     assert list(matched.sweep_poses.stamps_ns) == list(range(0, 110_000_000, 10_000_000))
+
+
+def test_a_rolling_dataset_folder_carries_its_times_and_the_shared_loader_uses_them(tmp_path):
+    from epmf_ros.datasets.semantickitti import load_frame, open_sequence
+    from epmf_ros.sim.dataset import write_dataset
+
+    rig = small_rig(0.25)
+    sim = Simulator(rig, seed=3, lidar=EXACT_LIDAR, frames_per_scene=2, speed=20.0)
+    sequence = open_sequence(write_dataset(tmp_path / "data", sim, range(2), progress=False))
+    made = sim.frame(1)
+    with_time = load_frame(sequence, "000001", replace(rig, sweep=SweepClock("time")))
+    np.testing.assert_array_equal(with_time.measured, made.scan.points)
+    expected = deskew(made.scan.points[:, :3], made.scan.time.astype(np.float64), made.stamp_ns, samples_of(made),
+                      np.eye(4))
+    assert np.abs(with_time.points[:, :3] - expected).max() < 1e-4
+    plain = load_frame(sequence, "000001", rig)  # the rig names no time field: the scan as measured
+    assert plain.measured is None and np.array_equal(plain.points, made.scan.points)

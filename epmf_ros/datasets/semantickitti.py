@@ -6,18 +6,24 @@ Layout, the real SemanticKITTI's, which the simulator writes as well:
     <root>/sequences/<seq>/labels/<id>.label  uint32 per point: raw label id, instance id in the upper 16 bits
     <root>/sequences/<seq>/<camera>/<id>.png  RGB image of each rig camera (image_2 for KITTI), or .jpg
     <root>/sequences/<seq>/calib.txt          optional KITTI calibration, "KEY: v1 v2 ..." per line
+    <root>/sequences/<seq>/time/<id>.bin      optional (the simulator's rolling sweep): float32 seconds per
+                                              point after the scan's stamp, the sweep's start
+    <root>/sequences/<seq>/sweep_poses/<id>.txt  with it: "offset_ns r11 r12 r13 t1 ... t3" per line, the
+                                              LiDAR's pose in the world over the sweep (KITTI's 3x4 rows)
 
 `root` may also be one sequence folder itself (it holds velodyne/). calib.txt, where present, wins over the
 rig's calibration: camera `image_K` takes P<K> as P (3x4), R0_rect (3x3; identity when absent, as in the
 odometry calib.txt) as R, and Tr or Tr_velo_to_cam (3x4, LiDAR to reference camera) as T_cam_lidar, so that
 pixel ~ P . R0_rect . Tr . [x y z 1]^T (paper Eq. 1). Any other camera name `<name>` reads P_<name>,
 R_rect_<name> and Tr_<name> (Tr when absent). Without calib.txt, or without a camera's keys, the rig's
-intrinsics and extrinsic are used.
+intrinsics and extrinsic are used. Where a scan carries time/ and sweep_poses/ and the rig names a
+`lidar.time_field` (any name: the files are the field here), each point is carried to the stamp as a bag's
+are (epmf_ros.core.deskew); without them, or with the key unset, the scan is used as measured.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +31,7 @@ import numpy as np
 from epmf_ros.base.errors import InputError
 from epmf_ros.base.image_files import read_image
 from epmf_ros.base.system import NS_PER_S
+from epmf_ros.core.deskew import PoseSamples, deskewed_points
 from epmf_ros.core.frame import CameraView, Frame
 from epmf_ros.core.geometry import Intrinsics, homogeneous
 from epmf_ros.core.plausibility import check_point_file
@@ -157,7 +164,34 @@ def load_frame(sequence: Sequence, frame_id: str, rig: Rig, cameras: tuple[str, 
         view = camera_view(sequence, rig, camera, frame_id)
         if view is not None:
             views[camera] = view
+    sweep = read_sweep(sequence, frame_id, len(points)) if rig.sweep.field else None
+    if sweep is not None:
+        # the files' own unit and reference, whatever the rig says of its PointCloud2 field
+        clock = replace(rig.sweep, unit="s", reference="start")
+        deskewed = deskewed_points(points, sweep[0], clock, 0, sweep[1], np.eye(4))
+        if deskewed is not None:
+            return Frame(points=deskewed, views=views, measured=points)
     return Frame(points=points, views=views)
+
+
+def read_sweep(sequence: Sequence, frame_id: str, n_points: int) -> tuple[np.ndarray, PoseSamples] | None:
+    """time/<id>.bin and sweep_poses/<id>.txt of a scan (module docstring), or None without them."""
+    times_path = sequence.path / "time" / f"{frame_id}.bin"
+    poses_path = sequence.path / "sweep_poses" / f"{frame_id}.txt"
+    if not (times_path.is_file() and poses_path.is_file()):
+        return None
+    times = np.fromfile(times_path, dtype="<f4")
+    if len(times) != n_points:
+        raise InputError(f"{times_path}: {len(times)} times for the {n_points} points of velodyne/{frame_id}.bin")
+    try:
+        rows = np.loadtxt(poses_path, dtype=np.float64, ndmin=2)
+    except ValueError as error:
+        raise InputError(f"{poses_path}: not numbers ({error})") from None
+    if rows.shape[1] != 13 or len(rows) < 2 or np.any(np.diff(rows[:, 0]) <= 0):
+        raise InputError(f"{poses_path}: expected two or more lines of 13 numbers, offsets increasing")
+    poses = np.repeat(np.eye(4)[None], len(rows), axis=0)
+    poses[:, :3, :] = rows[:, 1:].reshape(-1, 3, 4)
+    return times, PoseSamples(np.round(rows[:, 0]).astype(np.int64), poses)
 
 
 def load_labels(sequence: Sequence, frame_id: str, n_points: int | None = None) -> np.ndarray | None:

@@ -4,6 +4,8 @@
     <out>/sequences/<NN>/labels/<id>.label   uint32 raw label | instance << 16
     <out>/sequences/<NN>/<camera>/<id>.png   RGB (camera image_2 on the default rig)
     <out>/sequences/<NN>/calib.txt           P2, R0_rect, Tr (KITTI's keys; P_<name>... for other names)
+    <out>/sequences/<NN>/time/<id>.bin       a rolling sweep's float32 seconds per point after the stamp
+    <out>/sequences/<NN>/sweep_poses/<id>.txt  and the LiDAR's poses over it (epmf_ros.datasets.semantickitti)
     <out>/sequences/<NN>/times.txt, poses.txt, sim.json (seed, LiDAR model, lighting per frame, placement)
     <out>/rig.yaml                           the rig that was simulated
 """
@@ -57,6 +59,13 @@ def write_frame(sequence: Path, frame: SimFrame) -> None:
     frame.scan.labels.astype("<u4").tofile(sequence / "labels" / f"{name}.label")
     for camera, render in frame.cameras.items():
         write_image(sequence / camera / f"{name}.png", render.image, [cv2.IMWRITE_PNG_COMPRESSION, 3])
+    if frame.scan.time is not None:
+        (sequence / "time").mkdir(exist_ok=True)
+        (sequence / "sweep_poses").mkdir(exist_ok=True)
+        frame.scan.time.astype("<f4").tofile(sequence / "time" / f"{name}.bin")
+        lines = [f"{at - frame.stamp_ns} " + " ".join(f"{v:.12e}" for v in pose[:3].ravel())
+                 for at, pose in frame.poses]
+        (sequence / "sweep_poses" / f"{name}.txt").write_text("\n".join(lines) + "\n")
 
 
 def write_dataset(out: str | Path, sim: Simulator, frames: Iterable[int], rig_path: str | Path | None = None,
@@ -96,7 +105,8 @@ def write_dataset(out: str | Path, sim: Simulator, frames: Iterable[int], rig_pa
     (seq / "poses.txt").write_text("\n".join(poses) + "\n")
     meta = {"seed": sim.seed, "lidar": sim.lidar.name, "beams": sim.lidar.beams,
             "azimuth_steps": sim.lidar.azimuth_steps, "max_range": sim.lidar.max_range,
-            "frames_per_scene": sim.frames_per_scene, "frames": frames, "lighting": lighting}
+            "frames_per_scene": sim.frames_per_scene, "frames": frames, "lighting": lighting,
+            "sweep": "instant" if sim.instant_sweep else "rolling"}
     if sim.placement != Placement():  # rare-class knobs: recorded when set, so default output is unchanged
         meta["placement"] = dataclasses.asdict(sim.placement)
     (seq / "sim.json").write_text(json.dumps(meta, indent=1) + "\n")

@@ -137,8 +137,9 @@ def model_and_bag(rig: Rig, out: Path, frames: int, env: dict[str, str]) -> Path
               flush=True)
         run([tool("epmf"), "export", "--init", "random", "--preset", "small", "--out", str(model)], env)
     if not BAG.exists():
+        # the instantaneous sweep the shipped model and the README's demo figures were made with
         run([tool("epmf"), "sim", "bag", "--rig", shown(RIG), "--frames", str(frames),
-             "--seed", str(DEMO_SEED), "--storage", "mcap", "--out", shown(BAG)], env)
+             "--seed", str(DEMO_SEED), "--storage", "mcap", "--instant-sweep", "--out", shown(BAG)], env)
     return model
 
 
