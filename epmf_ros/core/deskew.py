@@ -12,14 +12,16 @@ T_cam_lidar . T_ego_lidar^-1 . W(t_cam)^-1 . W(t_i) . T_ego_lidar, so one deskew
 and the per-sweep compensation is the special case t_i = t_s (this module then changes nothing).
 
 Between two pose samples the motion is interpolated as core.ego_motion.interpolate does (translation linear,
-rotation by slerp, here as Rodrigues' formula about the samples' relative axis).
+rotation by slerp); over the sweep that motion is then fitted by a cubic in time (FIT_TIMES below), which
+is smooth where the piecewise interpolation has corners at the samples: for a smooth drive it lies between
+the samples' chords and the true path, within the chords' own error (0.1 mm between 100 Hz poses at
+20 m/s and 30 deg/s).
 """
 
 from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
@@ -33,6 +35,15 @@ TIME_REFERENCES = ("start", "middle", "end")  # what the cloud's stamp is: the s
 # A time field may reach this share of a period beyond the sweep's nominal window (a sweep spans a little
 # more than one period on some drivers) before it is called out of range.
 RANGE_TOLERANCE = 0.1
+# Over one sweep the motion, sampled at FIT_TIMES instants, is a polynomial of DEGREE in time per matrix
+# entry: a turn of 0.1 rad (57 deg/s over 100 ms) leaves 0.1^4 / 24 of it, 0.3 mm at 80 m; one matrix
+# product and Horner's rule then carry every point, with no search or gather per point.
+FIT_TIMES = 6
+DEGREE = 3
+# Points per matrix product: below OpenBLAS's threshold for threads (m n k < 262144), so it runs on this
+# thread. On the shared 2-core machine one product of the whole cloud took 6 ms of CPU, its threads spinning
+# for a core, against 0.7 ms in chunks.
+BLAS_CHUNK = 4096
 _warned: set[str] = set()  # one warning per cause and field, per process
 
 
@@ -112,90 +123,43 @@ def deskewed_points(points: np.ndarray, raw_times: np.ndarray | None, clock: Swe
     return out
 
 
-def _axis_angle(R: np.ndarray) -> tuple[np.ndarray, float]:
-    """Unit axis and angle of a rotation (the axis is arbitrary for no rotation)."""
-    angle = float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    norm = np.linalg.norm(w)
-    if norm < 1e-12:  # no rotation (a half turn between two pose samples is no vehicle's)
-        return np.array([0.0, 0.0, 1.0]), 0.0
-    return w / norm, angle
-
-
-class _Segment(NamedTuple):
-    """The motion between two pose samples, as p' = G u + sin(f theta) G K u + (1 - cos(f theta)) G K^2 u
-    + d + f e, with u = T_ego_lidar . p (Rodrigues' formula for the slerp of ego_motion.interpolate)."""
-
-    linear: np.ndarray  # 3 x 9: p -> (G u, G K u, G K^2 u) without u's translation
-    offset: np.ndarray  # 9: their constant parts, d folded into the first three
-    drift: np.ndarray  # 3: e, the lerp of the translations
-    theta: float
-
-
-def _segment(A: np.ndarray, P0: np.ndarray, P1: np.ndarray, L: np.ndarray) -> _Segment:
-    """A . W(f) . L between poses P0 (f = 0) and P1 (f = 1): W(f) = (R0 exp(f theta K), lerp)."""
-    R0 = P0[:3, :3]
-    # arccos gives the angle in [0, pi]: the short way round, which slerp takes too
-    axis, theta = _axis_angle(R0.T @ P1[:3, :3])
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    G = A[:3, :3] @ R0
-    stacked = np.concatenate([G, G @ K, G @ K @ K])  # 9 x 3
-    offset = stacked @ L[:3, 3]
-    offset[:3] += A[:3, :3] @ P0[:3, 3] + A[:3, 3]
-    return _Segment((stacked @ L[:3, :3]).T, offset, A[:3, :3] @ (P1[:3, 3] - P0[:3, 3]), theta)
-
-
 def deskew(xyz: np.ndarray, times_s: np.ndarray, stamp_ns: int, samples: PoseSamples,
            T_ego_lidar: np.ndarray) -> np.ndarray | None:
     """Each point carried from its firing time to the LiDAR frame at the stamp (module docstring).
 
     xyz: N x 3, LiDAR frame at each point's time, metres; times_s: N, seconds relative to `stamp_ns`;
-    samples: poses covering the stamp and every point's time. Returns N x 3 float32 (component-major
-    underneath: the arithmetic runs along the points), or None where the samples do not cover them (no
-    extrapolation)."""
+    samples: poses covering the stamp and every point's time. Returns N x 3 float32 (a transposed view of
+    component-major rows: numpy's loops then run along the points), or None where the samples do not cover
+    them (no extrapolation)."""
     stamps = np.asarray(samples.stamps_ns, dtype=np.int64)
     pose_at_stamp = samples.at(stamp_ns)
-    if pose_at_stamp is None or len(times_s) == 0:
+    if pose_at_stamp is None or len(times_s) == 0 or len(stamps) < 2:
         return None
-    knots = (stamps - stamp_ns) / NS_PER_S  # float64 seconds: exact to the ns for any sweep length
     low, high = float(times_s.min()), float(times_s.max())
-    if low < knots[0] or high > knots[-1]:
+    if stamp_ns + low * NS_PER_S < stamps[0] - 1 or stamp_ns + high * NS_PER_S > stamps[-1] + 1:
         return None
     L = np.asarray(T_ego_lidar, dtype=np.float64)
     A = np.linalg.inv(L) @ np.linalg.inv(pose_at_stamp)
-    if len(knots) < 2:
-        return None
-    # the segments [knots[s], knots[s + 1]] the points fall in: first to last - 1
-    first = min(max(int(np.searchsorted(knots, low, side="right")) - 1, 0), len(knots) - 2)
-    last = max(min(int(np.searchsorted(knots, high, side="left")), len(knots) - 1), first + 1)
-    if last - first == 1:
-        return _apply(xyz, times_s, knots, first, samples.poses, A, L).T
-    segment = np.searchsorted(knots[first + 1:last], times_s, side="right").astype(np.int16)
-    order = np.argsort(segment, kind="stable")  # radix sort of small integers: linear time
-    bounds = np.searchsorted(segment[order], np.arange(last - first + 1))
-    # one gather into segment order, contiguous slices per segment, one scatter back
-    xyz_sorted, times_sorted = np.asarray(xyz)[order], times_s[order]
-    out = np.empty((3, len(xyz)), dtype=np.float32)
-    for s, begin, end in zip(range(first, last), bounds[:-1], bounds[1:], strict=True):
-        if end > begin:
-            out[:, begin:end] = _apply(xyz_sorted[begin:end], times_sorted[begin:end], knots, s, samples.poses,
-                                       A, L)
-    scattered = np.empty_like(out)
-    scattered[:, order] = out
-    return scattered.T
-
-
-def _apply(xyz: np.ndarray, times_s: np.ndarray, knots: np.ndarray, s: int, poses: np.ndarray,
-           A: np.ndarray, L: np.ndarray) -> np.ndarray:
-    """Segment s's motion applied to its points (3 x n float32): one matrix product, then per point the
-    slerp's angle. Rows of points, not columns: numpy's loops then run along the points."""
-    f = ((times_s - knots[s]) / (knots[s + 1] - knots[s])).astype(np.float32)
-    seg = _segment(A, np.asarray(poses[s], np.float64), np.asarray(poses[s + 1], np.float64), L)
-    terms = seg.linear.T.astype(np.float32) @ np.asarray(xyz, dtype=np.float32).T  # 9 x n
-    terms += seg.offset.astype(np.float32)[:, None]
-    phi = f * np.float32(seg.theta)
-    out = terms[:3]
-    out += np.sin(phi) * terms[3:6]
-    out += (np.float32(1) - np.cos(phi)) * terms[6:9]
-    out += f * seg.drift.astype(np.float32)[:, None]
-    return out
+    middle, half = (low + high) / 2, max((high - low) / 2, 1e-9)
+    # The motion L^-1 W(t_s)^-1 W(t) L at FIT_TIMES instants across the points' times (the pose source's
+    # own interpolation between its samples), as a cubic in t per matrix entry (least squares).
+    fit = middle + half * np.cos(np.pi * (np.arange(FIT_TIMES) + 0.5) / FIT_TIMES)  # Chebyshev nodes
+    motion = np.stack([A @ samples.at(min(max(round(stamp_ns + t * NS_PER_S), stamps[0]), stamps[-1])) @ L
+                       for t in fit])
+    vandermonde = np.vander((fit - middle) / half, DEGREE + 1, increasing=True)
+    coefficients = np.linalg.lstsq(vandermonde, motion[:, :3, :].reshape(FIT_TIMES, 12), rcond=None)[0]
+    series = coefficients.reshape(3 * (DEGREE + 1), 4).astype(np.float32)  # p' = sum_k s^k C_k [p; 1]
+    homogeneous = np.empty((4, len(times_s)), dtype=np.float32)  # [x; y; z; 1], a row per coordinate
+    homogeneous[:3] = np.asarray(xyz).T
+    homogeneous[3] = 1.0
+    terms = np.empty((len(series), len(times_s)), dtype=np.float32)  # 3 (DEGREE + 1) x N
+    for begin in range(0, len(times_s), BLAS_CHUNK):
+        end = begin + BLAS_CHUNK
+        np.matmul(series, homogeneous[:, begin:end], out=terms[:, begin:end])
+    s = np.asarray(times_s, dtype=np.float32) * np.float32(1 / half)
+    s -= np.float32(middle / half)
+    out = terms[3 * DEGREE:]
+    for k in range(DEGREE - 1, -1, -1):  # Horner's rule in s
+        out *= s
+        out += terms[3 * k:3 * k + 3]
+    return out.T

@@ -5,7 +5,10 @@ camera sizes: a 34,688-point nuScenes-like sweep for a six-camera rig, a 120,000
 otherwise (core.bench_frames). `--prepare cpu` (what a CPU session does): FusionPipeline.prepare (projection
 (Eq. 1), the contract's keep rule, crop, LiDAR features) and the painting of both tensors, resize included.
 `--prepare engine` (a GPU session, model.prepare): prepare and the preparation graph's feeds; the graph itself
-runs on the accelerator, and its cost on this CPU is timed apart (`graph_p50_ms`).
+runs on the accelerator, and its cost on this CPU is timed apart (`graph_p50_ms`). Apart as well, the
+per-point time (`deskew_p50_ms`, core.deskew): each point of the same sweep carried from its firing time (its
+azimuth over a 100 ms clockwise turn) to the stamp, between 100 Hz poses of a car at 20 m/s turning at
+30 deg/s; one cloud for every camera, so its cost does not grow with the cameras.
 """
 
 from __future__ import annotations
@@ -22,7 +25,9 @@ import numpy as np
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.core.bench_frames import random_frame
+from epmf_ros.core.deskew import PoseSamples, SweepClock, deskewed_points
 from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD
+from epmf_ros.core.frame import Frame
 from epmf_ros.core.fusion import FusionPipeline
 from epmf_ros.core.model_info import InputContract, ModelInfo
 from epmf_ros.core.prepare_graph import OUTPUT_NAMES, preparation_feeds, preparation_model
@@ -88,6 +93,26 @@ def graph_on_this_cpu(pipeline: FusionPipeline, rig: Rig, frames: int) -> list[f
     return seconds
 
 
+def turning_poses(speed: float = 20.0, yaw_rate: float = np.radians(30.0)) -> PoseSamples:
+    """100 Hz vehicle poses over one 100 ms sweep on an arc."""
+    stamps = np.arange(0, 110_000_000, 10_000_000, dtype=np.int64)
+    yaw = yaw_rate * stamps / 1e9
+    poses = np.repeat(np.eye(4)[None], len(stamps), axis=0)
+    poses[:, 0, 0], poses[:, 0, 1], poses[:, 1, 0], poses[:, 1, 1] = np.cos(yaw), -np.sin(yaw), np.sin(yaw), np.cos(yaw)
+    poses[:, 0, 3], poses[:, 1, 3] = speed / yaw_rate * np.sin(yaw), speed / yaw_rate * (1 - np.cos(yaw))
+    return PoseSamples(stamps, poses)
+
+
+def deskew_seconds(frame: Frame) -> tuple[float, float]:
+    """Wall and CPU seconds core.deskew takes to carry the frame's points to its stamp (module docstring)."""
+    points = frame.points
+    azimuth = np.arctan2(points[:, 1], points[:, 0])
+    times = (0.1 * np.mod(np.pi - azimuth, 2 * np.pi) / (2 * np.pi)).astype(np.float32)  # a Velodyne's field
+    start, cpu_start = time.perf_counter(), time.process_time()
+    deskewed_points(points, times, SweepClock("time"), 0, turning_poses(), np.eye(4))
+    return time.perf_counter() - start, time.process_time() - cpu_start
+
+
 def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name: str | None = None,
             fixed_canvas: bool = False, prepare: str = "cpu") -> dict:
     """Seconds of the host's work per frame over `frames` random frames after WARMUP_FRAMES, `prepare` as the
@@ -108,6 +133,7 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
     pipeline = FusionPipeline(rig, ContractOnly(info))
     load_before = os.getloadavg()[0]
     seconds, cpu_seconds, shapes, points = [], [], {name: Counter() for name in rig.camera_names}, 0
+    deskew = []
     for i in range(frames + WARMUP_FRAMES):
         frame = random_frame(rig, seed=i)
         start, cpu_start = time.perf_counter(), time.process_time()
@@ -118,6 +144,7 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
             for view in views:
                 preparation_feeds(view.canvas)
         elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu_start
+        deskew.append(deskew_seconds(frame))
         if i < WARMUP_FRAMES:
             continue
         seconds.append(elapsed)
@@ -136,6 +163,8 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
         "p99_ms": round(float(np.percentile(ms, 99)), 2),
         # CPU time of this process: on a shared machine less disturbed by the others' load than wall time.
         "cpu_p50_ms": round(float(np.median(cpu_seconds)) * 1000, 2),
+        "deskew_p50_ms": round(float(np.median([w for w, _ in deskew[WARMUP_FRAMES:]])) * 1000, 2),
+        "deskew_cpu_p50_ms": round(float(np.median([c for _, c in deskew[WARMUP_FRAMES:]])) * 1000, 2),
         "shapes": {name: dict(counts) for name, counts in shapes.items()},
         "load_average_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
     }
@@ -151,6 +180,8 @@ def main(args: argparse.Namespace) -> int:
           f"on the {'CPU' if args.prepare == 'cpu' else 'engine'}: p50 {result['p50_ms']} ms, p99 {result['p99_ms']} "
           f"ms (CPU time p50 {result['cpu_p50_ms']} ms) over {result['frames']} frames "
           f"(load average {result['load_average_1min'][0]} -> {result['load_average_1min'][1]})")
+    print(f"  per-point time (core.deskew, once a frame for every camera): p50 {result['deskew_p50_ms']} ms "
+          f"(CPU time p50 {result['deskew_cpu_p50_ms']} ms)")
     if "graph_p50_ms" in result:
         print(f"  the preparation graph on this CPU (one thread), were it the engine's device: p50 "
               f"{result['graph_p50_ms']} ms a frame")
