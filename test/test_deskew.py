@@ -43,7 +43,8 @@ def recast_error(sim: Simulator, frame, lidar_at_camera: np.ndarray, world: np.n
 def fired_from(sim: Simulator, frame) -> np.ndarray:
     """Where each return was in the world: its point through the LiDAR's exact pose at its firing time."""
     poses = sim.poses_at(frame.index, frame.scan.time.astype(np.float64))
-    return np.einsum("nij,nj->ni", poses[:, :3, :3], frame.scan.points[:, :3].astype(np.float64)) + poses[:, :3, 3]
+    xyz = frame.scan.points[:, :3].astype(np.float64)
+    return np.einsum("nij,nj->ni", poses[:, :3, :3], xyz) + poses[:, :3, 3]
 
 
 @pytest.mark.parametrize("yaw_rate_deg", [0.0, 30.0])
@@ -100,7 +101,8 @@ def test_the_sweep_is_deterministic_per_seed():
 def straight(stamps_s: np.ndarray, speed: float = 20.0, yaw_rate: float = 0.0) -> PoseSamples:
     poses = np.repeat(np.eye(4)[None], len(stamps_s), axis=0)
     yaw = yaw_rate * stamps_s
-    poses[:, 0, 0], poses[:, 0, 1], poses[:, 1, 0], poses[:, 1, 1] = np.cos(yaw), -np.sin(yaw), np.sin(yaw), np.cos(yaw)
+    c, s = np.cos(yaw), np.sin(yaw)
+    poses[:, 0, 0], poses[:, 0, 1], poses[:, 1, 0], poses[:, 1, 1] = c, -s, s, c
     poses[:, 0, 3] = speed * stamps_s
     return PoseSamples(np.round(stamps_s * 1e9).astype(np.int64), poses)
 
@@ -112,7 +114,8 @@ def test_one_instant_is_the_per_sweep_case_and_moves_nothing():
     out = deskew(xyz, np.zeros(1000), 0, samples, np.eye(4))
     assert np.abs(out - xyz).max() < 1e-5
     # a point fired 50 ms after the stamp, on a car at 20 m/s, is 1 m further along in the stamp's frame
-    moved = deskew(np.zeros((1, 3), np.float32), np.array([0.05]), 0, straight(np.linspace(0, 0.1, 3)), np.eye(4))
+    origin = np.zeros((1, 3), np.float32)
+    moved = deskew(origin, np.array([0.05]), 0, straight(np.linspace(0, 0.1, 3)), np.eye(4))
     assert moved[0] == pytest.approx([1.0, 0.0, 0.0], abs=1e-6)
 
 
@@ -194,8 +197,8 @@ def test_a_rolling_dataset_folder_carries_its_times_and_the_shared_loader_uses_t
     made = sim.frame(1)
     with_time = load_frame(sequence, "000001", replace(rig, sweep=SweepClock("time")))
     np.testing.assert_array_equal(with_time.measured, made.scan.points)
-    expected = deskew(made.scan.points[:, :3], made.scan.time.astype(np.float64), made.stamp_ns, samples_of(made),
-                      np.eye(4))
+    expected = deskew(made.scan.points[:, :3], made.scan.time.astype(np.float64), made.stamp_ns,
+                      samples_of(made), np.eye(4))
     assert np.abs(with_time.points[:, :3] - expected).max() < 1e-4
     plain = load_frame(sequence, "000001", rig)  # the rig names no time field: the scan as measured
     assert plain.measured is None and np.array_equal(plain.points, made.scan.points)

@@ -75,13 +75,15 @@ def rolling_bag(tmp_path):
         rigs[mode] = tmp_path / f"{mode}.yaml"
         rigs[mode].write_text(yaml.safe_dump(document))
     lidar = beam_model("hdl64e", azimuth_steps=512, range_noise=0.0)
-    sim = Simulator(load_rig(base), seed=2, lidar=lidar, frames_per_scene=2, speed=SPEED, camera_delay_ns=DELAY_NS)
+    sim = Simulator(load_rig(base), seed=2, lidar=lidar, frames_per_scene=2, speed=SPEED,
+                    camera_delay_ns=DELAY_NS)
     write_sim_bag(tmp_path / "bag", sim, range(2), progress=False)
     return sim, rigs
 
 
 def expected_pixels(sim: Simulator, index: int) -> tuple[np.ndarray, np.ndarray]:
-    """Row and column of each point of frame `index` carried from its own time to the camera's (-1 outside)."""
+    """Row and column of each point of frame `index` carried from its own time to the camera's (-1
+    outside)."""
     frame = sim.frame(index)
     stamps, poses = zip(*frame.poses, strict=True)
     samples = PoseSamples(np.array(stamps, dtype=np.int64), np.stack(poses))
@@ -90,7 +92,8 @@ def expected_pixels(sim: Simulator, index: int) -> tuple[np.ndarray, np.ndarray]
     camera = sim.rig.cameras[0]
     T = compensated(camera.T_cam_lidar, np.eye(4), frame.pose, frame.camera_pose)
     p = project_points(at_stamp, T, camera.intrinsics)
-    inside = p.in_front & (p.u >= 0) & (p.u < camera.intrinsics.width) & (p.v >= 0) & (p.v < camera.intrinsics.height)
+    width, height = camera.intrinsics.width, camera.intrinsics.height
+    inside = p.in_front & (p.u >= 0) & (p.u < width) & (p.v >= 0) & (p.v < height)
     return np.where(inside, np.floor(p.v), -1), np.where(inside, np.floor(p.u), -1)
 
 
@@ -104,8 +107,8 @@ def test_eval_and_segment_on_a_rolling_sweep_bag_carry_each_point_to_the_cameras
         assert rc == 0, capsys.readouterr().err
         saved[mode] = [np.load(p) for p in sorted((tmp_path / f"seg_{mode}" / "bag").glob("*.npz"))]
         rc = main(["eval", "--bag", str(tmp_path / "bag"), "--rig", str(rig), "--model", str(model),
-                   "--report", str(tmp_path / f"eval_{mode}"), "--save-predictions", str(tmp_path / f"pred_{mode}"),
-                   "--no-progress"])
+                   "--report", str(tmp_path / f"eval_{mode}"),
+                   "--save-predictions", str(tmp_path / f"pred_{mode}"), "--no-progress"])
         assert rc == 0, capsys.readouterr().err
     assert len(saved["point"]) == len(saved["sweep"]) == 2
     for k, (point, sweep) in enumerate(zip(saved["point"], saved["sweep"], strict=True)):
@@ -113,7 +116,8 @@ def test_eval_and_segment_on_a_rolling_sweep_bag_carry_each_point_to_the_cameras
         labelled = point["row"] >= 0
         assert labelled.sum() > 1000
         # the pixel of each labelled point is where its own time puts it (a pixel edge may go either way)
-        assert np.mean((point["row"][labelled] == rows[labelled]) & (point["col"][labelled] == cols[labelled])) > 0.99
+        same = (point["row"] == rows) & (point["col"] == cols)
+        assert np.mean(same[labelled]) > 0.99
         # the per-sweep reading puts most of them elsewhere: 0.45 m of travel, more at the sweep's ends
         both = labelled & (sweep["row"] >= 0)
         assert np.mean(point["col"][both] != sweep["col"][both]) > 0.5
@@ -140,7 +144,8 @@ def test_a_rolling_bag_names_its_time_field_and_the_instant_one_has_none(tmp_pat
             fields = {c.topic: None for c in reader.connections}
             for connection, _, raw in reader.messages():
                 if connection.topic == rig.lidar_topic:
-                    fields[connection.topic] = [f.name for f in reader.deserialize(raw, connection.msgtype).fields]
+                    msg = reader.deserialize(raw, connection.msgtype)
+                    fields[connection.topic] = [f.name for f in msg.fields]
         finally:
             reader.close()
         assert ("time" in fields[rig.lidar_topic]) is not instant

@@ -34,8 +34,9 @@ def on_their_objects(frame, T: np.ndarray, rig) -> float:
 @pytest.mark.parametrize("speed", [10.0, 20.0])
 def test_compensation_puts_points_back_on_their_objects(speed):
     rig = small_rig(0.5)
-    moving = Simulator(rig, seed=5, lidar=SMALL_LIDAR, frames_per_scene=4, speed=speed, camera_delay_ns=DELAY_NS,
-                       instant_sweep=True)  # one instant per sweep: the delay is the only time between them
+    # one instant per sweep: the delay is the only time between the LiDAR and the camera
+    moving = Simulator(rig, seed=5, lidar=SMALL_LIDAR, frames_per_scene=4, speed=speed,
+                       camera_delay_ns=DELAY_NS, instant_sweep=True)
     frame = moving.frame(2)
     assert frame.camera_stamp_ns == frame.stamp_ns + DELAY_NS
     assert frame.camera_pose[0, 3] - frame.pose[0, 3] == pytest.approx(speed * 0.04)

@@ -96,8 +96,9 @@ def point_times(raw: np.ndarray | None, clock: SweepClock) -> np.ndarray | None:
                   f"lidar.sweep_period {clock.period:g})")
     else:
         return times
-    warn_once(f"bad:{clock.field}", f"lidar.time_field {clock.field!r} {reason}; it is ignored and the points "
-              "are compensated per sweep")
+    warn_once(f"bad:{clock.field}",
+              f"lidar.time_field {clock.field!r} {reason}; it is ignored and the points are compensated "
+              "per sweep")
     return None
 
 
@@ -116,7 +117,8 @@ def deskewed_points(points: np.ndarray, raw_times: np.ndarray | None, clock: Swe
         xyz = deskew(points[:, :3], times, stamp_ns, samples, T_ego_lidar)
     if xyz is None:
         warn_once("poses", f"lidar.time_field {clock.field!r}: the vehicle poses do not cover a sweep "
-                  "(ego_motion.topic, at least as often as the LiDAR spins); such clouds are compensated per sweep")
+                  "(ego_motion.topic, at least as often as the LiDAR spins); such clouds are compensated "
+                  "per sweep")
         return None
     out = np.array(points, dtype=np.float32)
     out[:, :3] = xyz

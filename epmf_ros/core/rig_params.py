@@ -82,15 +82,17 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("lidar.feature_frame", Kind.STRING, "lidar",
               "frame of the x, y, z feature channels: lidar, or camera (view-invariant, for multi-camera rigs)"),
     ParamSpec("lidar.time_field", Kind.STRING, "",
-              "the cloud's per-point time field (Velodyne time, Ouster t, Hesai timestamp; any numeric type); "
-              "each point is then carried from its own time to each camera's. Empty: one time per sweep"),
+              "the cloud's per-point time field (Velodyne time, Ouster t, Hesai timestamp; any numeric "
+              "type); each point is then carried from its own time to each camera's. Empty: one time per "
+              "sweep"),
     ParamSpec("lidar.time_unit", Kind.STRING, "s", "unit of lidar.time_field: s, ms, us or ns",
               choices=("s", "ms", "us", "ns")),
     ParamSpec("lidar.time_reference", Kind.STRING, "start",
               "what the cloud's stamp is: the sweep's start (Velodyne), middle or end; the time field counts "
               "from it", choices=("start", "middle", "end")),
     ParamSpec("lidar.sweep_period", Kind.DOUBLE, 0.1,
-              "seconds one sweep takes: the span the time field must lie in, and the poses the sync waits for",
+              "seconds one sweep takes: the span the time field must lie in, and the poses the sync waits "
+              "for",
               minimum=0.001, maximum=1.0),
     ParamSpec("projection.min_depth", Kind.DOUBLE, 0.1, "points nearer than this camera depth (m) are not projected",
               minimum=0.0),

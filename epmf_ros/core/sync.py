@@ -281,7 +281,8 @@ class ApproximateSync:
                             for name, match in matches.items() if match is not None}
             start, end = self._sweep_ns
             sweep = self._poses.samples(stamp_ns + start, stamp_ns + end) if start != end else None
-            result = MatchedSet(stamp_ns, cloud, matches, infos, self._poses.at(stamp_ns), camera_poses, sweep)
+            result = MatchedSet(stamp_ns, cloud, matches, infos, self._poses.at(stamp_ns), camera_poses,
+                                sweep)
             self._poses.prune(stamp_ns - max(self._pose_lead_ns, -start))
         self.stats.emitted += 1
         if result.degraded:

@@ -182,7 +182,8 @@ def read_sweep(sequence: Sequence, frame_id: str, n_points: int) -> tuple[np.nda
         return None
     times = np.fromfile(times_path, dtype="<f4")
     if len(times) != n_points:
-        raise InputError(f"{times_path}: {len(times)} times for the {n_points} points of velodyne/{frame_id}.bin")
+        raise InputError(f"{times_path}: {len(times)} times for the {n_points} points of "
+                         f"velodyne/{frame_id}.bin")
     try:
         rows = np.loadtxt(poses_path, dtype=np.float64, ndmin=2)
     except ValueError as error:

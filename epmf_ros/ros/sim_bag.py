@@ -10,10 +10,10 @@ With a simulator camera delay (`epmf sim bag --camera-delay-ms`), the images car
 (nav_msgs/Odometry, child frame the LiDAR's: a rig with `ego_motion.topic` and T_ego_lidar = I compensates).
 The rig's TF tree (LiDAR -> each camera, the camera's frame its CameraInfo's frame_id) goes on /tf_static once,
 before the first sweep.
-A rolling sweep (the default; `--instant-sweep` is the old one) adds a per-point `time` field (float32, seconds
-after the stamp, which is the sweep's start: the Velodyne convention; rig keys `lidar.time_field: time`,
-`lidar.time_reference: start`), and the poses then go out at 100 Hz over each sweep as well, with the
-images at their exact exposure stamps (sweep + delay).
+A rolling sweep (the default; `--instant-sweep` is the old one) adds a per-point `time` field (float32,
+seconds after the stamp, which is the sweep's start: the Velodyne convention; rig keys
+`lidar.time_field: time`, `lidar.time_reference: start`), and the poses then go out at 100 Hz over each
+sweep as well, with the images at their exact exposure stamps (sweep + delay).
 """
 
 from __future__ import annotations

@@ -60,8 +60,9 @@ def register(subparsers) -> None:
                             help="one placement setting after --rare, e.g. riders=4 (repeatable): "
                                  + ", ".join(PLACEMENT_NAMES))
         parser.add_argument("--instant-sweep", action="store_true",
-                            help="cast the whole sweep from the pose at its stamp (default: a rolling sweep, each "
-                                 "column from the pose at its own firing time, with a per-point time field)")
+                            help="cast the whole sweep from the pose at its stamp (default: a rolling "
+                                 "sweep, each column from the pose at its own firing time, with a per-point "
+                                 "time field)")
         if name == "preview":
             parser.add_argument("--frame", type=int, default=0, help="frame index")
             parser.add_argument("--out", type=Path, required=True, help="PNG file")
@@ -81,15 +82,21 @@ def register(subparsers) -> None:
         if name == "dataset":
             parser.add_argument("--sequence", default="00", help="sequence folder name (default 00)")
         if name == "bag":
-            parser.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="bag storage")
-            parser.add_argument("--speed", type=float, default=8.0, help="ego speed along the lane, m/s (default 8)")
-            parser.add_argument("--yaw-rate", type=float, default=0.0, metavar="DEG_PER_S",
-                                help="turn at this rate (degrees/s, left positive) on an arc whose chord is the "
-                                     "lane (default 0: straight)")
-            parser.add_argument("--camera-delay-ms", type=float, default=0.0,
-                                help="cameras expose this long after the sweep's stamp, from the moved ego; the bag "
-                                     "then carries ego poses on /ego_pose (default 0: the classic bag)")
+            add_drive_arguments(parser)
         parser.set_defaults(run=run)
+
+
+def add_drive_arguments(parser: argparse.ArgumentParser) -> None:
+    """`epmf sim bag`'s own options: the storage and how the ego drives and its cameras expose."""
+    parser.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="bag storage")
+    parser.add_argument("--speed", type=float, default=8.0, help="ego speed along the lane, m/s (default 8)")
+    parser.add_argument("--yaw-rate", type=float, default=0.0, metavar="DEG_PER_S",
+                        help="turn at this rate (degrees/s, left positive) on an arc whose chord is "
+                             "the lane (default 0: straight)")
+    parser.add_argument("--camera-delay-ms", type=float, default=0.0,
+                        help="cameras expose this long after the sweep's stamp (its start), from the moved "
+                             "ego; the bag carries ego poses on /ego_pose with a delay or a rolling sweep "
+                             "(default 0)")
 
 
 def beam_defaults(field: str) -> str:
@@ -139,8 +146,8 @@ def make_simulator(args: argparse.Namespace):
         raise InputError(f"--yaw-rate must be within [-90, 90] degrees/s, got {yaw_rate}")
     placement = placement_from_args(args.rare, args.place)
     sim = Simulator(rig, seed=args.seed, lidar=model, frames_per_scene=args.frames_per_scene, speed=speed,
-                    camera_delay_ns=round(delay_ms * 1e6), placement=placement, yaw_rate=math.radians(yaw_rate),
-                    instant_sweep=args.instant_sweep)
+                    camera_delay_ns=round(delay_ms * 1e6), placement=placement,
+                    yaw_rate=math.radians(yaw_rate), instant_sweep=args.instant_sweep)
     return sim, rig_path
 
 

@@ -103,7 +103,8 @@ def _rays(local: np.ndarray, model: BeamModel, pose: np.ndarray, column_poses: n
     grid = local.reshape(beams, steps, 3)  # ring-major: column = ray % steps
     R = column_poses[:, :3, :3].astype(np.float32)
     world_dirs = np.einsum("bsj,sij->bsi", grid, R).reshape(-1, 3)
-    origins = np.broadcast_to(column_poses[None, :, :3, 3].astype(np.float32), (beams, steps, 3)).reshape(-1, 3)
+    origins = np.broadcast_to(column_poses[None, :, :3, 3].astype(np.float32), (beams, steps, 3))
+    origins = origins.reshape(-1, 3)
     return origins, world_dirs
 
 

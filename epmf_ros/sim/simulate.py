@@ -1,10 +1,10 @@
 """The simulator: a rig, a beam model and a seed give a deterministic sequence of frames.
 
 Frames come in scenes of `frames_per_scene`: within a scene the ego drives along its lane at `speed`, or on an
-arc at `yaw_rate` (rad/s) whose chord is the lane (it starts heading right of the lane and ends left of it, so
-a scene stays on its street); each scene is a new street. The sweep rolls (sim.lidar): each column is cast from
-the ego's pose at its own firing time, and its time is kept; `instant_sweep` casts the whole sweep from the
-pose at the stamp, as before. With `camera_delay_ns` the cameras expose that long after the sweep's stamp
+arc at `yaw_rate` (rad/s) whose chord is the lane (it starts heading right of the lane and ends left of it,
+so a scene stays on its street); each scene is a new street. The sweep rolls (sim.lidar): each column is cast
+from the ego's pose at its own firing time, and its time is kept; `instant_sweep` casts the whole sweep from
+the pose at the stamp, as before. With `camera_delay_ns` the cameras expose that long after the sweep's stamp
 (its start), from where the ego has moved to by then. Other traffic stays where it is at the stamp, for the
 sweep and the cameras alike, so only the ego's motion differs.
 Scene `k` draws from the seed and `k` only, frame `i`'s sensor noise from the seed and `i` only, so any
@@ -204,8 +204,8 @@ class Simulator:
         cpu = float(np.median(self.frame_cpu_seconds))
         return (f"simulation {np.median(t):.3f} s/frame median (min {t.min():.3f}, max {t.max():.3f}, "
                 f"CPU {cpu:.3f} s; "
-                f"{self.lidar.beams} x {self.lidar.azimuth_steps} {'instant' if self.instant_sweep else 'rolling'} "
-                "scan, "
+                f"{self.lidar.beams} x {self.lidar.azimuth_steps} "
+                f"{'instant' if self.instant_sweep else 'rolling'} scan, "
                 + ", ".join(f"{m.width} x {m.height}" for m in self._cameras) + " image)")
 
 
@@ -217,8 +217,8 @@ def _start_worker(rig: Rig, seed: int, lidar: BeamModel, frames_per_scene: int, 
     global _WORKER
     # Ctrl-C reaches the whole process group: the parent decides when to stop, a worker must not die mid-frame
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _WORKER = Simulator(rig, seed, lidar, frames_per_scene, speed, start_ns, camera_delay_ns, placement, yaw_rate,
-                        instant_sweep)
+    _WORKER = Simulator(rig, seed, lidar, frames_per_scene, speed, start_ns, camera_delay_ns, placement,
+                        yaw_rate, instant_sweep)
 
 
 def _worker_frame(index: int) -> SimFrame:

@@ -98,7 +98,8 @@ def turning_poses(speed: float = 20.0, yaw_rate: float = np.radians(30.0)) -> Po
     stamps = np.arange(0, 110_000_000, 10_000_000, dtype=np.int64)
     yaw = yaw_rate * stamps / 1e9
     poses = np.repeat(np.eye(4)[None], len(stamps), axis=0)
-    poses[:, 0, 0], poses[:, 0, 1], poses[:, 1, 0], poses[:, 1, 1] = np.cos(yaw), -np.sin(yaw), np.sin(yaw), np.cos(yaw)
+    c, s = np.cos(yaw), np.sin(yaw)
+    poses[:, 0, 0], poses[:, 0, 1], poses[:, 1, 0], poses[:, 1, 1] = c, -s, s, c
     poses[:, 0, 3], poses[:, 1, 3] = speed / yaw_rate * np.sin(yaw), speed / yaw_rate * (1 - np.cos(yaw))
     return PoseSamples(stamps, poses)
 
