@@ -48,6 +48,7 @@ def test_bench_preprocess_prints_json():
     assert figures["p50_ms"] > 0 and figures["p99_ms"] >= figures["p50_ms"]
     assert figures["shapes"] == {"image_2": {"384 x 1248": 3}}  # the PMF contract's padded whole image
     assert len(figures["load_average_1min"]) == 2
+    assert figures["deskew_p50_ms"] > 0 and figures["deskew_cpu_p50_ms"] > 0  # per-point time, apart
 
 
 def test_bench_preprocess_on_a_six_camera_rig_uses_a_nuscenes_like_sweep():

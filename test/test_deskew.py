@@ -149,6 +149,10 @@ def test_the_reference_sets_the_window():
     assert SweepClock("t", reference="middle", period=0.05).window == (-0.025, 0.025)
     end = point_times(np.linspace(-0.1, 0.0, 5), SweepClock("t", reference="end"))
     assert end is not None
+    stamp_ns = 1_700_000_000_123_456_789
+    absolute = np.linspace(0.0, 0.099, 5) + stamp_ns / 1e9 - 0.05  # Hesai: seconds on the stamp's clock
+    times = point_times(absolute, SweepClock("timestamp", reference="absolute"), stamp_ns)
+    assert times == pytest.approx(np.linspace(-0.05, 0.049, 5), abs=1e-6)
 
 
 @pytest.fixture

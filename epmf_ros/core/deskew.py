@@ -31,7 +31,9 @@ from epmf_ros.core.ego_motion import MAX_GAP_NS, PoseSamples
 __all__ = ["PoseSamples", "SweepClock", "deskew", "deskewed_points", "point_times"]
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}  # lidar.time_unit -> seconds
-TIME_REFERENCES = ("start", "middle", "end")  # what the cloud's stamp is: the sweep's start, middle or end
+# What the field counts from: the stamp, which is the sweep's start, middle or end; or `absolute`, the same
+# clock as the stamp (Hesai's float64 seconds), the stamp then somewhere within the sweep.
+TIME_REFERENCES = ("start", "middle", "end", "absolute")
 # A time field may reach this share of a period beyond the sweep's nominal window (a sweep spans a little
 # more than one period on some drivers) before it is called out of range.
 RANGE_TOLERANCE = 0.1
@@ -59,7 +61,10 @@ class SweepClock:
 
     @property
     def window(self) -> tuple[float, float]:
-        """The sweep's span (s) relative to the stamp: (0, period) for `start`, (-period, 0) for `end`."""
+        """The sweep's span (s) relative to the stamp: (0, period) for `start`, (-period, 0) for `end`, and
+        for `absolute` either side."""
+        if self.reference == "absolute":
+            return -self.period, self.period
         start = {"start": 0.0, "middle": -0.5, "end": -1.0}[self.reference] * self.period
         return start, start + self.period
 
@@ -71,7 +76,7 @@ def warn_once(cause: str, message: str) -> None:
         logging.getLogger(__name__).warning(message)
 
 
-def point_times(raw: np.ndarray | None, clock: SweepClock) -> np.ndarray | None:
+def point_times(raw: np.ndarray | None, clock: SweepClock, stamp_ns: int = 0) -> np.ndarray | None:
     """The points' times (float64 s, relative to the stamp) from the raw field in `clock.unit`; None, with
     one warning, where the field is absent, all zeros, not finite or outside the sweep's window."""
     if not clock.field:
@@ -81,6 +86,8 @@ def point_times(raw: np.ndarray | None, clock: SweepClock) -> np.ndarray | None:
                   "points are compensated per sweep")
         return None
     times = np.asarray(raw).astype(np.float64, copy=False).reshape(-1) * TIME_UNITS[clock.unit]
+    if clock.reference == "absolute":
+        times = times - stamp_ns / NS_PER_S  # float64 seconds of the epoch: 0.2 us apart, enough here
     if len(times) == 0:
         return None
     low, high = float(times.min()), float(times.max())
@@ -108,7 +115,7 @@ def deskewed_points(points: np.ndarray, raw_times: np.ndarray | None, clock: Swe
     frame at the stamp: the one step node, eval and segment share. None (the cloud is used as measured,
     compensated per sweep) where the rig names no time field, the field is unusable (one warning), or the
     poses do not cover the sweep (one warning)."""
-    times = point_times(raw_times, clock)
+    times = point_times(raw_times, clock, stamp_ns)
     if times is None:
         return None
     if samples is None or len(samples.stamps_ns) < 2 or np.diff(samples.stamps_ns).max() > MAX_GAP_NS:
