@@ -88,8 +88,8 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("lidar.time_unit", Kind.STRING, "s", "unit of lidar.time_field: s, ms, us or ns",
               choices=("s", "ms", "us", "ns")),
     ParamSpec("lidar.time_reference", Kind.STRING, "start",
-              "what the cloud's stamp is: the sweep's start (Velodyne), middle or end, the time field counting "
-              "from it; or absolute: the field is on the stamp's clock (Hesai)",
+              "what the cloud's stamp is: the sweep's start (Velodyne), middle or end, the time field "
+              "counting from it; or absolute: the field is on the stamp's clock (Hesai)",
               choices=("start", "middle", "end", "absolute")),
     ParamSpec("lidar.sweep_period", Kind.DOUBLE, 0.1,
               "seconds one sweep takes: the span the time field must lie in, and the poses the sync waits "
