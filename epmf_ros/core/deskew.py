@@ -85,7 +85,9 @@ def point_times(raw: np.ndarray | None, clock: SweepClock, stamp_ns: int = 0) ->
         warn_once(f"absent:{clock.field}", f"lidar.time_field {clock.field!r}: the cloud has no such field; "
                   "points are compensated per sweep")
         return None
-    times = np.asarray(raw).astype(np.float64, copy=False).reshape(-1) * TIME_UNITS[clock.unit]
+    times = np.asarray(raw).reshape(-1)
+    if not (times.dtype == np.float32 and clock.unit == "s" and clock.reference != "absolute"):
+        times = times.astype(np.float64) * TIME_UNITS[clock.unit]  # float32 seconds (Velodyne) as they are
     if clock.reference == "absolute":
         times = times - stamp_ns / NS_PER_S  # float64 seconds of the epoch: 0.2 us apart, enough here
     if len(times) == 0:
@@ -132,6 +134,31 @@ def deskewed_points(points: np.ndarray, raw_times: np.ndarray | None, clock: Swe
     return out
 
 
+def _motion_series(low: float, high: float, stamp_ns: int, samples: PoseSamples, pose_at_stamp: np.ndarray,
+                   T_ego_lidar: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """The motion L^-1 W(t_s)^-1 W(t) L over [low, high] (s after the stamp) as a cubic per matrix entry in
+    s = (t - middle) / half: 3 (DEGREE + 1) x 4 float32 rows C_k, p' = sum_k s^k C_k [p; 1]. Fitted (least
+    squares) to the pose samples themselves where FIT_TIMES or more lie within one sample of the span, else
+    to FIT_TIMES instants of the pose source's own interpolation between them."""
+    L = np.asarray(T_ego_lidar, dtype=np.float64)
+    A = np.linalg.inv(L) @ np.linalg.inv(pose_at_stamp)
+    offsets = (np.asarray(samples.stamps_ns, dtype=np.int64) - stamp_ns) / NS_PER_S
+    first = max(int(np.searchsorted(offsets, low, side="right")) - 1, 0)
+    last = min(int(np.searchsorted(offsets, high, side="left")) + 1, len(offsets))
+    if last - first >= FIT_TIMES:  # poses at 50 Hz or more: no interpolation needed
+        fit, poses = offsets[first:last], np.asarray(samples.poses[first:last], dtype=np.float64)
+    else:
+        middle, half = (low + high) / 2, (high - low) / 2
+        fit = middle + half * np.cos(np.pi * (np.arange(FIT_TIMES) + 0.5) / FIT_TIMES)  # Chebyshev nodes
+        ends = samples.stamps_ns[0], samples.stamps_ns[-1]
+        poses = np.stack([samples.at(min(max(round(stamp_ns + t * NS_PER_S), ends[0]), ends[1])) for t in fit])
+    motion = A @ poses @ L
+    middle, half = (fit[0] + fit[-1]) / 2, max(abs(fit[-1] - fit[0]) / 2, 1e-9)
+    vandermonde = np.vander((fit - middle) / half, DEGREE + 1, increasing=True)
+    coefficients = np.linalg.lstsq(vandermonde, motion[:, :3, :].reshape(len(fit), 12), rcond=None)[0]
+    return coefficients.reshape(3 * (DEGREE + 1), 4).astype(np.float32), middle, half
+
+
 def deskew(xyz: np.ndarray, times_s: np.ndarray, stamp_ns: int, samples: PoseSamples,
            T_ego_lidar: np.ndarray) -> np.ndarray | None:
     """Each point carried from its firing time to the LiDAR frame at the stamp (module docstring).
@@ -147,17 +174,7 @@ def deskew(xyz: np.ndarray, times_s: np.ndarray, stamp_ns: int, samples: PoseSam
     low, high = float(times_s.min()), float(times_s.max())
     if stamp_ns + low * NS_PER_S < stamps[0] - 1 or stamp_ns + high * NS_PER_S > stamps[-1] + 1:
         return None
-    L = np.asarray(T_ego_lidar, dtype=np.float64)
-    A = np.linalg.inv(L) @ np.linalg.inv(pose_at_stamp)
-    middle, half = (low + high) / 2, max((high - low) / 2, 1e-9)
-    # The motion L^-1 W(t_s)^-1 W(t) L at FIT_TIMES instants across the points' times (the pose source's
-    # own interpolation between its samples), as a cubic in t per matrix entry (least squares).
-    fit = middle + half * np.cos(np.pi * (np.arange(FIT_TIMES) + 0.5) / FIT_TIMES)  # Chebyshev nodes
-    motion = np.stack([A @ samples.at(min(max(round(stamp_ns + t * NS_PER_S), stamps[0]), stamps[-1])) @ L
-                       for t in fit])
-    vandermonde = np.vander((fit - middle) / half, DEGREE + 1, increasing=True)
-    coefficients = np.linalg.lstsq(vandermonde, motion[:, :3, :].reshape(FIT_TIMES, 12), rcond=None)[0]
-    series = coefficients.reshape(3 * (DEGREE + 1), 4).astype(np.float32)  # p' = sum_k s^k C_k [p; 1]
+    series, middle, half = _motion_series(low, high, stamp_ns, samples, pose_at_stamp, T_ego_lidar)
     homogeneous = np.empty((4, len(times_s)), dtype=np.float32)  # [x; y; z; 1], a row per coordinate
     homogeneous[:3] = np.asarray(xyz).T
     homogeneous[3] = 1.0

@@ -109,8 +109,9 @@ def deskew_seconds(frame: Frame) -> tuple[float, float]:
     points = frame.points
     azimuth = np.arctan2(points[:, 1], points[:, 0])
     times = (0.1 * np.mod(np.pi - azimuth, 2 * np.pi) / (2 * np.pi)).astype(np.float32)  # a Velodyne's field
+    poses, clock = turning_poses(), SweepClock("time")
     start, cpu_start = time.perf_counter(), time.process_time()
-    deskewed_points(points, times, SweepClock("time"), 0, turning_poses(), np.eye(4))
+    deskewed_points(points, times, clock, 0, poses, np.eye(4))
     return time.perf_counter() - start, time.process_time() - cpu_start
 
 
