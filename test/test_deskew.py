@@ -66,7 +66,7 @@ def test_a_point_deskewed_to_the_cameras_time_lands_where_the_cameras_ray_sees_i
     exact = recast_error(sim, frame, per_point[ahead], world)
     # A few per cent are hidden from the moved viewpoint (occlusion); every other lands within 1 mm.
     assert np.mean(exact < 1e-3) > 0.95, np.quantile(exact, [0.5, 0.9, 0.95])
-    assert np.median(exact) < 3e-4  # the 100 Hz poses' chords: 0.1 mm off the arc at 20 m/s and 30 deg/s
+    assert np.median(exact) < 1e-4  # measured 0.7 um; float32 rays and points
     # The per-sweep compensation (every point as if fired at the stamp) misses by up to 2 m.
     assert np.mean(recast_error(sim, frame, per_sweep[ahead], world) < 1e-3) < 0.05
 

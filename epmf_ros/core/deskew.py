@@ -11,11 +11,12 @@ composition of the two is the exact per-point transform to each camera's time,
 T_cam_lidar . T_ego_lidar^-1 . W(t_cam)^-1 . W(t_i) . T_ego_lidar, so one deskewed cloud serves every camera,
 and the per-sweep compensation is the special case t_i = t_s (this module then changes nothing).
 
-Between two pose samples the motion is interpolated as core.ego_motion.interpolate does (translation linear,
-rotation by slerp); over the sweep that motion is then fitted by a cubic in time (FIT_TIMES below), which
-is smooth where the piecewise interpolation has corners at the samples: for a smooth drive it lies between
-the samples' chords and the true path, within the chords' own error (0.1 mm between 100 Hz poses at
-20 m/s and 30 deg/s).
+Over the sweep the vehicle's motion is a cubic in time per matrix entry, fitted (least squares) to the pose
+samples themselves where six or more cover the sweep (odometry at 50 Hz or more), else to six instants of
+the pose source's own interpolation between them (core.ego_motion.interpolate: translation linear, rotation
+by slerp). A cubic follows a vehicle's motion over 100 ms (a turn of 0.1 rad leaves 0.1^4 / 24 of it, 0.3 mm
+at 80 m) and is smooth where the piecewise interpolation has corners at the samples; one matrix product and
+Horner's rule then carry every point, with no search or gather per point.
 """
 
 from __future__ import annotations
@@ -37,9 +38,7 @@ TIME_REFERENCES = ("start", "middle", "end", "absolute")
 # A time field may reach this share of a period beyond the sweep's nominal window (a sweep spans a little
 # more than one period on some drivers) before it is called out of range.
 RANGE_TOLERANCE = 0.1
-# Over one sweep the motion, sampled at FIT_TIMES instants, is a polynomial of DEGREE in time per matrix
-# entry: a turn of 0.1 rad (57 deg/s over 100 ms) leaves 0.1^4 / 24 of it, 0.3 mm at 80 m; one matrix
-# product and Horner's rule then carry every point, with no search or gather per point.
+# The sweep's motion: a polynomial of DEGREE in time per matrix entry, fitted to at least FIT_TIMES poses.
 FIT_TIMES = 6
 DEGREE = 3
 # Points per matrix product: below OpenBLAS's threshold for threads (m n k < 262144), so it runs on this
@@ -123,14 +122,14 @@ def deskewed_points(points: np.ndarray, raw_times: np.ndarray | None, clock: Swe
     if samples is None or len(samples.stamps_ns) < 2 or np.diff(samples.stamps_ns).max() > MAX_GAP_NS:
         xyz = None
     else:
-        xyz = deskew(points[:, :3], times, stamp_ns, samples, T_ego_lidar)
+        out = np.empty((len(points), 4), dtype=np.float32)
+        xyz = deskew(points[:, :3], times, stamp_ns, samples, T_ego_lidar, out[:, :3])
     if xyz is None:
         warn_once("poses", f"lidar.time_field {clock.field!r}: the vehicle poses do not cover a sweep "
                   "(ego_motion.topic, at least as often as the LiDAR spins); such clouds are compensated "
                   "per sweep")
         return None
-    out = np.array(points, dtype=np.float32)
-    out[:, :3] = xyz
+    out[:, 3] = points[:, 3]
     return out
 
 
@@ -160,13 +159,13 @@ def _motion_series(low: float, high: float, stamp_ns: int, samples: PoseSamples,
 
 
 def deskew(xyz: np.ndarray, times_s: np.ndarray, stamp_ns: int, samples: PoseSamples,
-           T_ego_lidar: np.ndarray) -> np.ndarray | None:
+           T_ego_lidar: np.ndarray, out: np.ndarray | None = None) -> np.ndarray | None:
     """Each point carried from its firing time to the LiDAR frame at the stamp (module docstring).
 
     xyz: N x 3, LiDAR frame at each point's time, metres; times_s: N, seconds relative to `stamp_ns`;
-    samples: poses covering the stamp and every point's time. Returns N x 3 float32 (a transposed view of
-    component-major rows: numpy's loops then run along the points), or None where the samples do not cover
-    them (no extrapolation)."""
+    samples: poses covering the stamp and every point's time. Returns N x 3 float32 (written into `out`
+    where given, e.g. the x, y, z columns of a cloud), or None where the samples do not cover them (no
+    extrapolation)."""
     stamps = np.asarray(samples.stamps_ns, dtype=np.int64)
     pose_at_stamp = samples.at(stamp_ns)
     if pose_at_stamp is None or len(times_s) == 0 or len(stamps) < 2:
@@ -175,17 +174,28 @@ def deskew(xyz: np.ndarray, times_s: np.ndarray, stamp_ns: int, samples: PoseSam
     if stamp_ns + low * NS_PER_S < stamps[0] - 1 or stamp_ns + high * NS_PER_S > stamps[-1] + 1:
         return None
     series, middle, half = _motion_series(low, high, stamp_ns, samples, pose_at_stamp, T_ego_lidar)
-    homogeneous = np.empty((4, len(times_s)), dtype=np.float32)  # [x; y; z; 1], a row per coordinate
-    homogeneous[:3] = np.asarray(xyz).T
-    homogeneous[3] = 1.0
-    terms = np.empty((len(series), len(times_s)), dtype=np.float32)  # 3 (DEGREE + 1) x N
-    for begin in range(0, len(times_s), BLAS_CHUNK):
-        end = begin + BLAS_CHUNK
-        np.matmul(series, homogeneous[:, begin:end], out=terms[:, begin:end])
-    s = np.asarray(times_s, dtype=np.float32) * np.float32(1 / half)
-    s -= np.float32(middle / half)
-    out = terms[3 * DEGREE:]
-    for k in range(DEGREE - 1, -1, -1):  # Horner's rule in s
-        out *= s
-        out += terms[3 * k:3 * k + 3]
-    return out.T
+    return _apply(series, np.float32(1 / half), np.float32(middle / half), xyz, times_s, out)
+
+
+def _apply(series: np.ndarray, scale: np.float32, shift: np.float32, xyz: np.ndarray, times_s: np.ndarray,
+           out: np.ndarray | None) -> np.ndarray:
+    """p' = sum_k s^k C_k [p; 1], s = t * scale - shift, a chunk of BLAS_CHUNK points at a time: rows of
+    coordinates (numpy's loops run along the points) that stay in the cache from the product to the result."""
+    n = len(times_s)
+    out = np.empty((n, 3), dtype=np.float32) if out is None else out
+    homogeneous = np.ones((4, BLAS_CHUNK), dtype=np.float32)  # [x; y; z; 1]
+    terms = np.empty((len(series), BLAS_CHUNK), dtype=np.float32)  # 3 (DEGREE + 1) rows
+    s = np.empty(BLAS_CHUNK, dtype=np.float32)
+    for begin in range(0, n, BLAS_CHUNK):
+        end = min(begin + BLAS_CHUNK, n)
+        m = end - begin
+        homogeneous[:3, :m] = xyz[begin:end].T
+        np.matmul(series, homogeneous[:, :m], out=terms[:, :m])
+        np.multiply(times_s[begin:end], scale, out=s[:m], casting="unsafe")
+        s[:m] -= shift
+        acc = terms[3 * DEGREE:, :m]
+        for k in range(DEGREE - 1, -1, -1):  # Horner's rule in s
+            acc *= s[:m]
+            acc += terms[3 * k:3 * k + 3, :m]
+        out[begin:end] = acc.T
+    return out
