@@ -157,3 +157,23 @@ def test_a_frame_without_views_keeps_its_measured_points_through_replace():
 
     frame = Frame(points=np.zeros((2, 4), np.float32), measured=np.ones((2, 4), np.float32))
     assert np.array_equal(replace(frame, stamp_ns=5).measured_points, np.ones((2, 4)))
+
+
+def test_the_nodes_synchroniser_waits_for_poses_over_the_whole_sweep(tmp_path):
+    """make_sync is what the node's intake builds: with a time field its pose lead covers the sweep."""
+    from epmf_ros.ros.frames import make_sync
+
+    timed = rh.test_rig(tmp_path, **{"lidar.time_field": "t", "ego_motion.topic": "/ego_pose"})
+    sync = make_sync(timed)
+    sync.add_cloud(0, "cloud")
+    sync.add_image("front", 0, "image")
+    sync.add_image("left", 0, "image")
+    assert sync.add_pose(0, np.eye(4)) == [] and sync.add_pose(60_000_000, np.eye(4)) == []
+    (matched,) = sync.add_pose(100_000_000, np.eye(4))  # the sweep's end: 100 ms after its start
+    assert len(matched.sweep_poses.stamps_ns) == 3
+    plain = make_sync(rh.test_rig(tmp_path, **{"ego_motion.topic": "/ego_pose"}))
+    plain.add_cloud(0, "cloud")
+    plain.add_image("front", 0, "image")
+    plain.add_image("left", 0, "image")
+    (released,) = plain.add_pose(60_000_000, np.eye(4))  # without: past the images' reach (slop 30 ms)
+    assert released.sweep_poses is None

@@ -2,8 +2,8 @@
 
 Runs on the worker thread (frame_worker.py). With `output.lazy`, a frame no output has a subscriber for is
 counted and not inferred. Each frame's processing time (matched messages to messages published, steady
-clock) goes into NodeStats, whose p99 the diagnostics thresholds judge. The round's per-frame additions land
-here, each as a step: per-point deskew before the Frame is assembled (fusion stays free of time).
+clock) goes into NodeStats, whose p99 the diagnostics thresholds judge. Per-point deskew is frames.assemble's
+(core.deskew, as for bags: fusion stays free of time).
 """
 
 from __future__ import annotations
