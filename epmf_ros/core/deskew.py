@@ -44,7 +44,7 @@ DEGREE = 3
 # Points per matrix product: below OpenBLAS's threshold for threads (m n k < 262144), so it runs on this
 # thread. On the shared 2-core machine one product of the whole cloud took 6 ms of CPU, its threads spinning
 # for a core, against 0.7 ms in chunks.
-BLAS_CHUNK = 4096
+BLAS_CHUNK = 5120  # 12 x 4 x 5120 = 245,760
 _warned: set[str] = set()  # one warning per cause and field, per process
 
 
