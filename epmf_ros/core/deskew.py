@@ -150,7 +150,8 @@ def _motion_series(low: float, high: float, stamp_ns: int, samples: PoseSamples,
         middle, half = (low + high) / 2, (high - low) / 2
         fit = middle + half * np.cos(np.pi * (np.arange(FIT_TIMES) + 0.5) / FIT_TIMES)  # Chebyshev nodes
         ends = samples.stamps_ns[0], samples.stamps_ns[-1]
-        poses = np.stack([samples.at(min(max(round(stamp_ns + t * NS_PER_S), ends[0]), ends[1])) for t in fit])
+        at = np.clip(np.round(stamp_ns + fit * NS_PER_S), ends[0], ends[1]).astype(np.int64)
+        poses = np.stack([samples.at(int(stamp)) for stamp in at])
     motion = A @ poses @ L
     middle, half = (fit[0] + fit[-1]) / 2, max(abs(fit[-1] - fit[0]) / 2, 1e-9)
     vandermonde = np.vander((fit - middle) / half, DEGREE + 1, increasing=True)
