@@ -15,7 +15,7 @@ $(BIN)/python:
 PIP_STAMP := $(VENV)/.installed-requirements
 TF2_STAMP := $(VENV)/.installed-tf2_msgs
 
-$(PIP_STAMP): $(BIN)/python requirements/runtime.txt requirements/training.txt requirements/build.txt \
+$(PIP_STAMP): $(BIN)/python requirements/runtime.txt requirements/training.txt requirements/build.txt requirements/cluster.txt \
 		requirements/dev.txt setup.py setup.cfg
 	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements/dev.txt
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
@@ -31,9 +31,13 @@ $(TF2_STAMP): $(PIP_STAMP) interfaces/install_tf2_msgs.py interfaces/tf2_msgs/pa
 $(STAMP): $(PIP_STAMP) $(TF2_STAMP)
 	touch $@
 
+# The suite on every core, up to 4 (pytest-xdist; TEST_WORKERS=1 runs it in one process): a test module's
+# tests stay on one worker (--dist loadfile), so a module's started node or exported model is made once.
+TEST_WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 4 ] && n=4; echo $$n)
+
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q test
+	$(BIN)/python -m pytest -q test -n $(TEST_WORKERS) --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -54,7 +58,8 @@ $(GPU_STAMP): $(STAMP) requirements/gpu.txt
 gpu: $(GPU_STAMP)
 
 # `make bench-gpu`: on a machine with an NVIDIA GPU, the table of README's "GPU" section (about 8 minutes).
-# Where onnxruntime-gpu cannot be installed, run the torch rows from the checkout instead:
+# Where onnxruntime-gpu cannot be installed, run the torch rows from the checkout instead (numpy and torch
+# are all they need; ../shared/realdata beside the checkout):
 #   PYTHONPATH=. python3 -m epmf_ros.tools.bench_gpu --backend torch
 # The GPU check runs first, with the bare python and no venv: without a GPU nothing is installed (exit 2).
 bench-gpu:
@@ -72,16 +77,16 @@ HELD_OUT := 3001 3002 3003 3004
 SHIPPED := --rig config/synthetic.yaml --model models/epmf_synthetic.onnx --model models/lidar_only_synthetic.onnx
 
 $(DATA)/00/sim.json: | $(STAMP)
-	$(BIN)/epmf sim dataset --rig config/synthetic.yaml --seed 0 --frames 600 --sequence 00 --rare 3 --out data/synthetic_rare
+	$(BIN)/epmf sim dataset --instant-sweep --rig config/synthetic.yaml --seed 0 --frames 600 --sequence 00 --rare 3 --out data/synthetic_rare
 
 $(DATA)/01/sim.json: | $(STAMP)
-	$(BIN)/epmf sim dataset --rig config/synthetic.yaml --seed 1 --frames 100 --sequence 01 --rare 3 --out data/synthetic_rare
+	$(BIN)/epmf sim dataset --instant-sweep --rig config/synthetic.yaml --seed 1 --frames 100 --sequence 01 --rare 3 --out data/synthetic_rare
 
 data/held_out/%/metadata.yaml: | $(STAMP)
-	$(BIN)/epmf sim bag --rig config/synthetic.yaml --seed $* --frames 50 --out data/held_out/$* --no-progress
+	$(BIN)/epmf sim bag --instant-sweep --rig config/synthetic.yaml --seed $* --frames 50 --out data/held_out/$* --no-progress
 
 data/held_out_rare/%/metadata.yaml: | $(STAMP)
-	$(BIN)/epmf sim bag --rig config/synthetic.yaml --seed $* --frames 50 --rare 3 --out data/held_out_rare/$* \
+	$(BIN)/epmf sim bag --instant-sweep --rig config/synthetic.yaml --seed $* --frames 50 --rare 3 --out data/held_out_rare/$* \
 		--no-progress
 
 models: $(STAMP) $(DATA)/00/sim.json $(DATA)/01/sim.json

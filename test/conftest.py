@@ -3,6 +3,7 @@ network under the authors' nuScenes contract."""
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -10,9 +11,26 @@ import pytest
 
 from epmf_ros.core.profiles import PROFILES
 
+
+def _pin_xdist_worker() -> None:
+    """Under pytest-xdist, each worker (and the nodes and tools it starts) on a core of its own, before torch
+    or ONNX Runtime size their thread pools from the affinity mask (base.system.available_cores): N workers
+    each with a pool the size of the machine oversubscribe it N times, and torch's spinning threads then run
+    the training tests tens of times slower."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if not worker or not hasattr(os, "sched_setaffinity"):
+        return
+    cores = sorted(os.sched_getaffinity(0))
+    if len(cores) > 1:
+        os.sched_setaffinity(0, {cores[int(worker.removeprefix("gw") or 0) % len(cores)]})
+
+
+_pin_xdist_worker()
+
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
-REALDATA = REPO.parent / "shared" / "realdata"
+# EPMF_REALDATA: the frames from elsewhere (a git worktree has no ../shared beside it)
+REALDATA = Path(os.environ.get("EPMF_REALDATA", REPO.parent / "shared" / "realdata"))
 
 
 @pytest.fixture
@@ -49,3 +67,21 @@ def small_nuscenes_models(tmp_path_factory):
         paths[name] = folder / f"small_nuscenes_{name}.onnx"
         export(model, paths[name], model_info(model, None, 17, {**extra, "contract": contract}, "small"), (64, 128))
     return paths
+
+
+# The modules that take longest (pytest --durations, issue 31), first: with `-n N --dist loadfile` each
+# module goes whole to the next free worker in collection order, so the long ones start at once instead of
+# one of them being left for the end while the other workers idle.
+SLOW_FIRST = ("test_nn_train", "test_node", "test_node_parameters", "test_node_lifecycle",
+              "test_node_sim_time", "test_node_ego_motion", "test_node_providers", "test_package",
+              "test_authors_import", "test_authors_score", "test_evaluate", "test_plausibility", "test_sim",
+              "test_segment")
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """Under pytest-xdist only, the SLOW_FIRST modules before the others (a stable sort: within a module and
+    among the rest, the order stays the file's)."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    rank = {name: index for index, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.stem, len(rank)))

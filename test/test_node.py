@@ -3,12 +3,13 @@ published from here, labelled clouds checked against FusionPipeline run here on 
 
 from __future__ import annotations
 
+import atexit
 import os
-import random
 import re
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from epmf_ros.ros.msgs.pointcloud import (
     unpack_rgb,
 )
 
+from . import node_clients as nc
 from . import ros_helpers as rh
 from .conftest import REPO
 
@@ -37,13 +39,23 @@ SEGMENTER = Path(sys.executable).parent / "segmenter"
 MS = 1_000_000
 
 
+_EXPORTED: list[Path] = []  # this process's one export (an xdist worker's own), copied for every later caller
+
+
 def export_small_model(out: Path) -> Path:
-    """`epmf export --init random --preset small`, in-process (the CLI entry point is the same function)."""
+    """`epmf export --init random --preset small`, in-process (the CLI entry point is the same function):
+    exported once a process (seed 0, so always the same network), then copied to `out`."""
     pytest.importorskip("torch")
     from epmf_ros.tools.cli import main as epmf
 
-    if epmf(["export", "--init", "random", "--preset", "small", "--out", str(out)]) != 0:
-        pytest.fail("epmf export failed")
+    if not _EXPORTED:
+        folder = Path(tempfile.mkdtemp(prefix="epmf-small-model-"))
+        atexit.register(shutil.rmtree, folder, ignore_errors=True)
+        exported = folder / "small.onnx"
+        if epmf(["export", "--init", "random", "--preset", "small", "--out", str(exported)]) != 0:
+            pytest.fail("epmf export failed")
+        _EXPORTED.append(exported)
+    shutil.copyfile(_EXPORTED[0], out)
     return out
 
 
@@ -82,7 +94,7 @@ class Tester:
 
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
-            if status.name.startswith("segmenter"):
+            if status.name.lstrip("/").startswith("segmenter"):
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
                 self.levels.append((int.from_bytes(status.level, "little") if isinstance(status.level, bytes)
                                     else int(status.level), status.message))
@@ -142,7 +154,7 @@ def live(tmp_path_factory):
     rig = load_rig(rig_file)
     pipeline = FusionPipeline(rig, Engine(rig.model_path, rig.providers, rig.threads, len(rig.classes),
                                           prepare="cpu"))
-    domain = random.randint(1, 100)
+    domain = nc.random_domain(1, 100)
     log = folder / "segmenter.log"
     with pytest.MonkeyPatch.context() as patch:  # the environment is restored when the module is done
         patch.setenv("ROS_DOMAIN_ID", str(domain))
@@ -247,7 +259,8 @@ def test_a_bad_parameter_stops_the_node_with_one_line(tmp_path, override, words)
         pytest.skip(f"{SEGMENTER} not installed")
     (tmp_path / "m.onnx").write_bytes(b"")
     rig = rh.write_rig(tmp_path, "m.onnx", **override)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     result = subprocess.run([str(SEGMENTER), "--ros-args", "--params-file", str(rig)], capture_output=True,
                             text=True, env=env, timeout=60)
     assert result.returncode == 2
@@ -295,7 +308,12 @@ def test_ros2_param_describe_shows_each_parameters_type_and_range_from_the_table
     low, high = specs["sync.slop"].minimum, specs["sync.slop"].maximum
     assert slop.additional_constraints.startswith(f"{low} <= value <= {high}; live")
     assert slop.description == specs["sync.slop"].description
+    # Defect 9: the structured ranges rqt_reconfigure and Foxglove read, besides the words.
+    (float_range,) = slop.floating_point_range
+    assert (float_range.from_value, float_range.to_value) == (low, high)
     assert stride.type == ParameterType.PARAMETER_INTEGER
+    (int_range,) = stride.integer_range
+    assert int_range.from_value == specs["crop.stride"].minimum and int_range.to_value == 2**63 - 1
     assert stride.additional_constraints.startswith(f"{specs['crop.stride'].minimum} <= value; read-only")
     assert extrinsic.type == ParameterType.PARAMETER_DOUBLE_ARRAY
     # Read once at start: a set is refused, saying why, rather than silently ignored.
@@ -575,7 +593,8 @@ def test_start_up_failures_are_one_line(tmp_path, argv, words):
         pytest.skip(f"{SEGMENTER} not installed")
     (tmp_path / "broken.yaml").write_text("segmenter: {ros__parameters: [unclosed\n")
     argv = [arg.format(broken=tmp_path / "broken.yaml") for arg in argv]
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     result = subprocess.run([str(SEGMENTER), "--ros-args", *argv], capture_output=True, text=True, env=env,
                             timeout=60)
     assert result.returncode in (1, 2), result.stderr
@@ -588,7 +607,7 @@ def test_repeated_sigints_shut_the_node_down_quietly(live, tmp_path):
     import signal
 
     _, _, _, log = live
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(101, 200)))  # apart from the module's node
+    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(101, 200)))  # apart from the module's node
     out = tmp_path / "second.log"
     with open(out, "w") as handle:
         node = subprocess.Popen([str(SEGMENTER), "--ros-args", "--params-file", str(log.parent / "rig.yaml")],

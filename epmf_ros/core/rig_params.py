@@ -87,6 +87,20 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
               "standard deviation of the (d, x, y, z, r) LiDAR features"),
     ParamSpec("lidar.feature_frame", Kind.STRING, "lidar",
               "frame of the x, y, z feature channels: lidar, or camera (view-invariant, for multi-camera rigs)"),
+    ParamSpec("lidar.time_field", Kind.STRING, "",
+              "the cloud's per-point time field (Velodyne time, Ouster t, Hesai timestamp; any numeric "
+              "type); each point is then carried from its own time to each camera's. Empty: one time per "
+              "sweep"),
+    ParamSpec("lidar.time_unit", Kind.STRING, "s", "unit of lidar.time_field: s, ms, us or ns",
+              choices=("s", "ms", "us", "ns")),
+    ParamSpec("lidar.time_reference", Kind.STRING, "start",
+              "what the cloud's stamp is: the sweep's start (Velodyne), middle or end, the time field "
+              "counting from it; or absolute: the field is on the stamp's clock (Hesai)",
+              choices=("start", "middle", "end", "absolute")),
+    ParamSpec("lidar.sweep_period", Kind.DOUBLE, 0.1,
+              "seconds one sweep takes: the span the time field must lie in, and the poses the sync waits "
+              "for",
+              minimum=0.001, maximum=1.0),
     ParamSpec("projection.min_depth", Kind.DOUBLE, 0.1, "points nearer than this camera depth (m) are not projected",
               minimum=0.0),
     ParamSpec("cameras", Kind.STRING_ARRAY, None, "names of the cameras; each has its camera.<name>.* keys",
@@ -147,6 +161,24 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
               minimum=1, live=True, attribute="max_pending"),
     ParamSpec("diagnostics.period", Kind.DOUBLE, 1.0, "seconds between /diagnostics messages", minimum=0.01,
               live=True, attribute="diagnostics_period"),
+    ParamSpec("diagnostics.processing_warn_ms", Kind.DOUBLE, 0.0,
+              "WARN when the per-frame processing time's p99 (ms, over the last 500 frames) exceeds this; "
+              "0: off (what is fast enough depends on the hardware and the model)", minimum=0.0, live=True,
+              attribute="processing_warn_ms"),
+    ParamSpec("diagnostics.processing_error_ms", Kind.DOUBLE, 0.0,
+              "ERROR when the per-frame processing time's p99 (ms) exceeds this; 0: off", minimum=0.0,
+              live=True, attribute="processing_error_ms"),
+    ParamSpec("output.lazy", Kind.BOOL, False,
+              "infer a frame only while some subscription matches one of the node's outputs (skipped frames "
+              "are counted as frames/skipped/no_subscriber)", live=True, attribute="lazy"),
+    ParamSpec("output.filtered.topic", Kind.STRING, "~/filtered",
+              "class-filtered PointCloud2 topic, published when keep_classes or drop_classes is given"),
+    ParamSpec("output.filtered.keep_classes", Kind.STRING_ARRAY, None,
+              "the model's class names whose points the filtered cloud holds (not with drop_classes)"),
+    ParamSpec("output.filtered.drop_classes", Kind.STRING_ARRAY, None,
+              "the model's class names whose points the filtered cloud leaves out (not with keep_classes)"),
+    ParamSpec("output.filtered.keep_unseen", Kind.BOOL, False,
+              "the filtered cloud also holds the points no camera saw (label 0 without the network's word)"),
     ParamSpec("ego_motion.topic", Kind.STRING, "",
               "nav_msgs/Odometry of the vehicle pose in a fixed frame; when set, each camera's T_cam_lidar is "
               "formed at the camera's stamp (ego-motion compensation); empty: the static extrinsics"),

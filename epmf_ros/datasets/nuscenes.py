@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from epmf_ros.base.errors import InputError
-from epmf_ros.base.image_files import read_image
+from epmf_ros.base.image_files import DEFAULT_MAX_PIXELS, read_image
 from epmf_ros.core.ego_motion import compensated, pose_matrix
 from epmf_ros.core.frame import CameraView, Frame
 from epmf_ros.core.geometry import Intrinsics
@@ -109,7 +109,8 @@ class NuScenes:
         self._by_sample: dict[str, dict[str, str]] = {}  # sample -> channel -> keyframe sample_data token
         for record in tables["sample_data"]:
             if record.get("is_key_frame"):
-                self._by_sample.setdefault(record["sample_token"], {})[self._channel(record)] = record["token"]
+                channels = self._by_sample.setdefault(record["sample_token"], {})
+                channels[self._channel(record)] = record["token"]
 
     @staticmethod
     def _table(path: Path) -> list[dict]:
@@ -125,7 +126,8 @@ class NuScenes:
 
     def _channel(self, record: dict) -> str:
         try:
-            return self.sensors[self.calibrations[record["calibrated_sensor_token"]]["sensor_token"]]["channel"]
+            calibration = self.calibrations[record["calibrated_sensor_token"]]
+            return self.sensors[calibration["sensor_token"]]["channel"]
         except KeyError as error:
             raise InputError(f"sample_data {record.get('token')}: dangling token {error}") from None
 
@@ -204,7 +206,8 @@ def read_points(path: Path) -> np.ndarray:
         raise InputError(f"{path}: sweep file missing")
     data = np.fromfile(path, dtype=np.float32)
     if data.size % POINT_COLUMNS:
-        raise InputError(f"{path}: {data.size} float32 values are not rows of 5 (x, y, z, intensity, ring): truncated?")
+        raise InputError(f"{path}: {data.size} float32 values are not rows of 5 "
+                         "(x, y, z, intensity, ring): truncated?")
     return data.reshape(-1, POINT_COLUMNS)
 
 
@@ -231,16 +234,17 @@ def camera_extrinsic(lidar: SensorData, camera: SensorData) -> np.ndarray:
 
 
 
-def load_frame(keyframe: Keyframe, cameras: tuple[str, ...]) -> Frame:
+def load_frame(keyframe: Keyframe, cameras: tuple[str, ...], max_pixels: int = DEFAULT_MAX_PIXELS) -> Frame:
     """The keyframe as the pipeline's Frame: x, y, z, intensity, and each camera's view with its own stamp
-    and its ego-motion-compensated extrinsic."""
+    and its ego-motion-compensated extrinsic; images over `max_pixels` (the rig's input.max_image_pixels)
+    are refused before they are decoded."""
     points = read_points(keyframe.lidar.path)[:, :4]
     views = {}
     for name in cameras:
         record = keyframe.cameras.get(name)
         if record is None:
             continue
-        image = read_image(record.path)
+        image = read_image(record.path, max_pixels)
         intrinsics = Intrinsics.from_k(record.K, image.shape[1], image.shape[0])
         views[name] = CameraView(name, image, intrinsics, camera_extrinsic(keyframe.lidar, record), True,
                                  record.stamp_ns)

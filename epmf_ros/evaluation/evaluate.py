@@ -19,20 +19,19 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.base.system import available_cores
 from epmf_ros.base.workers import run_in_processes
 from epmf_ros.core.engine import Engine
 from epmf_ros.core.fusion import Answer, Extent, FusionPipeline, RunOnly, as_engine, camera_coverage
-from epmf_ros.core.labels import LEARNING_MAPS, learning_lut
 from epmf_ros.core.metrics import DEFAULT_EDGES, MetricsAccumulator, confusion_matrix, mean_iou
 from epmf_ros.core.model_info import ModelInfo
 from epmf_ros.core.plausibility import extrinsic_warning
 from epmf_ros.core.rig import Rig, load_rig
 from epmf_ros.core.view_canvas import ViewCanvas
 from epmf_ros.core.warmup import rig_input_shapes
+from epmf_ros.evaluation.label_maps import label_lut
 from epmf_ros.evaluation.prediction_files import PointPredictions, from_recorded, from_segmentation, write_npz
 from epmf_ros.evaluation.settings import PROTOCOLS, Settings
 from epmf_ros.evaluation.sources import NotScored, Sample, Task, open_samples, warn
@@ -82,7 +81,8 @@ class Partial:
     skipped: Counter = field(default_factory=Counter)  # frames not scored, by reason
     rows: list[FrameRow] = field(default_factory=list)  # per frame, with Settings.per_frame
     labelled: int = 0  # ground-truth points not 0 before the camera-view mask (why nothing was scored)
-    not_scored: list[NotScored] = field(default_factory=list)  # the frames `skipped` counts, with their stamps
+    # the frames `skipped` counts, with their stamps
+    not_scored: list[NotScored] = field(default_factory=list)
 
     def merge(self, other: Partial) -> Partial:
         return Partial(
@@ -95,30 +95,6 @@ class Partial:
             self.labelled + other.labelled,
             self.not_scored + other.not_scored,
         )
-
-
-def label_lut(spec: str | None) -> np.ndarray:
-    """Raw label id (lower 16 bits) -> training id: SemanticKITTI's learning map by default, a named map
-    (`semantickitti`, `nuscenes`), `identity`, or a YAML file with a `learning_map` (semantic-kitti.yaml) or
-    a plain {raw: training} mapping."""
-    if spec is None:
-        return learning_lut()
-    if spec in LEARNING_MAPS:
-        return learning_lut(LEARNING_MAPS[spec])
-    if spec == "identity":
-        return np.arange(1 << 16, dtype=np.uint16)
-    path = Path(spec)
-    if not path.is_file():
-        raise InputError(f"label map {spec}: no such file")
-    try:
-        tree = yaml.safe_load(path.read_text())
-        mapping = tree.get("learning_map", tree) if isinstance(tree, dict) else None
-        mapping = {int(raw): int(train) for raw, train in mapping.items()}
-    except (yaml.YAMLError, AttributeError, TypeError, ValueError) as error:
-        raise InputError(f"label map {spec}: expected a mapping of raw ids to training ids ({error})") from None
-    if any(not 0 <= raw < 1 << 16 or train < 0 for raw, train in mapping.items()):
-        raise InputError(f"label map {spec}: raw ids must be in [0, 65536) and training ids non-negative")
-    return learning_lut(mapping)
 
 
 def model_names(models: Iterable[str], predictions_topic: str | None) -> list[str]:
@@ -189,11 +165,14 @@ def model_predictor(pipeline: FusionPipeline, times: StageTimes) -> Predictor:
 
 def recorded_predictor(sample: Sample) -> PointPredictions:
     if sample.recorded is None:
-        raise InputError("no recorded prediction for a frame (the predictions topic has no cloud at its stamp)")
+        raise InputError("no recorded prediction for a frame "
+                         "(the predictions topic has no cloud at its stamp)")
     return from_recorded(sample.recorded)
 
 
-def load_engine(path: str, rig: Rig, threads: int | None, warmup: bool = True) -> Engine:
+def load_engine(path: str, rig: Rig, threads: int | None, warmup: bool = False) -> Engine:
+    """The rig's engine for `path`; `warmup` (--warmup) runs each fixed camera shape once before the first
+    frame."""
     return Engine(path, providers=rig.providers, threads=rig.threads if threads is None else threads,
                   expected_classes=len(rig.classes) if rig.classes_given else None, warmup=warmup,
                   provider_options=rig.provider_options, require_providers=rig.require_providers,
@@ -201,7 +180,8 @@ def load_engine(path: str, rig: Rig, threads: int | None, warmup: bool = True) -
 
 
 def common_classes(infos: dict[str, object], rig: Rig) -> tuple[str, ...]:
-    """The class set a run scores in: the models' (ModelInfo by model path; they must agree), else the rig's."""
+    """The class set a run scores in: the models' (ModelInfo by model path; they must agree), else the
+    rig's."""
     sets = {info.classes for info in infos.values()}
     if len(sets) > 1:
         raise InputError("the models have different class sets: "
@@ -215,7 +195,7 @@ def build_predictors(settings: Settings, rig: Rig, times: StageTimes, infos: dic
     predictors: dict[str, Predictor] = {}
     names = model_names(settings.models, settings.predictions_topic)
     for name, path in zip(names, settings.models, strict=False):
-        engine = load_engine(path, rig, settings.threads)
+        engine = load_engine(path, rig, settings.threads, settings.warmup)
         if infos is not None:
             infos[path] = engine.info
         predictors[name] = model_predictor(FusionPipeline(rig, TimedEngine(engine, times)), times)
@@ -258,8 +238,8 @@ def score_samples(
     progress: Callable[[int], None] | None = None,
     per_frame: bool = False,
 ) -> Partial:
-    """Score every predictor on every sample; `save(frame_index, name, predictions, gt, range_m, tag)` keeps them
-    (tag: the frame's source and stamp); `per_frame` keeps a FrameRow per frame and predictor."""
+    """Score every predictor on every sample; `save(frame_index, name, predictions, gt, range_m, tag)` keeps
+    them (tag: the frame's source and stamp); `per_frame` keeps a FrameRow per frame and predictor."""
     times = times or StageTimes()
     partial = Partial({name: MetricsAccumulator(n_classes, edges) for name in predictors}, times,
                       saved={name: [] for name in predictors})
@@ -274,7 +254,7 @@ def score_samples(
         if len(sample.gt) != n_points:
             raise InputError(f"ground truth has {len(sample.gt)} labels for a cloud of {n_points} points")
         start = time.perf_counter()
-        range_m = point_range(sample.frame.points)
+        range_m = point_range(sample.frame.measured_points)  # the range measured, whatever the motion
         times.add("metrics", time.perf_counter() - start)
         for name, predict in predictors.items():
             predictions = predict(sample)
@@ -317,31 +297,56 @@ def safe_name(name: str) -> str:
     return name.strip("/").replace("/", "_") or "predictions"
 
 
-def run_task(task: Task, task_index: int, settings: Settings, progress: Callable[[int], None] | None = None) -> Partial:
-    """One worker's job: open the rig and the engines, replay the task's samples, score them."""
-    rig = protocol_rig(load_rig(settings.rig), settings.protocol)
-    lut = label_lut(settings.label_map)
-    times = StageTimes()
-    infos: dict = {}
-    predictors = build_predictors(settings, rig, times, infos)
-    classes = common_classes(infos, rig)
-    info = next(iter(infos.values()), None)  # the first model's contract says which points are in view
-    save = None
-    if settings.save_dir:
-        save = _saver(Path(settings.save_dir), task_index, several=len(predictors) > 1)
-    skipped: list[NotScored] = []
-    counts: Counter = Counter()
-    samples = in_camera_view(open_samples(task, settings, rig, lut, skipped), rig, info, counts)
-    partial = score_samples(samples, predictors, len(classes),
-                            settings.edges, times, save, settings.max_frames, progress, settings.per_frame)
-    partial.not_scored = skipped
-    partial.skipped = Counter(frame.reason for frame in skipped)
-    partial.labelled = counts["labelled"]
-    return partial
+class TaskRunner:
+    """A worker's side of the run: rig, label map and engines loaded once, then any number of tasks (a Ray
+    actor keeps one across its tasks; a task's result does not depend on what ran before)."""
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+        self.rig = protocol_rig(load_rig(settings.rig), settings.protocol)
+        self.lut = label_lut(settings.label_map)
+        self.times = StageTimes()  # the predictors add to it; each task starts it from zero
+        infos: dict = {}
+        self.predictors = build_predictors(settings, self.rig, self.times, infos)
+        self.n_classes = len(common_classes(infos, self.rig))
+        # the first model's contract says which points are in view
+        self.info = next(iter(infos.values()), None)
+
+    def __call__(self, task: Task, task_index: int, progress: Callable[[int], None] | None = None) -> Partial:
+        """Replay the task's samples and score them."""
+        settings = self.settings
+        self.times.seconds = dict.fromkeys(STAGES, 0.0)
+        save = (_saver(Path(settings.save_dir), task_index, len(self.predictors) > 1)
+                if settings.save_dir else None)
+        skipped: list[NotScored] = []
+        counts: Counter = Counter()
+        samples = in_camera_view(
+            open_samples(task, settings, self.rig, self.lut, skipped),
+            self.rig,
+            self.info,
+            counts,
+        )
+        partial = score_samples(samples, self.predictors, self.n_classes, settings.edges, self.times, save,
+                                settings.max_frames, progress, settings.per_frame)
+        partial.times, partial.not_scored = StageTimes(dict(self.times.seconds)), skipped
+        partial.skipped = Counter(frame.reason for frame in skipped)
+        partial.labelled = counts["labelled"]
+        return partial
+
+
+def run_task(
+    task: Task,
+    task_index: int,
+    settings: Settings,
+    progress: Callable[[int], None] | None = None,
+) -> Partial:
+    """One worker process's job: open the rig and the engines, replay the task's samples, score them."""
+    return TaskRunner(settings)(task, task_index, progress)
 
 
 def nothing_scored(result: Partial) -> str | None:
-    """Why no predictor scored a single point (a report of empty tables would say nothing); None if some did."""
+    """Why no predictor scored a single point (a report of empty tables would say nothing); None if some
+    did."""
     if any(acc.overall.sum() for acc in result.accumulators.values()):
         return None
     if result.labelled == 0:

@@ -29,3 +29,4 @@ class Settings:
     version: str | None = None  # nuScenes table version; None: the only one under the dataroot
     scenes: tuple[str, ...] = ()  # nuScenes scenes to evaluate; empty: all
     calibration: str = "dataset"  # see CALIBRATIONS
+    warmup: bool = False  # run each model's fixed camera shapes once before the first frame (--warmup)

@@ -93,7 +93,8 @@ def check_empty_lists(path: Path, document: Any) -> None:
 def _empty_list_problem(key: str) -> str:
     if key == "cameras":  # the rig reader's words for the same mistake
         return "at least one camera is needed"
-    return "an empty list has no type for ROS 2; give at least one value, or leave the key out for its default"
+    return ("an empty list has no type for ROS 2; give at least one value, "
+            "or leave the key out for its default")
 
 
 def _first_empty_list(tree: dict, prefix: str = "") -> str | None:
@@ -192,6 +193,7 @@ class GivenPath(NamedTuple):
     key: str
     path: Path  # resolved
     source: str  # the params file that gave it, or "-p KEY"
+    text: str  # as written there
 
 
 def given_paths(argv: list[str]) -> list[GivenPath]:
@@ -208,12 +210,14 @@ def given_paths(argv: list[str]) -> list[GivenPath]:
         if flag == "--params-file":
             path = Path(value).resolve()
             for section in (yaml.safe_load(path.read_text()) or {}).values():
-                values = flatten((section or {}).get("ros__parameters") or {}) if isinstance(section, dict) else {}
+                values = (flatten((section or {}).get("ros__parameters") or {})
+                          if isinstance(section, dict) else {})
                 for key in PATH_KEYS:
                     if values.get(key):
-                        found[key] = GivenPath(key, (path.parent / str(values[key])).resolve(), str(path))
+                        found[key] = GivenPath(key, (path.parent / str(values[key])).resolve(), str(path),
+                                               str(values[key]))
     for flag, value in zip(ros_args, ros_args[1:], strict=False):
         key, sep, text = value.partition(":=")
         if flag in ("-p", "--param") and sep and key in PATH_KEYS and text:
-            found[key] = GivenPath(key, (Path.cwd() / text).resolve(), f"-p {key}")
+            found[key] = GivenPath(key, (Path.cwd() / text).resolve(), f"-p {key}", text)
     return list(found.values())

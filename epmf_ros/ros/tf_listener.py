@@ -27,6 +27,7 @@ from epmf_ros.core.sync import MatchedSet
 from epmf_ros.core.tf_extrinsics import MOUNTING, Lookup, ego_poses, look_up, rig_with, yaml_tf_warning
 from epmf_ros.core.tf_tree import TFTree
 from epmf_ros.ros.parts import Part
+from epmf_ros.ros.qos import overriding
 from epmf_ros.ros.tf_messages import TF_STATIC_TOPIC, TF_TOPIC, feed
 from epmf_ros.ros.throttle import Throttle
 
@@ -71,11 +72,11 @@ class TFListener(Part):
         """Subscribed to /tf_static (latched) and /tf."""
         from tf2_msgs.msg import TFMessage
 
-        self.subscriptions = [
+        self.subscriptions = [  # overridable as every endpoint of the node (ros/qos.py)
             self.node.create_subscription(TFMessage, TF_STATIC_TOPIC, lambda msg: self.on_tf(msg, True),
-                                          listener_qos(static=True)),
+                                          listener_qos(static=True), qos_overriding_options=overriding()),
             self.node.create_subscription(TFMessage, TF_TOPIC, lambda msg: self.on_tf(msg, False),
-                                          listener_qos(static=False)),
+                                          listener_qos(static=False), qos_overriding_options=overriding()),
         ]
 
     def deactivate(self) -> None:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.core.deskew import SweepClock
 from epmf_ros.core.frame import CameraView
 from epmf_ros.core.geometry import CropPolicy, Intrinsics
 from epmf_ros.core.model_info import FeatureFrame
@@ -55,6 +56,21 @@ class SyncSettings:
     lidar_timeout: float = default_of("sync.lidar_timeout")
 
 
+@dataclass(frozen=True)
+class FilteredOutput:
+    """The class-filtered cloud: class names as the rig gives them (checked against the model's classes at
+    configure, `core.class_filter`); neither list: no filtered cloud."""
+
+    topic: str = default_of("output.filtered.topic")
+    keep_classes: tuple[str, ...] | None = None
+    drop_classes: tuple[str, ...] | None = None
+    keep_unseen: bool = default_of("output.filtered.keep_unseen")
+
+    @property
+    def enabled(self) -> bool:
+        return self.keep_classes is not None or self.drop_classes is not None
+
+
 def _default_crop() -> CropPolicy:
     size = default_of("crop.size")
     return CropPolicy(stride=default_of("crop.stride"), size=None if size == [0, 0] else tuple(size),
@@ -89,6 +105,10 @@ class Rig:
     overlay: bool = default_of("output.overlay")
     max_pending: int = default_of("output.max_pending")
     diagnostics_period: float = default_of("diagnostics.period")
+    processing_warn_ms: float = default_of("diagnostics.processing_warn_ms")  # 0: off
+    processing_error_ms: float = default_of("diagnostics.processing_error_ms")
+    lazy: bool = default_of("output.lazy")
+    filtered: FilteredOutput = FilteredOutput()
     ego_topic: str = default_of("ego_motion.topic")  # empty: no ego-motion compensation
     # None only in one frame's rig whose mounting was to come from TF and did not (tf_extrinsics.rig_with)
     T_ego_lidar: np.ndarray | None = field(default_factory=lambda: np.eye(4))
@@ -96,6 +116,9 @@ class Rig:
     ego_source: str = default_of("ego_motion.source")  # odometry (ego_topic) | tf
     ego_fixed_frame: str = default_of("ego_motion.fixed_frame")
     ego_base_frame: str = default_of("ego_motion.base_frame")
+    # lidar.time_*: how the cloud's per-point time reads (field "" : none, one compensation per sweep)
+    sweep: SweepClock = SweepClock(default_of("lidar.time_field"), default_of("lidar.time_unit"),
+                                   default_of("lidar.time_reference"), default_of("lidar.sweep_period"))
     max_image_pixels: int = default_of("input.max_image_pixels")
     source: str = "<parameters>"
 

@@ -15,10 +15,11 @@ from typing import Any
 import numpy as np
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.core.deskew import SweepClock
 from epmf_ros.core.geometry import CropPolicy
 from epmf_ros.core.model_info import FeatureFrame
 from epmf_ros.core.rig.calibration import camera_extrinsic, camera_intrinsics, mounting
-from epmf_ros.core.rig.model import Camera, Rig, SyncSettings
+from epmf_ros.core.rig.model import Camera, FilteredOutput, Rig, SyncSettings
 from epmf_ros.core.rig_params import CAMERA_PARAMETERS, ParamValues, is_ros_own, provider_option_specs
 
 
@@ -70,12 +71,18 @@ def rig_from_parameters(values: dict[str, Any], base_dir: Path | None = None, so
         overlay=get.value("output.overlay"),
         max_pending=get.value("output.max_pending"),
         diagnostics_period=get.value("diagnostics.period"),
+        processing_warn_ms=get.value("diagnostics.processing_warn_ms"),
+        processing_error_ms=get.value("diagnostics.processing_error_ms"),
+        lazy=get.value("output.lazy"),
+        filtered=_filtered(get),
         ego_topic=get.value("ego_motion.topic"),
         T_ego_lidar=mounting(get, "ego_motion.T_ego_lidar"),
         ego_mounting_given=values.get("ego_motion.T_ego_lidar") is not None,
         ego_source=get.value("ego_motion.source"),
         ego_fixed_frame=get.value("ego_motion.fixed_frame"),
         ego_base_frame=get.value("ego_motion.base_frame"),
+        sweep=SweepClock(get.value("lidar.time_field"), get.value("lidar.time_unit"),
+                         get.value("lidar.time_reference"), get.value("lidar.sweep_period")),
         max_image_pixels=get.value("input.max_image_pixels"),
         source=source,
     )
@@ -123,11 +130,17 @@ def _model_path(get: ParamValues, base_dir: Path | None, require_model: bool) ->
             raise InputError(f"{get.source}: model.path: no model given")
         return None
     path = Path(model) if Path(model).is_absolute() or base_dir is None else (base_dir / model).resolve()
-    if require_model and path.is_dir():
-        raise InputError(f"{get.source}: model.path: {path}: is a folder, not a model file")
-    if require_model and not path.is_file():
-        raise InputError(f"{get.source}: model.path: file not found: {path}{_relative_hint(model, base_dir)}")
+    if require_model:
+        check_model_file(path, get.source, _relative_hint(model, base_dir))
     return path
+
+
+def check_model_file(path: Path, source: str, hint: str = "") -> None:
+    """An InputError naming `source` (the file or `-p` that gave model.path) unless `path` is a file."""
+    if path.is_dir():
+        raise InputError(f"{source}: model.path: {path}: is a folder, not a model file")
+    if not path.is_file():
+        raise InputError(f"{source}: model.path: file not found: {path}{hint}")
 
 
 def _relative_hint(model: str, base_dir: Path | None) -> str:
@@ -148,6 +161,19 @@ def _feature_frame(get: ParamValues) -> FeatureFrame:
     except ValueError:
         raise InputError(f"{get.source}: lidar.feature_frame: expected lidar or camera, "
                          f"got {feature_frame!r}") from None
+
+
+def _filtered(get: ParamValues) -> FilteredOutput:
+    """output.filtered.*: one of keep_classes and drop_classes (the names are the model's, checked at
+    configure, when the model is known)."""
+    keep, drop = get.value("output.filtered.keep_classes"), get.value("output.filtered.drop_classes")
+    if keep is not None and drop is not None:
+        raise InputError(f"{get.source}: output.filtered.keep_classes and output.filtered.drop_classes: "
+                         "give one of them, not both")
+    return FilteredOutput(topic=get.value("output.filtered.topic"),
+                          keep_classes=None if keep is None else tuple(keep),
+                          drop_classes=None if drop is None else tuple(drop),
+                          keep_unseen=get.value("output.filtered.keep_unseen"))
 
 
 def _classes(get: ParamValues) -> tuple[str, ...]:
