@@ -81,7 +81,7 @@ class TFTester:
 
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
-            if status.name.startswith("segmenter"):
+            if status.name.lstrip("/").startswith("segmenter"):  # the node's full name
                 level = status.level
                 level = int.from_bytes(level, "little") if isinstance(level, bytes) else int(level)
                 self.status = (level, status.message, {kv.key: kv.value for kv in status.values})
