@@ -5,6 +5,7 @@ the pixel coordinates came out bit identical under OpenBLAS's Haswell, Sandybrid
 with numpy's AVX2/FMA3/AVX-512 paths disabled; a point would need to lie within an ulp of a pixel edge."""
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -80,6 +81,7 @@ def run_overlay(*args: str) -> subprocess.CompletedProcess:
 
 def test_overlay_cli_on_nuscenes(realdata, artifacts_dir):
     out = artifacts_dir / "overlay_nuscenes"
+    shutil.rmtree(out, ignore_errors=True)  # the last run's pictures: overlay keeps a folder that holds files
     images = [f"--image={name}={realdata / NUSCENES / (name + '.jpg')}" for name in CAMERAS]
     result = run_overlay("--rig", str(CONFIG / "nuscenes.yaml"), "--points", str(realdata / NUSCENES / "LIDAR_TOP.bin"),
                          "--point-columns", "5", *images, "--out", str(out), "--json")
@@ -95,6 +97,7 @@ def test_overlay_cli_on_kitti(realdata, artifacts_dir):
     import cv2
 
     out = artifacts_dir / "overlay_kitti"
+    shutil.rmtree(out, ignore_errors=True)  # the last run's pictures: overlay keeps a folder that holds files
     frame = realdata / "kitti_000008"
     result = run_overlay("--rig", str(CONFIG / "kitti.yaml"), "--points", str(frame / "velodyne.bin"),
                          "--image", f"image_2={frame / 'image_2.png'}", "--out", str(out), "--json")
