@@ -33,3 +33,18 @@ def write_image(path: str | Path, rgb: np.ndarray, params: list[int] | None = No
     if not ok or not path.is_file():
         raise InputError(f"{path}: could not be written (an unwritable place, or not a .png or .jpg name?)")
     return path
+
+
+def pil_build() -> str:
+    """Which PIL this process runs, for start-up lines and benchmarks: "Pillow 13.0.0", or "Pillow-SIMD
+    12.1.1.post0" where `make simd` put it in Pillow's place (the same `PIL` module; its resize is the one
+    the CPU route paints with)."""
+    from importlib import metadata
+
+    import PIL
+
+    try:
+        metadata.distribution("pillow-simd")
+    except metadata.PackageNotFoundError:
+        return f"Pillow {PIL.__version__}"
+    return f"Pillow-SIMD {PIL.__version__}"

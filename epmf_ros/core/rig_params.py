@@ -137,7 +137,8 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("output.overlay", Kind.BOOL, False, "also publish one overlay Image per camera (~/overlay/<name>)",
               live=True, attribute="overlay"),
     ParamSpec("output.max_pending", Kind.INTEGER, 1,
-              "frames waiting for inference; older ones are dropped (1: always the newest, the least latency)",
+              "frames waiting to be prepared, besides the one being prepared and the one being inferred; "
+              "older ones are dropped (1: always the newest, the least latency)",
               minimum=1, live=True, attribute="max_pending"),
     ParamSpec("diagnostics.period", Kind.DOUBLE, 1.0, "seconds between /diagnostics messages", minimum=0.01,
               live=True, attribute="diagnostics_period"),
@@ -150,6 +151,12 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("input.max_image_pixels", Kind.INTEGER, MAX_IMAGE_PIXELS,
               "largest width x height a CameraInfo may declare; a larger one is dropped, the last good one kept",
               minimum=1),
+    ParamSpec("input.decode_threads", Kind.INTEGER, 0,
+              "threads decoding compressed images as they arrive, off the inference thread; 0 = the cores "
+              "this process may use", minimum=0, maximum=64),
+    ParamSpec("input.gpu_decode", Kind.BOOL, False,
+              "decode jpeg images on the GPU (nvImageCodec, requirements/gpu.txt) when the engine runs a CUDA "
+              "provider; else, or when unavailable (warned once), on the CPU, the exact route"),
 )
 
 # Per camera, named camera.<name>.<entry name>.

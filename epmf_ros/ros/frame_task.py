@@ -3,24 +3,42 @@
 Runs on the worker thread (frame_worker.py). The round's per-frame additions land here, each as a step:
 per-point deskew before the Frame is assembled (fusion stays free of time), and processing time per step
 into NodeStats for /diagnostics.
+
+Two halves, a stage each: `prepare` on the worker thread, `finish` on the inference stage's (stages.py),
+so the engine infers one frame while the next is prepared; called whole, one runs after the other.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import Any
 
 from epmf_ros.base.system import NS_PER_S
-from epmf_ros.core.fusion import FusionPipeline
+from epmf_ros.core.fusion import FusionPipeline, PreparedFrame
 from epmf_ros.core.rig import Rig
 from epmf_ros.core.sync import MatchedSet
+from epmf_ros.ros.decode import settle
 from epmf_ros.ros.diagnostics import NodeStats
 from epmf_ros.ros.frame_checks import FrameChecks
-from epmf_ros.ros.frames import assemble
+from epmf_ros.ros.frames import AssembledFrame, assemble
 from epmf_ros.ros.parts import Part
 from epmf_ros.ros.publishers import Publishers
 from epmf_ros.ros.throttle import Throttle
+
+
+@dataclass
+class FrameJob:
+    """A frame between the stages: prepared on the worker's thread, inferred and published on the next."""
+
+    stamp_ns: int
+    msg: Any  # the PointCloud2
+    received: int  # ROS ns the cloud came
+    assembled: AssembledFrame
+    prepared: PreparedFrame
+    times: dict[str, float]  # s per stage: decode_wait, take, paint; infer and publish once finished
+    started: float  # perf_counter when the worker took it
 
 
 class FrameTask(Part):
@@ -38,15 +56,34 @@ class FrameTask(Part):
 
     def __call__(self, matched: MatchedSet) -> None:
         """One matched set to published labels; raises InputError for a bad frame (the worker drops it)."""
+        self.finish(self.prepare(matched))
+
+    def prepare(self, matched: MatchedSet) -> FrameJob:
+        """The first stage (the worker's thread): the Frame assembled from the messages and the decoded
+        images, checked, prepared and painted; raises InputError for a bad frame."""
         msg, received = matched.cloud
         self.checks.frame_id(msg.header.frame_id)
+        started = time.perf_counter()
+        waited = settle(matched)  # the pool's decodes of this frame's images, finished
+        taken = time.perf_counter()
         assembled = assemble(replace(matched, cloud=msg), self.rig)  # keeps the ego poses the sync found
         self.checks.points(assembled.frame.points)
+        assembled_at = time.perf_counter()
+        prepared = self.pipeline.prepare_frame(assembled.frame)
+        times = {"decode_wait": waited, "take": assembled_at - taken,
+                 "paint": time.perf_counter() - assembled_at}
+        return FrameJob(matched.stamp_ns, msg, received, assembled, prepared, times, started)
+
+    def finish(self, job: FrameJob) -> None:
+        """The second stage (stages.py's thread): inferred, merged, published and counted."""
+        msg, received, assembled = job.msg, job.received, job.assembled
         started = time.perf_counter()
-        segmentation = self.pipeline(assembled.frame)
-        self.stats.pipeline_times.append(time.perf_counter() - started)
+        segmentation = self.pipeline.merge(job.prepared, self.pipeline.infer_views(job.prepared.views))
+        job.times["infer"] = time.perf_counter() - started
+        self.stats.pipeline_times.append(job.times["paint"] + job.times["infer"])
         if not self.active():
             return  # deactivated while this frame ran: nothing goes out after the transition
+        published = time.perf_counter()
         self.publishers.publish_labels(msg, assembled, segmentation)
         now = self.now_ns()
         self.stats.latencies.append((now - received) / NS_PER_S)
@@ -56,3 +93,4 @@ class FrameTask(Part):
             self.stats.degraded_at.append(now)
             self.throttle.warn(f"degraded frame: no image from {', '.join(assembled.missing)}")
         self.publishers.publish_overlays(msg, assembled, segmentation)
+        job.times["publish"] = time.perf_counter() - published

@@ -3,8 +3,9 @@
 Callbacks only stamp and queue matched sets; the worker decodes, infers and publishes, so the executor keeps
 taking messages while the network runs. Frames waiting are bounded by `output.max_pending`: when inference
 is slower than the sensor the oldest waiting frames are dropped and counted, never an unbounded backlog.
-A bad frame is dropped with one throttled warning and the next one served. A decode pool would sit between
-the hand-off and `process` (decoding frames ahead while one is inferred), with this queue's bound.
+A bad frame is dropped with one throttled warning and the next one served. Compressed images are decoded
+ahead by the decode pool (decode.py), and the node's `process` only prepares a frame and hands it to the
+inference stage (stages.py), so that this thread prepares frame k+1 while the engine infers frame k.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import threading
 from collections import deque
 from collections.abc import Callable
+from typing import Any
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.base.system import NS_PER_S
@@ -81,17 +83,22 @@ class FrameWorker(Part):
                 return
 
     def _serve(self, matched: MatchedSet) -> bool:
-        """One frame, its failure counted and warned (never taking the node down); False: shutting down."""
-        try:
-            self.process(matched)
-        except InputError as error:
-            self.counts.dropped_bad += 1
-            self.throttle.warn(f"frame at {matched.stamp_ns / NS_PER_S:.3f} s dropped: {error}")
-        except Exception as error:
-            if not self.context_ok():
-                return False  # shutting down: the publishers are gone
-            self.counts.dropped_bad += 1
-            first = str(error).splitlines()[0] if str(error) else ""
-            self.throttle.warn(f"frame at {matched.stamp_ns / NS_PER_S:.3f} s dropped: "
-                               f"{type(error).__name__}: {first}")
-        return True
+        return serve(self.process, matched, matched.stamp_ns, self.counts, self.throttle, self.context_ok)
+
+
+def serve(process: Callable[[Any], None], item: Any, stamp_ns: int, counts: NodeCounts, throttle: Throttle,
+          context_ok: Callable[[], bool]) -> bool:
+    """`process(item)` for the frame stamped `stamp_ns`, its failure counted and warned (never taking the
+    node down); False: shutting down. The one error policy of every stage's thread (stages.py too)."""
+    try:
+        process(item)
+    except InputError as error:
+        counts.dropped_bad += 1
+        throttle.warn(f"frame at {stamp_ns / NS_PER_S:.3f} s dropped: {error}")
+    except Exception as error:
+        if not context_ok():
+            return False  # shutting down: the publishers are gone
+        counts.dropped_bad += 1
+        first = str(error).splitlines()[0] if str(error) else ""
+        throttle.warn(f"frame at {stamp_ns / NS_PER_S:.3f} s dropped: {type(error).__name__}: {first}")
+    return True

@@ -12,8 +12,8 @@ from epmf_ros.core.frame import Frame
 from epmf_ros.core.geometry import Intrinsics
 from epmf_ros.core.rig import Camera, Rig
 from epmf_ros.core.sync import ApproximateSync, MatchedSet
+from epmf_ros.ros.decode import decoded
 from epmf_ros.ros.msgs.camera_info import from_camera_info
-from epmf_ros.ros.msgs.image import from_compressed_image, from_image
 from epmf_ros.ros.msgs.pointcloud import Cloud, from_pointcloud2
 
 
@@ -66,9 +66,8 @@ def assemble(matched: MatchedSet, rig: Rig, extras: Sequence[str] = ()) -> Assem
         match = matched.matches.get(camera.name)
         image = None
         if match is not None:
-            decode = from_compressed_image if camera.compressed else from_image
             try:
-                image = decode(match.image)
+                image = decoded(match.image, camera.compressed)  # decoded ahead where the node has a pool
             except InputError as error:
                 raise InputError(f"camera {camera.name}: {error}") from None
         if image is not None and intrinsics is None and image.shape[:2] != (camera.intrinsics.height,

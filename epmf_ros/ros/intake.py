@@ -33,9 +33,11 @@ class Intake(Part):
     """Subscribed while active; `reset` starts the sync, the guard and the sensor clock again."""
 
     def __init__(self, node: Any, rig: Rig, stats: NodeStats, queue: Callable[[list[MatchedSet]], None],
-                 throttle: Throttle, now_ns: Callable[[], int]) -> None:
+                 throttle: Throttle, now_ns: Callable[[], int],
+                 ahead: Callable[[Any], Any] | None = None) -> None:
         self.node, self.rig, self.stats, self.queue = node, rig, stats, queue
         self.throttle, self.now_ns = throttle, now_ns
+        self.ahead = ahead  # a compressed image -> what the sync holds instead (the decode pool's submit)
         self.sync = make_sync(rig)
         self.subscriptions: list[Any] = []
         self.reset(now_ns())
@@ -137,6 +139,8 @@ class Intake(Part):
             self.stats.counts.off_clock_images += 1
             self.throttle.warn(verdict.reason)
             return
+        if settings.compressed and self.ahead is not None:
+            msg = self.ahead(msg)  # decoding starts now, on the pool, while the frame's other messages come
         self.queue(self.sync.add_image(camera, stamp, msg))
 
     def on_info(self, camera: str, msg: CameraInfo) -> None:

@@ -2,11 +2,12 @@
 
 Thin glue over its parts, each in a module of its own and each taking part in the lifecycle steps (parts.py,
 as rclpy's managed entities): `Intake` (subscriptions and executor-thread callbacks, sync, StampGuard),
-`FrameWorker` (the bounded queue and the one worker thread), `FrameTask` (one frame: checks, pipeline,
-publish), `Publishers` (labels and overlays, from the node's publisher factory) and `NodeStats` (counts and
-recent history for /diagnostics). The node holds the rig, the model (model.py), the clock watch, the timers
-and the parameter callbacks. A new part (a TF listener, a decode pool, another output) is one more entry
-in `parts`."""
+`DecodePool` (compressed images decoded as they arrive, decode.py), `FrameWorker` (the bounded queue and
+the thread that prepares), `InferStage` (the thread that infers and publishes, stages.py), `FrameTask`
+(one frame: checks, pipeline, publish), `Publishers` (labels and overlays, from the node's publisher
+factory) and `NodeStats` (counts and recent history for /diagnostics). The node holds the rig, the model
+(model.py), the clock watch, the timers and the parameter callbacks. A new part (a TF listener, another
+output) is one more entry in `parts`."""
 
 from __future__ import annotations
 
@@ -20,9 +21,11 @@ from rclpy.clock import Clock, ClockType, TimeJump
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from epmf_ros.base.image_files import pil_build
 from epmf_ros.core.rig import NODE_NAME, Rig, with_live_values
 from epmf_ros.core.rig_params import default_of
 from epmf_ros.ros.clock_watch import ClockWatch, jump_words, watch_jumps
+from epmf_ros.ros.decode import make_pool
 from epmf_ros.ros.diagnostics import DiagnosticsPublisher, NodeStats, Report, account, health
 from epmf_ros.ros.frame_checks import FrameChecks
 from epmf_ros.ros.frame_task import FrameTask
@@ -33,6 +36,7 @@ from epmf_ros.ros.outputs import Palette
 from epmf_ros.ros.parameters import check_set, node_rig, rig_changes
 from epmf_ros.ros.parts import Part
 from epmf_ros.ros.publishers import Publishers
+from epmf_ros.ros.stages import InferStage, StageTimes, staged
 from epmf_ros.ros.startup import GivenPath, run_node
 from epmf_ros.ros.throttle import LoggedWarnings, Throttle
 
@@ -65,6 +69,8 @@ class Segmenter(Node):
         self.failure = ""  # the last configure failure, until a configure succeeds
         self.rig: Rig | None = None
         self.engine = self.pipeline = self.intake = self.worker = self.stats = None
+        self.stage = self.decoding = self.stage_times = None
+        self.decode_words = ""
         self.parts: list[Part] = []  # in the order built; cleaned up in reverse
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.clock = ClockWatch(self.get_clock(), self.throttle)
@@ -96,7 +102,7 @@ class Segmenter(Node):
         self.get_logger().info(
             f"segmenting {rig.lidar_topic} with cameras {', '.join(rig.camera_names)} using "
             f"{rig.model_path.name} ({engine.info.kind}, {', '.join(engine.providers)}); "
-            f"output {publishers.topic}"
+            f"output {publishers.topic}; {self.decode_words + ', ' if self.decode_words else ''}{pil_build()}"
         )
 
     def _make_parts(self, rig: Rig) -> Publishers:
@@ -108,9 +114,17 @@ class Segmenter(Node):
         checks = FrameChecks(rig, info, self.stats.counts, self.throttle, logger)
         task = self._add(FrameTask(rig, self.pipeline, checks, self.stats, publishers, self.throttle,
                                    lambda: self.state == "active", self.clock.now_ns))
-        self.worker = self._add(FrameWorker(task, rig, self.stats.counts, self.throttle, self.context.ok))
+        pool, self.decode_words, warning = make_pool(rig, self.engine.providers)
+        if warning:
+            self.throttle.warn(warning)
+        self.decoding = self._add(pool) if pool is not None else None
+        self.stage_times = StageTimes(pool.seconds if pool is not None else None)
+        stage = InferStage(task.finish, self.stats.counts, self.throttle, self.context.ok, self.stage_times)
+        process = staged(task.prepare, stage)
+        self.worker = self._add(FrameWorker(process, rig, self.stats.counts, self.throttle, self.context.ok))
+        self.stage = self._add(stage)  # after the worker: cleaned up first, so a worker in `hand` is let go
         self.intake = self._add(Intake(self, rig, self.stats, self.worker.queue, self.throttle,
-                                       self.clock.now_ns))
+                                       self.clock.now_ns, ahead=None if pool is None else pool.submit))
         return publishers
 
     def _add(self, part: Any) -> Any:
@@ -137,13 +151,17 @@ class Segmenter(Node):
             part.cleanup()
         self.parts = []
         self.engine = self.pipeline = self.intake = self.worker = self.stats = self.rig = None
+        self.stage = self.decoding = self.stage_times = None
         self.state = "unconfigured"
 
     def stop(self) -> None:
         """Idempotent: the worker is told once and joined, and the node's account of its clouds logged once
         (where each went: the demo and a log reader find it there, not only on /diagnostics)."""
         if self.worker is not None and self.worker.running:
+            self.stage.stop()  # first: a worker waiting to hand a frame over is let go
             self.worker.stop()
+            if self.decoding is not None:
+                self.decoding.stop()
             self.get_logger().info(account(self.stats.counts, self.intake.sync.stats, len(self.worker.pending)))
 
     def destroy_node(self) -> None:
@@ -201,6 +219,9 @@ class Segmenter(Node):
         rig, now = self.rig, self.clock.now_ns()
         window = max(RATE_WINDOW, rig.diagnostics_period)
         values.update(self.stats.values(self.intake.sync.stats, now, window))
+        values.update(self.stage_times.values())  # per stage, ms (stages.py)
+        if self.decoding is not None:
+            values.update({f"decode/{name}": count for name, count in vars(self.decoding.counts).items()})
         level, message = health(self.state, self.clock.silence(), self.intake.cloud_silence(now),
                                 rig.sync.lidar_timeout, rig.lidar_topic, bool(self.stats.degraded_at))
         return level, message, values, rig.lidar_frame

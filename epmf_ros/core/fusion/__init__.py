@@ -20,7 +20,7 @@ from epmf_ros.core.fusion.inference import (
     as_engine,
 )
 from epmf_ros.core.fusion.merge import Segmentation, merge_views, merge_views_with_source, winning_pixels
-from epmf_ros.core.fusion.pipeline import FusionPipeline, model_normalization
+from epmf_ros.core.fusion.pipeline import FusionPipeline, PreparedFrame, model_normalization
 from epmf_ros.core.fusion.points import MAX_COORDINATE_M, Cloud, checked_cloud, usable_points, validate_points
 from epmf_ros.core.fusion.view_inputs import ModelInputs, camera_coverage, prepare_view, view_geometry
 from epmf_ros.core.fusion.view_resize import image_pixels, resize_view, resized_intrinsics
@@ -37,6 +37,7 @@ __all__ = [
     "ModelInputs",
     "Normalization",
     "OneViewAtATime",
+    "PreparedFrame",
     "RunOnly",
     "Segmentation",
     "ViewLabels",

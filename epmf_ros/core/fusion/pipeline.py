@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -36,6 +37,14 @@ def model_normalization(info: ModelInfo) -> Normalization:
         image_mean=(0.0, 0.0, 0.0) if unit else tuple(info.image_mean),
         image_std=(1.0, 1.0, 1.0) if unit else tuple(info.image_std),
     )
+
+
+class PreparedFrame(NamedTuple):
+    """A frame prepared and painted, waiting for the engine (FusionPipeline.prepare_frame)."""
+
+    points: int  # the frame's point count: the merge's output length
+    views: list[ModelInputs]  # every present camera's, in the rig's camera order
+    usable: np.ndarray | None  # per point, whether it is a measurement; None: every point
 
 
 class FusionPipeline:
@@ -103,12 +112,23 @@ class FusionPipeline:
         """The points some camera's view keeps under the model's contract (camera_coverage)."""
         return camera_coverage(frame, self.rig, self.engine.info)
 
-    def __call__(self, frame: Frame) -> Segmentation:
-        """The frame's per-point labels and confidence, index-aligned with its points."""
+    def prepare_frame(self, frame: Frame) -> PreparedFrame:
+        """Check, prepare and paint: the host's part of a frame, before the engine. Scratch and the canvases
+        are this pipeline's, so one thread prepares; what it returns holds none of the scratch memory, and
+        the canvases it holds are not handed out again while it lives (canvases.py), so another thread may
+        infer it while this one prepares the next frame."""
         cloud = self.check(frame.points)  # validated and scanned for unusable points once, for every camera
         views = self.prepare(frame, cloud)
         self.paint(views)
-        per_view = self.infer_views(views)
-        labels, confidence, source = merge_views_with_source(len(frame.points), per_view)
-        return Segmentation(labels=labels, confidence=confidence, views=tuple(views), source=source,
-                            rig_cameras=tuple(self.rig.camera_names), usable=cloud.usable)
+        return PreparedFrame(len(frame.points), views, cloud.usable)
+
+    def merge(self, prepared: PreparedFrame, per_view: Sequence[ViewLabels]) -> Segmentation:
+        """The views' labels merged into the frame's (merge_views_with_source, Sec. 3.5)."""
+        labels, confidence, source = merge_views_with_source(prepared.points, list(per_view))
+        return Segmentation(labels=labels, confidence=confidence, views=tuple(prepared.views), source=source,
+                            rig_cameras=tuple(self.rig.camera_names), usable=prepared.usable)
+
+    def __call__(self, frame: Frame) -> Segmentation:
+        """The frame's per-point labels and confidence, index-aligned with its points."""
+        prepared = self.prepare_frame(frame)
+        return self.merge(prepared, self.infer_views(prepared.views))

@@ -83,6 +83,8 @@ class Rig:
     ego_topic: str = default_of("ego_motion.topic")  # empty: no ego-motion compensation
     T_ego_lidar: np.ndarray = field(default_factory=lambda: np.eye(4))
     max_image_pixels: int = default_of("input.max_image_pixels")
+    decode_threads: int = default_of("input.decode_threads")  # 0: the cores available
+    gpu_decode: bool = default_of("input.gpu_decode")
     source: str = "<parameters>"
 
     def camera(self, name: str) -> Camera:

@@ -72,6 +72,8 @@ def rig_from_parameters(values: dict[str, Any], base_dir: Path | None = None, so
         ego_topic=get.value("ego_motion.topic"),
         T_ego_lidar=mounting(get, "ego_motion.T_ego_lidar"),
         max_image_pixels=get.value("input.max_image_pixels"),
+        decode_threads=get.value("input.decode_threads"),
+        gpu_decode=get.value("input.gpu_decode"),
         source=source,
     )
 

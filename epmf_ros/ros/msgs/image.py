@@ -55,20 +55,28 @@ MAX_EXPANSION = 1100
 MAX_COMPRESSED_PIXELS = 1 << 26  # 64 MP, whatever the ratio
 
 
-def from_compressed_image(msg: Any) -> np.ndarray:
-    """A CompressedImage (jpeg or png) to H x W x 3 uint8 RGB."""
-    import cv2
-
+def compressed_data(msg: Any) -> tuple[np.ndarray, str]:
+    """A CompressedImage's bytes (uint8, a view of the message's) and its name for errors, once its header
+    is known to be jpeg or png and the size it claims is no decompression bomb: every decoder (CPU or GPU)
+    takes its bytes from here, so none allocates for a bomb. InputError otherwise."""
     data = np.frombuffer(msg.data, dtype=np.uint8)
     what = f"CompressedImage ({msg.format or 'no format'})"
     if len(data) == 0:
         raise InputError(f"{what} has no data")
-    size = compressed_size(data.tobytes()[:1 << 16])
+    size = compressed_size(data[:1 << 16].tobytes())
     if size is None:
         raise InputError(f"{what} could not be decoded as jpeg or png (no jpeg or png header)")
     width, height = size
     if width * height * 3 > MAX_EXPANSION * len(data) or width * height > MAX_COMPRESSED_PIXELS:
         raise InputError(f"{what} claims {width} x {height} pixels in {len(data)} bytes: refused")
+    return data, what
+
+
+def from_compressed_image(msg: Any) -> np.ndarray:
+    """A CompressedImage (jpeg or png) to H x W x 3 uint8 RGB."""
+    import cv2
+
+    data, what = compressed_data(msg)
     try:
         decoded = cv2.imdecode(data, cv2.IMREAD_COLOR)
     except cv2.error:
