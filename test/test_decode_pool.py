@@ -133,7 +133,7 @@ def test_a_burst_keeps_the_queue_bounded_and_what_it_pushed_out_is_decoded_on_fi
         gate.open.set()
         oldest = handles[1]  # pushed out of the queue: no pool thread will start it
         assert oldest.result().shape == (48, 64, 3)  # decoded by its caller
-        matched = SimpleNamespace(matches={"a": SimpleNamespace(image=h) for h in handles[2:3]} | {"b": None})
+        matched = SimpleNamespace(matches={"a": SimpleNamespace(image=handles[2]), "b": None})
         assert settle(matched) >= 0.0 and handles[2].done.is_set()
     finally:
         pool.stop()
