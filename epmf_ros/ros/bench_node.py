@@ -7,7 +7,9 @@ Starts the installed `segmenter` in its own process on the caller's ROS_DOMAIN_I
 frames of an HDL-64E-like sweep and noise images at the rig's camera sizes at `--rate`, and reports the
 end-to-end latency (publish here -> labelled cloud received here, through DDS both ways), the node's own
 receive -> publish latency from /diagnostics, the sustained output rate and the drops. The node's counts are
-the run's: the five warm-up frames before it are taken off.
+the run's: the five warm-up frames before it are taken off. A compressed camera's image goes as a jpeg
+CompressedImage; `--frame FOLDER` sends a real frame (the shared nuScenes sample's six jpegs as they are),
+and the node's per-stage times (take, decode, paint, infer, publish) come from its /diagnostics.
 """
 
 from __future__ import annotations
@@ -41,8 +43,9 @@ class _NoAliases(yaml.SafeDumper):
         return True
 
 
-def _rig_copy(rig: Path, model: Path | None, threads: int | None, folder: Path) -> Path:
-    """The rig YAML with the model path made absolute (and the threads overridden), in `folder`."""
+def _rig_copy(rig: Path, model: Path | None, threads: int | None, folder: Path,
+              overrides: dict[str, Any] | None = None) -> Path:
+    """The rig YAML with the model path made absolute (and the threads and `overrides` set), in `folder`."""
     from epmf_ros.core.rig import flatten
 
     document = yaml.safe_load(rig.read_text())
@@ -52,6 +55,7 @@ def _rig_copy(rig: Path, model: Path | None, threads: int | None, folder: Path) 
     if threads is not None:
         params["model.threads"] = threads
     params["diagnostics.period"] = 1.0
+    params.update(overrides or {})  # only keys given: a node of an older checkout refuses one it lacks
     out = folder / rig.name
     out.write_text(yaml.dump({node: {"ros__parameters": params}}, Dumper=_NoAliases))
     return out
@@ -73,21 +77,28 @@ class _Messages:
             msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
 
 
-def _messages(rig: Any) -> _Messages:
-    """A random frame at the rig's camera sizes (core.bench_frames.random_frame) as messages."""
+def _messages(rig: Any, frame_folder: Path | None = None) -> _Messages:
+    """A random frame at the rig's camera sizes (core.bench_frames.random_frame) as messages, or the frame
+    in `frame_folder` (bench_frame_folder); a compressed camera's image as a CompressedImage (the folder's
+    own jpeg bytes, or the random image encoded as jpeg)."""
     from epmf_ros.core.bench_frames import random_frame
+    from epmf_ros.ros.bench_node_inputs import bench_frame_folder, compressed_msg
     from epmf_ros.ros.msgs.camera_info import make_camera_info
     from epmf_ros.ros.msgs.image import make_image
     from epmf_ros.ros.msgs.pointcloud import build_cloud, make_header, make_pointcloud2
 
     frame = random_frame(rig, seed=0)
-    points = frame.points
+    points, jpegs = frame.points, {}
+    if frame_folder is not None:
+        points, jpegs = bench_frame_folder(rig, frame_folder)
     columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], "intensity": points[:, 3]}
     return _Messages(
         points=len(points),
         cameras={name: f"{v.intrinsics.width}x{v.intrinsics.height}" for name, v in frame.views.items()},
         cloud=make_pointcloud2(build_cloud(columns), make_header(0, rig.lidar_frame)),
-        images={name: make_image(view.image, make_header(0, name)) for name, view in frame.views.items()},
+        images={c.name: (compressed_msg(frame.views[c.name].image, jpegs.get(c.name), make_header(0, c.name))
+                         if c.compressed else make_image(frame.views[c.name].image, make_header(0, c.name)))
+                for c in rig.cameras},
         infos={name: make_camera_info(view.intrinsics, make_header(0, name)) for name, view in frame.views.items()},
     )
 
@@ -109,8 +120,10 @@ def pick_domain() -> int:
     return int(given)
 
 
-def _start_segmenter(rig_file: Path, domain: int, large_messages: bool) -> tuple[subprocess.Popen, Any]:
-    """The installed `segmenter` on `domain` (localhost only), logging beside the rig file."""
+def _start_segmenter(rig_file: Path, domain: int, large_messages: bool,
+                     node_path: Path | None = None) -> tuple[subprocess.Popen, Any]:
+    """The installed `segmenter` on `domain` (localhost only), logging beside the rig file; with
+    `node_path`, importing epmf_ros from that checkout (PYTHONPATH: another branch's node, to compare)."""
     segmenter = Path(sys.executable).parent / "segmenter"
     if not segmenter.exists():
         raise InputError(f"{segmenter} not installed: pip install --no-deps --no-build-isolation -e .")
@@ -118,8 +131,9 @@ def _start_segmenter(rig_file: Path, domain: int, large_messages: bool) -> tuple
     if large_messages:
         os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(LARGE_MESSAGES)
     log = open(rig_file.parent / "segmenter.log", "w")
+    env = dict(os.environ) if node_path is None else dict(os.environ, PYTHONPATH=str(node_path.resolve()))
     process = subprocess.Popen([str(segmenter), "--ros-args", "--params-file", str(rig_file)],
-                               stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ))
+                               stdout=log, stderr=subprocess.STDOUT, env=env)
     return process, log
 
 
@@ -130,7 +144,7 @@ class _Probe:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
-        from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+        from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
@@ -144,7 +158,8 @@ class _Probe:
         self.node.create_subscription(PointCloud2, self.labels_topic, self._on_labels, 10)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self.cloud_pub = self.node.create_publisher(PointCloud2, rig.lidar_topic, 5)
-        self.image_pubs = {c.name: self.node.create_publisher(Image, c.image_topic, 5) for c in rig.cameras}
+        self.image_pubs = {c.name: self.node.create_publisher(CompressedImage if c.compressed else Image,
+                                                              c.image_topic, 5) for c in rig.cameras}
         self.info_pubs = {c.name: self.node.create_publisher(CameraInfo, c.info_topic, 5) for c in rig.cameras}
 
     def _on_labels(self, msg: Any) -> None:
@@ -235,6 +250,7 @@ def _report(rig_path: Path, rig: Any, messages: _Messages, rate: float, count: i
             before: dict[str, str]) -> dict:
     """The figures: end-to-end latency and sustained rate measured here, the node's own from /diagnostics."""
     from epmf_ros.base.system import available_cores
+    from epmf_ros.ros.bench_node_inputs import stage_figures
 
     latencies = np.array([latency for latency, _ in answered]) * 1000
     arrivals = sorted(at for _, at in answered)
@@ -250,23 +266,27 @@ def _report(rig_path: Path, rig: Any, messages: _Messages, rate: float, count: i
         "node_latency_p99_ms": _number(diagnostics.get("latency/p99")),
         "node_pipeline_p50_ms": _number(diagnostics.get("pipeline/p50")),
         **run_counts(before, diagnostics),
+        **stage_figures(diagnostics),  # bench_node_inputs
         "transports": "default" if not large_messages else LARGE_MESSAGES.name,
         "cores": available_cores(), "load_average": round(os.getloadavg()[0], 2),
     }
 
 
 def run(rig_path: Path, model: Path | None, rate: float, seconds: float, threads: int | None,
-        large_messages: bool = True) -> dict:
+        large_messages: bool = True, frame_folder: Path | None = None, overrides: dict[str, Any] | None = None,
+        node_path: Path | None = None) -> dict:
     """Start the node, flood it with `rate` Hz of frames for `seconds`, and return the figures (module
-    docstring). Raises InputError when the node is not installed or does not start."""
+    docstring). `frame_folder`: the frame to send (bench_frame_folder); `overrides`: rig keys set for the
+    run; `node_path`: the checkout the node imports. Raises InputError when the node is not installed or
+    does not start."""
     from epmf_ros.core.rig import load_rig
 
     folder = Path(tempfile.mkdtemp(prefix="bench_node_"))
-    rig_file = _rig_copy(rig_path, model, threads, folder)
+    rig_file = _rig_copy(rig_path, model, threads, folder, overrides)
     rig = load_rig(rig_file, require_model=True)
-    messages = _messages(rig)
+    messages = _messages(rig, frame_folder)
     domain = pick_domain()
-    process, log = _start_segmenter(rig_file, domain, large_messages)
+    process, log = _start_segmenter(rig_file, domain, large_messages, node_path)
     probe = _Probe(rig, domain)
     try:
         _wait_for_node(probe, process, messages, Path(log.name))
@@ -304,14 +324,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="ONNX Runtime threads (default: the rig's)")
     parser.add_argument("--default-transports", action="store_true",
                         help="Fast DDS's default transports instead of config/fastdds_large_messages.xml")
+    parser.add_argument("--frame", type=Path, default=None, metavar="FOLDER",
+                        help="send this frame instead of a random one: FOLDER/LIDAR_TOP.bin and <camera>.jpg "
+                             "per camera (the shared nuScenes sample), jpeg bytes as they are")
+    parser.add_argument("--prepare", choices=("auto", "cpu", "engine"), default=None,
+                        help="model.prepare for the run (default: the rig's)")
+    parser.add_argument("--decode-threads", type=int, default=None, help="input.decode_threads for the run")
+    parser.add_argument("--node-pythonpath", type=Path, default=None, metavar="CHECKOUT",
+                        help="the node imports epmf_ros from this checkout (to compare branches)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The rig keys the flags set; only those given (an older node refuses a key it does not know)."""
+    given = {"model.prepare": args.prepare, "input.decode_threads": args.decode_threads}
+    return {key: value for key, value in given.items() if value is not None}
 
 
 def main(args: argparse.Namespace) -> int:
     """Run the benchmark and print its figures (one JSON object with --json); 2 with one line for bad
     input."""
     try:
-        result = run(args.rig, args.model, args.rate, args.seconds, args.threads, not args.default_transports)
+        result = run(args.rig, args.model, args.rate, args.seconds, args.threads, not args.default_transports,
+                     args.frame, _overrides(args), args.node_pythonpath)
     except InputError as error:
         print(f"bench_node: error: {error}", file=sys.stderr)
         return 2
