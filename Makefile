@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: demo test lint models held-out clean-venv gpu bench-gpu
+.PHONY: demo test lint models held-out clean-venv gpu bench-gpu simd
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -52,6 +52,25 @@ $(GPU_STAMP): $(STAMP) requirements/gpu.txt
 	touch $@
 
 gpu: $(GPU_STAMP)
+
+# `make simd` (optional, the CPU route): Pillow-SIMD built from its pinned sdist with AVX2, in Pillow's place
+# (the same `PIL` module; its antialiased resize paints the CPU route's camera tensors, byte for byte as
+# Pillow's, about 4.8x faster here). After the pinned set and with --no-deps, so matplotlib's own `pillow`
+# requirement does not put Pillow back. Needs a C compiler and the libjpeg and zlib headers (Debian/Ubuntu:
+# apt-get install libjpeg-dev zlib1g-dev). `make test` and CI stay on Pillow; after requirements change,
+# `make test` reinstalls Pillow: run `make simd` again. `epmf bench preprocess` and the node's start-up line
+# say which PIL runs. AVX2 only: a CPU without it gets "illegal instruction", so build it where it runs.
+PILLOW_SIMD := pillow-simd==12.1.1.post0
+SIMD_STAMP := $(VENV)/.installed-simd
+
+$(SIMD_STAMP): $(STAMP)
+	$(BIN)/pip uninstall --quiet --yes pillow pillow-simd
+	CC="$${CC:-cc} -mavx2" $(BIN)/pip install --quiet --disable-pip-version-check --no-deps --force-reinstall \
+		--no-binary :all: $(PILLOW_SIMD)
+	$(BIN)/python -c "import PIL.Image, PIL; print('PIL', PIL.__version__)"
+	touch $@
+
+simd: $(SIMD_STAMP)
 
 # `make bench-gpu`: on a machine with an NVIDIA GPU, the table of README's "GPU" section (about 8 minutes).
 # Where onnxruntime-gpu cannot be installed, run the torch rows from the checkout instead:

@@ -58,6 +58,7 @@ def test_bench_preprocess_on_a_six_camera_rig_uses_a_nuscenes_like_sweep():
     assert result.returncode == 0, result.stderr
     figures = json.loads(result.stdout)
     assert figures["points"] == 34_688 and len(figures["shapes"]) == 6
+    assert figures["pil"].split()[0] in ("Pillow", "Pillow-SIMD")  # which PIL resized (make simd)
 
 
 def test_bench_preprocess_with_the_engine_painting_times_the_graph_apart():

@@ -232,3 +232,23 @@ def test_with_a_codec_the_gpu_route_takes_jpeg_and_leaves_png_and_bombs_to_the_c
     assert len(seen) == 1
     with pytest.raises(InputError, match="no jpeg or png header"):
         decode(SimpleNamespace(header=None, format="jpeg", data=b"GIF89a"))
+
+
+def test_which_pil_runs_is_named_pillow_simd_where_make_simd_installed_it(monkeypatch):
+    from importlib import metadata
+
+    import PIL
+
+    from epmf_ros.base.image_files import pil_build
+
+    real = metadata.distribution
+
+    def simd_installed(name):
+        if name == "pillow-simd":
+            return real("pillow")  # any distribution: installed is all pil_build asks
+        return real(name)
+
+    plain = pil_build()
+    assert plain in (f"Pillow {PIL.__version__}", f"Pillow-SIMD {PIL.__version__}")
+    monkeypatch.setattr(metadata, "distribution", simd_installed)
+    assert pil_build() == f"Pillow-SIMD {PIL.__version__}"

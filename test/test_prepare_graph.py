@@ -14,6 +14,7 @@ import onnxruntime as ort
 import pytest
 from PIL import Image
 
+from epmf_ros.base.image_files import pil_build
 from epmf_ros.core.bench_frames import random_frame
 from epmf_ros.core.engine import Engine
 from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD
@@ -69,7 +70,7 @@ def test_the_resize_taps_give_pils_bytes(realdata, size):
         weights = weight[:, :, None] if axis == 1 else weight[:, :, None, None]
         summed = (gathered * weights).sum(axis=axis + 1) + (1 << (PRECISION_BITS - 1))
         out = np.clip(summed >> PRECISION_BITS, 0, 255)
-    assert np.array_equal(out, expected)
+    assert np.array_equal(out, expected), f"against {pil_build()}"  # whichever PIL is installed (make simd)
 
 
 @pytest.mark.parametrize("seed", [0, 1])

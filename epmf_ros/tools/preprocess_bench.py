@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.base.image_files import pil_build
 from epmf_ros.core.bench_frames import random_frame
 from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD
 from epmf_ros.core.fusion import FusionPipeline
@@ -138,6 +139,7 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
         "cpu_p50_ms": round(float(np.median(cpu_seconds)) * 1000, 2),
         "shapes": {name: dict(counts) for name, counts in shapes.items()},
         "load_average_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
+        "pil": pil_build(),  # Pillow or Pillow-SIMD (make simd): the CPU route's resize
     }
 
 
@@ -150,7 +152,7 @@ def main(args: argparse.Namespace) -> int:
     print(f"preprocess, {result['cameras']} cameras, {result['points']} points, {result['contract']}, painted "
           f"on the {'CPU' if args.prepare == 'cpu' else 'engine'}: p50 {result['p50_ms']} ms, p99 {result['p99_ms']} "
           f"ms (CPU time p50 {result['cpu_p50_ms']} ms) over {result['frames']} frames "
-          f"(load average {result['load_average_1min'][0]} -> {result['load_average_1min'][1]})")
+          f"(load average {result['load_average_1min'][0]} -> {result['load_average_1min'][1]}; {result['pil']})")
     if "graph_p50_ms" in result:
         print(f"  the preparation graph on this CPU (one thread), were it the engine's device: p50 "
               f"{result['graph_p50_ms']} ms a frame")
