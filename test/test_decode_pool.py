@@ -19,7 +19,16 @@ from epmf_ros.base.system import available_cores
 from epmf_ros.core.rig import load_rig
 from epmf_ros.core.rig_params import CPU_PROVIDER, CUDA_PROVIDER
 from epmf_ros.ros import gpu_decode
-from epmf_ros.ros.decode import DecodePool, Decoding, decode_route, decoded, make_pool, pool_threads, settle
+from epmf_ros.ros.decode import (
+    DecodePool,
+    Decoding,
+    ahead_unless,
+    decode_route,
+    decoded,
+    make_pool,
+    pool_threads,
+    settle,
+)
 from epmf_ros.ros.msgs.image import from_compressed_image
 
 from .conftest import CONFIG
@@ -252,3 +261,30 @@ def test_which_pil_runs_is_named_pillow_simd_where_make_simd_installed_it(monkey
     assert plain in (f"Pillow {PIL.__version__}", f"Pillow-SIMD {PIL.__version__}")
     monkeypatch.setattr(metadata, "distribution", simd_installed)
     assert pil_build() == f"Pillow-SIMD {PIL.__version__}"
+
+
+def test_while_frames_wait_images_are_decoded_only_when_their_frame_is_taken():
+    gate = Gate()
+    gate.open.set()
+    pool = DecodePool(1, 8, gate)
+    behind = [True]
+    ahead = ahead_unless(pool, lambda: behind[0])
+    try:
+        served = [ahead(jpeg_msg(seed)) for seed in (0, 1, 2)]
+        unserved = ahead(jpeg_msg(3))  # its frame is dropped: nobody ever asks for it
+        time.sleep(0.2)
+        assert gate.decoded == [] and pool.counts.deferred == 4
+        del unserved
+        matched = SimpleNamespace(matches={f"c{i}": SimpleNamespace(image=h) for i, h in enumerate(served)})
+        settle(matched)  # the frame taken: its images first in the queue, the caller decoding one beside
+        assert sorted(gate.decoded) == ["cam0", "cam1", "cam2"]
+        assert all(h.done.is_set() for h in served)
+        behind[0] = False
+        caught_up = ahead(jpeg_msg(5))
+        assert until_done(caught_up) and gate.decoded[-1] == "cam5"  # the node keeps up: decoded at once
+    finally:
+        pool.stop()
+
+
+def until_done(decoding, timeout: float = 5.0) -> bool:
+    return decoding.done.wait(timeout)

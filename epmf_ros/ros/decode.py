@@ -9,8 +9,10 @@ default the cores this process may use).
 Memory stays bounded: the pool's queue holds weak references only, so an image the synchroniser pruned or
 whose frame the worker dropped (drop-oldest) is never decoded when its turn comes (`unused`), and its pixels,
 if already decoded, go with the last reference to it. Under a burst the queue keeps the newest `limit`
-images; the older ones are left to whoever needs them (decoded on first `result()`, `left_to_frame`), which
-for a frame that is dropped anyway is nobody.
+images; the older ones are left to their frame (`left_to_frame`). While frames wait for the worker (the
+node is behind and drops the oldest), new images are not queued at once but when their frame is taken
+(`deferred`, ahead_unless): most of them belong to frames that will be dropped unserved. A frame taken has
+its images that no thread has begun put first in the queue, and the worker decodes one beside the pool.
 
 Route: the CPU (OpenCV's libjpeg-turbo and libpng, the exact route and the default), or with
 `input.gpu_decode` and a CUDA session, jpeg on the GPU through nvImageCodec (ros/gpu_decode.py).
@@ -42,8 +44,8 @@ class Decoding:
     """One compressed image on its way to pixels, decoded once: by a pool thread when its turn comes, or
     by the first `result()` when none has started it."""
 
-    def __init__(self, msg: Any, decode: Decoder) -> None:
-        self.msg, self.decode = msg, decode
+    def __init__(self, msg: Any, decode: Decoder, pool: DecodePool | None = None) -> None:
+        self.msg, self.decode, self.pool = msg, decode, pool
         self.header = msg.header  # the message's, kept when its bytes are let go
         self.lock = threading.Lock()
         self.done = threading.Event()
@@ -56,6 +58,11 @@ class Decoding:
         with self.lock:
             claimed, self.started = not self.started, True
             return claimed
+
+    def request(self) -> None:
+        """Its frame is taken: to the front of the pool's queue, unless a thread has begun it."""
+        if not self.started and self.pool is not None:
+            self.pool.push(self)
 
     def run(self) -> bool:
         """Decode now unless someone has already begun; True when this call decoded it."""
@@ -95,10 +102,12 @@ def settle(matched: Any) -> float:
     """Seconds waited until every image of a MatchedSet that the pool decodes is decoded (or has failed:
     its error is raised where the frame is assembled, naming the camera)."""
     start = time.perf_counter()
-    for match in matched.matches.values():
-        if match is not None and isinstance(match.image, Decoding):
-            match.image.run()  # not started yet (left to the frame): decoded here
-            match.image.done.wait()
+    images = [m.image for m in matched.matches.values() if m is not None and isinstance(m.image, Decoding)]
+    for image in images:
+        image.request()  # deferred, or pushed out by a burst: the pool's threads take them first
+    for image in images:
+        image.run()  # one no thread has begun yet: this thread decodes it, beside the pool's
+        image.done.wait()
     return time.perf_counter() - start
 
 
@@ -109,7 +118,8 @@ class DecodeCounts:
     submitted: int = 0
     decoded: int = 0  # by a pool thread
     unused: int = 0  # pruned or its frame dropped before its turn: never decoded
-    left_to_frame: int = 0  # pushed out of a full queue (a burst): decoded on first use, if any
+    left_to_frame: int = 0  # pushed out of a full queue (a burst): decoded when its frame is taken, if ever
+    deferred: int = 0  # came while frames waited for the worker: decoded when its frame is taken, if ever
 
 
 def pool_threads(rig: Any) -> int:
@@ -134,17 +144,27 @@ class DecodePool(Part):
         for thread in self.threads:
             thread.start()
 
-    def submit(self, msg: Any) -> Decoding:
-        """Executor thread: queue one CompressedImage; what to hand the synchroniser in its place."""
-        decoding = Decoding(msg, self.decode)
+    def submit(self, msg: Any, now: bool = True) -> Decoding:
+        """Executor thread: one CompressedImage, queued (`now`) or left until its frame is taken; what to hand
+        the synchroniser in its place."""
+        decoding = Decoding(msg, self.decode, self)
         with self.wake:
             self.counts.submitted += 1
+            if not now:
+                self.counts.deferred += 1
+                return decoding
             self.queue.append(weakref.ref(decoding))
             while len(self.queue) > self.limit:
                 self.queue.popleft()
                 self.counts.left_to_frame += 1
             self.wake.notify()
         return decoding
+
+    def push(self, decoding: Decoding) -> None:
+        """The worker's thread: an image of the frame it has taken, decoded before any other."""
+        with self.wake:
+            self.queue.appendleft(weakref.ref(decoding))
+            self.wake.notify()
 
     def deactivate(self) -> None:
         """What waits is forgotten (its frames are dropped too)."""
@@ -176,11 +196,18 @@ class DecodePool(Part):
                 if decoding is None:
                     self.counts.unused += 1
                     continue
-            if decoding.run():
+            if decoding.run():  # False: taken already (by the worker, or queued twice)
                 with self.wake:
                     self.counts.decoded += 1
                     self.seconds.append(decoding.seconds)
             del decoding  # no reference of this thread keeps the pixels of a frame that is dropped
+
+
+def ahead_unless(pool: DecodePool, behind: Callable[[], bool]) -> Callable[[Any], Decoding]:
+    """The intake's hand-off to the pool: an image is decoded at once while no frame waits for the worker,
+    and while frames wait (the node behind its sensors, dropping the oldest) only when its frame is taken,
+    in parallel on the pool and the worker, so that a frame dropped unserved costs no decoding."""
+    return lambda msg: pool.submit(msg, now=not behind())
 
 
 def decode_route(rig: Any, providers: tuple[str, ...] | list[str]) -> tuple[Decoder, str, str]:

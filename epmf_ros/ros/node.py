@@ -25,7 +25,7 @@ from epmf_ros.base.image_files import pil_build
 from epmf_ros.core.rig import NODE_NAME, Rig, with_live_values
 from epmf_ros.core.rig_params import default_of
 from epmf_ros.ros.clock_watch import ClockWatch, jump_words, watch_jumps
-from epmf_ros.ros.decode import make_pool
+from epmf_ros.ros.decode import DecodePool, ahead_unless, make_pool
 from epmf_ros.ros.diagnostics import DiagnosticsPublisher, NodeStats, Report, account, health
 from epmf_ros.ros.frame_checks import FrameChecks
 from epmf_ros.ros.frame_task import FrameTask
@@ -124,8 +124,12 @@ class Segmenter(Node):
         self.worker = self._add(FrameWorker(process, rig, self.stats.counts, self.throttle, self.context.ok))
         self.stage = self._add(stage)  # after the worker: cleaned up first, so a worker in `hand` is let go
         self.intake = self._add(Intake(self, rig, self.stats, self.worker.queue, self.throttle,
-                                       self.clock.now_ns, ahead=None if pool is None else pool.submit))
+                                       self.clock.now_ns, ahead=self._ahead(pool)))
         return publishers
+
+    def _ahead(self, pool: DecodePool | None) -> Callable[[Any], Any] | None:
+        """What the intake does with a compressed image: to the pool, at once unless frames wait."""
+        return None if pool is None else ahead_unless(pool, lambda: bool(self.worker.pending))
 
     def _add(self, part: Any) -> Any:
         self.parts.append(part)  # at once: a configure that fails later cleans up what was made
