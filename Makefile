@@ -15,7 +15,7 @@ $(BIN)/python:
 PIP_STAMP := $(VENV)/.installed-requirements
 TF2_STAMP := $(VENV)/.installed-tf2_msgs
 
-$(PIP_STAMP): $(BIN)/python requirements/runtime.txt requirements/training.txt requirements/build.txt \
+$(PIP_STAMP): $(BIN)/python requirements/runtime.txt requirements/training.txt requirements/build.txt requirements/cluster.txt \
 		requirements/dev.txt setup.py setup.cfg
 	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements/dev.txt
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
@@ -31,9 +31,13 @@ $(TF2_STAMP): $(PIP_STAMP) interfaces/install_tf2_msgs.py interfaces/tf2_msgs/pa
 $(STAMP): $(PIP_STAMP) $(TF2_STAMP)
 	touch $@
 
+# The suite on every core, up to 4 (pytest-xdist; TEST_WORKERS=1 runs it in one process): a test module's
+# tests stay on one worker (--dist loadfile), so a module's started node or exported model is made once.
+TEST_WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 4 ] && n=4; echo $$n)
+
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q test
+	$(BIN)/python -m pytest -q test -n $(TEST_WORKERS) --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -73,7 +77,8 @@ $(SIMD_STAMP): $(STAMP)
 simd: $(SIMD_STAMP)
 
 # `make bench-gpu`: on a machine with an NVIDIA GPU, the table of README's "GPU" section (about 8 minutes).
-# Where onnxruntime-gpu cannot be installed, run the torch rows from the checkout instead:
+# Where onnxruntime-gpu cannot be installed, run the torch rows from the checkout instead (numpy and torch
+# are all they need; ../shared/realdata beside the checkout):
 #   PYTHONPATH=. python3 -m epmf_ros.tools.bench_gpu --backend torch
 # The GPU check runs first, with the bare python and no venv: without a GPU nothing is installed (exit 2).
 bench-gpu:

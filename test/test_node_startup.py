@@ -4,7 +4,6 @@ params file whose values ROS 2 cannot type stopped with the one line (exit 2) an
 from __future__ import annotations
 
 import os
-import random
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from . import node_clients as nc
 from .conftest import CONFIG, REPO
 
 SEGMENTER = Path(sys.executable).parent / "segmenter"
@@ -20,7 +20,8 @@ SEGMENTER = Path(sys.executable).parent / "segmenter"
 def segmenter(*argv: str) -> subprocess.CompletedProcess:
     if not SEGMENTER.exists():
         pytest.skip(f"{SEGMENTER} not installed")
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(1, 100)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     return subprocess.run([str(SEGMENTER), *argv], capture_output=True, text=True, env=env, timeout=60, cwd=REPO)
 
 
@@ -66,6 +67,17 @@ def test_an_empty_list_given_with_minus_p_names_the_key():
     assert line == "segmenter: error: -p cameras:=[]: at least one camera is needed"
 
 
+@pytest.mark.parametrize("remap, node", [("__ns:=/car1", "/car1/segmenter"), ("__node:=seg_front", "/seg_front")])
+def test_a_file_keyed_for_another_node_name_says_how_to_key_it(remap, node):
+    """Defect 6: `-r __ns:=/car1` with the shipped file (keyed `segmenter:`) said `cameras: missing`."""
+    rig = CONFIG / "synthetic.yaml"
+    result = segmenter("--ros-args", "--params-file", str(rig), "-r", remap)
+    assert result.returncode == 2, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(f"segmenter: error: {rig}: no section for node {node}") and "cameras" not in line
+    assert f"key it `/**:` (every node) or `{node}:`" in line, line
+
+
 def test_relative_paths_are_taken_from_where_they_were_given(tmp_path):
     """Issue 33, defect 5; issue 36, item 1: a second params file elsewhere does not move the first's
     model.path, and a `-p model.path:=` is the working directory's (here, the repository)."""
@@ -76,7 +88,7 @@ def test_relative_paths_are_taken_from_where_they_were_given(tmp_path):
     assert result.returncode == 2, result.stderr
     (line,) = result.stderr.strip().splitlines()
     missing = REPO / "models" / "no_such_model.onnx"
-    assert line == f"segmenter: error: -p model.path: model.path: {missing}: model file not found", line
+    assert line == f"segmenter: error: -p model.path: model.path: file not found: {missing}", line
     result = segmenter("--ros-args", "--params-file", str(CONFIG / "synthetic.yaml"), "--params-file", str(over),
                        "-p", "model.path:=models")
     assert result.stderr.strip().endswith(f"{REPO / 'models'}: is a folder, not a model file"), result.stderr

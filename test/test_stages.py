@@ -162,7 +162,7 @@ class Captured:
         self.sent: list = []
 
     def make(self, msg_type, topic, depth):
-        return SimpleNamespace(topic_name=topic, publish=self.sent.append)
+        return SimpleNamespace(topic_name=topic, publish=self.sent.append, get_subscription_count=lambda: 1)
 
 
 @pytest.fixture(scope="module")
@@ -206,7 +206,8 @@ def task_for(rig, engine, pipeline, captured: Captured):
     from epmf_ros.ros.publishers import Publishers
 
     stats = NodeStats()
-    publishers = Publishers(rig, Palette(engine.info.palette), captured.make, lambda publisher: None)
+    publishers = Publishers(rig, Palette(engine.info.palette), captured.make, lambda publisher: None, None,
+                            THROTTLE.warn)
     checks = FrameChecks(rig, engine.info, stats.counts, THROTTLE, logging.getLogger("test_stages"))
     return FrameTask(rig, pipeline, checks, stats, publishers, THROTTLE, lambda: True, lambda: 0), stats
 

@@ -56,7 +56,8 @@ class Sample:
 
 @dataclass(frozen=True)
 class Task:
-    """One worker's share of the run: a whole bag, or frames [start, stop) of a dataset folder."""
+    """One worker's share of the run: a whole bag, or frames [start, stop) of a dataset folder or of a bag
+    (a bag's frames counted as its scored Samples)."""
 
     kind: Source
     path: str
@@ -85,7 +86,7 @@ def read_camera_images(rig: Rig, items: list[str]) -> dict[str, np.ndarray]:
         if not sep:
             raise InputError(f"--image {item!r}: expected CAMERA=FILE")
         rig.camera(name)
-        images[name] = read_image(Path(file))
+        images[name] = read_image(Path(file), rig.max_image_pixels)
     return images
 
 
@@ -100,9 +101,30 @@ class NotScored(NamedTuple):
 def open_samples(task: Task, settings: Settings, rig: Rig, lut: np.ndarray,
                  skipped: list[NotScored]) -> Iterator[Sample]:
     """The Samples of one task, in stamp (or file) order; frames that cannot be scored go to `skipped`."""
-    if task.kind == Source.BAG:
+    if task.kind == Source.BAG and (task.start, task.stop) == (0, None):
         return bag_samples(task.path, settings, rig, lut, skipped)
+    if task.kind == Source.BAG:
+        return bag_chunk(task, settings, rig, lut, skipped)
     return dataset_samples(task, rig, lut, skipped, settings)
+
+
+def bag_chunk(task: Task, settings: Settings, rig: Rig, lut: np.ndarray,
+              skipped: list[NotScored]) -> Iterator[Sample]:
+    """Samples [start, stop) of a bag, read from its start (the synchroniser must see what came before).
+    Frames not scored count where they fall: before Sample `start` they are the chunk before's, so the
+    chunks of a bag count each once, as the whole bag does (`undecodable` at the bag's end: the last chunk)."""
+    seen: list[NotScored] = []
+    position = 0
+    for sample in bag_samples(task.path, settings, rig, lut, seen):
+        if position >= task.start:
+            skipped.extend(seen)
+            yield sample
+        seen.clear()
+        position += 1
+        if task.stop is not None and position >= task.stop:
+            return
+    if position >= task.start:
+        skipped.extend(seen)
 
 
 def bag_samples(path: str, settings: Settings, rig: Rig, lut: np.ndarray,
@@ -178,7 +200,7 @@ def dataset_items(task: Task, rig: Rig, settings: Settings | None = None) -> Ite
     times: dict[Path, np.ndarray | None] = {}
     for item in dataset_frames(task.path, settings)[task.start:task.stop]:
         if isinstance(item, nuscenes.Keyframe):
-            frame = nuscenes.load_frame(item, rig.camera_names)
+            frame = nuscenes.load_frame(item, rig.camera_names, rig.max_image_pixels)
             raw = None if item.labels is None else nuscenes.read_labels(item.labels, len(frame.points))
             yield DatasetFrame(frame, raw, item.scene, item.lidar.token)
             continue

@@ -20,6 +20,7 @@ import torch
 
 from epmf_ros.base.errors import InputError
 from epmf_ros.core.profiles import PROFILES, Profile, profile
+from epmf_ros.nn.checkpoints import read_checkpoint
 from epmf_ros.nn.export import engine_labels, export, model_info, random_inputs, random_pixels
 from epmf_ros.nn.models import TwoStreamNet, build_model
 from epmf_ros.nn.presets import preset
@@ -57,12 +58,7 @@ def write_random_authors_checkpoint(profile_name: str, path: Path, seed: int = 0
 
 def read_state_dict(path: Path) -> dict[str, torch.Tensor]:
     """A bare state_dict from a .pth file, without a `module.` prefix (DataParallel's)."""
-    if not path.is_file():
-        raise InputError(f"{path}: checkpoint not found")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # torch raises many types for a file it cannot read
-        raise InputError(f"{path}: not a PyTorch checkpoint ({type(error).__name__})") from None
+    state = read_checkpoint(path, "cpu", "PyTorch checkpoint")  # weights-only: a pickled object is refused
     if not isinstance(state, Mapping) or not state:
         raise InputError(f"{path}: not a state_dict (a {type(state).__name__}, expected name -> tensor)")
     if not all(isinstance(v, torch.Tensor) for v in state.values()):
@@ -138,7 +134,8 @@ def compare_with_eager(model: TwoStreamNet, path: Path, size: tuple[int, int], s
 def import_checkpoint(path: Path, profile_name: str, out: Path, fixed_canvas: bool = False
                       ) -> tuple[TwoStreamNet, Profile]:
     """Read, load strictly, export with the profile's metadata; the loaded network for verification.
-    `fixed_canvas`: one input shape per camera (InputContract.fixed_canvas) instead of the authors' canvases."""
+    `fixed_canvas`: one input shape per camera (InputContract.fixed_canvas) instead of the authors'
+    canvases."""
     p = profile(profile_name)
     if fixed_canvas:
         p = replace(p, contract=replace(p.contract, fixed_canvas=True))
@@ -166,7 +163,8 @@ MAX_PROBABILITY_DIFF = 1e-3
 
 def verify_passed(result: dict) -> bool:
     """Whether compare_with_eager's figures show a faithful export (the limits above)."""
-    return result["argmax_agreement"] >= MIN_ARGMAX_AGREEMENT and result["max_abs_diff"] <= MAX_PROBABILITY_DIFF
+    return (result["argmax_agreement"] >= MIN_ARGMAX_AGREEMENT
+            and result["max_abs_diff"] <= MAX_PROBABILITY_DIFF)
 
 
 def run(args) -> int:
@@ -187,7 +185,8 @@ def run(args) -> int:
     if not passed:
         out.unlink(missing_ok=True)
     print(json.dumps({**result, "passed": passed}) if args.json else
-          f"{'wrote' if passed else 'removed'} {out} ({p.name}); ONNX Runtime vs eager softmax on {result['points']} "
+          f"{'wrote' if passed else 'removed'} {out} ({p.name}); "
+          f"ONNX Runtime vs eager softmax on {result['points']} "
           f"points: argmax agreement {result['argmax_agreement']:.5f} (limit {MIN_ARGMAX_AGREEMENT}), max "
           f"probability diff {result['max_abs_diff']:.3g} (limit {MAX_PROBABILITY_DIFF}): "
           f"{'ok' if passed else 'FAILED'}")

@@ -48,7 +48,7 @@ def _task(rig: Any, prepare: str) -> Any:
     stats, logger = NodeStats(), logging.getLogger("bench_host")
     throttle = Throttle(logger)
     publishers = Publishers(rig, Palette(engine.info.palette), lambda *a: SimpleNamespace(topic_name=""),
-                            lambda p: None)
+                            lambda p: None, None, logger.warning)
     checks = FrameChecks(rig, engine.info, stats.counts, throttle, logger)
     return FrameTask(rig, FusionPipeline(rig, engine), checks, stats, publishers, throttle, lambda: False,
                      lambda: 0)

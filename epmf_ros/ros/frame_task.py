@@ -1,8 +1,9 @@
 """What the worker does with one matched set: assemble the Frame, check it, segment it, publish, count.
 
-Runs on the worker thread (frame_worker.py). The round's per-frame additions land here, each as a step:
-per-point deskew before the Frame is assembled (fusion stays free of time), and processing time per step
-into NodeStats for /diagnostics.
+Runs on the worker thread (frame_worker.py). With `output.lazy`, a frame no output has a subscriber for is
+counted and not inferred. Each frame's processing time (matched messages to messages published, steady
+clock) goes into NodeStats, whose p99 the diagnostics thresholds judge. The round's per-frame additions land
+here, each as a step: per-point deskew before the Frame is assembled (fusion stays free of time).
 
 Two halves, a stage each: `prepare` on the worker thread, `finish` on the inference stage's (stages.py),
 so the engine infers one frame while the next is prepared; called whole, one runs after the other.
@@ -56,14 +57,20 @@ class FrameTask(Part):
 
     def __call__(self, matched: MatchedSet) -> None:
         """One matched set to published labels; raises InputError for a bad frame (the worker drops it)."""
-        self.finish(self.prepare(matched))
+        job = self.prepare(matched)
+        if job is not None:
+            self.finish(job)
 
-    def prepare(self, matched: MatchedSet) -> FrameJob:
+    def prepare(self, matched: MatchedSet) -> FrameJob | None:
         """The first stage (the worker's thread): the Frame assembled from the messages and the decoded
-        images, checked, prepared and painted; raises InputError for a bad frame."""
+        images, checked, prepared and painted; None when nobody listens (output.lazy); raises InputError
+        for a bad frame."""
+        begun = time.perf_counter()
         msg, received = matched.cloud
+        if self.rig.lazy and not self.publishers.wanted():
+            self.stats.counts.skipped_no_subscriber += 1
+            return None
         self.checks.frame_id(msg.header.frame_id)
-        started = time.perf_counter()
         waited = settle(matched)  # the pool's decodes of this frame's images, finished
         taken = time.perf_counter()
         assembled = assemble(replace(matched, cloud=msg), self.rig)  # keeps the ego poses the sync found
@@ -72,7 +79,7 @@ class FrameTask(Part):
         prepared = self.pipeline.prepare_frame(assembled.frame)
         times = {"decode_wait": waited, "take": assembled_at - taken,
                  "paint": time.perf_counter() - assembled_at}
-        return FrameJob(matched.stamp_ns, msg, received, assembled, prepared, times, started)
+        return FrameJob(matched.stamp_ns, msg, received, assembled, prepared, times, begun)
 
     def finish(self, job: FrameJob) -> None:
         """The second stage (stages.py's thread): inferred, merged, published and counted."""
@@ -84,9 +91,10 @@ class FrameTask(Part):
         if not self.active():
             return  # deactivated while this frame ran: nothing goes out after the transition
         published = time.perf_counter()
-        self.publishers.publish_labels(msg, assembled, segmentation)
+        self.publishers.publish_labels(msg, segmentation)
         now = self.now_ns()
-        self.stats.latencies.append((now - received) / NS_PER_S)
+        if received:  # ROS time 0: sim time before its first /clock, no time to measure by
+            self.stats.latencies.append((now - received) / NS_PER_S)
         self.stats.counts.published += 1
         if assembled.missing or segmentation.degraded:
             self.stats.counts.degraded += 1
@@ -94,3 +102,4 @@ class FrameTask(Part):
             self.throttle.warn(f"degraded frame: no image from {', '.join(assembled.missing)}")
         self.publishers.publish_overlays(msg, assembled, segmentation)
         job.times["publish"] = time.perf_counter() - published
+        self.stats.processing_times.append(time.perf_counter() - job.started)  # both stages, and the hand-off

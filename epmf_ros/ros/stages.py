@@ -114,9 +114,12 @@ class InferStage(Part):
             del job  # its images and tensors go now, not when the next frame comes
 
 
-def staged(prepare: Callable[[object], FrameJob], stage: InferStage) -> Callable[[object], None]:
-    """The worker's `process`: prepare the matched set here, then hand it to the inference stage."""
+def staged(prepare: Callable[[object], FrameJob | None], stage: InferStage) -> Callable[[object], None]:
+    """The worker's `process`: prepare the matched set here, then hand it to the inference stage (unless
+    it was not to be inferred: None)."""
     def process(matched: object) -> None:
-        stage.hand(prepare(matched))
+        job = prepare(matched)
+        if job is not None:
+            stage.hand(job)
 
     return process
