@@ -6,8 +6,8 @@ header, the decompression-bomb bound); png, and a jpeg nvJPEG refuses, go to the
 are copied back to the host, where the pipeline's views are cut: the win is the decode's CPU time.
 
 nvJPEG's IDCT is not libjpeg's: its pixels may differ from the CPU route's by a level or so, so its label
-agreement with the exact route is to be measured on a GPU before it is relied on (README, "Compressed
-images").
+agreement with the exact route is to be measured on a GPU before it is relied on (README, "On a
+GPU": not measured yet).
 """
 
 from __future__ import annotations
