@@ -288,3 +288,19 @@ def test_while_frames_wait_images_are_decoded_only_when_their_frame_is_taken():
 
 def until_done(decoding, timeout: float = 5.0) -> bool:
     return decoding.done.wait(timeout)
+
+
+def test_the_rgb_decode_gives_the_bgr_decodes_bytes_reversed(realdata, monkeypatch):
+    """OpenCV's IMREAD_COLOR_RGB against IMREAD_COLOR reversed (what an OpenCV before 4.10 does), on the
+    shared frame's six jpegs and on png (colour, grey, 16-bit)."""
+    blobs = [path.read_bytes() for path in sorted((realdata / "nuscenes_n015_1532402927").glob("*.jpg"))]
+    rng = np.random.default_rng(0)
+    for image in (rng.integers(0, 256, (30, 40, 3), dtype=np.uint8), rng.integers(0, 256, (30, 40), dtype=np.uint8),
+                  rng.integers(0, 65536, (30, 40, 3), dtype=np.uint16)):
+        blobs.append(cv2.imencode(".png", image)[1].tobytes())
+    msgs = [SimpleNamespace(header=None, format="jpeg", data=blob) for blob in blobs]
+    direct = [from_compressed_image(msg) for msg in msgs]
+    monkeypatch.delattr(cv2, "IMREAD_COLOR_RGB", raising=False)
+    for msg, rgb in zip(msgs, direct, strict=True):
+        reversed_bgr = from_compressed_image(msg)
+        assert rgb.flags.c_contiguous and rgb.dtype == np.uint8 and np.array_equal(rgb, reversed_bgr)

@@ -77,13 +77,16 @@ def from_compressed_image(msg: Any) -> np.ndarray:
     import cv2
 
     data, what = compressed_data(msg)
+    # Straight to RGB where OpenCV can (4.10 and later): the same decode, bytes for bytes, without the copy
+    # that reverses BGR (about a fifth of a 1600 x 900 jpeg's decode); a distro's older OpenCV reverses.
+    rgb = getattr(cv2, "IMREAD_COLOR_RGB", None)
     try:
-        decoded = cv2.imdecode(data, cv2.IMREAD_COLOR)
+        decoded = cv2.imdecode(data, cv2.IMREAD_COLOR if rgb is None else rgb)
     except cv2.error:
         decoded = None
     if decoded is None:
         raise InputError(f"{what} could not be decoded as jpeg or png")
-    return np.ascontiguousarray(decoded[:, :, ::-1])
+    return decoded if rgb is not None else np.ascontiguousarray(decoded[:, :, ::-1])
 
 
 def compressed_size(head: bytes) -> tuple[int, int] | None:
