@@ -152,6 +152,21 @@ def test_deactivate_and_stop_let_a_waiting_worker_go():
     assert recorder.published == [1]
 
 
+def test_frames_prepared_but_not_inferred_at_stop_are_counted_for_the_account():
+    recorder = Recorder(prepare_s=0.0, infer_s=1.0)
+    worker, stage, _ = pipeline_of(recorder, max_pending=4)
+    worker.queue([matched(s) for s in (1, 2, 3)])
+    # 1 inferring, 2 in the slot, 3 waiting: the worker takes it only once 2 is inferring
+    assert until(lambda: stage.slot is not None and recorder.in_stages == 2)
+    time.sleep(0.2)
+    assert len(worker.pending) == 1
+    stage.stop()
+    worker.stop()
+    assert recorder.published == [1]
+    # pending at stop: 2 (prepared) and 3 (still waiting, or taken by the worker before it was told to stop)
+    assert stage.let_go + len(worker.pending) == 2
+
+
 # -- the real task on the shared nuScenes frame ------------------------------------------------------------
 
 

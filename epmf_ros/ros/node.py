@@ -177,7 +177,8 @@ class Segmenter(Node):
             self.worker.stop()
             if self.decoding is not None:
                 self.decoding.stop()
-            self.get_logger().info(account(self.stats.counts, self.intake.sync.stats, len(self.worker.pending)))
+            pending = len(self.worker.pending) + self.stage.let_go  # waiting, and prepared but not inferred
+            self.get_logger().info(account(self.stats.counts, self.intake.sync.stats, pending))
 
     def destroy_node(self) -> None:
         """The process's warnings hook given back, then rclpy's destroy."""

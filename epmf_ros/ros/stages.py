@@ -61,6 +61,7 @@ class InferStage(Part):
         self.finish, self.counts, self.throttle, self.context_ok = finish, counts, throttle, context_ok
         self.times = times
         self.slot: FrameJob | None = None
+        self.let_go = 0  # prepared frames dropped uninferred at stop: the node's account counts them pending
         self.wake = threading.Condition()
         self.running = True
         self.thread = threading.Thread(target=self._work, name="segmenter-inference", daemon=True)
@@ -73,6 +74,7 @@ class InferStage(Part):
             while self.running and self.slot is not None:
                 self.wake.wait()
             if not self.running:
+                self.let_go += 1
                 return
             self.slot = job
             self.wake.notify_all()
@@ -92,6 +94,7 @@ class InferStage(Part):
     def stop(self) -> None:
         """Idempotent: the thread is told once and joined; a worker waiting in `hand` is let go."""
         with self.wake:
+            self.let_go += self.running and self.slot is not None
             self.running = False
             self.slot = None
             self.wake.notify_all()
