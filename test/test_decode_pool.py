@@ -42,7 +42,7 @@ def jpeg_msg(seed: int = 0, size: tuple[int, int] = (48, 64)) -> SimpleNamespace
 
 
 class Gate:
-    """A decoder that waits for `open` before decoding, and counts what it decoded and how many ran at once."""
+    """A decoder that waits for `open` before decoding, counting what it decoded and how many ran at once."""
 
     def __init__(self) -> None:
         self.open = threading.Event()
@@ -190,7 +190,8 @@ def test_the_cpu_route_is_the_default_and_says_nothing(rig):
 def test_gpu_decode_without_a_cuda_session_falls_back_with_one_line(rig):
     decode, route, warning = decode_route(rig, [CPU_PROVIDER])
     assert (decode, route) == (from_compressed_image, "cpu")
-    assert warning == ("input.gpu_decode: the model runs on CPUExecutionProvider, not CUDA; decoding on the CPU")
+    assert warning == ("input.gpu_decode: the model runs on CPUExecutionProvider, not CUDA; "
+                       "decoding on the CPU")
 
 
 def test_gpu_decode_without_nvimagecodec_falls_back_with_one_line(rig, monkeypatch):
@@ -295,7 +296,8 @@ def test_the_rgb_decode_gives_the_bgr_decodes_bytes_reversed(realdata, monkeypat
     shared frame's six jpegs and on png (colour, grey, 16-bit)."""
     blobs = [path.read_bytes() for path in sorted((realdata / "nuscenes_n015_1532402927").glob("*.jpg"))]
     rng = np.random.default_rng(0)
-    for image in (rng.integers(0, 256, (30, 40, 3), dtype=np.uint8), rng.integers(0, 256, (30, 40), dtype=np.uint8),
+    for image in (rng.integers(0, 256, (30, 40, 3), dtype=np.uint8),
+                  rng.integers(0, 256, (30, 40), dtype=np.uint8),
                   rng.integers(0, 65536, (30, 40, 3), dtype=np.uint16)):
         blobs.append(cv2.imencode(".png", image)[1].tobytes())
     msgs = [SimpleNamespace(header=None, format="jpeg", data=blob) for blob in blobs]

@@ -193,7 +193,8 @@ def nuscenes(tmp_path_factory):
     from epmf_ros.core.profiles import PROFILES, profile_info
 
     rig = load_rig(CONFIG / "nuscenes.yaml")
-    model = contract_model(tmp_path_factory.mktemp("model") / "argmax.onnx", profile_info(PROFILES["nuscenes-epmf"]))
+    info = profile_info(PROFILES["nuscenes-epmf"])
+    model = contract_model(tmp_path_factory.mktemp("model") / "argmax.onnx", info)
     engine = Engine(model, providers=["CPUExecutionProvider"], threads=1)
     return rig, engine, FusionPipeline(rig, engine), folder
 

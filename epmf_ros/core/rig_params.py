@@ -173,8 +173,8 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
               "threads decoding compressed images as they arrive, off the inference thread; 0 = the cores "
               "this process may use", minimum=0, maximum=64),
     ParamSpec("input.gpu_decode", Kind.BOOL, False,
-              "decode jpeg images on the GPU (nvImageCodec, requirements/gpu.txt) when the engine runs a CUDA "
-              "provider; else, or when unavailable (warned once), on the CPU, the exact route"),
+              "decode jpeg images on the GPU (nvImageCodec, requirements/gpu.txt) when the engine runs a "
+              "CUDA provider; else, or when unavailable (warned once), on the CPU, the exact route"),
 )
 
 # Per camera, named camera.<name>.<entry name>.
