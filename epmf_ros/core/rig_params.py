@@ -170,8 +170,8 @@ RIG_PARAMETERS: tuple[ParamSpec, ...] = (
               "largest width x height a CameraInfo may declare; a larger one is dropped, the last good one kept",
               minimum=1),
     ParamSpec("input.decode_threads", Kind.INTEGER, 0,
-              "threads decoding compressed images as they arrive, off the inference thread; 0 = the cores "
-              "this process may use", minimum=0, maximum=64),
+              "threads decoding compressed images as they arrive, off the inference thread; 0 = the "
+              "cores this process may use", minimum=0, maximum=64),
     ParamSpec("input.gpu_decode", Kind.BOOL, False,
               "decode jpeg images on the GPU (nvImageCodec, requirements/gpu.txt) when the engine runs a "
               "CUDA provider; else, or when unavailable (warned once), on the CPU, the exact route"),
