@@ -1,8 +1,9 @@
-"""The node's one worker thread and the bounded hand-off to it from the executor's callbacks.
+"""The node's worker thread (its first stage) and the bounded hand-off to it from the executor's callbacks.
 
-Callbacks only stamp and queue matched sets; the worker decodes, infers and publishes, so the executor keeps
-taking messages while the network runs. Frames waiting are bounded by `output.max_pending`: when inference
-is slower than the sensor the oldest waiting frames are dropped and counted, never an unbounded backlog.
+Callbacks only stamp and queue matched sets; the worker prepares them, so the executor keeps taking
+messages while the network runs. Frames waiting are bounded by `output.max_pending` (besides the one the
+worker prepares and the one the engine infers): when the node is slower than the sensor the oldest waiting
+frames are dropped and counted, never an unbounded backlog.
 A bad frame is dropped with one throttled warning and the next one served. Compressed images are decoded
 ahead by the decode pool (decode.py), and the node's `process` only prepares a frame and hands it to the
 inference stage (stages.py), so that this thread prepares frame k+1 while the engine infers frame k.
