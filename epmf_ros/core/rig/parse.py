@@ -79,6 +79,8 @@ def rig_from_parameters(values: dict[str, Any], base_dir: Path | None = None, so
         sweep=SweepClock(get.value("lidar.time_field"), get.value("lidar.time_unit"),
                          get.value("lidar.time_reference"), get.value("lidar.sweep_period")),
         max_image_pixels=get.value("input.max_image_pixels"),
+        decode_threads=get.value("input.decode_threads"),
+        gpu_decode=get.value("input.gpu_decode"),
         source=source,
     )
 
