@@ -2,11 +2,12 @@
 
 Thin glue over its parts, each in a module of its own and each taking part in the lifecycle steps (parts.py,
 as rclpy's managed entities): `Intake` (subscriptions and executor-thread callbacks, sync, StampGuard),
-`FrameWorker` (the bounded queue and the one worker thread), `FrameTask` (one frame: checks, pipeline,
-publish), `Publishers` (labels and overlays, from the node's publisher factory) and `NodeStats` (counts and
-recent history for /diagnostics). The node holds the rig, the model (model.py), the clock watch, the timers
-and the parameter callbacks. A new part (a TF listener, a decode pool, another output) is one more entry
-in `parts`."""
+`DecodePool` (compressed images decoded as they arrive, decode.py), `FrameWorker` (the bounded queue and
+the thread that prepares), `InferStage` (the thread that infers and publishes, stages.py), `FrameTask`
+(one frame: checks, pipeline, publish), `Publishers` (labels and overlays, from the node's publisher
+factory) and `NodeStats` (counts and recent history for /diagnostics). The node holds the rig, the model
+(model.py), the clock watch, the timers and the parameter callbacks. A new part (a TF listener, another
+output) is one more entry in `parts`."""
 
 from __future__ import annotations
 
@@ -21,9 +22,11 @@ from rclpy.clock import Clock, ClockType, TimeJump
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from epmf_ros.base.image_files import pil_build
 from epmf_ros.core.rig import NODE_NAME, Rig, with_live_values
 from epmf_ros.core.rig_params import default_of
 from epmf_ros.ros.clock_watch import ClockWatch, is_first_clock, jump_words, new_time_line, watch_jumps
+from epmf_ros.ros.decode import DecodePool, ahead_unless, make_pool
 from epmf_ros.ros.diagnostics import (
     DiagnosticsPublisher,
     NodeStats,
@@ -42,6 +45,7 @@ from epmf_ros.ros.parameters import check_set, node_rig, rig_changes, unchanged
 from epmf_ros.ros.parts import Part
 from epmf_ros.ros.publishers import Publishers
 from epmf_ros.ros.qos import output_qos, overriding
+from epmf_ros.ros.stages import InferStage, StageTimes, staged
 from epmf_ros.ros.startup import GivenPath, run_node
 from epmf_ros.ros.tf_listener import TFListener, tf_health
 from epmf_ros.ros.throttle import LoggedWarnings, Throttle
@@ -75,6 +79,8 @@ class Segmenter(Node):
         self.failure = ""  # the last configure failure, until a configure succeeds
         self.rig: Rig | None = None
         self.engine = self.pipeline = self.intake = self.worker = self.stats = self.tf = None
+        self.stage = self.decoding = self.stage_times = None
+        self.decode_words = ""
         self.parts: list[Part] = []  # in the order built; cleaned up in reverse
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.clock = ClockWatch(self.get_clock(), self.throttle)
@@ -106,7 +112,7 @@ class Segmenter(Node):
         self.get_logger().info(
             f"segmenting {self.intake.lidar} with cameras {', '.join(rig.camera_names)} using "
             f"{rig.model_path.name} ({engine.info.kind}, {', '.join(engine.providers)}); "
-            f"output {publishers.topic}"
+            f"output {publishers.topic}; {self.decode_words + ', ' if self.decode_words else ''}{pil_build()}"
         )
 
     def _make_parts(self, rig: Rig) -> Publishers:
@@ -124,10 +130,22 @@ class Segmenter(Node):
         task = self._add(FrameTask(rig, self.pipeline, checks, self.stats, publishers, self.throttle,
                                    lambda: self.state == "active", self.clock.now_ns,
                                    self.tf.extrinsics if self.tf else None))
-        self.worker = self._add(FrameWorker(task, rig, self.stats.counts, self.throttle, self.context.ok))
+        pool, self.decode_words, warning = make_pool(rig, self.engine.providers)
+        if warning:
+            self.throttle.warn(warning)
+        self.decoding = self._add(pool) if pool is not None else None
+        self.stage_times = StageTimes(pool.seconds if pool is not None else None)
+        stage = InferStage(task.finish, self.stats.counts, self.throttle, self.context.ok, self.stage_times)
+        process = staged(task.prepare, stage)
+        self.worker = self._add(FrameWorker(process, rig, self.stats.counts, self.throttle, self.context.ok))
+        self.stage = self._add(stage)  # after the worker: cleaned up first, so a worker in `hand` is let go
         self.intake = self._add(Intake(self, rig, self.stats, self.worker.queue, self.throttle,
-                                       self.clock.now_ns))
+                                       self.clock.now_ns, ahead=self._ahead(pool)))
         return publishers
+
+    def _ahead(self, pool: DecodePool | None) -> Callable[[Any], Any] | None:
+        """What the intake does with a compressed image: to the pool, at once unless frames wait."""
+        return None if pool is None else ahead_unless(pool, lambda: bool(self.worker.pending))
 
     def _add(self, part: Any) -> Any:
         self.parts.append(part)  # at once: a configure that fails later cleans up what was made
@@ -153,14 +171,19 @@ class Segmenter(Node):
             part.cleanup()
         self.parts = []
         self.engine = self.pipeline = self.intake = self.worker = self.stats = self.tf = self.rig = None
+        self.stage = self.decoding = self.stage_times = None
         self.state = "unconfigured"
 
     def stop(self) -> None:
         """Idempotent: the worker is told once and joined, and the node's account of its clouds logged once
         (where each went: the demo and a log reader find it there, not only on /diagnostics)."""
         if self.worker is not None and self.worker.running:
+            self.stage.stop()  # first: a worker waiting to hand a frame over is let go
             self.worker.stop()
-            self.get_logger().info(account(self.stats.counts, self.intake.sync.stats, len(self.worker.pending)))
+            if self.decoding is not None:
+                self.decoding.stop()
+            pending = len(self.worker.pending) + self.stage.let_go  # waiting, and prepared but not inferred
+            self.get_logger().info(account(self.stats.counts, self.intake.sync.stats, pending))
 
     def destroy_node(self) -> None:
         """The process's warnings hook given back, then rclpy's destroy."""
@@ -232,6 +255,9 @@ class Segmenter(Node):
         rig, now = self.rig, self.clock.now_ns()
         window = max(RATE_WINDOW, rig.diagnostics_period)
         values.update(self.stats.values(self.intake.sync.stats, now, window))
+        values.update(self.stage_times.values())  # per stage, ms (stages.py)
+        if self.decoding is not None:
+            values.update({f"decode/{name}": count for name, count in vars(self.decoding.counts).items()})
         processing = processing_health(self.stats.processing_p99(), rig.processing_warn_ms,
                                        rig.processing_error_ms)
         level, message = health(self.state, self.clock.silence(), self.intake.cloud_silence(now),

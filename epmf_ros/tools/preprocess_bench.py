@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from epmf_ros.base.errors import InputError
+from epmf_ros.base.image_files import pil_build
 from epmf_ros.core.bench_frames import random_frame
 from epmf_ros.core.deskew import PoseSamples, SweepClock, deskewed_points
 from epmf_ros.core.features import IMAGE_MEAN, IMAGE_STD
@@ -169,6 +170,7 @@ def measure(rig_path: Path, frames: int, model: Path | None = None, profile_name
         "deskew_cpu_p50_ms": round(float(np.median([c for _, c in deskew[WARMUP_FRAMES:]])) * 1000, 2),
         "shapes": {name: dict(counts) for name, counts in shapes.items()},
         "load_average_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
+        "pil": pil_build(),  # Pillow or Pillow-SIMD (make simd): the CPU route's resize
     }
 
 
@@ -181,7 +183,7 @@ def main(args: argparse.Namespace) -> int:
     print(f"preprocess, {result['cameras']} cameras, {result['points']} points, {result['contract']}, painted "
           f"on the {'CPU' if args.prepare == 'cpu' else 'engine'}: p50 {result['p50_ms']} ms, p99 {result['p99_ms']} "
           f"ms (CPU time p50 {result['cpu_p50_ms']} ms) over {result['frames']} frames "
-          f"(load average {result['load_average_1min'][0]} -> {result['load_average_1min'][1]})")
+          f"(load average {result['load_average_1min'][0]} -> {result['load_average_1min'][1]}; {result['pil']})")
     print(f"  per-point time (core.deskew, once a frame for every camera): p50 {result['deskew_p50_ms']} ms "
           f"(CPU time p50 {result['deskew_cpu_p50_ms']} ms)")
     if "graph_p50_ms" in result:

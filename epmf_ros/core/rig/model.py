@@ -120,6 +120,8 @@ class Rig:
     sweep: SweepClock = SweepClock(default_of("lidar.time_field"), default_of("lidar.time_unit"),
                                    default_of("lidar.time_reference"), default_of("lidar.sweep_period"))
     max_image_pixels: int = default_of("input.max_image_pixels")
+    decode_threads: int = default_of("input.decode_threads")  # 0: the cores available
+    gpu_decode: bool = default_of("input.gpu_decode")
     source: str = "<parameters>"
 
     def camera(self, name: str) -> Camera:

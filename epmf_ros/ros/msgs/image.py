@@ -55,27 +55,38 @@ MAX_EXPANSION = 1100
 MAX_COMPRESSED_PIXELS = 1 << 26  # 64 MP, whatever the ratio
 
 
-def from_compressed_image(msg: Any) -> np.ndarray:
-    """A CompressedImage (jpeg or png) to H x W x 3 uint8 RGB."""
-    import cv2
-
+def compressed_data(msg: Any) -> tuple[np.ndarray, str]:
+    """A CompressedImage's bytes (uint8, a view of the message's) and its name for errors, once its header
+    is known to be jpeg or png and the size it claims is no decompression bomb: every decoder (CPU or GPU)
+    takes its bytes from here, so none allocates for a bomb. InputError otherwise."""
     data = np.frombuffer(msg.data, dtype=np.uint8)
     what = f"CompressedImage ({msg.format or 'no format'})"
     if len(data) == 0:
         raise InputError(f"{what} has no data")
-    size = compressed_size(data.tobytes()[:1 << 16])
+    size = compressed_size(data[:1 << 16].tobytes())
     if size is None:
         raise InputError(f"{what} could not be decoded as jpeg or png (no jpeg or png header)")
     width, height = size
     if width * height * 3 > MAX_EXPANSION * len(data) or width * height > MAX_COMPRESSED_PIXELS:
         raise InputError(f"{what} claims {width} x {height} pixels in {len(data)} bytes: refused")
+    return data, what
+
+
+def from_compressed_image(msg: Any) -> np.ndarray:
+    """A CompressedImage (jpeg or png) to H x W x 3 uint8 RGB."""
+    import cv2
+
+    data, what = compressed_data(msg)
+    # Straight to RGB where OpenCV can (4.10 and later): the same decode, bytes for bytes, without the copy
+    # that reverses BGR (about a fifth of a 1600 x 900 jpeg's decode); a distro's older OpenCV reverses.
+    rgb = getattr(cv2, "IMREAD_COLOR_RGB", None)
     try:
-        decoded = cv2.imdecode(data, cv2.IMREAD_COLOR)
+        decoded = cv2.imdecode(data, cv2.IMREAD_COLOR if rgb is None else rgb)
     except cv2.error:
         decoded = None
     if decoded is None:
         raise InputError(f"{what} could not be decoded as jpeg or png")
-    return np.ascontiguousarray(decoded[:, :, ::-1])
+    return decoded if rgb is not None else np.ascontiguousarray(decoded[:, :, ::-1])
 
 
 def compressed_size(head: bytes) -> tuple[int, int] | None:
