@@ -143,6 +143,25 @@ def test_a_model_of_another_class_set_than_the_rig_names_is_refused():
     assert model_rig_warnings(rig, profile_info(PROFILES["semantickitti-pmf"])) == []
 
 
+def test_a_class_set_of_the_same_size_is_refused_naming_the_first_class_that_differs():
+    # A 17-class model under a nuScenes rig once read "the rig names 17 classes, the model has 17".
+    from dataclasses import replace
+
+    from epmf_ros.core.plausibility import model_rig_warnings
+    from epmf_ros.core.profiles import PROFILES, profile_info
+    from epmf_ros.core.rig import load_rig
+
+    from .conftest import CONFIG
+
+    info = profile_info(PROFILES["nuscenes-epmf"])
+    classes = list(info.classes)
+    classes[2] = "cyclist"
+    rig = replace(load_rig(CONFIG / "kitti.yaml"), classes=tuple(classes), classes_given=True)
+    with pytest.raises(InputError, match=f"class 2 is 'cyclist', the model's '{info.classes[2]}' "
+                                         r"\(17 classes each\)"):
+        model_rig_warnings(rig, info)
+
+
 def test_config_kitti_names_the_kitti_model_not_the_synthetic_one():
     from epmf_ros.core.rig import load_rig
 

@@ -7,6 +7,7 @@ first frame instead of as a silently poor score.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -126,14 +127,24 @@ NORMALIZATION_STD_RATIO = 1.5
 PIPELINE_LIDAR_CHANNELS = ("d", "x", "y", "z", "r")  # what epmf_ros.core.features builds
 
 
+def class_set_difference(rig_classes: Sequence[str], model_classes: Sequence[str]) -> str:
+    """How the rig's class names differ from the model's, in words: the counts, or (equal counts) the
+    first class that is another."""
+    if len(rig_classes) != len(model_classes):
+        return (f"the rig names {len(rig_classes)} classes, the model has {len(model_classes)} "
+                f"({', '.join(model_classes[:4])}, ...)")
+    index = next(i for i, (a, b) in enumerate(zip(rig_classes, model_classes, strict=True)) if a != b)
+    return (f"the rig's class {index} is '{rig_classes[index]}', the model's '{model_classes[index]}' "
+            f"({len(rig_classes)} classes each)")
+
+
 def model_rig_warnings(rig: Rig, info: ModelInfo) -> list[str]:
     """Lines saying that a model was probably made for another rig: the rig's stated LiDAR statistics or
     feature frame are not the model's (the pipeline follows the model, so it runs, but on inputs it never
     saw). An InputError where it cannot work: another class set than the rig names, or input channels the
     pipeline does not build. The node, `epmf overlay --model` and `epmf segment` call it at start-up."""
     if rig.classes_given and tuple(rig.classes) != tuple(info.classes):
-        raise InputError(f"{rig.source}: classes: the rig names {len(rig.classes)} classes, the model has "
-                         f"{len(info.classes)} ({', '.join(info.classes[:4])}, ...): "
+        raise InputError(f"{rig.source}: classes: {class_set_difference(rig.classes, info.classes)}: "
                          "a model for another label set")
     if tuple(info.lidar_channels) != PIPELINE_LIDAR_CHANNELS or info.image_channels != "RGB":
         raise InputError(f"the model expects LiDAR channels {','.join(info.lidar_channels)} and image "
