@@ -183,7 +183,11 @@ class Segmenter(Node):
             if self.decoding is not None:
                 self.decoding.stop()
             pending = len(self.worker.pending) + self.stage.let_go  # waiting, and prepared but not inferred
-            self.get_logger().info(account(self.stats.counts, self.intake.sync.stats, pending))
+            line = account(self.stats.counts, self.intake.sync.stats, pending)
+            if self.context.ok():
+                self.get_logger().info(line)
+            else:  # rclpy's SIGINT handler shut the context: its logger would also fail on /rosout
+                print(f"[{self.get_name()}] {line}", file=sys.stderr, flush=True)
 
     def destroy_node(self) -> None:
         """The process's warnings hook given back, then rclpy's destroy."""

@@ -31,15 +31,7 @@ def rig_from_parameters(values: dict[str, Any], base_dir: Path | None = None, so
     for a missing, mistyped, out-of-range or unknown key. rclpy's own parameters (`is_ros_own`) are skipped.
     """
     values = {key: value for key, value in values.items() if not is_ros_own(key)}
-    names = ParamValues(values, source).value("cameras")
-    if not names:
-        raise InputError(f"{source}: cameras: at least one camera is needed")
-    if len(set(names)) != len(names):
-        raise InputError(f"{source}: cameras: names repeat")
-    get = ParamValues(values, source, names)
-    for key in values:
-        if key not in get.specs:
-            raise InputError(f"{source}: {key}: unknown key{_unknown_key_hint(key, names, set(get.specs))}")
+    get, names = _checked_keys(values, source)
     mean, std = _normalization(get)
     return Rig(
         cameras=tuple(_camera(get, name) for name in names),
@@ -61,12 +53,7 @@ def rig_from_parameters(values: dict[str, Any], base_dir: Path | None = None, so
         classes_given=values.get("classes") is not None,
         normalization_given=values.get("lidar.normalization.mean") is not None,
         feature_frame_given=values.get("lidar.feature_frame") is not None,
-        sync=SyncSettings(
-            queue_size=get.value("sync.queue_size"),
-            slop=get.value("sync.slop"),
-            camera_timeout=get.value("sync.camera_timeout"),
-            lidar_timeout=get.value("sync.lidar_timeout"),
-        ),
+        sync=_sync(get),
         output_topic=get.value("output.topic"),
         overlay=get.value("output.overlay"),
         max_pending=get.value("output.max_pending"),
@@ -87,6 +74,30 @@ def rig_from_parameters(values: dict[str, Any], base_dir: Path | None = None, so
         decode_threads=get.value("input.decode_threads"),
         gpu_decode=get.value("input.gpu_decode"),
         source=source,
+    )
+
+
+def _checked_keys(values: dict[str, Any], source: str) -> tuple[ParamValues, list[str]]:
+    """The values' reader and the camera names; an InputError for no camera, a repeated one or an unknown
+    key (with the nearest known one)."""
+    names = ParamValues(values, source).value("cameras")
+    if not names:
+        raise InputError(f"{source}: cameras: at least one camera is needed")
+    if len(set(names)) != len(names):
+        raise InputError(f"{source}: cameras: names repeat")
+    get = ParamValues(values, source, names)
+    for key in values:
+        if key not in get.specs:
+            raise InputError(f"{source}: {key}: unknown key{_unknown_key_hint(key, names, set(get.specs))}")
+    return get, names
+
+
+def _sync(get: ParamValues) -> SyncSettings:
+    return SyncSettings(
+        queue_size=get.value("sync.queue_size"),
+        slop=get.value("sync.slop"),
+        camera_timeout=get.value("sync.camera_timeout"),
+        lidar_timeout=get.value("sync.lidar_timeout"),
     )
 
 
