@@ -33,11 +33,10 @@ import numpy as np
 from epmf_ros.base.errors import InputError
 from epmf_ros.base.system import available_cores
 from epmf_ros.ros.msgs.image import from_compressed_image, from_image
-from epmf_ros.ros.parts import Part
+from epmf_ros.ros.parts import Part, join_thread
 
 Decoder = Callable[[Any], np.ndarray]  # a CompressedImage -> H x W x 3 uint8 RGB; InputError when bad
 TIMES_WINDOW = 500  # decodes the per-image time percentiles are taken over
-JOIN_TIMEOUT = 5.0  # s a decode in flight may take to finish at cleanup
 
 
 class Decoding:
@@ -182,8 +181,7 @@ class DecodePool(Part):
             self.queue.clear()
             self.wake.notify_all()
         for thread in self.threads:
-            if thread.is_alive() and thread is not threading.current_thread():
-                thread.join(timeout=JOIN_TIMEOUT)
+            join_thread(thread)
 
     def _work(self) -> None:
         while True:

@@ -21,10 +21,8 @@ from epmf_ros.base.system import NS_PER_S
 from epmf_ros.core.rig import Rig
 from epmf_ros.core.sync import MatchedSet
 from epmf_ros.ros.diagnostics import NodeCounts
-from epmf_ros.ros.parts import Part
+from epmf_ros.ros.parts import Part, join_thread
 from epmf_ros.ros.throttle import Throttle
-
-JOIN_TIMEOUT = 5.0  # s the worker's frame in flight may take to finish at cleanup
 
 
 class FrameWorker(Part):
@@ -69,8 +67,7 @@ class FrameWorker(Part):
         with self.wake:
             self.running = False
             self.wake.notify_all()
-        if self.thread.is_alive() and self.thread is not threading.current_thread():
-            self.thread.join(timeout=JOIN_TIMEOUT)
+        join_thread(self.thread)
 
     def _work(self) -> None:
         while True:

@@ -8,7 +8,16 @@ list rather than one more line in each step. Every step defaults to nothing.
 
 from __future__ import annotations
 
+import threading
 from typing import Any
+
+JOIN_TIMEOUT = 5.0  # s a part's thread may take to finish the work in flight (a frame, a decode) at cleanup
+
+
+def join_thread(thread: threading.Thread) -> None:
+    """Wait for a part's thread to end, unless it is the caller's own (a part stopped from its own thread)."""
+    if thread.is_alive() and thread is not threading.current_thread():
+        thread.join(timeout=JOIN_TIMEOUT)
 
 
 class Part:

@@ -21,10 +21,9 @@ from collections.abc import Callable
 from epmf_ros.ros.diagnostics import NodeCounts, percentiles
 from epmf_ros.ros.frame_task import FrameJob
 from epmf_ros.ros.frame_worker import serve
-from epmf_ros.ros.parts import Part
+from epmf_ros.ros.parts import Part, join_thread
 from epmf_ros.ros.throttle import Throttle
 
-JOIN_TIMEOUT = 5.0  # s the frame in inference may take to finish at cleanup
 TIMES_WINDOW = 500  # frames the per-stage percentiles are taken over
 STAGES = ("decode", "decode_wait", "take", "paint", "infer", "publish")
 
@@ -98,8 +97,7 @@ class InferStage(Part):
             self.running = False
             self.slot = None
             self.wake.notify_all()
-        if self.thread.is_alive() and self.thread is not threading.current_thread():
-            self.thread.join(timeout=JOIN_TIMEOUT)
+        join_thread(self.thread)
 
     def _work(self) -> None:
         while True:
