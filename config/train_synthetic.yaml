@@ -9,11 +9,15 @@ preset: small
 data:
   train: {root: ../data/synthetic_rare, sequences: ["00"]}
   val: {root: ../data/synthetic_rare, sequences: ["01"]}
-# 28 epochs of one cosine: side by side (one core each) EPMF takes about 4.7 and LiDAR-only about 3 minutes an
-# epoch, so EPMF's run fits the 150-minute budget of issue 16; the guard stops it before an epoch that would
-# end past the limit (the learning rate is nearly 0 there by then).
-epochs: 28
-time_limit_minutes: 138
+# The camera stream twice as wide as the preset's (issue 40): +5.4 and +6.9 mIoU held out in the trial of
+# issue 16 (models/README.md, "What each lever was worth") for 7-24 % more inference.
+net: {camera_width: 16}
+# 24 epochs of one cosine: side by side (one core each) EPMF takes about 285 s an epoch until LiDAR-only ends
+# (28 epochs, 78 min) and about 245 s alone after, so about 110 minutes, inside the 150-minute budget of
+# issue 16; the guard stops it before an epoch that would end past the limit (the learning rate is nearly 0
+# there by then).
+epochs: 24
+time_limit_minutes: 125
 # Frames holding a class seen in under 30 % of the frames are drawn up to sqrt(0.3 / f) times as often.
 sampling: {kind: class_aware, threshold: 0.3, power: 0.5, min_points: 10}
 batch_size: 2

@@ -10,11 +10,10 @@ preset: small
 data:
   train: {root: ../data/synthetic_rare, sequences: ["00"]}
   val: {root: ../data/synthetic_rare, sequences: ["01"]}
-# 28 epochs of one cosine: side by side (one core each) EPMF takes about 4.7 and LiDAR-only about 3 minutes an
-# epoch, so EPMF's run fits the 150-minute budget of issue 16; the guard stops it before an epoch that would
-# end past the limit (the learning rate is nearly 0 there by then).
-epochs: 28
-time_limit_minutes: 138
+# The same 24 epochs of one cosine as config/train_synthetic.yaml: side by side (one core each) about 2.8
+# minutes an epoch here.
+epochs: 24
+time_limit_minutes: 125
 # Frames holding a class seen in under 30 % of the frames are drawn up to sqrt(0.3 / f) times as often.
 sampling: {kind: class_aware, threshold: 0.3, power: 0.5, min_points: 10}
 batch_size: 2

@@ -278,7 +278,7 @@ def test_bad_configs_are_one_line_errors(data, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("name", ["train_synthetic.yaml", "train_synthetic_lidar_only.yaml",
-                                  "train_synthetic_authors.yaml", "train_synthetic_camera16.yaml"])
+                                  "train_synthetic_authors.yaml"])
 def test_shipped_configs_parse(name):
     from .conftest import CONFIG
 
@@ -288,26 +288,22 @@ def test_shipped_configs_parse(name):
     assert config.loss.tau == 0.7 and config.loss.perception == 0.5 and config.loss.lovasz == 1.0
 
 
-def test_shipped_configs_train_alike_within_the_budget_and_the_candidates_change_one_lever():
+def test_shipped_configs_train_alike_within_the_budget_and_the_candidate_changes_one_lever():
     from .conftest import CONFIG
 
     shipped = [load_config(CONFIG / name) for name in ("train_synthetic.yaml", "train_synthetic_lidar_only.yaml")]
-    for config in shipped:  # issue 16's model: rare-class data, class-aware sampling, one cosine, same network
-        assert config.recipe == "epmf_ros" and config.schedule.kind == "cosine" and config.net == {}
-        assert config.sampling.kind == "class_aware" and config.epochs == 28
+    for config in shipped:  # issue 16's model: rare-class data, class-aware sampling, one cosine
+        assert config.recipe == "epmf_ros" and config.schedule.kind == "cosine"
+        assert config.sampling.kind == "class_aware" and config.epochs == 24
         assert config.time_limit_minutes <= 150 and "synthetic_rare" in str(config.train.root)
     fusion, lidar = shipped  # the baseline sees the same data and schedule as the fusion model
+    assert fusion.net == {"camera_width": 16} and lidar.net == {}  # issue 40: the wider camera stream ships
     assert (fusion.train, fusion.val, fusion.sampling, fusion.epochs) == (lidar.train, lidar.val, lidar.sampling,
                                                                           lidar.epochs)
     candidate = load_config(CONFIG / "train_synthetic_authors.yaml")
     assert candidate.recipe == "authors" and candidate.dropout is None  # the preset's 0.2
     assert candidate.schedule.kind == "restarts" and candidate.epochs == 5 + 10 + 20
     assert candidate.sampling.kind == "class_aware"
-    wider = load_config(CONFIG / "train_synthetic_camera16.yaml")  # the shipped recipe, a wider camera stream
-    assert wider.net == {"camera_width": 16} and wider.recipe == "epmf_ros" and wider.epochs == 26
-    assert (wider.train, wider.val, wider.sampling, wider.schedule) == (fusion.train, fusion.val, fusion.sampling,
-                                                                        fusion.schedule)
-    assert wider.out != fusion.out
 
 
 def test_training_shows_its_progress_with_rates_on_any_stream(data, tmp_path, capsys):
