@@ -306,6 +306,26 @@ def test_shipped_configs_train_alike_within_the_budget_and_the_candidate_changes
     assert candidate.sampling.kind == "class_aware"
 
 
+@pytest.mark.parametrize("model, config", [("epmf_synthetic.onnx", "train_synthetic.yaml"),
+                                           ("lidar_only_synthetic.onnx", "train_synthetic_lidar_only.yaml")])
+def test_each_shipped_model_is_what_its_training_config_trains(model, config):
+    """Issue 40: `make models` makes the shipped files, so each one's network is its config's (the preset with
+    the config's `net` settings over it), trained on the data the config names."""
+    import onnx
+
+    from epmf_ros.core.model_info import METADATA_KEY, ModelInfo
+    from epmf_ros.nn.train import network_config
+
+    from .conftest import CONFIG
+
+    settings = load_config(CONFIG / config)
+    proto = onnx.load(CONFIG.parent / "models" / model, load_external_data=False)
+    info = ModelInfo.from_json({p.key: p.value for p in proto.metadata_props}[METADATA_KEY])
+    expected = network_config(settings, classes=len(info.classes))
+    assert info.net_config == expected.to_dict() and info.preset == settings.preset
+    assert info.kind == settings.model and info.trained_on == settings.trained_on
+
+
 def test_training_shows_its_progress_with_rates_on_any_stream(data, tmp_path, capsys):
     """Issue 36, item 4: a bar per epoch and per validation, with rates, also when stderr is no terminal."""
     train(_config(data, tmp_path / "bars", epochs=1, data={"train": {"root": ".", "sequences": ["00"]},

@@ -166,6 +166,14 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
     return 0
 
 
+def network_config(config: TrainConfig, classes: int) -> NetConfig:
+    """The network a training config builds: its preset, with the config's `net` settings and dropout over it."""
+    net_config = with_settings(preset(config.preset, classes=classes), config.net)
+    if config.dropout is not None:
+        net_config = dataclasses.replace(net_config, dropout=float(config.dropout))
+    return net_config
+
+
 def prepare_run(config: TrainConfig) -> Run:
     """The process group, device and threads; the rig, the data sets, the network, the loss, the
     optimisers."""
@@ -173,9 +181,7 @@ def prepare_run(config: TrainConfig) -> Run:
     device = pick_device(config.device, processes)
     torch.set_num_threads(cpu_threads(config.threads, processes.world))
     rig = load_rig(config.rig)
-    net_config = with_settings(preset(config.preset, classes=len(rig.classes)), config.net)
-    if config.dropout is not None:
-        net_config = dataclasses.replace(net_config, dropout=float(config.dropout))
+    net_config = network_config(config, classes=len(rig.classes))
     info = model_info_for(rig, config.model, config.preset, net_config.to_dict())
     train_set = FolderDataset(config.train.root, config.train.sequences, rig, info, crop=config.crop,
                               augment=config.augment, seed=config.seed, max_frames=config.train.max_frames)
