@@ -86,11 +86,11 @@ bench-gpu:
 	$(MAKE) --no-print-directory gpu
 	$(BIN)/python -m epmf_ros.tools.bench_gpu $(BENCH_GPU_ARGS)
 
-# `make models`: the shipped models from nothing, about 2 h 10 min here (models/README.md): simulator data with
-# the rare classes placed three times as often (training seed 0, validation seed 1), EPMF `small` and the
-# LiDAR-only baseline trained side by side (one core each), both exported, scored per distance on the
-# validation sequence and on held-out bags (seeds the training never saw) of the default simulator and of the
-# rare-class one the training data came from.
+# `make models`: the shipped models from nothing, about 1 h 45 min here (models/README.md): simulator data with
+# the rare classes placed three times as often (training seed 0, validation seed 1), EPMF `small` (camera
+# stream of width 16) and the LiDAR-only baseline trained side by side (one core each), both exported, scored
+# per distance on the validation sequence and on held-out bags (seeds the training never saw) of the default
+# simulator and of the rare-class one the training data came from.
 DATA := data/synthetic_rare/sequences
 HELD_OUT := 3001 3002 3003 3004
 SHIPPED := --rig config/synthetic.yaml --model models/epmf_synthetic.onnx --model models/lidar_only_synthetic.onnx
