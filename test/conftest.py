@@ -4,6 +4,7 @@ network under the authors' nuScenes contract."""
 from __future__ import annotations
 
 import os
+import signal
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -25,7 +26,16 @@ def _pin_xdist_worker() -> None:
         os.sched_setaffinity(0, {cores[int(worker.removeprefix("gw") or 0) % len(cores)]})
 
 
+def _let_children_take_ctrl_c() -> None:
+    """A shell starts a background job (`make test &`, a CI step run with `&`) with SIGINT ignored, and every
+    process it starts inherits that: the tools under test would then never see the Ctrl-C the interrupt tests
+    send. A Python handler is reset to the default on exec, so the tools start as from a terminal."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 _pin_xdist_worker()
+_let_children_take_ctrl_c()
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"

@@ -60,7 +60,7 @@ def test_a_six_camera_frame_batched_labels_as_view_by_view(small_model, monkeypa
 
 def test_a_file_without_a_batch_dimension_runs_view_by_view_with_one_info_line(caplog):
     with caplog.at_level(logging.INFO, logger="epmf_ros"):  # the engine logs through its caller's logger
-        engine = Engine(REPO / "models" / "epmf_synthetic.onnx", threads=1)
+        engine = Engine(REPO / "test" / "data" / "format2_epmf_synthetic.onnx", threads=1)  # format 2: no batch
     assert not engine.batched
     (line,) = [r.getMessage() for r in caplog.records if "batch" in r.getMessage()]
     assert "one by one" in line

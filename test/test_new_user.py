@@ -348,17 +348,22 @@ def test_relative_paths_are_taken_from_where_they_were_given(tmp_path, monkeypat
     assert model.path == (tmp_path / "models" / "x.onnx").resolve() and model.source == "-p model.path"
 
 
-def test_the_shipped_models_batching_line_gives_advice_a_user_can_follow(caplog):
+def test_the_shipped_models_batch_and_a_file_that_cannot_says_how_to_make_one(caplog):
+    """Issue 36 gave the shipped models' no-batch line advice; issue 40's `make models` wrote files that batch."""
     import logging
 
     from epmf_ros.core.engine import Engine
     from test.conftest import REPO
 
     with caplog.at_level(logging.INFO, logger="epmf_ros"):
-        Engine(REPO / "models" / "epmf_synthetic.onnx", threads=1, warmup=False)
+        shipped = [Engine(REPO / "models" / name, threads=1, warmup=False)
+                   for name in ("epmf_synthetic.onnx", "lidar_only_synthetic.onnx")]
+        assert all(engine.batched for engine in shipped)
+        assert not [r for r in caplog.records if "batch dimension" in r.getMessage()]
+        Engine(REPO / "test" / "data" / "format2_epmf_synthetic.onnx", threads=1, warmup=False)
     (line,) = [r.getMessage() for r in caplog.records if "batch dimension" in r.getMessage()]
-    assert "export or import it again" not in line  # no checkpoint of the shipped model is shipped
-    assert "make models" in line and "epmf export --checkpoint" in line, line
+    assert "export or import it again" not in line  # no checkpoint of a shipped model is shipped
+    assert "epmf export --checkpoint" in line and "epmf import" in line, line
 
 
 def test_bench_node_counts_only_the_run_and_prints_cameras_as_a_person_writes_them():

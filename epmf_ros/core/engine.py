@@ -132,7 +132,7 @@ class Engine:
         if not self.batched:
             self.log.info(f"{path.name}: model format {self.info.format} has no batch dimension, so cameras "
                           "run one by one; `epmf export --checkpoint` (or `epmf import`) writes a file that "
-                          "batches them, and the shipped models will once retrained (`make models`)")
+                          "batches them")
         if warmup:
             self.warm_up()
         self.start_seconds = time.perf_counter() - started  # load, engine builds (or cache loads), warm-up
