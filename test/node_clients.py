@@ -49,14 +49,19 @@ def wait_for_log(log: Path, words: str, timeout: float = 60, process: subprocess
     return words in log.read_text()
 
 
-def call(tester: Any, srv_type: type, name: str, request: Any, timeout: float = 20) -> Any:
-    """One service call, spinning the tester's executor while it waits."""
+def call(tester: Any, srv_type: type, name: str, request: Any, timeout: float = 20, tries: int = 1) -> Any:
+    """One service call, spinning the tester's executor while it waits. `tries` > 1 only for a request that
+    changes nothing (a query): the server may see a new client's request before it has matched the client's
+    response reader, and then drops the response ("failed to send response (timeout)"); asking again after
+    timeout / tries seconds is then safe."""
     client = tester.node.create_client(srv_type, name)
     try:
         assert client.wait_for_service(timeout_sec=timeout), f"no service {name}"
-        future = client.call_async(request)
-        assert tester.spin_until(future.done, timeout), f"{name} did not answer"
-        return future.result()
+        for _ in range(tries):
+            future = client.call_async(request)
+            if tester.spin_until(future.done, timeout / tries):
+                return future.result()
+        raise AssertionError(f"{name} did not answer")
     finally:
         tester.node.destroy_client(client)
 
@@ -67,7 +72,7 @@ def lifecycle_state(tester: Any, node: str = "/segmenter") -> str:
     """`ros2 lifecycle get /segmenter`: the state's label."""
     from lifecycle_msgs.srv import GetState
 
-    return call(tester, GetState, f"{node}/get_state", GetState.Request()).current_state.label
+    return call(tester, GetState, f"{node}/get_state", GetState.Request(), tries=4).current_state.label
 
 
 def change_state(tester: Any, transition: str, node: str = "/segmenter") -> bool:
@@ -102,8 +107,10 @@ def dump_parameters(tester: Any, node: str = "/segmenter") -> dict:
     from rcl_interfaces.srv import GetParameters, ListParameters
     from rclpy.parameter import parameter_value_to_python
 
-    names = call(tester, ListParameters, f"{node}/list_parameters", ListParameters.Request()).result.names
-    values = call(tester, GetParameters, f"{node}/get_parameters", GetParameters.Request(names=names)).values
+    listed = call(tester, ListParameters, f"{node}/list_parameters", ListParameters.Request(), tries=4)
+    names = listed.result.names
+    request = GetParameters.Request(names=names)
+    values = call(tester, GetParameters, f"{node}/get_parameters", request, tries=4).values
     params: dict = {}
     for name, value in zip(names, values, strict=True):  # rclpy answers no values if one is unset
         python = parameter_value_to_python(value)
