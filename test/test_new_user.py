@@ -349,7 +349,8 @@ def test_relative_paths_are_taken_from_where_they_were_given(tmp_path, monkeypat
 
 
 def test_the_shipped_models_batch_and_a_file_that_cannot_says_how_to_make_one(caplog):
-    """Issue 36 gave the shipped models' no-batch line advice; issue 40's `make models` wrote files that batch."""
+    """Issue 36 gave the shipped models' no-batch line advice; issue 40's `make models` wrote files that
+    batch."""
     import logging
 
     from epmf_ros.core.engine import Engine

@@ -167,7 +167,8 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
 
 
 def network_config(config: TrainConfig, classes: int) -> NetConfig:
-    """The network a training config builds: its preset, with the config's `net` settings and dropout over it."""
+    """The network a training config builds: its preset, with the config's `net` settings and dropout
+    over it."""
     net_config = with_settings(preset(config.preset, classes=classes), config.net)
     if config.dropout is not None:
         net_config = dataclasses.replace(net_config, dropout=float(config.dropout))
