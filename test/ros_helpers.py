@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -73,3 +74,11 @@ def image(seed: int) -> np.ndarray:
     img[HEIGHT // 2:] = (80, 80, 80)
     img += rng.integers(0, 30, img.shape, dtype=np.uint8)
     return img
+
+
+def spin_until(executor, condition, timeout: float) -> bool:
+    """Spin a test node's executor until `condition()` holds or `timeout` seconds pass: whether it holds."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and not condition():
+        executor.spin_once(timeout_sec=0.02)
+    return condition()

@@ -101,12 +101,7 @@ class Tester:
                 self.lidar_rates.append(float(self.diagnostics.get("rate/points", 0)))
 
     def spin_until(self, condition, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.02)
-        return condition()
+        return rh.spin_until(self.executor, condition, timeout)
 
     def connected(self) -> bool:
         pubs = [self.clouds, *self.images.values(), *self.infos.values()]

@@ -60,10 +60,7 @@ class Probe:
         self.infos = {n: self.node.create_publisher(CameraInfo, f"/{n}/camera_info", 10) for n in rh.CAMERAS}
 
     def spin_until(self, condition, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end and not condition():
-            self.executor.spin_once(timeout_sec=0.02)
-        return condition()
+        return rh.spin_until(self.executor, condition, timeout)
 
     def connected(self) -> bool:
         return all(p.get_subscription_count() > 0 for p in (self.clouds, *self.images.values()))

@@ -34,6 +34,7 @@ from epmf_ros.ros.msgs.pointcloud import (
 from epmf_ros.ros.tf_messages import Transform, feed, make_tf_message
 
 from . import node_clients as nc
+from . import ros_helpers as rh
 from .conftest import REALDATA, REPO
 from .dataset_fixtures import kitti_from_realdata
 from .test_node import MS, SEGMENTER, Stamps, stop
@@ -87,10 +88,7 @@ class TFTester:
                 self.status = (level, status.message, {kv.key: kv.value for kv in status.values})
 
     def spin_until(self, condition, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end and not condition():
-            self.executor.spin_once(timeout_sec=0.02)
-        return condition()
+        return rh.spin_until(self.executor, condition, timeout)
 
     def connected(self) -> bool:
         return all(p.get_subscription_count() for p in (self.cloud, self.image, self.info, self.tf)) and \
