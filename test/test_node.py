@@ -628,6 +628,27 @@ def test_repeated_sigints_shut_the_node_down_quietly(live, tmp_path):
             "0 bad input, 0 sync (late or queue overflow), 0 off clock, 0 pending at stop") in text, text
 
 
+def test_a_ctrl_c_while_the_node_activates_still_says_its_account(live):
+    """The Ctrl-C of the test above can land after the configure line, while the node subscribes: the
+    process exits 0 as after any Ctrl-C, and its account is said (it was lost when the interrupt left the
+    constructor before the node was returned). The interrupt is raised where it landed, so the test is
+    deterministic."""
+    _, _, _, log = live
+    script = ("import sys\n"
+              "from epmf_ros.ros import node\n"
+              "def interrupted(self):\n"
+              "    raise KeyboardInterrupt\n"
+              "node.Segmenter.activate = interrupted\n"
+              f"sys.exit(node.main(['segmenter', '--ros-args', '--params-file', {str(log.parent / 'rig.yaml')!r}]))\n")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(nc.random_domain(101, 200)))
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, cwd=REPO,
+                            timeout=60)
+    text = result.stdout + result.stderr
+    assert result.returncode == 0, text
+    assert "segmenting" in text and "Traceback" not in text, text
+    assert "account: 0 clouds received, 0 published" in text, text
+
+
 def test_epmf_play_feeds_the_node_from_a_bag(live, tmp_path):
     """bag -> `epmf play` (a separate process) -> node -> labels equal to the pipeline's on the bag's frames.
     The bag's stamps lie far in the past: the node resynchronises when time jumps back."""

@@ -92,8 +92,12 @@ class Segmenter(Node):
         self.add_on_set_parameters_callback(lambda parameters: check_set(parameters, self.rig))
         self.add_post_set_parameters_callback(self._apply_set)
         if not managed:
-            self.configure()
-            self.activate()
+            try:
+                self.configure()
+                self.activate()
+            except KeyboardInterrupt:  # Ctrl-C while starting: the caller never gets the node to stop
+                self.stop()
+                raise
 
     # -- lifecycle steps ------------------------------------------------------------------------------
     def configure(self) -> None:
