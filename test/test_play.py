@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -14,15 +15,20 @@ from . import node_clients as nc
 rclpy = pytest.importorskip("rclpy")
 
 EPMF = Path(sys.executable).parent / "epmf"
+LISTENER_DEPTH = 100  # more messages than any bag these tests play on one topic
+QUIET = 0.5  # s without a message after `epmf play` exited: nothing more is coming
 TOPICS = ["/points", "/front/image", "/front/camera_info", "/left/image", "/left/camera_info"]
 
 
 class Listener:
-    """Best-effort subscriptions (as the segmenter's) on the demo bag's topics and /clock, counting what comes."""
+    """Best-effort subscriptions (as the segmenter's) on the demo bag's topics and /clock, counting what comes.
+    Their queues hold more than a test plays: on a loaded core the listener falls behind by more than the
+    segmenter's 5 frames and would drop them itself (seen: frames 2-7 of 40 lost after 0 and 1 came), which
+    is not what these tests ask of `epmf play`."""
 
     def __init__(self, domain: int):
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import qos_profile_sensor_data
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
@@ -32,16 +38,19 @@ class Listener:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.counts = dict.fromkeys(TOPICS, 0)
+        self.last_arrival = time.monotonic()
         self.clock: list[int] = []
+        best_effort = QoSProfile(depth=LISTENER_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
         types = {"/points": PointCloud2, "/front/image": Image, "/left/image": Image,
                  "/front/camera_info": CameraInfo, "/left/camera_info": CameraInfo}
         for topic, msg_type in types.items():
             self.node.create_subscription(msg_type, topic, lambda msg, topic=topic: self._count(topic),
-                                          qos_profile_sensor_data)
-        self.node.create_subscription(Clock, "/clock", self._on_clock, qos_profile_sensor_data)
+                                          best_effort)
+        self.node.create_subscription(Clock, "/clock", self._on_clock, best_effort)
 
     def _count(self, topic: str) -> None:
         self.counts[topic] += 1
+        self.last_arrival = time.monotonic()
 
     def _on_clock(self, msg) -> None:
         self.clock.append(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
@@ -54,7 +63,10 @@ class Listener:
         while player.poll() is None and end > 0:
             self.executor.spin_once(timeout_sec=0.01)
             end -= 0.01
-        for _ in range(50):  # what is still in flight
+        # What is still in flight: until nothing came for QUIET s since it exited (a loaded core delivers
+        # the last messages late).
+        exited = time.monotonic()
+        while time.monotonic() < exited + 10 and time.monotonic() - max(exited, self.last_arrival) < QUIET:
             self.executor.spin_once(timeout_sec=0.01)
         out, err = player.communicate(timeout=10)
         assert player.returncode == 0, err
