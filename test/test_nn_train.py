@@ -177,14 +177,16 @@ def test_class_aware_sampling_weighs_the_items_by_their_classes_in_view(data, tm
 
 @pytest.fixture(scope="module")
 def sim_frames(tmp_path_factory):
-    return sh.write_sim_folder(tmp_path_factory.mktemp("sim4"), frames=4)
+    return sh.write_sim_folder(tmp_path_factory.mktemp("sim4"), frames=4, scale=0.35, azimuth_steps=768)
 
 
 def test_small_preset_overfits_four_simulator_frames(sim_frames, tmp_path):
-    # Four simulator frames at half the synthetic rig's image size (a 2 x 2 output block of `small` rarely
-    # holds two returns there; at a quarter, 3 % of the labelled pixels share one with another class and
-    # that alone keeps the Lovasz terms above 0.23). Each frame's whole CAC window, no augmentation: the
-    # Eq. (17) task loss (focal + Lovasz + perception-aware, both streams) must fall by at least 70 %.
+    # Four simulator frames at 0.35 of the synthetic rig's image size, 768 returns a ring: a 96 x 448 CAC
+    # window, a third of the cost of half the size (the 2 x 2 output blocks of `small` that hold two
+    # classes cap how far the Lovasz terms fall: 2.3 % of the labelled pixels here, 0.4 % at half the size
+    # with 1024 returns, 7.6 % at a quarter, where the loss no longer falls by 70 % with margin; here it
+    # falls by 79 %, at half the size 80 %). Each frame's whole CAC window, no augmentation: the Eq. (17)
+    # task loss (focal + Lovasz + perception-aware, both streams) must fall by at least 70 %.
     rig = load_rig(sim_frames / "rig.yaml")
     frames = FolderDataset(str(sim_frames), ["00"], rig, model_info_for(rig, "epmf"))
     windows = [frames[i]["label"].shape for i in range(len(frames))]  # (indexing wraps: no iteration)
