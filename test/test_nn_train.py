@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from epmf_ros.core.rig import load_rig
+from epmf_ros.nn.curves import plot_curves
 from epmf_ros.nn.dataset import FolderDataset, model_info_for
 from epmf_ros.nn.export import load_checkpoint
 from epmf_ros.nn.models import LidarOnlyNet
@@ -141,6 +142,28 @@ def test_best_checkpoint_is_the_epoch_of_the_highest_validation_miou(data, tmp_p
     assert best["epoch"] == 2 and last["epoch"] == 3
     assert best["metrics"]["val_miou"] == pytest.approx(_history(out)[1]["val_miou"])
     assert max(row["val_miou"] for row in _history(out)) == best["metrics"]["val_miou"]
+
+
+def test_curves_are_drawn_at_most_every_30_s_and_at_the_end_of_every_run(data, tmp_path, monkeypatch):
+    import epmf_ros.nn.curves as curves_module
+
+    drawn = []  # the epochs in curves.png at each drawing
+
+    def spy(history, path):
+        drawn.append(len(history))
+        plot_curves(history, path)
+
+    monkeypatch.setattr(curves_module, "plot_curves", spy)
+    settings = {"epochs": 3, "data": {"train": {"root": ".", "sequences": ["00"]}}}
+    train(_config(data, tmp_path / "fast", **settings))
+    assert drawn == [3]  # epochs of a second or less: once, after the last
+    drawn.clear()
+    train(_config(data, tmp_path / "cut", **settings), stop_after=2)
+    assert drawn == [2]  # a run that stops early leaves its curves current
+    drawn.clear()
+    monkeypatch.setattr(curves_module, "EVERY_S", 0.0)
+    train(_config(data, tmp_path / "slow", **settings))
+    assert drawn == [1, 2, 3] and (tmp_path / "slow" / "curves.png").stat().st_size > 0
 
 
 def test_class_aware_sampling_weighs_the_items_by_their_classes_in_view(data, tmp_path, monkeypatch, capsys):

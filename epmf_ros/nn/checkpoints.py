@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import pickle
 import re
+import shutil
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,9 +59,13 @@ def checkpoint_state(entries: dict, model: nn.Module, criterion: nn.Module,
             "step": progress.step, "best": progress.best, "config": config.to_dict(), "metrics": metrics}
 
 
-def save_checkpoint(path: Path, state: dict) -> None:
+def save_checkpoint(path: Path, state: dict, copy: Path | None = None) -> None:
+    """`state` in `path`, and its bytes in `copy` too (best.pt is its epoch's last.pt: pickled once)."""
     tmp = path.with_suffix(".tmp")
     torch.save(state, tmp)
+    if copy is not None:
+        shutil.copyfile(tmp, copy.with_suffix(".tmp"))
+        copy.with_suffix(".tmp").replace(copy)
     tmp.replace(path)  # never a half-written last.pt
 
 

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import json
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
+
+EVERY_S = 30.0  # curves.png at most this often while a run goes on
 
 
 def read_history(path: Path, before_epoch: int) -> list[dict]:
@@ -43,3 +47,20 @@ def plot_curves(history: list[dict], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+@dataclass
+class Curves:
+    """A run's curves.png, drawn at most every EVERY_S seconds while the run goes on and at its end: a
+    drawing takes about 0.3 s, a quarter of an epoch of a few frames (nothing beside an epoch of minutes).
+    An interrupted run's curves may lag its metrics.jsonl by that much."""
+
+    path: Path
+    drawn: int = 0  # history rows in the file
+    at: float = field(default_factory=time.perf_counter)  # when it was drawn
+
+    def update(self, history: list[dict], final: bool = False) -> None:
+        if len(history) == self.drawn or (not final and time.perf_counter() - self.at < EVERY_S):
+            return
+        plot_curves(history, self.path)
+        self.drawn, self.at = len(history), time.perf_counter()

@@ -12,7 +12,8 @@ variants (nn/losses.py), class weights with eps 1e-8, AdamW in place of Adam (th
 with the LiDAR stream there), and channel dropout (Dropout2d) after the camera stream's last two stages.
 
 Each epoch: train, validate (mIoU per point over the view's points, as the evaluator counts), write
-`last.pt` (and `best.pt` on a new best), one JSON line in `metrics.jsonl` and `curves.png`.
+`last.pt` (and `best.pt` on a new best), one JSON line in `metrics.jsonl`; `curves.png` at most every 30 s
+and at the end (nn/curves.py).
 Under torchrun (WORLD_SIZE > 1) the same loop runs with DistributedDataParallel; rank 0 writes.
 
 This module is the loop; the config is nn/train_config.py, the optimisers nn/optim.py, the process group
@@ -66,7 +67,7 @@ from epmf_ros.core.metrics import confusion_matrix, iou_per_class, mean_iou
 from epmf_ros.core.model_info import ModelInfo, ModelKind
 from epmf_ros.core.rig import Rig, load_rig
 from epmf_ros.nn.checkpoints import Progress, checkpoint_entries, checkpoint_state, restore, save_checkpoint
-from epmf_ros.nn.curves import plot_curves, read_history, write_history
+from epmf_ros.nn.curves import Curves, read_history, write_history
 from epmf_ros.nn.dataset import FolderDataset, collate, model_info_for
 from epmf_ros.nn.distributed import (
     Distributed,
@@ -108,6 +109,7 @@ class Run:
     weights: np.ndarray | None = None  # class-aware sampling's weight per item; None: uniform
     history: list[dict] = dataclasses.field(default_factory=list)  # metrics rows (rank 0)
     show_progress: bool = True  # bars on stderr (rank 0), as every long command has
+    curves: Curves | None = None  # rank 0's curves.png
 
     @property
     def out(self) -> Path:
@@ -162,6 +164,8 @@ def train(config: TrainConfig, resume: Path | None = None, stop_after: int | Non
         save_epoch(run, epoch, row, score)
         if out_of_time(run, epoch, time.perf_counter() - process_started + row["seconds"]):
             break
+    if run.curves is not None:
+        run.curves.update(run.history, final=True)
     end_distributed(run.processes)
     return 0
 
@@ -225,6 +229,7 @@ def begin_epochs(run: Run) -> None:
         run.out.mkdir(parents=True, exist_ok=True)
         (run.out / "config.json").write_text(json.dumps(config.to_dict(), indent=1, default=list))
         run.history = read_history(run.out / "metrics.jsonl", run.progress.epoch)
+        run.curves = Curves(run.out / "curves.png")
 
 
 def epoch_loader(run: Run, epoch: int) -> DataLoader:
@@ -351,12 +356,10 @@ def save_epoch(run: Run, epoch: int, row: dict[str, Any], score: float) -> None:
     progress.best = max(progress.best, score)
     state = checkpoint_state(checkpoint_entries(run.model, run.config, run.rig, run.info), run.model,
                              run.criterion, run.optimizers, progress, run.config, row)
-    save_checkpoint(run.out / "last.pt", state)
-    if improved:
-        save_checkpoint(run.out / "best.pt", state)
+    save_checkpoint(run.out / "last.pt", state, copy=run.out / "best.pt" if improved else None)
     run.history.append(row)
     write_history(run.history, run.out / "metrics.jsonl")
-    plot_curves(run.history, run.out / "curves.png")
+    run.curves.update(run.history)
     shown = f"val mIoU {100 * row['val_miou']:.1f} %" if row.get("val_miou") is not None else ""
     tqdm.write(f"epoch {epoch + 1}/{run.config.epochs}: loss {row['train']['task']:.4f} {shown} "
                f"({row['seconds']:.0f} s)")
