@@ -50,6 +50,21 @@ def test_without_ray_the_flag_names_the_install(tmp_path):
         "pip install -r requirements/cluster.txt"]
 
 
+def test_workers_are_given_the_package_path_only_where_ray_does_not_give_it(tmp_path, monkeypatch):
+    from epmf_ros.evaluation.ray_runner import workers_env
+
+    root = str(REPO.resolve())
+    monkeypatch.chdir(REPO)
+    monkeypatch.setenv("PYTHONPATH", "/elsewhere")
+    assert workers_env(local=False) is None  # Ray puts the driver's working directory on its workers' path
+    monkeypatch.chdir(tmp_path)
+    assert workers_env(local=False) == {"env_vars": {"PYTHONPATH": f"{root}{os.pathsep}/elsewhere"}}
+    assert workers_env(local=True) == {"env_vars": {"PYTHONPATH": f"{root}{os.pathsep}/elsewhere"}}
+    monkeypatch.setenv("PYTHONPATH", root)
+    assert workers_env(local=True) is None  # a local cluster's workers inherit this process's environment
+    assert workers_env(local=False) == {"env_vars": {"PYTHONPATH": root}}  # a remote node's workers do not
+
+
 # --- on a cluster --------------------------------------------------------------------------------------
 
 
@@ -96,11 +111,14 @@ def data(tmp_path_factory):
     return {"bags": bags, "dataset": root / "dataset"}
 
 
-def epmf(argv: list, namespace_pid: int | None = None, timeout: float = 300) -> subprocess.CompletedProcess:
+def epmf(argv: list, namespace_pid: int | None = None, timeout: float = 300, cwd: Path = REPO
+         ) -> subprocess.CompletedProcess:
+    """`epmf argv` (in the cluster's namespace); away from the repository (`cwd`), with it on PYTHONPATH."""
     command = [*rh.EPMF, *map(str, argv)]
     if namespace_pid is not None:
         command = rh.inside(namespace_pid, command)
-    return subprocess.run(command, cwd=REPO, env=rh.ENV, capture_output=True, text=True, timeout=timeout)
+    env = rh.ENV if cwd == REPO else {**rh.ENV, "PYTHONPATH": str(REPO)}
+    return subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
 
 
 def eval_args(data, report: Path, *extra, progress: bool = False) -> list:
@@ -180,7 +198,9 @@ def test_segment_on_ray_writes_the_serial_run_files_bit_for_bit(data, cluster, n
     common = ["segment", *given, "--rig", RIG, "--model", MODEL, "--format", "ply", "--no-progress"]
     serial = epmf([*common, "--out", tmp_path / "one"])
     assert serial.returncode == 0, serial.stderr
-    run = epmf([*common, "--out", tmp_path / "ray", "--ray", cluster, "--ray-chunk-frames", 2], namespace)
+    # The dataset's run starts away from the repository: its workers get the package through a runtime_env.
+    run = epmf([*common, "--out", tmp_path / "ray", "--ray", cluster, "--ray-chunk-frames", 2], namespace,
+               cwd=tmp_path if source == "dataset" else REPO)
     assert run.returncode == 0, run.stderr
     one, ray = tree(tmp_path / "one"), tree(tmp_path / "ray")
     assert len(one) == (4 if source == "bag" else 6) and one == ray

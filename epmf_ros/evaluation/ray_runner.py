@@ -208,18 +208,33 @@ class Cluster:
             shutil.rmtree(self.temp_dir, ignore_errors=True)
 
 
-def connect(options: RayOptions) -> Cluster:
-    """ray.init: a local cluster (small object store, no dashboard, its files in /tmp/ray-<uid>-*), or the
-    cluster at options.address. The workers import this package as the driver does (PYTHONPATH)."""
-    import logging
-
-    ray = import_ray()
+def workers_env(local: bool) -> dict | None:
+    """The runtime_env that lets Ray's workers import this package as the driver does, or None where they
+    already can: Ray puts the driver's working directory on its workers' path, and a local cluster's
+    workers inherit this process's PYTHONPATH. (A runtime_env costs each job's workers about 1 s to start.)"""
     import epmf_ros
 
     root = str(Path(epmf_ros.__file__).resolve().parents[1])
-    path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
-    common = {"runtime_env": {"env_vars": {"PYTHONPATH": path}}, "logging_level": logging.ERROR,
-              "log_to_driver": True}
+    inherited = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    if root == str(Path.cwd().resolve()) or (local and root in map(_resolved, inherited)):
+        return None
+    return {"env_vars": {"PYTHONPATH": os.pathsep.join([root, *(p for p in inherited if _resolved(p) != root)])}}
+
+
+def _resolved(path: str) -> str:
+    return str(Path(path).resolve())
+
+
+def connect(options: RayOptions) -> Cluster:
+    """ray.init: a local cluster (small object store, no dashboard, its files in /tmp/ray-<uid>-*), or the
+    cluster at options.address. The workers import this package as the driver does (`workers_env`)."""
+    import logging
+
+    ray = import_ray()
+    common = {"logging_level": logging.ERROR, "log_to_driver": True}
+    env = workers_env(local=options.address == LOCAL)
+    if env is not None:
+        common["runtime_env"] = env
     start = time.perf_counter()
     temp_dir = None
     if options.address == LOCAL:
