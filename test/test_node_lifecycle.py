@@ -38,13 +38,13 @@ def managed(tmp_path_factory):
 
 
 def answered(tester, frames: int = 5) -> int:
-    """Frames published at 5 Hz, then a second to answer: how many came back labelled."""
+    """Frames published at 5 Hz, then up to a second to answer: how many came back labelled."""
     stamps = [Stamps.take(200) for _ in range(frames)]
     images = {name: rh.image(3) for name in rh.CAMERAS}
     for stamp in stamps:
         tester.publish_frame(stamp, rh.points(3), images)
         tester.spin_until(lambda: False, 0.2)
-    tester.spin_until(lambda: False, 1.0)
+    tester.spin_until(lambda: all(stamp in tester.labels for stamp in stamps), 1.0)
     return sum(stamp in tester.labels for stamp in stamps)
 
 

@@ -129,10 +129,13 @@ def test_play_latches_tf_static_for_a_subscriber_that_comes_after_it_was_sent(tm
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 100)),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     player = subprocess.Popen([sys.executable, "-m", "epmf_ros.tools.cli", "play", str(bag), "--rate", "1",
-                               "--wait-for-subscribers", "0", "--delay", "0"], cwd=REPO, env=env,
+                               "--wait-for-subscribers", "0.1", "--delay", "0"], cwd=REPO, env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        time.sleep(3.0)  # /tf_static went out at the start, when nobody listened
+        for line in player.stdout:  # no subscriber came in 0.1 s: the bag's first message goes out now
+            if "no subscriber on" in line:
+                break
+        time.sleep(1.0)  # /tf_static, the bag's first message, went out when nobody listened
         assert player.poll() is None, player.communicate()
         late = subprocess.run([sys.executable, "-c", LATE_LISTENER], env=env, capture_output=True, text=True,
                               timeout=60)
